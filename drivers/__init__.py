@@ -1,0 +1,38 @@
+"""Hardware abstraction: the DAQ contract, signal chain and sensors (volts, counts, frames).
+
+Never imports ``labrig`` or ``calibration`` (DESIGN.md). Modules:
+
+* ``daq``        the DAQ contract (``DAQ``, ``Sample``, ``DeviceStatus``, ``Watchdog``, ``SampleCheck``)
+* ``faults``     the typed faults, all ``DAQFault`` (also importable from ``drivers.daq``)
+* ``chain``      ``AnalogChannel``: counts ↔ volts, gain, offset, saturation, machine units
+* ``sensors``    ``PotBridge`` (Eq. 21), ``StrainBridge`` (Eq. 24)
+* ``amplifier``  ``MotorAmplifier``: clamp, enable, brake, DAC volts and digital-output bits
+* ``switches``   ``LimitSwitch``: active level, debounce, latch
+"""
+
+from drivers.amplifier import AmpOutput, AmplifierConfig, MotorAmplifier
+from drivers.chain import MACHINE_UNIT_V, AnalogChannel, mu_to_volts, volts_to_mu
+from drivers.daq import DAQ, DeviceStatus, Sample, SampleCheck, Watchdog, describe_status
+from drivers.faults import (
+    DAQFault,
+    DeviceFault,
+    Disconnected,
+    DroppedSamples,
+    LimitSwitchTripped,
+    NotOpen,
+    OpenBridge,
+    ReadTimeout,
+    SensorRail,
+    StaleSample,
+)
+from drivers.sensors import DEFAULT_RAIL_FRACTION, PotBridge, StrainBridge, bridge_factor
+from drivers.switches import LimitSwitch, LimitSwitchConfig
+
+__all__ = [
+    "DAQ", "DEFAULT_RAIL_FRACTION", "MACHINE_UNIT_V", "AmpOutput", "AmplifierConfig",
+    "AnalogChannel", "DAQFault", "DeviceFault", "DeviceStatus", "Disconnected", "DroppedSamples",
+    "LimitSwitch", "LimitSwitchConfig", "LimitSwitchTripped", "MotorAmplifier", "NotOpen",
+    "OpenBridge", "PotBridge", "ReadTimeout", "Sample", "SampleCheck", "SensorRail",
+    "StaleSample", "StrainBridge", "Watchdog", "bridge_factor", "describe_status",
+    "mu_to_volts", "volts_to_mu",
+]

@@ -1,0 +1,472 @@
+"""The DAQ contract: the one interface every backend implements (simulated rig, CAN, serial).
+
+A backend subclasses :class:`DAQ` and implements five small hooks (``_open``, ``_close``,
+``_read``, ``_write`` and the properties ``n_ai``, ``n_ao``, ``watchdog_s``). The public methods
+are concrete here, so the safety rules are enforced once, for every backend:
+
+* **Power-up safety** — ``open()`` writes 0 V on every analog output and clears every digital
+  output (amplifier enable low, brake line low = braked) before it returns.
+* **Exit safety** — ``close()`` (and leaving a ``with`` block, also by an exception) writes 0 V
+  and clears the digital outputs *before* releasing the device. If that write fails (the link is
+  gone), the device is still released and the failure re-raised: the device watchdog is then what
+  makes the outputs safe.
+* **Device watchdog** — the contract *requires* that the device itself drives its outputs to 0 V
+  (and clears its digital outputs) when no ``write`` arrived for ``watchdog_s`` seconds, and that
+  it then reports ``DeviceStatus.WATCHDOG_TRIPPED`` until re-opened. A host that hangs, or a cable
+  that is pulled, must not leave the motor powered. A backend whose hardware has no watchdog
+  emulates one with :class:`Watchdog` on the device side of the link (the sim, a microcontroller).
+  Consequence for the loop: it writes every tick, zeros included (a write is the keep-alive).
+* **Faults are typed** — ``read()`` validates each sample with a :class:`SampleCheck` (sequence
+  +1, time strictly increasing, optional max age, device status) and raises the matching
+  :mod:`drivers.faults` exception; an ``OSError`` from a backend hook becomes ``Disconnected``.
+
+Units: seconds and volts. ``Sample.t`` is on the DAQ's own monotonic timebase, :meth:`DAQ.now`
+(host ``time.monotonic`` by default; the sim's virtual clock in the sim). A backend with hardware
+timestamps maps them onto that timebase, and unwraps a device's wrapping counter into ``seq``.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+import math
+import time
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Sequence
+
+import numpy as np
+
+from drivers import _checks
+from drivers.faults import (  # re-exported: the contract's faults live with the contract
+    DAQFault,
+    DeviceFault,
+    Disconnected,
+    DroppedSamples,
+    LimitSwitchTripped,
+    NotOpen,
+    OpenBridge,
+    ReadTimeout,
+    SensorRail,
+    StaleSample,
+)
+
+__all__ = [
+    "DAQ", "DAQFault", "DeviceFault", "DeviceStatus", "Disconnected", "DroppedSamples",
+    "LimitSwitchTripped", "NotOpen", "OpenBridge", "ReadTimeout", "Sample", "SampleCheck",
+    "SensorRail", "StaleSample", "Watchdog", "describe_status",
+]
+
+
+class DeviceStatus(enum.IntFlag):
+    """Status bits a device reports with each sample. ``OK`` (0) means no fault.
+
+    Backends map their device's own bits onto these; a bit with no equivalent is kept as an
+    unnamed bit (>= 0x100) rather than dropped, so it still counts as a fault.
+    """
+
+    OK = 0
+    AMP_FAULT = 0x01         # power amplifier reports a fault (overcurrent, overtemperature)
+    OVERRANGE = 0x02         # an ADC input is beyond its conversion range
+    WATCHDOG_TRIPPED = 0x04  # no write within watchdog_s: the device zeroed its outputs
+    BUFFER_OVERRUN = 0x08    # the device's sample FIFO overflowed (samples lost on the device)
+    COMM_ERROR = 0x10        # CRC/framing errors or a bus error counter above its threshold
+    SUPPLY_FAULT = 0x20      # a supply rail (sensor excitation, amplifier) is out of tolerance
+    ESTOP = 0x40             # a hardware emergency stop is active
+
+
+def describe_status(status: int) -> str:
+    """``'AMP_FAULT|WATCHDOG_TRIPPED'`` for the set bits (unnamed bits as hex), ``'OK'`` for 0.
+
+    Spelled out here because ``str()`` of an IntFlag differs between Python 3.10 and 3.11.
+    """
+    status = int(status)
+    if status == 0:
+        return "OK"
+    names = []
+    rest = status
+    for member in DeviceStatus:
+        if member.value and status & member.value:
+            names.append(member.name)
+            rest &= ~member.value
+    if rest:
+        names.append(hex(rest))
+    return "|".join(names)
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One acquisition from the device.
+
+    t:      timestamp, s, on the DAQ's monotonic timebase (:meth:`DAQ.now`)
+    seq:    sequence number, +1 per sample on the device (a gap means samples were lost)
+    ai:     analog-input volts at the converter, one per channel (read-only float64 array)
+    di:     digital inputs as a bit field (bit k = input line k)
+    status: device status bits (:class:`DeviceStatus`)
+    """
+
+    t: float
+    seq: int
+    ai: np.ndarray
+    di: int = 0
+    status: DeviceStatus = DeviceStatus.OK
+
+    def __post_init__(self) -> None:
+        owner = "Sample"
+        t = _checks.finite(owner, "t", self.t)
+        seq = _checks.integer(owner, "seq", self.seq, lo=0)
+        di = _checks.integer(owner, "di", self.di, lo=0)
+        status = _checks.integer(owner, "status", self.status, lo=0)
+        try:
+            ai = np.array(self.ai, dtype=np.float64)  # a copy: the caller's buffer may be reused
+        except (TypeError, ValueError):
+            raise ValueError(f"Sample: ai must be a sequence of volts, got {self.ai!r}") from None
+        if ai.ndim != 1:
+            raise ValueError(f"Sample: ai must be one-dimensional, got shape {ai.shape}")
+        bad = np.flatnonzero(~np.isfinite(ai))
+        if bad.size:
+            k = int(bad[0])
+            raise ValueError(f"Sample: ai[{k}] must be finite volts, got {float(ai[k])!r} (seq {seq})")
+        ai.setflags(write=False)
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "seq", seq)
+        object.__setattr__(self, "ai", ai)
+        object.__setattr__(self, "di", di)
+        object.__setattr__(self, "status", DeviceStatus(status))
+
+    # The generated __eq__ would compare arrays element-wise and fail on truth-testing.
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Sample):
+            return NotImplemented
+        return (self.t == other.t and self.seq == other.seq and self.di == other.di
+                and self.status == other.status and np.array_equal(self.ai, other.ai))
+
+    def __hash__(self) -> int:
+        return hash((self.t, self.seq, self.ai.tobytes(), self.di, int(self.status)))
+
+    @property
+    def n_ai(self) -> int:
+        """Number of analog-input channels in this sample."""
+        return int(self.ai.shape[0])
+
+    def bit(self, k: int) -> bool:
+        """Digital input line ``k`` (True = high)."""
+        _checks.integer("Sample.bit", "k", k, lo=0)
+        return bool((self.di >> k) & 1)
+
+
+class Watchdog:
+    """Device-side output watchdog: expires when no write (``feed``) arrived within ``timeout_s``.
+
+    A backend (or device emulator) feeds it on every accepted write and polls it with the
+    current time; once expired it stays tripped (latched) until :meth:`reset`, because the
+    contract says a tripped device keeps its outputs at 0 V until it is re-opened — a late write
+    must not silently re-power the motor. The clock is the caller's (``now`` in seconds), so the
+    sim's virtual clock works as well as ``time.monotonic``.
+    """
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = _checks.positive("Watchdog", "timeout_s", timeout_s)
+        self._last_feed: float | None = None
+        self._tripped = False
+
+    @property
+    def armed(self) -> bool:
+        """True once fed (the first write arms it) and until :meth:`reset`."""
+        return self._last_feed is not None
+
+    @property
+    def tripped(self) -> bool:
+        """True once the watchdog has expired; latched until :meth:`reset`."""
+        return self._tripped
+
+    @property
+    def last_feed(self) -> float | None:
+        """Time of the last accepted write, s, or None if not armed."""
+        return self._last_feed
+
+    def _time(self, now: float) -> float:
+        now = _checks.finite("Watchdog", "now", now)
+        if self._last_feed is not None and now < self._last_feed:
+            raise ValueError(f"Watchdog: time went backwards, now {now!r} s < last write "
+                             f"{self._last_feed!r} s (the clock must be monotonic)")
+        return now
+
+    def feed(self, now: float) -> bool:
+        """Record a write at ``now``. Returns False if already tripped: the backend must then
+        keep the outputs at 0 V and ignore the write's values."""
+        now = self._time(now)
+        if self.poll(now):
+            return False
+        self._last_feed = now
+        return True
+
+    def poll(self, now: float) -> bool:
+        """True if tripped at ``now`` (a write is overdue by more than ``timeout_s``)."""
+        now = self._time(now)
+        if not self._tripped and self._last_feed is not None:
+            self._tripped = (now - self._last_feed) > self.timeout_s
+        return self._tripped
+
+    def remaining(self, now: float) -> float:
+        """Seconds left before expiry at ``now`` (inf if not armed, 0 if tripped)."""
+        if self.poll(now):
+            return 0.0
+        if self._last_feed is None:
+            return math.inf
+        return max(0.0, self.timeout_s - (now - self._last_feed))
+
+    def reset(self) -> None:
+        """Clear the trip and disarm (the next ``feed`` arms it again). Call on (re-)open."""
+        self._last_feed = None
+        self._tripped = False
+
+
+class SampleCheck:
+    """Validates consecutive samples and raises the typed fault for the first problem found.
+
+    Checks, in order: the sequence number advances (a repeat or a step backwards is a
+    ``StaleSample``), the timestamp strictly increases (``StaleSample``), the sample is no older
+    than ``max_age_s`` at ``now`` (``StaleSample``), no status bit in ``fault_mask`` is set
+    (``DeviceFault``), and the sequence advanced by exactly one (``DroppedSamples`` with the
+    count). The baseline for the next check moves to the new sample whenever its ``seq`` and
+    ``t`` both advanced — so after a ``DroppedSamples`` a caller that tolerates gaps continues
+    normally, while a repeated sample never becomes the reference.
+    """
+
+    def __init__(self, source: str = "DAQ", *, max_age_s: float | None = None,
+                 fault_mask: int | None = None) -> None:
+        self.source = _checks.name("SampleCheck", "source", source)
+        self.max_age_s = (None if max_age_s is None
+                          else _checks.positive("SampleCheck", "max_age_s", max_age_s))
+        # None: every status bit is a fault, including bits DeviceStatus has no name for.
+        self.fault_mask = (None if fault_mask is None
+                           else _checks.integer("SampleCheck", "fault_mask", int(fault_mask), lo=0))
+        self.last: Sample | None = None
+
+    def reset(self) -> None:
+        """Forget the previous sample (on open, after a device restart)."""
+        self.last = None
+
+    def check(self, sample: Sample, now: float | None = None) -> Sample:
+        """Return ``sample`` if it is valid after the previous one; otherwise raise.
+
+        ``now`` (s, same timebase as ``sample.t``) is needed only for the ``max_age_s`` check.
+        """
+        if not isinstance(sample, Sample):
+            raise TypeError(f"{self.source}: expected a Sample, got {type(sample).__name__}")
+        prev = self.last
+        src = self.source
+        if prev is not None:
+            if sample.seq == prev.seq:
+                raise StaleSample(f"{src}: sample seq {sample.seq} repeats the previous one "
+                                  f"— stale sample", sample=sample, previous=prev)
+            if sample.seq < prev.seq:
+                raise StaleSample(f"{src}: sample seq went backwards {prev.seq} → {sample.seq} "
+                                  f"— device restarted?", sample=sample, previous=prev)
+            if sample.t <= prev.t:
+                raise StaleSample(f"{src}: sample seq {sample.seq} timestamp {sample.t!r} s does "
+                                  f"not advance past {prev.t!r} s", sample=sample, previous=prev)
+            self.last = sample
+        else:
+            self.last = sample
+
+        if self.max_age_s is not None and now is not None:
+            age = float(now) - sample.t
+            if age > self.max_age_s:
+                raise StaleSample(f"{src}: sample seq {sample.seq} is {age:.6g} s old "
+                                  f"(max {self.max_age_s:.6g} s)", sample=sample, previous=prev)
+
+        bad = int(sample.status) if self.fault_mask is None else int(sample.status) & self.fault_mask
+        if bad:
+            raise DeviceFault(f"{src}: device status {describe_status(bad)} at sample seq "
+                              f"{sample.seq}", status=DeviceStatus(bad), sample=sample)
+
+        if prev is not None and sample.seq != prev.seq + 1:
+            lost = sample.seq - prev.seq - 1
+            raise DroppedSamples(f"{src}: sample seq jumped {prev.seq} → {sample.seq}: "
+                                 f"{lost} sample{'s' if lost != 1 else ''} dropped",
+                                 count=lost, sample=sample, previous=prev)
+        return sample
+
+
+class DAQ(abc.ABC):
+    """The contract every backend implements. See the module docstring for the safety rules.
+
+    Backends implement ``_open``, ``_close``, ``_read``, ``_write`` and the properties
+    ``n_ai``, ``n_ao``, ``watchdog_s`` (optionally ``n_do``, ``sample_clock_hz``, ``now``),
+    and call ``super().__init__(...)``. Users call ``open``/``close`` (or ``with``), ``read``
+    and ``write``.
+    """
+
+    def __init__(self, *, name: str = "DAQ", sample_check: SampleCheck | None = None) -> None:
+        self.name = _checks.name(type(self).__name__, "name", name)
+        self.sample_check = sample_check if sample_check is not None else SampleCheck(self.name)
+        self._is_open = False
+
+    # ---- what a backend provides -------------------------------------------------------
+
+    @property
+    @abc.abstractmethod
+    def n_ai(self) -> int:
+        """Number of analog-input channels (length of ``Sample.ai``)."""
+
+    @property
+    @abc.abstractmethod
+    def n_ao(self) -> int:
+        """Number of analog-output channels (length of the ``ao_volts`` passed to ``write``)."""
+
+    @property
+    @abc.abstractmethod
+    def watchdog_s(self) -> float:
+        """Device-side watchdog timeout, s: with no write for this long the device must zero
+        its outputs and report ``WATCHDOG_TRIPPED`` (required by the contract; finite, > 0)."""
+
+    @property
+    def n_do(self) -> int:
+        """Width of the digital-output word in bits; ``write`` rejects bits beyond it."""
+        return 32
+
+    @property
+    def sample_clock_hz(self) -> float | None:
+        """Hardware sample clock rate, Hz, or None if sampling is software-paced (by ``read``)."""
+        return None
+
+    def now(self) -> float:
+        """The timebase of ``Sample.t``, s (monotonic). The sim overrides it with virtual time."""
+        return time.monotonic()
+
+    @abc.abstractmethod
+    def _open(self) -> None:
+        """Acquire the device. Must leave its outputs at 0 V and digital outputs low."""
+
+    @abc.abstractmethod
+    def _close(self) -> None:
+        """Release the device (outputs have already been zeroed, if the link allowed)."""
+
+    @abc.abstractmethod
+    def _read(self, timeout: float) -> Sample:
+        """Next sample, or raise ``ReadTimeout`` after ``timeout`` s, ``Disconnected`` if the link
+        is gone. Map library-specific errors (``can.CanError``, ``serial.SerialException``) to
+        these; an ``OSError`` is mapped here (``TimeoutError`` → ``ReadTimeout``)."""
+
+    @abc.abstractmethod
+    def _write(self, ao_volts: np.ndarray, do: int) -> None:
+        """Apply analog-output volts (float64 array of length ``n_ao``) and the digital-output
+        word; feeds the device watchdog."""
+
+    # ---- the contract, enforced here for every backend ---------------------------------
+
+    @property
+    def is_open(self) -> bool:
+        """True between a successful ``open()`` and ``close()``."""
+        return self._is_open
+
+    def open(self) -> None:
+        """Acquire the device and put it in the safe state: 0 V out, digital outputs low."""
+        if self._is_open:
+            raise RuntimeError(f"{self.name}: already open")
+        _checks.positive(self.name, "watchdog_s", self.watchdog_s)
+        _checks.integer(self.name, "n_ai", self.n_ai, lo=0)
+        _checks.integer(self.name, "n_ao", self.n_ao, lo=0)
+        _checks.integer(self.name, "n_do", self.n_do, lo=0, hi=64)
+        self._guard("open", self._open)
+        try:
+            self._guard("open", self._write_zero)
+        except BaseException:
+            # A device we cannot put in the safe state is not handed to the caller.
+            try:
+                self._close()
+            except Exception:  # noqa: BLE001 - the zeroing failure is the one to report
+                pass
+            raise
+        self.sample_check.reset()
+        self._is_open = True
+
+    def close(self) -> None:
+        """Zero the outputs (0 V, digital outputs low), then release the device. Idempotent."""
+        if not self._is_open:
+            return
+        self._is_open = False
+        try:
+            self._guard("close", self._write_zero)
+        finally:
+            self._guard("close", self._close)
+
+    def __enter__(self) -> "DAQ":
+        if not self._is_open:
+            self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        # Never suppresses the exception; a failure to zero propagates chained to it.
+        self.close()
+
+    def read(self, timeout: float) -> Sample:
+        """The next sample, validated by ``sample_check``; waits at most ``timeout`` s.
+
+        Raises ``ReadTimeout`` (no sample), ``StaleSample``, ``DroppedSamples``, ``DeviceFault``,
+        ``Disconnected``/``NotOpen``.
+        """
+        self._require_open("read")
+        timeout = _checks.positive(self.name, "read timeout", timeout)
+        try:
+            sample = self._guard("read", self._read, timeout)
+        except Disconnected as e:
+            # TimeoutError is an OSError, but a read that timed out is a stale sample, not a
+            # lost link: keep the two apart for the supervisor.
+            if isinstance(e.__cause__, TimeoutError):
+                raise ReadTimeout(f"{self.name}: no sample within {timeout:g} s ({e.__cause__})",
+                                  timeout_s=timeout) from e.__cause__
+            raise
+        if not isinstance(sample, Sample):
+            raise TypeError(f"{self.name}: backend returned {type(sample).__name__}, not a Sample")
+        if sample.n_ai != self.n_ai:
+            raise ValueError(f"{self.name}: backend returned {sample.n_ai} analog inputs at seq "
+                             f"{sample.seq}, the contract says n_ai = {self.n_ai}")
+        return self.sample_check.check(sample, self.now())
+
+    def write(self, ao_volts: Sequence[float], do: int) -> None:
+        """Set the analog outputs (volts, one per channel) and the digital-output word.
+
+        Every loop tick writes (zeros included): a write is the device watchdog's keep-alive.
+        """
+        self._require_open("write")
+        ao = np.array(ao_volts, dtype=np.float64).reshape(-1)
+        if ao.shape[0] != self.n_ao:
+            raise ValueError(f"{self.name}: write got {ao.shape[0]} analog outputs, "
+                             f"expected n_ao = {self.n_ao}")
+        bad = np.flatnonzero(~np.isfinite(ao))
+        if bad.size:
+            k = int(bad[0])
+            raise ValueError(f"{self.name}: analog output {k} must be finite volts, got {float(ao[k])!r}")
+        do = _checks.integer(self.name, "digital-output word", do, lo=0)
+        if do >> self.n_do:
+            raise ValueError(f"{self.name}: digital-output word {do:#x} has bits beyond "
+                             f"n_do = {self.n_do}")
+        ao.setflags(write=False)
+        self._guard("write", self._write, ao, do)
+
+    def zero_outputs(self) -> None:
+        """Write 0 V on every analog output and clear the digital outputs (stays open)."""
+        self._require_open("zero outputs")
+        self._guard("write", self._write_zero)
+
+    # ---- helpers -----------------------------------------------------------------------
+
+    def _write_zero(self) -> None:
+        zeros = np.zeros(self.n_ao, dtype=np.float64)
+        zeros.setflags(write=False)
+        self._write(zeros, 0)
+
+    def _require_open(self, what: str) -> None:
+        if not self._is_open:
+            raise NotOpen(f"{self.name}: cannot {what}: the DAQ is not open")
+
+    def _guard(self, what: str, fn, *args):  # type: ignore[no-untyped-def]
+        # OS-level failures (port vanished, socket closed) are a lost link, typed as such.
+        try:
+            return fn(*args)
+        except OSError as e:
+            raise Disconnected(f"{self.name}: {what} failed: {e}") from e

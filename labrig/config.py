@@ -1,0 +1,287 @@
+"""Rig files: YAML → validated, typed configuration in SI units.
+
+A rig file holds one physical rig (beam, motor, signal chain, controller weights, limits) and the
+paper's own numbers for comparison. Every number is traceable to Tables 1–3 of the paper or to a
+documented correction (docs/reproduction.md). Shipped rigs live in ``labrig/rigs/NAME.yaml`` and
+are selected by name; any other rig is selected by path.
+
+Units. Everything is SI except the two measurement scales that define the controller's output
+vector e (Eq. 26) exactly as the paper does: ``c_p`` in analog-computer machine units per radian
+and ``c_s`` in volts per unit strain at the bridge (Table 1). Those scales only fix the units of
+e and of the gains; the volts the drivers read are converted with the physical chain below.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from labrig.errors import ConfigError
+from labrig.schema import build, spec, to_dict
+
+RIGS_DIR = Path(__file__).parent / "rigs"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Beam:
+    """The cantilevered beam (Eqs. 1–13, 22). Positions of the gauges as fractions of ℓ."""
+
+    length: float = spec(check="positive", doc="ℓ, m")
+    EI: float = spec(check="positive", doc="bending rigidity, N·m²")
+    rho: float = spec(check="positive", doc="mass per unit length, kg/m")
+    h: float = spec(check="positive", doc="half-thickness (Eq. 22), m")
+    gauges: list[float] = spec([0.0, 0.22, 0.5], check="fraction", min_len=1,
+                               doc="strain-gauge positions x/ℓ")
+    gauge_names: list[str] = spec([], doc="labels for the gauges (default: root, 0.22l, ...)")
+
+    def validate(self, src: str, prefix: str) -> None:
+        for i, g in enumerate(self.gauges):
+            if not 0.0 <= g < 1.0:
+                # ε = h y,xx vanishes at the free tip: a gauge there measures nothing.
+                raise ConfigError(src, f"{prefix}.gauges[{i}]", "must lie on the beam, within [0, 1) of its length", g)
+        if self.gauge_names and len(self.gauge_names) != len(self.gauges):
+            raise ConfigError(src, f"{prefix}.gauge_names", f"must have {len(self.gauges)} entries (one per gauge)",
+                              self.gauge_names)
+
+    @property
+    def gauge_x(self) -> list[float]:
+        """Gauge positions in metres."""
+        return [g * self.length for g in self.gauges]
+
+    @property
+    def names(self) -> list[str]:
+        if self.gauge_names:
+            return list(self.gauge_names)
+        return ["root" if g == 0 else f"{g:g}l" for g in self.gauges]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Model:
+    """Assumed-modes model options (Eqs. 6–20)."""
+
+    n_modes: int = spec(3, check="positive", doc="number of assumed cantilever modes n")
+    coupling: str = spec("coupled", choices=("coupled", "decoupled"),
+                         doc="decoupled grounds m[0, 1:] as the paper does for the steel beam")
+    armature_current: bool = spec(False, doc="keep i_a as a state instead of neglecting L_a/R_a")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Motor:
+    """Geared DC motor (Eqs. 14–18, Table 1), SI at the motor shaft."""
+
+    k_t: float = spec(check="positive", doc="torque constant, N·m/A")
+    k_b: float = spec(check="positive", doc="back-EMF constant, V·s/rad")
+    R_a: float = spec(check="positive", doc="armature resistance, Ω")
+    L_a: float = spec(check="positive", doc="armature inductance, H")
+    I_m: float = spec(check="positive", doc="motor + gear-train inertia, kg·m²")
+    N_g: float = spec(check="positive", doc="overall gear ratio")
+    c_v: float = spec(check="nonneg", doc="gear-train viscous drag at the motor shaft, N·m·s/rad")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SignalChain:
+    """Sensors, amplifiers and the analog-computer scale (Eqs. 21, 24; 'Discussion of Results')."""
+
+    c_p: float = spec(check="positive", doc="pot conversion factor, machine units per rad (after the ×20 amp)")
+    c_s: list[float] = spec(check="positive", min_len=1, doc="strain conversion per gauge, V per strain at the bridge")
+    gauge_factor: float = spec(check="positive", doc="G")
+    bridge_excitation: float = spec(check="positive", doc="e_i, V")
+    pot_gain: float = spec(20.0, check="positive")
+    strain_gain: float = spec(100.0, check="positive")
+    motor_gain: float = spec(2.7, check="positive", doc="power-amplifier gain, armature V per DAC V")
+    machine_unit: float = spec(10.0, check="positive", doc="volts per analog-computer machine unit")
+    adc_bits: int = spec(16, check="positive")
+    adc_range: float = spec(10.0, check="positive", doc="ADC input range ±V")
+    dac_range: float = spec(10.0, check="positive", doc="DAC output range ±V")
+
+    @property
+    def c_s_spec(self) -> float:
+        """The specification value G·e_i/4 of Eq. 24, V per strain at the bridge."""
+        return self.gauge_factor * self.bridge_excitation / 4.0
+
+    @property
+    def command_scale(self) -> float:
+        """Armature volts per machine unit of controller output: 1 MU = machine_unit V, then ×motor_gain."""
+        return self.machine_unit * self.motor_gain
+
+
+@dataclass(frozen=True, kw_only=True)
+class TorqueShaping:
+    """Torque shaping (the paper's last case): e_a becomes a state, ė_a the input, penalised."""
+
+    constant: float = spec(-6.5, check="negative", doc="closed-loop pole of the torque state, 1/s (Table 3)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Controller:
+    """Optimal terminal controller weights and the slew (Eqs. 27–43, Table 2)."""
+
+    Q: list[float] = spec(check="nonneg", min_len=2, doc="diag of Q on (e, ė), Table 2")
+    R: float = spec(check="positive", doc="control weight, Table 2")
+    weight_scale: float = spec(1.0, check="positive",
+                               doc="inferred scale s: the design uses s²·Q with R (docs/reproduction.md)")
+    slew_angle: float = spec(doc="slew angle, rad")
+    slew_time: float = spec(check="positive", doc="terminal time t_f − t_0, s")
+    H: Any = spec("identity", doc="terminal constraint matrix on e(t_f): 'identity' or rows")
+    feedback: str = spec("all", choices=("angle", "angle+root", "all"))
+    velocity_gains: bool = spec(False, doc="keep the ė gains in the loop (the paper drops them)")
+    terminal_freeze: float = spec(0.02, check="positive",
+                                  doc="time-varying gains are frozen this long before t_f, s")
+    torque_shaping: TorqueShaping = field(default_factory=TorqueShaping)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Limits:
+    """Travel and command limits."""
+
+    soft_angle: list[float] = spec(check="finite", min_len=2, doc="[min, max] hub angle, rad")
+    limit_switch_angle: list[float] = spec(check="finite", min_len=2, doc="[min, max] switch angles, rad")
+    motor_voltage: float = spec(check="positive", doc="|e_a| limit at the armature, V")
+
+    def validate(self, src: str, prefix: str) -> None:
+        for key in ("soft_angle", "limit_switch_angle"):
+            lo_hi = getattr(self, key)
+            if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
+                raise ConfigError(src, f"{prefix}.{key}", "must be [min, max] with min < max", lo_hi)
+        if not (self.limit_switch_angle[0] <= self.soft_angle[0] and self.soft_angle[1] <= self.limit_switch_angle[1]):
+            raise ConfigError(src, f"{prefix}.soft_angle", "must lie inside limit_switch_angle", self.soft_angle)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PaperModes:
+    """Frequencies (Hz) and damping ratios (%) of a Table 4/5 half, modes 1..k."""
+
+    frequency_hz: list[float] = spec([], check="positive")
+    damping_percent: list[float] = spec([], check="nonneg")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Paper:
+    """The paper's own numbers for this rig, kept beside the model for comparison (never used to run)."""
+
+    gains: list[float] = spec([], doc="Table 3 g_ss, in the units of e")
+    torque_shaping_constant: float | None = spec(None)
+    analysis_angle: PaperModes = field(default_factory=PaperModes)
+    analysis_all: PaperModes = field(default_factory=PaperModes)
+    experiment_angle: PaperModes = field(default_factory=PaperModes)
+    experiment_all: PaperModes = field(default_factory=PaperModes)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RigConfig:
+    """One rig file, validated. ``source`` is the file it came from (for messages)."""
+
+    name: str = spec()
+    description: str = spec("")
+    beam: Beam = spec()
+    model: Model = field(default_factory=Model)
+    motor: Motor = spec()
+    signal_chain: SignalChain = spec()
+    controller: Controller = spec()
+    limits: Limits = spec()
+    paper: Paper = field(default_factory=Paper)
+    sim: dict = spec({}, doc="simulated-rig options (validated by labrig.sim)")
+    source: str = field(default="<memory>", metadata={"doc": "file path"})
+
+    def validate(self, src: str, prefix: str) -> None:
+        n_g = len(self.beam.gauges)
+        if len(self.signal_chain.c_s) != n_g:
+            raise ConfigError(src, "signal_chain.c_s", f"must have one entry per gauge ({n_g})",
+                              self.signal_chain.c_s)
+        n_e = 1 + n_g
+        if len(self.controller.Q) != 2 * n_e:
+            raise ConfigError(src, "controller.Q",
+                              f"must have {2 * n_e} entries (weights on e then ė for the pot and {n_g} gauges)",
+                              self.controller.Q)
+        H = self.controller.H
+        if isinstance(H, str):
+            if H != "identity":
+                raise ConfigError(src, "controller.H", "must be 'identity' or a list of rows", H)
+        else:
+            if (not isinstance(H, list) or not H or not all(isinstance(r, list) and len(r) == n_e for r in H)):
+                raise ConfigError(src, "controller.H", f"must be 'identity' or rows of {n_e} numbers", H)
+            for i, row in enumerate(H):
+                for j, v in enumerate(row):
+                    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                        raise ConfigError(src, f"controller.H[{i}][{j}]", "must be a finite number", v)
+        lim = self.limits
+        target = self.controller.slew_angle
+        if not lim.soft_angle[0] <= target <= lim.soft_angle[1]:
+            raise ConfigError(src, "controller.slew_angle", "must lie within limits.soft_angle "
+                              f"[{lim.soft_angle[0]:.4g}, {lim.soft_angle[1]:.4g}] rad", target)
+
+    @property
+    def n_gauges(self) -> int:
+        return len(self.beam.gauges)
+
+    @property
+    def H_matrix(self) -> list[list[float]]:
+        n_e = 1 + self.n_gauges
+        if isinstance(self.controller.H, str):
+            return [[1.0 if i == j else 0.0 for j in range(n_e)] for i in range(n_e)]
+        return [[float(v) for v in row] for row in self.controller.H]
+
+    def to_dict(self) -> dict:
+        d = to_dict(self)
+        d.pop("source", None)
+        return d
+
+    def replace(self, **sections: Any) -> "RigConfig":
+        """A copy with whole sections or nested fields replaced, e.g. ``replace(model={'n_modes': 5})``."""
+        changes = {}
+        for key, value in sections.items():
+            current = getattr(self, key)
+            if isinstance(value, dict) and dataclasses.is_dataclass(current):
+                changes[key] = dataclasses.replace(current, **value)
+            else:
+                changes[key] = value
+        return dataclasses.replace(self, **changes)
+
+
+def shipped_rigs() -> list[str]:
+    """Names of the rig files shipped in the package."""
+    return sorted(p.stem for p in RIGS_DIR.glob("*.yaml"))
+
+
+def resolve(rig: str) -> Path:
+    """A rig name (``steel-beam``) or a path to a YAML file → the file's path."""
+    p = Path(rig)
+    if p.suffix in (".yaml", ".yml") or p.exists() or "/" in rig:
+        return p
+    return RIGS_DIR / f"{rig}.yaml"
+
+
+def load(rig: str | Path) -> RigConfig:
+    """Load and validate a rig file by name or path. Raises ConfigError (one clear line) on any problem."""
+    path = resolve(str(rig))
+    src = path.name if path.parent == RIGS_DIR else str(path)
+    if not path.is_file():
+        if path.parent == RIGS_DIR:
+            raise ConfigError(str(rig), "", f"no such rig (shipped rigs: {', '.join(shipped_rigs())})",
+                              show_value=False)
+        raise ConfigError(src, "", "no such rig file", show_value=False)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(src, "", f"cannot be read ({exc.__class__.__name__}: {exc})", show_value=False) from None
+    return loads(text, src)
+
+
+def loads(text: str, src: str = "<string>") -> RigConfig:
+    """Validate a rig file's text."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "YAML"
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(src, where, f"is not valid YAML ({problem})", show_value=False) from None
+    if data is None:
+        raise ConfigError(src, "", "is empty", show_value=False)
+    cfg = build(RigConfig, data, "", src)
+    return dataclasses.replace(cfg, source=src)

@@ -1,0 +1,193 @@
+"""The controller design of one rig: P_ss, Ā, the output gains g_ss of Eq. 43, retained-gain closed
+loops (Tables 4–5), torque shaping, and the time-varying schedule (Eqs. 27–43).
+
+Units of the design (docs/reproduction.md). The measurement is the paper's e (Eq. 26: c_p in
+machine units per rad, c_s in V per strain at the bridge) and ė. The control u is the analog
+computer's output in machine units (MU); the armature sees e_a = κ u with κ = 10 V/MU × 2.7
+(``SignalChain.command_scale``), so the design plant's input matrix is κB. The gains g_ss are then
+in the units of Table 3 (MU of output per unit of e). The weights are Table 2's with an inferred
+scale s on Q (``controller.weight_scale``): Q_design = s²·Q, R_design = R.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+from labrig.config import RigConfig
+from labrig.control.lqr import care, care_residual, output_gain, state_gain
+from labrig.control.modes import Mode, modal_table
+from labrig.control.terminal import GainSchedule, TerminalTerms, schedule, terminal_terms
+from labrig.model.plant import Plant, build_plant
+
+FEEDBACK_CHOICES = ("angle", "angle+root", "all")
+
+
+def feedback_mask(feedback: str, n_gauges: int) -> np.ndarray:
+    """Which entries of e keep their gain: the angle only, angle + root strain, or all (Tables 4–5)."""
+    if feedback == "angle":
+        keep = 1
+    elif feedback == "angle+root":
+        keep = 2
+    elif feedback == "all":
+        keep = 1 + n_gauges
+    else:
+        raise ValueError(f"feedback must be one of {', '.join(FEEDBACK_CHOICES)}, got {feedback!r}")
+    mask = np.zeros(1 + n_gauges)
+    mask[:keep] = 1.0
+    return mask
+
+
+@dataclass(frozen=True)
+class TorqueShapingDesign:
+    """Augmented design z = (x, u), input v = u̇ penalised by r_v (chosen to place the torque pole).
+
+    Closed loop of the command: u̇ = a·u + g_y·(e, ė) with a the torque-shaping constant (Table 3:
+    −6.5 1/s) and g_y = −K_x C⁻¹.
+    """
+
+    r_v: float
+    constant: float          # a = −K_u
+    K: np.ndarray            # (1, nx + 1) state gain of the augmented problem
+    g_y: np.ndarray          # (ny,) output gains driving u̇
+    A: np.ndarray
+    B: np.ndarray
+    P: np.ndarray
+
+
+@dataclass(frozen=True)
+class Design:
+    """Everything ``labrig design`` reports for one rig and feedback choice."""
+
+    cfg: RigConfig
+    plant: Plant
+    feedback: str
+    velocity_gains: bool
+    A: np.ndarray            # plant, input u in MU
+    B: np.ndarray
+    C: np.ndarray            # blockdiag(Ĉ, Ĉ)
+    Q: np.ndarray            # design weight on y = (e, ė): s²·diag(Table 2)
+    R: np.ndarray
+    P: np.ndarray            # P_ss (Eq. 31)
+    K: np.ndarray            # state gain R⁻¹BᵀP_ss
+    g_ss: np.ndarray         # output gains on (e, ė), Eq. 43
+    mask: np.ndarray         # which entries of (e, ė) are fed back in the loop
+    residual: float          # relative CARE residual
+    torque: TorqueShapingDesign | None = None
+    _terms: list = field(default_factory=list, repr=False, compare=False)
+
+    @property
+    def Abar(self) -> np.ndarray:
+        """Ā = A − BR⁻¹BᵀP_ss (Eq. 32): the loop closed with the full state gain."""
+        return self.A - self.B @ self.K
+
+    @property
+    def n_e(self) -> int:
+        return self.plant.C_hat.shape[0]
+
+    @property
+    def g_retained(self) -> np.ndarray:
+        """g_ss with only the fed-back entries kept (the loop's constant law)."""
+        return self.g_ss * self.mask
+
+    def closed_loop(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """State matrix with only the retained output gains (Tables 4–5 'Analysis')."""
+        mask = self.mask if mask is None else mask
+        if self.torque is None:
+            return self.A + self.B @ (self.g_ss * mask)[None, :] @ self.C
+        ts = self.torque
+        nx = self.A.shape[0]
+        Acl = np.zeros((nx + 1, nx + 1))
+        Acl[:nx, :nx] = self.A
+        Acl[:nx, nx:] = self.B
+        Acl[nx, :nx] = (ts.g_y * mask) @ self.C
+        Acl[nx, nx] = ts.constant
+        return Acl
+
+    def open_loop_modes(self) -> tuple[list[Mode], list[float]]:
+        return modal_table(self.A)
+
+    def closed_loop_modes(self, mask: np.ndarray | None = None) -> tuple[list[Mode], list[float]]:
+        return modal_table(self.closed_loop(mask))
+
+    def mask_for(self, feedback: str) -> np.ndarray:
+        pos = feedback_mask(feedback, self.n_e - 1)
+        return np.concatenate([pos, pos if self.velocity_gains else np.zeros_like(pos)])
+
+    def terminal(self) -> TerminalTerms:
+        if not self._terms:
+            Hy = np.hstack([np.asarray(self.cfg.H_matrix), np.zeros((len(self.cfg.H_matrix), self.n_e))])
+            self._terms.append(terminal_terms(self.A, self.B, self.R, self.P, self.C, Hy))
+        return self._terms[0]
+
+    def gain_schedule(self, *, dt: float, t0: float = 0.0, t_f: float | None = None,
+                      freeze: float | None = None) -> GainSchedule:
+        """Z_m⁻¹ and S_m on a grid of step dt (Eqs. 40–41), ending ``freeze`` before t_f."""
+        t_f = t0 + self.cfg.controller.slew_time if t_f is None else t_f
+        freeze = self.cfg.controller.terminal_freeze if freeze is None else freeze
+        return schedule(self.terminal(), self.B, self.R, self.C, t0=t0, t_f=t_f, dt=dt, freeze=freeze)
+
+
+def _torque_shaping(A, B, Qx, R, C, constant: float) -> TorqueShapingDesign:
+    nx = A.shape[0]
+    Az = np.zeros((nx + 1, nx + 1))
+    Az[:nx, :nx] = A
+    Az[:nx, nx:] = B
+    Bz = np.zeros((nx + 1, 1))
+    Bz[nx, 0] = 1.0
+    Qz = np.zeros((nx + 1, nx + 1))
+    Qz[:nx, :nx] = Qx
+    Qz[nx, nx] = R[0, 0]
+
+    def solve(log_rv: float):
+        rv = np.array([[np.exp(log_rv)]])
+        P = care(Az, Bz, Qz, rv)
+        return P, state_gain(Bz, rv, P)
+
+    # −K_u falls monotonically toward 0 as the rate weight grows: solve −K_u(r_v) = constant.
+    # Very large or small weights leave the Hamiltonian ill-posed (undamped modes, tiny weights),
+    # so bracket on a grid of usable weights first.
+    def f(lr: float) -> float:
+        return -solve(lr)[1][0, nx] - constant
+
+    grid = []
+    for lr in np.arange(-30.0, 30.01, 2.0):
+        try:
+            grid.append((lr, f(lr)))
+        except np.linalg.LinAlgError:
+            continue
+    pairs = [(a, b) for (a, fa), (b, fb) in zip(grid, grid[1:]) if fa * fb <= 0]
+    if not pairs:
+        raise ValueError(f"torque-shaping constant {constant} 1/s cannot be placed by a rate weight")
+    lo, hi = pairs[0]
+    log_rv = brentq(f, lo, hi, xtol=1e-12)
+    P, K = solve(log_rv)
+    g_y = output_gain(K[:, :nx], C)[0]
+    return TorqueShapingDesign(r_v=float(np.exp(log_rv)), constant=float(-K[0, nx]), K=K, g_y=g_y,
+                               A=Az, B=Bz, P=P)
+
+
+def design(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool = False,
+           velocity_gains: bool | None = None, plant: Plant | None = None) -> Design:
+    """Design the constant part of Eq. 43 for a rig (and torque shaping if asked)."""
+    plant = plant or build_plant(cfg)
+    ctl = cfg.controller
+    feedback = feedback or ctl.feedback
+    velocity = ctl.velocity_gains if velocity_gains is None else bool(velocity_gains)
+    A = plant.A
+    B = plant.B * cfg.signal_chain.command_scale
+    C = plant.C
+    Q = np.diag(np.asarray(ctl.Q, dtype=float)) * ctl.weight_scale**2
+    R = np.array([[ctl.R]])
+    Qx = C.T @ Q @ C
+    P = care(A, B, Qx, R)
+    K = state_gain(B, R, P)
+    g = output_gain(K, C)[0]
+    resid = care_residual(A, B, Qx, R, P)
+    ts = _torque_shaping(A, B, Qx, R, C, ctl.torque_shaping.constant) if torque_shaping else None
+    d = Design(cfg=cfg, plant=plant, feedback=feedback, velocity_gains=velocity, A=A, B=B, C=C, Q=Q, R=R,
+               P=P, K=K, g_ss=g, mask=np.ones(2 * plant.C_hat.shape[0]), residual=resid, torque=ts)
+    object.__setattr__(d, "mask", d.mask_for(feedback))
+    return d

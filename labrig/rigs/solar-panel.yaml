@@ -1,0 +1,54 @@
+# The paper's solar-panel mock-up (Table 1; Figs. 5 and 7, Table 5). SI units; the paper's values in comments.
+# Decisions on the paper's inconsistencies: docs/reproduction.md.
+name: solar-panel
+description: 12.8-ft aluminium/honeycomb solar panel, 2.1 ft x 0.13 in, cantilevered from the motor shaft
+beam:
+  length: 3.9014        # 12.8 ft
+  EI: 328.3             # the paper's SI value. Its 1.44e5 lbf·in² would be 413.3 N·m²; 328.3 gives the
+                        # Table 5 first mode (0.33 Hz), 413.3 does not (docs/reproduction.md).
+  rho: 3.0897           # 0.173 lbf/in (weight per length) / g
+  h: 1.651e-3           # half of the 0.13 in thickness (Eq. 22); the paper's "h = 0.13 in (0.65 cm)" is neither
+  gauges: [0.0, 0.22, 0.5]
+model:
+  n_modes: 3
+  coupling: coupled     # "this decoupling phenomenon does not occur for the solar panel"
+motor:
+  k_t: 0.023162         # 0.205 in·lbf/A
+  k_b: 0.031
+  R_a: 3.7
+  L_a: 0.010
+  I_m: 4.0223e-6        # 3.56e-5 lbf·in·s²
+  N_g: 941
+  c_v: 7.7622e-6        # 0.04·k_t·k_b/R_a
+signal_chain:
+  c_p: 0.17             # machine units per rad
+  c_s: [2.64, 2.64, 2.64]   # V per strain at the bridge
+  gauge_factor: 2.115
+  bridge_excitation: 5.0
+  pot_gain: 20
+  strain_gain: 100
+  motor_gain: 2.7
+  machine_unit: 10.0
+controller:
+  # Table 2: Q = diag[1e7, 1e6, 1, 1, 1, 1, 1, 1] x 1e-6; R = 34.7
+  Q: [10.0, 1.0, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6]
+  R: 34.7
+  # Inferred (docs/reproduction.md): Table 3's angle gain is s·sqrt(Q11/R) with s = 43.48/0.53683.
+  weight_scale: 80.99
+  slew_angle: 0.523599  # 30°
+  slew_time: 3.5        # s (Fig. 5)
+  H: identity
+  feedback: all
+  torque_shaping:
+    constant: -6.5      # Table 3 (Fig. 7)
+limits:
+  soft_angle: [-0.174533, 0.698132]          # -10° .. 40°
+  limit_switch_angle: [-0.261799, 0.785398]  # -15° .. 45°
+  motor_voltage: 27.0
+paper:
+  gains: [-43.48, 64.89, 117.70, 0.55]       # Table 3
+  torque_shaping_constant: -6.5
+  analysis_angle:   {frequency_hz: [0.33, 2.10, 6.02], damping_percent: [0.52, 2.05, 1.83]}  # Table 5
+  analysis_all:     {frequency_hz: [0.30, 2.05, 6.00], damping_percent: [1.32, 2.90, 1.76]}
+  experiment_angle: {frequency_hz: [0.32, 2.75], damping_percent: [4.44, 5.25]}
+  experiment_all:   {frequency_hz: [0.25, 2.19], damping_percent: [15.57, 1.97]}

@@ -1,0 +1,53 @@
+# The paper's steel beam (Table 1; Figs. 4, Table 4). SI units; the paper's values in comments.
+# Decisions on the paper's inconsistencies: docs/reproduction.md.
+name: steel-beam
+description: 3.3-ft steel beam, 3 in x 0.032 in, cantilevered from the motor shaft
+beam:
+  length: 1.0033        # 39.5 in
+  EI: 0.7060            # 246.0 lbf·in²
+  rho: 0.4792           # 6.95e-5 lbf·s²/in² per in. The paper's "0.124 kg/m" is wrong: 3 in x 0.032 in steel
+                        # is 0.486 kg/m and only 0.479 gives Table 4's 0.67 / 4.23 / 11.8 Hz.
+  h: 4.064e-4           # 0.016 in, half of the 0.032 in thickness (Eq. 22)
+  gauges: [0.0, 0.22, 0.5]   # root, 22 % and mid-span (Fig. 1)
+model:
+  n_modes: 3            # the paper's reduced model: rigid angle + 3 cantilever modes
+  coupling: decoupled   # "grounding the last n terms in the first row of the mass matrix"
+motor:                  # TRW Globe D-300 motor and gear train (Table 1)
+  k_t: 0.023162         # 0.205 in·lbf/A
+  k_b: 0.031            # V·s/rad
+  R_a: 3.7              # ohm
+  L_a: 0.010            # 10 mH (the text's L_a/R_a = 2.56 ms would be 9.5 mH)
+  I_m: 4.0223e-6        # 3.56e-5 lbf·in·s²
+  N_g: 941
+  c_v: 7.7622e-6        # "4 % of the back-EMF term": 0.04·k_t·k_b/R_a, N·m·s/rad at the motor shaft
+signal_chain:
+  c_p: 0.17             # machine units per rad (Table 1; includes the x20 pot amplifier)
+  c_s: [2.64, 2.64, 2.64]   # V per strain at the bridge (Table 1; = G·e_i/4 = 2.644)
+  gauge_factor: 2.115
+  bridge_excitation: 5.0    # e_i, V
+  pot_gain: 20
+  strain_gain: 100
+  motor_gain: 2.7
+  machine_unit: 10.0    # V per machine unit (EAI 2000: "one-tenth of the actual units")
+controller:
+  # Table 2: Q = diag[1e8, 1e2, 1, 1, 1, 1, 1, 1] x 1e-6 on (e, ė); R = 2.718e3
+  Q: [1.0e+2, 1.0e-4, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6]
+  R: 2718.0
+  # Inferred (docs/reproduction.md): Table 3's angle gain is s·sqrt(Q11/R) with s = 14.82/0.19181.
+  weight_scale: 77.26
+  slew_angle: 0.785398  # 45°
+  slew_time: 1.5        # s (Fig. 4)
+  H: identity           # e(t_f) = 0: angle at the target, all strains zero
+  feedback: all
+  torque_shaping:
+    constant: -6.5      # Table 3
+limits:
+  soft_angle: [-0.174533, 0.959931]          # -10° .. 55°
+  limit_switch_angle: [-0.261799, 1.047198]  # -15° .. 60°
+  motor_voltage: 27.0   # ±10 V analog output x 2.7 amplifier
+paper:                  # the paper's numbers, for comparison only
+  gains: [-14.82, 185.20, 44.99, -25.43]     # Table 3
+  analysis_angle:   {frequency_hz: [0.67, 4.23, 11.8], damping_percent: [0.0, 0.0, 0.0]}   # Table 4
+  analysis_all:     {frequency_hz: [0.59, 4.14, 11.8], damping_percent: [6.40, 5.89, 2.27]}
+  experiment_angle: {frequency_hz: [0.61, 4.18], damping_percent: [2.61, 1.05]}
+  experiment_all:   {frequency_hz: [0.55, 3.93], damping_percent: [17.5, 2.98]}
