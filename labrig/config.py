@@ -153,6 +153,32 @@ class Limits:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Wiring:
+    """Digital lines and device timing of the DAQ (which bit does what)."""
+
+    enable_bit: int = spec(0, check="nonneg", doc="digital output: amplifier enable (high = enabled)")
+    brake_bit: int = spec(1, check="nonneg", doc="digital output: brake release (high = released)")
+    limit_low_bit: int = spec(0, check="nonneg", doc="digital input: limit switch at the low end")
+    limit_high_bit: int = spec(1, check="nonneg", doc="digital input: limit switch at the high end")
+    limit_active_high: bool = spec(False, doc="normally-closed switches read low when tripped (fail-safe)")
+    limit_debounce: int = spec(2, check="positive", doc="consecutive samples before a trip counts")
+    watchdog: float = spec(0.05, check="positive", doc="device watchdog: outputs to 0 V without a write, s")
+    pot_channel: int = spec(0, check="nonneg", doc="analog input of the pot")
+    strain_channels: list[int] = spec([1, 2, 3], check="nonneg", doc="analog inputs of the gauges")
+    motor_channel: int = spec(0, check="nonneg", doc="analog output to the motor amplifier")
+
+    def validate(self, src: str, prefix: str) -> None:
+        if self.enable_bit == self.brake_bit:
+            raise ConfigError(src, f"{prefix}.brake_bit", "must differ from enable_bit", self.brake_bit)
+        if self.limit_low_bit == self.limit_high_bit:
+            raise ConfigError(src, f"{prefix}.limit_high_bit", "must differ from limit_low_bit", self.limit_high_bit)
+        chans = [self.pot_channel, *self.strain_channels]
+        if len(set(chans)) != len(chans):
+            raise ConfigError(src, f"{prefix}.strain_channels", "must not repeat the pot channel or each other",
+                              chans)
+
+
+@dataclass(frozen=True, kw_only=True)
 class PaperModes:
     """Frequencies (Hz) and damping ratios (%) of a Table 4/5 half, modes 1..k."""
 
@@ -184,6 +210,7 @@ class RigConfig:
     signal_chain: SignalChain = spec()
     controller: Controller = spec()
     limits: Limits = spec()
+    wiring: Wiring = field(default_factory=Wiring)
     paper: Paper = field(default_factory=Paper)
     sim: dict = spec({}, doc="simulated-rig options (validated by labrig.sim)")
     source: str = field(default="<memory>", metadata={"doc": "file path"})
@@ -193,6 +220,9 @@ class RigConfig:
         if len(self.signal_chain.c_s) != n_g:
             raise ConfigError(src, "signal_chain.c_s", f"must have one entry per gauge ({n_g})",
                               self.signal_chain.c_s)
+        if len(self.wiring.strain_channels) != n_g:
+            raise ConfigError(src, "wiring.strain_channels", f"must have one entry per gauge ({n_g})",
+                              self.wiring.strain_channels)
         n_e = 1 + n_g
         if len(self.controller.Q) != 2 * n_e:
             raise ConfigError(src, "controller.Q",
