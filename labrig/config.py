@@ -130,8 +130,8 @@ class Controller:
     H: Any = spec("identity", doc="terminal constraint matrix on e(t_f): 'identity' or rows")
     feedback: str = spec("all", choices=("angle", "angle+root", "all"))
     velocity_gains: bool = spec(False, doc="keep the ė gains in the loop (the paper drops them)")
-    terminal_freeze: float = spec(0.02, check="positive",
-                                  doc="time-varying gains are frozen this long before t_f, s")
+    terminal_freeze: float = spec(0.25, check="positive",
+                                  doc="the terminal multiplier is frozen this long before t_f, s")
     torque_shaping: TorqueShaping = field(default_factory=TorqueShaping)
 
 
@@ -239,6 +239,9 @@ class RigConfig:
                 for j, v in enumerate(row):
                     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                         raise ConfigError(src, f"controller.H[{i}][{j}]", "must be a finite number", v)
+        if not self.controller.terminal_freeze < self.controller.slew_time:
+            raise ConfigError(src, "controller.terminal_freeze", "must be shorter than controller.slew_time "
+                              f"({self.controller.slew_time:g} s)", self.controller.terminal_freeze)
         lim = self.limits
         target = self.controller.slew_angle
         if not lim.soft_angle[0] <= target <= lim.soft_angle[1]:

@@ -37,11 +37,14 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
 
 
 def slew_linear(d: Design, *, angle: float | None = None, t_f: float | None = None, duration: float | None = None,
-                dt: float = 1e-3, time_varying: bool = True, state_feedback: bool = True) -> LinearRun:
+                dt: float = 1e-3, time_varying: bool = True, state_feedback: bool = True,
+                absolute: bool = False) -> LinearRun:
     """Slew the linear model by ``angle`` (rad) with the constant law, plus Eqs. 40–41 if time_varying.
 
     state_feedback=True uses u = −(K + Kx(t)) x (the law of Eq. 33); False uses the retained output
     gains of the loop (u = g_retained·y + g(t)·y), which is what the rig runs.
+    absolute=True poses the same slew without the shifted null: x(0) = 0 and ψ = H e_target ≠ 0,
+    which exercises the terminal term S_m ψ (the cost then also weighs the distance from θ = 0).
     """
     cfg = d.cfg.controller
     angle = cfg.slew_angle if angle is None else angle
@@ -52,18 +55,31 @@ def slew_linear(d: Design, *, angle: float | None = None, t_f: float | None = No
     sched = d.gain_schedule(dt=dt, t_f=t_f) if time_varying else None
     nx = d.A.shape[0]
     x = np.zeros((n + 1, nx))
-    x[0, 0] = -angle
+    H = np.asarray(d.cfg.H_matrix)
+    e_target = np.zeros(H.shape[1])
+    e_target[0] = d.plant.C_hat[0, 0] * angle
+    psi = H @ e_target if absolute else np.zeros(H.shape[0])
+    if not absolute:
+        x[0, 0] = -angle
     u = np.zeros(n)
     g_const = d.g_retained
+    mu = None
     for k in range(n):
         t = k * dt
-        j = sched.index(t) if sched is not None else None
-        if state_feedback:
-            Kt = d.K[0] + (sched.Kx[j, 0] if j is not None else 0.0)
-            u[k] = -Kt @ x[k]
+        phase, j = sched.phase(t) if sched is not None else ("const", -1)
+        if phase == "ff" and mu is None:
+            mu = sched.mu_x @ x[k] + sched.mu_psi @ psi    # freeze the terminal multiplier
+        if state_feedback or phase == "ff":
+            u[k] = -d.K[0] @ x[k]
+            if phase == "tv":
+                u[k] -= sched.Kx[j, 0] @ x[k] + sched.Ks[j, 0] @ psi
+            elif phase == "ff":
+                u[k] -= sched.Lff[j, 0] @ mu
         else:
             y = d.C @ x[k]
-            u[k] = (g_const + (sched.g[j, 0] if j is not None else 0.0)) @ y
+            u[k] = (g_const + (sched.g[j, 0] if phase == "tv" else 0.0)) @ y
+            if phase == "tv":
+                u[k] += sched.gs[j, 0] @ psi
         x[k + 1] = Ad @ x[k] + Bd[:, 0] * u[k]
     nq = d.plant.nq
     e = x[:, :nq] @ d.plant.C_hat.T
