@@ -1,0 +1,147 @@
+"""What ``labrig design`` reports: gains as Table 3, predicted modes as Tables 4–5, beside the paper.
+
+The comparison closes the loop on this rig's model three ways for each feedback choice (angle,
+angle + root strain, all): with labrig's design gains, and with the paper's own Table 3 gains
+(both through the same κ = 27 V/MU command scale), and lists the paper's "Analysis" column.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from labrig.config import RigConfig
+from labrig.control import FEEDBACK_CHOICES, design, feedback_mask, match_modes, modal_table
+
+_PAPER_ROWS = {"angle": "analysis_angle", "all": "analysis_all"}
+
+
+def _modes(ms) -> list[dict]:
+    return [m.as_dict() for m in ms]
+
+
+def _paper_modes(cfg: RigConfig, key: str) -> list[dict]:
+    pm = getattr(cfg.paper, key)
+    return [{"frequency_hz": f, "damping_percent": z} for f, z in zip(pm.frequency_hz, pm.damping_percent)]
+
+
+def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool = False,
+                  velocity_gains: bool = False, schedule_dt: float = 1e-3) -> dict:
+    """Everything ``labrig design --json`` prints (one JSON-ready dict)."""
+    t_start = time.perf_counter()
+    d = design(cfg, feedback=feedback, torque_shaping=torque_shaping, velocity_gains=velocity_gains)
+    sched = d.gain_schedule(dt=schedule_dt)
+    wall = time.perf_counter() - t_start
+    n_e = d.n_e
+    ol, ol_real = d.open_loop_modes()
+    cl, cl_real = d.closed_loop_modes()
+    ab, ab_real = modal_table(d.Abar)
+
+    comparisons = {}
+    paper_g = np.asarray(cfg.paper.gains, dtype=float)
+    for fb in FEEDBACK_CHOICES:
+        mask = d.mask_for(fb)
+        ours, _ = d.closed_loop_modes(mask)
+        entry = {"labrig": _modes(ours)}
+        if paper_g.size == n_e:
+            g_full = np.concatenate([paper_g * feedback_mask(fb, n_e - 1), np.zeros(n_e)])
+            A_paper = d.A + d.B @ g_full[None, :] @ d.C
+            entry["paper_gains_on_model"] = _modes(modal_table(A_paper)[0])
+        if fb in _PAPER_ROWS:
+            ref = _paper_modes(cfg, _PAPER_ROWS[fb])
+            entry["paper"] = ref
+            ref_hz = [r["frequency_hz"] for r in ref]
+            entry["labrig_matched"] = [m.as_dict() if m else None for m in match_modes(ours, ref_hz)]
+            if "paper_gains_on_model" in entry:
+                pg = modal_table(d.A + d.B @ g_full[None, :] @ d.C)[0]
+                entry["paper_gains_matched"] = [m.as_dict() if m else None for m in match_modes(pg, ref_hz)]
+            for k in ("experiment_angle" if fb == "angle" else "experiment_all",):
+                entry["experiment"] = _paper_modes(cfg, k)
+        comparisons[fb] = entry
+
+    ts = None
+    if d.torque is not None:
+        ts = {"constant": d.torque.constant, "rate_weight": d.torque.r_v, "g_y": d.torque.g_y.tolist(),
+              "paper_constant": cfg.paper.torque_shaping_constant}
+    return {
+        "rig": cfg.name,
+        "source": cfg.source,
+        "feedback": d.feedback,
+        "velocity_gains": d.velocity_gains,
+        "torque_shaping": ts,
+        "units": {"e": "e_1 = c_p·θ (machine units), e_k = c_s·ε (V at the bridge); then ė",
+                  "u": "controller output in machine units; armature e_a = command_scale·u volts",
+                  "command_scale_v_per_mu": cfg.signal_chain.command_scale,
+                  "weight_scale": cfg.controller.weight_scale,
+                  "state": d.plant.state_names},
+        "A": d.A.tolist(), "B": d.B.tolist(), "C": d.C.tolist(), "Q": d.Q.tolist(), "R": d.R.tolist(),
+        "P_ss": d.P.tolist(), "K": d.K.tolist(),
+        "g_ss": d.g_ss.tolist(),
+        "g_retained": d.g_retained.tolist(),
+        "care_residual": d.residual,
+        "open_loop_modes": _modes(ol), "open_loop_real_poles": ol_real,
+        "closed_loop_modes": _modes(cl), "closed_loop_real_poles": cl_real,
+        "full_state_modes": _modes(ab), "full_state_real_poles": ab_real,
+        "comparison": comparisons,
+        "schedule": {"dt_s": schedule_dt, "t_f_s": sched.t_f, "freeze_s": sched.freeze,
+                     "points": int(len(sched.Kx) + len(sched.Lff)),
+                     "max_abs_g_start": float(np.abs(sched.g[0]).max()),
+                     "max_abs_g_at_freeze": float(np.abs(sched.g[-1]).max())},
+        "design_wall_s": wall,
+        "paper": {"gains": cfg.paper.gains,
+                  "analysis_angle": _paper_modes(cfg, "analysis_angle"),
+                  "analysis_all": _paper_modes(cfg, "analysis_all"),
+                  "experiment_angle": _paper_modes(cfg, "experiment_angle"),
+                  "experiment_all": _paper_modes(cfg, "experiment_all"),
+                  "torque_shaping_constant": cfg.paper.torque_shaping_constant},
+    }
+
+
+def _fmt_mode(m: dict | None) -> str:
+    return "      —      " if m is None else f"{m['frequency_hz']:6.3f} Hz {m['damping_percent']:5.2f} %"
+
+
+def format_design(rep: dict) -> str:
+    """The human-readable screen of ``labrig design``."""
+    n_e = len(rep["g_ss"]) // 2
+    names = ["e1 (angle)"] + [f"e{i + 2} (strain {i + 1})" for i in range(n_e - 1)]
+    out = [f"labrig design — rig {rep['rig']} ({rep['source']}), feedback {rep['feedback']}"
+           + (", torque shaping" if rep["torque_shaping"] else "")]
+    out.append(f"units: u in machine units, e_a = {rep['units']['command_scale_v_per_mu']:g} V/MU · u; "
+               f"weights Table 2 × s² (s = {rep['units']['weight_scale']:g}, inferred)")
+    out.append(f"CARE residual {rep['care_residual']:.1e} (relative)")
+    out.append("")
+    out.append("Gains on e (Table 3 form: u = g·e)        labrig        paper")
+    paper = rep["paper"]["gains"]
+    for i, name in enumerate(names):
+        pv = f"{paper[i]:10.2f}" if i < len(paper) else "        —"
+        out.append(f"  g_ss{i + 1}  {name:<22} {rep['g_ss'][i]:12.4g} {pv}")
+    out.append("Rate gains on ė (dropped unless --velocity-gains, as the paper does)")
+    out.append("  " + "  ".join(f"{v:.4g}" for v in rep["g_ss"][n_e:]))
+    if rep["torque_shaping"]:
+        ts = rep["torque_shaping"]
+        out.append(f"Torque shaping: u̇ = {ts['constant']:.3f}·u + g_y·(e, ė); rate weight {ts['rate_weight']:.4g}; "
+                   f"paper constant {ts['paper_constant']}")
+        out.append("  g_y: " + "  ".join(f"{v:.4g}" for v in ts["g_y"]))
+    out.append("")
+    out.append("Closed-loop flexible modes (Tables 4–5 'Analysis')")
+    out.append("  feedback     mode   labrig design      paper gains here   paper analysis")
+    for fb, entry in rep["comparison"].items():
+        ours = entry.get("labrig_matched") or entry["labrig"][:3]
+        theirs = entry.get("paper_gains_matched") or entry.get("paper_gains_on_model", [None] * 3)[:3]
+        ref = entry.get("paper", [])
+        for k in range(max(len(ours), 1)):
+            out.append(f"  {fb if k == 0 else '':<12} {k + 1:>4}   {_fmt_mode(ours[k] if k < len(ours) else None)}"
+                       f"   {_fmt_mode(theirs[k] if k < len(theirs) else None)}"
+                       f"   {_fmt_mode(ref[k] if k < len(ref) else None)}")
+    out.append(f"  open loop: " + ", ".join(_fmt_mode(m) for m in rep["open_loop_modes"]))
+    out.append(f"  rigid/real poles with {rep['feedback']} feedback: "
+               + ", ".join(f"{p:.3f}" for p in rep["closed_loop_real_poles"]) + " 1/s")
+    s = rep["schedule"]
+    out.append("")
+    out.append(f"Time-varying schedule: {s['points']} points at {1 / s['dt_s']:g} Hz over t_f = {s['t_f_s']:g} s, "
+               f"multiplier frozen {s['freeze_s']:g} s before t_f; max|g(t)| {s['max_abs_g_start']:.3g} at start, "
+               f"{s['max_abs_g_at_freeze']:.3g} at the freeze")
+    out.append(f"design took {rep['design_wall_s'] * 1e3:.0f} ms")
+    return "\n".join(out)
