@@ -14,13 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
 
 from labrig.config import RigConfig
 from labrig.control.lqr import care, care_residual, output_gain, state_gain
 from labrig.control.modes import Mode, modal_table
 from labrig.control.terminal import GainSchedule, TerminalTerms, schedule, terminal_terms
 from labrig.model.plant import Plant, build_plant
+from labrig.numeric import bisect
 
 FEEDBACK_CHOICES = ("angle", "angle+root", "all")
 
@@ -153,7 +153,7 @@ def _torque_shaping(A, B, Qx, R, C, constant: float) -> TorqueShapingDesign:
         return -solve(lr)[1][0, nx] - constant
 
     grid = []
-    for lr in np.arange(-30.0, 30.01, 2.0):
+    for lr in np.arange(-24.0, 24.01, 4.0):
         try:
             grid.append((lr, f(lr)))
         except np.linalg.LinAlgError:
@@ -162,7 +162,7 @@ def _torque_shaping(A, B, Qx, R, C, constant: float) -> TorqueShapingDesign:
     if not pairs:
         raise ValueError(f"torque-shaping constant {constant} 1/s cannot be placed by a rate weight")
     lo, hi = pairs[0]
-    log_rv = brentq(f, lo, hi, xtol=1e-12)
+    log_rv = bisect(f, lo, hi, xtol=1e-10)
     P, K = solve(log_rv)
     g_y = output_gain(K[:, :nx], C)[0]
     return TorqueShapingDesign(r_v=float(np.exp(log_rv)), constant=float(-K[0, nx]), K=K, g_y=g_y,

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import brentq
+
+from labrig.numeric import bisect
 
 
 @lru_cache(maxsize=None)
@@ -25,7 +26,7 @@ def _roots(n: int) -> tuple[float, ...]:
     out = []
     for i in range(1, n + 1):
         c = (2 * i - 1) * np.pi / 2
-        out.append(brentq(f, c - 0.5 if i > 1 else 1.0, c + 0.5, xtol=1e-15, rtol=1e-15, maxiter=200))
+        out.append(bisect(f, c - 0.5 if i > 1 else 1.0, c + 0.5, xtol=1e-16))
     return tuple(out)
 
 

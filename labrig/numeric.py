@@ -1,0 +1,33 @@
+"""Small numerical helpers shared by the model and the design.
+
+Why not scipy.optimize.brentq: importing scipy.optimize costs ~0.5 s of start-up, half the
+budget of `labrig design` (benchmarks/design.py); the two scalar roots we need (cantilever
+eigenvalues, the torque-shaping weight) are bracketed and smooth, so bisection is enough.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+
+def bisect(f: Callable[[float], float], lo: float, hi: float, *, xtol: float = 1e-14, maxiter: int = 200) -> float:
+    """A root of f in [lo, hi], given f(lo)·f(hi) ≤ 0; stops when the bracket is below xtol·(1+|x|)."""
+    flo, fhi = f(lo), f(hi)
+    if flo == 0.0:
+        return lo
+    if fhi == 0.0:
+        return hi
+    if flo * fhi > 0:
+        raise ValueError(f"bisect: f({lo}) and f({hi}) have the same sign")
+    for _ in range(maxiter):
+        mid = 0.5 * (lo + hi)
+        if hi - lo <= xtol * (1.0 + abs(mid)):
+            return mid
+        fm = f(mid)
+        if fm == 0.0:
+            return mid
+        if (fm < 0) == (flo < 0):
+            lo, flo = mid, fm
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
