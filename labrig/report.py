@@ -44,20 +44,19 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
         mask = d.mask_for(fb)
         ours, _ = d.closed_loop_modes(mask)
         entry = {"labrig": _modes(ours)}
+        paper_modes = None
         if paper_g.size == n_e:
             g_full = np.concatenate([paper_g * feedback_mask(fb, n_e - 1), np.zeros(n_e)])
-            A_paper = d.A + d.B @ g_full[None, :] @ d.C
-            entry["paper_gains_on_model"] = _modes(modal_table(A_paper)[0])
+            paper_modes = modal_table(d.A + d.B @ g_full[None, :] @ d.C)[0]
+            entry["paper_gains_on_model"] = _modes(paper_modes)
         if fb in _PAPER_ROWS:
             ref = _paper_modes(cfg, _PAPER_ROWS[fb])
             entry["paper"] = ref
             ref_hz = [r["frequency_hz"] for r in ref]
             entry["labrig_matched"] = [m.as_dict() if m else None for m in match_modes(ours, ref_hz)]
-            if "paper_gains_on_model" in entry:
-                pg = modal_table(d.A + d.B @ g_full[None, :] @ d.C)[0]
-                entry["paper_gains_matched"] = [m.as_dict() if m else None for m in match_modes(pg, ref_hz)]
-            for k in ("experiment_angle" if fb == "angle" else "experiment_all",):
-                entry["experiment"] = _paper_modes(cfg, k)
+            if paper_modes is not None:
+                entry["paper_gains_matched"] = [m.as_dict() if m else None for m in match_modes(paper_modes, ref_hz)]
+            entry["experiment"] = _paper_modes(cfg, "experiment_angle" if fb == "angle" else "experiment_all")
         comparisons[fb] = entry
 
     ts = None
