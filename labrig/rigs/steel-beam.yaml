@@ -51,3 +51,17 @@ paper:                  # the paper's numbers, for comparison only
   analysis_all:     {frequency_hz: [0.59, 4.14, 11.8], damping_percent: [6.40, 5.89, 2.27]}
   experiment_angle: {frequency_hz: [0.61, 4.18], damping_percent: [2.61, 1.05]}
   experiment_all:   {frequency_hz: [0.55, 3.93], damping_percent: [17.5, 2.98]}
+sim:                    # the simulated rig (labrig.sim; keys and units in labrig/sim/config.py)
+  seed: 1
+  truth_modes: 6        # more modes than the 3-mode design model: spillover is real
+  modal_damping: [0.003]     # structural ζ of every truth mode
+  motor: {armature_current: true, gear_drag: true, brake_torque: 20.0}   # brake: N·m at the output
+  backlash: {enabled: true, gap: 0.0035}     # rad at the output shaft (0.2°), plastic tooth impacts
+  friction: {enabled: true, torque: 1.0}     # Coulomb N·m at the output shaft (≈ 0.17 V of armature)
+  drag: {enabled: true, Cd: 1.98, width: 0.0762}   # 3-in-wide flat plate broadside to the flow
+  true_c_p: 0.1734      # MU/rad; the nominal 0.17 is what calibration starts from
+  true_c_s: [2.70, 2.58, 2.66]               # V/strain at the bridge (nominal 2.64)
+  offsets: [0.012, 0.031, -0.022, 0.017]     # V at the ADC: pot, root, 0.22l, 0.5l
+  noise: [0.001, 0.0005, 0.0005, 0.0005]     # σ, V at the ADC
+  drift: [0.0005, 0.002, 0.002, 0.002]       # σ of the slow amplifier drift, V
+  drift_time: 120.0     # s

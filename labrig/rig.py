@@ -1,0 +1,231 @@
+"""Assembling the stack from a rig file: backend DAQ + signal chain + sensors + actuator + switches.
+
+:func:`build_rig` is the one way the CLI and the tests assemble a rig (DESIGN.md), so a test that
+needs the whole stack runs exactly what the CLI runs. The :class:`Rig` it returns owns:
+
+* ``daq``        the backend (``drivers.daq.DAQ``; today only the simulated rig, ``labrig.sim``)
+* ``pot``        :class:`drivers.PotBridge` on the pot's channel: c_p·machine_unit V/rad at the ADC
+                 (c_p = 0.17 MU/rad → 1.7 V/rad after the ×pot_gain amplifier), nulled at 0
+* ``gauges``     one :class:`drivers.StrainBridge` per gauge: strain_gain·c_s V/strain at the ADC
+* ``amplifier``  :class:`drivers.MotorAmplifier`: armature volts = DAC volts × motor_gain, clamped
+                 to ±limits.motor_voltage, gated by enable and brake release (cfg.wiring bits)
+* ``limits``     the low and high :class:`drivers.LimitSwitch` (cfg.wiring bits, level, debounce)
+
+The sensors start from the rig file's *nominal* constants and zero offsets; calibration replaces
+them (``rig.pot = rig.pot.with_null(...)``, ``rig.gauges[k] = bridge.zeroed(...)``).
+
+Safety: a Rig is a context manager whose exit always passes through :meth:`Rig.safe` (0 V,
+amplifier disabled, brake engaged, written to the device) before the DAQ is closed — on normal
+exit, on any exception and on Ctrl-C. Enabling the amplifier is an explicit :meth:`Rig.enable`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from drivers.amplifier import AmpOutput, AmplifierConfig, MotorAmplifier
+from drivers.chain import AnalogChannel
+from drivers.daq import DAQ, Sample, SampleCheck
+from drivers.faults import DAQFault
+from drivers.sensors import PotBridge, StrainBridge
+from drivers.switches import LimitSwitch, LimitSwitchConfig
+from labrig import config as _config
+from labrig.config import RigConfig
+from labrig.errors import BadInput
+
+BACKENDS = ("sim",)
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One sample in engineering units.
+
+    t, seq: the sample's timestamp (DAQ timebase) and sequence number · theta: hub angle, rad ·
+    strains: surface strain per gauge (dimensionless) · limit_low, limit_high: switch tripped
+    (debounced, latched)
+    """
+
+    t: float
+    seq: int
+    theta: float
+    strains: np.ndarray
+    limit_low: bool
+    limit_high: bool
+
+    @property
+    def limits(self) -> tuple[bool, bool]:
+        return (self.limit_low, self.limit_high)
+
+
+class Rig:
+    """A rig's driver stack. Build it with :func:`build_rig`."""
+
+    def __init__(self, cfg: RigConfig, daq: DAQ, *, pot: PotBridge, gauges: list[StrainBridge],
+                 amplifier: MotorAmplifier, limit_low: LimitSwitch, limit_high: LimitSwitch,
+                 motor_channel: int = 0, sim: Any = None) -> None:
+        self.cfg = cfg
+        self.daq = daq
+        self.pot = pot
+        self.gauges = list(gauges)
+        self.amplifier = amplifier
+        self.limit_low = limit_low
+        self.limit_high = limit_high
+        self.motor_channel = motor_channel
+        self.sim = sim              # the RigSim when the backend is the simulated rig, else None
+        self._other_do = 0          # digital outputs not owned by the amplifier (none yet)
+        self.exit_errors: list[BaseException] = []
+
+    # ---- lifetime ---------------------------------------------------------------------------
+
+    @property
+    def limits(self) -> tuple[LimitSwitch, LimitSwitch]:
+        return (self.limit_low, self.limit_high)
+
+    @property
+    def is_open(self) -> bool:
+        return self.daq.is_open
+
+    def open(self) -> "Rig":
+        """Open the DAQ (outputs 0 V, digital outputs low) with the amplifier disabled and braked."""
+        self.amplifier.disable(engage_brake=True)
+        self.daq.open()
+        return self
+
+    def close(self) -> None:
+        """:meth:`safe`, then close the DAQ (even if safe could not reach the device)."""
+        try:
+            if self.daq.is_open:
+                self.safe()
+        finally:
+            self.daq.close()
+
+    def __enter__(self) -> "Rig":
+        if not self.daq.is_open:
+            self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        # Always through safe; never mask the body's exception with a failure to reach the device
+        # (that one is kept in exit_errors and noted on the body's exception).
+        errors: list[BaseException] = []
+        try:
+            if self.daq.is_open:
+                self.safe()
+        except (DAQFault, OSError) as e:
+            errors.append(e)
+        try:
+            self.daq.close()
+        except (DAQFault, OSError) as e:
+            errors.append(e)
+        self.exit_errors = errors
+        if errors:
+            if exc is None:
+                raise errors[0]
+            if hasattr(exc, "add_note"):
+                exc.add_note(f"while making the rig safe: {errors[0]}")
+
+    # ---- I/O ----------------------------------------------------------------------------------
+
+    def now(self) -> float:
+        """The DAQ's timebase (the sim's virtual clock, or the monotonic clock)."""
+        return self.daq.now()
+
+    @property
+    def period(self) -> float:
+        """Sample period, s (from the DAQ's sample clock)."""
+        hz = self.daq.sample_clock_hz
+        return 1.0 / hz if hz else 1e-3
+
+    def read(self, timeout: float | None = None) -> Sample:
+        """The next validated sample (typed DAQ faults: StaleSample, DroppedSamples, DeviceFault,
+        Disconnected, ReadTimeout). ``timeout`` defaults to 10 sample periods (at least 0.1 s)."""
+        return self.daq.read(max(0.1, 10 * self.period) if timeout is None else timeout)
+
+    def read_engineering(self, sample: Sample, *, check_limits: bool = True) -> Reading:
+        """θ (pot), strains (gauges) and the limit switches from one sample.
+
+        Both switches are updated (debounce, latch) first; then, with ``check_limits``, a tripped
+        switch raises LimitSwitchTripped. A railed channel raises SensorRail / OpenBridge.
+        """
+        di = sample.di
+        self.limit_low.update(di)
+        self.limit_high.update(di)
+        if check_limits:
+            for sw in self.limits:
+                if sw.tripped:
+                    sw.check(di)        # raises (already tripped: no extra debounce count)
+        theta = self.pot.read(sample)
+        strains = np.array([g.read(sample) for g in self.gauges])
+        return Reading(t=sample.t, seq=sample.seq, theta=theta, strains=strains,
+                       limit_low=self.limit_low.tripped, limit_high=self.limit_high.tripped)
+
+    def _write(self, dac_v: float) -> None:
+        ao = np.zeros(self.daq.n_ao)
+        ao[self.motor_channel] = dac_v
+        self.daq.write(ao, self.amplifier.merge_do(self._other_do))
+
+    def command(self, armature_volts: float) -> AmpOutput:
+        """Ask for e_a (armature volts): clamped, gated by enable/brake, written to the device.
+        Write every tick, zeros included: the write is the device watchdog's keep-alive."""
+        out = self.amplifier.drive(armature_volts)
+        self._write(out.dac_v)
+        return out
+
+    def enable(self) -> None:
+        """Enable the amplifier and release the brake (writes 0 V). Arming is the caller's decision,
+        after its preflight checks."""
+        self.amplifier.enable(release_brake=True)
+        self.command(0.0)
+
+    def safe(self) -> None:
+        """0 V, amplifier disabled, brake engaged — written to the device."""
+        self.amplifier.disable(engage_brake=True)
+        self._write(0.0)
+
+
+def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChannel:
+    chain = cfg.signal_chain
+    return AnalogChannel(name=name, range_v=chain.adc_range, bits=chain.adc_bits, gain=gain,
+                         offset_v=0.0, mu_volts=chain.machine_unit, index=index)
+
+
+def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | None = None,
+              realtime: bool = False, sim_options: Any = None, max_sample_age: float | None = None) -> Rig:
+    """The Rig of a rig file (a RigConfig, a shipped rig's name or a path).
+
+    backend:        "sim" (the simulated rig); others raise BadInput until they exist
+    seed:           overrides ``sim.seed`` (sim backend)
+    realtime:       pace the sim by the monotonic clock instead of virtual time
+    sim_options:    a ``sim:`` mapping / SimConfig replacing the rig file's section (tests)
+    max_sample_age: reject samples older than this at read time (StaleSample), s; None = off
+    """
+    if backend not in BACKENDS:
+        raise BadInput(f"backend {backend!r} is not available yet (available: {', '.join(BACKENDS)})")
+    if not isinstance(cfg, RigConfig):
+        cfg = _config.load(cfg)
+    check = SampleCheck(f"{backend} rig", max_age_s=max_sample_age)
+    from labrig.sim import RigSim   # here, so that building a hardware rig never imports the sim
+
+    daq = RigSim(cfg, seed=seed, realtime=realtime, options=sim_options, sample_check=check)
+    chain, w = cfg.signal_chain, cfg.wiring
+    pot = PotBridge.from_adc_cp(channel=_channel("pot", cfg, chain.pot_gain, w.pot_channel),
+                                c_p=chain.c_p * chain.machine_unit)
+    names = cfg.beam.names
+    gauges = [StrainBridge(channel=_channel(f"strain gauge {k + 1} ({names[k]})", cfg, chain.strain_gain, ch),
+                           c_s=chain.c_s[k])
+              for k, ch in enumerate(w.strain_channels)]
+    amp = MotorAmplifier(AmplifierConfig(stage_gain=chain.motor_gain, v_max=cfg.limits.motor_voltage,
+                                         enable_bit=w.enable_bit, brake_bit=w.brake_bit,
+                                         dac_range_v=chain.dac_range, mu_volts=chain.machine_unit))
+    low = LimitSwitch(LimitSwitchConfig(name="low limit", bit=w.limit_low_bit,
+                                        active_high=w.limit_active_high, debounce=w.limit_debounce))
+    high = LimitSwitch(LimitSwitchConfig(name="high limit", bit=w.limit_high_bit,
+                                         active_high=w.limit_active_high, debounce=w.limit_debounce))
+    return Rig(cfg, daq, pot=pot, gauges=gauges, amplifier=amp, limit_low=low, limit_high=high,
+               motor_channel=w.motor_channel, sim=daq)

@@ -1,0 +1,402 @@
+"""``RigSim``: the simulated rig behind the DAQ contract, at the electrical level.
+
+Volts in through ``write()`` (the motor-command DAC and the digital outputs: amplifier enable,
+brake release), volts out through ``read()`` (pot and strain-gauge converter volts, the limit
+switches' digital inputs, device status) — exactly what a hardware backend exchanges, so the loop,
+calibration and the CLI cannot tell the difference except through the fixtures.
+
+Device behaviour (the drivers' contract, emulated on the device side):
+
+* power-up / open: outputs 0 V, every digital output low (amplifier disabled, brake engaged); the
+  zeroing write of ``DAQ.open`` arms the device watchdog;
+* watchdog: no write for ``wiring.watchdog`` s → outputs to 0 V, digital outputs low (so the brake
+  engages), status ``WATCHDOG_TRIPPED`` until re-opened; writes meanwhile are ignored;
+* sample clock: one sample per ``1/sim.sample_rate`` s, ``seq`` +1 each (a gap means samples were
+  lost), ``t`` strictly increasing on the DAQ timebase :meth:`now`;
+* amplifier: live only when enabled, not faulted and not tripped; armature volts = DAC volts ×
+  ``motor_gain`` clamped to ±``limits.motor_voltage``; a disabled amplifier leaves the armature open.
+
+Two time modes. **Virtual** (default): ``now()`` is the sim clock and each ``read()`` advances the
+mechanics by one sample period, as fast as the host can go; a write acts from the current sample
+instant. **Real time**: ``now()`` is ``time.monotonic()``; ``read()`` waits for the next sample
+instant (samples the host is late for are buffered, as in a hardware FIFO; more than
+``FIFO_DEPTH`` behind and the device drops to the newest one with ``BUFFER_OVERRUN``); a write
+acts from its own instant, on the T/2^k grid. The mechanics pause while the DAQ is closed.
+
+Not part of the contract, for tests and calibration: :meth:`RigSim.truth` (what the rig really
+does), :attr:`RigSim.fixture` (clamp the hub, load the tip, set a state), :meth:`RigSim.inject`
+(faults at given sim times).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from drivers.daq import DAQ, DeviceStatus, Sample, SampleCheck
+from drivers.faults import ReadTimeout
+from labrig.errors import ConfigError
+from labrig.sim.config import SimConfig, check_fault, resolve, sim_config
+from labrig.sim.faults import Fault, FaultSchedule
+from labrig.sim.fixture import Fixture
+from labrig.sim.physics import Truth, TruthModel
+from labrig.sim.signals import Instruments
+from labrig.sim.stepper import Stepper
+
+if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
+    from labrig.config import RigConfig
+
+FIFO_DEPTH = 1000   # samples a real-time sim buffers for a late host before it overruns
+
+
+@dataclass(frozen=True)
+class DeviceOutputs:
+    """What the device is putting out right now (after its watchdog and amplifier logic)."""
+
+    ao: tuple[float, ...]   # DAC volts as last accepted (zeros after a trip)
+    do: int                 # digital-output word as last accepted
+    armature_v: float       # e_a reaching the motor, V
+    amplifier_live: bool    # enabled, not faulted, not tripped, motor connected
+    brake_engaged: bool
+
+
+class RigSim(DAQ):
+    """The simulated rig of one rig file (see the module docstring).
+
+    cfg:          the rig (its ``sim:`` section is validated here unless ``options`` is given)
+    seed:         overrides ``sim.seed``
+    realtime:     pace ``read()`` by the monotonic clock instead of virtual time
+    options:      a ``sim:`` mapping or SimConfig to use instead of ``cfg.sim``
+    """
+
+    def __init__(self, cfg: RigConfig, *, seed: int | None = None, realtime: bool = False,
+                 options: SimConfig | Mapping | None = None, name: str = "sim rig",
+                 sample_check: SampleCheck | None = None) -> None:
+        sim = sim_config(cfg, options)
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ConfigError("RigSim", "seed", "must be an integer >= 0", seed)
+            sim = dataclasses.replace(sim, seed=int(seed))
+        res = resolve(cfg, sim)
+        super().__init__(name=name, sample_check=sample_check)
+        self.cfg = cfg
+        self.config = sim
+        self.model = TruthModel(cfg, res)
+        self.stepper = Stepper(self.model, sim.initial_angle)
+        self.instruments = Instruments(cfg, res, self.model)
+        self.fixture = Fixture(self)
+        self.faults = FaultSchedule()
+        for f in sim.faults:
+            self.faults.add(f)
+        self._realtime = bool(realtime)
+        w = cfg.wiring
+        self._enable_bit, self._brake_bit = w.enable_bit, w.brake_bit
+        self._n_do = max(8, w.enable_bit + 1, w.brake_bit + 1)
+        self._motor_gain = cfg.signal_chain.motor_gain
+        self._v_max = cfg.limits.motor_voltage
+        # Device watchdog in integer ticks of the sim clock (exact; the drivers' Watchdog semantics:
+        # armed by the first write, latched once expired, reset by open).
+        self._wd_ticks = int(math.floor(w.watchdog / self.stepper.dt_tick))
+        self._feed_tick: int | None = None
+        self._tripped = False
+        dac = self.instruments.dac
+        self._dac_q = (dac.lsb_v, dac.min_count, dac.max_count) if dac.bits is not None else None
+        self._dac_range = dac.range_v
+        self._accepted: tuple[bytes, int] | None = None
+        self._ao = np.zeros(self.instruments.n_ao)
+        self._do = 0
+        self._amp_fault = False
+        self._k = 0                       # sample periods since open
+        self._tick_open = 0
+        self._mono_open = 0.0
+        self._last: Sample | None = None
+        self._stuck: dict[int, float] = {}
+
+    # ---- the contract's properties --------------------------------------------------------
+
+    @property
+    def n_ai(self) -> int:
+        return self.instruments.n_ai
+
+    @property
+    def n_ao(self) -> int:
+        return self.instruments.n_ao
+
+    @property
+    def n_do(self) -> int:
+        return self._n_do
+
+    @property
+    def watchdog_s(self) -> float:
+        return self.cfg.wiring.watchdog
+
+    @property
+    def sample_clock_hz(self) -> float:
+        return self.config.sample_rate
+
+    def now(self) -> float:
+        """The DAQ timebase: the sim clock (virtual time) or ``time.monotonic()`` (real time)."""
+        return time.monotonic() if self._realtime else self.stepper.time
+
+    # ---- not part of the contract ------------------------------------------------------------
+
+    @property
+    def realtime(self) -> bool:
+        return self._realtime
+
+    @property
+    def time(self) -> float:
+        """Sim time, s: the clock of fault times and of ``truth().t`` (0 when built)."""
+        return self.stepper.time
+
+    @property
+    def period(self) -> float:
+        return self.model.period
+
+    def inject(self, fault: Fault) -> Fault:
+        """Schedule a fault (validated like a rig-file entry; ConfigError if wrong). Returns it."""
+        self.faults.add(check_fault(self.cfg, fault, f"{self.name}.inject"))
+        return fault
+
+    def clear_faults(self) -> None:
+        """Remove every fault, including those from the rig file (a repaired rig)."""
+        self.faults.clear()
+        self._stuck.clear()
+        if self._amp_fault:
+            self._amp_fault = False
+            self._accepted = None
+            self._apply()
+
+    @property
+    def outputs(self) -> DeviceOutputs:
+        r = self.stepper.region
+        return DeviceOutputs(ao=tuple(float(v) for v in self._ao), do=self._do,
+                             armature_v=self.stepper.u if r.driven else 0.0,
+                             amplifier_live=r.driven, brake_engaged=r.brake)
+
+    def truth(self) -> Truth:
+        """The true mechanical state now (test/calibration fixture, not part of the DAQ contract)."""
+        m, st = self.model, self.stepper
+        z = st.z
+        q = z[m.iq].copy()
+        dq = z[m.nq + m.iq.start:m.nq + m.iq.stop].copy()
+        r = st.region
+        return Truth(
+            t=st.time, theta=float(z[m.ih]), theta_motor=float(z[m.im]), dtheta=float(z[m.nq + m.ih]),
+            dtheta_motor=float(z[m.nq + m.im]), q=q, dq=dq, tip_deflection=float(m.tip_phi @ q),
+            strain=m.strain_rows @ q, armature_v=st.u if r.driven else 0.0,
+            armature_current=None if m.icur is None else float(z[m.icur]),
+            energy=m.energy(z), contact=r.contact, clamped=r.clamp)
+
+    # ---- device internals ----------------------------------------------------------------------
+
+    def _link_down(self, t: float) -> bool:
+        return not self.faults.quiet(t) and bool(self.faults.active("disconnect", t))
+
+    def _apply(self) -> None:
+        """Drive the mechanics from the accepted outputs (amplifier and brake logic)."""
+        do = self._do
+        enabled = bool((do >> self._enable_bit) & 1)
+        released = bool((do >> self._brake_bit) & 1)
+        live = enabled and self.config.motor.connected and not self._amp_fault and not self._tripped
+        e_a = 0.0
+        if live:
+            v = float(self._ao[self.instruments.motor_channel])
+            q = self._dac_q
+            if q is None:        # AnalogChannel.quantize without bits: clip to the range
+                r = self._dac_range
+                dac = r if v > r else (-r if v < -r else v)
+            else:                # AnalogChannel.volts_to_counts → counts_to_volts, inlined
+                dac = float(min(max(round(v / q[0]), q[1]), q[2])) * q[0]
+            e_a = max(-self._v_max, min(self._v_max, self._motor_gain * dac))
+        self.stepper.set_inputs(u=e_a, driven=live, brake=not released)
+
+    def _trip(self) -> None:
+        self._tripped = True
+        self._ao[:] = 0.0
+        self._do = 0
+        self._accepted = None
+        self._apply()
+
+    def _advance_to(self, target: int) -> None:
+        """Advance the mechanics to tick ``target``, tripping the watchdog on the way if it expires."""
+        st = self.stepper
+        while st.tick < target:
+            dl = None
+            if self._feed_tick is not None and not self._tripped:
+                dl = self._feed_tick + self._wd_ticks + 1     # first tick strictly past the timeout
+            stop = target if dl is None or dl > target else max(dl, st.tick)
+            if stop > st.tick:
+                st.advance(stop - st.tick)
+            if dl is not None and st.tick >= dl:
+                self._trip()
+
+    def _sample_tick(self, k: int) -> int:
+        return self._tick_open + k * self.stepper.ticks_per_sample
+
+    # ---- backend hooks ----------------------------------------------------------------------
+
+    def _open(self) -> None:
+        if self._link_down(self.stepper.time):
+            raise ConnectionRefusedError(f"no device (injected disconnect at t={self.stepper.time:.6g} s)")
+        self._feed_tick = None
+        self._tripped = False
+        self._accepted = None
+        self._k = 0
+        P = self.stepper.ticks_per_sample
+        self._tick_open = -(-self.stepper.tick // P) * P    # sample instants stay on the period grid
+        self._mono_open = time.monotonic()
+        self._last = None
+        self._stuck.clear()
+        self._ao[:] = 0.0
+        self._do = 0
+        self._apply()
+
+    def _close(self) -> None:
+        # Nothing to release: the mechanics stay where they are (and pause) until re-opened.
+        pass
+
+    def _write(self, ao_volts: np.ndarray, do: int) -> None:
+        st = self.stepper
+        if self._realtime:
+            elapsed = time.monotonic() - self._mono_open
+            tick = self._tick_open + int(math.ceil(elapsed / st.dt_tick))
+            tick = min(tick, self._sample_tick(self._k + 1))
+            if tick > st.tick:
+                self._advance_to(tick)
+        if self._link_down(st.time):
+            raise ConnectionResetError(f"link down (injected disconnect), write at t={st.time:.6g} s lost")
+        if self._tripped:
+            return                      # tripped: outputs stay at 0 V until re-opened
+        self._feed_tick = st.tick
+        key = (ao_volts.tobytes(), int(do))
+        if key == self._accepted:
+            return                      # same outputs again: only the keep-alive
+        self._accepted = key
+        self._ao[:] = ao_volts
+        self._do = int(do)
+        self._apply()
+
+    def _read(self, timeout: float) -> Sample:
+        st = self.stepper
+        k_next = self._k + 1
+        if not self._realtime:
+            # Fast path: virtual time, no fault due, the watchdog not expiring within the period.
+            P = st.ticks_per_sample
+            tick = self._tick_open + k_next * P
+            if (st.tick == tick - P and self.faults.quiet(tick * st.dt_tick)
+                    and (self._feed_tick is None or self._tripped
+                         or self._feed_tick + self._wd_ticks + 1 > tick)):
+                st.advance(P)
+                self._k = k_next
+                return self._acquire(True, False)
+        T = self.model.period
+        overrun = False
+        if self._realtime:
+            due = self._mono_open + k_next * T
+            wait = due - time.monotonic()
+            if wait > timeout:
+                time.sleep(timeout)
+                raise ReadTimeout(f"{self.name}: no sample within {timeout:g} s", timeout_s=timeout)
+            if wait > 0:
+                time.sleep(wait)
+            elif -wait > FIFO_DEPTH * T:
+                newest = int((time.monotonic() - self._mono_open) / T)
+                k_next = max(k_next, newest)
+                overrun = True
+        t_next = (self._tick_open + k_next * st.ticks_per_sample) * st.dt_tick
+        quiet = self.faults.quiet(t_next)
+        if not quiet:
+            if self._link_down(t_next):
+                self._run_to(k_next)
+                self.instruments.additive()     # the device sampled; the host never got it
+                raise ConnectionResetError(f"link down (injected disconnect), sample at t={t_next:.6g} s lost")
+            drop = self.faults.pending("drop", t_next)
+            if drop is not None:
+                self.faults.consume_all(drop)
+                k_next += drop.count
+        self._run_to(k_next)
+        return self._acquire(quiet, overrun)
+
+    def _run_to(self, k: int) -> None:
+        """Advance to sample k, one period at a time (the device consumes one noise row per period)."""
+        inst = self.instruments
+        while self._k < k - 1:
+            self._k += 1
+            self._advance_to(self._sample_tick(self._k))
+            inst.additive()
+        self._k = k
+        self._advance_to(self._sample_tick(k))
+
+    def _acquire(self, quiet: bool, overrun: bool) -> Sample:
+        st, m, inst = self.stepper, self.model, self.instruments
+        t = st.time
+        z = st.z
+        add = inst.additive()
+        status = 0
+        force_lo = force_hi = False
+        if quiet:
+            ai, over = inst.volts(z, add)
+        else:
+            ai, over, force_lo, force_hi = self._acquire_faulted(z, add, t)
+            if self._amp_fault:
+                status |= DeviceStatus.AMP_FAULT
+        if over:
+            status |= DeviceStatus.OVERRANGE
+        if self._tripped:
+            status |= DeviceStatus.WATCHDOG_TRIPPED
+        if overrun:
+            status |= DeviceStatus.BUFFER_OVERRUN
+        di = inst.limit_di(float(z[m.ih]), force_lo, force_hi)
+        stamp = t if not self._realtime else self._mono_open + self._k * m.period
+        if not quiet:
+            late = self.faults.take("late", t)
+            if late is not None:
+                stamp -= late.delay
+            if self.faults.take("stale", t) is not None and self._last is not None:
+                return self._last           # the host gets the previous sample again
+        sample = Sample(t=stamp, seq=self._k - 1, ai=ai, di=di, status=status)
+        self._last = sample
+        return sample
+
+    def _acquire_faulted(self, z: np.ndarray, add: list[float], t: float):
+        inst, fs = self.instruments, self.faults
+        amp = bool(fs.active("amp_fault", t))
+        if amp != self._amp_fault:
+            self._amp_fault = amp
+            self._accepted = None
+            self._apply()
+        raw = [v + a for v, a in zip((inst.C @ z).tolist(), add)]
+        for f in fs.active("noise_burst", t):
+            chans = range(inst.n_ai) if f.channel is None else (f.channel,)
+            for ch in chans:
+                raw[ch] += f.sigma * float(inst.rng_burst.standard_normal())
+        for f in fs.active("open_bridge", t):
+            raw[f.channel] = inst.rail if f.volts is None else f.volts
+        ai, over = inst.convert(raw)
+        active_stuck = set()
+        for f in fs.active("stuck", t):
+            ch = f.channel
+            active_stuck.add(ch)
+            if ch not in self._stuck:
+                if f.volts is not None:
+                    self._stuck[ch] = inst.convert([f.volts])[0][0]
+                elif self._last is not None:
+                    self._stuck[ch] = float(self._last.ai[ch])
+                else:
+                    self._stuck[ch] = ai[ch]
+            ai[ch] = self._stuck[ch]
+        for ch in list(self._stuck):
+            if ch not in active_stuck:
+                del self._stuck[ch]
+        lo = hi = False
+        for f in fs.active("limit_trip", t):
+            lo = lo or f.switch == "low"
+            hi = hi or f.switch == "high"
+        return ai, over, lo, hi

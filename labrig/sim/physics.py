@@ -1,0 +1,349 @@
+"""The truth model of the simulated rig: the coupled hub–beam–motor mechanics (Eqs. 6–20) with the
+effects the paper leaves out, as a family of *piecewise-linear* systems plus one smooth force.
+
+Coordinates. Without backlash q = (θ, q_1..q_n), exactly the paper's (Eq. 11), always *coupled*
+(m[0, 1:] = c_i: the decoupling is a design simplification, not physics), with n = ``truth_modes``
+(6 by default, more than the 3-mode design model, so spillover is real). With backlash the output
+shaft splits in two: q = (θ_m, θ, q_1..q_n), the motor side carrying I_m N_g² (output-shaft units)
+and the hub side only the beam (m of Eq. 12); they interact only through tooth contact.
+
+State x = (q, q̇[, i_a]); the simulator works on z = (x, u, 1, f, ġ) where u = e_a (armature volts,
+held), 1 carries the constant terms, f is a generalized force held over the step (tip load + air
+drag at the step start) and ġ its slope, so that one matrix–vector product ``S @ z`` advances a step.
+
+Piecewise-linear pieces (:class:`Region`), each exact by matrix exponential:
+
+* the armature: driven by the amplifier (Eq. 18: torque (N_g k_t/R_a) e_a, back-EMF damping
+  (k_t k_b/R_a) N_g²; or with ``armature_current`` Eq. 14 kept whole) or open (amplifier disabled,
+  faulted, watchdog-tripped, or the motor disconnected: no current, no back-EMF);
+* Coulomb friction and the brake on the motor side, exact stick–slip: sliding, a constant torque
+  ∓T against the motion; sticking, the motor side is locked (zero velocity and acceleration) and
+  the friction torque is the constraint reaction R that holds it, computed exactly; it breaks away
+  when |R| would exceed T. A sliding shaft whose speed reaches zero sticks, or reverses at once if
+  the load exceeds T (so there is no creep, and no stiffness, as a regularised law would have);
+* backlash as an *exact dead-zone switch* (chosen over a stiff spring–damper, whose contact
+  frequency with the beam's tiny high-frequency driving-point inertia would force microsecond
+  steps): free, the motor side and the hub move independently (|θ_m − θ| < gap/2); engaged, they
+  are locked at θ_m − θ = ±gap/2 by a Lagrange multiplier λ (the tooth torque on the hub), and
+  the piece is left when λ would pull. Engagement is an impact conserving generalized momentum
+  along the contact, with a coefficient of restitution (0: plastic, the default);
+* the calibration fixture's clamp holds the hub (its rows of the dynamics are zero).
+
+The one smooth nonlinearity, quadratic air drag −½ρ_air C_d w |v| v with v(x) = xθ̇ + ẏ, is
+projected on the hub and the modes by Gauss–Legendre quadrature and enters as the held force f
+with an exponential Adams–Bashforth-2 ramp (Cox & Matthews' ETD2): second order, one drag
+evaluation per step, and the linear part stays exact. See :mod:`labrig.sim.stepper`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import scipy.linalg as sla
+
+from labrig.model.beam import CantileverModes
+from labrig.model.plant import mass_matrix
+from labrig.sim.config import Resolved
+
+if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
+    from labrig.config import RigConfig
+
+
+class Region(NamedTuple):
+    """One piecewise-linear piece of the mechanics (hashable: the key of the transition cache)."""
+
+    driven: bool        # the amplifier drives the armature (else the armature is open)
+    brake: bool         # brake engaged
+    clamp: bool         # hub held by the fixture
+    contact: int        # backlash: 0 free, +1 motor ahead of the hub by gap/2, −1 behind
+    slip: int | None    # friction: None no friction torque, 0 stuck, ±1 sliding (sign of θ̇_m)
+
+
+@dataclass(frozen=True)
+class RegionSystem:
+    """ż = A x + Bu u + bc + Bf f of one region, and its constraint torques as rows over z."""
+
+    A: np.ndarray           # (nx, nx)
+    Bu: np.ndarray          # (nx,)   per armature volt
+    bc: np.ndarray          # (nx,)   constant terms (friction while sliding)
+    Bf: np.ndarray          # (nx, nq) per unit generalized force
+    lam: np.ndarray | None  # (nz,) λ = lam @ z while engaged (torque on the hub, N·m)
+    hold: np.ndarray | None  # (nz,) R = hold @ z while stuck (friction torque holding the motor side)
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What the rig is really doing (test and calibration fixture; not part of the DAQ contract).
+
+    t: sim time, s · theta: hub angle, rad · theta_motor: motor-side angle (= theta without
+    backlash) · dtheta, dtheta_motor: their rates, rad/s · q, dq: modal coordinates of the truth
+    modes, m and m/s ·
+    tip_deflection: y(ℓ), m · strain: surface strain at the gauges · armature_v: e_a applied, V ·
+    armature_current: i_a, A (None if not a state) · energy: kinetic + strain energy, J ·
+    contact: backlash state (0 free, ±1 engaged) · clamped: hub held by the fixture
+    """
+
+    t: float
+    theta: float
+    theta_motor: float
+    dtheta: float
+    dtheta_motor: float
+    q: np.ndarray
+    dq: np.ndarray
+    tip_deflection: float
+    strain: np.ndarray
+    armature_v: float
+    armature_current: float | None
+    energy: float
+    contact: int
+    clamped: bool
+
+
+class TruthModel:
+    """Matrices, pieces and exact step transitions of one simulated rig."""
+
+    def __init__(self, cfg: RigConfig, res: Resolved) -> None:
+        sim = res.sim
+        beam, mot = cfg.beam, cfg.motor
+        n = sim.truth_modes
+        self.cfg, self.res, self.sim = cfg, res, sim
+        self.modes = CantileverModes(beam.length, n)
+        self.omega = self.modes.frequencies(beam.EI, beam.rho)
+        self.n = n
+        self.split = sim.backlash.enabled
+        Jm = mot.I_m * mot.N_g**2
+        m = mass_matrix(self.modes, beam.rho, coupled=True)
+        if self.split:
+            nq = n + 2
+            self.im, self.ih = 0, 1
+            M = np.zeros((nq, nq))
+            M[0, 0] = Jm
+            M[1:, 1:] = m
+        else:
+            nq = n + 1
+            self.im = self.ih = 0
+            M = m.copy()
+            M[0, 0] += Jm
+        self.nq = nq
+        self.iq = slice(nq - n, nq)
+        self.has_current = sim.motor.armature_current
+        self.nx = 2 * nq + (1 if self.has_current else 0)
+        self.icur = 2 * nq if self.has_current else None
+        # z = (x, u, 1, f, ġ)
+        self.iu = self.nx
+        self.ic = self.nx + 1
+        self.sf = slice(self.nx + 2, self.nx + 2 + nq)
+        self.sg = slice(self.nx + 2 + nq, self.nx + 2 + 2 * nq)
+        self.nz = self.nx + 2 + 2 * nq
+        self.M = M
+        K = np.zeros((nq, nq))
+        modal_mass = beam.rho * beam.length
+        K[self.iq, self.iq] = np.diag(modal_mass * self.omega**2)
+        self.K = K
+        D0 = np.zeros((nq, nq))
+        zeta = np.asarray(res.modal_damping)
+        D0[self.iq, self.iq] = np.diag(2.0 * zeta * self.omega * modal_mass)
+        if sim.motor.gear_drag:
+            D0[self.im, self.im] += mot.c_v * mot.N_g**2
+        self.D0 = D0
+        self.back_emf = mot.k_t * mot.k_b / mot.R_a * mot.N_g**2    # N·m·s/rad at the output
+        self.volt_torque = mot.N_g * mot.k_t / mot.R_a               # N·m per armature volt
+        self.amp_torque = mot.N_g * mot.k_t                          # N·m per armature amp
+        self.half_gap = 0.5 * sim.backlash.gap
+        self.restitution = sim.backlash.restitution
+        fr = sim.friction
+        self.coulomb = fr.torque if fr.enabled else 0.0
+        self.brake_torque = sim.motor.brake_torque
+        self.period = 1.0 / sim.sample_rate
+        self.base_level = int(sim.substeps).bit_length() - 1
+        self.max_level = self.base_level + sim.event_bisections
+        # Measurement geometry (Eqs. 6, 22–23) on the truth modes.
+        self.gauge_x = np.asarray(beam.gauge_x, dtype=float)
+        self.strain_rows = beam.h * self.modes.ddphi(self.gauge_x)          # (gauges, n)
+        self.tip_phi = self.modes.phi(beam.length)                           # (n,)
+        self.length = beam.length
+        self._drag_setup()
+        self._systems: dict[Region, RegionSystem] = {}
+        self._steps: dict[tuple[Region, int], np.ndarray] = {}
+
+    # ---- forces ----------------------------------------------------------------------------
+
+    def _drag_setup(self) -> None:
+        d = self.sim.drag
+        self.drag = d.enabled
+        if not d.enabled:
+            self.drag_V = self.drag_P = None
+            return
+        xg, wg = np.polynomial.legendre.leggauss(d.points)
+        x = 0.5 * self.length * (xg + 1.0)
+        w = 0.5 * self.length * wg
+        phi = self.modes.phi(x)                                   # (points, n)
+        V = np.zeros((d.points, self.nz))                          # z → local velocity v(x_j)
+        V[:, self.nq + self.ih] = x
+        V[:, self.nq + self.iq.start:self.nq + self.iq.stop] = phi
+        k = 0.5 * d.rho_air * d.Cd * d.width
+        P = np.zeros((self.nq, d.points))                          # node forces → generalized forces
+        P[self.ih] = -k * w * x
+        P[self.iq] = (-k * w)[None, :] * phi.T
+        self.drag_V, self.drag_P = V, P
+
+    def drag_force(self, z: np.ndarray) -> np.ndarray:
+        """Generalized air-drag forces (nq,) at state z: ∫ (x | φ_i) · (−½ρC_d w |v| v) dx by quadrature."""
+        v = self.drag_V @ z
+        return self.drag_P @ (v * np.abs(v))
+
+    def load_vector(self, force: float) -> np.ndarray:
+        """Generalized forces of a tip force F (N, in the direction of positive θ and y): F·(ℓ, φ_i(ℓ))."""
+        f = np.zeros(self.nq)
+        f[self.ih] = force * self.length
+        f[self.iq] = force * self.tip_phi
+        return f
+
+    def friction_torque(self, brake: bool) -> float:
+        return self.coulomb + (self.brake_torque if brake else 0.0)
+
+    # ---- the pieces --------------------------------------------------------------------------
+
+    def free_coords(self, clamp: bool, stuck: bool = False) -> np.ndarray:
+        """Coordinates that move: all but the hub held by the fixture and a stuck motor side."""
+        free = np.ones(self.nq, dtype=bool)
+        if clamp:
+            free[self.ih] = False
+        if stuck:
+            free[self.im] = False
+        return np.flatnonzero(free)
+
+    def contact_dir(self) -> np.ndarray:
+        """Generalized direction of the tooth torque: +1 on the hub, −1 on the motor side."""
+        c = np.zeros(self.nq)
+        c[self.im], c[self.ih] = -1.0, 1.0
+        return c
+
+    def system(self, r: Region) -> RegionSystem:
+        got = self._systems.get(r)
+        if got is None:
+            got = self._systems[r] = self._build_system(r)
+        return got
+
+    def _build_system(self, r: Region) -> RegionSystem:
+        nq, nx, im = self.nq, self.nx, self.im
+        mot = self.cfg.motor
+        D = self.D0.copy()
+        bu = np.zeros(nq)
+        fc = np.zeros(nq)
+        if r.driven and not self.has_current:
+            D[im, im] += self.back_emf
+            bu[im] = self.volt_torque
+        stuck = r.slip == 0
+        if r.slip:
+            fc[im] -= r.slip * self.friction_torque(r.brake)
+        # Generalized force F = Fx x + bu u + fc + f (Eq. 19 moved to the right-hand side).
+        Fx = np.zeros((nq, nx))
+        Fx[:, :nq] = -self.K
+        Fx[:, nq:2 * nq] = -D
+        if self.has_current:
+            Fx[im, self.icur] = self.amp_torque
+        f = self.free_coords(r.clamp, stuck)
+        Minv = np.linalg.inv(self.M[np.ix_(f, f)])
+        G = Minv
+        ell = None
+        c = self.contact_dir()
+        if r.contact != 0 and np.any(c[f]):
+            # Locked teeth: M q̈ = F + c λ with cᵀq̈ = 0 ⇒ λ = −cᵀM⁻¹F / cᵀM⁻¹c, q̈ = (M⁻¹ − w wᵀ/s) F.
+            cf = c[f]
+            w = Minv @ cf
+            s = float(cf @ w)
+            G = Minv - np.outer(w, w) / s
+            ell = -w / s
+        A = np.zeros((nx, nx))
+        A[f, nq + f] = 1.0
+        A[nq + f, :] = G @ Fx[f, :]
+        Bu = np.zeros(nx)
+        Bu[nq + f] = G @ bu[f]
+        bc = np.zeros(nx)
+        bc[nq + f] = G @ fc[f]
+        Bf = np.zeros((nx, nq))
+        Bf[np.ix_(nq + f, f)] = G
+        if self.has_current and r.driven:
+            ic = self.icur
+            A[ic, ic] = -mot.R_a / mot.L_a
+            A[ic, nq + im] = -mot.k_b * mot.N_g / mot.L_a
+            Bu[ic] = 1.0 / mot.L_a
+        # F as rows over z = (x, u, 1, f, ġ), for the multipliers below.
+        Fz = np.zeros((nq, self.nz))
+        Fz[:, :nx] = Fx
+        Fz[:, self.iu] = bu
+        Fz[:, self.ic] = fc
+        Fz[:, self.sf] = np.eye(nq)
+        lam = None
+        if r.contact != 0:
+            lam = np.zeros(self.nz) if ell is None else ell @ Fz[f, :]
+        hold = None
+        if stuck:
+            # Row im of M q̈ = F + cλ + e_im R with q̈_im = 0: R = M[im,f] q̈_f − F_im − c_im λ.
+            lam_z = np.zeros(self.nz) if ell is None or r.contact == 0 else ell @ Fz[f, :]
+            hold = self.M[im, f] @ (G @ Fz[f, :]) - Fz[im] - c[im] * lam_z
+        return RegionSystem(A=A, Bu=Bu, bc=bc, Bf=Bf, lam=lam, hold=hold)
+
+    def step_matrix(self, r: Region, level: int) -> np.ndarray:
+        """S with z(t+h) = S z(t) for h = T/2^level: exact for the region's linear dynamics with u and
+        the constant terms held and the force f + s·ġ ramping (one expm of the augmented system)."""
+        key = (r, level)
+        S = self._steps.get(key)
+        if S is None:
+            S = self._steps[key] = self._build_step(r, self.period / 2**level)
+        return S
+
+    def _build_step(self, r: Region, h: float) -> np.ndarray:
+        sy = self.system(r)
+        nx, nq = self.nx, self.nq
+        # Augmented (x, u, 1, f, w, ġ) with ẋ = Ax + Bu u + bc + Bf (f + w), ẇ = ġ, w(0) = 0.
+        na = nx + 2 + 3 * nq
+        Z = np.zeros((na, na))
+        Z[:nx, :nx] = sy.A
+        Z[:nx, nx] = sy.Bu
+        Z[:nx, nx + 1] = sy.bc
+        fa = slice(nx + 2, nx + 2 + nq)
+        wa = slice(nx + 2 + nq, nx + 2 + 2 * nq)
+        ga = slice(nx + 2 + 2 * nq, na)
+        Z[:nx, fa] = sy.Bf
+        Z[:nx, wa] = sy.Bf
+        Z[wa, ga] = np.eye(nq)
+        E = sla.expm(Z * h)
+        S = np.eye(self.nz)
+        S[:nx, :nx + 2] = E[:nx, :nx + 2]
+        S[:nx, self.sf] = E[:nx, fa]
+        S[:nx, self.sg] = E[:nx, ga]
+        return S
+
+    # ---- events ------------------------------------------------------------------------------
+
+    def impact(self, z: np.ndarray, contact: int, clamp: bool) -> float:
+        """Teeth meet (free → ``contact``): velocity jump conserving generalized momentum along the
+        contact, relative velocity reversed times the restitution; the gap is closed exactly.
+        Returns the separation speed left after the impact (0 for a plastic impact)."""
+        nq = self.nq
+        f = self.free_coords(clamp)
+        cf = self.contact_dir()[f]
+        Minv = np.linalg.inv(self.M[np.ix_(f, f)])
+        w = Minv @ cf
+        s = float(cf @ w)
+        v = z[nq:2 * nq]
+        rel = float(self.contact_dir() @ v)         # θ̇ − θ̇_m: negative when closing at contact = +1
+        impulse = -(1.0 + self.restitution) * rel / s
+        v[f] += w * impulse
+        z[self.im] = z[self.ih] + contact * self.half_gap
+        return abs(self.restitution * rel)
+
+    def energy(self, z: np.ndarray) -> float:
+        """Kinetic + strain energy ½ q̇ᵀM q̇ + ½ qᵀK q, J (the magnetic energy of i_a not included)."""
+        nq = self.nq
+        q, v = z[:nq], z[nq:2 * nq]
+        return 0.5 * float(v @ self.M @ v) + 0.5 * float(q @ self.K @ q)
+
+    def static_modes(self, f_gen: np.ndarray) -> np.ndarray:
+        """Modal coordinates of the clamped-root static equilibrium under generalized forces f_gen."""
+        k = np.diag(self.K)[self.iq]
+        return f_gen[self.iq] / k

@@ -1,0 +1,164 @@
+"""The simulated rig's electrical side: sensor volts at the ADC, noise and drift, converters, switches.
+
+Readings follow the signal chain of the rig files (and of :mod:`drivers.sensors`):
+
+* pot (Eq. 21 with the reference pot's null): e_p = true_c_p · machine_unit · (θ − pot_null) V at
+  the ADC — c_p = 0.17 MU/rad is 1.7 V/rad after the ×20 amplifier;
+* strain gauge k (Eqs. 22–24): e_k = strain_gain · true_c_s,k · ε_k V at the ADC, ε_k = h Σ φ_i''(x_k) q_i
+  on the *truth* modes;
+* each channel adds its amplifier offset, a slow Gauss–Markov drift and white noise (σ, V), then
+  saturates at the conditioning amplifier's rail (±amp_rail, a little inside the ADC range, as a
+  real railed amplifier does — so an open bridge reads 9.9 V, not an overrange code), and is
+  quantized by the ADC (range and bits of :class:`drivers.AnalogChannel`).
+
+Why the converter arithmetic is inlined: ``AnalogChannel.quantize`` validates its input on every
+call, which costs more than the whole physics step; the sim uses the same channel's ``lsb_v``,
+``min_count`` and ``max_count`` with the identical formula (round half to even, clip, scale), and
+a test pins the two together.
+
+Noise and drift are drawn in blocks from generators seeded by ``sim.seed`` — one row per sample
+period that elapses on the device, whatever the host does — so a run is reproducible sample for
+sample.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.signal import lfilter
+
+from drivers.chain import AnalogChannel
+from labrig.sim.config import Resolved
+from labrig.sim.physics import TruthModel
+
+if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
+    from labrig.config import RigConfig
+
+BLOCK = 1024   # samples of noise/drift drawn at a time
+
+
+class Instruments:
+    """Sensor volts, converters and limit switches of one simulated rig."""
+
+    def __init__(self, cfg: RigConfig, res: Resolved, model: TruthModel) -> None:
+        sim = res.sim
+        chain, w = cfg.signal_chain, cfg.wiring
+        self.cfg, self.res, self.model = cfg, res, model
+        self.sensor_channels = [w.pot_channel, *w.strain_channels]     # sensor s → AI index
+        self.n_ai = 1 + max(self.sensor_channels)
+        self.n_ao = 1 + w.motor_channel
+        self.motor_channel = w.motor_channel
+        self.rail = float(sim.amp_rail)
+        bits = chain.adc_bits if sim.quantization else None
+        self.adc = AnalogChannel(name="sim ADC", range_v=chain.adc_range, bits=bits)
+        self.dac = AnalogChannel(name="sim motor DAC", range_v=chain.dac_range,
+                                 bits=sim.dac_bits if sim.quantization else None)
+        self._adc_q = (self.adc.lsb_v, self.adc.min_count, self.adc.max_count) if bits else None
+        self.can_overrange = self.rail >= chain.adc_range
+        # State → ideal volts (no offset/noise), rows in AI order.
+        C = np.zeros((self.n_ai, model.nz))
+        cp = res.true_c_p * chain.machine_unit                         # V/rad at the ADC
+        C[w.pot_channel, model.ih] = cp
+        C[w.pot_channel, model.ic] = -cp * sim.pot_null
+        for k, ch in enumerate(w.strain_channels):
+            C[ch, model.iq] = chain.strain_gain * res.true_c_s[k] * model.strain_rows[k]
+        self.C = C
+        # Offsets, drift and noise, per AI channel (zero on unused inputs).
+        self.offsets = np.zeros(self.n_ai)
+        self.sigma = np.zeros(self.n_ai)
+        self.drift_sigma = np.zeros(self.n_ai)
+        for s, ch in enumerate(self.sensor_channels):
+            self.offsets[ch] = res.offsets[s]
+            self.sigma[ch] = res.noise[s]
+            self.drift_sigma[ch] = res.drift[s]
+        T = model.period
+        self._a = math.exp(-T / sim.drift_time)
+        self._b = math.sqrt(1.0 - self._a**2)
+        seqs = np.random.SeedSequence(sim.seed).spawn(3)
+        self._rng_noise = np.random.default_rng(seqs[0])
+        self._rng_drift = np.random.default_rng(seqs[1])
+        self.rng_burst = np.random.default_rng(seqs[2])
+        self._drift = self.drift_sigma * self._rng_drift.standard_normal(self.n_ai)   # stationary start
+        self._any_noise = bool(np.any(self.sigma) or np.any(self.drift_sigma))
+        self._block: list[list[float]] = []
+        self._i = 0
+        self._const = self.offsets.tolist()
+        # Limit switches (wired per cfg.wiring).
+        lo, hi = cfg.limits.limit_switch_angle
+        self.limit_lo, self.limit_hi = float(lo), float(hi)
+        self.bit_lo, self.bit_hi = w.limit_low_bit, w.limit_high_bit
+        self.active_high = w.limit_active_high
+
+    # ---- per-sample additive terms -------------------------------------------------------------
+
+    def _refill(self) -> None:
+        n = self.n_ai
+        white = self._rng_noise.standard_normal((BLOCK, n)) * self.sigma
+        xi = self._rng_drift.standard_normal((BLOCK, n)) * (self._b * self.drift_sigma)
+        drift, zf = lfilter([1.0], [1.0, -self._a], xi, axis=0, zi=(self._a * self._drift)[None, :])
+        self._drift = drift[-1]
+        self._block = (self.offsets + drift + white).tolist()
+        self._i = 0
+
+    def additive(self) -> list[float]:
+        """Offset + drift + noise of the next sample period, per AI channel (consumes one row)."""
+        if not self._any_noise:
+            return self._const
+        if self._i >= len(self._block):
+            self._refill()
+        row = self._block[self._i]
+        self._i += 1
+        return row
+
+    # ---- converters ------------------------------------------------------------------------------
+
+    def volts(self, z: np.ndarray, add: list[float]) -> tuple[list[float], bool]:
+        """Converter volts of the sensors for state z: ideal + add, amplifier rail, ADC. Also returns
+        whether any input was beyond the ADC's range (the OVERRANGE status bit)."""
+        q = self._adc_q
+        if q is None or self.can_overrange:
+            return self.convert([v + a for v, a in zip((self.C @ z).tolist(), add)])
+        # The usual case in one pass: amplifier rail, then the ADC (as convert()).
+        rail = self.rail
+        lsb, lo, hi = q
+        out = []
+        for v, a in zip((self.C @ z).tolist(), add):
+            v += a
+            v = rail if v > rail else (-rail if v < -rail else v)
+            out.append(float(min(max(round(v / lsb), lo), hi)) * lsb)
+        return out, False
+
+    def convert(self, raw: list[float]) -> tuple[list[float], bool]:
+        rail = self.rail
+        vals = [rail if v > rail else (-rail if v < -rail else v) for v in raw]
+        over = False
+        if self.can_overrange:
+            r = self.adc.range_v
+            over = any(v >= r or v <= -r for v in vals)
+        q = self._adc_q
+        if q is None:
+            r = self.adc.range_v
+            return [r if v > r else (-r if v < -r else v) for v in vals], over
+        lsb, lo, hi = q
+        # AnalogChannel.volts_to_counts/counts_to_volts: clip(rint(v / lsb)) · lsb.
+        return [float(min(max(round(v / lsb), lo), hi)) * lsb for v in vals], over
+
+    def dac_volts(self, v: float) -> float:
+        """What the motor-command DAC puts out for ``v`` volts (clipped to its range, quantized)."""
+        d = self.dac
+        if d.bits is None:
+            r = d.range_v
+            return r if v > r else (-r if v < -r else v)
+        lsb = d.lsb_v
+        return float(min(max(round(v / lsb), d.min_count), d.max_count)) * lsb
+
+    # ---- limit switches ------------------------------------------------------------------------
+
+    def limit_di(self, theta: float, force_lo: bool = False, force_hi: bool = False) -> int:
+        """Digital-input word of the two limit switches at hub angle θ (active at or beyond their angle)."""
+        lo_active = force_lo or theta <= self.limit_lo
+        hi_active = force_hi or theta >= self.limit_hi
+        ah = self.active_high
+        return (int(lo_active == ah) << self.bit_lo) | (int(hi_active == ah) << self.bit_hi)

@@ -1,0 +1,141 @@
+"""labrig.rig: the one way the CLI and the tests assemble the stack from a rig file."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers import LimitSwitch, MotorAmplifier, PotBridge, StrainBridge
+from drivers.faults import LimitSwitchTripped, OpenBridge
+from labrig import config
+from labrig.errors import BadInput, ConfigError
+from labrig.rig import Reading, Rig, build_rig
+from labrig.sim import Fault, RigSim
+
+ROOT = Path(__file__).resolve().parents[1]
+CLEAN = {"quantization": False}
+
+
+@pytest.fixture(scope="module")
+def steel():
+    return config.load("steel-beam")
+
+
+def test_build_rig_wires_the_chain_from_the_rig_file(steel):
+    rig = build_rig(steel)
+    chain, w = steel.signal_chain, steel.wiring
+    assert isinstance(rig, Rig) and isinstance(rig.daq, RigSim) and rig.sim is rig.daq
+    assert isinstance(rig.pot, PotBridge) and rig.pot.c_p == pytest.approx(0.17 * 10.0)   # 1.7 V/rad at the ADC
+    assert rig.pot.channel.gain == chain.pot_gain and rig.pot.channel.index == w.pot_channel
+    assert len(rig.gauges) == 3 and all(isinstance(g, StrainBridge) for g in rig.gauges)
+    assert [g.channel.index for g in rig.gauges] == w.strain_channels
+    assert rig.gauges[0].c_s_adc == pytest.approx(100 * 2.64) and "root" in rig.gauges[0].name
+    assert isinstance(rig.amplifier, MotorAmplifier)
+    assert rig.amplifier.config.stage_gain == 2.7 and rig.amplifier.config.limit_v == 27.0
+    assert (rig.amplifier.config.enable_bit, rig.amplifier.config.brake_bit) == (w.enable_bit, w.brake_bit)
+    assert all(isinstance(s, LimitSwitch) for s in rig.limits)
+    assert rig.limit_low.config.bit == w.limit_low_bit and rig.limit_high.config.bit == w.limit_high_bit
+    assert rig.limit_low.config.debounce == w.limit_debounce
+    assert rig.limit_low.config.active_high is w.limit_active_high
+
+
+def test_build_rig_by_name_and_path(steel):
+    assert build_rig("solar-panel").cfg.name == "solar-panel"
+    assert build_rig(config.RIGS_DIR / "steel-beam.yaml").cfg.name == "steel-beam"
+    with pytest.raises(ConfigError, match="no such rig"):
+        build_rig("no-such-rig")
+
+
+def test_other_backends_are_not_available_yet(steel):
+    with pytest.raises(BadInput, match="backend 'can' is not available yet"):
+        build_rig(steel, backend="can")
+
+
+def test_read_engineering(steel):
+    rig = build_rig(steel, sim_options=CLEAN)
+    rig.sim.fixture.set_angle(0.25)
+    rig.sim.fixture.tip_deflection(0.02)
+    with rig:
+        rig.command(0.0)
+        r = rig.read_engineering(rig.read())
+    assert isinstance(r, Reading)
+    assert r.theta == pytest.approx(0.25, abs=1e-12)
+    assert np.allclose(r.strains, rig.sim.truth().strain, rtol=1e-12, atol=0)
+    assert r.limits == (False, False) and r.seq == 0 and r.t == pytest.approx(1e-3)
+
+
+def test_command_is_gated_until_enable_and_safe_brakes(steel):
+    rig = build_rig(steel, sim_options=CLEAN)
+    with rig:
+        out = rig.command(5.0)
+        assert out.armature_v == 0.0 and not rig.sim.outputs.amplifier_live
+        rig.enable()
+        out = rig.command(5.0)
+        assert out.live and rig.sim.truth().armature_v == pytest.approx(5.0)
+        out = rig.command(100.0)
+        assert out.clamped and rig.sim.truth().armature_v == pytest.approx(27.0, abs=1e-3)
+        rig.safe()
+        o = rig.sim.outputs
+        assert o.ao == (0.0,) and o.do == 0 and o.brake_engaged and not o.amplifier_live
+
+
+@pytest.mark.parametrize("exc", [RuntimeError, KeyboardInterrupt])
+def test_exit_always_passes_through_safe(steel, exc):
+    rig = build_rig(steel, sim_options=CLEAN)
+    with pytest.raises(exc):
+        with rig:
+            rig.enable()
+            rig.command(10.0)
+            rig.read()
+            assert rig.sim.outputs.amplifier_live
+            raise exc("stop")
+    o = rig.sim.outputs
+    assert o.ao == (0.0,) and o.do == 0 and o.brake_engaged and not o.amplifier_live
+    assert not rig.is_open and rig.exit_errors == []
+
+
+def test_a_sensor_fault_propagates_and_still_leaves_safe(steel):
+    rig = build_rig(steel, sim_options={**CLEAN, "faults": [
+        {"kind": "open_bridge", "channel": steel.wiring.strain_channels[0], "at": 0.002}]})
+    with pytest.raises(OpenBridge):
+        with rig:
+            rig.enable()
+            for _ in range(5):
+                rig.command(3.0)
+                rig.read_engineering(rig.read())
+    assert not rig.sim.outputs.amplifier_live and rig.sim.outputs.brake_engaged
+
+
+def test_reset_limit_after_moving_off(steel):
+    rig = build_rig(steel, sim_options=CLEAN)
+    with rig:
+        rig.sim.inject(Fault(kind="limit_trip", switch="high", at=0.0, duration=0.003))
+        with pytest.raises(LimitSwitchTripped):
+            for _ in range(3):
+                rig.command(0.0)
+                rig.read_engineering(rig.read())
+        rig.command(0.0)
+        s = rig.read()
+        rig.command(0.0)
+        s = rig.read()                       # the switch input released
+        rig.limit_high.reset(s.di)
+        assert not rig.read_engineering(s).limit_high
+
+
+@pytest.mark.parametrize("path", [ROOT / "labrig" / "rig.py", *sorted((ROOT / "labrig" / "sim").glob("*.py"))],
+                         ids=lambda p: p.name)
+def test_layering(path):
+    """labrig.rig and labrig.sim may use labrig.sim/model/config/schema/errors and drivers; never
+    labrig.control or labrig.cli (DESIGN.md)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    mods = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            mods.add(node.module)
+        elif isinstance(node, ast.Import):
+            mods.update(a.name for a in node.names)
+    bad = {m for m in mods if m.startswith(("labrig.control", "labrig.cli", "labrig.loop", "labrig.live"))}
+    assert not bad
