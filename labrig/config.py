@@ -316,5 +316,10 @@ def loads(text: str, src: str = "<string>") -> RigConfig:
         raise ConfigError(src, where, f"is not valid YAML ({problem})", show_value=False) from None
     if data is None:
         raise ConfigError(src, "", "is empty", show_value=False)
-    cfg = build(RigConfig, data, "", src)
-    return dataclasses.replace(cfg, source=src)
+    cfg = dataclasses.replace(build(RigConfig, data, "", src), source=src)
+    # The sim: section is validated now too, so a bad one fails at load like any other key
+    # (labrig.sim.config imports only the schema, not the simulator).
+    from labrig.sim.config import sim_config
+
+    sim_config(cfg)
+    return cfg

@@ -103,3 +103,9 @@ def test_cli_bad_rig_exits_2_without_traceback_in_a_real_process(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().endswith("motor.R_a must be > 0, got -3.7")
     assert "Traceback" not in r.stderr and r.stdout == ""
+
+
+def test_a_bad_sim_section_fails_at_load(tmp_path):
+    path = _write(tmp_path, lambda d: d["sim"]["backlash"].__setitem__("gap", -0.1))
+    with pytest.raises(ConfigError, match=r"steel-beam.yaml: sim.backlash.gap must be > 0, got -0.1"):
+        config.load(path)
