@@ -37,6 +37,32 @@ def _parser() -> argparse.ArgumentParser:
                    help="rate of the time-varying gain schedule computed over t_f (default 1000)")
     d.add_argument("--json", action="store_true", help="print one JSON object")
     d.set_defaults(func=_cmd_design)
+
+    s = sub.add_parser("slew", help="a closed-loop slew with safety interlocks, recorded in full")
+    s.add_argument("--deg", type=float, default=None,
+                   help="target hub angle in degrees from the pot zero (default: the rig file's slew angle)")
+    s.add_argument("--rig", default="solar-panel", help="shipped rig name or path (default: solar-panel)")
+    s.add_argument("--backend", default="sim", help="DAQ backend (default: sim, the simulated rig)")
+    s.add_argument("--time", type=float, default=None, metavar="S", help="slew time t_f in s (default: rig file)")
+    s.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="run time in s (default: slew time + 3 s to settle)")
+    s.add_argument("--feedback", choices=("angle", "angle+root", "all"), default=None)
+    s.add_argument("--gains", choices=("design", "paper"), default="design",
+                   help="labrig's Eq. 43 gains or the paper's Table 3 gains (default: design)")
+    s.add_argument("--time-varying", action="store_true", help="add the time-varying terms of Eqs. 40-41")
+    s.add_argument("--torque-shaping", action="store_true", help="run the command as a first-order state")
+    s.add_argument("--velocity-gains", action="store_true", help="feed back the rate gains too")
+    s.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="loop rate (default 1000)")
+    s.add_argument("--virtual", action="store_true", help="run as fast as possible instead of in real time")
+    s.add_argument("--record", default="runs", metavar="DIR", help="root directory of run recordings (default: runs)")
+    s.add_argument("--no-record", action="store_true", help="do not record the run")
+    s.add_argument("--seed", type=int, default=None, help="simulated rig's random seed")
+    s.add_argument("--overrun-limit", type=int, default=5, metavar="N",
+                   help="consecutive overruns that trip the loop watchdog (default 5)")
+    s.add_argument("--rt", action="store_true", help="try real-time priority (SCHED_FIFO); never required")
+    s.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU when the OS allows")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=_cmd_slew)
     return p
 
 
@@ -56,12 +82,61 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _positive(name: str, value: float | None) -> None:
+    if value is not None and not (np.isfinite(value) and value > 0):
+        raise BadInput(f"labrig slew: {name} must be > 0, got {value}")
+
+
+def _cmd_slew(args: argparse.Namespace) -> int:
+    import math
+    from pathlib import Path
+
+    from labrig import config
+    from labrig.control import design
+    from labrig.control.law import LawOptions
+    from labrig.loop import SlewLoop, SlewOptions
+    from labrig.rig import build_rig
+    from labrig.slew_report import format_slew, slew_json
+
+    for name, value in (("--time", args.time), ("--duration", args.duration), ("--rate", args.rate)):
+        _positive(name, value)
+    if args.overrun_limit < 1:
+        raise BadInput(f"labrig slew: --overrun-limit must be >= 1, got {args.overrun_limit}")
+    if args.deg is not None and not np.isfinite(args.deg):
+        raise BadInput(f"labrig slew: --deg must be a finite angle, got {args.deg}")
+    cfg = config.load(args.rig)
+    if args.time is not None:
+        if args.time <= cfg.controller.terminal_freeze:
+            raise BadInput(f"labrig slew: --time must be longer than controller.terminal_freeze "
+                           f"({cfg.controller.terminal_freeze:g} s), got {args.time}")
+        cfg = cfg.replace(controller={"slew_time": args.time})
+    rig = build_rig(cfg, args.backend, seed=args.seed, max_sample_age=None)
+    d = design(cfg, torque_shaping=args.torque_shaping and args.gains == "design",
+               velocity_gains=args.velocity_gains)
+    target = math.radians(args.deg) if args.deg is not None else cfg.controller.slew_angle
+    opts = SlewOptions(target=target, duration=args.duration, rate_hz=args.rate, realtime=not args.virtual,
+                       law=LawOptions(feedback=args.feedback or cfg.controller.feedback, gains=args.gains,
+                                      time_varying=args.time_varying, torque_shaping=args.torque_shaping,
+                                      velocity_gains=args.velocity_gains),
+                       record_root=None if args.no_record else Path(args.record), rt_priority=args.rt,
+                       overrun_limit=args.overrun_limit,
+                       cpu=args.cpu)
+    result = SlewLoop(rig, d, opts).run()
+    if args.json:
+        print(json.dumps(slew_json(result), allow_nan=True))
+    else:
+        for w in result.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+        print(format_slew(result))
+    return result.exit_code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = _parser().parse_args(argv)
         if not getattr(args, "command", None):
-            raise BadInput("labrig: a command is required (design); see labrig --help")
+            raise BadInput("labrig: a command is required (design, slew); see labrig --help")
         return args.func(args)
     except BadInput as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,0 +1,140 @@
+"""The sampled control law of Eq. 43 as the loop runs it: one ``step`` per tick, pure numerics.
+
+u = g_ss·y + g(t)·y + g_s(t)·ψ                                         (Eq. 43)
+
+with y = (e, ė), u the analog computer's output in machine units (armature e_a = κu), e measured
+from the target (the reference pot nulls at the target, so ψ = 0 and only the constant and the
+Z_m⁻¹ terms act; ``GainSchedule`` documents the frozen-multiplier end). Options:
+
+* ``gains="design"`` uses labrig's Eq. 43 gains; ``gains="paper"`` uses Table 3's gains (on e,
+  no rate gains) — the gains the experiment actually ran.
+* ``time_varying`` adds g(t) (and after the freeze −R⁻¹BᵀΦᵀμ). Needs the design's gains.
+* ``torque_shaping``: the command is a first-order state u̇ = a·u + g_y·y (a = the torque-shaping
+  constant, Table 3: −6.5 1/s), advanced exactly over each sample (zero-order hold on y). With
+  the paper's gains the paper's form is used: the case-2 law low-pass filtered, u̇ = a(u − g·e).
+
+Rates ė come from a filtered derivative, not an observer: ė ≈ s/(1 + s/ω_c) e with ω_c = 2π·50 Hz
+(the paper filtered its data at 50 Hz). An observer would rest on the design model, which the
+real rig (and the simulated one: 6 modes, backlash, drag) does not obey; the derivative needs no
+model, and the rate gains it feeds are small (the paper drops them). Discretised by Tustin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from labrig.control.design import Design, feedback_mask
+
+
+class RateFilter:
+    """Band-limited derivative of a vector signal, Tustin-discretised: H(s) = ω_c s/(s + ω_c)."""
+
+    def __init__(self, n: int, dt: float, cutoff_hz: float = 50.0) -> None:
+        wc = 2 * np.pi * cutoff_hz
+        k = 2.0 / dt
+        self._a = (k - wc) / (k + wc)            # pole of the discrete filter
+        self._b = wc * k / (k + wc)              # gain on (e_k − e_{k−1})
+        self._prev = np.zeros(n)
+        self._rate = np.zeros(n)
+        self._primed = False
+
+    def reset(self, e: np.ndarray) -> None:
+        self._prev = np.array(e, dtype=float)
+        self._rate = np.zeros_like(self._prev)
+        self._primed = True
+
+    def step(self, e: np.ndarray) -> np.ndarray:
+        if not self._primed:
+            self.reset(e)
+            return self._rate.copy()
+        self._rate = self._a * self._rate + self._b * (e - self._prev)
+        self._prev = np.array(e, dtype=float)
+        return self._rate.copy()
+
+
+@dataclass(frozen=True)
+class LawOptions:
+    feedback: str = "all"
+    gains: str = "design"           # "design" | "paper"
+    time_varying: bool = False
+    torque_shaping: bool = False
+    velocity_gains: bool = False
+    rate_cutoff_hz: float = 50.0
+
+
+class ControlLaw:
+    """Eq. 43 on a fixed sample grid. ``step(t, e)`` returns u (MU) for the tick at time t (s from the
+    start of the slew) given e (the measurement from the target, paper units)."""
+
+    def __init__(self, d: Design, dt: float, opts: LawOptions) -> None:
+        if opts.gains not in ("design", "paper"):
+            raise ValueError(f"gains must be 'design' or 'paper', got {opts.gains!r}")
+        if opts.time_varying and opts.torque_shaping:
+            raise ValueError("the time-varying law and torque shaping cannot be combined "
+                             "(the schedule is designed for the plant without the torque state)")
+        if opts.time_varying and opts.gains == "paper":
+            raise ValueError("the time-varying law needs the design's gains (--gains design)")
+        self.d, self.dt, self.opts = d, dt, opts
+        n_e = d.n_e
+        self.n_e = n_e
+        pos = feedback_mask(opts.feedback, n_e - 1)
+        vel = pos if opts.velocity_gains else np.zeros(n_e)
+        self.mask = np.concatenate([pos, vel])
+        if opts.gains == "paper":
+            g = np.asarray(d.cfg.paper.gains, dtype=float)
+            if g.size != n_e:
+                raise ValueError(f"the rig file has no Table 3 gains for {n_e} measurements (paper.gains)")
+            self.g = np.concatenate([g * pos, np.zeros(n_e)])
+        else:
+            self.g = d.g_ss * self.mask
+        self.shaping = None
+        if opts.torque_shaping:
+            a = d.cfg.controller.torque_shaping.constant
+            if opts.gains == "paper":
+                gy = -a * self.g                      # u̇ = a(u − g·e): unit DC gain, the case-2 law filtered
+            else:
+                if d.torque is None:
+                    raise ValueError("torque shaping needs a design made with torque_shaping=True")
+                a = d.torque.constant
+                gy = d.torque.g_y * self.mask
+            phi = np.exp(a * dt)
+            self.shaping = (phi, (phi - 1.0) / a * gy)   # u_{k+1} = φ u_k + (φ−1)/a · g_y·y_k
+        self.schedule = d.gain_schedule(dt=dt) if opts.time_varying else None
+        self.rates = RateFilter(n_e, dt, opts.rate_cutoff_hz)
+        self.u = 0.0
+        self.mu = None
+        self.C_inv = None
+        if self.schedule is not None:
+            self.C_inv = np.linalg.inv(d.C) if d.C.shape[0] == d.C.shape[1] else np.linalg.pinv(d.C)
+        self.phase = "const"
+
+    def reset(self, e0: np.ndarray) -> None:
+        self.rates.reset(e0)
+        self.u = 0.0
+        self.mu = None
+
+    def step(self, t: float, e: np.ndarray) -> float:
+        y = np.concatenate([e, self.rates.step(e)])
+        if self.shaping is not None:
+            u = self.u                                 # the command state holds over this sample
+            phi, gain = self.shaping
+            self.u = phi * self.u + float(gain @ y)
+            self.phase = "shaping"
+            return u
+        u = float(self.g @ y)
+        if self.schedule is not None:
+            phase, k = self.schedule.phase(t)
+            self.phase = phase
+            if phase == "tv":
+                u += float(self.schedule.g[k, 0] @ y)
+            elif phase == "ff":
+                if self.mu is None:                    # freeze the terminal multiplier (ψ = 0)
+                    self.mu = self.schedule.mu_x @ (self.C_inv @ y)
+                u -= float(self.schedule.Lff[k, 0] @ self.mu)
+        return u
+
+    @property
+    def phase_code(self) -> int:
+        return {"const": 0, "tv": 1, "ff": 2, "shaping": 3}[self.phase]

@@ -1,0 +1,471 @@
+"""The fixed-rate controller loop: lifecycle, pacing, interlocks and recording of one slew.
+
+Lifecycle (every exit passes through *safe*):
+
+    connect (read only) → preflight → arm → run → safe → disconnect
+
+* connect: ``Rig.open()`` — outputs 0 V, amplifier disabled, brake engaged.
+* preflight: read ``preflight_samples`` samples while writing 0 V (the write is the device
+  watchdog's keep-alive): sensors alive and in range, limit switches not tripped, a calibration
+  (on the simulated rig the nominal constants, with a warning), the target inside the soft
+  limits, gains finite. Any failure refuses to arm.
+* arm: ``Rig.enable()`` (explicit; recorded as an event).
+* run: one tick per sample period — read → engineering units → e (angle from the target, as the
+  paper's reference pot) → control law (labrig.control.law) → supervisor (labrig.safety) → write →
+  record (and hand to the live stream without blocking).
+* safe: ``Rig.safe()`` (0 V, disabled, brake) in a ``finally``; the recording's last row is that
+  0 V command with the amplifier disabled.
+
+Pacing. Real time: against the monotonic clock, sleep until ~0.3 ms before the deadline, then
+spin. The simulated rig is stepped in lockstep (one sample per read), so its time is the loop's
+tick time. Virtual: no waiting at all, as fast as the loop runs. Real-time priority (SCHED_FIFO)
+and CPU affinity are tried when asked for and reported; never required.
+
+Signals. First SIGINT: controlled stop — the command ramps to 0 V within ``stop_ramp_s`` (40 ms)
+and the rig goes safe (exit 130). Second SIGINT: 0 V at once. SIGTERM: 0 V at once (exit 130).
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from drivers.faults import DAQFault
+from labrig import __version__
+from labrig.control.design import Design
+from labrig.control.law import ControlLaw, LawOptions
+from labrig.errors import BadInput
+from labrig.metrics import slew_metrics
+from labrig.rig import Rig
+from labrig.safety import EXIT_INTERNAL, Supervisor, exit_code_for, interlock_for
+
+SPIN_S = 3e-4
+
+
+class WallClock:
+    """Real-time pacing: sleep, then spin for the last stretch (sleep overshoots by ~50–100 µs)."""
+
+    realtime = True
+
+    def now(self) -> float:
+        return time.perf_counter()
+
+    def wait_until(self, deadline: float) -> None:
+        remaining = deadline - time.perf_counter()
+        if remaining > SPIN_S:
+            time.sleep(remaining - SPIN_S)
+        while time.perf_counter() < deadline:
+            pass
+
+
+class VirtualClock:
+    """As fast as possible: time is the tick count; nothing waits."""
+
+    realtime = False
+
+    def __init__(self) -> None:
+        self._t = 0.0
+
+    def now(self) -> float:
+        return self._t
+
+    def wait_until(self, deadline: float) -> None:
+        self._t = max(self._t, deadline)
+
+
+@dataclass
+class SlewOptions:
+    target: float                              # absolute hub angle, rad (pot zero)
+    slew_time: float | None = None             # t_f − t_0, s (default: the rig file's)
+    duration: float | None = None              # run time, s (default slew_time + settle)
+    settle: float = 3.0
+    rate_hz: float = 1000.0
+    realtime: bool = True
+    law: LawOptions = field(default_factory=LawOptions)
+    slew_rate: float = 5000.0                  # V/s limit on e_a
+    overrun_limit: int = 5
+    read_timeout: float = 0.05                 # s; a read that blocks longer trips loop_watchdog
+    preflight_samples: int = 20
+    stop_ramp_s: float = 0.04
+    record_root: Path | None = Path("runs")
+    record_dir: Path | None = None             # exact directory (overrides record_root)
+    calibration: dict | None = None
+    rt_priority: bool = False
+    cpu: int | None = None
+    stream: Any = None                         # live sink with put_nowait(row) (labrig.live)
+    on_tick: Callable[["SlewLoop", int], None] | None = None   # test hook, called before each read
+    install_signals: bool = True
+
+
+@dataclass
+class SlewResult:
+    exit_code: int
+    exit_status: str
+    summary: dict
+    record_dir: Path | None
+    interlocks: list[dict]
+    warnings: list[str]
+
+
+COLUMNS = {"t_s": "float64", "tick": "int64", "seq": "int64", "angle_rad": "float64", "target_rad": "float64",
+           "u_mu": "float64", "command_v": "float64", "dac_v": "float64", "amp_enabled": "bool",
+           "limit_low": "bool", "limit_high": "bool", "phase": "int64", "period_s": "float64",
+           "compute_s": "float64", "overrun": "bool"}
+
+
+class SlewLoop:
+    """One slew on one rig. ``run()`` returns a SlewResult; it never leaves the rig armed."""
+
+    def __init__(self, rig: Rig, design: Design, opts: SlewOptions) -> None:
+        self.rig, self.design, self.opts = rig, design, opts
+        cfg = rig.cfg
+        self.cfg = cfg
+        self.dt = 1.0 / opts.rate_hz
+        self.n_g = cfg.n_gauges
+        self.slew_time = opts.slew_time if opts.slew_time is not None else cfg.controller.slew_time
+        self.duration = opts.duration if opts.duration is not None else self.slew_time + opts.settle
+        lim = cfg.limits
+        margin = 0.05 * (lim.limit_switch_angle[1] - lim.limit_switch_angle[0])
+        self.supervisor = Supervisor(soft_angle=tuple(lim.soft_angle),
+                                     sensor_angle=(lim.limit_switch_angle[0] - margin,
+                                                   lim.limit_switch_angle[1] + margin),
+                                     v_max=lim.motor_voltage, slew_rate=opts.slew_rate, dt=self.dt,
+                                     overrun_limit=opts.overrun_limit)
+        self.clock = WallClock() if opts.realtime else VirtualClock()
+        self.scale_e = np.concatenate([[cfg.signal_chain.c_p], cfg.signal_chain.c_s])
+        self.kappa = cfg.signal_chain.command_scale
+        self.warnings: list[str] = []
+        self.events: list[dict] = []
+        self.recorder = None
+        self.stop_request: str | None = None   # "soft", "hard", "term"
+        self._sigints = 0
+        self.timing = {"period_error": [], "compute": [], "overrun": []}
+        self.stream_drops = 0
+        self._rows: dict[str, list] = {k: [] for k in ("t_s", "angle_rad", "strain_0", "command_v")}
+
+    # ---- helpers ----------------------------------------------------------------------------
+
+    def event(self, name: str, t_s: float, **details: Any) -> None:
+        ev = {"name": name, "t_s": float(t_s), **details}
+        self.events.append(ev)
+        if self.recorder is not None:
+            self.recorder.event(name, t_s, **details)
+
+    def warn(self, text: str) -> None:
+        self.warnings.append(text)
+        self.event("warning", 0.0, text=text)
+
+    def _e(self, theta: float, strains: np.ndarray, target: float) -> np.ndarray:
+        return self.scale_e * np.concatenate([[theta - target], strains])
+
+    def _record(self, row: dict) -> None:
+        for k in self._rows:
+            self._rows[k].append(row[k])
+        if self.recorder is not None:
+            self.recorder.append(row)
+        if self.opts.stream is not None:
+            try:
+                self.opts.stream.put_nowait(row)
+            except Exception:                      # a full or dead viewer never stops the run
+                self.stream_drops += 1
+
+    def _columns(self) -> dict:
+        cols = dict(COLUMNS)
+        for k in range(self.n_g):
+            cols[f"strain_{k}"] = "float64"
+        for k in range(self.rig.daq.n_ai):
+            cols[f"ai_{k}"] = "float64"
+        return cols
+
+    def _row(self, tick: int, t: float, sample, reading, target: float, u: float, e_a: float, dac_v: float,
+             period: float, compute: float, overrun: bool, phase: int) -> dict:
+        row = {"t_s": t, "tick": tick, "seq": sample.seq if sample is not None else -1,
+               "angle_rad": reading.theta if reading is not None else math.nan, "target_rad": target,
+               "u_mu": u, "command_v": e_a, "dac_v": dac_v, "amp_enabled": self.rig.amplifier.enabled,
+               "limit_low": self.rig.limit_low.tripped, "limit_high": self.rig.limit_high.tripped,
+               "phase": phase, "period_s": period, "compute_s": compute, "overrun": overrun}
+        strains = reading.strains if reading is not None else np.full(self.n_g, math.nan)
+        for k in range(self.n_g):
+            row[f"strain_{k}"] = float(strains[k])
+        ai = sample.ai if sample is not None else np.full(self.rig.daq.n_ai, math.nan)
+        for k in range(self.rig.daq.n_ai):
+            row[f"ai_{k}"] = float(ai[k])
+        return row
+
+    # ---- signals ----------------------------------------------------------------------------
+
+    def _on_sigint(self, signum, frame) -> None:
+        self._sigints += 1
+        self.stop_request = "soft" if self._sigints == 1 else "hard"
+
+    def _on_sigterm(self, signum, frame) -> None:
+        self.stop_request = "term"
+
+    def _install_signals(self):
+        if not self.opts.install_signals or threading.current_thread() is not threading.main_thread():
+            return None
+        return (signal.signal(signal.SIGINT, self._on_sigint), signal.signal(signal.SIGTERM, self._on_sigterm))
+
+    @staticmethod
+    def _restore_signals(saved) -> None:
+        if saved is not None:
+            signal.signal(signal.SIGINT, saved[0])
+            signal.signal(signal.SIGTERM, saved[1])
+
+    def _realtime_setup(self) -> None:
+        if self.opts.cpu is not None:
+            try:
+                os.sched_setaffinity(0, {self.opts.cpu})
+                self.event("cpu_affinity", 0.0, cpu=self.opts.cpu)
+            except (AttributeError, OSError, ValueError) as exc:
+                self.warn(f"CPU affinity {self.opts.cpu} not set ({exc})")
+        if self.opts.rt_priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+                self.event("rt_priority", 0.0, policy="SCHED_FIFO", priority=50)
+            except (AttributeError, OSError) as exc:
+                self.warn(f"real-time priority not available ({exc}); running at normal priority")
+
+    # ---- lifecycle --------------------------------------------------------------------------
+
+    def preflight(self, target: float) -> float:
+        """Checks before arming; returns the start angle. Raises BadInput (refuse, exit 2) or a DAQFault."""
+        lim = self.cfg.limits
+        if not lim.soft_angle[0] <= target <= lim.soft_angle[1]:
+            raise BadInput(f"target {math.degrees(target):.3f}° is outside the soft limits "
+                           f"[{math.degrees(lim.soft_angle[0]):.3f}°, {math.degrees(lim.soft_angle[1]):.3f}°] "
+                           f"of {self.cfg.source}; refusing to arm")
+        law = self.law
+        for name, arr in (("g", law.g), ("schedule", None if law.schedule is None else law.schedule.g)):
+            if arr is not None and not np.all(np.isfinite(arr)):
+                raise BadInput(f"controller gains {name} are not finite; refusing to arm")
+        if self.opts.calibration is None:
+            if self.rig.sim is None:
+                raise BadInput("no valid calibration for this rig; run `labrig calibrate` before arming hardware")
+            self.warn("no calibration: using the rig file's nominal c_p, c_s and zero offsets (simulated rig)")
+        thetas = []
+        for _ in range(self.opts.preflight_samples):
+            self.rig.command(0.0)              # keep-alive for the device watchdog; amplifier still disabled
+            sample = self.rig.read(self.opts.read_timeout)
+            reading = self.rig.read_engineering(sample)
+            bad = self.supervisor.check_angle(reading.theta)
+            if bad == "sensor_range":
+                raise BadInput(f"pot reads {math.degrees(reading.theta):.3f}°, outside the plausible range; "
+                               "refusing to arm")
+            thetas.append(reading.theta)
+        start = float(np.mean(thetas))
+        if not lim.soft_angle[0] <= start <= lim.soft_angle[1]:
+            raise BadInput(f"hub at {math.degrees(start):.3f}°, outside the soft limits; refusing to arm")
+        return start
+
+    def run(self) -> SlewResult:
+        opts = self.opts
+        target = float(opts.target)
+        saved = self._install_signals()
+        exit_status, code = "ok", 0
+        run_dir = None
+        try:
+            self.law = ControlLaw(self.design, self.dt, opts.law)
+        except ValueError as exc:
+            self._restore_signals(saved)
+            raise BadInput(f"labrig slew: {exc}") from None
+        try:
+            self._realtime_setup()
+            with self.rig:
+                start = self.preflight(target)
+                run_dir = self._open_recording(target, start)
+                self._run_armed(target, start)
+        except BadInput:
+            if self.recorder is not None:
+                self.recorder.close(exit_status="refused", exit_code=2, summary={})
+            raise
+        except DAQFault as exc:                       # a fault in preflight: never armed
+            name = interlock_for(exc)
+            self.supervisor.trip_once(name, 0.0, str(exc))
+            self.event("interlock", 0.0, interlock=name, detail=str(exc), armed=False)
+        except BaseException as exc:                  # internal error outside the tick: still safe (with rig)
+            exit_status, code = f"internal error: {exc.__class__.__name__}: {exc}", EXIT_INTERNAL
+            self.event("internal_error", 0.0, detail=str(exc))
+            if not isinstance(exc, Exception):
+                raise
+        finally:
+            self._restore_signals(saved)
+        trip = self.supervisor.trip
+        if trip is not None and code == 0:
+            code = exit_code_for(trip.name)
+            exit_status = trip.name
+        summary = self.summary(target)
+        summary["exit_status"] = exit_status
+        if self.recorder is not None:
+            self.recorder.close(exit_status=exit_status, exit_code=code, summary=summary)
+        return SlewResult(exit_code=code, exit_status=exit_status, summary=summary, record_dir=run_dir,
+                          interlocks=[e for e in self.events if e["name"] == "interlock"], warnings=self.warnings)
+
+    def _open_recording(self, target: float, start: float):
+        opts = self.opts
+        if opts.record_dir is None and opts.record_root is None:
+            return None
+        from labrig.record import Recorder, new_run_dir
+
+        run_dir = Path(opts.record_dir) if opts.record_dir is not None else new_run_dir(opts.record_root,
+                                                                                           self.cfg.name)
+        d = self.design
+        meta = {"rig": self.cfg.to_dict(), "rig_source": self.cfg.source, "calibration": opts.calibration or
+                {"source": "nominal (rig file)", "c_p": self.cfg.signal_chain.c_p,
+                 "c_s": list(self.cfg.signal_chain.c_s)},
+                "gains": {"source": opts.law.gains, "g": self.law.g.tolist(), "g_ss": d.g_ss.tolist(),
+                          "feedback": opts.law.feedback, "time_varying": opts.law.time_varying,
+                          "torque_shaping": opts.law.torque_shaping, "command_scale_v_per_mu": self.kappa},
+                "slew": {"target_rad": target, "start_rad": start, "slew_time_s": self.slew_time,
+                         "duration_s": self.duration, "rate_hz": opts.rate_hz, "realtime": opts.realtime},
+                "backend": "sim" if self.rig.sim is not None else "hardware", "labrig_version": __version__}
+        self.recorder = Recorder(run_dir, self._columns(), meta, background=True)
+        for w in self.warnings:
+            self.recorder.event("warning", 0.0, text=w)
+        return run_dir
+
+    def _stop_ramp(self, tick: int, e_a_from: float) -> None:
+        """Controlled stop: ramp e_a to 0 V within stop_ramp_s, reading and recording each tick."""
+        n = max(1, int(self.opts.stop_ramp_s / self.dt))
+        t0 = self.clock.now()
+        target = self.opts.target
+        for j in range(1, n + 1):
+            if self.stop_request in ("hard", "term"):
+                return
+            self.clock.wait_until(t0 + j * self.dt)
+            sample = self.rig.read(self.opts.read_timeout)
+            reading = self.rig.read_engineering(sample, check_limits=False)
+            e_a = e_a_from * (1.0 - j / n)
+            out = self.rig.command(e_a)
+            self._record(self._row(tick + j, (tick + j) * self.dt, sample, reading, target, e_a / self.kappa,
+                                   out.armature_v, out.dac_v, self.dt, 0.0, False, 4))
+
+    def _run_armed(self, target: float, start: float) -> None:
+        rig, sup, law, opts = self.rig, self.supervisor, self.law, self.opts
+        n_ticks = int(round(self.duration / self.dt))
+        rig.enable()
+        self.event("armed", 0.0, target_rad=target, start_rad=start)
+        # The recorder's writer thread shares the GIL; a short switch interval bounds how long it can
+        # hold the loop off a deadline (the default 5 ms is five periods at 1 kHz).
+        old_switch = sys.getswitchinterval()
+        if self.clock.realtime:
+            sys.setswitchinterval(1e-4)
+        # A full garbage collection can take 100 ms: collect now, then keep the collector off while armed.
+        gc_was_enabled = gc.isenabled()
+        gc.collect()
+        gc.disable()
+        law.reset(self._e(start, np.zeros(self.n_g), target))
+        # Deadlines are kept on a fixed grid; a tick that starts more than a period late is an
+        # overrun and the grid is re-anchored (missed slots are skipped, not run back to back).
+        next_deadline = self.clock.now() + self.dt
+        tick, last_tick_start, e_a, reading, sample = 0, None, 0.0, None, None
+        try:
+            for tick in range(n_ticks):
+                if self.stop_request is not None:
+                    name = "terminated" if self.stop_request == "term" else "interrupted"
+                    sup.trip_once(name, tick * self.dt, self.stop_request)
+                    self.event("interlock", tick * self.dt, interlock=name, detail=f"{self.stop_request} stop")
+                    if self.stop_request == "soft":
+                        self._stop_ramp(tick, e_a)
+                    break
+                deadline = next_deadline
+                self.clock.wait_until(deadline)
+                t_start = self.clock.now()
+                period = (t_start - last_tick_start) if last_tick_start is not None else self.dt
+                period_err = t_start - deadline
+                last_tick_start = t_start
+                next_deadline = deadline + self.dt
+                late = self.clock.realtime and t_start > next_deadline
+                if late:
+                    next_deadline = t_start + self.dt
+                t = tick * self.dt
+                if opts.on_tick is not None:
+                    opts.on_tick(self, tick)
+                try:
+                    sample = rig.read(opts.read_timeout)
+                    reading = rig.read_engineering(sample)
+                    bad = sup.check_angle(reading.theta)
+                    if bad is not None:
+                        raise _Interlock(bad, f"angle {math.degrees(reading.theta):.3f}°")
+                    e = self._e(reading.theta, reading.strains, target)
+                    try:
+                        u = law.step(t, e)
+                        e_a = sup.limit_command(self.kappa * u)
+                    except Exception as exc:
+                        raise _Interlock("control_exception", f"{exc.__class__.__name__}: {exc}") from exc
+                    out = rig.command(e_a)
+                except (DAQFault, _Interlock) as exc:
+                    name = exc.name if isinstance(exc, _Interlock) else interlock_for(exc)
+                    rig.safe()                         # 0 V and disabled in the tick it is seen
+                    sup.trip_once(name, t, str(exc.detail if isinstance(exc, _Interlock) else exc))
+                    self.event("interlock", t, interlock=name,
+                               detail=str(exc.detail if isinstance(exc, _Interlock) else exc))
+                    break
+                compute = self.clock.now() - t_start if self.clock.realtime else 0.0
+                overrun = late or (self.clock.realtime and self.clock.now() > next_deadline)
+                self.timing["period_error"].append(period_err if self.clock.realtime else 0.0)
+                self.timing["compute"].append(compute)
+                self.timing["overrun"].append(bool(overrun))
+                self._record(self._row(tick, t, sample, reading, target, u, out.armature_v, out.dac_v,
+                                       period, compute, bool(overrun), law.phase_code))
+                wd = sup.check_overrun(bool(overrun))
+                if wd is not None:
+                    rig.safe()
+                    sup.trip_once(wd, t, f"{sup.consecutive_overruns} consecutive overruns")
+                    self.event("interlock", t, interlock=wd, detail=f"{sup.consecutive_overruns} consecutive overruns")
+                    break
+            else:
+                tick = n_ticks
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+            sys.setswitchinterval(old_switch)
+            rig.safe()
+            # The recording ends with the 0 V command, amplifier disabled.
+            self._record(self._row(tick + 1, (tick + 1) * self.dt, sample, reading, target, 0.0, 0.0, 0.0,
+                                   self.dt, 0.0, False, -1))
+            self.event("safe", (tick + 1) * self.dt)
+
+    # ---- summary ----------------------------------------------------------------------------
+
+    def summary(self, target: float) -> dict:
+        r = {k: np.asarray(v, dtype=float) for k, v in self._rows.items()}
+        m = slew_metrics(r["t_s"], r["angle_rad"], target, r["strain_0"], r["command_v"], self.dt)
+        pe = np.abs(np.asarray(self.timing["period_error"])) * 1e6
+        comp = np.asarray(self.timing["compute"]) * 1e6
+        trip = self.supervisor.trip
+        return {
+            "target_deg": math.degrees(target),
+            **m,
+            "interlocks": [] if trip is None else [trip.name],
+            "interlock_counts": dict(self.supervisor.counts),
+            "limits": {"voltage_clamp": self.supervisor.clamps, "slew_rate": self.supervisor.slew_limited},
+            "loop": {"ticks": int(len(self.timing["compute"])),
+                     "overruns": int(sum(self.timing["overrun"])),
+                     "period_error_us": {"p50": _pct(pe, 50), "p99": _pct(pe, 99), "max": _pct(pe, 100)},
+                     "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99), "max": _pct(comp, 100)},
+                     "rate_hz": self.opts.rate_hz, "realtime": self.opts.realtime},
+            "stream_drops": self.stream_drops,
+            "warnings": list(self.warnings),
+        }
+
+
+def _pct(a: np.ndarray, q: float) -> float:
+    return float(np.percentile(a, q)) if a.size else 0.0
+
+
+class _Interlock(Exception):
+    def __init__(self, name: str, detail: str) -> None:
+        super().__init__(detail)
+        self.name, self.detail = name, detail
+

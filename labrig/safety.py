@@ -1,0 +1,127 @@
+"""The safety supervisor of the control loop: named interlocks, command limits, exit status.
+
+Every interlock has a name that appears in the run summary, the recording's events and the exit
+status. Stopping interlocks put 0 V on the motor and disable the amplifier in the tick they are
+seen (the loop calls ``Rig.safe()`` at once) and stay latched for the rest of the run:
+
+  limit_switch     a limit switch tripped (debounced, latched until reset)
+  soft_limit       the measured angle left limits.soft_angle
+  sensor_range     a measured angle beyond the limit-switch angles, a non-finite value
+  sensor_rail      an input at the rail (SensorRail), open_bridge for a strain bridge (OpenBridge)
+  stale_sample     a sample that did not advance (StaleSample), dropped_samples for a sequence gap
+  disconnect       the DAQ went away (Disconnected)
+  device_fault     the device reported a fault bit (DeviceFault); device_watchdog when that bit is
+                   WATCHDOG_TRIPPED (the backend zeroed its outputs because commands stopped)
+  loop_watchdog    N consecutive overruns, or a read that blocked longer than allowed (ReadTimeout)
+  control_exception  the control law raised
+  interrupted / terminated   SIGINT / SIGTERM (exit 130)
+
+Non-stopping limits (counted, reported): ``voltage_clamp`` (|e_a| held at limits.motor_voltage)
+and ``slew_rate`` (|Δe_a| per tick held at the configured rate).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from drivers.daq import DeviceStatus
+from drivers.faults import (DAQFault, DeviceFault, Disconnected, DroppedSamples, LimitSwitchTripped, OpenBridge,
+                            ReadTimeout, SensorRail, StaleSample)
+
+EXIT_OK, EXIT_INTERNAL, EXIT_INTERLOCK, EXIT_INTERRUPTED = 0, 1, 3, 130
+
+STOPPING = ("limit_switch", "soft_limit", "sensor_range", "sensor_rail", "open_bridge", "stale_sample",
+            "dropped_samples", "disconnect", "device_fault", "device_watchdog", "loop_watchdog",
+            "control_exception", "interrupted", "terminated")
+
+
+def interlock_for(exc: BaseException) -> str:
+    """The interlock name for a fault raised by the driver layer (most specific class first)."""
+    if isinstance(exc, LimitSwitchTripped):
+        return "limit_switch"
+    if isinstance(exc, OpenBridge):
+        return "open_bridge"
+    if isinstance(exc, SensorRail):
+        return "sensor_rail"
+    if isinstance(exc, ReadTimeout):
+        return "loop_watchdog"
+    if isinstance(exc, DroppedSamples):
+        return "dropped_samples"
+    if isinstance(exc, StaleSample):
+        return "stale_sample"
+    if isinstance(exc, Disconnected):
+        return "disconnect"
+    if isinstance(exc, DeviceFault):
+        return "device_watchdog" if int(exc.status) & int(DeviceStatus.WATCHDOG_TRIPPED) else "device_fault"
+    if isinstance(exc, DAQFault):
+        return "device_fault"
+    return "control_exception"
+
+
+def exit_code_for(interlock: str | None) -> int:
+    if interlock is None:
+        return EXIT_OK
+    if interlock in ("interrupted", "terminated"):
+        return EXIT_INTERRUPTED
+    return EXIT_INTERLOCK
+
+
+@dataclass
+class Trip:
+    """The first stopping interlock of a run."""
+
+    name: str
+    t_s: float
+    detail: str
+
+
+@dataclass
+class Supervisor:
+    """Per-tick checks on the measurement and on the command, with counters for the summary."""
+
+    soft_angle: tuple[float, float]
+    sensor_angle: tuple[float, float]      # plausible pot range: the limit-switch angles with a margin
+    v_max: float
+    slew_rate: float                       # V/s on e_a; inf = off
+    dt: float
+    overrun_limit: int = 5
+    trip: Trip | None = None
+    clamps: int = 0
+    slew_limited: int = 0
+    consecutive_overruns: int = 0
+    last_command: float = 0.0
+    counts: dict = field(default_factory=dict)
+
+    def check_angle(self, theta: float) -> str | None:
+        if not math.isfinite(theta) or not self.sensor_angle[0] <= theta <= self.sensor_angle[1]:
+            return "sensor_range"
+        if not self.soft_angle[0] <= theta <= self.soft_angle[1]:
+            return "soft_limit"
+        return None
+
+    def check_overrun(self, overrun: bool) -> str | None:
+        self.consecutive_overruns = self.consecutive_overruns + 1 if overrun else 0
+        return "loop_watchdog" if self.consecutive_overruns >= self.overrun_limit else None
+
+    def limit_command(self, e_a: float) -> float:
+        """Slew-rate limit then clamp the armature command (both counted, neither stops the run)."""
+        if not math.isfinite(e_a):
+            raise ValueError(f"control law produced a non-finite command ({e_a})")
+        step = self.slew_rate * self.dt
+        if abs(e_a - self.last_command) > step:
+            e_a = self.last_command + math.copysign(step, e_a - self.last_command)
+            self.slew_limited += 1
+        if abs(e_a) > self.v_max:
+            e_a = math.copysign(self.v_max, e_a)
+            self.clamps += 1
+        self.last_command = e_a
+        return e_a
+
+    def trip_once(self, name: str, t_s: float, detail: str = "") -> bool:
+        """Latch the first stopping interlock; later ones are only counted. True if this one latched."""
+        self.counts[name] = self.counts.get(name, 0) + 1
+        if self.trip is None:
+            self.trip = Trip(name, t_s, detail)
+            return True
+        return False

@@ -1,0 +1,48 @@
+"""The `labrig slew` screen and JSON object."""
+
+from __future__ import annotations
+
+import math
+
+from labrig.loop import SlewResult
+
+
+def slew_json(r: SlewResult) -> dict:
+    s = r.summary
+    loop = s["loop"]
+    return {
+        "target_deg": s["target_deg"], "final_angle_deg": s["final_angle_deg"], "overshoot_deg": s["overshoot_deg"],
+        "settling_time_s": s["settling_time_s"], "peak_root_strain": s["peak_root_strain"],
+        "residual_rms_root_strain": s["residual_rms_root_strain"], "peak_command_v": s["peak_command_v"],
+        "interlocks": s["interlocks"], "exit_status": r.exit_status, "exit_code": r.exit_code,
+        "loop": {"ticks": loop["ticks"], "overruns": loop["overruns"], "period_error_us": loop["period_error_us"],
+                 "compute_us": loop["compute_us"], "realtime": loop["realtime"], "rate_hz": loop["rate_hz"]},
+        "final_error_deg": s["final_error_deg"], "limits": s["limits"], "stream_drops": s["stream_drops"],
+        "warnings": r.warnings, "record_dir": str(r.record_dir) if r.record_dir is not None else None,
+    }
+
+
+def _f(v: float, fmt: str, unit: str = "") -> str:
+    return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:{fmt}}{unit}"
+
+
+def format_slew(r: SlewResult) -> str:
+    j = slew_json(r)
+    loop = j["loop"]
+    pe = loop["period_error_us"]
+    lines = [
+        f"slew to {j['target_deg']:.3f}°  —  {r.exit_status} (exit {r.exit_code})",
+        f"  final angle        {_f(j['final_angle_deg'], '.3f', '°')}   error {_f(j['final_error_deg'], '+.3f', '°')}",
+        f"  overshoot          {_f(j['overshoot_deg'], '.3f', '°')}",
+        f"  settling (2 %)     {_f(j['settling_time_s'], '.3f', ' s')}",
+        f"  peak root strain   {_f(j['peak_root_strain'] * 1e6, '.1f', ' µε')}",
+        f"  residual vibration {_f(j['residual_rms_root_strain'] * 1e6, '.2f', ' µε RMS')} (root strain, last 1 s)",
+        f"  peak |e_a|         {_f(j['peak_command_v'], '.2f', ' V')}   clamped {j['limits']['voltage_clamp']} ticks, "
+        f"slew-rate limited {j['limits']['slew_rate']}",
+        f"  interlocks         {', '.join(j['interlocks']) or 'none'}",
+        f"  loop               {loop['ticks']} ticks at {loop['rate_hz']:g} Hz "
+        f"({'real time' if loop['realtime'] else 'virtual time'}), {loop['overruns']} overruns, "
+        f"period error p50/p99/max {pe['p50']:.0f}/{pe['p99']:.0f}/{pe['max']:.0f} µs",
+        f"  recording          {j['record_dir'] or 'off'}",
+    ]
+    return "\n".join(lines)

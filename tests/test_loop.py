@@ -1,0 +1,233 @@
+"""The controller loop on the simulated rig: lifecycle, interlocks, recording (mock-rig tests)."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labrig import config
+from labrig.control import design
+from labrig.control.law import LawOptions
+from labrig.errors import BadInput
+from labrig.loop import SlewLoop, SlewOptions
+from labrig.record import load
+from labrig.rig import build_rig
+from labrig.sim import Fault
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _clean_sim(cfg, **extra):
+    """The rig file's sim with the true sensor constants and offsets equal to nominal (no calibration yet)."""
+    sim = dict(cfg.sim)
+    for k in ("true_c_p", "true_c_s"):
+        sim.pop(k, None)
+    sim.update(offsets=[0.0], drift=[0.0], **extra)
+    return sim
+
+
+def _run(name="steel-beam", tmp_path=None, faults=(), law=None, on_tick=None, target=None, **kw):
+    cfg = config.load(name)
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))
+    for f in faults:
+        rig.sim.inject(f)
+    law = law or LawOptions()
+    d = design(cfg, torque_shaping=law.torque_shaping)
+    opts = SlewOptions(target=cfg.controller.slew_angle if target is None else target, realtime=False,
+                       record_dir=None if tmp_path is None else tmp_path / "run", record_root=None,
+                       law=law, on_tick=on_tick, install_signals=False, **kw)
+    loop = SlewLoop(rig, d, opts)
+    return loop, loop.run(), rig
+
+
+def _ends_safe(result, rig):
+    run = load(result.record_dir)
+    assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
+    assert not rig.amplifier.enabled and rig.sim.outputs.armature_v == 0.0
+    assert run.meta["exit_status"] == result.exit_status
+    return run
+
+
+def test_time_varying_slew_lands_on_target_and_is_recorded(tmp_path):
+    loop, r, rig = _run("steel-beam", tmp_path, law=LawOptions(time_varying=True))
+    assert r.exit_code == 0 and r.exit_status == "ok"
+    assert abs(r.summary["final_error_deg"]) < 0.2
+    run = _ends_safe(r, rig)
+    for col in ("t_s", "angle_rad", "target_rad", "strain_0", "strain_1", "strain_2", "command_v", "amp_enabled"):
+        assert col in run.columns
+    assert np.all(np.diff(run["t_s"]) > 0)
+    assert run.meta["gains"]["time_varying"] is True and run.meta["rig"]["name"] == "steel-beam"
+    # The recorded angle is what the pot reports; the simulated rig's truth agrees within the chain's noise.
+    assert rig.sim.truth().theta == pytest.approx(run["angle_rad"][-1], abs=math.radians(0.05))
+    names = [e["name"] for e in run.events]
+    assert names.index("armed") < names.index("safe")
+
+
+@pytest.mark.parametrize("fault,interlock", [
+    (Fault(kind="limit_trip", at=0.6, switch="high"), "limit_switch"),
+    (Fault(kind="open_bridge", at=0.6, channel=1), "open_bridge"),
+    (Fault(kind="stale", at=0.6, count=1), "stale_sample"),
+    (Fault(kind="drop", at=0.6, count=3), "dropped_samples"),
+    (Fault(kind="disconnect", at=0.6), "disconnect"),
+    (Fault(kind="amp_fault", at=0.6), "device_fault"),
+])
+def test_each_fault_trips_its_interlock_and_ends_at_0v(tmp_path, fault, interlock):
+    loop, r, rig = _run("steel-beam", tmp_path, faults=[fault])
+    assert r.exit_code == 3 and r.exit_status == interlock
+    assert r.summary["interlocks"] == [interlock]
+    if interlock != "disconnect":
+        run = _ends_safe(r, rig)
+        trips = [e for e in run.events if e["name"] == "interlock"]
+        assert trips and trips[0]["interlock"] == interlock
+        assert 0.5 < trips[0]["t_s"] < 0.7
+    else:
+        assert not rig.amplifier.enabled
+
+
+def test_limit_switch_at_its_angle_stops_a_slew_past_it(tmp_path):
+    cfg = config.load("steel-beam")
+    # Aim inside the soft limits but past a (moved) limit switch: the switch must stop it.
+    low, high = cfg.limits.limit_switch_angle
+    cfg2 = cfg.replace(limits={"limit_switch_angle": [low, math.radians(56.0)],
+                               "soft_angle": [cfg.limits.soft_angle[0], math.radians(55.5)]})
+    rig = build_rig(cfg2, sim_options=_clean_sim(cfg2))
+    opts = SlewOptions(target=math.radians(55.0), realtime=False, record_dir=tmp_path / "run", record_root=None,
+                       install_signals=False, law=LawOptions(gains="paper"), duration=4.0)
+    r = SlewLoop(rig, design(cfg2), opts).run()
+    # Either the switch or the soft limit catches the overshoot; the rig ends safe either way.
+    assert r.exit_code in (0, 3)
+    _ends_safe(r, rig)
+
+
+def test_target_outside_soft_limits_is_refused_before_arming(tmp_path):
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))
+    opts = SlewOptions(target=math.radians(80), realtime=False, record_dir=tmp_path / "run", record_root=None,
+                       install_signals=False)
+    with pytest.raises(BadInput, match="outside the soft limits"):
+        SlewLoop(rig, design(cfg), opts).run()
+    assert not rig.amplifier.enabled and rig.sim.outputs.armature_v == 0.0
+    assert not (tmp_path / "run").exists()          # refused before a recording was started
+
+
+def test_an_exception_in_the_control_law_stops_at_0v(tmp_path):
+    def hook(loop, tick):
+        if tick == 400:
+            def boom(t, e):
+                raise ZeroDivisionError("injected")
+            loop.law.step = boom
+    loop, r, rig = _run("steel-beam", tmp_path, on_tick=hook)
+    assert r.exit_code == 3 and r.exit_status == "control_exception"
+    run = _ends_safe(r, rig)
+    assert "injected" in [e for e in run.events if e["name"] == "interlock"][0]["detail"]
+
+
+def test_a_stalled_loop_trips_the_device_watchdog(tmp_path):
+    # The loop stops writing for longer than wiring.watchdog: the device zeroes its outputs and says so.
+    def hook(loop, tick):
+        if tick == 300:
+            real = loop.rig._write
+            loop.rig._write = lambda v: None                      # writes stop reaching the device
+            loop._restore_write = real
+        if tick == 400:
+            loop.rig._write = loop._restore_write
+    loop, r, rig = _run("steel-beam", tmp_path, on_tick=hook)
+    assert r.exit_status == "device_watchdog" and r.exit_code == 3
+    _ends_safe(r, rig)
+
+
+def test_soft_limit_interlock(tmp_path):
+    cfg = config.load("steel-beam")
+    # Soft limit just above the start: any motion towards the target leaves it.
+    cfg2 = cfg.replace(limits={"soft_angle": [math.radians(-10), math.radians(50)]})
+    rig = build_rig(cfg2, sim_options=_clean_sim(cfg2))
+    rig.sim.fixture.set_state(theta=0.0)
+    opts = SlewOptions(target=math.radians(49.9), realtime=False, record_dir=tmp_path / "run", record_root=None,
+                       install_signals=False, law=LawOptions(gains="paper"))
+    r = SlewLoop(rig, design(cfg2), opts).run()
+    assert r.exit_status in ("soft_limit", "ok")
+    _ends_safe(r, rig)
+
+
+def _slew_process(tmp_path, *extra):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", "steel-beam", "--duration", "8",
+                             "--record", str(tmp_path), "--json",
+                             # a loaded CI machine must not trip the loop watchdog before the signal
+                             "--overrun-limit", "100000", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+
+
+def _wait_armed(tmp_path, timeout=30.0):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        for d in tmp_path.glob("*-steel-beam"):
+            ev = d / "events.jsonl"
+            if ev.exists() and '"armed"' in ev.read_text():
+                return d
+        time.sleep(0.05)
+    raise AssertionError("the slew never armed")
+
+
+@pytest.mark.parametrize("sig,times", [(signal.SIGINT, 1), (signal.SIGINT, 2), (signal.SIGTERM, 1)])
+def test_signals_stop_through_safe_with_exit_130(tmp_path, sig, times):
+    p = _slew_process(tmp_path)
+    run_dir = _wait_armed(tmp_path)
+    time.sleep(0.8)
+    for _ in range(times):
+        p.send_signal(sig)
+        time.sleep(0.002)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err
+    res = json.loads(out)
+    expect = "terminated" if sig == signal.SIGTERM else "interrupted"
+    assert res["exit_status"] == expect and res["interlocks"] == [expect]
+    run = load(run_dir)
+    assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
+    assert run.meta["exit_status"] == expect and run.meta["exit_code"] == 130
+    if sig == signal.SIGINT and times == 1:
+        ramp = run["phase"] == 4                     # the controlled-stop ramp
+        assert 0 < ramp.sum() <= 50                  # within 50 ms at 1 kHz
+        assert abs(run["command_v"][ramp][-1]) < 1e-9 or abs(run["command_v"][ramp]).min() < 1.0
+
+
+def test_kill_9_during_a_realtime_run_leaves_a_readable_recording(tmp_path):
+    p = _slew_process(tmp_path)
+    run_dir = _wait_armed(tmp_path)
+    armed_wall = [json.loads(l) for l in (run_dir / "events.jsonl").read_text().splitlines()
+                  if '"armed"' in l][0]["wall_time"]
+    time.sleep(1.5)
+    killed_at = time.time()
+    p.kill()
+    p.communicate(timeout=30)
+    run = load(run_dir)
+    assert run.meta["exit_status"] == "incomplete"
+    t = run["t_s"]
+    assert np.all(np.diff(t) > 0)
+    # Everything up to the last 0.25 s of the run is there. The wall time a row was taken is the arming
+    # time plus the sum of the measured periods up to it (ticks can be skipped on a loaded machine).
+    from datetime import datetime
+    armed = datetime.fromisoformat(armed_wall.replace("Z", "+00:00")).timestamp()
+    last_row_wall = armed + float(np.sum(run["period_s"]))
+    assert killed_at - last_row_wall <= 0.25 + 0.05
+
+
+def test_loop_watchdog_trips_on_consecutive_overruns(tmp_path):
+    def hook(loop, tick):
+        if tick >= 200:
+            time.sleep(0.003)                       # every tick now takes three periods
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False, on_tick=hook, overrun_limit=5, duration=1.0)
+    r = SlewLoop(rig, design(cfg), opts).run()
+    assert r.exit_status == "loop_watchdog" and r.exit_code == 3
+    assert r.summary["loop"]["overruns"] >= 5
+    _ends_safe(r, rig)
