@@ -168,9 +168,10 @@ class SlewLoop:
     def _e(self, theta: float, strains: np.ndarray, target: float) -> np.ndarray:
         return self.scale_e * np.concatenate([[theta - target], strains])
 
-    def _record(self, row: dict) -> None:
-        for k in self._rows:
-            self._rows[k].append(row[k])
+    def _record(self, row: dict, *, metrics: bool = True) -> None:
+        if metrics:                                # the final safe row is the exit, not the control law
+            for k in self._rows:
+                self._rows[k].append(row[k])
         if self.recorder is not None:
             self.recorder.append(row)
         if self.opts.stream is not None:
@@ -433,7 +434,7 @@ class SlewLoop:
             rig.safe()
             # The recording ends with the 0 V command, amplifier disabled.
             self._record(self._row(tick + 1, (tick + 1) * self.dt, sample, reading, target, 0.0, 0.0, 0.0,
-                                   self.dt, 0.0, False, -1))
+                                   self.dt, 0.0, False, -1), metrics=False)
             self.event("safe", (tick + 1) * self.dt)
 
     # ---- summary ----------------------------------------------------------------------------

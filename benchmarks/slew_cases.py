@@ -1,0 +1,80 @@
+"""The paper's slew cases on the simulated rig (virtual time): the figures behind docs/slew.md.
+
+Each row is one closed-loop slew with the rig file's simulated physics and nominal sensor
+constants. Run: python -P benchmarks/slew_cases.py [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+
+from labrig import config
+from labrig.control import design
+from labrig.control.law import LawOptions
+from labrig.loop import SlewLoop, SlewOptions
+from labrig.rig import build_rig
+
+CASES = [
+    ("Fig. 4 steel 45° in 1.5 s", "steel-beam", 10.0, {}, dict(feedback="angle", gains="paper")),
+    ("Fig. 4 steel 45° in 1.5 s", "steel-beam", 10.0, {}, dict(feedback="all", gains="paper")),
+    ("Fig. 4 steel 45° in 1.5 s", "steel-beam", 10.0, {}, dict(feedback="all", gains="design")),
+    ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 6.5, {}, dict(feedback="angle", gains="paper")),
+    ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 6.5, {}, dict(feedback="all", gains="paper")),
+    ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 6.5, {}, dict(feedback="all", gains="design")),
+    ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 6.5, {}, dict(feedback="all", gains="design", time_varying=True)),
+    ("Fig. 7 panel, torque shaping", "solar-panel", 8.0, {}, dict(feedback="all", gains="design")),
+    ("Fig. 7 panel, torque shaping", "solar-panel", 8.0, {}, dict(feedback="all", gains="design", torque_shaping=True)),
+    ("fast: steel 20° in 1.0 s", "steel-beam", 2.0, {"slew_time": 1.0, "target_deg": 20.0}, dict(feedback="all")),
+    ("fast: steel 20° in 1.0 s", "steel-beam", 2.0, {"slew_time": 1.0, "target_deg": 20.0},
+     dict(feedback="all", time_varying=True)),
+]
+
+
+def run_case(rig_name: str, duration: float, extra: dict, law: dict) -> dict:
+    cfg = config.load(rig_name)
+    if "slew_time" in extra:
+        cfg = cfg.replace(controller={"slew_time": extra["slew_time"]})
+    target = math.radians(extra["target_deg"]) if "target_deg" in extra else cfg.controller.slew_angle
+    sim = dict(cfg.sim)
+    sim.pop("true_c_p", None)
+    sim.pop("true_c_s", None)
+    sim.update(offsets=[0.0], drift=[0.0])
+    loop = SlewLoop(build_rig(cfg, sim_options=sim), design(cfg, torque_shaping=law.get("torque_shaping", False)),
+                    SlewOptions(target=target, realtime=False, record_root=None, duration=duration,
+                                install_signals=False, law=LawOptions(**law)))
+    r = loop.run()
+    s = r.summary
+    angle = np.asarray(loop._rows["angle_rad"])
+    k_tf = int(round(cfg.controller.slew_time / loop.dt))
+    return {"exit_status": r.exit_status, "final_error_deg": s["final_error_deg"], "overshoot_deg": s["overshoot_deg"],
+            "error_at_tf_deg": math.degrees(angle[min(k_tf, len(angle) - 1)] - target),
+            "settling_time_s": s["settling_time_s"], "peak_root_strain": s["peak_root_strain"],
+            "residual_rms_root_strain": s["residual_rms_root_strain"], "peak_command_v": s["peak_command_v"],
+            "peak_command_rate_v_per_s": s["peak_command_rate_v_per_s"], "duration_s": duration}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    rows = []
+    for title, rig_name, duration, extra, law in CASES:
+        rows.append({"case": title, "rig": rig_name, "law": law, **run_case(rig_name, duration, extra, law)})
+    if args.json:
+        print(json.dumps(rows))
+        return
+    print(f"{'case':<30}{'law':<44}{'err@tf °':>9}{'final °':>9}{'over °':>8}{'resid µε':>10}{'peak µε':>9}"
+          f"{'rate V/s':>10}")
+    for r in rows:
+        law = ",".join(f"{k}={v}" for k, v in r["law"].items())
+        print(f"{r['case']:<30}{law:<44}{r['error_at_tf_deg']:>9.3f}{r['final_error_deg']:>9.3f}"
+              f"{r['overshoot_deg']:>8.2f}{r['residual_rms_root_strain'] * 1e6:>10.1f}"
+              f"{r['peak_root_strain'] * 1e6:>9.1f}{r['peak_command_rate_v_per_s']:>10.0f}")
+
+
+if __name__ == "__main__":
+    main()
