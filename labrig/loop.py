@@ -117,7 +117,7 @@ class SlewResult:
     warnings: list[str]
 
 
-COLUMNS = {"t_s": "float64", "tick": "int64", "seq": "int64", "angle_rad": "float64", "target_rad": "float64",
+COLUMNS = {"t_s": "float64", "wall_s": "float64", "tick": "int64", "seq": "int64", "angle_rad": "float64", "target_rad": "float64",
            "u_mu": "float64", "command_v": "float64", "dac_v": "float64", "amp_enabled": "bool",
            "limit_low": "bool", "limit_high": "bool", "phase": "int64", "period_s": "float64",
            "compute_s": "float64", "overrun": "bool"}
@@ -190,7 +190,7 @@ class SlewLoop:
 
     def _row(self, tick: int, t: float, sample, reading, target: float, u: float, e_a: float, dac_v: float,
              period: float, compute: float, overrun: bool, phase: int) -> dict:
-        row = {"t_s": t, "tick": tick, "seq": sample.seq if sample is not None else -1,
+        row = {"t_s": t, "wall_s": time.time(), "tick": tick, "seq": sample.seq if sample is not None else -1,
                "angle_rad": reading.theta if reading is not None else math.nan, "target_rad": target,
                "u_mu": u, "command_v": e_a, "dac_v": dac_v, "amp_enabled": self.rig.amplifier.enabled,
                "limit_low": self.rig.limit_low.tripped, "limit_high": self.rig.limit_high.tripped,

@@ -201,8 +201,6 @@ def test_signals_stop_through_safe_with_exit_130(tmp_path, sig, times):
 def test_kill_9_during_a_realtime_run_leaves_a_readable_recording(tmp_path):
     p = _slew_process(tmp_path)
     run_dir = _wait_armed(tmp_path)
-    armed_wall = [json.loads(l) for l in (run_dir / "events.jsonl").read_text().splitlines()
-                  if '"armed"' in l][0]["wall_time"]
     time.sleep(1.5)
     killed_at = time.time()
     p.kill()
@@ -211,12 +209,8 @@ def test_kill_9_during_a_realtime_run_leaves_a_readable_recording(tmp_path):
     assert run.meta["exit_status"] == "incomplete"
     t = run["t_s"]
     assert np.all(np.diff(t) > 0)
-    # Everything up to the last 0.25 s of the run is there. The wall time a row was taken is the arming
-    # time plus the sum of the measured periods up to it (ticks can be skipped on a loaded machine).
-    from datetime import datetime
-    armed = datetime.fromisoformat(armed_wall.replace("Z", "+00:00")).timestamp()
-    last_row_wall = armed + float(np.sum(run["period_s"]))
-    assert killed_at - last_row_wall <= 0.25 + 0.05
+    # Everything up to the last 0.25 s of the run is there (wall_s: the wall clock of each tick).
+    assert run["wall_s"][0] >= 0 and killed_at - run["wall_s"][-1] <= 0.25
 
 
 def test_loop_watchdog_trips_on_consecutive_overruns(tmp_path):
