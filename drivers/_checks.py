@@ -30,6 +30,10 @@ def show(value: Any) -> str:
 
 def finite(owner: str, field: str, value: Any) -> float:
     """``value`` as a float, or ValueError if it is not a finite real number."""
+    # Fast path for the common case (a plain float): the numbers.Real ABC check below costs
+    # more than the rest of a 1 kHz tick's validation together.
+    if type(value) is float and math.isfinite(value):
+        return value
     if not _is_number(value) or not math.isfinite(value):
         raise ValueError(f"{owner}: {field} must be a finite number, got {show(value)}")
     return float(value)
@@ -61,6 +65,8 @@ def fraction(owner: str, field: str, value: Any) -> float:
 
 def integer(owner: str, field: str, value: Any, *, lo: int | None = None, hi: int | None = None) -> int:
     """``value`` as an int within [lo, hi], or ValueError."""
+    if type(value) is int and (lo is None or value >= lo) and (hi is None or value <= hi):
+        return value  # fast path: a plain int in range (bool is a subclass, so not this type)
     if not isinstance(value, numbers.Integral) or isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{owner}: {field} must be an integer, got {show(value)}")
     value = int(value)
@@ -89,6 +95,20 @@ def finite_array(owner: str, what: str, x: Any) -> tuple[np.ndarray, bool]:
         bad = float(arr.reshape(-1)[~np.isfinite(arr.reshape(-1))][0])
         raise ValueError(f"{owner}: {what} must be finite, got {bad!r}")
     return arr, arr.ndim == 0
+
+
+def all_finite(arr: np.ndarray) -> bool:
+    """True if every element of the 1-D float64 array ``arr`` is finite (the caller, on False,
+    finds and names the bad element).
+
+    For the short vectors of one sample a Python sum is several times cheaper than
+    ``np.isfinite(arr).all()``, and exact as a test: NaN and ±inf propagate through a sum, so a
+    finite sum means every element is finite. Only a sum that overflows although its elements
+    are finite (|volts| ~ 1e308) falls through to the element-wise check.
+    """
+    if arr.shape[0] <= 64 and math.isfinite(sum(arr.tolist())):
+        return True
+    return bool(np.isfinite(arr).all())
 
 
 def unwrap(arr: np.ndarray, scalar: bool) -> Any:

@@ -18,6 +18,7 @@ state it is exactly 0.0 V. Initial state: disabled, brake engaged, 0 V.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from drivers import _checks
@@ -79,7 +80,7 @@ class AmplifierConfig:
         return m
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class AmpOutput:
     """What the amplifier does with one command.
 
@@ -96,6 +97,17 @@ class AmpOutput:
     clamped: bool
     live: bool
 
+    # One of these per tick: stored straight into the instance dict, which is what the generated
+    # frozen __init__ does through object.__setattr__, at half the cost.
+    def __init__(self, dac_v: float, armature_v: float, requested_v: float, clamped: bool,
+                 live: bool) -> None:
+        d = self.__dict__
+        d["dac_v"] = dac_v
+        d["armature_v"] = armature_v
+        d["requested_v"] = requested_v
+        d["clamped"] = clamped
+        d["live"] = live
+
 
 class MotorAmplifier:
     """The power stage's state (enable, brake) and its command → armature conversion."""
@@ -104,9 +116,19 @@ class MotorAmplifier:
         if not isinstance(config, AmplifierConfig):
             raise ValueError(f"MotorAmplifier: config must be an AmplifierConfig, got {config!r}")
         self.config = config
+        self._consts_for: AmplifierConfig | None = None   # the config _consts was computed from
+        self._consts = self._constants()
         self._enabled = False
         self._brake = config.brake_bit is not None  # no brake line: never "engaged"
         self._last = AmpOutput(0.0, 0.0, 0.0, False, False)
+
+    def _constants(self) -> tuple[str, float, float, int]:
+        # What every command needs from the (frozen) config, computed as the properties compute
+        # it; recomputed if ``config`` is replaced.
+        cfg = self.config
+        self._consts_for = cfg
+        self._consts = (cfg.name, cfg.limit_v, cfg.stage_gain, ~cfg.mask)
+        return self._consts
 
     # ---- state --------------------------------------------------------------------------
 
@@ -159,22 +181,27 @@ class MotorAmplifier:
     def drive(self, armature_v: float) -> AmpOutput:
         """Ask for ``armature_v`` volts at the motor: clamp to ±limit_v, gate by enable/brake,
         and give the DAC volts to write (armature / stage_gain)."""
-        cfg = self.config
-        requested = _checks.finite(cfg.name, "armature command (V)", armature_v)
-        limit = cfg.limit_v
-        clamped = abs(requested) > limit
-        armature = max(-limit, min(limit, requested))
-        if not self.live:
+        name, limit, stage_gain, _ = (self._consts if self.config is self._consts_for
+                                      else self._constants())
+        if type(armature_v) is float and math.isfinite(armature_v):
+            requested = armature_v
+        else:
+            requested = _checks.finite(name, "armature command (V)", armature_v)
+        if not (self._enabled and not self._brake):   # not self.live
             out = AmpOutput(0.0, 0.0, requested, False, False)
         else:
+            clamped = abs(requested) > limit
+            armature = max(-limit, min(limit, requested))
             # + 0.0 turns a −0.0 into 0.0: "exactly 0 V" should print as 0.0, too.
-            out = AmpOutput(armature / cfg.stage_gain + 0.0, armature + 0.0, requested, clamped, True)
+            out = AmpOutput(armature / stage_gain + 0.0, armature + 0.0, requested, clamped, True)
         self._last = out
         return out
 
     def command(self, command_v: float) -> AmpOutput:
         """A command in volts at the amplifier's input (the DAC / analog-computer output):
         armature = stage_gain · command_v, then as :meth:`drive`."""
+        if type(command_v) is float and math.isfinite(command_v):
+            return self.drive(self.config.stage_gain * command_v)
         v = _checks.finite(self.config.name, "command (V)", command_v)
         return self.drive(self.config.stage_gain * v)
 
@@ -202,5 +229,7 @@ class MotorAmplifier:
 
     def merge_do(self, do: int) -> int:
         """``do`` with this amplifier's bits replaced by :attr:`do_bits` (other lines kept)."""
-        do = _checks.integer(self.config.name, "digital-output word", do, lo=0)
-        return (do & ~self.config.mask) | self.do_bits
+        if type(do) is not int or do < 0:
+            do = _checks.integer(self.config.name, "digital-output word", do, lo=0)
+        not_mask = (self._consts if self.config is self._consts_for else self._constants())[3]
+        return (do & not_mask) | self.do_bits

@@ -51,6 +51,9 @@ from drivers.faults import (  # re-exported: the contract's faults live with the
     StaleSample,
 )
 
+_INF = math.inf
+_isfinite = math.isfinite
+
 __all__ = [
     "DAQ", "DAQFault", "DeviceFault", "DeviceStatus", "Disconnected", "DroppedSamples",
     "LimitSwitchTripped", "NotOpen", "OpenBridge", "ReadTimeout", "Sample", "SampleCheck",
@@ -94,7 +97,22 @@ def describe_status(status: int) -> str:
     return "|".join(names)
 
 
-@dataclass(frozen=True)
+_STATUS: dict[int, DeviceStatus] = {0: DeviceStatus.OK}
+"""``DeviceStatus(bits)`` by bits: building an IntFlag member costs about a microsecond, and a
+device reports the same few status words over and over (almost always 0)."""
+_STATUS_MAX = 1024  # a device sending ever-new words must not grow the cache without bound
+
+
+def _status(bits: int) -> DeviceStatus:
+    st = _STATUS.get(bits)
+    if st is None:
+        st = DeviceStatus(bits)
+        if len(_STATUS) < _STATUS_MAX:
+            _STATUS[bits] = st
+    return st
+
+
+@dataclass(frozen=True, init=False)
 class Sample:
     """One acquisition from the device.
 
@@ -111,28 +129,43 @@ class Sample:
     di: int = 0
     status: DeviceStatus = DeviceStatus.OK
 
-    def __post_init__(self) -> None:
-        owner = "Sample"
-        t = _checks.finite(owner, "t", self.t)
-        seq = _checks.integer(owner, "seq", self.seq, lo=0)
-        di = _checks.integer(owner, "di", self.di, lo=0)
-        status = _checks.integer(owner, "status", self.status, lo=0)
+    # Written out instead of the generated __init__ + __post_init__ because a backend builds one
+    # of these every tick: each field is validated and stored once (the generated pair stored
+    # each twice), plain floats and ints skip the numbers ABC checks, and the fields go straight
+    # into the instance dict (what the frozen dataclass's object.__setattr__ would do, slower).
+    # Checks, their order and their messages are those of the _checks helpers.
+    def __init__(self, t: float, seq: int, ai: np.ndarray, di: int = 0,
+                 status: DeviceStatus | int = DeviceStatus.OK) -> None:
+        if type(t) is not float or not _isfinite(t):
+            t = _checks.finite("Sample", "t", t)
+        if type(seq) is not int or seq < 0:
+            seq = _checks.integer("Sample", "seq", seq, lo=0)
+        if type(di) is not int or di < 0:
+            di = _checks.integer("Sample", "di", di, lo=0)
+        if type(status) is not int or status < 0:
+            status = _checks.integer("Sample", "status", status, lo=0)
         try:
-            ai = np.array(self.ai, dtype=np.float64)  # a copy: the caller's buffer may be reused
+            arr = np.array(ai, dtype=np.float64)  # a copy: the caller's buffer may be reused
         except (TypeError, ValueError):
-            raise ValueError(f"Sample: ai must be a sequence of volts, got {self.ai!r}") from None
-        if ai.ndim != 1:
-            raise ValueError(f"Sample: ai must be one-dimensional, got shape {ai.shape}")
-        bad = np.flatnonzero(~np.isfinite(ai))
-        if bad.size:
-            k = int(bad[0])
-            raise ValueError(f"Sample: ai[{k}] must be finite volts, got {float(ai[k])!r} (seq {seq})")
-        ai.setflags(write=False)
-        object.__setattr__(self, "t", t)
-        object.__setattr__(self, "seq", seq)
-        object.__setattr__(self, "ai", ai)
-        object.__setattr__(self, "di", di)
-        object.__setattr__(self, "status", DeviceStatus(status))
+            raise ValueError(f"Sample: ai must be a sequence of volts, got {ai!r}") from None
+        if arr.ndim != 1:
+            raise ValueError(f"Sample: ai must be one-dimensional, got shape {arr.shape}")
+        # _checks.all_finite, inlined (the sum test is exact: see there).
+        if not ((arr.shape[0] <= 64 and _isfinite(sum(arr.tolist()))) or _checks.all_finite(arr)):
+            k = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise ValueError(f"Sample: ai[{k}] must be finite volts, got {float(arr[k])!r} (seq {seq})")
+        arr.setflags(write=False)
+        st = _STATUS.get(status)
+        d = self.__dict__
+        d["t"] = t
+        d["seq"] = seq
+        d["ai"] = arr
+        d["di"] = di
+        d["status"] = st if st is not None else _status(status)
+
+    def __post_init__(self) -> None:
+        # Only a dataclass *subclass* with a generated __init__ gets here: validate the same way.
+        Sample.__init__(self, self.t, self.seq, self.ai, self.di, self.status)
 
     # The generated __eq__ would compare arrays element-wise and fail on truth-testing.
     def __eq__(self, other: object) -> bool:
@@ -253,9 +286,18 @@ class SampleCheck:
 
         ``now`` (s, same timebase as ``sample.t``) is needed only for the ``max_age_s`` check.
         """
+        prev = self.last
+        # Fast path, the clean stream of every tick: a Sample exactly one seq after the previous,
+        # later in time, young enough, status OK. Nothing below would raise for it, and the
+        # baseline moves to it, exactly as the full checks below do.
+        if (prev is not None and type(sample) is Sample and sample.seq == prev.seq + 1
+                and sample.t > prev.t and not sample.status
+                and (self.max_age_s is None or now is None
+                     or (type(now) is float and now - sample.t <= self.max_age_s))):
+            self.last = sample
+            return sample
         if not isinstance(sample, Sample):
             raise TypeError(f"{self.source}: expected a Sample, got {type(sample).__name__}")
-        prev = self.last
         src = self.source
         if prev is not None:
             if sample.seq == prev.seq:
@@ -409,10 +451,15 @@ class DAQ(abc.ABC):
         Raises ``ReadTimeout`` (no sample), ``StaleSample``, ``DroppedSamples``, ``DeviceFault``,
         ``Disconnected``/``NotOpen``.
         """
-        self._require_open("read")
-        timeout = _checks.positive(self.name, "read timeout", timeout)
+        if not self._is_open:
+            self._require_open("read")
+        if type(timeout) is not float or not 0.0 < timeout < _INF:
+            timeout = _checks.positive(self.name, "read timeout", timeout)
         try:
-            sample = self._guard("read", self._read, timeout)
+            try:
+                sample = self._read(timeout)
+            except OSError as e:  # as _guard does, without the extra call on every tick
+                raise Disconnected(f"{self.name}: read failed: {e}") from e
         except Disconnected as e:
             # TimeoutError is an OSError, but a read that timed out is a stale sample, not a
             # lost link: keep the two apart for the supervisor.
@@ -420,7 +467,7 @@ class DAQ(abc.ABC):
                 raise ReadTimeout(f"{self.name}: no sample within {timeout:g} s ({e.__cause__})",
                                   timeout_s=timeout) from e.__cause__
             raise
-        if not isinstance(sample, Sample):
+        if type(sample) is not Sample and not isinstance(sample, Sample):
             raise TypeError(f"{self.name}: backend returned {type(sample).__name__}, not a Sample")
         if sample.n_ai != self.n_ai:
             raise ValueError(f"{self.name}: backend returned {sample.n_ai} analog inputs at seq "
@@ -432,21 +479,27 @@ class DAQ(abc.ABC):
 
         Every loop tick writes (zeros included): a write is the device watchdog's keep-alive.
         """
-        self._require_open("write")
-        ao = np.array(ao_volts, dtype=np.float64).reshape(-1)
+        if not self._is_open:
+            self._require_open("write")
+        ao = np.array(ao_volts, dtype=np.float64)  # the one copy: the backend gets it read-only
+        if ao.ndim != 1:
+            ao = ao.reshape(-1)
         if ao.shape[0] != self.n_ao:
             raise ValueError(f"{self.name}: write got {ao.shape[0]} analog outputs, "
                              f"expected n_ao = {self.n_ao}")
-        bad = np.flatnonzero(~np.isfinite(ao))
-        if bad.size:
-            k = int(bad[0])
+        if not ((ao.shape[0] <= 64 and _isfinite(sum(ao.tolist()))) or _checks.all_finite(ao)):
+            k = int(np.flatnonzero(~np.isfinite(ao))[0])
             raise ValueError(f"{self.name}: analog output {k} must be finite volts, got {float(ao[k])!r}")
-        do = _checks.integer(self.name, "digital-output word", do, lo=0)
+        if type(do) is not int or do < 0:
+            do = _checks.integer(self.name, "digital-output word", do, lo=0)
         if do >> self.n_do:
             raise ValueError(f"{self.name}: digital-output word {do:#x} has bits beyond "
                              f"n_do = {self.n_do}")
         ao.setflags(write=False)
-        self._guard("write", self._write, ao, do)
+        try:
+            self._write(ao, do)
+        except OSError as e:  # as _guard does
+            raise Disconnected(f"{self.name}: write failed: {e}") from e
 
     def zero_outputs(self) -> None:
         """Write 0 V on every analog output and clear the digital outputs (stays open)."""

@@ -58,6 +58,25 @@ def _is_at_rail(channel: AnalogChannel, rail_fraction: float, volts: ArrayLike) 
     return bool(at) if scalar else at
 
 
+def _fast_band(channel: AnalogChannel, rail_fraction: float) -> tuple | None:
+    """What ``read`` needs to take one converter reading in plain float arithmetic, exactly as
+    ``_check_rail`` and ``AnalogChannel.is_saturated`` would judge it: (index, rail_v, lsb_v,
+    q_lo, q_hi), or None if the channel has no index or is a subclass (its methods may differ).
+
+    A reading v is clear of the rails iff |v| < rail_v and, for a quantized channel, its code
+    round(v / lsb_v) lies strictly between min_count and max_count. With round-half-even (numpy's
+    rint and Python's round alike) and min_count even, max_count odd, that is exactly
+    min_count + 0.5 < v / lsb_v <= max_count − 0.5 — no rounding, no clipping needed. (An
+    unquantized channel saturates at |v| >= range_v, already implied by |v| >= rail_v.)
+    """
+    if type(channel) is not AnalogChannel or channel.index is None:
+        return None
+    rail_v = rail_fraction * channel.range_v
+    if channel.bits is None:
+        return (channel.index, rail_v, None, 0.0, 0.0)
+    return (channel.index, rail_v, channel.lsb_v, channel.min_count + 0.5, channel.max_count - 0.5)
+
+
 @dataclass(frozen=True, kw_only=True)
 class PotBridge:
     """The angle potentiometer bridge, Eq. 21 with the reference pot's null:
@@ -88,6 +107,13 @@ class PotBridge:
         set_(self, "c_p_raw", _checks.nonzero(owner, "c_p_raw", self.c_p_raw))
         set_(self, "theta_null", _checks.finite(owner, "theta_null", self.theta_null))
         set_(self, "rail_fraction", _checks.fraction(owner, "rail_fraction", self.rail_fraction))
+        # read()'s constants, computed once as angle() computes them every call (not fields:
+        # repr, ==, hash and replace() see only the four above). None: read() takes the general
+        # path — a channel subclass, no index, or a subclass overriding angle().
+        band = _fast_band(self.channel, self.rail_fraction)
+        set_(self, "_read_consts",
+             None if band is None or type(self).angle is not PotBridge.angle
+             else (*band, self.channel.offset_v, self.theta_null, self.c_p))
 
     @classmethod
     def from_adc_cp(cls, *, channel: AnalogChannel, c_p: float, theta_null: float = 0.0,
@@ -128,6 +154,17 @@ class PotBridge:
 
     def read(self, sample: Sample) -> float:
         """θ [rad] from this channel (``channel.index``) of a sample."""
+        k = self._read_consts
+        if k is not None and type(sample) is Sample:
+            # The 1 kHz path: a Sample's ai is a 1-D float64 array of finite volts, so this is
+            # volts_in + angle in floats — the same IEEE operations in the same order. Anything
+            # else (a rail, an index beyond ai) takes the general path, which raises.
+            index, rail_v, lsb, q_lo, q_hi, offset_v, theta_null, c_p = k
+            ai = sample.ai
+            if index < ai.shape[0]:
+                v = ai.item(index)
+                if -rail_v < v < rail_v and (lsb is None or q_lo < v / lsb <= q_hi):
+                    return theta_null + (v - offset_v) / c_p
         return float(self.angle(self.channel.volts_in(sample.ai)))
 
     def at_rail(self, volts: ArrayLike) -> bool | np.ndarray:
@@ -163,6 +200,11 @@ class StrainBridge:
         set_ = object.__setattr__
         set_(self, "c_s", _checks.nonzero(owner, "c_s", self.c_s))
         set_(self, "rail_fraction", _checks.fraction(owner, "rail_fraction", self.rail_fraction))
+        # read()'s constants (see PotBridge.__post_init__).
+        band = _fast_band(self.channel, self.rail_fraction)
+        set_(self, "_read_consts",
+             None if band is None or type(self).strain is not StrainBridge.strain
+             else (*band, self.channel.offset_v, self.c_s_adc))
 
     @classmethod
     def from_gage_factor(cls, *, channel: AnalogChannel, gage_factor: float, excitation_v: float,
@@ -204,6 +246,15 @@ class StrainBridge:
 
     def read(self, sample: Sample) -> float:
         """ε from this channel (``channel.index``) of a sample."""
+        k = self._read_consts
+        if k is not None and type(sample) is Sample:
+            # As PotBridge.read: volts_in + strain in floats; a rail takes the general path.
+            index, rail_v, lsb, q_lo, q_hi, offset_v, c_s_adc = k
+            ai = sample.ai
+            if index < ai.shape[0]:
+                v = ai.item(index)
+                if -rail_v < v < rail_v and (lsb is None or q_lo < v / lsb <= q_hi):
+                    return (v - offset_v) / c_s_adc
         return float(self.strain(self.channel.volts_in(sample.ai)))
 
     def at_rail(self, volts: ArrayLike) -> bool | np.ndarray:

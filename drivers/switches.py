@@ -56,6 +56,7 @@ class LimitSwitch:
         self._count = 0
         self._tripped = False
         self._active: bool | None = None  # last raw reading; None before the first
+        self._plain = type(self).is_active is LimitSwitch.is_active  # update() may inline it
 
     @property
     def name(self) -> str:
@@ -78,13 +79,19 @@ class LimitSwitch:
 
     def is_active(self, di: int) -> bool:
         """Whether the digital-input word ``di`` has this switch at its active level (no state)."""
-        di = _checks.integer(self.name, "digital-input word", di, lo=0)
-        high = bool((di >> self.config.bit) & 1)
-        return high == self.config.active_high
+        if type(di) is not int or di < 0:
+            di = _checks.integer(self.name, "digital-input word", di, lo=0)
+        cfg = self.config
+        high = bool((di >> cfg.bit) & 1)
+        return high == cfg.active_high
 
     def update(self, di: int) -> bool:
         """Feed one digital-input word; returns :attr:`tripped`."""
-        self._active = self.is_active(di)
+        if type(di) is int and di >= 0 and self._plain:
+            cfg = self.config   # is_active, inlined: this runs twice a tick
+            self._active = ((di >> cfg.bit) & 1 == 1) == cfg.active_high
+        else:
+            self._active = self.is_active(di)
         if self._tripped:
             return True
         self._count = self._count + 1 if self._active else 0
