@@ -245,6 +245,10 @@ class RigSim(DAQ):
     def _open(self) -> None:
         if self._link_down(self.stepper.time):
             raise ConnectionRefusedError(f"no device (injected disconnect at t={self.stepper.time:.6g} s)")
+        # Every transition the mechanics can need, built first (before the real-time clock starts):
+        # a regime switch or an event bisection inside a sample is then a few cached matrix
+        # products, never a matrix exponential.
+        self.stepper.warm()
         self._feed_tick = None
         self._tripped = False
         self._accepted = None

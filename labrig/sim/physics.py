@@ -33,6 +33,11 @@ The one smooth nonlinearity, quadratic air drag −½ρ_air C_d w |v| v with v(x
 projected on the hub and the modes by Gauss–Legendre quadrature and enters as the held force f
 with an exponential Adams–Bashforth-2 ramp (Cox & Matthews' ETD2): second order, one drag
 evaluation per step, and the linear part stays exact. See :mod:`labrig.sim.stepper`.
+
+Transitions are cached per (piece, step level) and shared, process-wide, between pieces and models
+whose augmented matrices are byte-identical (so sharing changes no bit). :meth:`TruthModel.warm`
+builds every reachable piece (:meth:`TruthModel.regions`) at every level the stepper can take in
+it, up front: the DAQ's open() does it, so a sample never waits for a matrix exponential.
 """
 
 from __future__ import annotations
@@ -49,6 +54,15 @@ from labrig.sim.config import Resolved
 
 if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
     from labrig.config import RigConfig
+
+
+# Step transitions shared by every model in the process, keyed by the exact input of the matrix
+# exponential (the bytes of the augmented matrix, and the step), so sharing cannot change a bit:
+# regions with the same dynamics (contact ±1; the brake while stuck), a rig opened again or a second
+# sim of the same rig compute none. First in, first out beyond SHARED_STEPS_MAX entries (each one
+# nz×nz matrix, ~10 kB for 6 truth modes); a model keeps its own references to what it uses.
+_SHARED_STEPS: dict[tuple[bytes, float], np.ndarray] = {}
+SHARED_STEPS_MAX = 4096
 
 
 class Region(NamedTuple):
@@ -167,6 +181,9 @@ class TruthModel:
         self._drag_setup()
         self._systems: dict[Region, RegionSystem] = {}
         self._steps: dict[tuple[Region, int], np.ndarray] = {}
+        self._aug_key: dict[Region, bytes] = {}     # region → bytes of its augmented matrix
+        self._impact_setup: dict[bool, tuple[np.ndarray, np.ndarray, float, np.ndarray]] = {}
+        self._warm_clamp: set[bool] = set()
 
     # ---- forces ----------------------------------------------------------------------------
 
@@ -220,6 +237,54 @@ class TruthModel:
         c = np.zeros(self.nq)
         c[self.im], c[self.ih] = -1.0, 1.0
         return c
+
+    def motor_free(self, clamp: bool) -> bool:
+        """Whether the motor side can move (not when the clamp holds a shaft without backlash)."""
+        return not (clamp and self.im == self.ih)
+
+    def switching(self, r: Region) -> bool:
+        """Whether a step in ``r`` can end in another piece (backlash or a friction torque)."""
+        return self.split or r.slip is not None
+
+    def base(self, r: Region) -> int:
+        """Coarsest step level taken in ``r`` (T/2^base): substeps apply while a nonlinearity is on."""
+        return self.base_level if (self.drag or self.switching(r)) else 0
+
+    def regions(self, clamp: bool | None = None) -> list[Region]:
+        """Every piece the stepper can be in (with the hub clamped as given; None: either way).
+
+        The same enumeration as the stepper's rules: the amplifier can drive only a connected
+        motor; a friction piece (stuck or sliding either way) whenever there is a friction torque
+        and the motor side is free, else none; backlash contact only with backlash."""
+        clamps = (False, True) if clamp is None else (bool(clamp),)
+        driven = (False, True) if self.sim.motor.connected else (False,)
+        contacts = (0, 1, -1) if self.split else (0,)
+        out = []
+        for c in clamps:
+            for d in driven:
+                for b in (True, False):
+                    slips = ((0, 1, -1) if self.friction_torque(b) > 0.0 and self.motor_free(c)
+                             else (None,))
+                    for k in contacts:
+                        for sl in slips:
+                            out.append(Region(driven=d, brake=b, clamp=c, contact=k, slip=sl))
+        return out
+
+    def warm(self, clamp: bool | None = None) -> None:
+        """Build, once, every piece's system and its transitions for every step the stepper can take
+        in it (levels base..max_level: the period, the substeps and every event bisection), so that
+        no matrix exponential is computed while the mechanics run. ``clamp`` as in :meth:`regions`."""
+        clamps = (False, True) if clamp is None else (bool(clamp),)
+        todo = [c for c in clamps if c not in self._warm_clamp]
+        if not todo:
+            return
+        for c in todo:
+            for r in self.regions(c):
+                self.system(r)
+                for level in range(self.base(r), self.max_level + 1):
+                    self.step_matrix(r, level)
+            self._impact_geometry(c)
+            self._warm_clamp.add(c)
 
     def system(self, r: Region) -> RegionSystem:
         got = self._systems.get(r)
@@ -293,13 +358,26 @@ class TruthModel:
         key = (r, level)
         S = self._steps.get(key)
         if S is None:
-            S = self._steps[key] = self._build_step(r, self.period / 2**level)
+            ak = self._aug_key.get(r)
+            if ak is None:
+                ak = self._aug_key[r] = self._augmented(r).tobytes()
+            h = self.period / 2**level
+            shared = (ak, h)
+            S = _SHARED_STEPS.get(shared)
+            if S is None:
+                S = self._build_step(r, h)
+                S.flags.writeable = False          # shared: between regions, models, the fast path
+                while len(_SHARED_STEPS) >= SHARED_STEPS_MAX:
+                    _SHARED_STEPS.pop(next(iter(_SHARED_STEPS)), None)
+                _SHARED_STEPS[shared] = S
+            self._steps[key] = S
         return S
 
-    def _build_step(self, r: Region, h: float) -> np.ndarray:
+    def _augmented(self, r: Region) -> np.ndarray:
+        """Z of the augmented system (x, u, 1, f, w, ġ): ẋ = Ax + Bu u + bc + Bf (f + w), ẇ = ġ,
+        w(0) = 0 (the force ramp)."""
         sy = self.system(r)
         nx, nq = self.nx, self.nq
-        # Augmented (x, u, 1, f, w, ġ) with ẋ = Ax + Bu u + bc + Bf (f + w), ẇ = ġ, w(0) = 0.
         na = nx + 2 + 3 * nq
         Z = np.zeros((na, na))
         Z[:nx, :nx] = sy.A
@@ -311,7 +389,14 @@ class TruthModel:
         Z[:nx, fa] = sy.Bf
         Z[:nx, wa] = sy.Bf
         Z[wa, ga] = np.eye(nq)
-        E = sla.expm(Z * h)
+        return Z
+
+    def _build_step(self, r: Region, h: float) -> np.ndarray:
+        """The transition of ``r`` over h, computed afresh (one expm; :meth:`step_matrix` caches it)."""
+        nx, nq = self.nx, self.nq
+        fa = slice(nx + 2, nx + 2 + nq)
+        ga = slice(nx + 2 + 2 * nq, nx + 2 + 3 * nq)
+        E = sla.expm(self._augmented(r) * h)
         S = np.eye(self.nz)
         S[:nx, :nx + 2] = E[:nx, :nx + 2]
         S[:nx, self.sf] = E[:nx, fa]
@@ -325,17 +410,25 @@ class TruthModel:
         contact, relative velocity reversed times the restitution; the gap is closed exactly.
         Returns the separation speed left after the impact (0 for a plastic impact)."""
         nq = self.nq
-        f = self.free_coords(clamp)
-        cf = self.contact_dir()[f]
-        Minv = np.linalg.inv(self.M[np.ix_(f, f)])
-        w = Minv @ cf
-        s = float(cf @ w)
+        f, w, s, c = self._impact_geometry(clamp)
         v = z[nq:2 * nq]
-        rel = float(self.contact_dir() @ v)         # θ̇ − θ̇_m: negative when closing at contact = +1
+        rel = float(c @ v)                          # θ̇ − θ̇_m: negative when closing at contact = +1
         impulse = -(1.0 + self.restitution) * rel / s
         v[f] += w * impulse
         z[self.im] = z[self.ih] + contact * self.half_gap
         return abs(self.restitution * rel)
+
+    def _impact_geometry(self, clamp: bool) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """(free coordinates f, w = M_ff⁻¹ c_f, s = c_fᵀ w, contact direction c) of an impact."""
+        got = self._impact_setup.get(clamp)
+        if got is None:
+            f = self.free_coords(clamp)
+            c = self.contact_dir()
+            cf = c[f]
+            Minv = np.linalg.inv(self.M[np.ix_(f, f)])
+            w = Minv @ cf
+            got = self._impact_setup[clamp] = (f, w, float(cf @ w), c)
+        return got
 
     def energy(self, z: np.ndarray) -> float:
         """Kinetic + strain energy ½ q̇ᵀM q̇ + ½ qᵀK q, J (the magnetic energy of i_a not included)."""

@@ -36,7 +36,8 @@ from labrig.sim.physics import TruthModel
 if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
     from labrig.config import RigConfig
 
-BLOCK = 1024   # samples of noise/drift drawn at a time
+BLOCK = 64     # samples of noise/drift drawn at a time (small: a refill must fit in a sample period;
+               # the streams are the same whatever the block size)
 
 
 class Instruments:

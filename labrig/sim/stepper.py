@@ -14,6 +14,11 @@ Why this scheme (and not fixed-step RK4):
   two halves, recursively, down to T/(substeps·2^event_bisections) (≈1 µs at 1 kHz): dyadic
   event location with precomputed transitions, a few extra matrix products per event. At that
   resolution the event is taken: an impact map when teeth meet, a lock when a sliding shaft stops.
+  The transitions of every piece for every one of those step sizes are built by :meth:`warm`
+  (``RigSim.open`` calls it), so no sample ever computes a matrix exponential (a fresh one costs
+  ~0.2 ms, up to ~8 ms with BLAS threads contending on a busy host: a whole sample period, and
+  every new regime and bisection depth would pay it mid-run). A rejected step's drag force is
+  reused by its first half (same state, same history).
   (Within one piece a switching function cannot cross and re-cross in a step: free flight of the
   teeth and the tooth torque vary on the beam's time scales, ≥ 17 ms for 6 modes of either rig.)
 * **Air drag** is smooth and weak (it changes the first-mode decay over seconds): it is held as a
@@ -52,7 +57,15 @@ class Stepper:
         self._fast_S: np.ndarray | None = None
         self._f_prev: np.ndarray | None = None      # drag history (AB2)
         self._h_prev = 0.0
+        self._warm = False                          # keep every transition built (see warm())
         self._load_in_slots()
+
+    def warm(self) -> None:
+        """Build every transition the mechanics can need (all pieces, every step and bisection level)
+        now, so no sample ever pays for a matrix exponential; from then on a clamp change builds
+        the other clamp state's pieces at once (in the fixture call, not in a sample)."""
+        self._warm = True
+        self.m.warm(self.region.clamp)
 
     # ---- externals ------------------------------------------------------------------------
 
@@ -80,6 +93,8 @@ class Stepper:
         if new.driven != r.driven and not new.driven and m.icur is not None:
             # An opened armature circuit: the current dies in the flyback path within microseconds.
             self.z[m.icur] = 0.0
+        if new.clamp != r.clamp and self._warm:
+            m.warm(new.clamp)
         if new.clamp and not r.clamp:
             self.z[m.nq + m.ih] = 0.0
             self._reset_history()
@@ -119,7 +134,7 @@ class Stepper:
         return 0
 
     def _motor_free(self, r: Region) -> bool:
-        return not (r.clamp and self.m.im == self.m.ih)
+        return self.m.motor_free(r.clamp)
 
     def _with_slip(self, r: Region) -> Region:
         """The friction piece consistent with the current velocity (None if there is no torque)."""
@@ -144,11 +159,10 @@ class Stepper:
     # ---- advancing --------------------------------------------------------------------------
 
     def _switching(self, r: Region) -> bool:
-        return self.m.split or r.slip is not None
+        return self.m.switching(r)
 
     def _base(self, r: Region) -> int:
-        m = self.m
-        return m.base_level if (m.drag or self._switching(r)) else 0
+        return self.m.base(r)
 
     def advance(self, ticks: int) -> None:
         """Advance the mechanics by ``ticks`` (ticks_per_sample per sample period)."""
@@ -199,25 +213,29 @@ class Stepper:
             return f, np.zeros_like(f)
         return f, (f - self._f_prev) / self._h_prev
 
-    def _adv(self, j: int) -> None:
+    def _adv(self, j: int, fg: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """One step of T/2^j from the current state, redone as two halves if it ends in another piece.
+        ``fg``: the drag force and slope at this state, when a rejected step already computed them."""
         m = self.m
         r = self.region
-        if j < self._base(r):
+        switching = m.split or r.slip is not None
+        if j < (m.base_level if (m.drag or switching) else 0):
             self._adv(j + 1)
             self._adv(j + 1)
             return
         z = self.z
         h = m.period / (1 << j)
         if m.drag:
-            f, g = self._forces(z, h)
+            f, g = self._forces(z, h) if fg is None else fg
             z[m.sf] = f
             z[m.sg] = g
         zn = m.step_matrix(r, j) @ z
-        if self._switching(r):
+        if switching:
             rn = self._classify(zn, r)
             if rn != r:
                 if j < self.L:
-                    self._adv(j + 1)
+                    # Same state, same drag history: the first half has the same force and slope.
+                    self._adv(j + 1, (f, g) if m.drag else None)
                     self._adv(j + 1)
                     return
                 rn = self._enter(zn, r, rn)
