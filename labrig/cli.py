@@ -63,6 +63,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU when the OS allows")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=_cmd_slew)
+
+    from labrig import calib_cmd
+
+    calib_cmd.add_parser(sub)
     return p
 
 
@@ -111,6 +115,13 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                            f"({cfg.controller.terminal_freeze:g} s), got {args.time}")
         cfg = cfg.replace(controller={"slew_time": args.time})
     rig = build_rig(cfg, args.backend, seed=args.seed, max_sample_age=None)
+    from labrig.calib_cmd import apply_calibration, newest_valid
+
+    cal, cal_warning = newest_valid(cfg, args.backend)
+    if cal is not None:
+        apply_calibration(rig, cal)
+    if cal_warning and not args.json:
+        print(f"warning: {cal_warning}", file=sys.stderr)
     d = design(cfg, torque_shaping=args.torque_shaping and args.gains == "design",
                velocity_gains=args.velocity_gains)
     target = math.radians(args.deg) if args.deg is not None else cfg.controller.slew_angle
@@ -119,7 +130,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                                       time_varying=args.time_varying, torque_shaping=args.torque_shaping,
                                       velocity_gains=args.velocity_gains),
                        record_root=None if args.no_record else Path(args.record), rt_priority=args.rt,
-                       overrun_limit=args.overrun_limit,
+                       overrun_limit=args.overrun_limit, calibration=cal,
                        cpu=args.cpu)
     result = SlewLoop(rig, d, opts).run()
     if args.json:
@@ -136,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = _parser().parse_args(argv)
         if not getattr(args, "command", None):
-            raise BadInput("labrig: a command is required (design, slew); see labrig --help")
+            raise BadInput("labrig: a command is required (design, slew, calibrate); see labrig --help")
         return args.func(args)
     except BadInput as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -199,6 +199,25 @@ class Paper:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Calibration:
+    """How ``labrig calibrate`` runs on this rig and when its result counts (calibration/, issue 5)."""
+
+    directory: str = spec("calibrations", doc="calibration files, relative to the working directory")
+    max_age_days: float = spec(30.0, check="positive", doc="older calibrations are stale (hardware refuses to arm)")
+    angles_deg: list[float] = spec([], doc="known hub angles, deg (default: 7 over the soft range)")
+    max_strain: float = spec(4e-4, check="positive", doc="largest root strain of the known loads")
+    strain_steps: int = spec(3, check="positive", doc="known loads of each sign, up to max_strain")
+    samples: int = spec(200, check="positive", doc="samples averaged per point")
+    settle_samples: int = spec(20, check="nonneg", doc="samples discarded after each point is set")
+    zero_samples: int = spec(1000, check="positive", doc="samples of the zero/bias window")
+    max_residual_deg: float = spec(0.02, check="positive", doc="largest pot-fit residual accepted, deg")
+    max_nonlinearity_percent: float = spec(0.1, check="positive", doc="largest residual accepted, % of span")
+    max_strain_residual_percent: float = spec(0.5, check="positive",
+                                              doc="largest gauge-fit residual accepted, % of span")
+    hysteresis_detect_deg: float = spec(0.01, check="positive", doc="hysteresis above this is reported, deg")
+
+
+@dataclass(frozen=True, kw_only=True)
 class RigConfig:
     """One rig file, validated. ``source`` is the file it came from (for messages)."""
 
@@ -212,6 +231,7 @@ class RigConfig:
     limits: Limits = spec()
     wiring: Wiring = field(default_factory=Wiring)
     paper: Paper = field(default_factory=Paper)
+    calibration: Calibration = field(default_factory=Calibration)
     sim: dict = spec({}, doc="simulated-rig options (validated by labrig.sim)")
     source: str = field(default="<memory>", metadata={"doc": "file path"})
 
