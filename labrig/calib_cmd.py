@@ -475,18 +475,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``labrig calibrate`` on its own (tests; the same exit codes as ``labrig``)."""
-    from labrig.cli import _Parser
+    """``labrig calibrate`` on its own (the same parser, exit codes and error handling as ``labrig``)."""
+    from labrig.cli import main as labrig_main
 
-    p = _Parser(prog="labrig")
-    sub = p.add_subparsers(dest="command", parser_class=_Parser)
-    add_parser(sub)
-    try:
-        args = p.parse_args(["calibrate", *(argv or [])])
-        return args.func(args)
-    except BadInput as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return EXIT_ABORTED
+    return labrig_main(["calibrate", *(argv or [])])

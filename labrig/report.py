@@ -134,7 +134,7 @@ def format_design(rep: dict) -> str:
             out.append(f"  {fb if k == 0 else '':<12} {k + 1:>4}   {_fmt_mode(ours[k] if k < len(ours) else None)}"
                        f"   {_fmt_mode(theirs[k] if k < len(theirs) else None)}"
                        f"   {_fmt_mode(ref[k] if k < len(ref) else None)}")
-    out.append(f"  open loop: " + ", ".join(_fmt_mode(m) for m in rep["open_loop_modes"]))
+    out.append("  open loop: " + ", ".join(_fmt_mode(m) for m in rep["open_loop_modes"]))
     out.append(f"  rigid/real poles with {rep['feedback']} feedback: "
                + ", ".join(f"{p:.3f}" for p in rep["closed_loop_real_poles"]) + " 1/s")
     s = rep["schedule"]
