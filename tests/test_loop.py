@@ -225,3 +225,16 @@ def test_loop_watchdog_trips_on_consecutive_overruns(tmp_path):
     assert r.exit_status == "loop_watchdog" and r.exit_code == 3
     assert r.summary["loop"]["overruns"] >= 5
     _ends_safe(r, rig)
+
+
+def test_hardware_without_a_calibration_refuses_to_arm(tmp_path):
+    # A rig that is not the simulated one (rig.sim is None) must not arm on nominal constants.
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))
+    sim = rig.sim
+    rig.sim = None
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False, calibration=None)
+    with pytest.raises(BadInput, match="no valid calibration"):
+        SlewLoop(rig, design(cfg), opts).run()
+    assert not rig.amplifier.enabled and sim.outputs.armature_v == 0.0
