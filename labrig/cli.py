@@ -120,8 +120,8 @@ def _cmd_slew(args: argparse.Namespace) -> int:
     cal, cal_warning = newest_valid(cfg, args.backend)
     if cal is not None:
         apply_calibration(rig, cal)
-    if cal_warning and not args.json:
-        print(f"warning: {cal_warning}", file=sys.stderr)
+    if cal is not None and cal_warning and not args.json:
+        print(f"warning: {cal_warning}", file=sys.stderr)     # e.g. newer files were invalid and skipped
     d = design(cfg, torque_shaping=args.torque_shaping and args.gains == "design",
                velocity_gains=args.velocity_gains)
     target = math.radians(args.deg) if args.deg is not None else cfg.controller.slew_angle
@@ -131,6 +131,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                                       velocity_gains=args.velocity_gains),
                        record_root=None if args.no_record else Path(args.record), rt_priority=args.rt,
                        overrun_limit=args.overrun_limit, calibration=cal,
+                       calibration_note=None if cal is not None else cal_warning,
                        cpu=args.cpu)
     result = SlewLoop(rig, d, opts).run()
     if args.json:

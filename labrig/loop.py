@@ -100,6 +100,7 @@ class SlewOptions:
     record_root: Path | None = Path("runs")
     record_dir: Path | None = None             # exact directory (overrides record_root)
     calibration: dict | None = None
+    calibration_note: str | None = None        # why there is none (where it was looked for), for the warning
     rt_priority: bool = False
     cpu: int | None = None
     stream: Any = None                         # live sink with put_nowait(row) (labrig.live)
@@ -252,8 +253,10 @@ class SlewLoop:
                 raise BadInput(f"controller gains {name} are not finite; refusing to arm")
         if self.opts.calibration is None:
             if self.rig.sim is None:
-                raise BadInput("no valid calibration for this rig; run `labrig calibrate` before arming hardware")
-            self.warn("no calibration: using the rig file's nominal c_p, c_s and zero offsets (simulated rig)")
+                why = f" ({self.opts.calibration_note})" if self.opts.calibration_note else ""
+                raise BadInput(f"no valid calibration for this rig{why}; run `labrig calibrate` before arming hardware")
+            self.warn(self.opts.calibration_note or
+                      "no calibration: using the rig file's nominal c_p, c_s and zero offsets (simulated rig)")
         thetas = []
         for _ in range(self.opts.preflight_samples):
             self.rig.command(0.0)              # keep-alive for the device watchdog; amplifier still disabled

@@ -29,7 +29,7 @@ def test_slew_screen(tmp_path, capsys):
     for word in ("final angle", "overshoot", "settling", "peak root strain", "residual vibration", "peak |e_a|",
                  "interlocks", "period error"):
         assert word in cap.out
-    assert "nominal c_p" in cap.err                  # the simulated rig runs uncalibrated, with a warning
+    assert "nominal constants" in cap.err            # the simulated rig runs uncalibrated, with a warning
 
 
 @pytest.mark.parametrize("argv,needle", [
