@@ -62,11 +62,17 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--rt", action="store_true", help="try real-time priority (SCHED_FIFO); never required")
     s.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU when the OS allows")
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--rerun", default=None, metavar="SINK",
+                   help="live view: spawn | connect[=URL] | serve[=PORT] (127.0.0.1 only) | save=FILE.rrd | off "
+                        "(default: off in CI or without a display, else spawn)")
     s.set_defaults(func=_cmd_slew)
 
     from labrig import calib_cmd
 
     calib_cmd.add_parser(sub)
+    from labrig import view_cmd
+
+    view_cmd.add_parser(sub)
     return p
 
 
@@ -133,7 +139,19 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                        overrun_limit=args.overrun_limit, calibration=cal,
                        calibration_note=None if cal is not None else cal_warning,
                        cpu=args.cpu)
-    result = SlewLoop(rig, d, opts).run()
+    from labrig.live import build_stream
+
+    stream = build_stream(args.rerun, cfg, rate_hz=args.rate, torque_shaping=args.torque_shaping,
+                          warn=lambda text: print(f"warning: {text}", file=sys.stderr))
+    opts.stream = stream
+    loop = SlewLoop(rig, d, opts)
+    if stream is not None:
+        stream.watch_events(loop.events)
+    try:
+        result = loop.run()
+    finally:
+        drops = stream.close() if stream is not None else 0
+    result.summary["stream_drops"] = result.summary.get("stream_drops", 0) + drops
     if args.json:
         print(json.dumps(slew_json(result), allow_nan=True))
     else:
@@ -148,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = _parser().parse_args(argv)
         if not getattr(args, "command", None):
-            raise BadInput("labrig: a command is required (design, slew, calibrate); see labrig --help")
+            raise BadInput("labrig: a command is required (design, slew, calibrate, view); see labrig --help")
         return args.func(args)
     except BadInput as exc:
         print(f"error: {exc}", file=sys.stderr)

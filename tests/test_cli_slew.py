@@ -49,3 +49,16 @@ def test_bad_slew_arguments_exit_2_with_one_line(argv, needle, capsys):
     err = capsys.readouterr().err
     assert needle in err
     assert "Traceback" not in err and err.strip().count("\n") <= 1
+
+
+def test_slew_streams_to_an_rrd_file_and_view_replays_it(tmp_path, capsys):
+    rrd = tmp_path / "live.rrd"
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "1", "--record", str(tmp_path / "runs"),
+                 "--rerun", f"save={rrd}", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["stream_drops"] == 0 and rrd.stat().st_size > 0
+    replay = tmp_path / "replay.rrd"
+    assert main(["view", out["record_dir"], "--save", str(replay)]) == 0
+    assert replay.stat().st_size > 0
+    assert main(["view", str(tmp_path / "nope"), "--save", str(replay)]) == 2
+    assert main(["slew", "--rerun", "bogus", "--virtual", "--no-record"]) == 2
