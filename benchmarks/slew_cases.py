@@ -17,6 +17,7 @@ from labrig.control import design
 from labrig.control.law import LawOptions
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
+from labrig.sim.config import nominal_sensors
 
 CASES = [
     ("Fig. 4 steel 45° in 1.5 s", "steel-beam", 10.0, {}, dict(feedback="angle", gains="paper")),
@@ -39,11 +40,7 @@ def run_case(rig_name: str, duration: float, extra: dict, law: dict) -> dict:
     if "slew_time" in extra:
         cfg = cfg.replace(controller={"slew_time": extra["slew_time"]})
     target = math.radians(extra["target_deg"]) if "target_deg" in extra else cfg.controller.slew_angle
-    sim = dict(cfg.sim)
-    sim.pop("true_c_p", None)
-    sim.pop("true_c_s", None)
-    sim.update(offsets=[0.0], drift=[0.0])
-    loop = SlewLoop(build_rig(cfg, sim_options=sim), design(cfg, torque_shaping=law.get("torque_shaping", False)),
+    loop = SlewLoop(build_rig(cfg, sim_options=nominal_sensors(cfg.sim)), design(cfg, torque_shaping=law.get("torque_shaping", False)),
                     SlewOptions(target=target, realtime=False, record_root=None, duration=duration,
                                 install_signals=False, law=LawOptions(**law)))
     r = loop.run()

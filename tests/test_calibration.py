@@ -14,7 +14,6 @@ import calibration as C
 from calibration import results
 from labrig import calib_cmd as cc
 from labrig import config
-from labrig.errors import BadInput
 from labrig.rig import build_rig
 
 TRUE_CP = 0.1785                   # +5.0 % from the nominal 0.17 MU/rad

@@ -14,7 +14,8 @@ from labrig.control import design  # noqa: E402
 from labrig.errors import BadInput  # noqa: E402
 from labrig.live import LiveStream, default_sink, entity_paths, parse_sink, read_rrd  # noqa: E402
 from labrig.loop import SlewLoop, SlewOptions  # noqa: E402
-from labrig.rig import build_rig  # noqa: E402
+from labrig.rig import build_rig
+from labrig.sim.config import nominal_sensors  # noqa: E402
 from labrig.view_cmd import replay  # noqa: E402
 
 
@@ -27,12 +28,7 @@ def _strict():
 
 
 def _clean_sim(cfg):
-    """Sensor constants as nominal and no offsets (what a calibration gives), as in test_loop."""
-    sim = dict(cfg.sim)
-    for k in ("true_c_p", "true_c_s"):
-        sim.pop(k, None)
-    sim.update(offsets=[0.0], drift=[0.0])
-    return sim
+    return nominal_sensors(cfg.sim)
 
 
 def _slew(stream=None, *, clean=False, on_tick=None, record_dir=None, duration=None):

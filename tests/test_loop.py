@@ -20,17 +20,14 @@ from labrig.loop import SlewLoop, SlewOptions
 from labrig.record import load
 from labrig.rig import build_rig
 from labrig.sim import Fault
+from labrig.sim.config import nominal_sensors
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _clean_sim(cfg, **extra):
     """The rig file's sim with the true sensor constants and offsets equal to nominal (no calibration yet)."""
-    sim = dict(cfg.sim)
-    for k in ("true_c_p", "true_c_s"):
-        sim.pop(k, None)
-    sim.update(offsets=[0.0], drift=[0.0], **extra)
-    return sim
+    return nominal_sensors(cfg.sim, **extra)
 
 
 def _run(name="steel-beam", tmp_path=None, faults=(), law=None, on_tick=None, target=None, **kw):

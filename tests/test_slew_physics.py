@@ -15,15 +15,12 @@ from labrig.control import design
 from labrig.control.law import LawOptions
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
+from labrig.sim.config import nominal_sensors
 
 
 def _slew(name, *, duration, target=None, cfg=None, **law):
     cfg = cfg or config.load(name)
-    sim = dict(cfg.sim)
-    sim.pop("true_c_p", None)
-    sim.pop("true_c_s", None)
-    sim.update(offsets=[0.0], drift=[0.0])
-    rig = build_rig(cfg, sim_options=sim)
+    rig = build_rig(cfg, sim_options=nominal_sensors(cfg.sim))
     opts = SlewOptions(target=cfg.controller.slew_angle if target is None else target, realtime=False,
                        record_root=None, duration=duration, install_signals=False, law=LawOptions(**law))
     loop = SlewLoop(rig, design(cfg, torque_shaping=law.get("torque_shaping", False)), opts)

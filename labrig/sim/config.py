@@ -228,3 +228,14 @@ def check_fault(cfg: "RigConfig", fault: Fault, src: str = "inject") -> Fault:
 
 __all__ = ["Backlash", "Drag", "Friction", "MotorSim", "Resolved", "SimConfig", "check_fault", "resolve",
            "sim_config"]
+
+
+def nominal_sensors(section: dict | None, **extra: Any) -> dict:
+    """A copy of a ``sim:`` mapping whose sensors read exactly as the rig file's nominal chain says:
+    true constants equal to nominal, no offsets, no drift — what a perfect calibration would give.
+    For slews that are about the control law, not about calibration. ``extra`` overrides keys."""
+    sim = dict(section or {})
+    for k in ("true_c_p", "true_c_s"):
+        sim.pop(k, None)
+    sim.update(offsets=[0.0], drift=[0.0], **extra)
+    return sim
