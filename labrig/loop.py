@@ -357,6 +357,16 @@ class SlewLoop:
     def _run_armed(self, target: float, start: float) -> None:
         rig, sup, law, opts = self.rig, self.supervisor, self.law, self.opts
         n_ticks = int(round(self.duration / self.dt))
+        if self.stop_request is not None:              # Ctrl-C / SIGTERM during preflight: never arm
+            name = "terminated" if self.stop_request == "term" else "interrupted"
+            sup.trip_once(name, 0.0, self.stop_request)
+            self.event("interlock", 0.0, interlock=name, detail=f"{self.stop_request} stop before arming",
+                       armed=False)
+            rig.safe()
+            self._record(self._row(0, 0.0, None, None, target, 0.0, 0.0, 0.0, self.dt, 0.0, False, -1),
+                         metrics=False)
+            self.event("safe", 0.0)
+            return
         rig.enable()
         self.event("armed", 0.0, target_rad=target, start_rad=start)
         # The recorder's writer thread shares the GIL; a short switch interval bounds how long it can

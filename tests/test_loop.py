@@ -235,3 +235,17 @@ def test_hardware_without_a_calibration_refuses_to_arm(tmp_path):
     with pytest.raises(BadInput, match="no valid calibration"):
         SlewLoop(rig, design(cfg), opts).run()
     assert not rig.amplifier.enabled and sim.outputs.armature_v == 0.0
+
+
+def test_a_signal_during_preflight_never_arms(tmp_path):
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False)
+    loop = SlewLoop(rig, design(cfg), opts)
+    loop.stop_request = "term"                      # as if SIGTERM arrived while preflight was reading
+    r = loop.run()
+    assert r.exit_code == 130 and r.exit_status == "terminated"
+    run = load(r.record_dir)
+    assert "armed" not in [e["name"] for e in run.events]
+    assert not run["amp_enabled"].any() and run["command_v"][-1] == 0.0
