@@ -162,6 +162,14 @@ class SlewLoop:
         if self.recorder is not None:
             self.recorder.event(name, t_s, **details)
 
+    def _trip(self, name: str, t_s: float, detail: str, **extra: Any) -> None:
+        """Latch a stopping interlock in the supervisor and record it as an event."""
+        self.supervisor.trip_once(name, t_s, detail)
+        self.event("interlock", t_s, interlock=name, detail=detail, **extra)
+
+    def _stop_name(self) -> str:
+        return "terminated" if self.stop_request == "term" else "interrupted"
+
     def warn(self, text: str) -> None:
         self.warnings.append(text)
         self.event("warning", 0.0, text=text)
@@ -294,9 +302,7 @@ class SlewLoop:
                 self.recorder.close(exit_status="refused", exit_code=2, summary={})
             raise
         except DAQFault as exc:                       # a fault in preflight: never armed
-            name = interlock_for(exc)
-            self.supervisor.trip_once(name, 0.0, str(exc))
-            self.event("interlock", 0.0, interlock=name, detail=str(exc), armed=False)
+            self._trip(interlock_for(exc), 0.0, str(exc), armed=False)
         except BaseException as exc:                  # internal error outside the tick: still safe (with rig)
             exit_status, code = f"internal error: {exc.__class__.__name__}: {exc}", EXIT_INTERNAL
             self.event("internal_error", 0.0, detail=str(exc))
@@ -358,10 +364,7 @@ class SlewLoop:
         rig, sup, law, opts = self.rig, self.supervisor, self.law, self.opts
         n_ticks = int(round(self.duration / self.dt))
         if self.stop_request is not None:              # Ctrl-C / SIGTERM during preflight: never arm
-            name = "terminated" if self.stop_request == "term" else "interrupted"
-            sup.trip_once(name, 0.0, self.stop_request)
-            self.event("interlock", 0.0, interlock=name, detail=f"{self.stop_request} stop before arming",
-                       armed=False)
+            self._trip(self._stop_name(), 0.0, f"{self.stop_request} stop before arming", armed=False)
             rig.safe()
             self._record(self._row(0, 0.0, None, None, target, 0.0, 0.0, 0.0, self.dt, 0.0, False, -1),
                          metrics=False)
@@ -386,9 +389,7 @@ class SlewLoop:
         try:
             for tick in range(n_ticks):
                 if self.stop_request is not None:
-                    name = "terminated" if self.stop_request == "term" else "interrupted"
-                    sup.trip_once(name, tick * self.dt, self.stop_request)
-                    self.event("interlock", tick * self.dt, interlock=name, detail=f"{self.stop_request} stop")
+                    self._trip(self._stop_name(), tick * self.dt, f"{self.stop_request} stop")
                     if self.stop_request == "soft":
                         self._stop_ramp(tick, e_a)
                     break
@@ -419,11 +420,11 @@ class SlewLoop:
                         raise _Interlock("control_exception", f"{exc.__class__.__name__}: {exc}") from exc
                     out = rig.command(e_a)
                 except (DAQFault, _Interlock) as exc:
-                    name = exc.name if isinstance(exc, _Interlock) else interlock_for(exc)
                     rig.safe()                         # 0 V and disabled in the tick it is seen
-                    sup.trip_once(name, t, str(exc.detail if isinstance(exc, _Interlock) else exc))
-                    self.event("interlock", t, interlock=name,
-                               detail=str(exc.detail if isinstance(exc, _Interlock) else exc))
+                    if isinstance(exc, _Interlock):
+                        self._trip(exc.name, t, exc.detail)
+                    else:
+                        self._trip(interlock_for(exc), t, str(exc))
                     break
                 compute = self.clock.now() - t_start if self.clock.realtime else 0.0
                 overrun = late or (self.clock.realtime and self.clock.now() > next_deadline)
@@ -435,8 +436,7 @@ class SlewLoop:
                 wd = sup.check_overrun(bool(overrun))
                 if wd is not None:
                     rig.safe()
-                    sup.trip_once(wd, t, f"{sup.consecutive_overruns} consecutive overruns")
-                    self.event("interlock", t, interlock=wd, detail=f"{sup.consecutive_overruns} consecutive overruns")
+                    self._trip(wd, t, f"{sup.consecutive_overruns} consecutive overruns")
                     break
             else:
                 tick = n_ticks

@@ -36,22 +36,17 @@ STOPPING = ("limit_switch", "soft_limit", "sensor_range", "sensor_rail", "open_b
             "control_exception", "interrupted", "terminated")
 
 
+# Most specific class first: OpenBridge is a SensorRail, ReadTimeout and DroppedSamples are StaleSamples.
+_FAULT_INTERLOCKS = ((LimitSwitchTripped, "limit_switch"), (OpenBridge, "open_bridge"), (SensorRail, "sensor_rail"),
+                     (ReadTimeout, "loop_watchdog"), (DroppedSamples, "dropped_samples"),
+                     (StaleSample, "stale_sample"), (Disconnected, "disconnect"))
+
+
 def interlock_for(exc: BaseException) -> str:
-    """The interlock name for a fault raised by the driver layer (most specific class first)."""
-    if isinstance(exc, LimitSwitchTripped):
-        return "limit_switch"
-    if isinstance(exc, OpenBridge):
-        return "open_bridge"
-    if isinstance(exc, SensorRail):
-        return "sensor_rail"
-    if isinstance(exc, ReadTimeout):
-        return "loop_watchdog"
-    if isinstance(exc, DroppedSamples):
-        return "dropped_samples"
-    if isinstance(exc, StaleSample):
-        return "stale_sample"
-    if isinstance(exc, Disconnected):
-        return "disconnect"
+    """The interlock name for a fault raised by the driver layer."""
+    for cls, name in _FAULT_INTERLOCKS:
+        if isinstance(exc, cls):
+            return name
     if isinstance(exc, DeviceFault):
         return "device_watchdog" if int(exc.status) & int(DeviceStatus.WATCHDOG_TRIPPED) else "device_fault"
     if isinstance(exc, DAQFault):

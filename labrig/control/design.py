@@ -40,6 +40,13 @@ def feedback_mask(feedback: str, n_gauges: int) -> np.ndarray:
     return mask
 
 
+def output_mask(feedback: str, n_gauges: int, velocity_gains: bool) -> np.ndarray:
+    """Which entries of y = (e, ė) keep their gain: the feedback choice on e, and the same on ė
+    only when the rate gains are kept."""
+    pos = feedback_mask(feedback, n_gauges)
+    return np.concatenate([pos, pos if velocity_gains else np.zeros_like(pos)])
+
+
 @dataclass(frozen=True)
 class TorqueShapingDesign:
     """Augmented design z = (x, u), input v = u̇ penalised by r_v (chosen to place the torque pole).
@@ -113,8 +120,7 @@ class Design:
         return modal_table(self.closed_loop(mask))
 
     def mask_for(self, feedback: str) -> np.ndarray:
-        pos = feedback_mask(feedback, self.n_e - 1)
-        return np.concatenate([pos, pos if self.velocity_gains else np.zeros_like(pos)])
+        return output_mask(feedback, self.n_e - 1, self.velocity_gains)
 
     def terminal(self) -> TerminalTerms:
         if not self._terms:
@@ -188,6 +194,6 @@ def design(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool 
     resid = care_residual(A, B, Qx, R, P)
     ts = _torque_shaping(A, B, Qx, R, C, ctl.torque_shaping.constant) if torque_shaping else None
     d = Design(cfg=cfg, plant=plant, feedback=feedback, velocity_gains=velocity, A=A, B=B, C=C, Q=Q, R=R,
-               P=P, K=K, g_ss=g, mask=np.ones(2 * plant.C_hat.shape[0]), residual=resid, torque=ts)
-    object.__setattr__(d, "mask", d.mask_for(feedback))
+               P=P, K=K, g_ss=g, mask=output_mask(feedback, plant.C_hat.shape[0] - 1, velocity),
+               residual=resid, torque=ts)
     return d

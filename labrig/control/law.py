@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labrig.control.design import Design, feedback_mask
+from labrig.control.design import Design, feedback_mask, output_mask
 
 
 class RateFilter:
@@ -80,8 +80,7 @@ class ControlLaw:
         n_e = d.n_e
         self.n_e = n_e
         pos = feedback_mask(opts.feedback, n_e - 1)
-        vel = pos if opts.velocity_gains else np.zeros(n_e)
-        self.mask = np.concatenate([pos, vel])
+        self.mask = output_mask(opts.feedback, n_e - 1, opts.velocity_gains)
         if opts.gains == "paper":
             g = np.asarray(d.cfg.paper.gains, dtype=float)
             if g.size != n_e:
@@ -105,9 +104,6 @@ class ControlLaw:
         self.rates = RateFilter(n_e, dt, opts.rate_cutoff_hz)
         self.u = 0.0
         self.mu = None
-        self.C_inv = None
-        if self.schedule is not None:
-            self.C_inv = np.linalg.inv(d.C) if d.C.shape[0] == d.C.shape[1] else np.linalg.pinv(d.C)
         self.phase = "const"
 
     def reset(self, e0: np.ndarray) -> None:
@@ -131,7 +127,9 @@ class ControlLaw:
                 u += float(self.schedule.g[k, 0] @ y)
             elif phase == "ff":
                 if self.mu is None:                    # freeze the terminal multiplier (ψ = 0)
-                    self.mu = self.schedule.mu_x @ (self.C_inv @ y)
+                    C = self.d.C                       # once per slew: the state behind y
+                    x = np.linalg.solve(C, y) if C.shape[0] == C.shape[1] else np.linalg.lstsq(C, y, rcond=None)[0]
+                    self.mu = self.schedule.mu_x @ x
                 u -= float(self.schedule.Lff[k, 0] @ self.mu)
         return u
 

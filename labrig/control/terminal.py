@@ -45,7 +45,6 @@ class TerminalTerms:
     """The constant matrices of Eqs. 36–39 for one design."""
 
     Abar: np.ndarray
-    Z_ss: np.ndarray
     Z_f: np.ndarray          # Z_m(t_f)
     F: np.ndarray            # P⁻¹ Cᵀ Hyᵀ W, so that S_m = −M⁻¹ Φ F
     W: np.ndarray
@@ -56,8 +55,7 @@ def terminal_terms(A: np.ndarray, B: np.ndarray, R: np.ndarray, P: np.ndarray, C
                    Hy: np.ndarray) -> TerminalTerms:
     BRB = B @ np.linalg.solve(R, B.T)
     Abar = A - BRB @ P
-    Z_ss = sla.solve_continuous_lyapunov(Abar, BRB)
-    Z_ss = 0.5 * (Z_ss + Z_ss.T)
+    # Z_ss of Eq. 39 is never formed: M(τ) = G(τ) + Z_m(t_f) needs only the Gramian (module docstring).
     Gc = Hy @ C                                    # constrained outputs as rows on x
     L = sla.cholesky(P, lower=True)
     V = sla.solve_triangular(L, Gc.T, lower=True)  # L⁻¹Gᵀ, so that W⁻¹ = Gc P⁻¹ Gcᵀ = VᵀV
@@ -67,7 +65,7 @@ def terminal_terms(A: np.ndarray, B: np.ndarray, R: np.ndarray, P: np.ndarray, C
     Z_f = -N @ N.T                                 # = −P⁻¹ + P⁻¹GᵀWGP⁻¹ (Eq. 36), exactly singular
     W = sla.solve(V.T @ V, np.eye(V.shape[1]), assume_a="pos")
     F = sla.solve_triangular(L, V @ W, lower=True, trans="T")          # P⁻¹ Gᵀ W
-    return TerminalTerms(Abar=Abar, Z_ss=Z_ss, Z_f=Z_f, F=F, W=W, BRB=BRB)
+    return TerminalTerms(Abar=Abar, Z_f=Z_f, F=F, W=W, BRB=BRB)
 
 
 def gramian_step(Abar: np.ndarray, BRB: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
