@@ -541,7 +541,7 @@ class SlewLoop:
             return None
         from labrig.run_modes import predicted_modes, run_modes
 
-        predicted = predicted_modes(self.design, law.g) if law.shaping is None else None
+        predicted = predicted_modes(self.design, law.g, law.torque)
         channels = np.column_stack([r["angle_rad"]] + [r[f"strain_{i}"] for i in range(self.n_g)])
         try:
             return run_modes(r["t_s"], channels, self.slew_time, self.dt, predicted)

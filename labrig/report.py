@@ -13,6 +13,7 @@ import numpy as np
 
 from labrig.config import RigConfig
 from labrig.control import FEEDBACK_CHOICES, design, feedback_mask, match_modes, modal_table
+from labrig.control.design import closed_loop_matrix
 
 _PAPER_ROWS = {"angle": "analysis_angle", "all": "analysis_all"}
 
@@ -47,7 +48,7 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
         paper_modes = None
         if paper_g.size == n_e:
             g_full = np.concatenate([paper_g * feedback_mask(fb, n_e - 1), np.zeros(n_e)])
-            paper_modes = modal_table(d.A + d.B @ g_full[None, :] @ d.C)[0]
+            paper_modes = modal_table(closed_loop_matrix(d.A, d.B, d.C, g_full))[0]
             entry["paper_gains_on_model"] = _modes(paper_modes)
         if fb in _PAPER_ROWS:
             ref = _paper_modes(cfg, _PAPER_ROWS[fb])

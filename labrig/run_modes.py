@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from labrig.control.design import Design
+from labrig.control.design import Design, closed_loop_matrix
 from labrig.control.modes import modal_table
 from labrig.era import dominant, era
 
@@ -19,9 +19,11 @@ MIN_WINDOW_S = 2.0      # shorter free decays do not hold a 0.3 Hz mode's period
 MATCH_RATIO = 1.3       # an identified mode is the predicted one if their frequencies are within 30 %
 
 
-def predicted_modes(d: Design, g: np.ndarray) -> list[dict]:
-    """Flexible modes of the design model closed with the constant output gains g on (e, ė)."""
-    modes, _ = modal_table(d.A + d.B @ np.asarray(g, dtype=float)[None, :] @ d.C)
+def predicted_modes(d: Design, g: np.ndarray, torque: tuple[float, np.ndarray] | None = None) -> list[dict]:
+    """Flexible modes of the design model closed with the constant output gains g on (e, ė), or,
+    with torque shaping, with the command as a state: u̇ = a·u + g_y·(e, ė) (torque = (a, g_y))."""
+    Acl = closed_loop_matrix(d.A, d.B, d.C, g, torque)
+    modes, _ = modal_table(Acl)
     return [{k: float(v) for k, v in m.as_dict().items()} for m in modes]
 
 

@@ -81,6 +81,23 @@ def test_torque_shaping_places_the_torque_pole_at_the_table_3_constant():
     assert np.all(np.linalg.eigvals(d.closed_loop(d.mask_for("all"))).real < 0)
 
 
+def test_torque_shaping_with_table_3_gains_is_the_closed_loop_torque_equation():
+    """Fig. 7: u̇ = a·u + g·e with a = −6.5 1/s and g case 2's Table 3 gains. For a constant e the
+    command is the closed form u(t) = (g·e/−a)(1 − e^{a t}), one sample late (u holds over a tick)."""
+    from labrig.control.law import ControlLaw, LawOptions
+
+    cfg = config.load("solar-panel")
+    dt = 1e-3
+    law = ControlLaw(design(cfg), dt, LawOptions(feedback="all", gains="paper", torque_shaping=True))
+    e = np.array([0.05, 0.01, -0.02, 0.004])
+    law.reset(e)
+    u = np.array([law.step(k * dt, e) for k in range(3001)])
+    a = -6.5
+    g = np.asarray(cfg.paper.gains)
+    t = np.arange(3001) * dt
+    np.testing.assert_allclose(u, g @ e / -a * (1.0 - np.exp(a * t)), rtol=1e-9, atol=1e-12)
+
+
 def test_terminal_law_equals_an_independent_riccati_recursion_far_from_tf():
     """P_ss + Z_m⁻¹(t) (Eq. 40) against a backward discrete Riccati recursion on a fine grid with a stiff
     terminal penalty ρ·(HC)ᵀ(HC): an independent solver of the same constrained problem."""

@@ -57,13 +57,23 @@ def test_fig5_solar_panel_strain_feedback_lands_and_reduces_residual_vibration()
     assert math.degrees(rig.sim.truth().theta) == pytest.approx(30 + full["final_error_deg"], abs=0.25)
 
 
-def test_fig7_torque_shaping_lowers_the_command_rate():
-    # Torque shaping low-passes the command: no more 5000 V/s steps from the backlash chatter.
-    # (The paper's lower residual vibration with it is not reproduced here: docs/slew.md.)
-    _, plain, _ = _slew("solar-panel", duration=10.0, feedback="all")
-    _, shaped, _ = _slew("solar-panel", duration=10.0, feedback="all", torque_shaping=True)
-    assert shaped["peak_command_rate_v_per_s"] < 0.2 * plain["peak_command_rate_v_per_s"]
-    assert abs(shaped["final_error_deg"]) < 0.2
+@pytest.mark.parametrize("feedback", ["angle", "all"])
+def test_fig7_torque_shaping_lowers_the_command_rate_and_the_residual_vibration(feedback):
+    # Fig. 7: case 2 (the panel with Table 3's gains, Fig. 5) again, with the torque-shaping
+    # constant added: u̇ = −6.5·u + g·e. Without it the command chatters across the backlash at the
+    # slew-rate limit and the panel rings in the gear play ("a square signal"); with it "very small
+    # residual vibration is observed" and "the inclusion of strain information produced a slight
+    # reduction in the peak strain". Both run lengths, because a residual read at one instant of a
+    # 0.34 Hz swing can flatter either side.
+    for duration in (8.0, 10.0):
+        _, plain, _ = _slew("solar-panel", duration=duration, feedback=feedback, gains="paper")
+        _, shaped, rig = _slew("solar-panel", duration=duration, feedback=feedback, gains="paper",
+                               torque_shaping=True)
+        assert shaped["peak_command_rate_v_per_s"] < 0.1 * plain["peak_command_rate_v_per_s"]
+        assert shaped["residual_rms_root_strain"] < 0.4 * plain["residual_rms_root_strain"]
+        assert shaped["peak_root_strain"] < 0.6 * plain["peak_root_strain"]
+        assert abs(shaped["final_error_deg"]) < 0.2
+        assert math.degrees(rig.sim.truth().theta) == pytest.approx(30 + shaped["final_error_deg"], abs=0.25)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

@@ -103,15 +103,8 @@ class Design:
         """State matrix with only the retained output gains (Tables 4–5 'Analysis')."""
         mask = self.mask if mask is None else mask
         if self.torque is None:
-            return self.A + self.B @ (self.g_ss * mask)[None, :] @ self.C
-        ts = self.torque
-        nx = self.A.shape[0]
-        Acl = np.zeros((nx + 1, nx + 1))
-        Acl[:nx, :nx] = self.A
-        Acl[:nx, nx:] = self.B
-        Acl[nx, :nx] = (ts.g_y * mask) @ self.C
-        Acl[nx, nx] = ts.constant
-        return Acl
+            return closed_loop_matrix(self.A, self.B, self.C, self.g_ss * mask)
+        return closed_loop_matrix(self.A, self.B, self.C, torque=(self.torque.constant, self.torque.g_y * mask))
 
     def open_loop_modes(self) -> tuple[list[Mode], list[float]]:
         return modal_table(self.A)
@@ -134,6 +127,21 @@ class Design:
         t_f = t0 + self.cfg.controller.slew_time if t_f is None else t_f
         freeze = self.cfg.controller.terminal_freeze if freeze is None else freeze
         return schedule(self.terminal(), self.B, self.R, self.C, t0=t0, t_f=t_f, dt=dt, freeze=freeze)
+
+
+def closed_loop_matrix(A, B, C, g=None, torque: tuple[float, np.ndarray] | None = None) -> np.ndarray:
+    """The plant closed with output gains g on y = Cx (u = g·y), or with torque shaping, the command
+    a state: u̇ = a·u + g_y·y for torque = (a, g_y) (Eq. 28 augmented; state (x, u))."""
+    if torque is None:
+        return A + B @ np.asarray(g, dtype=float)[None, :] @ C
+    a, gy = torque
+    nx = A.shape[0]
+    Acl = np.zeros((nx + 1, nx + 1))
+    Acl[:nx, :nx] = A
+    Acl[:nx, nx:] = B
+    Acl[nx, :nx] = np.asarray(gy, dtype=float) @ C
+    Acl[nx, nx] = a
+    return Acl
 
 
 def _torque_shaping(A, B, Qx, R, C, constant: float) -> TorqueShapingDesign:

@@ -11,7 +11,10 @@ Z_m⁻¹ terms act; ``GainSchedule`` documents the frozen-multiplier end). Optio
 * ``time_varying`` adds g(t) (and after the freeze −R⁻¹BᵀΦᵀμ). Needs the design's gains.
 * ``torque_shaping``: the command is a first-order state u̇ = a·u + g_y·y (a = the torque-shaping
   constant, Table 3: −6.5 1/s), advanced exactly over each sample (zero-order hold on y). With
-  the paper's gains the paper's form is used: the case-2 law low-pass filtered, u̇ = a(u − g·e).
+  the paper's gains the paper's words are taken literally (Fig. 7: "the control gains are the same
+  as those used in case 2 with the addition of a torque shaping constant", the constant being "the
+  gain coefficient for the state e_a ... in the closed-loop torque state equation"):
+  u̇ = a·u + g·e with g Table 3's case-2 gains. Its DC gain is g/|a|; docs/reproduction.md.
 
 Rates ė come from a filtered derivative, not an observer: ė ≈ s/(1 + s/ω_c) e with ω_c = 2π f_c,
 f_c = ``controller.rate_cutoff_hz``. An observer would rest on the design model, which the real
@@ -98,15 +101,17 @@ class ControlLaw:
         else:
             self.g = d.g_ss * self.mask
         self.shaping = None
+        self.torque: tuple[float, np.ndarray] | None = None     # (a, g_y) of u̇ = a·u + g_y·y
         if opts.torque_shaping:
             a = d.cfg.controller.torque_shaping.constant
             if opts.gains == "paper":
-                gy = -a * self.g                      # u̇ = a(u − g·e): unit DC gain, the case-2 law filtered
+                gy = self.g                           # u̇ = a·u + g·e: case 2's gains, Fig. 7's text
             else:
                 if d.torque is None:
                     raise ValueError("torque shaping needs a design made with torque_shaping=True")
                 a = d.torque.constant
                 gy = d.torque.g_y * self.mask
+            self.torque = (float(a), gy)
             phi = np.exp(a * dt)
             self.shaping = (phi, (phi - 1.0) / a * gy)   # u_{k+1} = φ u_k + (φ−1)/a · g_y·y_k
         self.schedule = d.gain_schedule(dt=dt) if opts.time_varying else None
