@@ -1,4 +1,5 @@
-"""CPU accounting shared by the timing benchmarks: this process's CPU and the whole machine's."""
+"""CPU accounting shared by the timing benchmarks: this process's CPU, the whole machine's, and the
+hypervisor's steal (time a virtual CPU was ready to run and the host ran something else)."""
 
 from __future__ import annotations
 
@@ -12,16 +13,43 @@ def own_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def machine_busy_s() -> float:
-    """CPU seconds of the whole machine so far (/proc/stat; 0 where there is none)."""
+def _proc_stat() -> list[int]:
     try:
         with open("/proc/stat") as f:
-            v = [int(x) for x in f.readline().split()[1:]]
+            return [int(x) for x in f.readline().split()[1:]]
     except OSError:
+        return []
+
+
+def machine_busy_s() -> float:
+    """CPU seconds the whole machine's CPUs ran something so far (user, nice, system, irq, softirq
+    from /proc/stat; steal, idle and iowait excluded; 0 where there is no /proc/stat)."""
+    v = _proc_stat()
+    if not v:
         return 0.0
-    return (sum(v) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+    return (v[0] + v[1] + v[2] + v[5] + v[6]) / os.sysconf("SC_CLK_TCK")
+
+
+def steal_s() -> float:
+    """CPU seconds stolen by the hypervisor so far, over all CPUs (0 on bare metal or without /proc)."""
+    v = _proc_stat()
+    return v[7] / os.sysconf("SC_CLK_TCK") if len(v) > 7 else 0.0
 
 
 def others_cpu_percent(busy0: float, own0: float, wall: float) -> float:
     """% of a core the rest of the machine used since (busy0, own0), over ``wall`` s."""
     return max(0.0, (machine_busy_s() - busy0) - (own_cpu_s() - own0)) / wall * 100.0
+
+
+def steal_percent(steal0: float, wall: float) -> float:
+    """% of a core the hypervisor stole since steal0, over ``wall`` s (all CPUs summed)."""
+    return max(0.0, steal_s() - steal0) / wall * 100.0
+
+
+def set_rt(priority: int = 50) -> str:
+    """SCHED_FIFO for this process (what ``labrig slew --rt`` asks for); the outcome, as text."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
+    except (AttributeError, OSError) as exc:
+        return f"not set ({exc})"

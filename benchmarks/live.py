@@ -9,8 +9,8 @@
    ``--repeat`` pairs in alternating order (off on, on off, ...); the ratio of the median p99
    period errors (on ÷ off). Goal ≤ 1.2. ``others_cpu_percent``: what the rest of the machine
    used meanwhile (from /proc/stat), in % of a core — with streaming on that includes the
-   streaming process's few % — figures taken while it is well above that are not an idle
-   machine's.
+   streaming process's few % — and ``steal_percent`` the hypervisor's steal (benchmarks/loop.py):
+   figures taken while either is well above that are not an idle machine's.
 
 Sink: an .rrd file in a temporary directory (encoding and I/O included; no viewer needed).
 Run: python -P benchmarks/live.py [--seconds 5] [--repeat 3] [--spin S] [--json]
@@ -30,7 +30,7 @@ from pathlib import Path as _Path
 
 # ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is shadowed).
 sys.path.append(str(_Path(__file__).resolve().parent))
-from _machine import machine_busy_s, others_cpu_percent, own_cpu_s  # noqa: E402
+from _machine import machine_busy_s, others_cpu_percent, own_cpu_s, steal_percent, steal_s  # noqa: E402
 
 from labrig import config
 from labrig.control import design
@@ -91,15 +91,16 @@ def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
     loop = SlewLoop(build_rig(cfg), design(cfg), opts)
     if stream is not None:
         stream.watch_events(loop.events)
-    busy0, own0, t0 = machine_busy_s(), own_cpu_s(), time.perf_counter()
+    busy0, own0, steal0, t0 = machine_busy_s(), own_cpu_s(), steal_s(), time.perf_counter()
     res = loop.run()
     wall = time.perf_counter() - t0
     others = others_cpu_percent(busy0, own0, wall)
+    steal = steal_percent(steal0, wall)
     drops = stream.close() if stream is not None else 0
     lp = res.summary["loop"]
     out = {"p99_us": round(lp["period_error_us"]["p99"], 1), "p50_us": round(lp["period_error_us"]["p50"], 1),
            "overruns": lp["overruns"], "drops": drops, "exit": res.exit_status,
-           "others_cpu_percent": round(others, 1)}
+           "others_cpu_percent": round(others, 1), "steal_percent": round(steal, 1)}
     if stream is not None:
         for key in ("pieces", "late_pieces", "gate_waits", "gate_timeouts"):   # labrig.live's diagnostics
             if hasattr(stream, key):
@@ -152,7 +153,8 @@ def main() -> None:
               f"ratio {ratio:.2f} (goal ≤ 1.2)")
         for name, runs in (("off", offs), ("on", ons)):
             print(f"  {name:>3}: " + "; ".join(f"p99 {r['p99_us']:.1f} µs, {r['overruns']} overruns, "
-                                              f"others {r['others_cpu_percent']:.0f} %" for r in runs))
+                                              f"others {r['others_cpu_percent']:.0f} %, steal {r['steal_percent']:.0f} %"
+                                              for r in runs))
 
 
 if __name__ == "__main__":

@@ -192,7 +192,10 @@ class SlewLoop:
         self.recorder = None
         self.stop_request: str | None = None   # "soft", "hard", "term"
         self._sigints = 0
-        self.timing = {"period_error": [], "compute": [], "overrun": []}
+        # work_cpu: the loop thread's own CPU time per tick (read → record → watchdog → the next
+        # idle()), which excludes time it was runnable but not run (other threads and processes,
+        # a hypervisor's steal): a tick over its period by this measure is the loop's own overrun.
+        self.timing = {"period_error": [], "compute": [], "overrun": [], "work_cpu": []}
         self.stream_drops = 0
         self._rows: dict[str, list] = {k: [] for k in ("t_s", "angle_rad", "command_v",
                                                         *(f"strain_{i}" for i in range(self.n_g)))}
@@ -438,6 +441,7 @@ class SlewLoop:
         # A live sink that can use it is told when the loop next wants the GIL (labrig.live).
         wake_sink = opts.stream if self.clock.realtime and hasattr(opts.stream, "next_wake") else None
         spin = opts.spin_s
+        cpu_mark, work_cpu = None, self.timing["work_cpu"]
         try:
             for tick in range(n_ticks):
                 if self.stop_request is not None:
@@ -448,8 +452,12 @@ class SlewLoop:
                 deadline = next_deadline
                 if realtime:
                     rig.daq.idle()                 # device-side work in the wait (DAQ.idle)
+                    if cpu_mark is not None:
+                        work_cpu.append(time.thread_time() - cpu_mark)
                 self.clock.wait_until(deadline)
                 t_start = self.clock.now()
+                if realtime:
+                    cpu_mark = time.thread_time()
                 period = (t_start - last_tick_start) if last_tick_start is not None else self.dt
                 period_err = t_start - deadline
                 last_tick_start = t_start
@@ -517,6 +525,7 @@ class SlewLoop:
         m = slew_metrics(r["t_s"], r["angle_rad"], target, r["strain_0"], r["command_v"], self.dt)
         pe = np.abs(np.asarray(self.timing["period_error"])) * 1e6
         comp = np.asarray(self.timing["compute"]) * 1e6
+        work = np.asarray(self.timing["work_cpu"]) * 1e6
         trip = self.supervisor.trip
         return {
             "target_deg": math.degrees(target),
@@ -528,6 +537,8 @@ class SlewLoop:
                      "overruns": int(sum(self.timing["overrun"])),
                      "period_error_us": {"p50": _pct(pe, 50), "p99": _pct(pe, 99), "max": _pct(pe, 100)},
                      "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99), "max": _pct(comp, 100)},
+                     "work_cpu_us": {"p50": _pct(work, 50), "p99": _pct(work, 99), "max": _pct(work, 100)},
+                     "cpu_bound_ticks": int(np.count_nonzero(work > self.dt * 1e6)),
                      "rate_hz": self.opts.rate_hz, "realtime": self.opts.realtime},
             "stream_drops": self.stream_drops,
             "warnings": list(self.warnings),

@@ -287,3 +287,31 @@ def test_virtual_time_leaves_the_sink_ungated_and_spin_must_be_sane(tmp_path):
     for bad in (-1e-4, math.nan, math.inf):
         with pytest.raises(BadInput):
             SlewLoop(build_rig(cfg), design(cfg), SlewOptions(target=0.1, spin_s=bad))
+
+
+def test_the_loop_thread_cpu_per_tick_counts_its_work_and_not_its_wait():
+    """work_cpu: the loop thread's CPU from a tick's start to the next wait (here an idle() that burns
+    0.3 ms of CPU), not the spin before the deadline (a full-period spin would count 1 ms)."""
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))
+    idle = rig.daq.idle
+
+    def burning_idle():
+        idle()
+        c0 = time.thread_time()
+        while time.thread_time() - c0 < 3e-4:
+            pass
+
+    rig.daq.idle = burning_idle
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None, install_signals=False,
+                       duration=0.3, overrun_limit=10**9, spin_s=1e-3)
+    loop = SlewLoop(rig, design(cfg), opts)
+    r = loop.run()
+    assert r.exit_code == 0
+    work = np.asarray(loop.timing["work_cpu"]) * 1e6
+    assert work.size == 299                              # every tick but the last, which has no next wait
+    assert np.percentile(work, 50) >= 300.0
+    assert np.percentile(work, 50) < 900.0
+    lp = r.summary["loop"]
+    assert lp["work_cpu_us"]["p50"] == pytest.approx(np.percentile(work, 50))
+    assert lp["cpu_bound_ticks"] == int(np.count_nonzero(work > 1000.0))
