@@ -42,6 +42,7 @@ it, up front: the DAQ's open() does it, so a sample never waits for a matrix exp
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -63,6 +64,13 @@ if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.confi
 # nz×nz matrix, ~10 kB for 6 truth modes); a model keeps its own references to what it uses.
 _SHARED_STEPS: dict[tuple[bytes, float], np.ndarray] = {}
 SHARED_STEPS_MAX = 4096
+
+_dot = np.dot      # a matrix–vector product; a little cheaper per call than the @ operator
+
+
+def _sign(x: float) -> float:
+    """np.sign of one float (−1.0, 0.0 or 1.0)."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
 class Region(NamedTuple):
@@ -213,14 +221,17 @@ class TruthModel:
         self._drag_UV = np.vstack([X, V])                          # one product gives u and v
         self._kc = (None if d.kc_coefficient is None else
                     (d.kc_coefficient, d.width, d.Cd, d.Cd_max, d.kc_min * d.width / (2.0 * np.pi)))
-        self._kc_turn: np.ndarray | None = None                    # displacement at the last reversal
-        self._kc_sign = np.zeros(d.points)
-        self._kc_amp = np.full(d.points, np.inf)
+        # Stroke bookkeeping per point (Python floats: see drag_track), from the first sample on.
+        self._kc_turn: list[float] | None = None                   # displacement at the last reversal
+        self._kc_sign = [0.0] * d.points                           # direction of the current stroke
+        self._kc_amp = [math.inf] * d.points                       # amplitude of the last half cycle
 
     def drag_force(self, z: np.ndarray) -> np.ndarray:
         """Generalized air-drag forces (nq,) at state z: ∫ (x | φ_i) · (−½ρC_d w |v| v) dx by quadrature."""
-        v = self.drag_V @ z
-        return self.drag_P @ (self.drag_cd * v * np.abs(v))
+        v = _dot(self.drag_V, z)
+        t = self.drag_cd * v
+        t *= np.abs(v)                  # in place: the same products as cd * v * |v|, one temporary less
+        return _dot(self.drag_P, t)
 
     def drag_track(self, z: np.ndarray) -> None:
         """Update each point's oscillatory-flow C_d from its stroke (once per sample).
@@ -231,36 +242,46 @@ class TruthModel:
         stroke long enough to shed a vortex (KC ≥ kc_min): the ringing of the high modes after a
         tooth impact leaves the flow as it was. Called at sample instants only, so a step and its
         bisections see one C_d (the force stays a function of the state within a sample, as the
-        stepper's ETD2 ramp assumes). Runs every sample on the loop's thread: a handful of small
-        array operations, C_d recomputed only when some amplitude changed."""
+        stepper's ETD2 ramp assumes). Runs on the loop's thread: the bookkeeping is a plain loop
+        over the points' Python floats (a dozen points: far cheaper than a dozen small array
+        operations, each ~2 µs), and C_d is recomputed, as arrays, only when some amplitude changed."""
         if self._kc is None:
             return
-        a, w, cd_lo, cd_hi, half_min = self._kc
-        uv = self._drag_UV @ z
-        n = uv.size // 2
+        uv = _dot(self._drag_UV, z).tolist()
+        n = len(uv) // 2
         u, v = uv[:n], uv[n:]
         if self._kc_turn is None:                  # the first sample: still air, no stroke yet
-            self._kc_turn = u.copy()
-            self._kc_sign = np.sign(v)
-            self._kc_amp = np.full(n, np.inf)
+            self._kc_turn = u
+            self._kc_sign = [_sign(x) for x in v]
+            self._kc_amp = [math.inf] * n
             return
-        sign = self._kc_sign
-        if not sign.all():                         # points that had not moved yet take their direction
-            unset = sign == 0.0
-            sign[unset] = np.sign(v[unset])
-        half = 0.5 * np.abs(u - self._kc_turn)
-        rev = (v * sign < 0.0) & (half >= half_min)
+        half_min = self._kc[4]
+        turn, sign, last = self._kc_turn, self._kc_sign, self._kc_amp
+        amp = last.copy()                          # the larger of the last and the current half cycle
         changed = False
-        if rev.any():
-            self._kc_amp[rev] = half[rev]
-            self._kc_turn[rev] = u[rev]
-            sign[rev] = -sign[rev]
-            half[rev] = 0.0
-            changed = True
-        amp = np.maximum(self._kc_amp, half)
-        if changed or (half > self._kc_amp).any():
-            kc = np.maximum(amp * (2.0 * np.pi / w), 1e-12)
-            self.drag_cd = np.clip(a * kc ** (-1.0 / 3.0), cd_lo, cd_hi)
+        for j in range(n):
+            vj = v[j]
+            sj = sign[j]
+            if sj == 0.0:                          # a point that had not moved yet takes its direction
+                sj = sign[j] = _sign(vj)
+            h = 0.5 * abs(u[j] - turn[j])
+            if vj * sj < 0.0 and h >= half_min:    # a reversal: the half cycle just completed
+                amp[j] = last[j] = h
+                turn[j] = u[j]
+                sign[j] = -sj
+                changed = True
+            elif h > last[j]:                      # the current stroke outgrew the last one
+                amp[j] = h
+                changed = True
+        if changed:
+            self._update_cd(amp)
+
+    def _update_cd(self, amp: list[float]) -> None:
+        """C_d of every point from its stroke amplitude (the Keulegan–Carpenter law, clipped to the
+        steady and the maximum C_d). minimum(maximum()) is np.clip's result, without its wrapper."""
+        a, w, cd_lo, cd_hi, _ = self._kc
+        kc = np.maximum(np.array(amp) * (2.0 * np.pi / w), 1e-12)
+        self.drag_cd = np.minimum(np.maximum(a * kc ** (-1.0 / 3.0), cd_lo), cd_hi)
 
     def load_vector(self, force: float) -> np.ndarray:
         """Generalized forces of a tip force F (N, in the direction of positive θ and y): F·(ℓ, φ_i(ℓ))."""

@@ -18,7 +18,8 @@ a test pins the two together.
 
 Noise and drift are drawn in blocks from generators seeded by ``sim.seed`` — one row per sample
 period that elapses on the device, whatever the host does — so a run is reproducible sample for
-sample.
+sample. Only the draws are made in blocks; the drift recursion and the sums are done per sample
+(a few float operations), so no sample pays for a whole block's filtering.
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.signal import lfilter
 
 from drivers.chain import AnalogChannel
 from labrig.sim.config import Resolved
@@ -35,6 +35,8 @@ from labrig.sim.physics import TruthModel
 
 if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
     from labrig.config import RigConfig
+
+_dot = np.dot      # a matrix–vector product; a little cheaper per call than the @ operator
 
 BLOCK = 64     # samples of noise/drift drawn at a time (small: a refill must fit in a sample period;
                # the streams are the same whatever the block size)
@@ -81,10 +83,16 @@ class Instruments:
         self._rng_noise = np.random.default_rng(seqs[0])
         self._rng_drift = np.random.default_rng(seqs[1])
         self.rng_burst = np.random.default_rng(seqs[2])
-        self._drift = self.drift_sigma * self._rng_drift.standard_normal(self.n_ai)   # stationary start
+        drift0 = self.drift_sigma * self._rng_drift.standard_normal(self.n_ai)   # stationary start
+        self._drift: list[float] = drift0.tolist()      # drift of the last sample, per channel
         self._any_noise = bool(np.any(self.sigma) or np.any(self.drift_sigma))
-        self._block: list[list[float]] = []
-        self._i = 0
+        # Rows of white noise and of drift innovations (V), one per sample, drawn BLOCK at a time
+        # into these same buffers (a refill allocates nothing: the loop's heap keeps growing while
+        # it runs, and fresh pages cost a page fault each).
+        self._white = np.empty((BLOCK, self.n_ai))
+        self._xi = np.empty((BLOCK, self.n_ai))
+        self._xi_scale = self._b * self.drift_sigma
+        self._i = BLOCK                                 # empty: the first sample draws
         self._const = self.offsets.tolist()
         # Limit switches (wired per cfg.wiring).
         lo, hi = cfg.limits.limit_switch_angle
@@ -95,23 +103,32 @@ class Instruments:
     # ---- per-sample additive terms -------------------------------------------------------------
 
     def _refill(self) -> None:
-        n = self.n_ai
-        white = self._rng_noise.standard_normal((BLOCK, n)) * self.sigma
-        xi = self._rng_drift.standard_normal((BLOCK, n)) * (self._b * self.drift_sigma)
-        drift, zf = lfilter([1.0], [1.0, -self._a], xi, axis=0, zi=(self._a * self._drift)[None, :])
-        self._drift = drift[-1]
-        self._block = (self.offsets + drift + white).tolist()
+        """Draw the next rows of white noise and drift innovations into their buffers (two generator
+        calls; the streams are the same whatever the block size, as each generator's draws are
+        sequential)."""
+        white, xi = self._white, self._xi
+        self._rng_noise.standard_normal(out=white)
+        np.multiply(white, self.sigma, out=white)
+        self._rng_drift.standard_normal(out=xi)
+        np.multiply(xi, self._xi_scale, out=xi)
         self._i = 0
 
     def additive(self) -> list[float]:
-        """Offset + drift + noise of the next sample period, per AI channel (consumes one row)."""
+        """Offset + drift + noise of the next sample period, per AI channel (consumes one row).
+
+        The drift is the Gauss–Markov recursion d ← a·d + ξ, one step per sample: the same
+        operations, in the same order, as the first-order filter lfilter([1], [1, −a]) that once
+        filtered a whole block at a refill (its cold-cache cost, ~0.3 ms, was a sample's budget)."""
         if not self._any_noise:
             return self._const
-        if self._i >= len(self._block):
+        i = self._i
+        if i >= self._white.shape[0]:
             self._refill()
-        row = self._block[self._i]
-        self._i += 1
-        return row
+            i = 0
+        self._i = i + 1
+        a = self._a
+        d = self._drift = [a * p + x for p, x in zip(self._drift, self._xi[i].tolist())]
+        return [o + dk + w for o, dk, w in zip(self._const, d, self._white[i].tolist())]
 
     # ---- converters ------------------------------------------------------------------------------
 
@@ -122,13 +139,16 @@ class Instruments:
         if q is None or self.can_overrange:
             return self.convert([v + a for v, a in zip((self.C @ z).tolist(), add)])
         # The usual case in one pass: amplifier rail, then the ADC (as convert()).
+        # Conditional expressions instead of min/max calls (the same values: clip to the counts;
+        # an int count times lsb is float(count) * lsb), for a few µs less per sample.
         rail = self.rail
         lsb, lo, hi = q
         out = []
-        for v, a in zip((self.C @ z).tolist(), add):
+        for v, a in zip(_dot(self.C, z).tolist(), add):
             v += a
             v = rail if v > rail else (-rail if v < -rail else v)
-            out.append(float(min(max(round(v / lsb), lo), hi)) * lsb)
+            c = round(v / lsb)
+            out.append((lo if c < lo else (hi if c > hi else c)) * lsb)
         return out, False
 
     def convert(self, raw: list[float]) -> tuple[list[float], bool]:

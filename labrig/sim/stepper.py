@@ -102,6 +102,14 @@ class Stepper:
         self._ramped: dict[Region, list] = {}          # region → ramped transitions by level (_S)
         self._form_cache: dict[tuple, tuple[np.ndarray, list[float]]] = {}   # switching functions (_forms)
         self._row_cache: dict[Region, tuple] = {}      # switching rows of each piece (_rows)
+        self._moves: dict[tuple, Region] = {}          # (piece, contact, slip) → piece (_moved)
+        # Model constants the per-tick code reads (plain attributes: one lookup each).
+        self._split, self._drag = model.split, model.drag
+        self._im, self._ih, self._iwm = model.im, model.ih, model.nq + model.im
+        self._half_gap = model.half_gap
+        self._sf, self._sg = model.sf, model.sg
+        self._no_slope = np.zeros(model.nq)            # ġ with no drag history (read-only)
+        self._no_slope.flags.writeable = False
         self.region = Region(driven=False, brake=True, clamp=False, contact=0, slip=None)
         self.region = self._with_slip(self.region)
         self._fast_region: Region | None = None     # the linear piece whose period step is cached
@@ -116,7 +124,25 @@ class Stepper:
         now, so no sample ever pays for a matrix exponential; from then on a clamp change builds
         the other clamp state's pieces at once (in the fixture call, not in a sample)."""
         self._warm = True
-        self.m.warm(self.region.clamp)
+        self._warm_pieces(self.region.clamp)
+
+    def _warm_pieces(self, clamp: bool) -> None:
+        """The model's transitions of every piece with the hub clamped as given, and the stepper's
+        own per-piece data derived from them (ramped transitions, switching functions, constraint
+        rows), so that an event never builds one mid-sample (a switching function costs ~0.1 ms).
+        All of it depends on the model alone (not on the state), so it never needs voiding."""
+        m = self.m
+        m.warm(clamp)
+        for r in m.regions(clamp):
+            for level in range(m.base(r), self.L + 1):
+                self._S(r, level)
+            self._rows(r)
+            contacts = (False, True) if m.split else (False,)
+            slips = (False, True) if r.slip is not None else (False,)
+            for contact in contacts:
+                for slip in slips:
+                    if contact or slip:
+                        self._forms(r, contact, slip)
 
     # ---- externals ------------------------------------------------------------------------
 
@@ -145,7 +171,7 @@ class Stepper:
             # An opened armature circuit: the current dies in the flyback path within microseconds.
             self.z[m.icur] = 0.0
         if new.clamp != r.clamp and self._warm:
-            m.warm(new.clamp)
+            self._warm_pieces(new.clamp)
         if new.clamp and not r.clamp:
             self.z[m.nq + m.ih] = 0.0
             self._reset_history()
@@ -205,7 +231,7 @@ class Stepper:
         _, hold_row, torque = self._rows(r)
         hold = float(_dot(hold_row, self.z))
         if abs(hold) > torque:
-            return r._replace(slip=-1 if hold > 0 else 1)
+            return self._moved(r, r.contact, -1 if hold > 0 else 1)
         return r
 
     # ---- advancing --------------------------------------------------------------------------
@@ -251,7 +277,7 @@ class Stepper:
         r = self.region
         if r.contact != 0:
             if r.contact * _dot(self._rows(r)[0], self.z) < 0.0:
-                r = r._replace(contact=0)
+                r = self._moved(r, 0, r.slip)
         if r.slip == 0:
             r = self._stick_or_slip(r)
         self.region = r
@@ -260,7 +286,7 @@ class Stepper:
         f = self.m.drag_force(z)
         f += self.f_load
         if self._f_prev is None:
-            return f, np.zeros_like(f)
+            return f, self._no_slope
         g = f - self._f_prev
         g *= 1.0 / self._h_prev
         return f, g
@@ -284,11 +310,18 @@ class Stepper:
         return S
 
     def _propagate(self, r: Region, z: np.ndarray, n: int) -> np.ndarray:
-        """z after ``n`` ticks in ``r`` (n ≤ the piece's coarsest step): one product per set bit of n."""
+        """z after ``n`` ticks in ``r`` (n ≤ the piece's coarsest step): one product per set bit of n,
+        the longest step first. The piece's transitions are read from its row of the cache
+        directly (after warm() they are all there; :meth:`_S` builds any that is not)."""
         L = self.L
+        row = self._ramped.get(r)
         while n:
             p = n.bit_length() - 1
-            z = _dot(self._S(r, L - p), z)
+            S = None if row is None else row[L - p]
+            if S is None:
+                S = self._S(r, L - p)
+                row = self._ramped[r]
+            z = _dot(S, z)
             n -= 1 << p
         return z
 
@@ -302,8 +335,7 @@ class Stepper:
         another piece, the first tick at which the piece changes is found on that one trajectory
         (:meth:`_locate`), the event is taken there (impact, lock), and the rest of the step goes on
         from the event state."""
-        m = self.m
-        drag = m.drag
+        drag = self._drag
         fresh, start = True, self.tick
         while True:
             r = self.region
@@ -311,11 +343,11 @@ class Stepper:
             n = stop - self.tick
             if drag and fresh:
                 f, g = self._forces(z)
-                z[m.sf] = f
-                z[m.sg] = g
+                z[self._sf] = f
+                z[self._sg] = g
                 start = self.tick
             zn = self._propagate(r, z, n)
-            rn = self._classify(zn, r) if (m.split or r.slip is not None) else r
+            rn = self._classify(zn, r) if (self._split or r.slip is not None) else r
             if rn is r:
                 self.z = zn
                 self.tick = stop
@@ -350,7 +382,7 @@ class Stepper:
         rounds is finished by bisection."""
         L = self.L
         lo, hi = 0, n
-        forms = self._forms(r, rn)
+        forms = self._forms(r, rn.contact != r.contact, rn.slip != r.slip)
         ga = gb = None
         for _ in range(4):
             if hi - lo <= 1:
@@ -370,14 +402,14 @@ class Stepper:
                 continue
             if k - 1 > lo:
                 lo, z, ga = k - 1, zb, None
-            zk = _dot(self._S(r, L), z)
+            zk = self._propagate(r, z, 1)
             rk = self._classify(zk, r)
             if rk is not r:
                 return k, zk, rk
             lo, z, ga = k, zk, None
         while hi - lo > 1:                       # bisection: the interval has r at lo, not at hi
             p = (hi - lo - 1).bit_length() - 1
-            zm = _dot(self._S(r, L - p), z)
+            zm = self._propagate(r, z, 1 << p)
             rm = self._classify(zm, r)
             if rm is r:
                 lo += 1 << p
@@ -387,10 +419,11 @@ class Stepper:
                 zn, rn = zm, rm
         return hi, zn, rn
 
-    def _forms(self, r: Region, rn: Region) -> tuple[np.ndarray, list[float]]:
-        """The switching functions of the changes r → rn, g = a·z + b (> 0: out of r), stacked with
-        their rates per tick: rows (a_1..a_j, (aD)_1·dt..(aD)_j·dt) over z, and (b_1..b_j)."""
-        key = (r, rn.contact != r.contact, rn.slip != r.slip)
+    def _forms(self, r: Region, contact: bool, slip: bool) -> tuple[np.ndarray, list[float]]:
+        """The switching functions of leaving r by a contact change and/or a friction change, g =
+        a·z + b (> 0: out of r), stacked with their rates per tick: rows (a_1..a_j, (aD)_1·dt..
+        (aD)_j·dt) over z, and (b_1..b_j)."""
+        key = (r, contact, slip)
         got = self._form_cache.get(key)
         if got is not None:
             return got
@@ -439,15 +472,23 @@ class Stepper:
             got = self._row_cache[r] = (sy.lam, sy.hold, self.m.friction_torque(r.brake))
         return got
 
+    def _moved(self, r: Region, contact: int, slip: int | None) -> Region:
+        """``r`` with the given contact and slip (a piece change: cached, as _replace costs more
+        than the lookup; pieces compare by value, so a cached one is as good as a new one)."""
+        key = (r, contact, slip)
+        got = self._moves.get(key)
+        if got is None:
+            got = self._moves[key] = r._replace(contact=contact, slip=slip)
+        return got
+
     def _classify(self, z: np.ndarray, r: Region) -> Region:
-        m = self.m
         contact = r.contact
-        if m.split:
+        if self._split:
             if contact == 0:
-                d = z[m.im] - z[m.ih]
-                if d > m.half_gap:
+                d = z[self._im] - z[self._ih]
+                if d > self._half_gap:
                     contact = 1
-                elif d < -m.half_gap:
+                elif d < -self._half_gap:
                     contact = -1
             elif contact * _dot(self._rows(r)[0], z) < 0.0:
                 contact = 0
@@ -457,11 +498,11 @@ class Stepper:
             hold = float(_dot(hold_row, z))
             if abs(hold) > torque:
                 slip = -1 if hold > 0 else 1          # breaks away the way the load pushes
-        elif slip is not None and slip * z[m.nq + m.im] < 0.0:
+        elif slip is not None and slip * z[self._iwm] < 0.0:
             slip = 0                                  # the sliding shaft came to rest
         if contact == r.contact and slip == r.slip:
             return r
-        return r._replace(contact=contact, slip=slip)
+        return self._moved(r, contact, slip)
 
     def _enter(self, z: np.ndarray, r: Region, rn: Region) -> Region:
         m = self.m
@@ -471,11 +512,11 @@ class Stepper:
             left = m.impact(z, rn.contact, rn.clamp)
             self._reset_history()
             if left > 1e-9:      # a bouncing impact: the teeth separate again (|δ| = gap/2 is free)
-                rn = rn._replace(contact=0)
+                rn = self._moved(rn, 0, rn.slip)
             if rn.slip is not None:
                 w = z[m.nq + m.im]
                 if w != 0.0:
-                    rn = rn._replace(slip=1 if w > 0 else -1)
+                    rn = self._moved(rn, rn.contact, 1 if w > 0 else -1)
         if rn.slip == 0 and r.slip != 0:
             # Came to rest (to within the event resolution): lock the shaft, then stick or reverse.
             z[m.nq + m.im] = 0.0

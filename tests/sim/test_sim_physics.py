@@ -194,3 +194,53 @@ def test_oscillatory_flow_drag_follows_the_keulegan_carpenter_law(steel):
         assert d_kc[k] - d_off[k] == pytest.approx(expected, rel=0.01)
     # Short strokes drag much harder than the steady coefficient says (KC ~ 0.5–2 here).
     assert np.all(d_kc[2:n] - d_off[2:n] > 2.0 * (d_const[2:n] - d_off[2:n]))
+
+
+def _drag_track_reference(m, z, st):
+    """The oscillatory-flow bookkeeping of TruthModel.drag_track as whole-array operations (its
+    first formulation), on its own state ``st``; returns C_d."""
+    a, w, cd_lo, cd_hi, half_min = m._kc
+    uv = m._drag_UV @ z
+    n = uv.size // 2
+    u, v = uv[:n], uv[n:]
+    if st.get("turn") is None:
+        st.update(turn=u.copy(), sign=np.sign(v), amp=np.full(n, np.inf), cd=m.drag_cd)
+        return st["cd"]
+    sign = st["sign"]
+    unset = sign == 0.0
+    sign[unset] = np.sign(v[unset])
+    half = 0.5 * np.abs(u - st["turn"])
+    rev = (v * sign < 0.0) & (half >= half_min)
+    st["amp"][rev] = half[rev]
+    st["turn"][rev] = u[rev]
+    sign[rev] = -sign[rev]
+    half[rev] = 0.0
+    if rev.any() or (half > st["amp"]).any():
+        kc = np.maximum(np.maximum(st["amp"], half) * (2.0 * np.pi / w), 1e-12)
+        st["cd"] = np.clip(a * kc ** (-1.0 / 3.0), cd_lo, cd_hi)
+    return st["cd"]
+
+
+def test_drag_tracking_matches_its_array_formulation(steel):
+    """drag_track keeps its per-point stroke bookkeeping in Python floats (cheaper than a dozen
+    small array operations); C_d must be, to the bit, what the whole-array formulation gives,
+    through a slew, its reversals and a ring-down."""
+    sim = RigSim(steel)                             # the rig file's sim: KC-law drag, backlash
+    m = sim.model
+    assert m._kc is not None
+    gain = steel.signal_chain.motor_gain
+    w = steel.wiring
+    live = (1 << w.enable_bit) | (1 << w.brake_bit)
+    ref: dict = {}
+    updates = 0
+    with sim:
+        for k in range(1200):
+            volts = 0.0 if k < 5 or k > 800 else (4.0 if (k // 150) % 2 else -4.0)
+            sim._write(np.array([volts / gain]), live)
+            sim._read(0.1)
+            if not sim._k & 3:                       # _acquire tracked C_d at this sample
+                before = ref.get("cd")
+                want = _drag_track_reference(m, sim.stepper.z, ref)
+                updates += want is not before
+                assert np.array_equal(m.drag_cd, want), k
+    assert updates > 10

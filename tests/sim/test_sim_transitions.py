@@ -146,3 +146,56 @@ def test_noise_does_not_depend_on_the_block_size(steel, monkeypatch):
     ref = stream(1024)
     assert stream(64) == ref
     assert stream(7) == ref
+
+
+def test_no_switching_function_is_built_inside_a_sample(steel):
+    """The stepper's own per-piece data (ramped transitions, switching functions, constraint rows)
+    is built with the model's transitions when the DAQ opens (and for the clamped pieces in the
+    fixture call): the events of a run only look it up."""
+    sim = RigSim(steel)
+    st = sim.stepper
+    gain = steel.signal_chain.motor_gain
+    w = steel.wiring
+    live = (1 << w.enable_bit) | (1 << w.brake_bit)
+
+    def sizes():
+        return len(st._form_cache), sum(S is not None for row in st._ramped.values() for S in row), \
+            len(st._row_cache)
+
+    def run(n, volts):
+        contacts = set()
+        for k in range(n):
+            sim._write(np.array([volts(k) / gain]), live)
+            sim._read(0.1)
+            contacts.add(st.region.contact)
+        return contacts
+
+    with sim:
+        built = sizes()
+        assert built[0] > 0
+        assert run(400, lambda k: 4.0 if (k // 50) % 2 else -4.0) == {-1, 0, 1}   # impacts, partings
+        assert sizes() == built
+        sim.fixture.set_angle(0.1)
+        clamped = sizes()
+        run(50, lambda k: 4.0 if k % 20 < 10 else -4.0)
+        assert sizes() == clamped
+
+
+def test_noise_is_the_block_filtered_stream(steel):
+    """The per-sample drift recursion gives, to the bit, what filtering each block of innovations
+    with lfilter([1], [1, −a]) gives (how the streams were defined first)."""
+    from scipy.signal import lfilter
+
+    inst = RigSim(steel).instruments
+    got = [inst.additive() for _ in range(3 * signals.BLOCK + 5)]
+    ref = RigSim(steel).instruments                  # the same seeds, untouched
+    n, a = ref.n_ai, ref._a
+    drift = np.asarray(ref._drift)
+    want = []
+    while len(want) < len(got):
+        white = ref._rng_noise.standard_normal((signals.BLOCK, n)) * ref.sigma
+        xi = ref._rng_drift.standard_normal((signals.BLOCK, n)) * (ref._b * ref.drift_sigma)
+        d, _ = lfilter([1.0], [1.0, -a], xi, axis=0, zi=(a * drift)[None, :])
+        drift = d[-1]
+        want += (ref.offsets + d + white).tolist()
+    assert got == want[:len(got)]
