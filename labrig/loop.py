@@ -64,6 +64,7 @@ from labrig.errors import BadInput
 from labrig.metrics import slew_metrics
 from labrig.rig import Rig
 from labrig.safety import EXIT_INTERNAL, Supervisor, exit_code_for, interlock_for
+from labrig.series import Column
 
 SPIN_S = 2e-4              # with the timer slack below, sleeps overshoot by ~45 µs (p50), ~90 µs (p99)
 TIMER_SLACK_NS = 1          # while armed (Linux): sleeps end when asked, not up to 50 µs later
@@ -195,10 +196,11 @@ class SlewLoop:
         # work_cpu: the loop thread's own CPU time per tick (read → record → watchdog → the next
         # idle()), which excludes time it was runnable but not run (other threads and processes,
         # a hypervisor's steal): a tick over its period by this measure is the loop's own overrun.
-        self.timing = {"period_error": [], "compute": [], "overrun": [], "work_cpu": []}
+        # Per-tick series in preallocated columns (labrig.series: no heap growth while armed).
+        self.timing = {k: Column() for k in ("period_error", "compute", "overrun", "work_cpu")}
         self.stream_drops = 0
-        self._rows: dict[str, list] = {k: [] for k in ("t_s", "angle_rad", "command_v",
-                                                        *(f"strain_{i}" for i in range(self.n_g)))}
+        self._rows: dict[str, Column] = {k: Column() for k in ("t_s", "angle_rad", "command_v",
+                                                               *(f"strain_{i}" for i in range(self.n_g)))}
 
     # ---- helpers ----------------------------------------------------------------------------
 
@@ -409,6 +411,8 @@ class SlewLoop:
     def _run_armed(self, target: float, start: float) -> None:
         rig, sup, law, opts = self.rig, self.supervisor, self.law, self.opts
         n_ticks = int(round(self.duration / self.dt))
+        for col in (*self.timing.values(), *self._rows.values()):
+            col.reserve(n_ticks + 2)
         if self.stop_request is not None:              # Ctrl-C / SIGTERM during preflight: never arm
             self._trip(self._stop_name(), 0.0, f"{self.stop_request} stop before arming", armed=False)
             rig.safe()
@@ -492,7 +496,7 @@ class SlewLoop:
                 overrun = late or (self.clock.realtime and self.clock.now() > next_deadline)
                 self.timing["period_error"].append(period_err if self.clock.realtime else 0.0)
                 self.timing["compute"].append(compute)
-                self.timing["overrun"].append(bool(overrun))
+                self.timing["overrun"].append(1.0 if overrun else 0.0)
                 if wake_sink is not None:
                     wake_sink.next_wake = next_deadline - spin
                 self._record(self._row(tick, t, sample, reading, target, u, out.armature_v, out.dac_v,
@@ -534,7 +538,7 @@ class SlewLoop:
             "interlock_counts": dict(self.supervisor.counts),
             "limits": {"voltage_clamp": self.supervisor.clamps, "slew_rate": self.supervisor.slew_limited},
             "loop": {"ticks": int(len(self.timing["compute"])),
-                     "overruns": int(sum(self.timing["overrun"])),
+                     "overruns": int(np.sum(self.timing["overrun"])),
                      "period_error_us": {"p50": _pct(pe, 50), "p99": _pct(pe, 99), "max": _pct(pe, 100)},
                      "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99), "max": _pct(comp, 100)},
                      "work_cpu_us": {"p50": _pct(work, 50), "p99": _pct(work, 99), "max": _pct(work, 100)},
