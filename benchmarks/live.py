@@ -11,6 +11,8 @@
    used meanwhile (from /proc/stat), in % of a core — with streaming on that includes the
    streaming process's few % — and ``steal_percent`` the hypervisor's steal (benchmarks/loop.py):
    figures taken while either is well above that are not an idle machine's.
+   ``p99_ratio_calm_pairs``: the median of on ÷ off over the pairs (k-th off and on slews, back to
+   back) in which both had under 2 % steal (``calm_pairs`` of them).
 
 Sink: an .rrd file in a temporary directory (encoding and I/O included; no viewer needed).
 Run: python -P benchmarks/live.py [--seconds 5] [--repeat 3] [--spin S] [--json]
@@ -72,6 +74,9 @@ def _produce(rows: list[dict], seconds: float, stream, rate: float = 1000.0) -> 
     if stream is not None:
         stream.close()
     return time.perf_counter() - t0, own_cpu_s() - cpu0
+
+
+CALM_STEAL = 2.0      # % of a core: a slew with less hypervisor steal than this counts as calm
 
 
 def _started(live: LiveStream) -> LiveStream:
@@ -136,7 +141,13 @@ def main() -> None:
     p99_off = statistics.median(r["p99_us"] for r in offs)
     p99_on = statistics.median(r["p99_us"] for r in ons)
     ratio = p99_on / p99_off if p99_off > 0 else float("nan")
+    # Pairs (the k-th off and on slews, run back to back) in which the hypervisor stole under
+    # CALM_STEAL % of a core in both: on a VM the stalls it causes dwarf the streaming's effect.
+    calm = [b["p99_us"] / a["p99_us"] for a, b in zip(offs, ons)
+            if a["steal_percent"] < CALM_STEAL and b["steal_percent"] < CALM_STEAL and a["p99_us"] > 0]
+    calm_ratio = statistics.median(calm) if calm else float("nan")
     out = {"stream_cpu_percent": round(cpu_pct, 2), "p99_ratio_on_off": round(ratio, 3),
+           "p99_ratio_calm_pairs": round(calm_ratio, 3), "calm_pairs": len(calm),
            "p99_off_us": p99_off, "p99_on_us": p99_on, "p99_diff_us": round(p99_on - p99_off, 1),
            "channels": channels, "rate_hz": 1000.0, "seconds": args.seconds, "repeat": args.repeat,
            "cpu_s": {"off": round(cpu_off, 3), "on": round(cpu_on, 3), "wall_on": round(wall_on, 3)},
@@ -150,7 +161,8 @@ def main() -> None:
     else:
         print(f"streaming CPU at 1 kHz × {channels} channels: {cpu_pct:.2f} % of one core (goal ≤ 5 %)")
         print(f"loop p99 period error (median of {args.repeat}): off {p99_off:.1f} µs, on {p99_on:.1f} µs, "
-              f"ratio {ratio:.2f} (goal ≤ 1.2)")
+              f"ratio {ratio:.2f} (goal ≤ 1.2); median of the {len(calm)} calm pairs' ratios "
+              f"(steal < {CALM_STEAL:g} % in both) {calm_ratio:.2f}")
         for name, runs in (("off", offs), ("on", ons)):
             print(f"  {name:>3}: " + "; ".join(f"p99 {r['p99_us']:.1f} µs, {r['overruns']} overruns, "
                                               f"others {r['others_cpu_percent']:.0f} %, steal {r['steal_percent']:.0f} %"
