@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import gc
 import math
+import operator
 import os
 import signal
 import sys
@@ -187,6 +188,10 @@ class SlewLoop:
             raise BadInput(f"spin_s must be a finite number of seconds >= 0, got {opts.spin_s!r}")
         self.clock = WallClock(opts.spin_s) if opts.realtime else VirtualClock()
         self.scale_e = np.concatenate([[cfg.signal_chain.c_p], cfg.signal_chain.c_s])
+        # The per-tick helpers' constants: e's scales as floats, the rows' per-channel keys.
+        self._scale_p, *self._scale_s = self.scale_e.tolist()
+        self._strain_keys = tuple(f"strain_{k}" for k in range(self.n_g))
+        self._ai_keys = tuple(f"ai_{k}" for k in range(rig.daq.n_ai))
         self.kappa = cfg.signal_chain.command_scale
         self.warnings: list[str] = []
         self.events: list[dict] = []
@@ -222,18 +227,26 @@ class SlewLoop:
         self.warnings.append(text)
         self.event("warning", 0.0, text=text)
 
-    def _e(self, theta: float, strains: np.ndarray, target: float) -> np.ndarray:
-        return self.scale_e * np.concatenate([[theta - target], strains])
+    def _e(self, theta: float, strains: np.ndarray, target: float) -> list[float]:
+        # scale_e · (θ − target, strains) as a list of floats (what ControlLaw.step takes without
+        # a conversion): element by element the products numpy's array expression gives.
+        strains = strains.tolist()
+        if len(strains) != len(self._scale_s):        # numpy's broadcasting (and its error) decides
+            return (self.scale_e * np.concatenate([[theta - target], strains])).tolist()
+        e = [self._scale_p * (theta - target)]
+        e += map(operator.mul, self._scale_s, strains)
+        return e
 
     def _record(self, row: dict, *, metrics: bool = True) -> None:
         if metrics:                                # the final safe row is the exit, not the control law
-            for k in self._rows:
-                self._rows[k].append(row[k])
+            for k, col in self._rows.items():
+                col.append(row[k])
         if self.recorder is not None:
             self.recorder.append(row)
-        if self.opts.stream is not None:
+        stream = self.opts.stream
+        if stream is not None:
             try:
-                self.opts.stream.put_nowait(row)
+                stream.put_nowait(row)
             except Exception:                      # a full or dead viewer never stops the run
                 self.stream_drops += 1
 
@@ -247,17 +260,16 @@ class SlewLoop:
 
     def _row(self, tick: int, t: float, sample, reading, target: float, u: float, e_a: float, dac_v: float,
              period: float, compute: float, overrun: bool, phase: int) -> dict:
+        rig = self.rig
         row = {"t_s": t, "wall_s": time.time(), "tick": tick, "seq": sample.seq if sample is not None else -1,
                "angle_rad": reading.theta if reading is not None else math.nan, "target_rad": target,
-               "u_mu": u, "command_v": e_a, "dac_v": dac_v, "amp_enabled": self.rig.amplifier.enabled,
-               "limit_low": self.rig.limit_low.tripped, "limit_high": self.rig.limit_high.tripped,
+               "u_mu": u, "command_v": e_a, "dac_v": dac_v, "amp_enabled": rig.amplifier.enabled,
+               "limit_low": rig.limit_low.tripped, "limit_high": rig.limit_high.tripped,
                "phase": phase, "period_s": period, "compute_s": compute, "overrun": overrun}
         strains = reading.strains if reading is not None else np.full(self.n_g, math.nan)
-        for k in range(self.n_g):
-            row[f"strain_{k}"] = float(strains[k])
-        ai = sample.ai if sample is not None else np.full(self.rig.daq.n_ai, math.nan)
-        for k in range(self.rig.daq.n_ai):
-            row[f"ai_{k}"] = float(ai[k])
+        row.update(zip(self._strain_keys, strains.tolist()))     # tolist: Python floats, as float() gives
+        ai = sample.ai if sample is not None else np.full(rig.daq.n_ai, math.nan)
+        row.update(zip(self._ai_keys, ai.tolist()))
         return row
 
     # ---- signals ----------------------------------------------------------------------------
@@ -446,6 +458,9 @@ class SlewLoop:
         wake_sink = opts.stream if self.clock.realtime and hasattr(opts.stream, "next_wake") else None
         spin = opts.spin_s
         cpu_mark, work_cpu = None, self.timing["work_cpu"]
+        # The tick's constants and per-tick series, looked up once (none changes while armed).
+        clock, dt, kappa = self.clock, self.dt, self.kappa
+        t_period_error, t_compute, t_overrun = (self.timing[k] for k in ("period_error", "compute", "overrun"))
         try:
             for tick in range(n_ticks):
                 if self.stop_request is not None:
@@ -458,18 +473,18 @@ class SlewLoop:
                     rig.daq.idle()                 # device-side work in the wait (DAQ.idle)
                     if cpu_mark is not None:
                         work_cpu.append(time.thread_time() - cpu_mark)
-                self.clock.wait_until(deadline)
-                t_start = self.clock.now()
+                clock.wait_until(deadline)
+                t_start = clock.now()
                 if realtime:
                     cpu_mark = time.thread_time()
-                period = (t_start - last_tick_start) if last_tick_start is not None else self.dt
+                period = (t_start - last_tick_start) if last_tick_start is not None else dt
                 period_err = t_start - deadline
                 last_tick_start = t_start
-                next_deadline = deadline + self.dt
-                late = self.clock.realtime and t_start > next_deadline
+                next_deadline = deadline + dt
+                late = realtime and t_start > next_deadline
                 if late:
-                    next_deadline = t_start + self.dt
-                t = tick * self.dt
+                    next_deadline = t_start + dt
+                t = tick * dt
                 if opts.on_tick is not None:
                     opts.on_tick(self, tick)
                 try:
@@ -481,7 +496,7 @@ class SlewLoop:
                     e = self._e(reading.theta, reading.strains, target)
                     try:
                         u = law.step(t, e)
-                        e_a = sup.limit_command(self.kappa * u)
+                        e_a = sup.limit_command(kappa * u)
                     except Exception as exc:
                         raise _Interlock("control_exception", f"{exc.__class__.__name__}: {exc}") from exc
                     out = rig.command(e_a)
@@ -492,11 +507,11 @@ class SlewLoop:
                     else:
                         self._trip(interlock_for(exc), t, str(exc))
                     break
-                compute = self.clock.now() - t_start if self.clock.realtime else 0.0
-                overrun = late or (self.clock.realtime and self.clock.now() > next_deadline)
-                self.timing["period_error"].append(period_err if self.clock.realtime else 0.0)
-                self.timing["compute"].append(compute)
-                self.timing["overrun"].append(1.0 if overrun else 0.0)
+                compute = clock.now() - t_start if realtime else 0.0
+                overrun = late or (realtime and clock.now() > next_deadline)
+                t_period_error.append(period_err if realtime else 0.0)
+                t_compute.append(compute)
+                t_overrun.append(1.0 if overrun else 0.0)
                 if wake_sink is not None:
                     wake_sink.next_wake = next_deadline - spin
                 self._record(self._row(tick, t, sample, reading, target, u, out.armature_v, out.dac_v,

@@ -41,7 +41,7 @@ from labrig.errors import BadInput
 BACKENDS = ("sim",)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Reading:
     """One sample in engineering units.
 
@@ -56,6 +56,18 @@ class Reading:
     strains: np.ndarray
     limit_low: bool
     limit_high: bool
+
+    # Written out (as drivers.daq.Sample's): one per tick, the fields stored straight into the
+    # instance dict, which is what the generated frozen __init__ does through object.__setattr__.
+    def __init__(self, t: float, seq: int, theta: float, strains: np.ndarray, limit_low: bool,
+                 limit_high: bool) -> None:
+        d = self.__dict__
+        d["t"] = t
+        d["seq"] = seq
+        d["theta"] = theta
+        d["strains"] = strains
+        d["limit_low"] = limit_low
+        d["limit_high"] = limit_high
 
     @property
     def limits(self) -> tuple[bool, bool]:
@@ -154,20 +166,27 @@ class Rig:
         switch raises LimitSwitchTripped. A railed channel raises SensorRail / OpenBridge.
         """
         di = sample.di
-        self.limit_low.update(di)
-        self.limit_high.update(di)
+        low, high = self.limit_low, self.limit_high
+        low_tripped = low.update(di)    # update returns tripped (check() below leaves it so)
+        high_tripped = high.update(di)
         if check_limits:
-            for sw in self.limits:
-                if sw.tripped:
-                    sw.check(di)        # raises (already tripped: no extra debounce count)
+            if low_tripped:
+                low.check(di)           # raises (already tripped: no extra debounce count)
+            if high_tripped:
+                high.check(di)
         theta = self.pot.read(sample)
         strains = np.array([g.read(sample) for g in self.gauges])
-        return Reading(t=sample.t, seq=sample.seq, theta=theta, strains=strains,
-                       limit_low=self.limit_low.tripped, limit_high=self.limit_high.tripped)
+        return Reading(sample.t, sample.seq, theta, strains, low_tripped, high_tripped)
 
     def _write(self, dac_v: float) -> None:
-        ao = np.zeros(self.daq.n_ao)
-        ao[self.motor_channel] = dac_v
+        # A list, not an array: DAQ.write makes its one float64 copy of it either way.
+        n, ch = self.daq.n_ao, self.motor_channel
+        if type(ch) is int and -n <= ch < n:
+            ao = [0.0] * n
+            ao[ch] = dac_v
+        else:                           # numpy's indexing decides (and raises as before)
+            ao = np.zeros(n)
+            ao[ch] = dac_v
         self.daq.write(ao, self.amplifier.merge_do(self._other_do))
 
     def command(self, armature_volts: float) -> AmpOutput:

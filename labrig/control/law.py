@@ -42,22 +42,38 @@ class RateFilter:
         k = 2.0 / dt
         self._a = (k - wc) / (k + wc)            # pole of the discrete filter
         self._b = wc * k / (k + wc)              # gain on (e_k − e_{k−1})
-        self._prev = np.zeros(n)
-        self._rate = np.zeros(n)
+        # The state as lists of floats: one tick's filter is a handful of scalar operations, and
+        # plain floats do them for less than the numpy calls on 4-element arrays would cost.
+        self._prev = [0.0] * n
+        self._rate = [0.0] * n
         self._primed = False
 
     def reset(self, e: np.ndarray) -> None:
-        self._prev = np.array(e, dtype=float)
-        self._rate = np.zeros_like(self._prev)
+        prev = np.array(e, dtype=float)
+        self._prev = prev.tolist()
+        self._rate = np.zeros_like(prev).tolist()
         self._primed = True
 
     def step(self, e: np.ndarray) -> np.ndarray:
+        return np.array(self.step_list(np.array(e, dtype=float).tolist()))
+
+    def step_list(self, e: list[float]) -> list[float]:
+        """:meth:`step` on a list of floats, returning a list (the loop's path: no arrays).
+
+        Element by element the same IEEE operations, in the same order, as the array expression
+        a·rate + b·(e − prev), so the rates are bit for bit those of numpy's arithmetic."""
         if not self._primed:
             self.reset(e)
-            return self._rate.copy()
-        self._rate = self._a * self._rate + self._b * (e - self._prev)
-        self._prev = np.array(e, dtype=float)
-        return self._rate.copy()
+            return list(self._rate)
+        prev = self._prev
+        if len(e) != len(prev):                 # numpy's broadcasting (and its error) decides
+            rate = (self._a * np.array(self._rate) + self._b * (np.array(e, dtype=float) - np.array(prev))).tolist()
+        else:
+            a, b = self._a, self._b
+            rate = [a * r + b * (x - p) for r, x, p in zip(self._rate, e, prev)]
+        self._rate = rate
+        self._prev = e[:]                       # the caller's list may be reused
+        return rate[:]
 
 
 @dataclass(frozen=True)
@@ -126,15 +142,19 @@ class ControlLaw:
         self.u = 0.0
         self.mu = None
 
-    def step(self, t: float, e: np.ndarray) -> float:
-        y = np.concatenate([e, self.rates.step(e)])
+    def step(self, t: float, e: np.ndarray | list[float]) -> float:
+        # y = (e, ė) built from floats: the same values np.concatenate would give, one array.
+        el = e if type(e) is list else np.array(e, dtype=float).tolist()
+        y = np.array(el + self.rates.step_list(el))
         if self.shaping is not None:
             u = self.u                                 # the command state holds over this sample
             phi, gain = self.shaping
-            self.u = phi * self.u + float(gain @ y)
+            self.u = phi * self.u + float(gain.dot(y))
             self.phase = "shaping"
             return u
-        u = float(self.g @ y)
+        # ndarray.dot, not @: for two vectors both are numpy's DOUBLE_dot (the same sum, bit for
+        # bit), and the method skips the matmul ufunc's dispatch (a third of the cost).
+        u = float(self.g.dot(y))
         if self.schedule is not None:
             phase, k = self.schedule.phase(t)
             self.phase = phase
@@ -150,4 +170,7 @@ class ControlLaw:
 
     @property
     def phase_code(self) -> int:
-        return {"const": 0, "tv": 1, "ff": 2, "shaping": 3}[self.phase]
+        return _PHASE_CODES[self.phase]
+
+
+_PHASE_CODES = {"const": 0, "tv": 1, "ff": 2, "shaping": 3}
