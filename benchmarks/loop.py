@@ -46,10 +46,10 @@ from labrig.loop import SPIN_S, TIMER_SLACK_NS, SlewLoop, SlewOptions, WallClock
 from labrig.rig import build_rig
 
 
-def bare_loop(seconds: float, dt: float, spin_s: float = SPIN_S) -> tuple[np.ndarray, int]:
+def bare_loop(seconds: float, dt: float, spin_s: float | None = None) -> tuple[np.ndarray, int]:
     """|period error| (µs) of each tick and the overruns of the pacing alone (the control loop's
     grid: a start more than a period late re-anchors it)."""
-    clock = WallClock(spin_s)
+    clock = WallClock(dt if spin_s is None else spin_s)      # None: the whole period, as the loop
     n = int(round(seconds / dt))
     err = np.empty(n)
     overruns = 0
@@ -81,7 +81,9 @@ def main() -> None:
     ap.add_argument("--rig", default="steel-beam")
     ap.add_argument("--no-record", action="store_true")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--spin", type=float, default=SPIN_S, help=f"spin window before each deadline, s (default {SPIN_S})")
+    ap.add_argument("--spin", type=float, default=None,
+                    help=f"spin window before each deadline, s (default: the whole period, as labrig.loop; "
+                         f"{SPIN_S} is the sleep-then-spin window labrig slew --spin {SPIN_S * 1e3:g} gives)")
     ap.add_argument("--rt", action="store_true", help="SCHED_FIFO for the bare and the control loop")
     args = ap.parse_args()
     rt = set_rt() if args.rt else "off"
@@ -116,7 +118,7 @@ def main() -> None:
            "bare_p50_period_error_us": float(np.percentile(bare, 50)),
            "bare_p99_period_error_us": float(np.percentile(bare, 99)),
            "bare_max_period_error_us": float(bare.max()), "bare_overruns": bare_overruns,
-           "recording": not args.no_record, "spin_s": args.spin, "wall_s": wall,
+           "recording": not args.no_record, "spin_s": loop["spin_s"], "wall_s": wall,
            "others_cpu_percent": round(others, 1), "steal_percent": round(steal, 1),
            "bare_steal_percent": round(100.0 * bare_steal / bare_wall, 1), "rt": rt}
     out["p99_ratio_vs_bare"] = out["p99_period_error_us"] / max(out["bare_p99_period_error_us"], 1e-9)

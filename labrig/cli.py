@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import json
 import sys
 from typing import Sequence
@@ -69,6 +70,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="consecutive overruns that trip the loop watchdog (default 5)")
     s.add_argument("--rt", action="store_true", help="try real-time priority (SCHED_FIFO); never required")
     s.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU when the OS allows")
+    s.add_argument("--spin", default=None, metavar="MS|full",
+                   help="real time: 'full' (the default) never sleeps while armed (a busy core for the "
+                        "run, fewest overruns); MS sleeps until MS milliseconds before each deadline, then spins")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--rerun", default=None, metavar="SINK",
                    help="live view: spawn | connect[=URL] | serve[=PORT] (127.0.0.1 only) | save=FILE.rrd | off "
@@ -107,13 +111,27 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _spin(value: str | None, rate_hz: float) -> float | None:
+    """--spin: milliseconds of spin before each deadline, or 'full' (the whole period: never sleep)."""
+    if value is None:
+        return None
+    if value == "full":
+        return 1.0 / rate_hz
+    try:
+        ms = float(value)
+    except ValueError:
+        ms = math.nan
+    if not (math.isfinite(ms) and ms >= 0.0):
+        raise BadInput(f"labrig slew: --spin must be milliseconds >= 0 or 'full', got {value!r}")
+    return ms * 1e-3
+
+
 def _positive(name: str, value: float | None) -> None:
     if value is not None and not (np.isfinite(value) and value > 0):
         raise BadInput(f"labrig slew: {name} must be > 0, got {value}")
 
 
 def _cmd_slew(args: argparse.Namespace) -> int:
-    import math
     from pathlib import Path
 
     from labrig import config
@@ -129,6 +147,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
         raise BadInput(f"labrig slew: --overrun-limit must be >= 1, got {args.overrun_limit}")
     if args.deg is not None and not np.isfinite(args.deg):
         raise BadInput(f"labrig slew: --deg must be a finite angle, got {args.deg}")
+    spin_s = _spin(args.spin, args.rate)
     cfg = config.load(args.rig)
     if args.time is not None:
         if args.time <= cfg.controller.terminal_freeze:
@@ -154,7 +173,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                        record_root=None if args.no_record else Path(args.record), rt_priority=args.rt,
                        overrun_limit=args.overrun_limit, calibration=cal,
                        calibration_note=None if cal is not None else cal_warning,
-                       cpu=args.cpu)
+                       cpu=args.cpu, **({} if spin_s is None else {"spin_s": spin_s}))
     from labrig.live import build_stream
 
     stream = build_stream(args.rerun, cfg, rate_hz=args.rate, torque_shaping=args.torque_shaping,

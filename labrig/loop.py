@@ -16,26 +16,30 @@ Lifecycle (every exit passes through *safe*):
 * safe: ``Rig.safe()`` (0 V, disabled, brake) in a ``finally``; the recording's last row is that
   0 V command with the amplifier disabled.
 
-Pacing. Real time: against the monotonic clock, sleep until ``spin_s`` (0.2 ms) before the
-deadline, then spin. The simulated rig is stepped in lockstep (one sample per read), so its time
-is the loop's tick time. Virtual: no waiting at all, as fast as the loop runs. Real-time priority
-(SCHED_FIFO) and CPU affinity are tried when asked for and reported; never required.
+Pacing. Real time: against the monotonic clock. By default the armed loop never sleeps: it spins
+from the end of a tick's work to the next deadline (``spin_s=None``: the whole period). With
+``spin_s`` set (``labrig slew --spin MS``) it sleeps until ``spin_s`` before the deadline, then
+spins. The simulated rig is stepped in lockstep (one sample per read), so its time is the loop's
+tick time. Virtual: no waiting at all, as fast as the loop runs. Real-time priority (SCHED_FIFO)
+and CPU affinity are tried when asked for and reported; never required.
 
-The spin window. A sleep ends late by the thread's timer slack (50 µs by default on Linux) plus
-the wake-up latency; while armed the loop sets its slack to 1 ns (``set_timer_slack``), which on
-the VM of docs/benchmarks.md cut the overshoot from ~95 to ~45 µs at the median (~110 → ~60 µs
-at p90, ~155 → ~85 µs at p99 in quiet runs), so 0.2 ms of spin still leaves >100 µs of margin
-and gives the background threads 0.1 ms more of the loop's sleep each period. A longer window (up
-to the whole period, ``spin_s >= 1/rate_hz``: never sleep) keeps the core busy and warm; on that
-VM it also avoids most of the multi-millisecond stalls that an idle vCPU suffers (the bare
-sleep-then-spin loop has them too) and the tick's compute is shorter after spinning than after a
-sleep — see docs/benchmarks.md for the figures. It is not the default: it costs a whole core for
-the run, the stalls are the VM's, and a spinning loop holds the GIL, so the recorder's writer
-thread only gets it by forcing a switch (``sys.getswitchinterval()``, 0.1 ms while armed) at an
-arbitrary moment instead of in the loop's sleep (a few bytecodes around its system calls, ~10 times
-a second). The live view streams from its own process (labrig.live); a sink that streams from a
-thread of this process instead is told when the loop next wakes (``next_wake``) and fits its work
-into the loop's sleep.
+Why spin the whole period. A sleeping thread gives its CPU back, and getting it back is where the
+overruns came from: on the 2-vCPU VM of docs/benchmarks.md, a vCPU that idles is descheduled by
+the host (steal up to 36 % of a core while the loop slept, ~0 % while it spun) and power-saving
+idle states do the same on a lab PC. Measured there on 2026-12-16 (10-s slews, simulated steel
+beam): sleep-then-spin with 0.2 ms of spin, 11–210 overruns per run (the bare sleep-then-spin loop
+4–298); the whole-period spin, 0–1 (bare 0–1), p99 period error 3–15 µs. The price is a busy core
+for the length of a run (seconds), which a controller of a rig can afford. Two side effects: a
+spinning loop holds the GIL, so the recorder's writer thread only gets it by a forced switch
+(``sys.getswitchinterval()``, 0.1 ms while armed) at an arbitrary moment — a few bytecodes around
+its system calls, ~10 times a second; and a sink that streams from a thread of this process
+(labrig.live's fallback; the live view normally streams from its own process) sees no gap in the
+loop (``next_wake`` is the deadline just passed) and falls back on its gate's time-outs.
+
+When sleeping (``spin_s`` set): a sleep ends late by the thread's timer slack (50 µs by default on
+Linux) plus the wake-up latency; while armed the loop sets its slack to 1 ns (``set_timer_slack``),
+which on that VM cut the overshoot from ~95 to ~45 µs at the median (~155 → ~85 µs at p99 in quiet
+runs), so 0.2 ms of spin leaves >100 µs of margin.
 
 Signals. First SIGINT: controlled stop — the command ramps to 0 V within ``stop_ramp_s`` (40 ms)
 and the rig goes safe (exit 130). Second SIGINT: 0 V at once. SIGTERM: 0 V at once (exit 130).
@@ -67,7 +71,7 @@ from labrig.rig import Rig
 from labrig.safety import EXIT_INTERNAL, Supervisor, exit_code_for, interlock_for
 from labrig.series import Column
 
-SPIN_S = 2e-4              # with the timer slack below, sleeps overshoot by ~45 µs (p50), ~90 µs (p99)
+SPIN_S = 2e-4              # a spin window when sleeping: sleeps overshoot by ~45 µs (p50), ~90 µs (p99)
 TIMER_SLACK_NS = 1          # while armed (Linux): sleeps end when asked, not up to 50 µs later
 
 
@@ -134,7 +138,7 @@ class SlewOptions:
     law: LawOptions = field(default_factory=LawOptions)
     slew_rate: float = 5000.0                  # V/s limit on e_a
     overrun_limit: int = 5
-    spin_s: float = SPIN_S                     # real time: spin (not sleep) this last stretch before a deadline
+    spin_s: float | None = None                # real time: spin this last stretch before a deadline (None: all)
     read_timeout: float = 0.05                 # s; a read that blocks longer trips loop_watchdog
     preflight_samples: int = 20
     stop_ramp_s: float = 0.04
@@ -184,9 +188,10 @@ class SlewLoop:
                                                    lim.limit_switch_angle[1] + margin),
                                      v_max=lim.motor_voltage, slew_rate=opts.slew_rate, dt=self.dt,
                                      overrun_limit=opts.overrun_limit)
-        if not (opts.spin_s >= 0.0 and math.isfinite(opts.spin_s)):
+        if opts.spin_s is not None and not (opts.spin_s >= 0.0 and math.isfinite(opts.spin_s)):
             raise BadInput(f"spin_s must be a finite number of seconds >= 0, got {opts.spin_s!r}")
-        self.clock = WallClock(opts.spin_s) if opts.realtime else VirtualClock()
+        self.spin_s = 1.0 / opts.rate_hz if opts.spin_s is None else float(opts.spin_s)
+        self.clock = WallClock(self.spin_s) if opts.realtime else VirtualClock()
         self.scale_e = np.concatenate([[cfg.signal_chain.c_p], cfg.signal_chain.c_s])
         # The per-tick helpers' constants: e's scales as floats, the rows' per-channel keys.
         self._scale_p, *self._scale_s = self.scale_e.tolist()
@@ -397,7 +402,8 @@ class SlewLoop:
                           "feedback": opts.law.feedback, "time_varying": opts.law.time_varying,
                           "torque_shaping": opts.law.torque_shaping, "command_scale_v_per_mu": self.kappa},
                 "slew": {"target_rad": target, "start_rad": start, "slew_time_s": self.slew_time,
-                         "duration_s": self.duration, "rate_hz": opts.rate_hz, "realtime": opts.realtime},
+                         "duration_s": self.duration, "rate_hz": opts.rate_hz, "realtime": opts.realtime,
+                         "spin_s": self.spin_s if opts.realtime else None},
                 "backend": "sim" if self.rig.sim is not None else "hardware", "labrig_version": __version__}
         self.recorder = Recorder(run_dir, self._columns(), meta, background=True)
         for w in self.warnings:
@@ -456,7 +462,7 @@ class SlewLoop:
         realtime = self.clock.realtime
         # A live sink that can use it is told when the loop next wants the GIL (labrig.live).
         wake_sink = opts.stream if self.clock.realtime and hasattr(opts.stream, "next_wake") else None
-        spin = opts.spin_s
+        spin = self.spin_s
         cpu_mark, work_cpu = None, self.timing["work_cpu"]
         # The tick's constants and per-tick series, looked up once (none changes while armed).
         clock, dt, kappa = self.clock, self.dt, self.kappa
@@ -558,7 +564,8 @@ class SlewLoop:
                      "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99), "max": _pct(comp, 100)},
                      "work_cpu_us": {"p50": _pct(work, 50), "p99": _pct(work, 99), "max": _pct(work, 100)},
                      "cpu_bound_ticks": int(np.count_nonzero(work > self.dt * 1e6)),
-                     "rate_hz": self.opts.rate_hz, "realtime": self.opts.realtime},
+                     "rate_hz": self.opts.rate_hz, "realtime": self.opts.realtime,
+                     "spin_s": self.spin_s if self.opts.realtime else None},
             "stream_drops": self.stream_drops,
             "warnings": list(self.warnings),
             "modes": self._modes(r),

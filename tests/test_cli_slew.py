@@ -62,3 +62,14 @@ def test_slew_streams_to_an_rrd_file_and_view_replays_it(tmp_path, capsys):
     assert replay.stat().st_size > 0
     assert main(["view", str(tmp_path / "nope"), "--save", str(replay)]) == 2
     assert main(["slew", "--rerun", "bogus", "--virtual", "--no-record"]) == 2
+
+
+
+def test_spin_option_sets_the_pacing_and_bad_values_are_one_line_exit_2(capsys):
+    code = main(["slew", "--rig", "steel-beam", "--spin", "full", "--duration", "0.2", "--no-record", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["loop"]["spin_s"] == pytest.approx(1e-3) and out["loop"]["realtime"]
+    for bad in ("abc", "-1", "nan"):
+        assert main(["slew", "--spin", bad, "--virtual", "--no-record"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "--spin" in err and repr(bad) in err
