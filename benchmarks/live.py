@@ -125,6 +125,7 @@ def main() -> None:
     rows = _sample_rows(cfg)
     channels = len([k for k in rows[0] if k not in ("t_s", "wall_s", "tick", "seq") and not k.startswith("ai_")])
     with tempfile.TemporaryDirectory() as tmp:
+        _produce(rows, min(1.0, args.seconds), None)     # warm-up: the first pass pays one-time costs
         wall_off, cpu_off = _produce(rows, args.seconds, None)
         live = _started(LiveStream(cfg, f"save={Path(tmp) / 'cpu.rrd'}"))
         wall_on, cpu_on = _produce(rows, args.seconds, live)
