@@ -46,10 +46,27 @@ def steal_percent(steal0: float, wall: float) -> float:
     return max(0.0, steal_s() - steal0) / wall * 100.0
 
 
-def set_rt(priority: int = 50) -> str:
-    """SCHED_FIFO for this process (what ``labrig slew --rt`` asks for); the outcome, as text."""
+def set_rt() -> str:
+    """SCHED_FIFO for this process, as ``labrig slew --rt`` asks for it; the outcome, as text."""
+    from labrig.loop import RT_PRIORITY, set_rt_priority
+
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return f"SCHED_FIFO {priority}"
+        set_rt_priority()
+        return f"SCHED_FIFO {RT_PRIORITY}"
     except (AttributeError, OSError) as exc:
         return f"not set ({exc})"
+
+
+def thread_timed(fn, store: list):
+    """``fn`` wrapped to append the calling thread's CPU seconds per call (time.thread_time) to ``store``."""
+    import time
+
+    tt = time.thread_time
+
+    def timed(*a, **k):
+        t0 = tt()
+        r = fn(*a, **k)
+        store.append(tt() - t0)
+        return r
+
+    return timed

@@ -90,9 +90,8 @@ def _started(live: LiveStream) -> LiveStream:
 
 
 def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
-    extra = {} if spin_s is None else {"spin_s": spin_s}
     opts = SlewOptions(target=cfg.controller.slew_angle, duration=seconds, realtime=True, record_root=None,
-                       install_signals=False, stream=stream, overrun_limit=10**9, **extra)
+                       install_signals=False, stream=stream, overrun_limit=10**9, spin_s=spin_s)
     loop = SlewLoop(build_rig(cfg), design(cfg), opts)
     if stream is not None:
         stream.watch_events(loop.events)

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
+import sys
+from pathlib import Path as _Path
 
 import numpy as np
 
@@ -22,21 +23,17 @@ from labrig.control import design
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
 
+# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is shadowed).
+sys.path.append(str(_Path(__file__).resolve().parent))
+from _machine import thread_timed  # noqa: E402
+
 
 def measure(rig_name: str, seconds: float) -> np.ndarray:
     """Thread CPU of every read of a virtual slew, µs."""
     cfg = config.load(rig_name)
     rig = build_rig(cfg)
     costs: list[float] = []
-    read = rig.read
-
-    def timed(*a, **k):
-        c0 = time.thread_time()
-        out = read(*a, **k)
-        costs.append(time.thread_time() - c0)
-        return out
-
-    rig.read = timed
+    rig.read = thread_timed(rig.read, costs)
     SlewLoop(rig, design(cfg), SlewOptions(target=cfg.controller.slew_angle, duration=seconds, realtime=False,
                                            record_root=None, install_signals=False)).run()
     return np.asarray(costs) * 1e6

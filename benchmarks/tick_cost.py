@@ -32,20 +32,12 @@ import tempfile
 import time
 from pathlib import Path
 
+# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is shadowed).
+sys.path.append(str(Path(__file__).resolve().parent))
+from _machine import thread_timed  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 PIECES = ("read", "read_engineering", "e", "law.step", "command", "row", "record")
-
-
-def _wrap(fn, store):
-    tt = time.thread_time
-
-    def wrapped(*a, **k):
-        t0 = tt()
-        r = fn(*a, **k)
-        store.append(tt() - t0)
-        return r
-
-    return wrapped
 
 
 def measure(rig_name: str, duration: float) -> dict:
@@ -64,14 +56,14 @@ def measure(rig_name: str, duration: float) -> dict:
         loop = SlewLoop(rig, design(cfg), SlewOptions(target=cfg.controller.slew_angle, duration=duration,
                                                      realtime=False, record_root=Path(tmp),
                                                      install_signals=False))
-        rig.read = _wrap(rig.read, times["read"])
-        rig.read_engineering = _wrap(rig.read_engineering, times["read_engineering"])
-        rig.command = _wrap(rig.command, times["command"])
-        loop._e = _wrap(loop._e, times["e"])
-        loop._row = _wrap(loop._row, times["row"])
-        loop._record = _wrap(loop._record, times["record"])
+        rig.read = thread_timed(rig.read, times["read"])
+        rig.read_engineering = thread_timed(rig.read_engineering, times["read_engineering"])
+        rig.command = thread_timed(rig.command, times["command"])
+        loop._e = thread_timed(loop._e, times["e"])
+        loop._row = thread_timed(loop._row, times["row"])
+        loop._record = thread_timed(loop._record, times["record"])
         step = ControlLaw.step
-        ControlLaw.step = _wrap(step, times["law.step"])
+        ControlLaw.step = thread_timed(step, times["law.step"])
         try:
             t0 = time.thread_time()
             res = loop.run()

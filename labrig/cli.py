@@ -111,12 +111,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _spin(value: str | None, rate_hz: float) -> float | None:
-    """--spin: milliseconds of spin before each deadline, or 'full' (the whole period: never sleep)."""
-    if value is None:
+def _spin(value: str | None) -> float | None:
+    """--spin: milliseconds of spin before each deadline; 'full' (and no option) is None, the loop's
+    whole-period spin."""
+    if value is None or value == "full":
         return None
-    if value == "full":
-        return 1.0 / rate_hz
     try:
         ms = float(value)
     except ValueError:
@@ -147,7 +146,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
         raise BadInput(f"labrig slew: --overrun-limit must be >= 1, got {args.overrun_limit}")
     if args.deg is not None and not np.isfinite(args.deg):
         raise BadInput(f"labrig slew: --deg must be a finite angle, got {args.deg}")
-    spin_s = _spin(args.spin, args.rate)
+    spin_s = _spin(args.spin)
     cfg = config.load(args.rig)
     if args.time is not None:
         if args.time <= cfg.controller.terminal_freeze:
@@ -173,7 +172,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                        record_root=None if args.no_record else Path(args.record), rt_priority=args.rt,
                        overrun_limit=args.overrun_limit, calibration=cal,
                        calibration_note=None if cal is not None else cal_warning,
-                       cpu=args.cpu, **({} if spin_s is None else {"spin_s": spin_s}))
+                       cpu=args.cpu, spin_s=spin_s)
     from labrig.live import build_stream
 
     stream = build_stream(args.rerun, cfg, rate_hz=args.rate, torque_shaping=args.torque_shaping,

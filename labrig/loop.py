@@ -92,6 +92,15 @@ def set_timer_slack(ns: int) -> int | None:
         return None
 
 
+RT_PRIORITY = 50            # SCHED_FIFO priority asked for by --rt (mid-range: above normal work, below the kernel's)
+
+
+def set_rt_priority(priority: int = RT_PRIORITY) -> None:
+    """SCHED_FIFO for this thread's process (``--rt``); raises OSError (or AttributeError off Linux)
+    where the OS refuses it."""
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+
 class WallClock:
     """Real-time pacing: sleep, then spin for the last ``spin_s`` (a sleep ends ~50–100 µs late)."""
 
@@ -209,8 +218,7 @@ class SlewLoop:
         # Per-tick series in preallocated columns (labrig.series: no heap growth while armed).
         self.timing = {k: Column() for k in ("period_error", "compute", "overrun", "work_cpu")}
         self.stream_drops = 0
-        self._rows: dict[str, Column] = {k: Column() for k in ("t_s", "angle_rad", "command_v",
-                                                               *(f"strain_{i}" for i in range(self.n_g)))}
+        self._rows: dict[str, Column] = {k: Column() for k in ("t_s", "angle_rad", "command_v", *self._strain_keys)}
 
     # ---- helpers ----------------------------------------------------------------------------
 
@@ -306,8 +314,8 @@ class SlewLoop:
                 self.warn(f"CPU affinity {self.opts.cpu} not set ({exc})")
         if self.opts.rt_priority:
             try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
-                self.event("rt_priority", 0.0, policy="SCHED_FIFO", priority=50)
+                set_rt_priority()
+                self.event("rt_priority", 0.0, policy="SCHED_FIFO", priority=RT_PRIORITY)
             except (AttributeError, OSError) as exc:
                 self.warn(f"real-time priority not available ({exc}); running at normal priority")
 
@@ -461,7 +469,7 @@ class SlewLoop:
         tick, last_tick_start, e_a, reading, sample = 0, None, 0.0, None, None
         realtime = self.clock.realtime
         # A live sink that can use it is told when the loop next wants the GIL (labrig.live).
-        wake_sink = opts.stream if self.clock.realtime and hasattr(opts.stream, "next_wake") else None
+        wake_sink = opts.stream if realtime and hasattr(opts.stream, "next_wake") else None
         spin = self.spin_s
         cpu_mark, work_cpu = None, self.timing["work_cpu"]
         # The tick's constants and per-tick series, looked up once (none changes while armed).
