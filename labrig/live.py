@@ -179,6 +179,7 @@ class Logger:
         self.groups = series_groups(cfg, rate_hz=rate_hz, torque_shaping=self.torque_shaping)
         self.gate: Callable[[], None] = lambda: None   # called before each piece of work (see LiveStream)
         self.keys = stream_keys(cfg, torque_shaping=self.torque_shaping)
+        self.columns = ArrowColumns(rr)
 
     def send_static(self) -> None:
         rr, rec = self.rr, self.rec
@@ -199,7 +200,7 @@ class Logger:
         for path, keys, f in self.groups:
             v = f(np.stack([np.asarray(cols[k], dtype=np.float64) for k, _ in keys], axis=1))
             self.gate()
-            column = rr.Scalars.columns(scalars=v)
+            column = self.columns.scalars(v)
             self.gate()
             rec.send_columns(path, indexes=idx, columns=column)
         sel = np.flatnonzero(tick % self.decim == 0)
@@ -213,12 +214,11 @@ class Logger:
             self.gate()
             q = self.beam.modal(strains)
             bidx = [rr.TimeColumn("time", duration=t[sel]), rr.TimeColumn("tick", sequence=tick[sel])]
-            column = rr.Scalars.columns(scalars=self.beam.tip(q))
+            column = self.columns.scalars(self.beam.tip(q)[:, None])
             self.gate()
             rec.send_columns("/beam/tip_deflection", indexes=bidx, columns=column)
             self.gate()
-            pts = self.beam.shape(theta, q)                      # (k, points, 2): k strips at once
-            column = rr.LineStrips2D.columns(strips=pts).partition([1] * len(sel))
+            column = self.columns.strips(self.beam.shape(theta, q))   # (k, points, 2): one strip per row
             self.gate()
             rec.send_columns("/beam/shape", indexes=bidx, columns=column)
 
@@ -233,6 +233,66 @@ class Logger:
                   for e in ev]
         self.rec.send_columns("/events", indexes=[rr.TimeColumn("time", duration=t)],
                               columns=rr.TextLog.columns(text=texts, level=levels))
+
+
+class _Column:
+    """rerun's component-column interface (what ``send_columns`` reads: a descriptor and an arrow
+    list array, one list per row) over an array built here."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor, array) -> None:
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self):
+        return self.array
+
+
+class ArrowColumns:
+    """Scalars and LineStrips2D columns built straight from numpy as arrow arrays of the exact
+    types rerun's own ``Scalars.columns`` / ``LineStrips2D.columns(...).partition`` build (checked
+    against them in tests/test_live.py). Why: those builders run rerun's generic archetype
+    machinery (attrs, converters, validation) on every batch — about 40 % of the streamer's CPU
+    per ``send_columns`` at 5 flushes a second (benchmarks/live.py) — for arrays whose shape is
+    known here."""
+
+    def __init__(self, rr) -> None:
+        import pyarrow as pa
+
+        self.pa = pa
+        self.d_scalars = rr.Scalars.descriptor_scalars()
+        self.d_strips = rr.LineStrips2D.descriptor_strips()
+        self.t_scalars = pa.list_(pa.float64())
+        # the strips' nested type, taken from rerun's own builder: list<strip: list<point: [f32; 2]>>
+        (ref,) = list(rr.LineStrips2D.columns(strips=np.zeros((1, 2, 2))).partition([1]))
+        self.t_strips = ref.as_arrow_array().type
+        self.t_strip = self.t_strips.value_type
+        self.t_point = self.t_strip.value_type
+
+    def _steps(self, n: int, step: int):
+        """int32 offsets 0, step, .., n·step (an arrow array)."""
+        return self.pa.array(np.arange(0, (n + 1) * step, step, dtype=np.int32))
+
+    def scalars(self, v: np.ndarray) -> list[_Column]:
+        """(k, m) → k rows of m scalars (a (k,) array: one scalar per row)."""
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        k, m = (v.shape[0], 1) if v.ndim == 1 else v.shape
+        pa = self.pa
+        arr = pa.ListArray.from_arrays(self._steps(k, m), pa.array(v.reshape(-1)), type=self.t_scalars)
+        return [_Column(self.d_scalars, arr)]
+
+    def strips(self, pts: np.ndarray) -> list[_Column]:
+        """(k, p, 2) → k rows of one line strip of p points each."""
+        pa = self.pa
+        k, p, _ = pts.shape
+        xy = pa.array(np.ascontiguousarray(pts, dtype=np.float32).reshape(-1))
+        points = pa.FixedSizeListArray.from_arrays(xy, type=self.t_point)
+        strip = pa.ListArray.from_arrays(self._steps(k, p), points, type=self.t_strip)
+        arr = pa.ListArray.from_arrays(self._steps(k, 1), strip, type=self.t_strips)
+        return [_Column(self.d_strips, arr)]
 
 
 def _same(v: np.ndarray) -> np.ndarray:

@@ -272,3 +272,30 @@ def test_a_callers_own_recording_is_streamed_by_a_thread_with_the_same_series(tm
     np.testing.assert_array_equal(got["/angle"]["tick"], run["tick"])      # every row, none dropped
     np.testing.assert_array_equal(got["/command"]["values"][:, 0], run["command_v"])
     assert live.pieces > 0
+
+
+def test_arrow_columns_are_the_arrays_reruns_own_builders_make():
+    """The streamer builds its arrow columns directly (labrig.live.ArrowColumns); they must be the
+    very arrays (types, nullability, offsets, values) of rr.Scalars.columns and
+    rr.LineStrips2D.columns(...).partition, with the same descriptors."""
+    from labrig.live import ArrowColumns
+
+    cols = ArrowColumns(rr)
+    rng = np.random.default_rng(3)
+    for v in (rng.normal(size=(7, 3)), rng.normal(size=(5, 1)), rng.normal(size=(1, 2))):
+        (mine,) = cols.scalars(v)
+        (ref,) = list(rr.Scalars.columns(scalars=v))
+        assert mine.component_descriptor() == ref.component_descriptor()
+        assert mine.as_arrow_array().type == ref.as_arrow_array().type
+        assert mine.as_arrow_array().equals(ref.as_arrow_array())
+    tip = rng.normal(size=4)
+    (mine,) = cols.scalars(tip[:, None])
+    assert mine.as_arrow_array().equals(list(rr.Scalars.columns(scalars=tip))[0].as_arrow_array())
+    for k in (1, 6):
+        pts = rng.normal(size=(k, 41, 2))
+        (mine,) = cols.strips(pts)
+        (ref,) = list(rr.LineStrips2D.columns(strips=pts).partition([1] * k))
+        assert mine.component_descriptor() == ref.component_descriptor()
+        assert mine.as_arrow_array().type == ref.as_arrow_array().type
+        assert mine.as_arrow_array().equals(ref.as_arrow_array())
+        assert len(mine.as_arrow_array()) == k
