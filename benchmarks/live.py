@@ -12,7 +12,8 @@
    streaming process's few % — and ``steal_percent`` the hypervisor's steal (benchmarks/loop.py):
    figures taken while either is well above that are not an idle machine's.
    ``p99_ratio_calm_pairs``: the median of on ÷ off over the pairs (k-th off and on slews, back to
-   back) in which both had under 2 % steal (``calm_pairs`` of them).
+   back) in which both had under 2 % steal (``calm_pairs`` of them). ``p99_ratio_pooled``: the p99
+   over every tick of the on slews ÷ the same over the off slews (``p99_pooled_off_us``/``_on_us``).
 
 Sink: an .rrd file in a temporary directory (encoding and I/O included; no viewer needed).
 Run: python -P benchmarks/live.py [--seconds 5] [--repeat 3] [--spin S] [--json]
@@ -22,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import json
+
+import numpy as np
 import statistics
 import tempfile
 import time
@@ -102,7 +105,8 @@ def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
     steal = steal_percent(steal0, wall)
     drops = stream.close() if stream is not None else 0
     lp = res.summary["loop"]
-    out = {"p99_us": round(lp["period_error_us"]["p99"], 1), "p50_us": round(lp["period_error_us"]["p50"], 1),
+    pe = np.abs(np.asarray(loop.timing["period_error"])) * 1e6     # what the summary's p99 is taken from
+    out = {"period_error_us": pe, "p99_us": round(lp["period_error_us"]["p99"], 1), "p50_us": round(lp["period_error_us"]["p50"], 1),
            "overruns": lp["overruns"], "drops": drops, "exit": res.exit_status,
            "others_cpu_percent": round(others, 1), "steal_percent": round(steal, 1)}
     if stream is not None:
@@ -146,8 +150,15 @@ def main() -> None:
     calm = [b["p99_us"] / a["p99_us"] for a, b in zip(offs, ons)
             if a["steal_percent"] < CALM_STEAL and b["steal_percent"] < CALM_STEAL and a["p99_us"] > 0]
     calm_ratio = statistics.median(calm) if calm else float("nan")
+    # Every tick of the on slews against every tick of the off slews: a window of the VM in which
+    # every tick ends a few µs late (docs/benchmarks.md, benchmarks/loop.py) then weighs on the
+    # side it fell in by its share of the ticks, not by deciding one slew's p99.
+    pooled_off = float(np.percentile(np.concatenate([r.pop("period_error_us") for r in offs]), 99))
+    pooled_on = float(np.percentile(np.concatenate([r.pop("period_error_us") for r in ons]), 99))
     out = {"stream_cpu_percent": round(cpu_pct, 2), "p99_ratio_on_off": round(ratio, 3),
            "p99_ratio_calm_pairs": round(calm_ratio, 3), "calm_pairs": len(calm),
+           "p99_ratio_pooled": round(pooled_on / pooled_off, 3) if pooled_off > 0 else float("nan"),
+           "p99_pooled_off_us": round(pooled_off, 2), "p99_pooled_on_us": round(pooled_on, 2),
            "p99_off_us": p99_off, "p99_on_us": p99_on, "p99_diff_us": round(p99_on - p99_off, 1),
            "channels": channels, "rate_hz": 1000.0, "seconds": args.seconds, "repeat": args.repeat,
            "cpu_s": {"off": round(cpu_off, 3), "on": round(cpu_on, 3), "wall_on": round(wall_on, 3)},
@@ -162,7 +173,8 @@ def main() -> None:
         print(f"streaming CPU at 1 kHz × {channels} channels: {cpu_pct:.2f} % of one core (goal ≤ 5 %)")
         print(f"loop p99 period error (median of {args.repeat}): off {p99_off:.1f} µs, on {p99_on:.1f} µs, "
               f"ratio {ratio:.2f} (goal ≤ 1.2); median of the {len(calm)} calm pairs' ratios "
-              f"(steal < {CALM_STEAL:g} % in both) {calm_ratio:.2f}")
+              f"(steal < {CALM_STEAL:g} % in both) {calm_ratio:.2f}; every tick pooled: off {pooled_off:.1f} µs, "
+              f"on {pooled_on:.1f} µs, ratio {pooled_on / pooled_off:.2f}")
         for name, runs in (("off", offs), ("on", ons)):
             print(f"  {name:>3}: " + "; ".join(f"p99 {r['p99_us']:.1f} µs, {r['overruns']} overruns, "
                                               f"others {r['others_cpu_percent']:.0f} %, steal {r['steal_percent']:.0f} %"

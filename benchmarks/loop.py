@@ -7,7 +7,13 @@ control loop) doing nothing else, measured in the same run: the machine's own li
 (``bare_overruns``) are stalls of the machine itself, which no loop can avoid.
 
 The bare loop runs half its time before the control loop and half after, so a machine whose
-load drifts during the run weighs on both alike.
+load drifts during the run weighs on both alike. ``--repeat N`` makes N such measurements in a
+row and pools every tick of each loop (p50/p99/max over all of them; overruns summed), with each
+run's own figures under ``runs``. Why: on the VM of docs/benchmarks.md the host has windows of
+0.3–0.5 s in which nearly every tick of a spinning loop — the bare loop's as the control loop's —
+ends 3–20 µs late (the spin itself pauses; it is not the tick's work, which leaves ~0.8 ms of
+slack). A window lands in one 10-s run of the two and not the other at random, and alone moves a
+p99 of ~2 µs to ~10 µs; pooled over several runs, both loops sample the same machine.
 
 ``others_cpu_percent``: CPU time of everything else on the machine during the control loop (from
 /proc/stat, less this process's own), in % of one core. ``steal_percent`` (and
@@ -19,7 +25,7 @@ more than a few % are not an idle machine's.
 next ``DAQ.idle()``; time.thread_time, which leaves out time the thread was runnable but not run,
 and on a VM with steal accounting the time stolen); ``cpu_bound_ticks``: ticks whose own CPU
 exceeded the period — the overruns the loop would have on a machine that never stalled it.
-Run: python -P benchmarks/loop.py [--seconds 10] [--rig steel-beam] [--json] [--no-record] [--spin S] [--rt]
+Run: python -P benchmarks/loop.py [--seconds 10] [--repeat 1] [--rig steel-beam] [--json] [--no-record] [--spin S] [--rt]
 """
 
 from __future__ import annotations
@@ -75,9 +81,49 @@ def bare_loop(seconds: float, dt: float, spin_s: float | None = None) -> tuple[n
 
 
 
+def _pair(args, cfg, tmp: Path, k: int) -> dict:
+    """One measurement: the bare loop for half of ``--seconds``, the control loop for ``--seconds``,
+    the bare loop for the other half. Returns the per-tick arrays and the run's own figures."""
+    dt = 1e-3
+    steal0, tb0 = steal_s(), time.perf_counter()
+    bare1, over1 = bare_loop(args.seconds / 2, dt, args.spin)
+    bare_wall = time.perf_counter() - tb0
+    bare_steal = steal_s() - steal0
+    opts = SlewOptions(target=cfg.controller.slew_angle, duration=args.seconds, realtime=True,
+                       record_root=None if args.no_record else tmp / f"run{k}", install_signals=False,
+                       overrun_limit=10**9, spin_s=args.spin)
+    loop_ = SlewLoop(build_rig(cfg), design(cfg), opts)
+    busy0, own0, steal0 = machine_busy_s(), own_cpu_s(), steal_s()
+    t0 = time.perf_counter()
+    res = loop_.run()
+    wall = time.perf_counter() - t0
+    others = others_cpu_percent(busy0, own0, wall)
+    steal = steal_percent(steal0, wall)
+    steal0, tb0 = steal_s(), time.perf_counter()
+    bare2, over2 = bare_loop(args.seconds / 2, dt, args.spin)
+    bare_wall += time.perf_counter() - tb0
+    bare_steal += steal_s() - steal0
+    bare = np.concatenate([bare1, bare2])
+    lp = res.summary["loop"]
+    # the same per-tick series the summary's percentiles come from (labrig.loop.SlewLoop.summary)
+    arrays = {"period_error": np.abs(np.asarray(loop_.timing["period_error"])) * 1e6,
+              "compute": np.asarray(loop_.timing["compute"]) * 1e6,
+              "work_cpu": np.asarray(loop_.timing["work_cpu"]) * 1e6, "bare": bare}
+    run = {"p99_period_error_us": round(lp["period_error_us"]["p99"], 2),
+           "bare_p99_period_error_us": round(float(np.percentile(bare, 99)), 2),
+           "max_period_error_us": round(lp["period_error_us"]["max"], 1),
+           "overruns": lp["overruns"], "bare_overruns": over1 + over2,
+           "steal_percent": round(steal, 1), "bare_steal_percent": round(100.0 * bare_steal / bare_wall, 1),
+           "others_cpu_percent": round(others, 1)}
+    run["p99_ratio_vs_bare"] = round(run["p99_period_error_us"] / max(run["bare_p99_period_error_us"], 1e-9), 2)
+    return {"arrays": arrays, "run": run, "loop": lp, "wall": wall}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="measurements (bare half, control loop, bare half) in a row; figures pool every tick")
     ap.add_argument("--rig", default="steel-beam")
     ap.add_argument("--no-record", action="store_true")
     ap.add_argument("--json", action="store_true")
@@ -86,57 +132,52 @@ def main() -> None:
                          f"{SPIN_S} is the sleep-then-spin window labrig slew --spin {SPIN_S * 1e3:g} gives)")
     ap.add_argument("--rt", action="store_true", help="SCHED_FIFO for the bare and the control loop")
     args = ap.parse_args()
+    if args.repeat < 1 or not args.seconds > 0:
+        ap.error("--repeat must be ≥ 1 and --seconds > 0")
     rt = set_rt() if args.rt else "off"
-    dt = 1e-3
-    steal0, tb0 = steal_s(), time.perf_counter()
-    bare1, over1 = bare_loop(args.seconds / 2, dt, args.spin)
-    bare_wall = time.perf_counter() - tb0
-    bare_steal = steal_s() - steal0
     cfg = config.load(args.rig)
     with tempfile.TemporaryDirectory() as tmp:
-        opts = SlewOptions(target=cfg.controller.slew_angle, duration=args.seconds, realtime=True,
-                           record_root=None if args.no_record else Path(tmp), install_signals=False,
-                           overrun_limit=10**9, spin_s=args.spin)
-        loop_ = SlewLoop(build_rig(cfg), design(cfg), opts)
-        busy0, own0, steal0 = machine_busy_s(), own_cpu_s(), steal_s()
-        t0 = time.perf_counter()
-        res = loop_.run()
-        wall = time.perf_counter() - t0
-        others = others_cpu_percent(busy0, own0, wall)
-        steal = steal_percent(steal0, wall)
-    steal0, tb0 = steal_s(), time.perf_counter()
-    bare2, over2 = bare_loop(args.seconds / 2, dt, args.spin)
-    bare_wall += time.perf_counter() - tb0
-    bare_steal += steal_s() - steal0
-    bare, bare_overruns = np.concatenate([bare1, bare2]), over1 + over2
-    loop = res.summary["loop"]
-    out = {"p50_period_error_us": loop["period_error_us"]["p50"], "p99_period_error_us": loop["period_error_us"]["p99"],
-           "max_period_error_us": loop["period_error_us"]["max"], "overruns": loop["overruns"],
-           "ticks": loop["ticks"], "compute_us_p50": loop["compute_us"]["p50"],
-           "compute_us_p99": loop["compute_us"]["p99"], "work_cpu_us_p99": loop["work_cpu_us"]["p99"],
-           "work_cpu_us_max": loop["work_cpu_us"]["max"], "cpu_bound_ticks": loop["cpu_bound_ticks"],
-           "bare_p50_period_error_us": float(np.percentile(bare, 50)),
-           "bare_p99_period_error_us": float(np.percentile(bare, 99)),
-           "bare_max_period_error_us": float(bare.max()), "bare_overruns": bare_overruns,
-           "recording": not args.no_record, "spin_s": loop["spin_s"], "wall_s": wall,
-           "others_cpu_percent": round(others, 1), "steal_percent": round(steal, 1),
-           "bare_steal_percent": round(100.0 * bare_steal / bare_wall, 1), "rt": rt}
+        pairs = [_pair(args, cfg, Path(tmp), k) for k in range(args.repeat)]
+    pool = {key: np.concatenate([p["arrays"][key] for p in pairs]) for key in pairs[0]["arrays"]}
+    pe, comp, work, bare = pool["period_error"], pool["compute"], pool["work_cpu"], pool["bare"]
+    runs = [p["run"] for p in pairs]
+    last = pairs[-1]["loop"]
+    wall = sum(p["wall"] for p in pairs)
+    pct = lambda a, q: float(np.percentile(a, q)) if a.size else float("nan")   # noqa: E731
+    out = {"p50_period_error_us": pct(pe, 50), "p99_period_error_us": pct(pe, 99),
+           "max_period_error_us": pct(pe, 100), "overruns": sum(r["overruns"] for r in runs),
+           "ticks": int(pe.size), "compute_us_p50": pct(comp, 50), "compute_us_p99": pct(comp, 99),
+           "work_cpu_us_p99": pct(work, 99), "work_cpu_us_max": pct(work, 100),
+           "cpu_bound_ticks": int(np.count_nonzero(work > 1e3)),
+           "bare_p50_period_error_us": pct(bare, 50), "bare_p99_period_error_us": pct(bare, 99),
+           "bare_max_period_error_us": pct(bare, 100), "bare_overruns": sum(r["bare_overruns"] for r in runs),
+           "recording": not args.no_record, "spin_s": last["spin_s"], "wall_s": wall, "repeat": args.repeat,
+           "others_cpu_percent": round(float(np.mean([r["others_cpu_percent"] for r in runs])), 1),
+           "steal_percent": round(float(np.mean([r["steal_percent"] for r in runs])), 1),
+           "bare_steal_percent": round(float(np.mean([r["bare_steal_percent"] for r in runs])), 1), "rt": rt,
+           "runs": runs}
     out["p99_ratio_vs_bare"] = out["p99_period_error_us"] / max(out["bare_p99_period_error_us"], 1e-9)
     if args.json:
         print(json.dumps(out))
         return
-    print(f"{'':<22}{'p50 µs':>10}{'p99 µs':>10}{'max µs':>10}")
-    print(f"{'bare sleep+spin':<22}{out['bare_p50_period_error_us']:>10.1f}{out['bare_p99_period_error_us']:>10.1f}"
+    every = f" (every tick of {args.repeat} runs)" if args.repeat > 1 else ""
+    print(f"{'':<22}{'p50 µs':>10}{'p99 µs':>10}{'max µs':>10}{every}")
+    print(f"{'bare loop':<22}{out['bare_p50_period_error_us']:>10.1f}{out['bare_p99_period_error_us']:>10.1f}"
           f"{out['bare_max_period_error_us']:>10.0f}")
     print(f"{'control loop':<22}{out['p50_period_error_us']:>10.1f}{out['p99_period_error_us']:>10.1f}"
           f"{out['max_period_error_us']:>10.0f}")
-    print(f"ticks {out['ticks']}, overruns {out['overruns']} (bare loop: {bare_overruns}), compute p50/p99 "
+    print(f"ticks {out['ticks']}, overruns {out['overruns']} (bare loop: {out['bare_overruns']}), compute p50/p99 "
           f"{out['compute_us_p50']:.0f}/{out['compute_us_p99']:.0f} µs, p99 ratio vs bare "
           f"{out['p99_ratio_vs_bare']:.2f} (goals: p99 ≤ 100 µs, 0 overruns, ratio ≤ 2); loop thread CPU per "
           f"tick p99/max {out['work_cpu_us_p99']:.0f}/{out['work_cpu_us_max']:.0f} µs, "
           f"{out['cpu_bound_ticks']} ticks over the period; "
-          f"other processes {others:.1f} % of a core, hypervisor steal {steal:.1f} % "
+          f"other processes {out['others_cpu_percent']:.1f} % of a core, hypervisor steal {out['steal_percent']:.1f} % "
           f"(bare loop: {out['bare_steal_percent']:.1f} %), real-time priority {rt}")
+    if args.repeat > 1:
+        for k, r in enumerate(runs):
+            print(f"  run {k + 1}: p99 {r['p99_period_error_us']:.1f} µs (bare {r['bare_p99_period_error_us']:.1f}, "
+                  f"ratio {r['p99_ratio_vs_bare']:.2f}), max {r['max_period_error_us']:.0f} µs, overruns "
+                  f"{r['overruns']} (bare {r['bare_overruns']}), steal {r['steal_percent']:.1f} %")
 
 
 if __name__ == "__main__":
