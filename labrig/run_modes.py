@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from labrig.control.design import Design, closed_loop_matrix
-from labrig.control.modes import modal_table
+from labrig.control.modes import modal_table, nearest_unique
 from labrig.era import dominant, era
 
 MIN_WINDOW_S = 2.0      # shorter free decays do not hold a 0.3 Hz mode's period twice
@@ -36,14 +36,11 @@ def run_modes(t: np.ndarray, channels: np.ndarray, t_from: float, dt: float,
         return None
     ident = dominant(era(channels[keep], dt, order=16), n, min_energy=0.01)
     rows = []
-    left = list(predicted or [])
-    pairs = {}
-    for m in sorted(ident, key=lambda md: -md.energy):     # the strongest mode picks first
-        near = [p for p in left if abs(np.log(p["frequency_hz"] / m.frequency_hz)) < np.log(MATCH_RATIO)]
-        if near:
-            best = min(near, key=lambda p: abs(np.log(p["frequency_hz"] / m.frequency_hz)))
-            left.remove(best)
-            pairs[id(m)] = best
+    pred = list(predicted or [])
+    strongest = sorted(ident, key=lambda md: -md.energy)     # the strongest mode picks first
+    picks = nearest_unique([m.frequency_hz for m in strongest], [p["frequency_hz"] for p in pred],
+                           max_ratio=MATCH_RATIO)
+    pairs = {id(m): pred[j] for m, j in zip(strongest, picks) if j is not None}
     for m in ident:
         p = pairs.get(id(m))
         rows.append({"frequency_hz": m.frequency_hz, "damping_percent": m.damping_percent, "energy": m.energy,

@@ -161,3 +161,21 @@ def test_schedule_gains_are_finite_and_grow_toward_tf():
     assert norms[-1] > 10 * norms[0]
     assert len(s.Kx) + len(s.Lff) == 1500
     assert s.phase(1.6) == ("const", -1) and s.phase(1.3)[0] == "ff" and s.phase(0.1)[0] == "tv"
+
+
+def test_nearest_unique_matches_greedily_in_log_frequency_each_candidate_once():
+    from labrig.control.modes import Mode, match_modes, nearest_unique
+
+    # 1.0 Hz takes 0.9 (|ln 0.9| < |ln 1.2|); 1.1 Hz then gets 1.2, the nearest left
+    assert nearest_unique([1.0, 1.1], [1.2, 0.9]) == [1, 0]
+    # in the other order 1.1 Hz takes 1.2 first (|ln(1.2/1.1)| < |ln(0.9/1.1)|), 1.0 Hz gets 0.9
+    assert nearest_unique([1.1, 1.0], [1.2, 0.9]) == [0, 1]
+    # log distance, not linear: 2 Hz is nearer 1 Hz than 0.4 Hz is (ln 2 < ln 2.5)
+    assert nearest_unique([1.0], [0.4, 2.0]) == [1]
+    # more references than candidates: the first reference takes it, however far (no tolerance)
+    assert nearest_unique([1.0, 5.0, 9.0], [4.0]) == [0, None, None]
+    # a tolerance: within 30 % only
+    assert nearest_unique([1.0, 5.0], [1.25, 7.0], max_ratio=1.3) == [0, None]
+    assert nearest_unique([1.0], [1.31], max_ratio=1.3) == [None]
+    modes = [Mode(0.3, 10.0), Mode(4.0, 2.0)]
+    assert match_modes(modes, [4.2, 0.25, 12.0]) == [modes[1], modes[0], None]

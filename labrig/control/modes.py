@@ -30,6 +30,28 @@ def modal_table(A: np.ndarray, *, tol: float = 1e-9) -> tuple[list[Mode], list[f
     return modes, real
 
 
+def nearest_unique(reference_hz: list[float], candidate_hz: list[float], *,
+                   max_ratio: float | None = None) -> list[int | None]:
+    """For each reference frequency in turn, the index of the candidate nearest in log-frequency
+    that no earlier reference took (None when none is left, or none within ``max_ratio``: a
+    candidate f matches r only if max(f/r, r/f) < max_ratio). Greedy: the order of
+    ``reference_hz`` is the order of choice."""
+    left = list(range(len(candidate_hz)))
+    lim = None if max_ratio is None else float(np.log(max_ratio))
+    out: list[int | None] = []
+    for r in reference_hz:
+        dist = {j: abs(float(np.log(candidate_hz[j] / r))) for j in left}
+        if lim is not None:
+            dist = {j: d for j, d in dist.items() if d < lim}
+        if not dist:
+            out.append(None)
+            continue
+        best = min(dist, key=dist.__getitem__)
+        left.remove(best)
+        out.append(best)
+    return out
+
+
 def match_modes(modes: list[Mode], reference_hz: list[float]) -> list[Mode | None]:
     """For each reference frequency, the mode nearest in log-frequency (each mode used once).
 
@@ -37,13 +59,5 @@ def match_modes(modes: list[Mode], reference_hz: list[float]) -> list[Mode | Non
     torque-shaping pole pair) that has no counterpart in the paper's table; matching by
     frequency lines the flexible modes up with the paper's rows instead of by index.
     """
-    left = list(modes)
-    out: list[Mode | None] = []
-    for f in reference_hz:
-        if not left:
-            out.append(None)
-            continue
-        best = min(left, key=lambda m: abs(np.log(m.frequency_hz / f)))
-        left.remove(best)
-        out.append(best)
-    return out
+    picks = nearest_unique(reference_hz, [m.frequency_hz for m in modes])
+    return [None if j is None else modes[j] for j in picks]
