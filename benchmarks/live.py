@@ -16,7 +16,11 @@
    over every tick of the on slews ÷ the same over the off slews (``p99_pooled_off_us``/``_on_us``).
 
 Sink: an .rrd file in a temporary directory (encoding and I/O included; no viewer needed).
-Run: python -P benchmarks/live.py [--seconds 5] [--repeat 3] [--spin S] [--json]
+Why 20 pairs of 3-s slews by default: on the VM of docs/benchmarks.md a slew's p99 is bimodal,
+~2 µs or ~11 µs, by whether one of the VM's late-tick windows (benchmarks/loop.py) fell in it,
+with streaming off as on; with 3 pairs the median ratio swung 0.25–4.9 from run to run, with 20
+pairs 0.36–0.78 (calm pairs 0.93–0.99, pooled 0.60–0.86).
+Run: python -P benchmarks/live.py [--seconds 3] [--repeat 20] [--cpu-seconds 10] [--spin S] [--json]
 """
 
 from __future__ import annotations
@@ -118,20 +122,23 @@ def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--seconds", type=float, default=3.0, help="length of each real-time slew")
+    ap.add_argument("--cpu-seconds", type=float, default=10.0, help="length of each pass of the CPU measurement")
     ap.add_argument("--rig", default="steel-beam")
-    ap.add_argument("--repeat", type=int, default=3, help="pairs of real-time slews, streaming off and on")
+    ap.add_argument("--repeat", type=int, default=20, help="pairs of real-time slews, streaming off and on")
     ap.add_argument("--spin", type=float, default=None, help="the loop's spin window, s (default: labrig.loop's)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    if args.repeat < 1 or not (args.seconds > 0 and args.cpu_seconds > 0):
+        ap.error("--repeat must be ≥ 1, --seconds and --cpu-seconds > 0")
     cfg = config.load(args.rig)
     rows = _sample_rows(cfg)
     channels = len([k for k in rows[0] if k not in ("t_s", "wall_s", "tick", "seq") and not k.startswith("ai_")])
     with tempfile.TemporaryDirectory() as tmp:
-        _produce(rows, min(1.0, args.seconds), None)     # warm-up: the first pass pays one-time costs
-        wall_off, cpu_off = _produce(rows, args.seconds, None)
+        _produce(rows, min(1.0, args.cpu_seconds), None)     # warm-up: the first pass pays one-time costs
+        wall_off, cpu_off = _produce(rows, args.cpu_seconds, None)
         live = _started(LiveStream(cfg, f"save={Path(tmp) / 'cpu.rrd'}"))
-        wall_on, cpu_on = _produce(rows, args.seconds, live)
+        wall_on, cpu_on = _produce(rows, args.cpu_seconds, live)
         child_cpu = live.stream_cpu_s if live.process else 0.0     # the streaming process's own CPU
         cpu_pct = 100.0 * (cpu_on + child_cpu - cpu_off) / wall_on
         offs, ons = [], []
@@ -160,7 +167,7 @@ def main() -> None:
            "p99_ratio_pooled": round(pooled_on / pooled_off, 3) if pooled_off > 0 else float("nan"),
            "p99_pooled_off_us": round(pooled_off, 2), "p99_pooled_on_us": round(pooled_on, 2),
            "p99_off_us": p99_off, "p99_on_us": p99_on, "p99_diff_us": round(p99_on - p99_off, 1),
-           "channels": channels, "rate_hz": 1000.0, "seconds": args.seconds, "repeat": args.repeat,
+           "channels": channels, "rate_hz": 1000.0, "seconds": args.seconds, "cpu_seconds": args.cpu_seconds, "repeat": args.repeat,
            "cpu_s": {"off": round(cpu_off, 3), "on": round(cpu_on, 3), "wall_on": round(wall_on, 3)},
            "drops_cpu_run": live.drops,
            "streamer_cpu_percent": round(100.0 * live.stream_cpu_s / wall_on, 2),
