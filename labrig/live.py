@@ -255,9 +255,9 @@ class ArrowColumns:
     """Scalars and LineStrips2D columns built straight from numpy as arrow arrays of the exact
     types rerun's own ``Scalars.columns`` / ``LineStrips2D.columns(...).partition`` build (checked
     against them in tests/test_live.py). Why: those builders run rerun's generic archetype
-    machinery (attrs, converters, validation) on every batch — about 40 % of the streamer's CPU
-    per ``send_columns`` at 5 flushes a second (benchmarks/live.py) — for arrays whose shape is
-    known here."""
+    machinery (attrs, converters, validation) on every batch, for arrays whose shape is known
+    here; building the arrays directly cut the streaming process's CPU by about a quarter (2.85–2.90
+    → 2.12–2.67 % of a core at 1 kHz, benchmarks/live.py, docs/benchmarks.md)."""
 
     def __init__(self, rr) -> None:
         import pyarrow as pa
