@@ -65,7 +65,8 @@ if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.confi
 _SHARED_STEPS: dict[tuple[bytes, float], np.ndarray] = {}
 SHARED_STEPS_MAX = 4096
 
-_dot = np.dot      # a matrix–vector product; a little cheaper per call than the @ operator
+# Matrix–vector products in the per-sample code use the ndarray.dot method: the very routine np.dot
+# calls (the same bits), without np.dot's __array_function__ dispatch (~0.5 µs a call).
 
 
 def _sign(x: float) -> float:
@@ -228,10 +229,10 @@ class TruthModel:
 
     def drag_force(self, z: np.ndarray) -> np.ndarray:
         """Generalized air-drag forces (nq,) at state z: ∫ (x | φ_i) · (−½ρC_d w |v| v) dx by quadrature."""
-        v = _dot(self.drag_V, z)
+        v = self.drag_V.dot(z)
         t = self.drag_cd * v
         t *= np.abs(v)                  # in place: the same products as cd * v * |v|, one temporary less
-        return _dot(self.drag_P, t)
+        return self.drag_P.dot(t)
 
     def drag_track(self, z: np.ndarray) -> None:
         """Update each point's oscillatory-flow C_d from its stroke (once per sample).
@@ -247,7 +248,7 @@ class TruthModel:
         operations, each ~2 µs), and C_d is recomputed, as arrays, only when some amplitude changed."""
         if self._kc is None:
             return
-        uv = _dot(self._drag_UV, z).tolist()
+        uv = self._drag_UV.dot(z).tolist()
         n = len(uv) // 2
         u, v = uv[:n], uv[n:]
         if self._kc_turn is None:                  # the first sample: still air, no stroke yet

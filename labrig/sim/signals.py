@@ -36,7 +36,8 @@ from labrig.sim.physics import TruthModel
 if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
     from labrig.config import RigConfig
 
-_dot = np.dot      # a matrix–vector product; a little cheaper per call than the @ operator
+# The converters' product uses the ndarray.dot method: the very routine np.dot calls (the same
+# bits), without np.dot's __array_function__ dispatch (~0.5 µs a call).
 
 BLOCK = 64     # samples of noise/drift drawn at a time (small: a refill must fit in a sample period;
                # the streams are the same whatever the block size)
@@ -144,7 +145,7 @@ class Instruments:
         rail = self.rail
         lsb, lo, hi = q
         out = []
-        for v, a in zip(_dot(self.C, z).tolist(), add):
+        for v, a in zip(self.C.dot(z).tolist(), add):
             v += a
             v = rail if v > rail else (-rail if v < -rail else v)
             c = round(v / lsb)

@@ -42,7 +42,8 @@ import numpy as np
 
 from labrig.sim.physics import Region, TruthModel
 
-_dot = np.dot      # a matrix–vector product; a little cheaper per call than the @ operator
+# Matrix–vector products are taken with the ndarray.dot method: the very routine np.dot calls (the
+# same bits), without np.dot's __array_function__ dispatch, ~0.5 µs a call (an event takes ~25).
 
 
 def _first_tick(ga: list[float], gb: list[float], b: list[float], n: int) -> int | None:
@@ -229,7 +230,7 @@ class Stepper:
         """``r`` (stuck) if the holding torque it needs is within the friction torque; else sliding
         the way the load pushes."""
         _, hold_row, torque = self._rows(r)
-        hold = float(_dot(hold_row, self.z))
+        hold = float(hold_row.dot(self.z))
         if abs(hold) > torque:
             return self._moved(r, r.contact, -1 if hold > 0 else 1)
         return r
@@ -276,7 +277,7 @@ class Stepper:
         pull, a stuck shaft whose load now exceeds the friction torque."""
         r = self.region
         if r.contact != 0:
-            if r.contact * _dot(self._rows(r)[0], self.z) < 0.0:
+            if r.contact * self._rows(r)[0].dot(self.z) < 0.0:
                 r = self._moved(r, 0, r.slip)
         if r.slip == 0:
             r = self._stick_or_slip(r)
@@ -321,7 +322,7 @@ class Stepper:
             if S is None:
                 S = self._S(r, L - p)
                 row = self._ramped[r]
-            z = _dot(S, z)
+            z = S.dot(z)
             n -= 1 << p
         return z
 
@@ -380,7 +381,6 @@ class Stepper:
         and the bracket shrinks to them; near-linear motion over a step (the beam's time scales
         are ≥ 17 ms) makes that one round, almost always. A bracket that does not close in a few
         rounds is finished by bisection."""
-        L = self.L
         lo, hi = 0, n
         forms = self._forms(r, rn.contact != r.contact, rn.slip != r.slip)
         ga = gb = None
@@ -388,8 +388,8 @@ class Stepper:
             if hi - lo <= 1:
                 return hi, zn, rn
             if ga is None:
-                ga = _dot(forms[0], z).tolist()
-            gb = _dot(forms[0], zn).tolist()
+                ga = forms[0].dot(z).tolist()
+            gb = forms[0].dot(zn).tolist()
             k = _first_tick(ga, gb, forms[1], hi - lo)
             if k is None:
                 break
@@ -490,12 +490,12 @@ class Stepper:
                     contact = 1
                 elif d < -self._half_gap:
                     contact = -1
-            elif contact * _dot(self._rows(r)[0], z) < 0.0:
+            elif contact * self._rows(r)[0].dot(z) < 0.0:
                 contact = 0
         slip = r.slip
         if slip == 0:
             _, hold_row, torque = self._rows(r)
-            hold = float(_dot(hold_row, z))
+            hold = float(hold_row.dot(z))
             if abs(hold) > torque:
                 slip = -1 if hold > 0 else 1          # breaks away the way the load pushes
         elif slip is not None and slip * z[self._iwm] < 0.0:
