@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import argparse
 import json
-
-import numpy as np
 import statistics
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 import sys
 from pathlib import Path as _Path
@@ -110,7 +110,8 @@ def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
     drops = stream.close() if stream is not None else 0
     lp = res.summary["loop"]
     pe = np.abs(np.asarray(loop.timing["period_error"])) * 1e6     # what the summary's p99 is taken from
-    out = {"period_error_us": pe, "p99_us": round(lp["period_error_us"]["p99"], 1), "p50_us": round(lp["period_error_us"]["p50"], 1),
+    out = {"period_error_us": pe, "p99_us": round(lp["period_error_us"]["p99"], 1),
+           "p50_us": round(lp["period_error_us"]["p50"], 1),
            "overruns": lp["overruns"], "drops": drops, "exit": res.exit_status,
            "others_cpu_percent": round(others, 1), "steal_percent": round(steal, 1)}
     if stream is not None:
@@ -167,7 +168,8 @@ def main() -> None:
            "p99_ratio_pooled": round(pooled_on / pooled_off, 3) if pooled_off > 0 else float("nan"),
            "p99_pooled_off_us": round(pooled_off, 2), "p99_pooled_on_us": round(pooled_on, 2),
            "p99_off_us": p99_off, "p99_on_us": p99_on, "p99_diff_us": round(p99_on - p99_off, 1),
-           "channels": channels, "rate_hz": 1000.0, "seconds": args.seconds, "cpu_seconds": args.cpu_seconds, "repeat": args.repeat,
+           "channels": channels, "rate_hz": 1000.0, "seconds": args.seconds,
+           "cpu_seconds": args.cpu_seconds, "repeat": args.repeat,
            "cpu_s": {"off": round(cpu_off, 3), "on": round(cpu_on, 3), "wall_on": round(wall_on, 3)},
            "drops_cpu_run": live.drops,
            "streamer_cpu_percent": round(100.0 * live.stream_cpu_s / wall_on, 2),
