@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import build_rig, clean, drive
+from sim_helpers import build_rig, clean, drive
 
 from drivers.chain import AnalogChannel
 from drivers.daq import DeviceStatus, Sample

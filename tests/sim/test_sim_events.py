@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import build_rig, clean
+from sim_helpers import build_rig, clean
 
 from labrig.sim import stepper as stepper_mod
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import build_rig, clean
+from sim_helpers import build_rig, clean
 
 from drivers.daq import DeviceStatus
 from drivers.faults import (

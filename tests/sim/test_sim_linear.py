@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import build_rig, clean, drive
+from sim_helpers import build_rig, clean, drive
 from scipy.integrate import solve_ivp
 
 from labrig.model.plant import build_plant

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import build_rig, clean, drive, peaks
+from sim_helpers import build_rig, clean, drive, peaks
 
 from labrig.model.beam import CantileverModes
 from labrig.model.plant import build_plant

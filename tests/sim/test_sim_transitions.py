@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import clean
+from sim_helpers import clean
 
 import labrig.sim.physics as physics
 import labrig.sim.signals as signals
