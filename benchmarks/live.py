@@ -109,8 +109,7 @@ def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
     steal = steal_percent(steal0, wall)
     drops = stream.close() if stream is not None else 0
     lp = res.summary["loop"]
-    pe = np.abs(np.asarray(loop.timing["period_error"])) * 1e6     # what the summary's p99 is taken from
-    out = {"period_error_us": pe, "p99_us": round(lp["period_error_us"]["p99"], 1),
+    out = {"period_error_us": loop.timing_us()["period_error"], "p99_us": round(lp["period_error_us"]["p99"], 1),
            "p50_us": round(lp["period_error_us"]["p50"], 1),
            "overruns": lp["overruns"], "drops": drops, "exit": res.exit_status,
            "others_cpu_percent": round(others, 1), "steal_percent": round(steal, 1)}

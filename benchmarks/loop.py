@@ -105,10 +105,7 @@ def _pair(args, cfg, tmp: Path, k: int) -> dict:
     bare_steal += steal_s() - steal0
     bare = np.concatenate([bare1, bare2])
     lp = res.summary["loop"]
-    # the same per-tick series the summary's percentiles come from (labrig.loop.SlewLoop.summary)
-    arrays = {"period_error": np.abs(np.asarray(loop_.timing["period_error"])) * 1e6,
-              "compute": np.asarray(loop_.timing["compute"]) * 1e6,
-              "work_cpu": np.asarray(loop_.timing["work_cpu"]) * 1e6, "bare": bare}
+    arrays = dict(loop_.timing_us(), bare=bare)      # the series the summary's percentiles come from
     run = {"p99_period_error_us": round(lp["period_error_us"]["p99"], 2),
            "bare_p99_period_error_us": round(float(np.percentile(bare, 99)), 2),
            "max_period_error_us": round(lp["period_error_us"]["max"], 1),

@@ -553,12 +553,18 @@ class SlewLoop:
 
     # ---- summary ----------------------------------------------------------------------------
 
+    def timing_us(self) -> dict[str, np.ndarray]:
+        """The per-tick timing series the summary's percentiles are taken from, in µs: |period
+        error| (start − deadline), compute (read → command) and the thread's own CPU per tick."""
+        return {"period_error": np.abs(np.asarray(self.timing["period_error"])) * 1e6,
+                "compute": np.asarray(self.timing["compute"]) * 1e6,
+                "work_cpu": np.asarray(self.timing["work_cpu"]) * 1e6}
+
     def summary(self, target: float) -> dict:
         r = {k: np.asarray(v, dtype=float) for k, v in self._rows.items()}
         m = slew_metrics(r["t_s"], r["angle_rad"], target, r["strain_0"], r["command_v"], self.dt)
-        pe = np.abs(np.asarray(self.timing["period_error"])) * 1e6
-        comp = np.asarray(self.timing["compute"]) * 1e6
-        work = np.asarray(self.timing["work_cpu"]) * 1e6
+        us = self.timing_us()
+        pe, comp, work = us["period_error"], us["compute"], us["work_cpu"]
         trip = self.supervisor.trip
         return {
             "target_deg": math.degrees(target),
