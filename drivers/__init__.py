@@ -8,6 +8,8 @@ Never imports ``labrig`` or ``calibration`` (DESIGN.md). Modules:
 * ``sensors``    ``PotBridge`` (Eq. 21), ``StrainBridge`` (Eq. 24)
 * ``amplifier``  ``MotorAmplifier``: clamp, enable, brake, DAC volts and digital-output bits
 * ``switches``   ``LimitSwitch``: active level, debounce, latch
+* ``frames``     the serial wire protocol (frames, CRC, the resyncing parser)
+* ``serial_daq`` ``SerialDAQ``: the DAQ contract over a serial link (pyserial)
 """
 
 from drivers.amplifier import AmpOutput, AmplifierConfig, MotorAmplifier
@@ -19,6 +21,7 @@ from drivers.faults import (
     Disconnected,
     DroppedSamples,
     LimitSwitchTripped,
+    LinkProtocol,
     NotOpen,
     OpenBridge,
     ReadTimeout,
@@ -31,7 +34,7 @@ from drivers.switches import LimitSwitch, LimitSwitchConfig
 __all__ = [
     "DAQ", "DEFAULT_RAIL_FRACTION", "MACHINE_UNIT_V", "AmpOutput", "AmplifierConfig",
     "AnalogChannel", "DAQFault", "DeviceFault", "DeviceStatus", "Disconnected", "DroppedSamples",
-    "LimitSwitch", "LimitSwitchConfig", "LimitSwitchTripped", "MotorAmplifier", "NotOpen",
+    "LimitSwitch", "LimitSwitchConfig", "LimitSwitchTripped", "LinkProtocol", "MotorAmplifier", "NotOpen",
     "OpenBridge", "PotBridge", "ReadTimeout", "Sample", "SampleCheck", "SensorRail",
     "StaleSample", "StrainBridge", "Watchdog", "bridge_factor", "describe_status",
     "mu_to_volts", "volts_to_mu",

@@ -378,6 +378,25 @@ class DAQ(abc.ABC):
         """The timebase of ``Sample.t``, s (monotonic). The sim overrides it with virtual time."""
         return time.monotonic()
 
+    def discard_buffered(self) -> int:
+        """Drop the samples that have already arrived and not been read (a device that streams on
+        its own clock fills its link while the host does something else); returns how many. The
+        next read is then the next sample the device takes, and its sequence check starts afresh.
+        Default: nothing to drop (a software-paced or lock-step backend)."""
+        return 0
+
+    def skip_to_newest(self) -> int:
+        """Drop every sample that has arrived except the newest, which the next read returns (its
+        sequence check starts afresh); returns how many were dropped. For a host that fell behind
+        a device streaming on its own clock. Default: nothing to drop."""
+        return 0
+
+    def next_sample_time(self) -> float | None:
+        """When the device's next sample is due, on :meth:`now`'s timebase; None if the backend
+        does not know (software-paced sampling, nothing read yet). A fixed-rate loop uses it to put
+        its deadlines just after the device's sample instants, so a read does not wait."""
+        return None
+
     @abc.abstractmethod
     def _open(self) -> None:
         """Acquire the device. Must leave its outputs at 0 V and digital outputs low."""

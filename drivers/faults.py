@@ -102,3 +102,9 @@ class LimitSwitchTripped(DAQFault):
         super().__init__(message)
         self.switch = switch
         self.bit = bit
+
+
+class LinkProtocol(DAQFault):
+    """The bytes on the link are not the protocol: a corrupt frame (bad sync, CRC, type or length),
+    a device that does not answer as a labrig I/O device, or one whose channels disagree with the
+    rig file. Bad input from the wire: the run stops, and it is not retried."""

@@ -148,7 +148,7 @@ def newest_valid(cfg: Any, backend: str, directory: str | Path | None = None,
 
 
 def _nominal_note(backend: str) -> str:
-    return ("; using the rig file's nominal constants (simulated rig)" if backend == "sim"
+    return ("; using the rig file's nominal constants (simulated rig)" if backend in ("sim", "emulator")
             else "; run `labrig calibrate` before arming hardware")
 
 
@@ -443,6 +443,9 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"labrig calibrate: --points must be >= 5 (the pot fit needs 5 angles), got {args.points}")
     if args.samples is not None and args.samples < 2:
         raise BadInput(f"labrig calibrate: --samples must be >= 2, got {args.samples}")
+    if args.backend == "emulator":
+        raise BadInput("labrig calibrate: the emulator's fixture is in its own process; calibrate the "
+                       "simulated rig with --backend sim (its calibration serves the emulator too)")
     rig = build_rig(cfg, args.backend, seed=args.seed)
     if rig.sim is not None:
         if not args.yes:

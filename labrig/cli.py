@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import math
 import json
+import math
+import os
+import signal
 import sys
+import threading
 from typing import Sequence
 
 import numpy as np
@@ -47,7 +50,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--deg", type=float, default=None,
                    help="target hub angle in degrees from the pot zero (default: the rig file's slew angle)")
     s.add_argument("--rig", default="solar-panel", help="shipped rig name or path (default: solar-panel)")
-    s.add_argument("--backend", default="sim", help="DAQ backend (default: sim, the simulated rig)")
+    s.add_argument("--backend", default="sim",
+                   help="DAQ backend: sim (the simulated rig, in this process; the default), emulator (the "
+                        "simulated rig as a serial device in its own process), serial (a labrig I/O device, --port)")
+    s.add_argument("--port", default=None, metavar="PATH", help="serial port of the serial backend")
     s.add_argument("--time", type=float, default=None, metavar="S", help="slew time t_f in s (default: rig file)")
     s.add_argument("--duration", type=float, default=None, metavar="S",
                    help="run time in s (default: slew time + the rig file's controller.settle_time)")
@@ -131,14 +137,8 @@ def _positive(name: str, value: float | None) -> None:
 
 
 def _cmd_slew(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from labrig import config
-    from labrig.control import design
-    from labrig.control.law import LawOptions
-    from labrig.loop import SlewLoop, SlewOptions
     from labrig.rig import build_rig
-    from labrig.slew_report import format_slew, slew_json
 
     for name, value in (("--time", args.time), ("--duration", args.duration), ("--rate", args.rate)):
         _positive(name, value)
@@ -146,7 +146,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
         raise BadInput(f"labrig slew: --overrun-limit must be >= 1, got {args.overrun_limit}")
     if args.deg is not None and not np.isfinite(args.deg):
         raise BadInput(f"labrig slew: --deg must be a finite angle, got {args.deg}")
-    spin_s = _spin(args.spin)
+    _spin(args.spin)                     # checked before anything is built
     cfg = config.load(args.rig)
     if args.time is not None:
         if args.time <= cfg.controller.terminal_freeze:
@@ -154,8 +154,36 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                            f"({cfg.controller.terminal_freeze:g} s), got {args.time}")
         cfg = cfg.replace(controller={"slew_time": args.time})
     cfg = _with_terminal(cfg, args.terminal)
-    rig = build_rig(cfg, args.backend, seed=args.seed, max_sample_age=None)
+    if args.port is not None and args.backend != "serial":
+        raise BadInput(f"labrig slew: --port is for --backend serial, not {args.backend}")
+    if args.backend == "serial" and args.port and "://" not in args.port and not os.path.exists(args.port):
+        raise BadInput(f"labrig slew: --port {args.port}: no such device")
+    if args.virtual and args.backend != "sim":
+        raise BadInput(f"labrig slew: --virtual needs the in-process simulated rig (--backend sim), not {args.backend}")
+    device_cpus = None
+    if args.backend == "emulator":
+        from labrig.sim.emulator import placement
+
+        args.cpu, device_cpus = placement(args.cpu)     # the loop and the device each on its own CPU
+    rig = build_rig(cfg, args.backend, seed=args.seed, max_sample_age=None, realtime=args.backend != "sim",
+                    sample_rate=args.rate, port=args.port, device_cpus=device_cpus)
+    try:
+        return _slew_on(rig, cfg, args)
+    finally:
+        rig.release()
+
+
+def _slew_on(rig, cfg, args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from labrig.calib_cmd import apply_calibration, newest_valid
+    from labrig.control import design
+    from labrig.control.law import LawOptions
+    from labrig.live import build_stream
+    from labrig.loop import SlewLoop, SlewOptions
+    from labrig.slew_report import format_slew, slew_json
+
+    spin_s = _spin(args.spin)
 
     cal, cal_warning = newest_valid(cfg, args.backend)
     if cal is not None:
@@ -173,7 +201,6 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                        overrun_limit=args.overrun_limit, calibration=cal,
                        calibration_note=None if cal is not None else cal_warning,
                        cpu=args.cpu, spin_s=spin_s)
-    from labrig.live import build_stream
 
     stream = build_stream(args.rerun, cfg, rate_hz=args.rate, torque_shaping=args.torque_shaping,
                           warn=lambda text: print(f"warning: {text}", file=sys.stderr))
@@ -195,8 +222,28 @@ def _cmd_slew(args: argparse.Namespace) -> int:
     return result.exit_code
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside the armed loop (which handles it itself): building, designing, reporting."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    # SIGTERM is an interruption like Ctrl-C wherever it lands (exit 130, the rig made safe on the
+    # way out); the loop installs its own while armed and puts this one back.
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() \
+        else None
+    try:
+        return _main(argv)
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _main(argv: list[str]) -> int:
     try:
         args = _parser().parse_args(argv)
         if not getattr(args, "command", None):
@@ -205,8 +252,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BadInput as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print("terminated" if isinstance(exc, Terminated) else "interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK

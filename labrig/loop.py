@@ -67,38 +67,14 @@ from labrig.control.design import Design
 from labrig.control.law import ControlLaw, LawOptions
 from labrig.errors import BadInput
 from labrig.metrics import slew_metrics
+from labrig.ostime import RT_PRIORITY, set_rt_priority, set_timer_slack
 from labrig.rig import Rig
 from labrig.safety import EXIT_INTERNAL, Supervisor, exit_code_for, interlock_for
 from labrig.series import Column
 
 SPIN_S = 2e-4              # a spin window when sleeping: sleeps overshoot by ~45 µs (p50), ~90 µs (p99)
 TIMER_SLACK_NS = 1          # while armed (Linux): sleeps end when asked, not up to 50 µs later
-
-
-def set_timer_slack(ns: int) -> int | None:
-    """Set this thread's timer slack (Linux prctl PR_SET_TIMERSLACK); returns the previous value,
-    or None where it cannot be set (then nothing changed)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        old = libc.prctl(30, 0, 0, 0, 0)             # PR_GET_TIMERSLACK
-        if old < 0 or libc.prctl(29, int(ns), 0, 0, 0) != 0:   # PR_SET_TIMERSLACK
-            return None
-        return int(old)
-    except (OSError, AttributeError, ValueError):
-        return None
-
-
-RT_PRIORITY = 50            # SCHED_FIFO priority asked for by --rt (mid-range: above normal work, below the kernel's)
-
-
-def set_rt_priority(priority: int = RT_PRIORITY) -> None:
-    """SCHED_FIFO for this thread's process (``--rt``); raises OSError (or AttributeError off Linux)
-    where the OS refuses it."""
-    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+# The OS knobs live in labrig.ostime (the simulated rig's device emulator uses them too).
 
 
 class WallClock:
@@ -149,6 +125,8 @@ class SlewOptions:
     overrun_limit: int = 5
     spin_s: float | None = None                # real time: spin this last stretch before a deadline (None: all)
     read_timeout: float = 0.05                 # s; a read that blocks longer trips loop_watchdog
+    sample_margin_s: float = 2.5e-4            # real time: deadlines this long after the device's sample
+                                               # instants (its frame's transfer), when it reports them
     preflight_samples: int = 20
     stop_ramp_s: float = 0.04
     record_root: Path | None = Path("runs")
@@ -210,6 +188,7 @@ class SlewLoop:
         self.warnings: list[str] = []
         self.events: list[dict] = []
         self.recorder = None
+        self.skipped_samples = 0               # samples a late tick skipped to use the newest (_realign)
         self.stop_request: str | None = None   # "soft", "hard", "term"
         self._sigints = 0
         # work_cpu: the loop thread's own CPU time per tick (read → record → watchdog → the next
@@ -321,8 +300,9 @@ class SlewLoop:
 
     # ---- lifecycle --------------------------------------------------------------------------
 
-    def preflight(self, target: float) -> float:
-        """Checks before arming; returns the start angle. Raises BadInput (refuse, exit 2) or a DAQFault."""
+    def check_request(self, target: float) -> None:
+        """The checks before arming that need no sample: target, gains, the device's sample rate,
+        calibration. Raises BadInput (refuse, exit 2) before anything is recorded."""
         lim = self.cfg.limits
         if not lim.soft_angle[0] <= target <= lim.soft_angle[1]:
             raise BadInput(f"target {math.degrees(target):.3f}° is outside the soft limits "
@@ -333,11 +313,21 @@ class SlewLoop:
             if arr is not None and not np.all(np.isfinite(arr)):
                 raise BadInput(f"controller gains {name} are not finite; refusing to arm")
         if self.opts.calibration is None:
-            if self.rig.sim is None:
+            if not self.rig.simulated:
                 why = f" ({self.opts.calibration_note})" if self.opts.calibration_note else ""
                 raise BadInput(f"no valid calibration for this rig{why}; run `labrig calibrate` before arming hardware")
             self.warn(self.opts.calibration_note or
                       "no calibration: using the rig file's nominal c_p, c_s and zero offsets (simulated rig)")
+
+    def preflight(self, target: float) -> float:
+        """The sensor checks, the last thing before arming (from its last keep-alive write to the
+        first tick the device watchdog must not expire); returns the start angle. Raises BadInput
+        (refuse, exit 2) or a DAQFault."""
+        lim = self.cfg.limits
+        rate = self.rig.daq.sample_clock_hz          # a serial device's is known once it answered
+        if rate is not None and not math.isclose(rate, self.opts.rate_hz, rel_tol=1e-9):
+            raise BadInput(f"the device samples at {rate:g} Hz, the loop would run at {self.opts.rate_hz:g} Hz "
+                           "(one sample per tick); refusing to arm")
         thetas = []
         for _ in range(self.opts.preflight_samples):
             self.rig.command(0.0)              # keep-alive for the device watchdog; amplifier still disabled
@@ -359,6 +349,7 @@ class SlewLoop:
         saved = self._install_signals()
         exit_status, code = "ok", 0
         run_dir = None
+        gc_was_enabled = gc.isenabled()
         try:
             self.law = ControlLaw(self.design, self.dt, opts.law)
         except ValueError as exc:
@@ -366,9 +357,17 @@ class SlewLoop:
             raise BadInput(f"labrig slew: {exc}") from None
         try:
             self._realtime_setup()
+            self.check_request(target)
+            # The slow steps before the rig is opened (the recording ~0.1 s, a full collection
+            # ~35 ms): from the zeroing write of open on, a device on its own clock trips its
+            # watchdog (50 ms) unless the host writes, through preflight to the first tick.
+            run_dir = self._open_recording(target, None)
+            gc.collect()
+            gc.disable()              # then off while armed (re-enabled below)
             with self.rig:
                 start = self.preflight(target)
-                run_dir = self._open_recording(target, start)
+                if self.recorder is not None:
+                    self.recorder.meta["slew"]["start_rad"] = start   # in the final meta.json
                 self._run_armed(target, start)
         except BadInput:
             if self.recorder is not None:
@@ -382,6 +381,8 @@ class SlewLoop:
             if not isinstance(exc, Exception):
                 raise
         finally:
+            if gc_was_enabled:
+                gc.enable()
             self._restore_signals(saved)
         trip = self.supervisor.trip
         if trip is not None and code == 0:
@@ -394,7 +395,7 @@ class SlewLoop:
         return SlewResult(exit_code=code, exit_status=exit_status, summary=summary, record_dir=run_dir,
                           interlocks=[e for e in self.events if e["name"] == "interlock"], warnings=self.warnings)
 
-    def _open_recording(self, target: float, start: float):
+    def _open_recording(self, target: float, start: float | None):
         opts = self.opts
         if opts.record_dir is None and opts.record_root is None:
             return None
@@ -412,7 +413,7 @@ class SlewLoop:
                 "slew": {"target_rad": target, "start_rad": start, "slew_time_s": self.slew_time,
                          "duration_s": self.duration, "rate_hz": opts.rate_hz, "realtime": opts.realtime,
                          "spin_s": self.spin_s if opts.realtime else None},
-                "backend": "sim" if self.rig.sim is not None else "hardware", "labrig_version": __version__}
+                "backend": self.rig.backend, "labrig_version": __version__}
         self.recorder = Recorder(run_dir, self._columns(), meta, background=True)
         for w in self.warnings:
             self.recorder.event("warning", 0.0, text=w)
@@ -458,14 +459,12 @@ class SlewLoop:
             # the slack at 1 ns the sleep ends nearer the spin window's start (the spin then
             # absorbs only the wake-up latency).
             old_slack = set_timer_slack(TIMER_SLACK_NS)
-        # A full garbage collection can take 100 ms: collect now, then keep the collector off while armed.
-        gc_was_enabled = gc.isenabled()
-        gc.collect()
-        gc.disable()
+        # The collector was run and switched off before preflight (a full collection can take 100 ms);
+        # run() switches it back on.
         law.reset(self._e(start, np.zeros(self.n_g), target))
         # Deadlines are kept on a fixed grid; a tick that starts more than a period late is an
         # overrun and the grid is re-anchored (missed slots are skipped, not run back to back).
-        next_deadline = self.clock.now() + self.dt
+        next_deadline = self._first_deadline()
         tick, last_tick_start, e_a, reading, sample = 0, None, 0.0, None, None
         realtime = self.clock.realtime
         # A live sink that can use it is told when the loop next wants the GIL (labrig.live).
@@ -497,7 +496,7 @@ class SlewLoop:
                 next_deadline = deadline + dt
                 late = realtime and t_start > next_deadline
                 if late:
-                    next_deadline = t_start + dt
+                    next_deadline = self._realign(t_start)
                 t = tick * dt
                 if opts.on_tick is not None:
                     opts.on_tick(self, tick)
@@ -540,8 +539,6 @@ class SlewLoop:
         finally:
             if wake_sink is not None:
                 wake_sink.next_wake = math.inf
-            if gc_was_enabled:
-                gc.enable()
             sys.setswitchinterval(old_switch)
             if old_slack is not None:
                 set_timer_slack(old_slack)
@@ -550,6 +547,42 @@ class SlewLoop:
             self._record(self._row(tick + 1, (tick + 1) * self.dt, sample, reading, target, 0.0, 0.0, 0.0,
                                    self.dt, 0.0, False, -1), metrics=False)
             self.event("safe", (tick + 1) * self.dt)
+
+    def _first_deadline(self) -> float:
+        """The first tick's deadline. In real time, with a device that streams on its own clock,
+        the samples that arrived since preflight are dropped first (the loop would otherwise run
+        that many samples behind for the whole slew), and the grid is put ``sample_margin_s`` after
+        the device's sample instants, so each read finds its sample already there."""
+        now = self.clock.now()
+        if not self.clock.realtime:
+            return now + self.dt
+        daq = self.rig.daq
+        dropped = daq.discard_buffered()
+        if dropped:
+            self.event("buffer_flushed", 0.0, samples=dropped)
+        return self._on_device_grid(now)
+
+    def _on_device_grid(self, now: float) -> float:
+        """The next deadline at least half a period after ``now``: ``sample_margin_s`` after one
+        of the device's sample instants if it reports them, else a period after ``now``."""
+        due = self.rig.daq.next_sample_time()
+        if due is None:
+            return now + self.dt
+        first = due + self.opts.sample_margin_s
+        if first < now + 0.5 * self.dt:
+            first += math.ceil((now + 0.5 * self.dt - first) / self.dt) * self.dt
+        return first
+
+    def _realign(self, t_start: float) -> float:
+        """After a tick that started more than a period late (an overrun): the samples the device
+        took meanwhile are waiting; all but the newest are skipped (counted), so the loop does not
+        run that many samples behind from then on, and the grid goes back onto the device's
+        instants (re-anchored on ``t_start`` alone, the next reads could each wait up to a period,
+        and one stall became a chain of overruns). With no device clock: ``t_start`` + a period."""
+        skipped = self.rig.daq.skip_to_newest()
+        if skipped:
+            self.skipped_samples += skipped
+        return self._on_device_grid(t_start)
 
     # ---- summary ----------------------------------------------------------------------------
 
@@ -578,6 +611,7 @@ class SlewLoop:
                      "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99), "max": _pct(comp, 100)},
                      "work_cpu_us": {"p50": _pct(work, 50), "p99": _pct(work, 99), "max": _pct(work, 100)},
                      "cpu_bound_ticks": int(np.count_nonzero(work > self.dt * 1e6)),
+                     "skipped_samples": self.skipped_samples,
                      "rate_hz": self.opts.rate_hz, "realtime": self.opts.realtime,
                      "spin_s": self.spin_s if self.opts.realtime else None},
             "stream_drops": self.stream_drops,

@@ -3,7 +3,10 @@
 :func:`build_rig` is the one way the CLI and the tests assemble a rig (DESIGN.md), so a test that
 needs the whole stack runs exactly what the CLI runs. The :class:`Rig` it returns owns:
 
-* ``daq``        the backend (``drivers.daq.DAQ``; today only the simulated rig, ``labrig.sim``)
+* ``daq``        the backend (``drivers.daq.DAQ``): ``sim``, the simulated rig in this process
+                 (``labrig.sim``); ``emulator``, the simulated rig as a device in its own process
+                 behind a pty, driven by the serial backend; ``serial``, a labrig I/O device on a
+                 serial port (``drivers.serial_daq``, ``port=``)
 * ``pot``        :class:`drivers.PotBridge` on the pot's channel: c_p·machine_unit V/rad at the ADC
                  (c_p = 0.17 MU/rad → 1.7 V/rad after the ×pot_gain amplifier), nulled at 0
 * ``gauges``     one :class:`drivers.StrainBridge` per gauge: strain_gain·c_s V/strain at the ADC
@@ -38,7 +41,8 @@ from labrig import config as _config
 from labrig.config import RigConfig
 from labrig.errors import BadInput
 
-BACKENDS = ("sim",)
+BACKENDS = ("sim", "emulator", "serial")
+SIMULATED = ("sim", "emulator")    # backends whose rig may run on the rig file's nominal constants
 
 
 @dataclass(frozen=True, init=False)
@@ -79,7 +83,7 @@ class Rig:
 
     def __init__(self, cfg: RigConfig, daq: DAQ, *, pot: PotBridge, gauges: list[StrainBridge],
                  amplifier: MotorAmplifier, limit_low: LimitSwitch, limit_high: LimitSwitch,
-                 motor_channel: int = 0, sim: Any = None) -> None:
+                 motor_channel: int = 0, sim: Any = None, backend: str = "sim", device: Any = None) -> None:
         self.cfg = cfg
         self.daq = daq
         self.pot = pot
@@ -88,7 +92,10 @@ class Rig:
         self.limit_low = limit_low
         self.limit_high = limit_high
         self.motor_channel = motor_channel
-        self.sim = sim              # the RigSim when the backend is the simulated rig, else None
+        self.sim = sim              # the RigSim when the backend is the in-process simulated rig, else None
+        self.backend = backend
+        self.simulated = backend in SIMULATED
+        self._device = device       # what the backend runs besides the DAQ (the emulator's process)
         self._other_do = 0          # digital outputs not owned by the amplifier (none yet)
         self.exit_errors: list[BaseException] = []
 
@@ -115,6 +122,12 @@ class Rig:
                 self.safe()
         finally:
             self.daq.close()
+
+    def release(self) -> None:
+        """End what the backend started besides the DAQ (the emulator's process). Idempotent."""
+        device, self._device = self._device, None
+        if device is not None:
+            device.close()
 
     def __enter__(self) -> "Rig":
         if not self.daq.is_open:
@@ -215,23 +228,62 @@ def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChanne
 
 
 def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | None = None,
-              realtime: bool = False, sim_options: Any = None, max_sample_age: float | None = None) -> Rig:
+              realtime: bool = False, sim_options: Any = None, max_sample_age: float | None = None,
+              sample_rate: float | None = None, port: str | None = None,
+              device_cpus: set[int] | None = None) -> Rig:
     """The Rig of a rig file (a RigConfig, a shipped rig's name or a path).
 
-    backend:        "sim" (the simulated rig); others raise BadInput until they exist
-    seed:           overrides ``sim.seed`` (sim backend)
-    realtime:       pace the sim by the monotonic clock instead of virtual time
+    backend:        "sim" (the simulated rig, in this process), "emulator" (the simulated rig in its
+                    own process, real time only, through the serial backend) or "serial" (``port``)
+    seed:           overrides ``sim.seed`` (simulated backends)
+    realtime:       pace the sim by the monotonic clock instead of virtual time ("sim")
     sim_options:    a ``sim:`` mapping / SimConfig replacing the rig file's section (tests)
     max_sample_age: reject samples older than this at read time (StaleSample), s; None = off
+    sample_rate:    the device's sample clock, Hz (the loop's rate): set on a simulated rig,
+                    required of a serial device's INFO; None = the rig file's ``sim.sample_rate``
+                    (simulated) or whatever the device says (serial)
+    port:           the serial port ("serial")
+    device_cpus:    the CPUs the emulator's process may use ("emulator"; see
+                    ``labrig.sim.emulator.placement``); None = any
     """
     if backend not in BACKENDS:
-        raise BadInput(f"backend {backend!r} is not available yet (available: {', '.join(BACKENDS)})")
+        raise BadInput(f"backend {backend!r} is not available (available: {', '.join(BACKENDS)})")
     if not isinstance(cfg, RigConfig):
         cfg = _config.load(cfg)
-    check = SampleCheck(f"{backend} rig", max_age_s=max_sample_age)
-    from labrig.sim import RigSim   # here, so that building a hardware rig never imports the sim
+    if sample_rate is not None and backend in SIMULATED:
+        if sim_options is None:
+            sim_options = {**cfg.sim, "sample_rate": float(sample_rate)}
+        elif isinstance(sim_options, dict):
+            sim_options = {**sim_options, "sample_rate": float(sample_rate)}
+        else:   # a SimConfig
+            import dataclasses
 
-    daq = RigSim(cfg, seed=seed, realtime=realtime, options=sim_options, sample_check=check)
+            sim_options = dataclasses.replace(sim_options, sample_rate=float(sample_rate))
+    check = SampleCheck(f"{backend} rig", max_age_s=max_sample_age)
+    sim, device = None, None
+    if backend == "sim":
+        from labrig.sim import RigSim   # here, so that building a hardware rig never imports the sim
+
+        daq = sim = RigSim(cfg, seed=seed, realtime=realtime, options=sim_options, sample_check=check)
+    else:
+        if backend == "emulator":
+            if not realtime:
+                raise BadInput("the emulator backend runs in real time only (--virtual needs --backend sim)")
+            from labrig.sim import emulator
+
+            device = emulator.spawn(cfg, seed=seed, sim_options=sim_options, cpus=device_cpus)
+            port = device.port
+            rate = float(sample_rate) if sample_rate is not None else None
+        else:
+            if not port:
+                raise BadInput("the serial backend needs a port (--port /dev/ttyUSB0)")
+            rate = None if sample_rate is None else float(sample_rate)
+        from drivers.serial_daq import SerialDAQ
+
+        w = cfg.wiring
+        daq = SerialDAQ(port, n_ai=1 + max(w.pot_channel, *w.strain_channels), n_ao=1 + w.motor_channel,
+                        n_do=1 + max(w.enable_bit, w.brake_bit), watchdog_s=w.watchdog, sample_rate_hz=rate,
+                        name=f"{backend} rig", sample_check=check)
     chain, w = cfg.signal_chain, cfg.wiring
     pot = PotBridge.from_adc_cp(channel=_channel("pot", cfg, chain.pot_gain, w.pot_channel),
                                 c_p=chain.c_p * chain.machine_unit)
@@ -247,4 +299,4 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
     high = LimitSwitch(LimitSwitchConfig(name="high limit", bit=w.limit_high_bit,
                                          active_high=w.limit_active_high, debounce=w.limit_debounce))
     return Rig(cfg, daq, pot=pot, gauges=gauges, amplifier=amp, limit_low=low, limit_high=high,
-               motor_channel=w.motor_channel, sim=daq)
+               motor_channel=w.motor_channel, sim=sim, backend=backend, device=device)

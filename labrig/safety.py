@@ -10,6 +10,8 @@ seen (the loop calls ``Rig.safe()`` at once) and stay latched for the rest of th
   sensor_rail      an input at the rail (SensorRail), open_bridge for a strain bridge (OpenBridge)
   stale_sample     a sample that did not advance (StaleSample), dropped_samples for a sequence gap
   disconnect       the DAQ went away (Disconnected)
+  link_protocol    garbage on the link: a corrupt frame, a device that is not what the rig file
+                   says (LinkProtocol); bad input from the wire, so its exit code is 2
   device_fault     the device reported a fault bit (DeviceFault); device_watchdog when that bit is
                    WATCHDOG_TRIPPED (the backend zeroed its outputs because commands stopped)
   loop_watchdog    N consecutive overruns, or a read that blocked longer than allowed (ReadTimeout)
@@ -26,20 +28,20 @@ import math
 from dataclasses import dataclass, field
 
 from drivers.daq import DeviceStatus
-from drivers.faults import (DAQFault, DeviceFault, Disconnected, DroppedSamples, LimitSwitchTripped, OpenBridge,
-                            ReadTimeout, SensorRail, StaleSample)
+from drivers.faults import (DAQFault, DeviceFault, Disconnected, DroppedSamples, LimitSwitchTripped, LinkProtocol,
+                            OpenBridge, ReadTimeout, SensorRail, StaleSample)
 
-EXIT_OK, EXIT_INTERNAL, EXIT_INTERLOCK, EXIT_INTERRUPTED = 0, 1, 3, 130
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERLOCK, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 STOPPING = ("limit_switch", "soft_limit", "sensor_range", "sensor_rail", "open_bridge", "stale_sample",
-            "dropped_samples", "disconnect", "device_fault", "device_watchdog", "loop_watchdog",
+            "dropped_samples", "disconnect", "link_protocol", "device_fault", "device_watchdog", "loop_watchdog",
             "control_exception", "interrupted", "terminated")
 
 
 # Most specific class first: OpenBridge is a SensorRail, ReadTimeout and DroppedSamples are StaleSamples.
 _FAULT_INTERLOCKS = ((LimitSwitchTripped, "limit_switch"), (OpenBridge, "open_bridge"), (SensorRail, "sensor_rail"),
                      (ReadTimeout, "loop_watchdog"), (DroppedSamples, "dropped_samples"),
-                     (StaleSample, "stale_sample"), (Disconnected, "disconnect"))
+                     (StaleSample, "stale_sample"), (Disconnected, "disconnect"), (LinkProtocol, "link_protocol"))
 
 
 def interlock_for(exc: BaseException) -> str:
@@ -59,6 +61,8 @@ def exit_code_for(interlock: str | None) -> int:
         return EXIT_OK
     if interlock in ("interrupted", "terminated"):
         return EXIT_INTERRUPTED
+    if interlock == "link_protocol":
+        return EXIT_BAD_INPUT
     return EXIT_INTERLOCK
 
 

@@ -17,7 +17,8 @@ def slew_json(r: SlewResult) -> dict:
         "interlocks": s["interlocks"], "exit_status": r.exit_status, "exit_code": r.exit_code,
         "loop": {"ticks": loop["ticks"], "overruns": loop["overruns"], "period_error_us": loop["period_error_us"],
                  "compute_us": loop["compute_us"], "work_cpu_us": loop["work_cpu_us"],
-                 "cpu_bound_ticks": loop["cpu_bound_ticks"], "realtime": loop["realtime"], "rate_hz": loop["rate_hz"],
+                 "cpu_bound_ticks": loop["cpu_bound_ticks"], "skipped_samples": loop["skipped_samples"],
+                 "realtime": loop["realtime"], "rate_hz": loop["rate_hz"],
                  "spin_s": loop["spin_s"]},
         "final_error_deg": s["final_error_deg"], "limits": s["limits"], "stream_drops": s["stream_drops"],
         "warnings": r.warnings, "record_dir": str(r.record_dir) if r.record_dir is not None else None,
@@ -47,7 +48,8 @@ def format_slew(r: SlewResult) -> str:
         f"({'real time' if loop['realtime'] else 'virtual time'}), {loop['overruns']} overruns, "
         f"period error p50/p99/max {pe['p50']:.0f}/{pe['p99']:.0f}/{pe['max']:.0f} µs",
         *([f"                     loop CPU per tick p99/max {loop['work_cpu_us']['p99']:.0f}/"
-           f"{loop['work_cpu_us']['max']:.0f} µs, {loop['cpu_bound_ticks']} ticks over the period"]
+           f"{loop['work_cpu_us']['max']:.0f} µs, {loop['cpu_bound_ticks']} ticks over the period"
+           + (f", {loop['skipped_samples']} samples skipped after overruns" if loop["skipped_samples"] else "")]
           if loop["realtime"] else []),
         f"  recording          {j['record_dir'] or 'off'}",
     ]

@@ -37,7 +37,7 @@ def test_slew_screen(tmp_path, capsys):
     (["slew", "--deg", "nan"], "--deg must be a finite angle, got nan"),
     (["slew", "--time", "0"], "--time must be > 0, got 0.0"),
     (["slew", "--time", "0.1"], "--time must be longer than controller.terminal_freeze"),
-    (["slew", "--backend", "can"], "backend 'can' is not available yet"),
+    (["slew", "--backend", "can"], "backend 'can' is not available (available: sim, emulator, serial)"),
     (["slew", "--rig", "nope"], "no such rig"),
     (["slew", "--rig", "steel-beam", "--deg", "80", "--virtual", "--no-record"], "outside the soft limits"),
     (["slew", "--time-varying", "--torque-shaping", "--virtual", "--no-record"], "cannot be combined"),
@@ -73,3 +73,25 @@ def test_spin_option_sets_the_pacing_and_bad_values_are_one_line_exit_2(capsys):
         assert main(["slew", "--spin", bad, "--virtual", "--no-record"]) == 2
         err = capsys.readouterr().err.strip()
         assert "\n" not in err and "--spin" in err and repr(bad) in err
+
+
+def test_sigterm_outside_the_armed_loop_exits_130(monkeypatch, capsys):
+    # While the rig is being built (or the design computed, or the report written) the loop's own
+    # handler is not installed: SIGTERM is still an interruption, exit 130, not a kill.
+    import os
+    import signal
+
+    from labrig import config
+
+    real_load = config.load
+
+    def load_then_sigterm(rig):
+        cfg = real_load(rig)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return cfg
+
+    monkeypatch.setattr(config, "load", load_then_sigterm)
+    before = signal.getsignal(signal.SIGTERM)
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--no-record"]) == 130
+    assert capsys.readouterr().err.strip() == "terminated"
+    assert signal.getsignal(signal.SIGTERM) is before          # main puts the old handler back

@@ -225,11 +225,12 @@ def test_loop_watchdog_trips_on_consecutive_overruns(tmp_path):
 
 
 def test_hardware_without_a_calibration_refuses_to_arm(tmp_path):
-    # A rig that is not the simulated one (rig.sim is None) must not arm on nominal constants.
+    # A rig that is not a simulated one (rig.simulated False: a hardware backend) must not arm on
+    # nominal constants.
     cfg = config.load("steel-beam")
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
     sim = rig.sim
-    rig.sim = None
+    rig.sim, rig.simulated = None, False
     opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=tmp_path / "run",
                        record_root=None, install_signals=False, calibration=None)
     with pytest.raises(BadInput, match="no valid calibration"):
@@ -315,3 +316,63 @@ def test_the_loop_thread_cpu_per_tick_counts_its_work_and_not_its_wait():
     lp = r.summary["loop"]
     assert lp["work_cpu_us"]["p50"] == pytest.approx(np.percentile(work, 50))
     assert lp["cpu_bound_ticks"] == int(np.count_nonzero(work > 1000.0))
+
+
+class _DeviceClock:
+    """Stand-ins for a DAQ that streams on its own clock: when its next sample is due, and how many
+    samples it had waiting (what SerialDAQ reports)."""
+
+    def __init__(self, due, waiting=0):
+        self.due, self.waiting, self.calls = due, waiting, []
+
+    def next_sample_time(self):
+        return self.due
+
+    def discard_buffered(self):
+        self.calls.append("discard")
+        return self.waiting
+
+    def skip_to_newest(self):
+        self.calls.append("skip")
+        return max(0, self.waiting - 1)
+
+
+def _loop_with(monkeypatch, dev, **opts):
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))
+    for name in ("next_sample_time", "discard_buffered", "skip_to_newest"):
+        monkeypatch.setattr(rig.daq, name, getattr(dev, name))
+    o = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None, install_signals=False, **opts)
+    return SlewLoop(rig, design(cfg), o)
+
+
+def test_deadlines_go_onto_the_devices_sample_grid(monkeypatch):
+    dev = _DeviceClock(due=10.0)
+    loop = _loop_with(monkeypatch, dev, sample_margin_s=2.5e-4)
+    # margin after an instant, at least half a period ahead, and a whole number of periods on
+    assert loop._on_device_grid(9.9990) == pytest.approx(10.00025, abs=1e-12)
+    assert loop._on_device_grid(10.0003) == pytest.approx(10.00125, abs=1e-12)
+    assert loop._on_device_grid(10.0123) == pytest.approx(10.01325, abs=1e-12)
+    dev.due = None                              # no device clock: a period after now, as before
+    assert loop._on_device_grid(5.0) == pytest.approx(5.001, abs=1e-12)
+
+
+def test_arming_flushes_what_arrived_and_an_overrun_skips_to_the_newest_sample(monkeypatch):
+    dev = _DeviceClock(due=None, waiting=7)
+    loop = _loop_with(monkeypatch, dev)
+    loop._first_deadline()
+    assert dev.calls == ["discard"]
+    assert [e for e in loop.events if e["name"] == "buffer_flushed"][0]["samples"] == 7
+    dev.due = 20.0
+    assert loop._realign(20.0004) == pytest.approx(20.00125, abs=1e-12)
+    assert dev.calls == ["discard", "skip"] and loop.skipped_samples == 6
+
+
+def test_a_device_sampling_at_another_rate_than_the_loop_is_refused(monkeypatch, tmp_path):
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))        # its sample clock: 1000 Hz
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, rate_hz=500.0,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False)
+    with pytest.raises(BadInput, match="the device samples at 1000 Hz, the loop would run at 500 Hz"):
+        SlewLoop(rig, design(cfg), opts).run()
+    assert not rig.amplifier.enabled and rig.sim.outputs.armature_v == 0.0

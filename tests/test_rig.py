@@ -49,9 +49,22 @@ def test_build_rig_by_name_and_path(steel):
         build_rig("no-such-rig")
 
 
-def test_other_backends_are_not_available_yet(steel):
-    with pytest.raises(BadInput, match="backend 'can' is not available yet"):
+def test_unknown_backends_are_refused_naming_the_available_ones(steel):
+    with pytest.raises(BadInput, match=r"backend 'can' is not available \(available: sim, emulator, serial\)"):
         build_rig(steel, backend="can")
+    with pytest.raises(BadInput, match="the serial backend needs a port"):
+        build_rig(steel, backend="serial")
+    with pytest.raises(BadInput, match="real time only"):
+        build_rig(steel, backend="emulator", realtime=False)
+
+
+def test_the_sim_samples_at_the_rate_asked_for(steel):
+    # The device's sample clock is the loop's rate: at 500 Hz a read is 2 ms of the rig's life.
+    rig = build_rig(steel, sample_rate=500.0)
+    assert rig.daq.sample_clock_hz == 500.0
+    with rig:
+        t0 = rig.read().t
+        assert rig.read().t - t0 == pytest.approx(2e-3, abs=1e-12)
 
 
 def test_read_engineering(steel):

@@ -145,6 +145,13 @@ class RigSim(DAQ):
         """The DAQ timebase: the sim clock (virtual time) or ``time.monotonic()`` (real time)."""
         return time.monotonic() if self._realtime else self.stepper.time
 
+    def next_sample_time(self) -> float | None:
+        """Real time: the next sample instant (monotonic s). None in virtual time, where each read
+        takes the next sample whenever it comes (the sim runs in lock step with its host)."""
+        if not (self.is_open and self._realtime):
+            return None
+        return self._mono_open + (self._k + 1) * self.model.period
+
     # ---- not part of the contract ------------------------------------------------------------
 
     @property

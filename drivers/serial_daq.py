@@ -1,0 +1,277 @@
+"""``SerialDAQ``: the DAQ contract over a serial link, speaking :mod:`drivers.frames`.
+
+The device samples on its own clock and streams one SAMPLE frame per sample; the host sends one
+CMD frame per write. pyserial opens and configures the port (raw mode, baud rate, an exclusive
+lock); the per-tick path reads and writes the port's file descriptor directly, with ``select``
+and a deadline (pyserial's ``timeout`` setter reconfigures the port with a system call, and its
+``inter_byte_timeout`` does nothing on Linux).
+
+Open: STOP (a device still streaming from an earlier session goes quiet), HELLO, wait for INFO,
+check it against what the rig file says the device has (channel counts, watchdog, sample rate;
+:class:`drivers.faults.LinkProtocol` if it differs), then START: the device zeroes its outputs and
+streams from seq 0. The device clock is mapped onto the host's ``time.monotonic`` once, at INFO
+(host receive time − the device's ``now``: the offset includes one transfer, so sample times are
+at most that late); drift between the two clocks is not tracked (over a 10-s slew at 50 ppm it is
+0.5 ms, below the sample-age checks; a long acquisition would need a tracked offset).
+
+Faults: a corrupt frame (bad sync, CRC, type or length) raises ``LinkProtocol`` naming the bytes;
+no frame within the read's timeout raises ``ReadTimeout``; a vanished port (EOF, EIO) raises
+``Disconnected``. Close: zero CMD (by ``DAQ.close``), STOP, release the port.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import time
+
+import numpy as np
+
+from drivers import frames
+from drivers.daq import DAQ, Sample, SampleCheck
+from drivers.faults import Disconnected, LinkProtocol, ReadTimeout
+
+_select = select.select
+_read, _write = os.read, os.write
+_monotonic = time.monotonic
+_SAMPLE = frames.SAMPLE
+
+
+class SerialDAQ(DAQ):
+    """A labrig I/O device on a serial port (see the module docstring).
+
+    port:            device path or pyserial URL (``/dev/ttyUSB0``, ``/dev/pts/7``)
+    n_ai, n_ao, n_do, watchdog_s, sample_rate_hz:  what the rig file says the device has; the
+                     device's INFO must agree (n_do: at least this many digital outputs)
+    baudrate:        for a real UART (a pty ignores it)
+    open_timeout:    how long to wait for the device's INFO, s
+    """
+
+    def __init__(self, port: str, *, n_ai: int, n_ao: int, n_do: int, watchdog_s: float,
+                 sample_rate_hz: float | None = None, baudrate: int = 921600, open_timeout: float = 2.0,
+                 name: str = "serial rig", sample_check: SampleCheck | None = None) -> None:
+        super().__init__(name=name, sample_check=sample_check)
+        self.port_name = str(port)
+        self._n_ai, self._n_ao, self._n_do = int(n_ai), int(n_ao), int(n_do)
+        self._watchdog_s = float(watchdog_s)
+        self._rate = None if sample_rate_hz is None else float(sample_rate_hz)
+        self.baudrate = int(baudrate)
+        self.open_timeout = float(open_timeout)
+        self.info: frames.DeviceInfo | None = None
+        self._port = None
+        self._fd = -1
+        self._parser = frames.FrameParser()
+        self._offset = 0.0                   # host monotonic − device clock, s
+        self._seq_base = 0
+        self._last_raw = -1
+        self._last_t = -math.inf
+        self._pending: Sample | None = None   # the newest sample, kept by skip_to_newest
+
+    # ---- the contract's properties ---------------------------------------------------------
+
+    @property
+    def n_ai(self) -> int:
+        return self._n_ai
+
+    @property
+    def n_ao(self) -> int:
+        return self._n_ao
+
+    @property
+    def n_do(self) -> int:
+        return self._n_do
+
+    @property
+    def watchdog_s(self) -> float:
+        return self._watchdog_s
+
+    @property
+    def sample_clock_hz(self) -> float | None:
+        return self.info.sample_rate_hz if self.info is not None else self._rate
+
+    def next_sample_time(self) -> float | None:
+        """When the device's next sample is due, on :meth:`now`'s timebase (None before the first)."""
+        rate = self.sample_clock_hz
+        return None if rate is None or self._last_t == -math.inf else self._last_t + 1.0 / rate
+
+    def discard_buffered(self) -> int:
+        """Read what has arrived and drop its samples (see ``DAQ.discard_buffered``); a corrupt
+        frame among them still raises ``LinkProtocol``."""
+        arrived = self._arrived()
+        self._pending = None
+        if arrived:
+            self.sample_check.reset()
+        return len(arrived)
+
+    def skip_to_newest(self) -> int:
+        """Keep only the newest sample that has arrived, for the next read (``DAQ.skip_to_newest``)."""
+        arrived = self._arrived()
+        self._pending = arrived[-1] if arrived else None
+        if len(arrived) <= 1:
+            return 0
+        self.sample_check.reset()
+        return len(arrived) - 1
+
+    def _arrived(self) -> list[Sample]:
+        """Every sample that has arrived and not been read, oldest first (the one held back by
+        ``skip_to_newest`` included)."""
+        self._require_open("take the samples that arrived")
+        out = [] if self._pending is None else [self._pending]
+        self._pending = None
+        while True:
+            more = self._fill(0.0)
+            while True:
+                try:
+                    fr = self._parser.next()
+                except frames.FrameError as e:
+                    raise LinkProtocol(f"{self.name}: {e} on {self.port_name}") from None
+                if fr is None:
+                    break
+                if fr[0] == _SAMPLE:
+                    out.append(self._sample(fr[1]))
+            if not more:
+                return out
+
+    @property
+    def link_errors(self) -> int:
+        """Runs of corrupt bytes discarded since the DAQ was built."""
+        return self._parser.errors
+
+    # ---- backend hooks -------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        import serial  # pyserial; here so that the drivers package imports without it
+
+        try:
+            self._port = serial.serial_for_url(self.port_name, baudrate=self.baudrate, timeout=0,
+                                               write_timeout=1.0, exclusive=True)
+        except (serial.SerialException, ValueError) as e:
+            raise Disconnected(f"{self.name}: cannot open {self.port_name}: {e}") from None
+        self._fd = self._port.fileno()
+        try:
+            self._port.reset_input_buffer()
+            self._parser.clear()
+            self._send(frames.frame(frames.STOP))
+            self._send(frames.hello())
+            self.info = info = self._await_info()
+            self._check_info(info)
+            self._send(frames.frame(frames.START))
+        except BaseException:
+            self.info = None
+            self._release()
+            raise
+        self._seq_base, self._last_raw, self._last_t, self._pending = 0, -1, -math.inf, None
+
+    def _await_info(self) -> frames.DeviceInfo:
+        deadline = _monotonic() + self.open_timeout
+        garbage: frames.FrameError | None = None
+        while True:
+            try:
+                fr = self._parser.next()
+            except frames.FrameError as e:
+                # Tolerated until the deadline: on a UART the input flush lands mid-frame of a
+                # device still streaming, and that frame's tail is garbage before the INFO.
+                garbage = e
+                continue
+            if fr is not None:
+                kind, payload = fr
+                if kind == frames.INFO:
+                    rx = _monotonic()
+                    info = frames.parse_info(payload)
+                    self._offset = rx - info.device_now
+                    return info
+                continue                     # samples of a stream that was still running
+            left = deadline - _monotonic()
+            if left <= 0 or not self._fill(left):
+                if garbage is not None:
+                    raise LinkProtocol(f"{self.name}: no labrig device on {self.port_name}: no INFO within "
+                                       f"{self.open_timeout:g} s, only bytes that are not frames: {garbage}")
+                raise Disconnected(f"{self.name}: no labrig device answered on {self.port_name} "
+                                   f"within {self.open_timeout:g} s")
+
+    def _check_info(self, info: frames.DeviceInfo) -> None:
+        where = f"{self.name}: the device on {self.port_name} ({info.name})"
+        if info.version != frames.VERSION:
+            raise LinkProtocol(f"{where} speaks protocol version {info.version}, labrig speaks {frames.VERSION}")
+        for what, got, want in (("analog inputs", info.n_ai, self._n_ai), ("analog outputs", info.n_ao, self._n_ao)):
+            if got != want:
+                raise LinkProtocol(f"{where} has {got} {what}, the rig file's wiring needs {want}")
+        if info.n_do < self._n_do:
+            raise LinkProtocol(f"{where} has {info.n_do} digital outputs, the rig file's wiring needs {self._n_do}")
+        if not math.isclose(info.watchdog_s, self._watchdog_s, rel_tol=1e-6):
+            raise LinkProtocol(f"{where} has a {info.watchdog_s:g}-s watchdog, the rig file says "
+                               f"wiring.watchdog = {self._watchdog_s:g} s")
+        if self._rate is not None and not math.isclose(info.sample_rate_hz, self._rate, rel_tol=1e-6):
+            raise LinkProtocol(f"{where} samples at {info.sample_rate_hz:g} Hz, the rig file says {self._rate:g} Hz")
+
+    def _close(self) -> None:
+        try:
+            if self._fd >= 0:
+                self._send(frames.frame(frames.STOP))
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        port, self._port, self._fd = self._port, None, -1
+        if port is not None:
+            port.close()
+
+    def _read(self, timeout: float) -> Sample:
+        if self._pending is not None:
+            sample, self._pending = self._pending, None
+            return sample
+        parser = self._parser
+        deadline = 0.0
+        while True:
+            try:
+                fr = parser.next()
+            except frames.FrameError as e:
+                raise LinkProtocol(f"{self.name}: {e} on {self.port_name}, after sample seq "
+                                   f"{self._seq_base + self._last_raw}") from None
+            if fr is not None:
+                if fr[0] == _SAMPLE:
+                    return self._sample(fr[1])
+                continue                     # nothing else is meant for a streaming host
+            now = _monotonic()
+            if not deadline:
+                deadline = now + timeout
+            if now >= deadline or not self._fill(deadline - now):
+                raise ReadTimeout(f"{self.name}: no sample from {self.port_name} within {timeout:g} s",
+                                  timeout_s=timeout)
+
+    def _fill(self, wait: float) -> bool:
+        """Wait up to ``wait`` s for bytes and feed what has arrived; False if none came."""
+        fd = self._fd
+        if not _select((fd,), (), (), wait)[0]:
+            return False
+        try:
+            data = _read(fd, 65536)
+        except BlockingIOError:
+            return True                      # woken with nothing to read: the caller waits on
+        if not data:
+            raise Disconnected(f"{self.name}: {self.port_name} closed (end of file)")
+        self._parser.feed(data)
+        return True
+
+    def _sample(self, payload: bytes) -> Sample:
+        seq, t, status, di, ai = frames.parse_sample(payload)
+        if len(ai) != self._n_ai:
+            raise LinkProtocol(f"{self.name}: SAMPLE with {len(ai)} analog inputs on {self.port_name}, "
+                               f"expected {self._n_ai}")
+        if seq < self._last_raw - 0x80000000:     # the device's 32-bit counter wrapped
+            self._seq_base += 0x100000000
+        self._last_raw = seq
+        t_host = t + self._offset
+        self._last_t = t_host
+        return Sample(t_host, self._seq_base + seq, np.array(ai), di, status)
+
+    def _write(self, ao_volts: np.ndarray, do: int) -> None:
+        self._send(frames.command(ao_volts.tolist(), do))
+
+    def _send(self, data: bytes) -> None:
+        if self._fd < 0:
+            raise Disconnected(f"{self.name}: {self.port_name} is not open")
+        n = _write(self._fd, data)
+        if n != len(data):   # a device that stopped draining its input: the link is not usable
+            raise Disconnected(f"{self.name}: {self.port_name} took {n} of {len(data)} bytes")

@@ -1,0 +1,191 @@
+"""The simulated rig as a device in its own process (``--backend emulator``), driven through the
+serial backend exactly as hardware would be: the protocol, the device's behaviour over the wire,
+a closed-loop slew, and that the child never outlives its host.
+
+These run in real time (a child process on a pty), so each is kept to a second or two."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from drivers.daq import DeviceStatus
+from drivers.faults import DeviceFault
+from labrig import config
+from labrig.rig import build_rig
+from labrig.sim.daq import RigSim
+from labrig.sim.emulator import placement
+
+
+@pytest.fixture
+def emulated():
+    rigs = []
+
+    def make(name="steel-beam", **kw):
+        _, cpus = placement(None)
+        rig = build_rig(name, "emulator", realtime=True, sample_rate=1000.0, device_cpus=cpus, **kw)
+        rigs.append(rig)
+        return rig
+
+    yield make
+    for rig in rigs:
+        if rig.daq.is_open:
+            rig.daq.close()
+        rig.release()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie still answers kill(0); it has exited all the same.
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split(")")[-1].split()[0] != "Z"
+
+
+def test_the_device_reports_the_rig_files_channels_and_clock(emulated):
+    rig = emulated("solar-panel")
+    cfg = rig.cfg
+    with rig:
+        info = rig.daq.info
+        sim = RigSim(cfg)           # what the in-process sim says the device has
+        assert (info.n_ai, info.n_ao, info.sample_rate_hz, info.watchdog_s) == (
+            sim.n_ai, sim.n_ao, 1000.0, cfg.wiring.watchdog)
+        assert info.n_do >= 1 + max(cfg.wiring.enable_bit, cfg.wiring.brake_bit)
+
+
+def test_samples_over_the_wire_are_the_in_process_sims_bit_for_bit(emulated):
+    # At rest (amplifier disabled, brake engaged) the mechanics do not move, so what differs
+    # between the two is only how the samples travel: the volts (noise, drift, quantisation from
+    # the same seed) must be the same numbers, the stamps exactly one period apart.
+    rig = emulated("solar-panel", seed=7)
+    with rig:
+        got = []
+        for _ in range(60):
+            rig.command(0.0)
+            got.append(rig.read(0.05))
+    ref = RigSim(rig.cfg, seed=7)
+    with ref:
+        want = []
+        for _ in range(60):
+            ref.write([0.0], 0)
+            want.append(ref.read(1.0))
+    assert [s.seq for s in got] == list(range(60))
+    assert np.array_equal(np.array([s.ai for s in got]), np.array([s.ai for s in want]))
+    assert [s.di for s in got] == [s.di for s in want] and not any(s.status for s in got)
+    assert np.allclose(np.diff([s.t for s in got]), 1e-3, rtol=0, atol=1e-9)
+    # Stamped on the host's monotonic clock, through the offset taken at open.
+    assert abs(got[-1].t - time.monotonic()) < 0.5
+
+
+def test_the_device_watchdog_trips_over_the_wire_when_commands_stop(emulated):
+    rig = emulated("steel-beam")
+    wd = rig.cfg.wiring.watchdog
+    with rig:
+        rig.command(0.0)
+        t0 = time.monotonic()
+        with pytest.raises(DeviceFault) as ei:
+            for _ in range(int(10 * wd * 1000)):
+                rig.read(0.05)                        # reads only: no keep-alive
+        waited = time.monotonic() - t0
+    assert int(ei.value.status) & int(DeviceStatus.WATCHDOG_TRIPPED)
+    assert wd <= waited < wd + 0.5
+
+
+def test_garbage_from_the_host_is_ignored_and_the_stream_goes_on(emulated):
+    rig = emulated("steel-beam")
+    with rig:
+        rig.command(0.0)
+        rig.read(0.05)
+        os.write(rig.daq._fd, b"\xa5\x5a\x03\x0cnot a command at all" + bytes(range(40)))
+        seqs = []
+        for _ in range(30):
+            rig.command(0.0)
+            seqs.append(rig.read(0.05).seq)
+    assert seqs == list(range(seqs[0], seqs[0] + 30))     # no sample lost, no fault
+    proc = rig._device.proc
+    rig.release()
+    line = proc.stderr.read().decode().strip().splitlines()[-1]
+    ignored = int(line.split(" ignored")[0].split()[-1])
+    assert ignored >= 1, line
+
+
+def test_a_closed_loop_slew_through_the_emulator_reaches_the_target(emulated, tmp_path):
+    from labrig.control import design
+    from labrig.loop import SlewLoop, SlewOptions
+    from labrig.record import load
+
+    rig = emulated("steel-beam")
+    cfg = rig.cfg
+    loop_cpu, _ = placement(None)
+    opts = SlewOptions(target=cfg.controller.slew_angle, duration=3.0, realtime=True,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False, cpu=loop_cpu)
+    r = SlewLoop(rig, design(cfg), opts).run()
+    # A stall of this machine can trip the loop watchdog; anything else is a failure.
+    assert r.exit_status in ("ok", "loop_watchdog"), r.exit_status
+    run = load(r.record_dir)
+    assert run.meta["backend"] == "emulator"
+    assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
+    if r.exit_status == "ok":
+        assert abs(r.summary["final_angle_deg"] - np.degrees(cfg.controller.slew_angle)) < 0.2
+
+
+def test_the_emulator_dies_with_its_host():
+    code = ("import os, sys; from labrig.rig import build_rig; "
+            "rig = build_rig('steel-beam', 'emulator', realtime=True); "
+            "print(rig._device.proc.pid, flush=True); os._exit(0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    pid = int(out.stdout.split()[0])
+    deadline = time.monotonic() + 5.0
+    while _alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(pid)
+
+
+def test_sigterm_mid_slew_on_the_emulator_exits_130_with_0_v_recorded(tmp_path):
+    from labrig.record import load
+
+    proc = subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", "steel-beam", "--backend",
+                             "emulator", "--duration", "20", "--record", str(tmp_path), "--json", "--rerun", "off",
+                             "--overrun-limit", "100000"],   # a loaded machine must not end the run first
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 30
+
+    def armed() -> bool:
+        return any('"armed"' in p.read_text() for p in tmp_path.glob("*/events.jsonl"))
+
+    while not armed() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    assert proc.poll() is None, proc.communicate()
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    doc = json.loads(out)
+    assert doc["exit_status"] == "terminated"
+    run = load(doc["record_dir"])
+    assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
+    assert children and not any(_alive(int(pid)) for pid in children)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--backend", "emulator", "--virtual"], "--virtual needs the in-process simulated rig"),
+    (["--backend", "serial"], "the serial backend needs a port"),
+    (["--backend", "serial", "--port", "/dev/no-such-tty"], "--port /dev/no-such-tty: no such device"),
+    (["--port", "/dev/ttyS0"], "--port is for --backend serial"),
+])
+def test_backend_arguments_are_checked_one_line_exit_2(argv, needle, capsys):
+    from labrig.cli import main
+
+    assert main(["slew", "--no-record", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
