@@ -25,13 +25,19 @@ more than a few % are not an idle machine's.
 next ``DAQ.idle()``; time.thread_time, which leaves out time the thread was runnable but not run,
 and on a VM with steal accounting the time stolen); ``cpu_bound_ticks``: ticks whose own CPU
 exceeded the period — the overruns the loop would have on a machine that never stalled it.
-Run: python -P benchmarks/loop.py [--seconds 10] [--repeat 1] [--rig steel-beam] [--json] [--no-record] [--spin S] [--rt]
+``--backend emulator``: the simulated rig in its own process behind a pty, driven through the serial
+backend (labrig.sim.emulator); the loop thread no longer computes the physics. ``skipped_samples``:
+samples a late tick skipped to use the newest (the device kept sampling through the stall).
+``others_cpu_percent`` then includes the device process.
+Run: python -P benchmarks/loop.py [--seconds 10] [--repeat 1] [--rig steel-beam] [--backend sim|emulator]
+     [--json] [--no-record] [--spin S] [--rt]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -92,10 +98,18 @@ def _pair(args, cfg, tmp: Path, k: int) -> dict:
     opts = SlewOptions(target=cfg.controller.slew_angle, duration=args.seconds, realtime=True,
                        record_root=None if args.no_record else tmp / f"run{k}", install_signals=False,
                        overrun_limit=10**9, spin_s=args.spin)
-    loop_ = SlewLoop(build_rig(cfg), design(cfg), opts)
+    if args.backend == "emulator":
+        rig = build_rig(cfg, "emulator", realtime=True, sample_rate=1.0 / dt, device_cpus=args.device_cpus,
+                        device_spin_s=args.device_spin)
+    else:
+        rig = build_rig(cfg)
+    loop_ = SlewLoop(rig, design(cfg), opts)
     busy0, own0, steal0 = machine_busy_s(), own_cpu_s(), steal_s()
     t0 = time.perf_counter()
-    res = loop_.run()
+    try:
+        res = loop_.run()
+    finally:
+        rig.release()
     wall = time.perf_counter() - t0
     others = others_cpu_percent(busy0, own0, wall)
     steal = steal_percent(steal0, wall)
@@ -109,7 +123,8 @@ def _pair(args, cfg, tmp: Path, k: int) -> dict:
     run = {"p99_period_error_us": round(lp["period_error_us"]["p99"], 2),
            "bare_p99_period_error_us": round(float(np.percentile(bare, 99)), 2),
            "max_period_error_us": round(lp["period_error_us"]["max"], 1),
-           "overruns": lp["overruns"], "bare_overruns": over1 + over2,
+           "overruns": lp["overruns"], "bare_overruns": over1 + over2, "skipped_samples": lp["skipped_samples"],
+           "exit_status": res.exit_status,
            "steal_percent": round(steal, 1), "bare_steal_percent": round(100.0 * bare_steal / bare_wall, 1),
            "others_cpu_percent": round(others, 1)}
     run["p99_ratio_vs_bare"] = round(run["p99_period_error_us"] / max(run["bare_p99_period_error_us"], 1e-9), 2)
@@ -128,9 +143,21 @@ def main() -> None:
                     help=f"spin window before each deadline, s (default: the whole period, as labrig.loop; "
                          f"{SPIN_S} is the sleep-then-spin window labrig slew --spin {SPIN_S * 1e3:g} gives)")
     ap.add_argument("--rt", action="store_true", help="SCHED_FIFO for the bare and the control loop")
+    ap.add_argument("--backend", choices=("sim", "emulator"), default="sim",
+                    help="the simulated rig in this process (sim), or in its own behind a pty (emulator: "
+                         "the benchmark and the device each pinned to a CPU, as labrig slew does)")
+    ap.add_argument("--device-spin", type=float, default=None, metavar="S",
+                    help="emulator: s it spins before each sample instant (default: labrig.sim.emulator.SPIN_S)")
     args = ap.parse_args()
     if args.repeat < 1 or not args.seconds > 0:
         ap.error("--repeat must be ≥ 1 and --seconds > 0")
+    args.device_cpus, loop_cpu = None, None
+    if args.backend == "emulator":
+        from labrig.sim.emulator import placement
+
+        loop_cpu, args.device_cpus = placement(None)
+        if loop_cpu is not None and args.device_cpus:
+            os.sched_setaffinity(0, {loop_cpu})       # the bare loop and the control loop alike
     rt = set_rt() if args.rt else "off"
     cfg = config.load(args.rig)
     with tempfile.TemporaryDirectory() as tmp:
@@ -149,6 +176,9 @@ def main() -> None:
            "bare_p50_period_error_us": pct(bare, 50), "bare_p99_period_error_us": pct(bare, 99),
            "bare_max_period_error_us": pct(bare, 100), "bare_overruns": sum(r["bare_overruns"] for r in runs),
            "recording": not args.no_record, "spin_s": last["spin_s"], "wall_s": wall, "repeat": args.repeat,
+           "backend": args.backend, "loop_cpu": loop_cpu, "device_spin_s": args.device_spin,
+           "device_cpus": sorted(args.device_cpus) if args.device_cpus else None,
+           "skipped_samples": sum(r["skipped_samples"] for r in runs),
            "others_cpu_percent": round(float(np.mean([r["others_cpu_percent"] for r in runs])), 1),
            "steal_percent": round(float(np.mean([r["steal_percent"] for r in runs])), 1),
            "bare_steal_percent": round(float(np.mean([r["bare_steal_percent"] for r in runs])), 1), "rt": rt,
@@ -169,12 +199,14 @@ def main() -> None:
           f"tick p99/max {out['work_cpu_us_p99']:.0f}/{out['work_cpu_us_max']:.0f} µs, "
           f"{out['cpu_bound_ticks']} ticks over the period; "
           f"other processes {out['others_cpu_percent']:.1f} % of a core, hypervisor steal {out['steal_percent']:.1f} % "
-          f"(bare loop: {out['bare_steal_percent']:.1f} %), real-time priority {rt}")
+          f"(bare loop: {out['bare_steal_percent']:.1f} %), real-time priority {rt}; backend {args.backend}"
+          + (f" (loop on CPU {loop_cpu}, device on {out['device_cpus']}), {out['skipped_samples']} samples skipped"
+             if args.backend == "emulator" else ""))
     if args.repeat > 1:
         for k, r in enumerate(runs):
             print(f"  run {k + 1}: p99 {r['p99_period_error_us']:.1f} µs (bare {r['bare_p99_period_error_us']:.1f}, "
                   f"ratio {r['p99_ratio_vs_bare']:.2f}), max {r['max_period_error_us']:.0f} µs, overruns "
-                  f"{r['overruns']} (bare {r['bare_overruns']}), steal {r['steal_percent']:.1f} %")
+                  f"{r['overruns']} (bare {r['bare_overruns']}), steal {r['steal_percent']:.1f} %, {r['exit_status']}")
 
 
 if __name__ == "__main__":

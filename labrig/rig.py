@@ -230,7 +230,7 @@ def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChanne
 def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | None = None,
               realtime: bool = False, sim_options: Any = None, max_sample_age: float | None = None,
               sample_rate: float | None = None, port: str | None = None,
-              device_cpus: set[int] | None = None) -> Rig:
+              device_cpus: set[int] | None = None, device_spin_s: float | None = None) -> Rig:
     """The Rig of a rig file (a RigConfig, a shipped rig's name or a path).
 
     backend:        "sim" (the simulated rig, in this process), "emulator" (the simulated rig in its
@@ -245,6 +245,7 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
     port:           the serial port ("serial")
     device_cpus:    the CPUs the emulator's process may use ("emulator"; see
                     ``labrig.sim.emulator.placement``); None = any
+    device_spin_s:  how long the emulator spins before each sample instant (None: its default)
     """
     if backend not in BACKENDS:
         raise BadInput(f"backend {backend!r} is not available (available: {', '.join(BACKENDS)})")
@@ -271,7 +272,8 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
                 raise BadInput("the emulator backend runs in real time only (--virtual needs --backend sim)")
             from labrig.sim import emulator
 
-            device = emulator.spawn(cfg, seed=seed, sim_options=sim_options, cpus=device_cpus)
+            device = emulator.spawn(cfg, seed=seed, sim_options=sim_options, cpus=device_cpus,
+                                    **({} if device_spin_s is None else {"spin_s": device_spin_s}))
             port = device.port
             rate = float(sample_rate) if sample_rate is not None else None
         else:

@@ -60,10 +60,11 @@ START_TIMEOUT_S = 30.0                 # building the sim and importing numpy/sc
 class DeviceEmulator:
     """Serves one RigSim (real time) on a file descriptor speaking :mod:`drivers.frames`."""
 
-    def __init__(self, sim: RigSim, fd: int, *, name: str = "labrig emulator") -> None:
+    def __init__(self, sim: RigSim, fd: int, *, name: str = "labrig emulator", spin_s: float = SPIN_S) -> None:
         if not sim.realtime:
             raise ValueError("the emulator needs a real-time RigSim")
         self.sim, self.fd, self.name = sim, fd, name
+        self.spin_s = float(spin_s)
         # Every transition matrix now (~0.1 s), not at START: a host's first read would time out.
         sim.stepper.warm()
         self.parser = frames.FrameParser()
@@ -87,7 +88,7 @@ class DeviceEmulator:
             t_next = sim.next_sample_time()
             # Commands first, also when the instant has passed (a device catching up after a
             # stall must still see its keep-alives, or its watchdog trips on the backlog).
-            while self.streaming and self._wait(t_next - SPIN_S):
+            while self.streaming and self._wait(t_next - self.spin_s):
                 pass
             if not self.streaming:
                 continue
@@ -221,7 +222,7 @@ def _sim_document(cfg: RigConfig, seed: int | None, sim_options: Mapping | None)
 
 
 def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | None = None,
-          cpus: set[int] | None = None) -> EmulatorProcess:
+          cpus: set[int] | None = None, spin_s: float = SPIN_S) -> EmulatorProcess:
     """Start the emulator of ``cfg`` in a child process on a new pty (see the module docstring).
     ``cpus``: the CPUs it may run on (None: any)."""
     doc = json.dumps(_sim_document(cfg, seed, sim_options))
@@ -230,7 +231,8 @@ def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | Non
         tty.setraw(slave)        # before anything is written: a cooked pty would echo and translate
         os.set_blocking(master, False)
         port = os.ttyname(slave)
-        proc = subprocess.Popen([sys.executable, "-m", "labrig.sim.emulator", "--fd", str(master)],
+        proc = subprocess.Popen([sys.executable, "-m", "labrig.sim.emulator", "--fd", str(master),
+                                 "--spin", repr(float(spin_s))],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 pass_fds=(master,), close_fds=True,
                                 preexec_fn=None if cpus is None else (lambda: os.sched_setaffinity(0, cpus)))
@@ -276,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fd", type=int, default=None, help="serve on this inherited fd (spawn() uses it)")
     p.add_argument("--rig", default=None, help="serve this rig on a new pty and print its path")
     p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--spin", type=float, default=SPIN_S,
+                   help=f"s the device spins before each sample instant (default {SPIN_S:g}; 0: select alone)")
     args = p.parse_args(argv)
     die_with_parent()
     set_timer_slack(1)           # the sample instants are kept by select's timeout
@@ -293,7 +297,9 @@ def main(argv: list[str] | None = None) -> int:
             tty.setraw(slave)
             os.set_blocking(fd, False)
             print(f"serving {sim.cfg.name} on {os.ttyname(slave)} (Ctrl-C ends)", flush=True)
-        emu = DeviceEmulator(sim, fd)
+        if not (args.spin >= 0 and math.isfinite(args.spin)):
+            raise BadInput(f"--spin must be seconds >= 0, got {args.spin}")
+        emu = DeviceEmulator(sim, fd, spin_s=args.spin)
         signal.signal(signal.SIGTERM, _terminate)
         sys.stdout.buffer.write(READY)
         sys.stdout.flush()
