@@ -203,7 +203,8 @@ class SerialDAQ(DAQ):
             raise LinkProtocol(f"{where} has a {info.watchdog_s:g}-s watchdog, the rig file says "
                                f"wiring.watchdog = {self._watchdog_s:g} s")
         if self._rate is not None and not math.isclose(info.sample_rate_hz, self._rate, rel_tol=1e-6):
-            raise LinkProtocol(f"{where} samples at {info.sample_rate_hz:g} Hz, the rig file says {self._rate:g} Hz")
+            raise LinkProtocol(f"{where} samples at {info.sample_rate_hz:g} Hz, the host needs {self._rate:g} Hz "
+                               "(one sample per loop tick)")
 
     def _close(self) -> None:
         try:

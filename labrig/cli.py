@@ -85,6 +85,13 @@ def _parser() -> argparse.ArgumentParser:
                         "(default: off in CI or without a display, else spawn)")
     s.set_defaults(func=_cmd_slew)
 
+    e = sub.add_parser("emulate", help="serve the simulated rig as a serial device on a new pty")
+    e.add_argument("--rig", default="solar-panel", help="shipped rig name or path (default: solar-panel)")
+    e.add_argument("--seed", type=int, default=None, help="simulated rig's random seed")
+    e.add_argument("--spin", type=float, default=None, metavar="S",
+                   help="s the device spins before each sample instant (default 0.0002)")
+    e.set_defaults(func=_cmd_emulate)
+
     from labrig import calib_cmd
 
     calib_cmd.add_parser(sub)
@@ -230,6 +237,13 @@ def _on_sigterm(signum, frame) -> None:
     raise Terminated()
 
 
+def _cmd_emulate(args: argparse.Namespace) -> int:
+    from labrig.sim import emulator
+
+    spin = emulator.SPIN_S if args.spin is None else args.spin
+    return emulator.serve_on_new_pty(args.rig, seed=args.seed, spin_s=spin)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # SIGTERM is an interruption like Ctrl-C wherever it lands (exit 130, the rig made safe on the
@@ -247,7 +261,7 @@ def _main(argv: list[str]) -> int:
     try:
         args = _parser().parse_args(argv)
         if not getattr(args, "command", None):
-            raise BadInput("labrig: a command is required (design, slew, calibrate, view); see labrig --help")
+            raise BadInput("labrig: a command is required (design, slew, calibrate, view, emulate); see labrig --help")
         return args.func(args)
     except BadInput as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -314,8 +314,9 @@ class SlewLoop:
                 raise BadInput(f"controller gains {name} are not finite; refusing to arm")
         if self.opts.calibration is None:
             if not self.rig.simulated:
-                why = f" ({self.opts.calibration_note})" if self.opts.calibration_note else ""
-                raise BadInput(f"no valid calibration for this rig{why}; run `labrig calibrate` before arming hardware")
+                note = self.opts.calibration_note or ""
+                advice = "" if "labrig calibrate" in note else "; run `labrig calibrate` before arming hardware"
+                raise BadInput(f"no valid calibration for this rig{f' ({note})' if note else ''}{advice}")
             self.warn(self.opts.calibration_note or
                       "no calibration: using the rig file's nominal c_p, c_s and zero offsets (simulated rig)")
 

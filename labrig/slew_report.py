@@ -44,6 +44,8 @@ def format_slew(r: SlewResult) -> str:
         f"  peak |e_a|         {_f(j['peak_command_v'], '.2f', ' V')}   clamped {j['limits']['voltage_clamp']} ticks, "
         f"slew-rate limited {j['limits']['slew_rate']}",
         f"  interlocks         {', '.join(j['interlocks']) or 'none'}",
+        *([f"  stopped by         {r.interlocks[0]['interlock']} at t = {r.interlocks[0]['t_s']:.3f} s: "
+           f"{r.interlocks[0]['detail']}"] if r.interlocks and r.interlocks[0].get("detail") else []),
         f"  loop               {loop['ticks']} ticks at {loop['rate_hz']:g} Hz "
         f"({'real time' if loop['realtime'] else 'virtual time'}), {loop['overruns']} overruns, "
         f"period error p50/p99/max {pe['p50']:.0f}/{pe['p99']:.0f}/{pe['max']:.0f} µs",

@@ -21,9 +21,9 @@ would; HELLO is answered at any time; START restarts the stream from seq 0 with 
 the host going away) zeroes the outputs and stops it.
 
 ``spawn(cfg, ...)`` starts the child on a fresh pty and returns an :class:`EmulatorProcess` with the
-port path; the child dies with its parent (PR_SET_PDEATHSIG, and a parent-pid check). Run by hand,
-``python -m labrig.sim.emulator --rig solar-panel`` serves on a new pty and prints its path, for a
-host started separately (``labrig slew --backend serial --port PATH``).
+port path; the child dies with its parent (PR_SET_PDEATHSIG, and a parent-pid check). By hand,
+``labrig emulate --rig solar-panel`` serves on a new pty and prints its path, for a host started
+separately (``labrig slew --backend serial --port PATH``).
 """
 
 from __future__ import annotations
@@ -272,44 +272,69 @@ def _build_sim(doc: dict) -> RigSim:
     return RigSim(cfg, seed=doc.get("seed"), realtime=True, name="emulated rig")
 
 
+def _check_spin(spin_s: float) -> float:
+    if not (isinstance(spin_s, (int, float)) and math.isfinite(spin_s) and spin_s >= 0):
+        raise BadInput(f"the emulator's spin must be seconds >= 0, got {spin_s!r}")
+    return float(spin_s)
+
+
+def _serve_reporting(emu: DeviceEmulator) -> None:
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        emu.serve()
+    finally:
+        # One line on stderr (a spawning parent can read it from proc.stderr once the child ended).
+        print(f"labrig emulator: {emu.sent} frames sent, {emu.ignored} ignored, latest sample "
+              f"{emu.max_lag_s * 1e3:.3f} ms after its instant, CPU {time.process_time():.3f} s",
+              file=sys.stderr, flush=True)
+
+
+def serve_on_new_pty(rig: str, *, seed: int | None = None, spin_s: float = SPIN_S,
+                     out=None) -> int:
+    """``labrig emulate``: serve ``rig``'s simulated rig on a new pty, printing its path, until
+    Ctrl-C or SIGTERM (exit 130). Raises BadInput (a bad rig file, a bad spin)."""
+    from labrig import config
+    from labrig.sim.daq import RigSim
+
+    spin_s = _check_spin(spin_s)
+    sim = RigSim(config.load(rig), seed=seed, realtime=True, name="emulated rig")
+    fd, slave = os.openpty()     # the slave stays open for as long as we serve (a pty's rule)
+    try:
+        tty.setraw(slave)
+        os.set_blocking(fd, False)
+        emu = DeviceEmulator(sim, fd, spin_s=spin_s)
+        set_timer_slack(1)
+        print(f"serving {sim.cfg.name} on {os.ttyname(slave)}: labrig slew --backend serial --port "
+              f"{os.ttyname(slave)} --rig {rig}  (Ctrl-C ends)", file=out or sys.stdout, flush=True)
+        try:
+            _serve_reporting(emu)
+        except (KeyboardInterrupt, SystemExit):
+            return 130
+        return 0
+    finally:
+        os.close(fd)
+        os.close(slave)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The child of :func:`spawn` (``--fd``, the rig on stdin), or :func:`serve_on_new_pty`."""
     p = argparse.ArgumentParser(prog="python -m labrig.sim.emulator",
                                 description="the simulated rig as a serial I/O device")
     p.add_argument("--fd", type=int, default=None, help="serve on this inherited fd (spawn() uses it)")
-    p.add_argument("--rig", default=None, help="serve this rig on a new pty and print its path")
+    p.add_argument("--rig", default="solar-panel", help="serve this rig on a new pty and print its path")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--spin", type=float, default=SPIN_S,
                    help=f"s the device spins before each sample instant (default {SPIN_S:g}; 0: select alone)")
     args = p.parse_args(argv)
-    die_with_parent()
-    set_timer_slack(1)           # the sample instants are kept by select's timeout
     try:
-        if args.fd is not None:
-            sim = _build_sim(json.loads(sys.stdin.read()))
-            fd = args.fd
-        else:
-            from labrig import config
-            from labrig.sim.daq import RigSim
-
-            sim = RigSim(config.load(args.rig or "solar-panel"), seed=args.seed, realtime=True,
-                         name="emulated rig")
-            fd, slave = os.openpty()
-            tty.setraw(slave)
-            os.set_blocking(fd, False)
-            print(f"serving {sim.cfg.name} on {os.ttyname(slave)} (Ctrl-C ends)", flush=True)
-        if not (args.spin >= 0 and math.isfinite(args.spin)):
-            raise BadInput(f"--spin must be seconds >= 0, got {args.spin}")
-        emu = DeviceEmulator(sim, fd, spin_s=args.spin)
-        signal.signal(signal.SIGTERM, _terminate)
+        if args.fd is None:
+            return serve_on_new_pty(args.rig, seed=args.seed, spin_s=args.spin)
+        die_with_parent()
+        set_timer_slack(1)       # the sample instants are kept by select's timeout
+        emu = DeviceEmulator(_build_sim(json.loads(sys.stdin.read())), args.fd, spin_s=_check_spin(args.spin))
         sys.stdout.buffer.write(READY)
         sys.stdout.flush()
-        try:
-            emu.serve()
-        finally:
-            # One line for whoever reads the child's stderr (EmulatorProcess.close keeps it).
-            print(f"labrig emulator: {emu.sent} frames sent, {emu.ignored} ignored, latest sample "
-                  f"{emu.max_lag_s * 1e3:.3f} ms after its instant, CPU {time.process_time():.3f} s",
-                  file=sys.stderr, flush=True)
+        _serve_reporting(emu)
     except BadInput as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

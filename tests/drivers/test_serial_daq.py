@@ -530,7 +530,7 @@ MISMATCHES = {
     "n_do too small": (replace(INFO, n_do=4), {}, "has 4 digital outputs, the rig file's wiring needs 8"),
     "watchdog": (replace(INFO, watchdog_s=0.25), {}, "has a 0.25-s watchdog, the rig file says "
                                                     "wiring.watchdog = 0.1 s"),
-    "sample rate": (replace(INFO, sample_rate_hz=500.0), {}, "samples at 500 Hz, the rig file says 1000 Hz"),
+    "sample rate": (replace(INFO, sample_rate_hz=500.0), {}, "samples at 500 Hz, the host needs 1000 Hz (one sample per loop tick)"),
     "version": (replace(INFO, version=2), {}, "speaks protocol version 2, labrig speaks 1"),
 }
 

@@ -189,3 +189,34 @@ def test_backend_arguments_are_checked_one_line_exit_2(argv, needle, capsys):
     assert main(["slew", "--no-record", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1
+
+
+def test_labrig_emulate_serves_a_pty_for_the_serial_backend_and_ctrl_c_ends_it():
+    proc = subprocess.Popen([sys.executable, "-m", "labrig.cli", "emulate", "--rig", "steel-beam", "--seed", "3"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        port = line.split(" on ")[1].split(":")[0]
+        assert port.startswith("/dev/pts/"), line
+        rig = build_rig("steel-beam", "serial", port=port, realtime=True, sample_rate=1000.0)
+        with rig:
+            seqs = []
+            for _ in range(20):
+                rig.command(0.0)
+                seqs.append(rig.read(0.05).seq)
+        assert seqs == list(range(20)) and rig.daq.info.name == "labrig emulator"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 130
+    assert "frames sent" in err.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--rig", "no-such-rig"], "no such rig"),
+    (["--spin", "-1"], "spin must be seconds >= 0, got -1.0"),
+])
+def test_labrig_emulate_bad_input_is_one_line_exit_2(argv, needle):
+    out = subprocess.run([sys.executable, "-m", "labrig.cli", "emulate", *argv], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and needle in out.stderr and len(out.stderr.strip().splitlines()) == 1
