@@ -21,6 +21,7 @@ no frame within the read's timeout raises ``ReadTimeout``; a vanished port (EOF,
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import select
@@ -32,10 +33,11 @@ from drivers import frames
 from drivers.daq import DAQ, Sample, SampleCheck
 from drivers.faults import Disconnected, LinkProtocol, ReadTimeout
 
-_select = select.select
 _read, _write = os.read, os.write
 _monotonic = time.monotonic
 _SAMPLE = frames.SAMPLE
+FUTURE_S = 0.05      # how far ahead of the host clock a sample's mapped stamp may be (one transfer, and
+                     # the offset's own error, are ~0.1 ms): beyond it the stamp is not the device's clock
 
 
 class SerialDAQ(DAQ):
@@ -61,6 +63,7 @@ class SerialDAQ(DAQ):
         self.info: frames.DeviceInfo | None = None
         self._port = None
         self._fd = -1
+        self._poll = None
         self._parser = frames.FrameParser()
         self._offset = 0.0                   # host monotonic − device clock, s
         self._seq_base = 0
@@ -99,15 +102,18 @@ class SerialDAQ(DAQ):
         """Read what has arrived and drop its samples (see ``DAQ.discard_buffered``); a corrupt
         frame among them still raises ``LinkProtocol``."""
         arrived = self._arrived()
-        self._pending = None
+        # A sample with status bits is not dropped unseen: it is kept for the next read (which
+        # raises its DeviceFault), whatever came after it.
+        self._pending = next((a for a in arrived if a.status), None)
         if arrived:
             self.sample_check.reset()
-        return len(arrived)
+        return len(arrived) - (self._pending is not None)
 
     def skip_to_newest(self) -> int:
         """Keep only the newest sample that has arrived, for the next read (``DAQ.skip_to_newest``)."""
         arrived = self._arrived()
-        self._pending = arrived[-1] if arrived else None
+        faulted = next((a for a in arrived[:-1] if a.status), None)   # never skipped unseen
+        self._pending = faulted if faulted is not None else (arrived[-1] if arrived else None)
         if len(arrived) <= 1:
             return 0
         self.sample_check.reset()
@@ -148,7 +154,14 @@ class SerialDAQ(DAQ):
                                                write_timeout=1.0, exclusive=True)
         except (serial.SerialException, ValueError) as e:
             raise Disconnected(f"{self.name}: cannot open {self.port_name}: {e}") from None
-        self._fd = self._port.fileno()
+        try:
+            self._fd = self._port.fileno()
+            self._poll = select.poll()
+            self._poll.register(self._fd, select.POLLIN | select.POLLPRI)
+        except (AttributeError, OSError, ValueError, io.UnsupportedOperation) as e:
+            self._release()
+            raise Disconnected(f"{self.name}: cannot use {self.port_name}: no file descriptor to wait on "
+                               f"({e.__class__.__name__}: {e})") from None
         try:
             self._port.reset_input_buffer()
             self._parser.clear()
@@ -179,6 +192,11 @@ class SerialDAQ(DAQ):
                 if kind == frames.INFO:
                     rx = _monotonic()
                     info = frames.parse_info(payload)
+                    for what, v in (("clock", info.device_now), ("sample rate", info.sample_rate_hz),
+                                    ("watchdog", info.watchdog_s)):
+                        if not math.isfinite(v) or (what != "clock" and v <= 0):
+                            raise LinkProtocol(f"{self.name}: the device on {self.port_name} reports a "
+                                               f"{what} of {v!r} in its INFO")
                     self._offset = rx - info.device_now
                     return info
                 continue                     # samples of a stream that was still running
@@ -242,28 +260,43 @@ class SerialDAQ(DAQ):
                                   timeout_s=timeout)
 
     def _fill(self, wait: float) -> bool:
-        """Wait up to ``wait`` s for bytes and feed what has arrived; False if none came."""
-        fd = self._fd
-        if not _select((fd,), (), (), wait)[0]:
+        """Wait up to ``wait`` s for bytes and feed what has arrived; False if none came.
+
+        poll, not select: a hang-up (POLLHUP/POLLERR) is the link's end; an empty read is not
+        (pyserial leaves the tty at VMIN=0, where a read that finds nothing returns b"")."""
+        events = self._poll.poll(max(0.0, wait) * 1e3)
+        if not events:
             return False
+        ev = events[0][1]
         try:
-            data = _read(fd, 65536)
+            data = _read(self._fd, 65536)
         except BlockingIOError:
-            return True                      # woken with nothing to read: the caller waits on
-        if not data:
-            raise Disconnected(f"{self.name}: {self.port_name} closed (end of file)")
-        self._parser.feed(data)
-        return True
+            data = b""
+        if data:
+            self._parser.feed(data)
+            return True
+        if ev & (select.POLLHUP | select.POLLERR | select.POLLNVAL):
+            raise Disconnected(f"{self.name}: {self.port_name} closed (hang-up)")
+        return True                          # woken with nothing to read: the caller waits on
 
     def _sample(self, payload: bytes) -> Sample:
         seq, t, status, di, ai = frames.parse_sample(payload)
         if len(ai) != self._n_ai:
             raise LinkProtocol(f"{self.name}: SAMPLE with {len(ai)} analog inputs on {self.port_name}, "
                                f"expected {self._n_ai}")
+        t_host = t + self._offset
+        ahead = t_host - _monotonic()
+        if not ahead <= FUTURE_S:
+            # A stamp from the future (or not a number) is not the device's clock: a deadline put on
+            # it would hold the armed loop that long.
+            raise LinkProtocol(f"{self.name}: SAMPLE seq {seq} on {self.port_name} is stamped {t!r} s, "
+                               f"{ahead:.6g} s ahead of the host clock")
+        if not math.isfinite(sum(ai)):
+            raise LinkProtocol(f"{self.name}: SAMPLE seq {seq} on {self.port_name} carries volts that "
+                               f"are not numbers: {list(ai)}")
         if seq < self._last_raw - 0x80000000:     # the device's 32-bit counter wrapped
             self._seq_base += 0x100000000
         self._last_raw = seq
-        t_host = t + self._offset
         self._last_t = t_host
         return Sample(t_host, self._seq_base + seq, np.array(ai), di, status)
 

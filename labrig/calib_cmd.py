@@ -24,6 +24,7 @@ import numpy as np
 
 from labrig import __version__
 from labrig.errors import BadInput
+from labrig.rig import SIMULATED   # the simulated rig, in this process or as a device
 from labrig.schema import build, spec
 
 SENSORS = ("zero", "angle", "strain", "all")
@@ -135,6 +136,12 @@ def newest_valid(cfg: Any, backend: str, directory: str | Path | None = None,
         except BadInput as exc:
             skipped.append(str(exc))
             continue
+        if not _serves(cal.get("backend"), backend):
+            # A calibration of the simulated rig must never arm hardware (nor the other way round):
+            # its constants are the simulation's, whatever the rig's name.
+            skipped.append(f"{p} was made on {'the simulated rig' if cal.get('backend') in SIMULATED else 'hardware'} "
+                           f"(backend {cal.get('backend')!r}), not {backend!r}")
+            continue
         age = _age_days(cal, now)
         if age > cfg.calibration.max_age_days:
             return None, (f"calibration {p} is stale ({age:.1f} days old; calibration.max_age_days is "
@@ -147,8 +154,13 @@ def newest_valid(cfg: Any, backend: str, directory: str | Path | None = None,
     return None, why + _nominal_note(backend)
 
 
+def _serves(made_on: Any, backend: str) -> bool:
+    """Whether a calibration made on backend ``made_on`` may be used on ``backend``."""
+    return (made_on in SIMULATED) == (backend in SIMULATED)
+
+
 def _nominal_note(backend: str) -> str:
-    return ("; using the rig file's nominal constants (simulated rig)" if backend in ("sim", "emulator")
+    return ("; using the rig file's nominal constants (simulated rig)" if backend in SIMULATED
             else "; run `labrig calibrate` before arming hardware")
 
 
@@ -405,7 +417,8 @@ def format_table(doc: dict, path: Path | str | None) -> str:
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     c = subparsers.add_parser("calibrate", help="calibrate c_p, c_s and the zero offsets; write a calibration file")
     c.add_argument("--rig", default="solar-panel", help="shipped rig name or path (default: solar-panel)")
-    c.add_argument("--backend", default="sim", help="DAQ backend (default: sim, the simulated rig)")
+    c.add_argument("--backend", default="sim", help="DAQ backend: sim (the simulated rig, the default) or serial")
+    c.add_argument("--port", default=None, metavar="PATH", help="serial port of the serial backend")
     c.add_argument("--sensor", choices=SENSORS, default="all", help="which procedure(s) to run (default: all)")
     c.add_argument("--points", type=int, default=None, metavar="N",
                    help="known angles per sweep, at least 5 (default: the rig file's, or 7)")
@@ -446,7 +459,9 @@ def run(args: argparse.Namespace) -> int:
     if args.backend == "emulator":
         raise BadInput("labrig calibrate: the emulator's fixture is in its own process; calibrate the "
                        "simulated rig with --backend sim (its calibration serves the emulator too)")
-    rig = build_rig(cfg, args.backend, seed=args.seed)
+    if args.port is not None and args.backend != "serial":
+        raise BadInput(f"labrig calibrate: --port is for --backend serial, not {args.backend}")
+    rig = build_rig(cfg, args.backend, seed=args.seed, port=args.port, realtime=args.backend != "sim")
     if rig.sim is not None:
         if not args.yes:
             if not sys.stdin.isatty():

@@ -222,6 +222,12 @@ def _slew_on(rig, cfg, args: argparse.Namespace) -> int:
     result.summary["stream_drops"] = result.summary.get("stream_drops", 0) + drops
     if args.json:
         print(json.dumps(slew_json(result), allow_nan=True))
+    elif result.summary["loop"]["ticks"] == 0 and result.interlocks:
+        # Stopped before the first tick (a device that is not what the rig file says, a port
+        # that answers nothing): the slew's screen would be all dashes; the reason is one line.
+        first = result.interlocks[0]
+        where = f"; recording {result.record_dir}" if result.record_dir is not None else ""
+        print(f"error: {first['interlock']}: {first.get('detail', '')} (never armed{where})", file=sys.stderr)
     else:
         for w in result.warnings:
             print(f"warning: {w}", file=sys.stderr)

@@ -85,15 +85,18 @@ class WallClock:
     def __init__(self, spin_s: float = SPIN_S) -> None:
         self.spin_s = float(spin_s)
 
+    # time.monotonic: the DAQ timebase (Sample.t, DAQ.next_sample_time) is the monotonic clock, so
+    # deadlines put on a device's sample grid are on the same clock (on Linux perf_counter is the
+    # same CLOCK_MONOTONIC at the same resolution; elsewhere it need not be).
     def now(self) -> float:
-        return time.perf_counter()
+        return time.monotonic()
 
     def wait_until(self, deadline: float) -> None:
         spin = self.spin_s
-        remaining = deadline - time.perf_counter()
+        remaining = deadline - time.monotonic()
         if remaining > spin:
             time.sleep(remaining - spin)
-        while time.perf_counter() < deadline:
+        while time.monotonic() < deadline:
             pass
 
 
@@ -189,6 +192,7 @@ class SlewLoop:
         self.events: list[dict] = []
         self.recorder = None
         self.skipped_samples = 0               # samples a late tick skipped to use the newest (_realign)
+        self.arrival_lag_s = 0.0               # median time from a sample's instant to its arrival (preflight)
         self.stop_request: str | None = None   # "soft", "hard", "term"
         self._sigints = 0
         # work_cpu: the loop thread's own CPU time per tick (read → record → watchdog → the next
@@ -301,7 +305,7 @@ class SlewLoop:
     # ---- lifecycle --------------------------------------------------------------------------
 
     def check_request(self, target: float) -> None:
-        """The checks before arming that need no sample: target, gains, the device's sample rate,
+        """The checks before arming that need no sample (and no open rig): target, gains,
         calibration. Raises BadInput (refuse, exit 2) before anything is recorded."""
         lim = self.cfg.limits
         if not lim.soft_angle[0] <= target <= lim.soft_angle[1]:
@@ -321,18 +325,19 @@ class SlewLoop:
                       "no calibration: using the rig file's nominal c_p, c_s and zero offsets (simulated rig)")
 
     def preflight(self, target: float) -> float:
-        """The sensor checks, the last thing before arming (from its last keep-alive write to the
-        first tick the device watchdog must not expire); returns the start angle. Raises BadInput
-        (refuse, exit 2) or a DAQFault."""
+        """The device's sample rate and the sensor checks, the last thing before arming (from its
+        last keep-alive write to the first tick the device watchdog must not expire); returns the
+        start angle. Raises BadInput (refuse, exit 2) or a DAQFault."""
         lim = self.cfg.limits
         rate = self.rig.daq.sample_clock_hz          # a serial device's is known once it answered
         if rate is not None and not math.isclose(rate, self.opts.rate_hz, rel_tol=1e-9):
             raise BadInput(f"the device samples at {rate:g} Hz, the loop would run at {self.opts.rate_hz:g} Hz "
                            "(one sample per tick); refusing to arm")
-        thetas = []
+        thetas, lags = [], []
         for _ in range(self.opts.preflight_samples):
             self.rig.command(0.0)              # keep-alive for the device watchdog; amplifier still disabled
             sample = self.rig.read(self.opts.read_timeout)
+            lags.append(self.rig.daq.now() - sample.t)
             reading = self.rig.read_engineering(sample)
             bad = self.supervisor.check_angle(reading.theta)
             if bad == "sensor_range":
@@ -342,19 +347,31 @@ class SlewLoop:
         start = float(np.mean(thetas))
         if not lim.soft_angle[0] <= start <= lim.soft_angle[1]:
             raise BadInput(f"hub at {math.degrees(start):.3f}°, outside the soft limits; refusing to arm")
+        # How late after its instant a sample is in hand (the later reads of preflight wait for each
+        # frame, so their lag is its arrival): the deadlines go that far after the instants, so a
+        # read finds its own sample, neither waiting long nor leaving it for the next tick.
+        tail = sorted(lags[len(lags) // 2:])
+        self.arrival_lag_s = tail[len(tail) // 2] if tail else 0.0
         return start
 
     def run(self) -> SlewResult:
+        # The loop's signal handlers stay until the recording is closed: a SIGTERM during the
+        # summary must not leave meta.json unfinished (it is noted; the run is already safe).
+        saved = self._install_signals()
+        try:
+            return self._run()
+        finally:
+            self._restore_signals(saved)
+
+    def _run(self) -> SlewResult:
         opts = self.opts
         target = float(opts.target)
-        saved = self._install_signals()
         exit_status, code = "ok", 0
         run_dir = None
         gc_was_enabled = gc.isenabled()
         try:
             self.law = ControlLaw(self.design, self.dt, opts.law)
         except ValueError as exc:
-            self._restore_signals(saved)
             raise BadInput(f"labrig slew: {exc}") from None
         try:
             self._realtime_setup()
@@ -363,6 +380,9 @@ class SlewLoop:
             # ~35 ms): from the zeroing write of open on, a device on its own clock trips its
             # watchdog (50 ms) unless the host writes, through preflight to the first tick.
             run_dir = self._open_recording(target, None)
+            n_ticks = int(round(self.duration / self.dt))
+            for col in (*self.timing.values(), *self._rows.values()):
+                col.reserve(n_ticks + 2)          # ~80 ms for 600 s: also before the rig is opened
             gc.collect()
             gc.disable()              # then off while armed (re-enabled below)
             with self.rig:
@@ -384,7 +404,6 @@ class SlewLoop:
         finally:
             if gc_was_enabled:
                 gc.enable()
-            self._restore_signals(saved)
         trip = self.supervisor.trip
         if trip is not None and code == 0:
             code = exit_code_for(trip.name)
@@ -439,8 +458,6 @@ class SlewLoop:
     def _run_armed(self, target: float, start: float) -> None:
         rig, sup, law, opts = self.rig, self.supervisor, self.law, self.opts
         n_ticks = int(round(self.duration / self.dt))
-        for col in (*self.timing.values(), *self._rows.values()):
-            col.reserve(n_ticks + 2)
         if self.stop_request is not None:              # Ctrl-C / SIGTERM during preflight: never arm
             self._trip(self._stop_name(), 0.0, f"{self.stop_request} stop before arming", armed=False)
             rig.safe()
@@ -465,7 +482,7 @@ class SlewLoop:
         law.reset(self._e(start, np.zeros(self.n_g), target))
         # Deadlines are kept on a fixed grid; a tick that starts more than a period late is an
         # overrun and the grid is re-anchored (missed slots are skipped, not run back to back).
-        next_deadline = self._first_deadline()
+        next_deadline = 0.0
         tick, last_tick_start, e_a, reading, sample = 0, None, 0.0, None, None
         realtime = self.clock.realtime
         # A live sink that can use it is told when the loop next wants the GIL (labrig.live).
@@ -476,6 +493,12 @@ class SlewLoop:
         clock, dt, kappa = self.clock, self.dt, self.kappa
         t_period_error, t_compute, t_overrun = (self.timing[k] for k in ("period_error", "compute", "overrun"))
         try:
+            try:
+                next_deadline = self._first_deadline()      # drains the link: may meet a fault
+            except DAQFault as exc:
+                rig.safe()
+                self._trip(interlock_for(exc), 0.0, str(exc))
+                n_ticks = 0
             for tick in range(n_ticks):
                 if self.stop_request is not None:
                     self._trip(self._stop_name(), tick * self.dt, f"{self.stop_request} stop")
@@ -496,12 +519,12 @@ class SlewLoop:
                 last_tick_start = t_start
                 next_deadline = deadline + dt
                 late = realtime and t_start > next_deadline
-                if late:
-                    next_deadline = self._realign(t_start)
                 t = tick * dt
                 if opts.on_tick is not None:
                     opts.on_tick(self, tick)
                 try:
+                    if late:
+                        next_deadline = self._realign(t_start)   # reads the link: inside the fault handling
                     sample = rig.read(opts.read_timeout)
                     reading = rig.read_engineering(sample)
                     bad = sup.check_angle(reading.theta)
@@ -561,18 +584,27 @@ class SlewLoop:
         dropped = daq.discard_buffered()
         if dropped:
             self.event("buffer_flushed", 0.0, samples=dropped)
+        if daq.next_sample_time() is not None:
+            self.event("device_grid", 0.0, arrival_lag_s=self.arrival_lag_s, offset_s=self.sample_offset())
         return self._on_device_grid(now)
 
     def _on_device_grid(self, now: float) -> float:
-        """The next deadline at least half a period after ``now``: ``sample_margin_s`` after one
-        of the device's sample instants if it reports them, else a period after ``now``."""
+        """The next deadline: ``sample_margin_s`` after the device's next sample instant — even
+        when that is already past or close (the sample is then read at once: pushing the deadline
+        a period on would leave it unread, and every later read would get the previous period's
+        sample); a period after ``now`` if the device reports no instants, or reports one further
+        ahead than two periods (a clock that cannot be the device's: waiting for it would hold the
+        armed loop, deaf to Ctrl-C, as long as the bad stamp says)."""
         due = self.rig.daq.next_sample_time()
-        if due is None:
+        if due is None or not due - now <= 2.0 * self.dt:
             return now + self.dt
-        first = due + self.opts.sample_margin_s
-        if first < now + 0.5 * self.dt:
-            first += math.ceil((now + 0.5 * self.dt - first) / self.dt) * self.dt
-        return first
+        return due + self.sample_offset()
+
+    def sample_offset(self) -> float:
+        """How long after a device's sample instant a tick starts: ``sample_margin_s``, or the
+        arrival lag measured in preflight + a tenth of a period if that is later (a device whose
+        frames come late), at most 0.8 of a period (beyond it the loop waits on the device anyway)."""
+        return min(max(self.opts.sample_margin_s, self.arrival_lag_s + 0.1 * self.dt), 0.8 * self.dt)
 
     def _realign(self, t_start: float) -> float:
         """After a tick that started more than a period late (an overrun): the samples the device
@@ -613,6 +645,7 @@ class SlewLoop:
                      "work_cpu_us": {"p50": _pct(work, 50), "p99": _pct(work, 99), "max": _pct(work, 100)},
                      "cpu_bound_ticks": int(np.count_nonzero(work > self.dt * 1e6)),
                      "skipped_samples": self.skipped_samples,
+                     "arrival_lag_us": round(self.arrival_lag_s * 1e6, 1),
                      "rate_hz": self.opts.rate_hz, "realtime": self.opts.realtime,
                      "spin_s": self.spin_s if self.opts.realtime else None},
             "stream_drops": self.stream_drops,

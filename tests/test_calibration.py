@@ -137,10 +137,26 @@ def test_stale_or_missing_calibration(full, cfg, tmp_path):
     assert got is None and "no valid calibration" in warn and "nominal" in warn
     got, warn = cc.newest_valid(cfg, "can", tmp_path)
     assert got is None and "before arming hardware" in warn
-    cc.write(cfg, full, cc.CalOptions(directory=tmp_path))
+    cc.write(cfg, dict(full, backend="serial"), cc.CalOptions(directory=tmp_path))   # made on hardware
     later = dt.datetime.fromisoformat(full["created"]) + dt.timedelta(days=cfg.calibration.max_age_days + 1)
     got, warn = cc.newest_valid(cfg, "can", tmp_path, now=later)
     assert got is None and "stale" in warn
+
+
+def test_a_calibration_of_the_simulated_rig_never_arms_hardware_nor_the_reverse(full, cfg, tmp_path):
+    path = cc.write(cfg, full, cc.CalOptions(directory=tmp_path))      # backend "sim"
+    for backend in ("sim", "emulator"):
+        got, warn = cc.newest_valid(cfg, backend, tmp_path)
+        assert got is not None and warn is None
+    got, warn = cc.newest_valid(cfg, "serial", tmp_path)
+    assert got is None
+    assert f"{path} was made on the simulated rig (backend 'sim'), not 'serial'" in warn
+    assert "before arming hardware" in warn
+    hw = tmp_path / "hw"
+    cc.write(cfg, dict(full, backend="serial"), cc.CalOptions(directory=hw))
+    assert cc.newest_valid(cfg, "serial", hw)[0] is not None
+    got, warn = cc.newest_valid(cfg, "sim", hw)
+    assert got is None and "was made on hardware (backend 'serial'), not 'sim'" in warn
 
 
 def _show(path, capsys, rig="steel-beam"):

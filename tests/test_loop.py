@@ -349,12 +349,31 @@ def _loop_with(monkeypatch, dev, **opts):
 def test_deadlines_go_onto_the_devices_sample_grid(monkeypatch):
     dev = _DeviceClock(due=10.0)
     loop = _loop_with(monkeypatch, dev, sample_margin_s=2.5e-4)
-    # margin after an instant, at least half a period ahead, and a whole number of periods on
+    # the margin after the next instant, also when that is already past: the sample due then is
+    # unread, and a deadline a period later would leave the loop one sample behind for good
     assert loop._on_device_grid(9.9990) == pytest.approx(10.00025, abs=1e-12)
-    assert loop._on_device_grid(10.0003) == pytest.approx(10.00125, abs=1e-12)
-    assert loop._on_device_grid(10.0123) == pytest.approx(10.01325, abs=1e-12)
+    assert loop._on_device_grid(10.0003) == pytest.approx(10.00025, abs=1e-12)
+    assert loop._on_device_grid(10.0123) == pytest.approx(10.00025, abs=1e-12)
+    # a next instant more than two periods ahead is not a clock to wait for (a bad stamp would hold
+    # the armed loop that long): a period after now
+    assert loop._on_device_grid(9.9979) == pytest.approx(9.9989, abs=1e-12)
+    assert loop._on_device_grid(10.0 - 3000.0) == pytest.approx(10.0 - 3000.0 + 0.001, abs=1e-9)
     dev.due = None                              # no device clock: a period after now, as before
     assert loop._on_device_grid(5.0) == pytest.approx(5.001, abs=1e-12)
+
+
+def test_a_device_whose_frames_come_late_gets_its_deadlines_that_late(monkeypatch):
+    dev = _DeviceClock(due=10.0)
+    loop = _loop_with(monkeypatch, dev, sample_margin_s=2.5e-4)
+    loop.arrival_lag_s = 6e-4                   # preflight: frames in hand 0.6 ms after their instants
+    assert loop._on_device_grid(9.9995) == pytest.approx(10.0007, abs=1e-12)
+    loop.arrival_lag_s = 5e-3                   # later than the period: capped, the read waits anyway
+    assert loop._on_device_grid(9.9995) == pytest.approx(10.0008, abs=1e-12)
+
+
+def test_preflight_measures_when_samples_arrive(tmp_path):
+    _, r, _ = _run("steel-beam", tmp_path)       # the lock-step sim: a sample is there at its instant
+    assert r.summary["loop"]["arrival_lag_us"] == 0.0
 
 
 def test_arming_flushes_what_arrived_and_an_overrun_skips_to_the_newest_sample(monkeypatch):
@@ -364,7 +383,7 @@ def test_arming_flushes_what_arrived_and_an_overrun_skips_to_the_newest_sample(m
     assert dev.calls == ["discard"]
     assert [e for e in loop.events if e["name"] == "buffer_flushed"][0]["samples"] == 7
     dev.due = 20.0
-    assert loop._realign(20.0004) == pytest.approx(20.00125, abs=1e-12)
+    assert loop._realign(20.0004) == pytest.approx(20.00025, abs=1e-12)
     assert dev.calls == ["discard", "skip"] and loop.skipped_samples == 6
 
 

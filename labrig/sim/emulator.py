@@ -17,11 +17,16 @@ Each sample period the device (``DeviceEmulator.serve``):
 
 Everything else is the sim's own device behaviour (watchdog, faults of the rig file's ``sim:``
 section, FIFO catch-up after a stall). Frames it cannot use are counted and ignored, as a device
-would; HELLO is answered at any time; START restarts the stream from seq 0 with 0 V out; STOP (or
-the host going away) zeroes the outputs and stops it.
+would; HELLO is answered at any time; START restarts the stream from seq 0 with 0 V out; STOP
+zeroes the outputs and stops it. The host going away is not seen on the link (the pty stays open:
+its other end is held by the spawning parent, or by ``labrig emulate``), so a host that stops
+writing without a STOP leaves the stream running: the device watchdog zeroes the outputs. Frames
+leave through a transmit FIFO (:class:`_TxFifo`): a host that stops reading makes it overflow and
+lose whole frames (a gap in ``seq``), never tear one.
 
-``spawn(cfg, ...)`` starts the child on a fresh pty and returns an :class:`EmulatorProcess` with the
-port path; the child dies with its parent (PR_SET_PDEATHSIG, and a parent-pid check). By hand,
+``spawn(cfg, ...)`` starts the child on a fresh pty, in a session of its own (a terminal's Ctrl-C
+reaches the host only, which stops the device with STOP), and returns an :class:`EmulatorProcess`
+with the port path; the child dies with its parent (PR_SET_PDEATHSIG, and a parent-pid check). By hand,
 ``labrig emulate --rig solar-panel`` serves on a new pty and prints its path, for a host started
 separately (``labrig slew --backend serial --port PATH``).
 """
@@ -29,6 +34,7 @@ separately (``labrig slew --backend serial --port PATH``).
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import json
 import math
@@ -55,12 +61,83 @@ READY = b"labrig-emulator ready\n"    # the child's one line on stdout once it s
 SPIN_S = 2e-4     # the device wakes this long before each sample instant and spins to it: a
                   # wake-up from select is ~0.1 ms late here (p99 more), and the frame is due at the instant
 START_TIMEOUT_S = 30.0                 # building the sim and importing numpy/scipy: ~1-2 s here
+TX_LIMIT = 32768                       # bytes the device's transmit FIFO holds beyond the pty's own ~20 KB
+PARENT_CHECK_PERIODS = 1000            # while streaming, the parent-pid check every this many periods
+STDERR_TAIL_LINES = 10                 # of the child's stderr kept by EmulatorProcess.close (a traceback's end)
+
+
+class _TxFifo:
+    """The device's transmit FIFO on a non-blocking fd: whole frames in, whole frames out.
+
+    ``os.write`` takes what the fd has room for: on a pty whose host is not reading (~20 KB
+    buffered) that is part of a frame, and the rest written later after other frames would tear it
+    (a corrupt frame on the host, where what happened is an overflow). So a frame partly written is
+    finished first, before any other; beyond ``limit`` bytes queued the oldest frames not started
+    are dropped (``dropped``), as a full FIFO loses samples: the host sees a gap in ``seq``."""
+
+    def __init__(self, fd: int, limit: int = TX_LIMIT) -> None:
+        self.fd, self.limit = fd, int(limit)
+        self._q: collections.deque[bytes] = collections.deque()   # whole frames, oldest first
+        self._head = 0            # bytes of the first queued frame already written
+        self._queued = 0          # bytes queued and not yet written
+        self.sent = 0             # frames written in full
+        self.dropped = 0          # frames lost to overflow
+
+    def send(self, data: bytes) -> None:
+        if not self._q:           # the usual case: the host keeps up, one write
+            try:
+                n = os.write(self.fd, data)
+            except BlockingIOError:
+                n = 0
+            if n == len(data):
+                self.sent += 1
+                return
+            self._q.append(data)
+            self._head, self._queued = n, len(data) - n
+            return
+        self._q.append(data)
+        self._queued += len(data)
+        self.flush()
+        self._trim()
+
+    def flush(self) -> None:
+        """Write what the fd accepts now, in order."""
+        q, fd = self._q, self.fd
+        while q:
+            first = q[0]
+            try:
+                n = os.write(fd, memoryview(first)[self._head:])
+            except BlockingIOError:
+                return
+            self._head += n
+            self._queued -= n
+            if self._head < len(first):
+                return            # the fd is full mid-frame: the rest goes first next time
+            q.popleft()
+            self._head = 0
+            self.sent += 1
+
+    @property
+    def queued(self) -> int:
+        """Bytes waiting for room on the fd."""
+        return self._queued
+
+    def _trim(self) -> None:
+        q = self._q
+        while self._queued > self.limit:
+            i = 1 if self._head else 0          # a frame begun on the wire must be finished
+            if i >= len(q):
+                return
+            self._queued -= len(q[i])
+            del q[i]
+            self.dropped += 1
 
 
 class DeviceEmulator:
     """Serves one RigSim (real time) on a file descriptor speaking :mod:`drivers.frames`."""
 
-    def __init__(self, sim: RigSim, fd: int, *, name: str = "labrig emulator", spin_s: float = SPIN_S) -> None:
+    def __init__(self, sim: RigSim, fd: int, *, name: str = "labrig emulator", spin_s: float = SPIN_S,
+                 parent: int | None = None, tx_limit: int = TX_LIMIT) -> None:
         if not sim.realtime:
             raise ValueError("the emulator needs a real-time RigSim")
         self.sim, self.fd, self.name = sim, fd, name
@@ -70,21 +147,41 @@ class DeviceEmulator:
         self.parser = frames.FrameParser()
         self.streaming = False
         self.ignored = 0          # frames the device could not use (wrong size, not finite, ...)
-        self.sent = 0
         self.max_lag_s = 0.0      # the latest a sample left after its instant (a stalled device)
-        self._parent = os.getppid()
+        self._tx = _TxFifo(fd, tx_limit)
+        # The pid whose death ends serving. main() passes the one it saw first thing: read here,
+        # after the seconds of start-up, it may already be init's (the parent died meanwhile).
+        self._parent = os.getppid() if parent is None else int(parent)
         self._info = frames.DeviceInfo(frames.VERSION, sim.n_ai, sim.n_ao, sim.n_do, sim.sample_clock_hz,
                                        sim.watchdog_s, 0.0, name)
+
+    @property
+    def sent(self) -> int:
+        """Frames written to the link in full."""
+        return self._tx.sent
+
+    @property
+    def dropped(self) -> int:
+        """Frames lost to a full transmit FIFO (a host not reading)."""
+        return self._tx.dropped
 
     def serve(self, until: float = math.inf) -> None:
         """Serve until ``until`` (monotonic s), the parent's death, or the link's end."""
         sim = self.sim
+        check_in = PARENT_CHECK_PERIODS
         while time.monotonic() < until:
             if not self.streaming:
                 if not self._wait(min(until, time.monotonic() + 0.25)):
                     if os.getppid() != self._parent:
                         return
                 continue
+            # Also while streaming (a host that died without STOP leaves the stream on), but
+            # only now and then: a system call per period is time taken from the sample instants.
+            check_in -= 1
+            if not check_in:
+                check_in = PARENT_CHECK_PERIODS
+                if os.getppid() != self._parent:
+                    return
             t_next = sim.next_sample_time()
             # Commands first, also when the instant has passed (a device catching up after a
             # stall must still see its keep-alives, or its watchdog trips on the backlog).
@@ -105,6 +202,8 @@ class DeviceEmulator:
 
     def _wait(self, until: float) -> bool:
         """Wait for bytes until ``until``; handle every whole frame. False if none came."""
+        if self._tx.queued:
+            self._tx.flush()         # what a host that was not reading has made room for since
         left = until - time.monotonic()
         if not select.select((self.fd,), (), (), max(0.0, left))[0]:
             return False
@@ -136,8 +235,7 @@ class DeviceEmulator:
         if kind == frames.HELLO:
             self._send(frames.info(dataclasses.replace(self._info, device_now=time.monotonic())))
         elif kind == frames.START:
-            if sim.is_open:
-                sim.close()
+            self._close_sim()
             try:
                 sim.open()           # 0 V, digital outputs low, seq from 0, watchdog unarmed
             except DAQFault:
@@ -146,8 +244,7 @@ class DeviceEmulator:
             return True
         elif kind == frames.STOP:
             self.streaming = False
-            if sim.is_open:
-                sim.close()          # 0 V and outputs low before the mechanics pause
+            self._close_sim()        # 0 V and outputs low before the mechanics pause
         elif kind == frames.CMD and self.streaming:
             ao, do = frames.parse_command(payload)
             try:
@@ -160,12 +257,19 @@ class DeviceEmulator:
             self.ignored += 1
         return False
 
-    def _send(self, data: bytes) -> None:
+    def _close_sim(self) -> None:
+        if not self.sim.is_open:
+            return
         try:
-            os.write(self.fd, data)
-            self.sent += 1
-        except BlockingIOError:
-            pass                     # the host is not reading: the frame is lost, as on a UART
+            self.sim.close()
+        except DAQFault:
+            # An injected disconnect: the sim's zero write fails (its link is down), and DAQ.close
+            # has marked it closed all the same. Nothing is driven meanwhile: a closed sim's
+            # mechanics do not advance, and the next START (open) sets 0 V and outputs low first.
+            pass
+
+    def _send(self, data: bytes) -> None:
+        self._tx.send(data)          # a host not reading: whole frames are lost, as on a UART
 
 
 class EmulatorProcess:
@@ -173,6 +277,7 @@ class EmulatorProcess:
 
     def __init__(self, proc: subprocess.Popen, port: str, slave_fd: int) -> None:
         self.proc, self.port, self._slave = proc, port, slave_fd
+        self.stderr_tail = ""     # the child's last lines on stderr (its report), once close() ended it
 
     def close(self) -> None:
         proc = self.proc
@@ -186,6 +291,20 @@ class EmulatorProcess:
         if self._slave >= 0:
             os.close(self._slave)
             self._slave = -1
+        self._close_pipes()
+
+    def _close_pipes(self) -> None:
+        # The child has ended: stderr reads to its end without blocking.
+        err, out = self.proc.stderr, self.proc.stdout
+        if err is not None and not err.closed:
+            try:
+                lines = err.read().decode(errors="replace").strip().splitlines()
+            except OSError:
+                lines = []
+            self.stderr_tail = "\n".join(lines[-STDERR_TAIL_LINES:])
+            err.close()
+        if out is not None and not out.closed:
+            out.close()
 
     def __enter__(self) -> "EmulatorProcess":
         return self
@@ -235,20 +354,33 @@ def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | Non
                                  "--spin", repr(float(spin_s))],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 pass_fds=(master,), close_fds=True,
+                                # Its own session: a terminal's Ctrl-C (SIGINT to the foreground
+                                # group) must reach the host only, whose soft stop still needs the
+                                # device. It dies with the host all the same (PR_SET_PDEATHSIG).
+                                start_new_session=True,
                                 preexec_fn=None if cpus is None else (lambda: os.sched_setaffinity(0, cpus)))
     except BaseException:
         os.close(slave)
         os.close(master)
         raise
     os.close(master)             # the child has its own copy; the parent keeps the slave open
-    proc.stdin.write(doc.encode())
-    proc.stdin.close()
-    line = _ready_line(proc)
+    dev = EmulatorProcess(proc, port, slave)
+    try:
+        try:
+            proc.stdin.write(doc.encode())
+            proc.stdin.close()
+        except BrokenPipeError:
+            pass                 # the child ended already: its stderr says why, below
+        line = _ready_line(proc)
+    except BaseException:        # Ctrl-C during the second or two of start-up, say
+        dev.close()
+        raise
     if line != READY:
-        err = proc.stderr.read().decode(errors="replace").strip().splitlines() if proc.poll() is not None else []
-        EmulatorProcess(proc, port, slave).close()
+        ended = proc.poll() is not None
+        dev.close()
+        err = dev.stderr_tail.splitlines() if ended else []
         raise BadInput(f"the simulated rig's emulator did not start: {err[-1] if err else line!r}")
-    return EmulatorProcess(proc, port, slave)
+    return dev
 
 
 def _ready_line(proc: subprocess.Popen) -> bytes:
@@ -284,8 +416,8 @@ def _serve_reporting(emu: DeviceEmulator) -> None:
         emu.serve()
     finally:
         # One line on stderr (a spawning parent can read it from proc.stderr once the child ended).
-        print(f"labrig emulator: {emu.sent} frames sent, {emu.ignored} ignored, latest sample "
-              f"{emu.max_lag_s * 1e3:.3f} ms after its instant, CPU {time.process_time():.3f} s",
+        print(f"labrig emulator: {emu.sent} frames sent, {emu.dropped} dropped, {emu.ignored} ignored, "
+              f"latest sample {emu.max_lag_s * 1e3:.3f} ms after its instant, CPU {time.process_time():.3f} s",
               file=sys.stderr, flush=True)
 
 
@@ -318,6 +450,7 @@ def serve_on_new_pty(rig: str, *, seed: int | None = None, spin_s: float = SPIN_
 
 def main(argv: list[str] | None = None) -> int:
     """The child of :func:`spawn` (``--fd``, the rig on stdin), or :func:`serve_on_new_pty`."""
+    parent = os.getppid()        # first: the parent may die during the start-up (imports, the sim)
     p = argparse.ArgumentParser(prog="python -m labrig.sim.emulator",
                                 description="the simulated rig as a serial I/O device")
     p.add_argument("--fd", type=int, default=None, help="serve on this inherited fd (spawn() uses it)")
@@ -330,8 +463,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.fd is None:
             return serve_on_new_pty(args.rig, seed=args.seed, spin_s=args.spin)
         die_with_parent()
+        if os.getppid() != parent:
+            return 0             # it died before the death signal was asked for: none will come
         set_timer_slack(1)       # the sample instants are kept by select's timeout
-        emu = DeviceEmulator(_build_sim(json.loads(sys.stdin.read())), args.fd, spin_s=_check_spin(args.spin))
+        emu = DeviceEmulator(_build_sim(json.loads(sys.stdin.read())), args.fd, spin_s=_check_spin(args.spin),
+                             parent=parent)
         sys.stdout.buffer.write(READY)
         sys.stdout.flush()
         _serve_reporting(emu)

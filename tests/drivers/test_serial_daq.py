@@ -739,3 +739,56 @@ def test_link_errors_count_across_reopens_and_a_failed_open_leaves_no_info(rig):
         assert bad.info is None and bad.sample_clock_hz == 1000.0   # the rig file's, not the device's
     finally:
         rig2.close()
+
+
+def test_a_sample_stamped_in_the_future_or_with_nan_volts_is_link_protocol(rig):
+    dev = rig.start()
+    daq = rig.daq()
+    daq.open()
+    dev.emit(1)
+    assert daq.read(1.0).seq == 0
+    dev.send(F.sample(1, FakeDevice.clock() + 3000.0, 0, 0, ai_of(1)))
+    with pytest.raises(LinkProtocol, match=r"SAMPLE seq 1 .* s ahead of the host clock"):
+        daq.read(1.0)
+    dev.send(F.sample(2, FakeDevice.clock(), 0, 0, [float("nan"), 1.0]))
+    with pytest.raises(LinkProtocol, match=r"SAMPLE seq 2 .* volts that are not numbers: \[nan, 1.0\]"):
+        daq.read(1.0)
+    dev.send(F.sample(3, float("inf"), 0, 0, ai_of(3)))
+    with pytest.raises(LinkProtocol, match="SAMPLE seq 3 .* stamped inf s"):
+        daq.read(1.0)
+
+
+def test_an_info_with_a_clock_that_is_not_a_number_is_link_protocol(rig):
+    rig.start(on_hello=lambda v: F.info(replace(INFO, device_now=float("nan"))))
+    daq = rig.daq()
+    with pytest.raises(LinkProtocol, match="reports a clock of nan in its INFO"):
+        daq.open()
+    assert not daq.is_open and port_is_free(rig)
+
+
+def test_a_sample_with_status_bits_is_never_skipped_or_discarded_unseen(rig):
+    dev = rig.start()
+    daq = rig.daq()
+    daq.open()
+    dev.emit(1)
+    daq.read(1.0)
+    dev.emit(1)
+    dev.emit(1, status=int(DeviceStatus.WATCHDOG_TRIPPED))
+    dev.emit(2)
+    _arrived(daq, 4)
+    daq.skip_to_newest()
+    with pytest.raises(DeviceFault):
+        daq.read(1.0)                           # the faulted sample, not the newest
+    dev.emit(1, status=int(DeviceStatus.AMP_FAULT))
+    dev.emit(1)
+    _arrived(daq, 2)
+    daq.discard_buffered()
+    with pytest.raises(DeviceFault):
+        daq.read(1.0)
+
+
+def test_a_port_without_a_file_descriptor_is_disconnected_in_one_line():
+    daq = SerialDAQ("loop://", n_ai=2, n_ao=2, n_do=8, watchdog_s=0.1)
+    with pytest.raises(Disconnected) as ei:
+        daq.open()
+    assert "cannot use loop://" in str(ei.value) and "\n" not in str(ei.value) and not daq.is_open

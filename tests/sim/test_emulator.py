@@ -6,20 +6,24 @@ These run in real time (a child process on a pty), so each is kept to a second o
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+import tty
 
 import numpy as np
 import pytest
 
+from drivers import frames
 from drivers.daq import DeviceStatus
-from drivers.faults import DeviceFault
+from drivers.faults import DAQFault, DeviceFault, ReadTimeout
 from labrig import config
 from labrig.rig import build_rig
+from labrig.sim import emulator
 from labrig.sim.daq import RigSim
 from labrig.sim.emulator import placement
 
@@ -46,9 +50,12 @@ def _alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    # A zombie still answers kill(0); it has exited all the same.
-    with open(f"/proc/{pid}/stat") as f:
-        return f.read().split(")")[-1].split()[0] != "Z"
+    # A zombie still answers kill(0); it has exited all the same (and may be reaped meanwhile).
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
 
 
 def test_the_device_reports_the_rig_files_channels_and_clock(emulated):
@@ -72,6 +79,7 @@ def test_samples_over_the_wire_are_the_in_process_sims_bit_for_bit(emulated):
         for _ in range(60):
             rig.command(0.0)
             got.append(rig.read(0.05))
+        now = time.monotonic()      # before building the reference (~1 s on a loaded machine)
     ref = RigSim(rig.cfg, seed=7)
     with ref:
         want = []
@@ -83,7 +91,7 @@ def test_samples_over_the_wire_are_the_in_process_sims_bit_for_bit(emulated):
     assert [s.di for s in got] == [s.di for s in want] and not any(s.status for s in got)
     assert np.allclose(np.diff([s.t for s in got]), 1e-3, rtol=0, atol=1e-9)
     # Stamped on the host's monotonic clock, through the offset taken at open.
-    assert abs(got[-1].t - time.monotonic()) < 0.5
+    assert abs(got[-1].t - now) < 0.5
 
 
 def test_the_device_watchdog_trips_over_the_wire_when_commands_stop(emulated):
@@ -111,11 +119,130 @@ def test_garbage_from_the_host_is_ignored_and_the_stream_goes_on(emulated):
             rig.command(0.0)
             seqs.append(rig.read(0.05).seq)
     assert seqs == list(range(seqs[0], seqs[0] + 30))     # no sample lost, no fault
-    proc = rig._device.proc
+    dev = rig._device               # release() lets go of it
     rig.release()
-    line = proc.stderr.read().decode().strip().splitlines()[-1]
+    line = dev.stderr_tail.splitlines()[-1]
     ignored = int(line.split(" ignored")[0].split()[-1])
     assert ignored >= 1, line
+    assert dev.proc.stdout.closed and dev.proc.stderr.closed
+
+
+def test_the_device_runs_in_a_session_of_its_own(emulated):
+    # A terminal's Ctrl-C goes to its foreground process group: it must reach the host (whose soft
+    # stop still talks to the device), not the device.
+    rig = emulated("steel-beam")
+    pid = rig._device.proc.pid
+    assert os.getsid(pid) != os.getsid(0)
+    assert os.getpgid(pid) != os.getpgid(0)
+
+
+def test_stop_and_start_during_an_injected_disconnect_leave_the_device_serving(emulated):
+    cfg = config.load("steel-beam")
+    sim = {**cfg.sim, "faults": [{"kind": "disconnect", "at": 0.2, "duration": 10.0}]}
+    rig = emulated("steel-beam", sim_options=sim)
+    dev = rig._device
+    rig.daq.open()
+    with pytest.raises(ReadTimeout):
+        for _ in range(2000):                 # 0.2 s of samples, then the link goes down
+            rig.command(0.0)
+            rig.read(0.05)
+    rig.daq.close()                           # STOP: the sim's zero write fails on the downed link
+    failed = None
+    try:
+        rig.daq.open()                        # STOP, HELLO (answered), START (the link still down)
+    except DAQFault as e:                     # the child gone: no INFO
+        failed = e
+    assert dev.proc.poll() is None, dev.proc.stderr.read().decode()
+    assert failed is None and rig.daq.info.name == "labrig emulator"
+    rig.daq.close()
+    rig.release()
+    assert "Traceback" not in dev.stderr_tail and "frames sent" in dev.stderr_tail, dev.stderr_tail
+
+
+def _link(kind: str) -> tuple[int, int]:
+    """(device end, host end), non-blocking: a raw pty as the emulator's, or a 4-KB pipe."""
+    if kind == "pty":
+        dev, host = os.openpty()
+        tty.setraw(host)
+    else:
+        host, dev = os.pipe()
+        fcntl.fcntl(dev, fcntl.F_SETPIPE_SZ, 4096)
+    os.set_blocking(dev, False)
+    os.set_blocking(host, False)
+    return dev, host
+
+
+@pytest.mark.parametrize("kind", ["pty", "pipe"])
+def test_the_transmit_fifo_loses_whole_frames_and_never_tears_one(kind):
+    # A host that stops reading: the fd takes part of a frame (a pty does; a pipe takes a small
+    # write whole or not at all), and the FIFO overflows. What arrives must parse, in order.
+    dev, host = _link(kind)
+    try:
+        fifo = emulator._TxFifo(dev, limit=2048)
+        n = 500
+        for k in range(n):
+            fifo.send(frames.sample(k, k * 1e-3, 0, 0, [0.1 * k, -1.0, 2.5]))
+        assert fifo.dropped > 0 and fifo.queued <= 2048 + 100
+        begun = fifo._head > 0           # the fd took part of a frame: the case that tore frames
+        parser, seqs = frames.FrameParser(), []
+        while True:
+            fifo.flush()
+            try:
+                data = os.read(host, 65536)
+            except BlockingIOError:
+                data = b""
+            if not data and not fifo.queued:
+                break
+            parser.feed(data)
+            while (fr := parser.next()) is not None:      # a FrameError fails the test
+                assert fr[0] == frames.SAMPLE
+                seq, t, _, _, ai = frames.parse_sample(fr[1])
+                assert (t, ai) == (seq * 1e-3, (0.1 * seq, -1.0, 2.5))
+                seqs.append(seq)
+        assert parser.buffered == 0 and parser.errors == 0
+        assert seqs == sorted(set(seqs)) and seqs[0] == 0 and seqs[-1] == n - 1
+        assert len(seqs) + fifo.dropped == n and fifo.sent == len(seqs)
+        assert begun or kind == "pipe"   # a pipe takes a write of <= PIPE_BUF whole or not at all
+    finally:
+        os.close(dev)
+        os.close(host)
+
+
+def test_an_interrupted_start_up_ends_the_child_and_closes_its_fds(monkeypatch):
+    started = []
+
+    def interrupted(proc):
+        started.append(proc)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(emulator, "_ready_line", interrupted)
+    fds = set(os.listdir("/proc/self/fd"))
+    with pytest.raises(KeyboardInterrupt):
+        emulator.spawn(config.load("steel-beam"))
+    (proc,) = started
+    assert proc.poll() is not None and proc.stdout.closed and proc.stderr.closed
+    assert set(os.listdir("/proc/self/fd")) <= fds
+
+
+def test_the_device_watches_for_its_parents_death_while_streaming():
+    # PR_SET_PDEATHSIG is the first line; the pid check is the second (it stops serving when the
+    # pid it was given is no longer the parent), also while the stream runs.
+    cfg = config.load("steel-beam")
+    sim = RigSim(cfg, realtime=True, options={**cfg.sim, "sample_rate": 1000.0})
+    dev, host = _link("pty")
+    try:
+        emu = emulator.DeviceEmulator(sim, dev, parent=-1)
+        os.write(host, frames.frame(frames.START))
+        t0 = time.monotonic()
+        emu.serve(until=t0 + 10.0)
+        took = time.monotonic() - t0
+    finally:
+        os.close(dev)
+        os.close(host)
+    # Streaming all along (no CMD: the watchdog is unarmed), ended at the first check: after
+    # PARENT_CHECK_PERIODS periods of 1 ms, not at ``until``.
+    assert emu.streaming and emu.sent > 0
+    assert emulator.PARENT_CHECK_PERIODS * 1e-3 * 0.9 < took < 5.0
 
 
 def test_a_closed_loop_slew_through_the_emulator_reaches_the_target(emulated, tmp_path):
@@ -129,8 +256,10 @@ def test_a_closed_loop_slew_through_the_emulator_reaches_the_target(emulated, tm
     opts = SlewOptions(target=cfg.controller.slew_angle, duration=3.0, realtime=True,
                        record_dir=tmp_path / "run", record_root=None, install_signals=False, cpu=loop_cpu)
     r = SlewLoop(rig, design(cfg), opts).run()
-    # A stall of this machine can trip the loop watchdog; anything else is a failure.
-    assert r.exit_status in ("ok", "loop_watchdog"), r.exit_status
+    # On a loaded machine the device can fall behind (the loop watchdog trips) or the host can
+    # stall past the device's watchdog: safety stops, which must still end at 0 V; anything else
+    # is a failure.
+    assert r.exit_status in ("ok", "loop_watchdog", "device_watchdog"), r.exit_status
     run = load(r.record_dir)
     assert run.meta["backend"] == "emulator"
     assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
