@@ -107,11 +107,9 @@ def _cpu_s(pid: int) -> float:
 
 
 def _on_grid(daq: SerialDAQ, now: float) -> float:
-    """The loop's rule (SlewLoop._on_device_grid): 0.25 ms after a device instant, ≥ 0.5 ms ahead."""
-    first = daq.next_sample_time() + 2.5e-4
-    if first < now + 5e-4:
-        first += np.ceil((now + 5e-4 - first) / 1e-3) * 1e-3
-    return first
+    """The loop's rule (SlewLoop._on_device_grid) with its default margin: 0.25 ms after the next
+    instant, even when that is past (the sample due then has not been read)."""
+    return daq.next_sample_time() + 2.5e-4
 
 
 def _measure(cfg, dev: emulator.EmulatorProcess, seconds: float) -> dict:
@@ -132,15 +130,16 @@ def _measure(cfg, dev: emulator.EmulatorProcess, seconds: float) -> dict:
             while time.monotonic() < deadline:
                 pass
             t0 = time.monotonic()
+            next_deadline = deadline + 1e-3
+            if t0 > next_deadline:                 # a period late: the newest sample, back onto the grid
+                daq.skip_to_newest()               # (as the loop's _realign, at the late tick's start)
+                next_deadline = _on_grid(daq, t0)
             s = daq.read(0.1)
             t1 = time.monotonic()
             daq.write([0.5 if (k // 250) % 2 else -0.5], on)
             t2 = time.monotonic()
             age[k], wait[k], write[k] = t1 - s.t, t1 - t0, t2 - t1
-            deadline += 1e-3
-            if t2 > deadline:                      # late: the newest sample, back onto the grid (as the loop)
-                daq.skip_to_newest()
-                deadline = _on_grid(daq, t2)
+            deadline = next_deadline
         cpu = _cpu_s(dev.proc.pid) - cpu0
         wall = time.monotonic() - t_wall0
     us = lambda a, q: round(float(np.percentile(a, q)) * 1e6, 1)   # noqa: E731

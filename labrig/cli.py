@@ -89,7 +89,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--rig", default="solar-panel", help="shipped rig name or path (default: solar-panel)")
     e.add_argument("--seed", type=int, default=None, help="simulated rig's random seed")
     e.add_argument("--spin", type=float, default=None, metavar="S",
-                   help="s the device spins before each sample instant (default 0.0002)")
+                   help="s the device spins before each sample instant (default 0: it waits in select alone)")
     e.set_defaults(func=_cmd_emulate)
 
     from labrig import calib_cmd

@@ -58,8 +58,10 @@ if TYPE_CHECKING:
     from labrig.sim.daq import RigSim
 
 READY = b"labrig-emulator ready\n"    # the child's one line on stdout once it serves
-SPIN_S = 2e-4     # the device wakes this long before each sample instant and spins to it: a
-                  # wake-up from select is ~0.1 ms late here (p99 more), and the frame is due at the instant
+SPIN_S = 0.0      # how long before each sample instant the device wakes and spins to it. 0: select
+                  # alone. Alternated 3-s runs (benchmarks/emulator.py, docs/benchmarks.md) gave the same
+                  # punctuality with 0.2 ms of spin as without (age p99 362-371 against 371-380 µs) for
+                  # ~8 % more of a core, and a busy second vCPU is what this VM steals from
 START_TIMEOUT_S = 30.0                 # building the sim and importing numpy/scipy: ~1-2 s here
 TX_LIMIT = 32768                       # bytes the device's transmit FIFO holds beyond the pty's own ~20 KB
 PARENT_CHECK_PERIODS = 1000            # while streaming, the parent-pid check every this many periods
