@@ -67,7 +67,7 @@ from labrig.control.design import Design
 from labrig.control.law import ControlLaw, LawOptions
 from labrig.errors import BadInput
 from labrig.metrics import slew_metrics
-from labrig.ostime import RT_PRIORITY, set_rt_priority, set_timer_slack
+from labrig.ostime import RT_PRIORITY, rt_throttle, set_rt_priority, set_timer_slack
 from labrig.rig import Rig
 from labrig.safety import EXIT_INTERNAL, Supervisor, exit_code_for, interlock_for
 from labrig.series import Column
@@ -299,6 +299,13 @@ class SlewLoop:
             try:
                 set_rt_priority()
                 self.event("rt_priority", 0.0, policy="SCHED_FIFO", priority=RT_PRIORITY)
+                throttle = rt_throttle()
+                if throttle is not None and self.opts.spin_s is None and self.opts.realtime:
+                    runtime, period = throttle
+                    self.warn(f"real-time priority with the whole-period spin: the kernel's RT throttling "
+                              f"(sched_rt_runtime_us {runtime} of {period}) takes the CPU away for "
+                              f"{(period - runtime) / 1e3:g} ms every {period / 1e6:g} s, an overrun each time; "
+                              "use --spin MS with --rt, or set kernel.sched_rt_runtime_us to -1")
             except (AttributeError, OSError) as exc:
                 self.warn(f"real-time priority not available ({exc}); running at normal priority")
 

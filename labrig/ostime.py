@@ -46,3 +46,17 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
         return ctypes.CDLL(None, use_errno=True).prctl(1, int(sig), 0, 0, 0) == 0   # PR_SET_PDEATHSIG
     except (OSError, AttributeError, ValueError):
         return False
+
+
+def rt_throttle(root: str = "/proc/sys/kernel") -> tuple[int, int] | None:
+    """(sched_rt_runtime_us, sched_rt_period_us) when the kernel throttles real-time tasks — a
+    SCHED_FIFO thread that never sleeps is then taken off its CPU for the difference every period
+    (measured here: ~1 overrun a second with --rt and the whole-period spin) — else None."""
+    try:
+        with open(f"{root}/sched_rt_runtime_us") as f:
+            runtime = int(f.read())
+        with open(f"{root}/sched_rt_period_us") as f:
+            period = int(f.read())
+    except (OSError, ValueError):
+        return None
+    return (runtime, period) if 0 <= runtime < period else None

@@ -395,3 +395,25 @@ def test_a_device_sampling_at_another_rate_than_the_loop_is_refused(monkeypatch,
     with pytest.raises(BadInput, match="the device samples at 1000 Hz, the loop would run at 500 Hz"):
         SlewLoop(rig, design(cfg), opts).run()
     assert not rig.amplifier.enabled and rig.sim.outputs.armature_v == 0.0
+
+
+def test_rt_throttling_is_read_from_the_kernel_and_warned_about_with_the_whole_period_spin(tmp_path, monkeypatch):
+    from labrig import loop as loop_mod
+    from labrig.ostime import rt_throttle
+
+    (tmp_path / "sched_rt_runtime_us").write_text("950000\n")
+    (tmp_path / "sched_rt_period_us").write_text("1000000\n")
+    assert rt_throttle(str(tmp_path)) == (950000, 1000000)
+    (tmp_path / "sched_rt_runtime_us").write_text("-1\n")         # throttling off
+    assert rt_throttle(str(tmp_path)) is None
+    assert rt_throttle(str(tmp_path / "missing")) is None
+
+    cfg = config.load("steel-beam")
+    monkeypatch.setattr(loop_mod, "set_rt_priority", lambda: None)
+    monkeypatch.setattr(loop_mod, "rt_throttle", lambda: (950000, 1000000))
+    for spin, warned in ((None, True), (2e-4, False)):
+        opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None, install_signals=False,
+                           rt_priority=True, spin_s=spin)
+        lp = SlewLoop(build_rig(cfg, sim_options=_clean_sim(cfg)), design(cfg), opts)
+        lp._realtime_setup()
+        assert any("RT throttling (sched_rt_runtime_us 950000 of 1000000)" in w for w in lp.warnings) == warned
