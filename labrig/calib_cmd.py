@@ -461,6 +461,10 @@ def run(args: argparse.Namespace) -> int:
                        "simulated rig with --backend sim (its calibration serves the emulator too)")
     if args.port is not None and args.backend != "serial":
         raise BadInput(f"labrig calibrate: --port is for --backend serial, not {args.backend}")
+    if args.backend == "serial":
+        from labrig.rig import check_port
+
+        check_port("labrig calibrate", args.port)
     rig = build_rig(cfg, args.backend, seed=args.seed, port=args.port, realtime=args.backend != "sim")
     if rig.sim is not None:
         if not args.yes:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import sys
 import threading
@@ -163,8 +162,10 @@ def _cmd_slew(args: argparse.Namespace) -> int:
     cfg = _with_terminal(cfg, args.terminal)
     if args.port is not None and args.backend != "serial":
         raise BadInput(f"labrig slew: --port is for --backend serial, not {args.backend}")
-    if args.backend == "serial" and args.port and "://" not in args.port and not os.path.exists(args.port):
-        raise BadInput(f"labrig slew: --port {args.port}: no such device")
+    if args.backend == "serial":
+        from labrig.rig import check_port
+
+        check_port("labrig slew", args.port)
     if args.virtual and args.backend != "sim":
         raise BadInput(f"labrig slew: --virtual needs the in-process simulated rig (--backend sim), not {args.backend}")
     device_cpus = None

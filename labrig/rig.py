@@ -24,6 +24,7 @@ exit, on any exception and on Ctrl-C. Enabling the amplifier is an explicit :met
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -225,6 +226,24 @@ def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChanne
     chain = cfg.signal_chain
     return AnalogChannel(name=name, range_v=chain.adc_range, bits=chain.adc_bits, gain=gain,
                          offset_v=0.0, mu_volts=chain.machine_unit, index=index)
+
+
+def check_port(command: str, port: str | None) -> None:
+    """A --port that cannot be a serial port is bad input (one line, exit 2) before anything is
+    built: missing, or not a terminal device. pyserial URLs (``socket://``, ``rfc2217://``) pass."""
+    if not port or "://" in port:
+        return
+    if not os.path.exists(port):
+        raise BadInput(f"{command}: --port {port}: no such device")
+    try:
+        fd = os.open(port, os.O_RDWR | os.O_NONBLOCK | os.O_NOCTTY)
+    except OSError as exc:
+        raise BadInput(f"{command}: --port {port}: cannot be opened ({exc.strerror})") from None
+    try:
+        if not os.isatty(fd):
+            raise BadInput(f"{command}: --port {port}: not a serial port (not a terminal device)")
+    finally:
+        os.close(fd)
 
 
 def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | None = None,

@@ -311,6 +311,7 @@ def test_sigterm_mid_slew_on_the_emulator_exits_130_with_0_v_recorded(tmp_path):
     (["--backend", "serial"], "the serial backend needs a port"),
     (["--backend", "serial", "--port", "/dev/no-such-tty"], "--port /dev/no-such-tty: no such device"),
     (["--port", "/dev/ttyS0"], "--port is for --backend serial"),
+    (["--backend", "serial", "--port", "/dev/null"], "--port /dev/null: not a serial port (not a terminal device)"),
 ])
 def test_backend_arguments_are_checked_one_line_exit_2(argv, needle, capsys):
     from labrig.cli import main
