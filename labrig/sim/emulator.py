@@ -135,6 +135,19 @@ class _TxFifo:
             self.dropped += 1
 
 
+    def discard_waiting(self) -> int:
+        """Drop every queued frame not yet begun on the wire (a frame begun is finished: the host
+        must not see a torn one); returns how many. At STOP and START: samples of the stream
+        that ended would otherwise reach the host after the new one began (seq going backwards)."""
+        q = self._q
+        keep = 1 if self._head else 0
+        n = len(q) - keep
+        while len(q) > keep:
+            self._queued -= len(q.pop())
+        self.dropped += n
+        return n
+
+
 class DeviceEmulator:
     """Serves one RigSim (real time) on a file descriptor speaking :mod:`drivers.frames`."""
 
@@ -237,6 +250,7 @@ class DeviceEmulator:
         if kind == frames.HELLO:
             self._send(frames.info(dataclasses.replace(self._info, device_now=time.monotonic())))
         elif kind == frames.START:
+            self._tx.discard_waiting()   # nothing of an earlier stream after the new one's start
             self._close_sim()
             try:
                 sim.open()           # 0 V, digital outputs low, seq from 0, watchdog unarmed
@@ -246,6 +260,7 @@ class DeviceEmulator:
             return True
         elif kind == frames.STOP:
             self.streaming = False
+            self._tx.discard_waiting()
             self._close_sim()        # 0 V and outputs low before the mechanics pause
         elif kind == frames.CMD and self.streaming:
             ao, do = frames.parse_command(payload)

@@ -184,25 +184,58 @@ def test_the_transmit_fifo_loses_whole_frames_and_never_tears_one(kind):
             fifo.send(frames.sample(k, k * 1e-3, 0, 0, [0.1 * k, -1.0, 2.5]))
         assert fifo.dropped > 0 and fifo.queued <= 2048 + 100
         begun = fifo._head > 0           # the fd took part of a frame: the case that tore frames
-        parser, seqs = frames.FrameParser(), []
-        while True:
-            fifo.flush()
-            try:
-                data = os.read(host, 65536)
-            except BlockingIOError:
-                data = b""
-            if not data and not fifo.queued:
-                break
-            parser.feed(data)
-            while (fr := parser.next()) is not None:      # a FrameError fails the test
-                assert fr[0] == frames.SAMPLE
-                seq, t, _, _, ai = frames.parse_sample(fr[1])
-                assert (t, ai) == (seq * 1e-3, (0.1 * seq, -1.0, 2.5))
-                seqs.append(seq)
+        parser, got = _drain(fifo, host)
+        seqs = []
+        for kind_, payload in got:
+            assert kind_ == frames.SAMPLE
+            seq, t, _, _, ai = frames.parse_sample(payload)
+            assert (t, ai) == (seq * 1e-3, (0.1 * seq, -1.0, 2.5))
+            seqs.append(seq)
         assert parser.buffered == 0 and parser.errors == 0
         assert seqs == sorted(set(seqs)) and seqs[0] == 0 and seqs[-1] == n - 1
         assert len(seqs) + fifo.dropped == n and fifo.sent == len(seqs)
         assert begun or kind == "pipe"   # a pipe takes a write of <= PIPE_BUF whole or not at all
+    finally:
+        os.close(dev)
+        os.close(host)
+
+
+def _drain(fifo, host: int):
+    """Read the host end while the FIFO flushes, until both are empty; (parser, frames). A
+    FrameError (a torn frame) fails the calling test."""
+    parser, got = frames.FrameParser(), []
+    while True:
+        fifo.flush()
+        try:
+            data = os.read(host, 65536)
+        except BlockingIOError:
+            data = b""
+        if not data and not fifo.queued:
+            return parser, got
+        parser.feed(data)
+        while (fr := parser.next()) is not None:
+            got.append(fr)
+
+
+@pytest.mark.parametrize("kind", ["pty"])
+def test_a_new_stream_never_follows_frames_of_the_old_one(kind):
+    # A host that stopped reading, then sends STOP and START: the frames of the old stream still
+    # queued are dropped (a frame begun on the wire is finished), so nothing of it arrives after
+    # the new stream's first sample (its seq would go backwards on the host).
+    dev, host = _link(kind)
+    try:
+        fifo = emulator._TxFifo(dev, limit=1 << 20)
+        for k in range(2000):
+            fifo.send(frames.sample(5000 + k, k * 1e-3, 0, 0, [1.0, 2.0, 3.0]))
+        assert fifo.queued > 0
+        begun = 1 if fifo._head else 0
+        waiting, on_the_wire = len(fifo._q) - begun, fifo.sent
+        assert fifo.discard_waiting() == waiting and len(fifo._q) == begun
+        fifo.send(frames.sample(0, 0.0, 0, 0, [1.0, 2.0, 3.0]))     # the new stream's first
+        parser, got = _drain(fifo, host)
+        seqs = [frames.parse_sample(payload)[0] for _, payload in got]
+        assert parser.errors == 0 and seqs[-1] == 0 and all(s >= 5000 for s in seqs[:-1])
+        assert len(seqs) - 1 == on_the_wire + begun < 2000     # the waiting ones never came
     finally:
         os.close(dev)
         os.close(host)
