@@ -84,11 +84,8 @@ def _floor_child(fd: int, n_ai: int, rate: float, watchdog: float, spin: float) 
 
 def _spawn_floor(cfg, cpus, spin: float) -> emulator.EmulatorProcess:
     import subprocess
-    import tty
 
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
+    master, slave, port = emulator.open_pty()
     n_ai = 1 + max(cfg.wiring.pot_channel, *cfg.wiring.strain_channels)
     code = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); import emulator as b; "
             f"b._floor_child({master}, {n_ai}, 1000.0, {cfg.wiring.watchdog!r}, {spin!r})")
@@ -97,7 +94,7 @@ def _spawn_floor(cfg, cpus, spin: float) -> emulator.EmulatorProcess:
     os.close(master)
     if emulator._ready_line(proc) != emulator.READY:
         raise SystemExit(f"the floor device did not start: {proc.stderr.read().decode()[-300:]}")
-    return emulator.EmulatorProcess(proc, os.ttyname(slave), slave)
+    return emulator.EmulatorProcess(proc, port, slave)
 
 
 def _cpu_s(pid: int) -> float:

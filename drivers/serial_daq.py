@@ -101,23 +101,25 @@ class SerialDAQ(DAQ):
     def discard_buffered(self) -> int:
         """Read what has arrived and drop its samples (see ``DAQ.discard_buffered``); a corrupt
         frame among them still raises ``LinkProtocol``."""
-        arrived = self._arrived()
-        # A sample with status bits is not dropped unseen: it is kept for the next read (which
-        # raises its DeviceFault), whatever came after it.
-        self._pending = next((a for a in arrived if a.status), None)
-        if arrived:
-            self.sample_check.reset()
-        return len(arrived) - (self._pending is not None)
+        return self._drop_arrived(keep_newest=False)
 
     def skip_to_newest(self) -> int:
         """Keep only the newest sample that has arrived, for the next read (``DAQ.skip_to_newest``)."""
+        return self._drop_arrived(keep_newest=True)
+
+    def _drop_arrived(self, *, keep_newest: bool) -> int:
+        """Drop the samples that have arrived, keeping for the next read the first with status bits
+        (never dropped unseen: the read raises its DeviceFault) or else, if asked, the newest;
+        returns how many were dropped. The sequence check starts afresh after a drop."""
         arrived = self._arrived()
-        faulted = next((a for a in arrived[:-1] if a.status), None)   # never skipped unseen
-        self._pending = faulted if faulted is not None else (arrived[-1] if arrived else None)
-        if len(arrived) <= 1:
-            return 0
-        self.sample_check.reset()
-        return len(arrived) - 1
+        keep = next((a for a in arrived if a.status), None)
+        if keep is None and keep_newest and arrived:
+            keep = arrived[-1]
+        self._pending = keep
+        dropped = len(arrived) - (keep is not None)
+        if dropped:
+            self.sample_check.reset()
+        return dropped
 
     def _arrived(self) -> list[Sample]:
         """Every sample that has arrived and not been read, oldest first (the one held back by

@@ -24,7 +24,7 @@ import numpy as np
 
 from labrig import __version__
 from labrig.errors import BadInput
-from labrig.rig import SIMULATED   # the simulated rig, in this process or as a device
+from labrig.rig import SIMULATED, check_port   # SIMULATED: the simulated rig, in this process or as a device
 from labrig.schema import build, spec
 
 SENSORS = ("zero", "angle", "strain", "all")
@@ -459,12 +459,7 @@ def run(args: argparse.Namespace) -> int:
     if args.backend == "emulator":
         raise BadInput("labrig calibrate: the emulator's fixture is in its own process; calibrate the "
                        "simulated rig with --backend sim (its calibration serves the emulator too)")
-    if args.port is not None and args.backend != "serial":
-        raise BadInput(f"labrig calibrate: --port is for --backend serial, not {args.backend}")
-    if args.backend == "serial":
-        from labrig.rig import check_port
-
-        check_port("labrig calibrate", args.port)
+    check_port("labrig calibrate", args.backend, args.port)
     rig = build_rig(cfg, args.backend, seed=args.seed, port=args.port, realtime=args.backend != "sim")
     if rig.sim is not None:
         if not args.yes:

@@ -144,7 +144,7 @@ def _positive(name: str, value: float | None) -> None:
 
 def _cmd_slew(args: argparse.Namespace) -> int:
     from labrig import config
-    from labrig.rig import build_rig
+    from labrig.rig import build_rig, check_port
 
     for name, value in (("--time", args.time), ("--duration", args.duration), ("--rate", args.rate)):
         _positive(name, value)
@@ -160,12 +160,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
                            f"({cfg.controller.terminal_freeze:g} s), got {args.time}")
         cfg = cfg.replace(controller={"slew_time": args.time})
     cfg = _with_terminal(cfg, args.terminal)
-    if args.port is not None and args.backend != "serial":
-        raise BadInput(f"labrig slew: --port is for --backend serial, not {args.backend}")
-    if args.backend == "serial":
-        from labrig.rig import check_port
-
-        check_port("labrig slew", args.port)
+    check_port("labrig slew", args.backend, args.port)
     if args.virtual and args.backend != "sim":
         raise BadInput(f"labrig slew: --virtual needs the in-process simulated rig (--backend sim), not {args.backend}")
     device_cpus = None

@@ -387,9 +387,8 @@ class SlewLoop:
             # ~35 ms): from the zeroing write of open on, a device on its own clock trips its
             # watchdog (50 ms) unless the host writes, through preflight to the first tick.
             run_dir = self._open_recording(target, None)
-            n_ticks = int(round(self.duration / self.dt))
             for col in (*self.timing.values(), *self._rows.values()):
-                col.reserve(n_ticks + 2)          # ~80 ms for 600 s: also before the rig is opened
+                col.reserve(self.n_ticks + 2)     # ~80 ms for 600 s: also before the rig is opened
             gc.collect()
             gc.disable()              # then off while armed (re-enabled below)
             with self.rig:
@@ -464,7 +463,7 @@ class SlewLoop:
 
     def _run_armed(self, target: float, start: float) -> None:
         rig, sup, law, opts = self.rig, self.supervisor, self.law, self.opts
-        n_ticks = int(round(self.duration / self.dt))
+        n_ticks = self.n_ticks
         if self.stop_request is not None:              # Ctrl-C / SIGTERM during preflight: never arm
             self._trip(self._stop_name(), 0.0, f"{self.stop_request} stop before arming", armed=False)
             rig.safe()
@@ -584,16 +583,20 @@ class SlewLoop:
         the samples that arrived since preflight are dropped first (the loop would otherwise run
         that many samples behind for the whole slew), and the grid is put ``sample_margin_s`` after
         the device's sample instants, so each read finds its sample already there."""
-        now = self.clock.now()
         if not self.clock.realtime:
-            return now + self.dt
+            return self.clock.now() + self.dt
         daq = self.rig.daq
         dropped = daq.discard_buffered()
         if dropped:
             self.event("buffer_flushed", 0.0, samples=dropped)
         if daq.next_sample_time() is not None:
             self.event("device_grid", 0.0, arrival_lag_s=self.arrival_lag_s, offset_s=self.sample_offset())
-        return self._on_device_grid(now)
+        return self._on_device_grid(self.clock.now())     # now: after the drain's I/O
+
+    @property
+    def n_ticks(self) -> int:
+        """Ticks of the armed run (duration ÷ period)."""
+        return int(round(self.duration / self.dt))
 
     def _on_device_grid(self, now: float) -> float:
         """The next deadline: ``sample_margin_s`` after the device's next sample instant — even
@@ -619,9 +622,7 @@ class SlewLoop:
         run that many samples behind from then on, and the grid goes back onto the device's
         instants (re-anchored on ``t_start`` alone, the next reads could each wait up to a period,
         and one stall became a chain of overruns). With no device clock: ``t_start`` + a period."""
-        skipped = self.rig.daq.skip_to_newest()
-        if skipped:
-            self.skipped_samples += skipped
+        self.skipped_samples += self.rig.daq.skip_to_newest()
         return self._on_device_grid(t_start)
 
     # ---- summary ----------------------------------------------------------------------------

@@ -228,9 +228,12 @@ def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChanne
                          offset_v=0.0, mu_volts=chain.machine_unit, index=index)
 
 
-def check_port(command: str, port: str | None) -> None:
-    """A --port that cannot be a serial port is bad input (one line, exit 2) before anything is
-    built: missing, or not a terminal device. pyserial URLs (``socket://``, ``rfc2217://``) pass."""
+def check_port(command: str, backend: str, port: str | None) -> None:
+    """``--port`` as bad input (one line, exit 2) before anything is built: given for a backend
+    other than serial, missing, or not a terminal device. pyserial URLs (``socket://``,
+    ``rfc2217://``) pass; no port for the serial backend is build_rig's to refuse."""
+    if port is not None and backend != "serial":
+        raise BadInput(f"{command}: --port is for --backend serial, not {backend}")
     if not port or "://" in port:
         return
     if not os.path.exists(port):
@@ -294,12 +297,11 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
             device = emulator.spawn(cfg, seed=seed, sim_options=sim_options, cpus=device_cpus,
                                     **({} if device_spin_s is None else {"spin_s": device_spin_s}))
             port = device.port
-            rate = float(sample_rate) if sample_rate is not None else None
-        else:
-            if not port:
-                raise BadInput("the serial backend needs a port (--port /dev/ttyUSB0)")
-            rate = None if sample_rate is None else float(sample_rate)
+        elif not port:
+            raise BadInput("the serial backend needs a port (--port /dev/ttyUSB0)")
         from drivers.serial_daq import SerialDAQ
+
+        rate = None if sample_rate is None else float(sample_rate)
 
         w = cfg.wiring
         daq = SerialDAQ(port, n_ai=1 + max(w.pot_channel, *w.strain_channels), n_ao=1 + w.motor_channel,

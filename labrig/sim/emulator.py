@@ -348,6 +348,21 @@ def placement(loop_cpu: int | None) -> tuple[int | None, set[int] | None]:
     return loop, {others[-1]} if others else None
 
 
+def open_pty() -> tuple[int, int, str]:
+    """(master fd, slave fd, the slave's path): a pseudo-terminal ready to carry frames. The slave
+    is put in raw mode before anything is written (a cooked pty echoes and translates bytes) and
+    must stay open while the link is served; the master is non-blocking (the device's side)."""
+    master, slave = os.openpty()
+    try:
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        return master, slave, os.ttyname(slave)
+    except BaseException:
+        os.close(master)
+        os.close(slave)
+        raise
+
+
 def _sim_document(cfg: RigConfig, seed: int | None, sim_options: Mapping | None) -> dict:
     doc = cfg.to_dict()
     if sim_options is not None:
@@ -362,11 +377,8 @@ def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | Non
     """Start the emulator of ``cfg`` in a child process on a new pty (see the module docstring).
     ``cpus``: the CPUs it may run on (None: any)."""
     doc = json.dumps(_sim_document(cfg, seed, sim_options))
-    master, slave = os.openpty()
+    master, slave, port = open_pty()
     try:
-        tty.setraw(slave)        # before anything is written: a cooked pty would echo and translate
-        os.set_blocking(master, False)
-        port = os.ttyname(slave)
         proc = subprocess.Popen([sys.executable, "-m", "labrig.sim.emulator", "--fd", str(master),
                                  "--spin", repr(float(spin_s))],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -447,14 +459,12 @@ def serve_on_new_pty(rig: str, *, seed: int | None = None, spin_s: float = SPIN_
 
     spin_s = _check_spin(spin_s)
     sim = RigSim(config.load(rig), seed=seed, realtime=True, name="emulated rig")
-    fd, slave = os.openpty()     # the slave stays open for as long as we serve (a pty's rule)
+    fd, slave, port = open_pty()     # the slave stays open for as long as we serve (a pty's rule)
     try:
-        tty.setraw(slave)
-        os.set_blocking(fd, False)
         emu = DeviceEmulator(sim, fd, spin_s=spin_s)
         set_timer_slack(1)
-        print(f"serving {sim.cfg.name} on {os.ttyname(slave)}: labrig slew --backend serial --port "
-              f"{os.ttyname(slave)} --rig {rig}  (Ctrl-C ends)", file=out or sys.stdout, flush=True)
+        print(f"serving {sim.cfg.name} on {port}: labrig slew --backend serial --port "
+              f"{port} --rig {rig}  (Ctrl-C ends)", file=out or sys.stdout, flush=True)
         try:
             _serve_reporting(emu)
         except (KeyboardInterrupt, SystemExit):
