@@ -146,8 +146,19 @@ class Limits:
     soft_angle: list[float] = spec(check="finite", min_len=2, doc="[min, max] hub angle, rad")
     limit_switch_angle: list[float] = spec(check="finite", min_len=2, doc="[min, max] switch angles, rad")
     motor_voltage: float = spec(check="positive", doc="|e_a| limit at the armature, V")
+    # The limit_cycle interlock (labrig.safety). A slew's start sits on the clamp for up to ~1.1 s
+    # on the shipped rigs (the panel's largest slews); a limit cycle of an unstable law held by the
+    # clamp sits there ~60 % of the time: 3 s and a half trips the one and never the other.
+    limit_cycle_window: float = spec(3.0, check="positive",
+                                     doc="window of the limit_cycle interlock, s: the run stops when the "
+                                         "command sat on the voltage clamp for limit_cycle_fraction of it")
+    limit_cycle_fraction: float = spec(0.5, check="fraction",
+                                       doc="fraction of limit_cycle_window on the clamp that trips it, (0, 1]")
 
     def validate(self, src: str, prefix: str) -> None:
+        if self.limit_cycle_fraction <= 0.0:
+            raise ConfigError(src, f"{prefix}.limit_cycle_fraction", "must be > 0 (0 would trip at once)",
+                              self.limit_cycle_fraction)
         for key in ("soft_angle", "limit_switch_angle"):
             lo_hi = getattr(self, key)
             if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
@@ -222,6 +233,25 @@ class Calibration:
 
 
 @dataclass(frozen=True, kw_only=True)
+class BiasRemoval:
+    """The strain gauges' zero offsets measured at rest just before arming (``labrig slew``; off with
+    ``--no-bias-removal``): the beam must be still, judged per gauge by its noise (σ over the window)
+    and drift (the spread of the window's block means, which a slow mode's swing shows as well as a
+    drifting amplifier). Strains are dimensionless (1e-6 = 1 µε), read with the gauge's c_s."""
+
+    samples: int = spec(500, check="positive", doc="samples at rest averaged per gauge (one per loop period)")
+    max_noise: float = spec(1.0e-5, check="positive", doc="largest σ of a gauge's strain at rest (strain)")
+    max_drift: float = spec(5.0e-6, check="positive",
+                            doc="largest spread of a gauge's block means over the window (strain)")
+    blocks: int = spec(5, check="positive", doc="consecutive blocks of the window whose means give the drift")
+
+    def validate(self, src: str, prefix: str) -> None:
+        if self.blocks < 2 or self.samples < 2 * self.blocks:
+            raise ConfigError(src, f"{prefix}.samples", f"must be at least twice bias_removal.blocks "
+                              f"({self.blocks}, itself at least 2)", self.samples)
+
+
+@dataclass(frozen=True, kw_only=True)
 class RigConfig:
     """One rig file, validated. ``source`` is the file it came from (for messages)."""
 
@@ -236,6 +266,7 @@ class RigConfig:
     wiring: Wiring = field(default_factory=Wiring)
     paper: Paper = field(default_factory=Paper)
     calibration: Calibration = field(default_factory=Calibration)
+    bias_removal: BiasRemoval = field(default_factory=BiasRemoval)
     sim: dict = spec({}, doc="simulated-rig options (validated by labrig.sim)")
     source: str = field(default="<memory>", metadata={"doc": "file path"})
 

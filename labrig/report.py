@@ -3,6 +3,11 @@
 The comparison closes the loop on this rig's model three ways for each feedback choice (angle,
 angle + root strain, all): with labrig's design gains, and with the paper's own Table 3 gains
 (both through the same κ = 27 V/MU command scale), and lists the paper's "Analysis" column.
+
+Stability. A closed-loop mode with negative damping carries ``"stable": false`` in the JSON and
+the mark UNSTABLE on its row; the top-level ``unstable`` lists every such mode (and any real pole
+in the right half-plane) with its feedback choice and gains, and the screen says which closed
+loops those are. ``labrig slew`` refuses to arm such a loop (labrig.run_modes.predicted_unstable).
 """
 
 from __future__ import annotations
@@ -14,12 +19,27 @@ import numpy as np
 from labrig.config import RigConfig
 from labrig.control import FEEDBACK_CHOICES, design, feedback_mask, match_modes, modal_table
 from labrig.control.design import closed_loop_matrix
+from labrig.control.modes import damping_text, is_unstable, unstable_poles
 
 _PAPER_ROWS = {"angle": "analysis_angle", "all": "analysis_all"}
 
 
-def _modes(ms) -> list[dict]:
-    return [m.as_dict() for m in ms]
+def _mode(m) -> dict:
+    """A closed-loop mode's dict: with ``"stable": False`` added when its damping is negative."""
+    out = m.as_dict()
+    if is_unstable(m):
+        out["stable"] = False
+    return out
+
+
+def _modes(ms, *, closed: bool = True) -> list[dict]:
+    return [_mode(m) if closed else m.as_dict() for m in ms]
+
+
+def _unstable_entries(A: np.ndarray, feedback: str, gains: str) -> list[dict]:
+    modes, real = unstable_poles(A)
+    return ([{"feedback": feedback, "gains": gains, **m.as_dict()} for m in modes]
+            + [{"feedback": feedback, "gains": gains, "real_pole_per_s": r} for r in real])
 
 
 def _paper_modes(cfg: RigConfig, key: str) -> list[dict]:
@@ -40,23 +60,28 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
     ab, ab_real = modal_table(d.Abar)
 
     comparisons = {}
+    unstable: list[dict] = []
     paper_g = np.asarray(cfg.paper.gains, dtype=float)
     for fb in FEEDBACK_CHOICES:
         mask = d.mask_for(fb)
-        ours, _ = d.closed_loop_modes(mask)
+        A_ours = d.closed_loop(mask)
+        ours, _ = modal_table(A_ours)
+        unstable += _unstable_entries(A_ours, fb, "labrig")
         entry = {"labrig": _modes(ours)}
         paper_modes = None
         if paper_g.size == n_e:
             g_full = np.concatenate([paper_g * feedback_mask(fb, n_e - 1), np.zeros(n_e)])
-            paper_modes = modal_table(closed_loop_matrix(d.A, d.B, d.C, g_full))[0]
+            A_paper = closed_loop_matrix(d.A, d.B, d.C, g_full)
+            paper_modes = modal_table(A_paper)[0]
+            unstable += _unstable_entries(A_paper, fb, "paper")
             entry["paper_gains_on_model"] = _modes(paper_modes)
         if fb in _PAPER_ROWS:
             ref = _paper_modes(cfg, _PAPER_ROWS[fb])
             entry["paper"] = ref
             ref_hz = [r["frequency_hz"] for r in ref]
-            entry["labrig_matched"] = [m.as_dict() if m else None for m in match_modes(ours, ref_hz)]
+            entry["labrig_matched"] = [_mode(m) if m else None for m in match_modes(ours, ref_hz)]
             if paper_modes is not None:
-                entry["paper_gains_matched"] = [m.as_dict() if m else None for m in match_modes(paper_modes, ref_hz)]
+                entry["paper_gains_matched"] = [_mode(m) if m else None for m in match_modes(paper_modes, ref_hz)]
             entry["experiment"] = _paper_modes(cfg, "experiment_angle" if fb == "angle" else "experiment_all")
         comparisons[fb] = entry
 
@@ -80,10 +105,11 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
         "g_ss": d.g_ss.tolist(),
         "g_retained": d.g_retained.tolist(),
         "care_residual": d.residual,
-        "open_loop_modes": _modes(ol), "open_loop_real_poles": ol_real,
+        "open_loop_modes": _modes(ol, closed=False), "open_loop_real_poles": ol_real,
         "closed_loop_modes": _modes(cl), "closed_loop_real_poles": cl_real,
         "full_state_modes": _modes(ab), "full_state_real_poles": ab_real,
         "comparison": comparisons,
+        "unstable": unstable,
         "schedule": {"dt_s": schedule_dt, "t_f_s": sched.t_f, "freeze_s": sched.freeze,
                      "points": int(len(sched.Kx) + len(sched.Lff)),
                      "max_abs_g_start": float(np.abs(sched.g[0]).max()),
@@ -99,7 +125,26 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
 
 
 def _fmt_mode(m: dict | None) -> str:
-    return "      —      " if m is None else f"{m['frequency_hz']:6.3f} Hz {m['damping_percent']:5.2f} %"
+    if m is None:
+        return "      —      "
+    z = m["damping_percent"]
+    return f"{m['frequency_hz']:6.3f} Hz {damping_text(z) if is_unstable(m) else f'{z:.2f}':>5} %"
+
+
+def _stability_lines(unstable: list[dict]) -> list[str]:
+    """Which closed loops of the table are unstable, and what that means for ``labrig slew``."""
+    if not unstable:
+        return ["  stability: every closed loop above is stable (no mode with negative damping)"]
+    groups: dict[tuple[str, str], list[str]] = {}
+    for u in unstable:
+        what = (f"{u['frequency_hz']:.3f} Hz at {damping_text(u['damping_percent'])} %" if "frequency_hz" in u
+                else f"a real pole at {u['real_pole_per_s']:+.3g} 1/s")
+        groups.setdefault((u["feedback"], u["gains"]), []).append(what)
+    lines = ["  UNSTABLE closed loops (negative damping; `labrig slew` refuses to arm them unless --allow-unstable):"]
+    for (fb, gains), whats in groups.items():
+        who = "labrig's design gains" if gains == "labrig" else "the paper's Table 3 gains"
+        lines.append(f"    {fb} feedback with {who}: {', '.join(whats)}")
+    return lines
 
 
 def format_design(rep: dict) -> str:
@@ -128,13 +173,24 @@ def format_design(rep: dict) -> str:
     out.append("Closed-loop flexible modes (Tables 4–5 'Analysis')")
     out.append("  feedback     mode   labrig design      paper gains here   paper analysis")
     for fb, entry in rep["comparison"].items():
-        ours = entry.get("labrig_matched") or entry["labrig"][:3]
-        theirs = entry.get("paper_gains_matched") or entry.get("paper_gains_on_model", [None] * 3)[:3]
+        ours = list(entry.get("labrig_matched") or entry["labrig"][:3])
+        theirs = list(entry.get("paper_gains_matched") or entry.get("paper_gains_on_model", [None] * 3)[:3])
         ref = entry.get("paper", [])
-        for k in range(max(len(ours), 1)):
-            out.append(f"  {fb if k == 0 else '':<12} {k + 1:>4}   {_fmt_mode(ours[k] if k < len(ours) else None)}"
-                       f"   {_fmt_mode(theirs[k] if k < len(theirs) else None)}"
-                       f"   {_fmt_mode(ref[k] if k < len(ref) else None)}")
+        # An unstable mode the matched rows leave out gets a row of its own: every one is on screen.
+        for shown, every in ((ours, entry["labrig"]), (theirs, entry.get("paper_gains_on_model", []))):
+            extra = [m for m in every if is_unstable(m) and m not in shown]
+            shown += extra
+        n_rows = max(len(ours), len(theirs) if len(theirs) > 3 else 0, 1)
+        ours += [None] * (n_rows - len(ours))
+        theirs += [None] * (n_rows - len(theirs))
+        for k in range(n_rows):
+            mark = [name for name, m in (("labrig design", ours[k]), ("paper gains", theirs[k]))
+                    if m is not None and is_unstable(m)]
+            out.append(f"  {fb if k == 0 else '':<12} {k + 1:>4}   {_fmt_mode(ours[k])}"
+                       f"   {_fmt_mode(theirs[k])}"
+                       f"   {_fmt_mode(ref[k] if k < len(ref) else None)}"
+                       + (f"   UNSTABLE ({', '.join(mark)})" if mark else ""))
+    out.extend(_stability_lines(rep["unstable"]))
     out.append("  open loop: " + ", ".join(_fmt_mode(m) for m in rep["open_loop_modes"]))
     out.append(f"  rigid/real poles with {rep['feedback']} feedback: "
                + ", ".join(f"{p:.3f}" for p in rep["closed_loop_real_poles"]) + " 1/s")

@@ -5,6 +5,9 @@ response is a free decay of the closed loop, and ERA (labrig.era) on the angle a
 its modes. The prediction is the design model (3 modes, no backlash, no drag) closed with the
 constant gains the loop ran (Table 3's or labrig's, with the rate gains if they were fed back):
 ``modal_table(A + B g C)``. The identified modes are matched to the predicted ones by frequency.
+
+The same prediction, made before a run, is what ``labrig slew`` refuses to arm when it is unstable
+(``predicted_unstable``; labrig.loop's ``check_request``).
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from labrig.control.design import Design, closed_loop_matrix
-from labrig.control.modes import modal_table, nearest_unique
+from labrig.control.modes import damping_text, modal_table, nearest_unique, unstable_poles
 from labrig.era import dominant, era
 
 MIN_WINDOW_S = 2.0      # shorter free decays do not hold a 0.3 Hz mode's period twice
@@ -25,6 +28,25 @@ def predicted_modes(d: Design, g: np.ndarray, torque: tuple[float, np.ndarray] |
     Acl = closed_loop_matrix(d.A, d.B, d.C, g, torque)
     modes, _ = modal_table(Acl)
     return [{k: float(v) for k, v in m.as_dict().items()} for m in modes]
+
+
+def predicted_unstable(d: Design, g: np.ndarray, torque: tuple[float, np.ndarray] | None = None) -> list[dict]:
+    """The poles of that same closed loop (the design model with the gains a run will use) that make
+    it unstable: modes with negative damping ({frequency_hz, damping_percent}) and real poles in the
+    right half-plane ({real_pole_per_s}). Empty when the loop is stable. For the time-varying law,
+    pass the constant gains it ends on (the schedule's gains act over [0, t_f] only)."""
+    modes, real = unstable_poles(closed_loop_matrix(d.A, d.B, d.C, g, torque))
+    return ([{k: float(v) for k, v in m.as_dict().items()} for m in modes]
+            + [{"real_pole_per_s": float(r)} for r in real])
+
+
+def describe_unstable(poles: list[dict], *, most: int = 3) -> str:
+    """The unstable poles in words, at most ``most`` of them (a bounded line):
+    '7.215 Hz at -3.20 % damping, a real pole at +0.51 1/s'."""
+    words = [f"{p['frequency_hz']:.3f} Hz at {damping_text(p['damping_percent'])} % damping" if "frequency_hz" in p
+             else f"a real pole at {p['real_pole_per_s']:+.3g} 1/s" for p in poles[:most]]
+    more = len(poles) - most
+    return ", ".join(words) + (f" and {more} more" if more > 0 else "")
 
 
 def run_modes(t: np.ndarray, channels: np.ndarray, t_from: float, dt: float,

@@ -16,6 +16,11 @@ seen (the loop calls ``Rig.safe()`` at once) and stay latched for the rest of th
                    WATCHDOG_TRIPPED (the backend zeroed its outputs because commands stopped)
   loop_watchdog    N consecutive overruns, or a read that blocked longer than allowed (ReadTimeout)
   control_exception  the control law raised
+  limit_cycle      the command sat on the voltage clamp for at least limits.limit_cycle_fraction of
+                   the last limits.limit_cycle_window s: a loop that would grow without the clamp,
+                   held at ±motor_voltage (an unstable law run with --allow-unstable; spillover). The
+                   window is longer than a slew's own time on the clamp (up to ~1.1 s of it at the
+                   start of the largest shipped slews), so only a sustained cycle trips it
   interrupted / terminated   SIGINT / SIGTERM (exit 130)
 
 Non-stopping limits (counted, reported): ``voltage_clamp`` (|e_a| held at limits.motor_voltage)
@@ -35,7 +40,7 @@ EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERLOCK, EXIT_INTERRUPTED = 0, 1,
 
 STOPPING = ("limit_switch", "soft_limit", "sensor_range", "sensor_rail", "open_bridge", "stale_sample",
             "dropped_samples", "disconnect", "link_protocol", "device_fault", "device_watchdog", "loop_watchdog",
-            "control_exception", "interrupted", "terminated")
+            "control_exception", "limit_cycle", "interrupted", "terminated")
 
 
 # Most specific class first: OpenBridge is a SensorRail, ReadTimeout and DroppedSamples are StaleSamples.
@@ -91,6 +96,24 @@ class Supervisor:
     consecutive_overruns: int = 0
     last_command: float = 0.0
     counts: dict = field(default_factory=dict)
+    limit_cycle_window: float | None = None    # s of the limit_cycle window (None: no limit_cycle check)
+    limit_cycle_fraction: float = 0.5          # of the window's ticks on the clamp that trips it
+    clamped_now: bool = False                  # this tick's command was clamped (limit_command)
+    clamped_in_window: int = 0                 # clamped ticks among the window's last ones
+
+    def __post_init__(self) -> None:
+        # limit_cycle in O(1) a tick: a ring of the window's clamped flags and their running count.
+        if self.limit_cycle_window is None:
+            self._ring, self.limit_cycle_ticks = bytearray(), 0
+            return
+        if not (math.isfinite(self.limit_cycle_window) and self.limit_cycle_window > 0
+                and 0.0 < self.limit_cycle_fraction <= 1.0):
+            raise ValueError(f"limit_cycle window {self.limit_cycle_window!r} s must be > 0 and fraction "
+                             f"{self.limit_cycle_fraction!r} within (0, 1]")
+        n = max(1, round(self.limit_cycle_window / self.dt))
+        self._ring = bytearray(n)
+        self._ring_i = 0
+        self.limit_cycle_ticks = max(1, math.ceil(self.limit_cycle_fraction * n - 1e-9))
 
     def check_angle(self, theta: float) -> str | None:
         if not math.isfinite(theta) or not self.sensor_angle[0] <= theta <= self.sensor_angle[1]:
@@ -111,11 +134,34 @@ class Supervisor:
         if abs(e_a - self.last_command) > step:
             e_a = self.last_command + math.copysign(step, e_a - self.last_command)
             self.slew_limited += 1
-        if abs(e_a) > self.v_max:
+        clamped = abs(e_a) > self.v_max
+        if clamped:
             e_a = math.copysign(self.v_max, e_a)
             self.clamps += 1
+        self.clamped_now = clamped
         self.last_command = e_a
         return e_a
+
+    def check_limit_cycle(self) -> str | None:
+        """After :meth:`limit_command`, once a tick: ``limit_cycle`` when the command was clamped in
+        at least ``limit_cycle_fraction`` of the last ``limit_cycle_window`` s of ticks (the ticks
+        before arming count as unclamped). O(1): the ring's oldest flag leaves the count, this
+        tick's enters it."""
+        ring = self._ring
+        if not ring:
+            return None
+        i = self._ring_i
+        c = 1 if self.clamped_now else 0           # a numpy bool when the law's command was a numpy float
+        self.clamped_in_window += c - ring[i]
+        ring[i] = c
+        self._ring_i = i + 1 if i + 1 < len(ring) else 0
+        return "limit_cycle" if self.clamped_in_window >= self.limit_cycle_ticks else None
+
+    def limit_cycle_detail(self) -> str:
+        n = len(self._ring)
+        return (f"the command sat on the ±{self.v_max:g} V clamp in {self.clamped_in_window} of the last {n} ticks "
+                f"({self.clamped_in_window / n:.0%} of {n * self.dt:g} s; limits.limit_cycle_fraction "
+                f"{self.limit_cycle_fraction:g}): a limit cycle")
 
     def trip_once(self, name: str, t_s: float, detail: str = "") -> bool:
         """Latch the first stopping interlock; later ones are only counted. True if this one latched."""

@@ -49,3 +49,51 @@ def test_bad_arguments_exit_2_with_one_line(argv, needle, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1
+
+
+def test_design_marks_the_unstable_mode_in_text_and_json(capsys):
+    assert main(["design", "--rig", "solar-panel", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    # Independent truth: the eigenvalues of A + B·g·C with the angle + root-strain gains (and their
+    # rates: the panel's rig file keeps them), straight from the JSON's own matrices.
+    A, B, C, g = (np.array(out[k]) for k in ("A", "B", "C", "g_ss"))
+    mask = np.array([1, 1, 0, 0, 1, 1, 0, 0], dtype=float)
+    lam = np.linalg.eigvals(A + B @ (g * mask)[None, :] @ C)
+    grow = [x for x in lam if x.real > 0 and x.imag > 0]
+    assert len(grow) == 1
+    f, z = abs(grow[0]) / (2 * np.pi), -100 * grow[0].real / abs(grow[0])
+    assert out["unstable"] == [{"feedback": "angle+root", "gains": "labrig", "frequency_hz": pytest.approx(f),
+                                "damping_percent": pytest.approx(z)}]
+    modes = out["comparison"]["angle+root"]["labrig"]
+    assert [m.get("stable", True) for m in modes] == [m["damping_percent"] >= 0 for m in modes] == [True, True, False]
+    for fb in ("angle", "all"):                   # the stable loops keep exactly their old keys
+        for m in out["comparison"][fb]["labrig"] + out["comparison"][fb]["paper_gains_on_model"]:
+            assert set(m) == {"frequency_hz", "damping_percent"}
+    assert main(["design", "--rig", "solar-panel"]) == 0
+    screen = capsys.readouterr().out.splitlines()
+    marked = [line for line in screen if line.rstrip().endswith("UNSTABLE (labrig design)")]
+    assert len(marked) == 1 and f"{f:6.3f} Hz {z:5.2f} %" in marked[0]
+    assert any("UNSTABLE closed loops" in line for line in screen)
+    assert any(line.strip() == f"angle+root feedback with labrig's design gains: {f:.3f} Hz at {z:.2f} %"
+               for line in screen)
+
+
+def test_design_of_a_stable_rig_says_so_and_marks_nothing(capsys):
+    assert main(["design", "--rig", "steel-beam", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["unstable"] == []
+    assert main(["design", "--rig", "steel-beam"]) == 0
+    screen = capsys.readouterr().out
+    assert "UNSTABLE" not in screen and "every closed loop above is stable" in screen
+
+
+def test_an_unstable_mode_beyond_the_matched_rows_gets_a_row_and_tiny_damping_is_not_printed_as_zero(capsys):
+    # On the undamped steel-beam model, torque shaping with angle + root feedback leaves the first
+    # mode with a damping of about −0.001 % (growth over hours, but growth).
+    assert main(["design", "--rig", "steel-beam", "--torque-shaping", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    bad = [u for u in out["unstable"] if u["gains"] == "labrig"]
+    assert [u["feedback"] for u in bad] == ["angle+root"] and -0.01 < bad[0]["damping_percent"] < 0
+    assert main(["design", "--rig", "steel-beam", "--torque-shaping"]) == 0
+    screen = capsys.readouterr().out
+    row = [line for line in screen.splitlines() if "UNSTABLE (labrig design)" in line]
+    assert len(row) == 1 and f"{bad[0]['damping_percent']:.2g} %" in row[0] and "-0.00 %" not in row[0]

@@ -179,3 +179,19 @@ def test_nearest_unique_matches_greedily_in_log_frequency_each_candidate_once():
     assert nearest_unique([1.0], [1.31], max_ratio=1.3) == [None]
     modes = [Mode(0.3, 10.0), Mode(4.0, 2.0)]
     assert match_modes(modes, [4.2, 0.25, 12.0]) == [modes[1], modes[0], None]
+
+
+def test_unstable_poles_finds_negative_damping_and_right_half_plane_poles_only():
+    from labrig.control.modes import is_unstable, unstable_poles
+
+    def pair(f_hz, zeta):                      # ẍ + 2ζω ẋ + ω² x = 0: poles −ζω ± iω√(1−ζ²)
+        w = 2 * np.pi * f_hz
+        return np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
+
+    A = sla.block_diag(pair(0.5, 0.02), pair(7.0, -0.03), pair(3.0, 0.0), [[0.0]], [[0.4]], [[-2.0]])
+    modes, real = unstable_poles(A)
+    assert len(modes) == 1 and modes[0].frequency_hz == pytest.approx(7.0) and modes[0].damping_percent == \
+        pytest.approx(-3.0)
+    assert real == [pytest.approx(0.4)]        # not the rigid pole at 0, nor the undamped 3 Hz pair
+    assert is_unstable({"frequency_hz": 1.0, "damping_percent": -1e-3})
+    assert not is_unstable({"frequency_hz": 1.0, "damping_percent": -1e-14})    # rounding of an undamped mode

@@ -30,6 +30,32 @@ def modal_table(A: np.ndarray, *, tol: float = 1e-9) -> tuple[list[Mode], list[f
     return modes, real
 
 
+# Damping ratio below −ZETA_TOL (and a real pole above ZETA_TOL·max|λ|) is unstable. The tolerance is far above
+# the eigensolver's rounding (undamped modes come out at |ζ| ~ 1e-16) and far below any physical damping.
+ZETA_TOL = 1e-9
+
+
+def is_unstable(mode: Mode | dict) -> bool:
+    """A mode with negative damping (beyond rounding): its free response grows."""
+    z = mode["damping_percent"] if isinstance(mode, dict) else mode.damping_percent
+    return z < -100.0 * ZETA_TOL
+
+
+def unstable_poles(A: np.ndarray) -> tuple[list[Mode], list[float]]:
+    """The oscillatory modes with negative damping and the real poles in the right half-plane of A
+    (each beyond rounding). Both empty: every pole has Re λ ≤ 0 (a rigid-body pole at 0 is
+    marginal, not unstable)."""
+    modes, real = modal_table(A)
+    scale = max(1.0, max((2 * np.pi * m.frequency_hz for m in modes), default=0.0), max(map(abs, real), default=0.0))
+    return [m for m in modes if is_unstable(m)], [r for r in real if r > ZETA_TOL * scale]
+
+
+def damping_text(percent: float) -> str:
+    """A damping in % as the design table prints it (2 decimals), with 2 significant digits when it
+    is smaller than that (a slightly negative damping must not read "-0.00")."""
+    return f"{percent:.2f}" if abs(percent) >= 0.01 else f"{percent:.2g}"
+
+
 def nearest_unique(reference_hz: list[float], candidate_hz: list[float], *,
                    max_ratio: float | None = None) -> list[int | None]:
     """For each reference frequency in turn, the index of the candidate nearest in log-frequency

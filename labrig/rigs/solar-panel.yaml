@@ -52,6 +52,12 @@ limits:
   soft_angle: [-0.174533, 0.698132]          # -10° .. 40°
   limit_switch_angle: [-0.261799, 0.785398]  # -15° .. 45°
   motor_voltage: 27.0
+  limit_cycle_window: 3.0    # s: the limit_cycle interlock stops a run whose command sat on the clamp
+  limit_cycle_fraction: 0.5  # for half of the last 3 s (a slew's start sits there up to ~1.1 s)
+bias_removal:             # the gauges' zero offsets at rest, measured before arming (labrig slew)
+  samples: 500            # 0.5 s at 1 kHz: long enough to see the beam's slow swing
+  max_noise: 1.0e-5       # strain (10 µε): largest σ of a gauge at rest
+  max_drift: 5.0e-6       # strain (5 µε): largest spread of the window's 5 block means
 paper:
   gains: [-43.48, 64.89, 117.70, 0.55]       # Table 3
   torque_shaping_constant: -6.5
