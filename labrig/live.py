@@ -10,7 +10,11 @@ only: the recording is written by the loop itself — and counted (:attr:`LiveSt
 
 Sinks (``--rerun``): ``spawn`` · ``connect[=URL]`` · ``serve[=PORT]`` (gRPC server bound to
 127.0.0.1 only) · ``save=FILE.rrd`` · ``off``. A viewer that cannot be reached (or a sink that
-fails) is warned about once and the rows are then discarded; the run goes on unchanged.
+fails) is warned about once and the rows are then discarded; the run goes on unchanged. What a
+sink needs of the machine — a display for ``spawn``, a writable file for ``save``, a free port
+for ``serve`` — is checked before the run (:func:`check_sink`: one line, exit 2). ``spawn``
+starts rerun's viewer itself (:func:`viewer_command`), its server bound to 127.0.0.1: ``rr.spawn``
+starts it with the viewer's default bind, 0.0.0.0, and blocks until it listens.
 
 Entity paths (timelines ``time``: t_s as a duration, ``tick``: the loop tick):
 
@@ -52,8 +56,11 @@ import numpy as np
 from labrig.errors import BadInput
 
 SINKS = ("spawn", "connect", "serve", "save", "off")
+LOOPBACK = "127.0.0.1"
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_SERVE_PORT = 9876
+VIEWER_PORT = 9876         # a spawned viewer's port (an already listening viewer there is reused)
+VIEWER_START_S = 10.0      # how long a spawned viewer (or a server) may take to listen
 APP_ID = "labrig"
 GATE_NEED_S = 2e-4         # first guess of a streaming piece's CPU time (then: the recent ones')
 GATE_MARGIN_S = 3e-5
@@ -64,14 +71,23 @@ CHILD_START_S = 60.0       # close() waits this long for a streaming process sti
 _now = time.perf_counter
 
 
+def has_display(env: dict | None = None) -> bool:
+    """Whether a viewer window can open: on Linux, DISPLAY or WAYLAND_DISPLAY is set."""
+    env = os.environ if env is None else env
+    return not sys.platform.startswith("linux") or bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
+
+
 def default_sink(env: dict | None = None) -> str:
     """``off`` in CI or where there is no display; ``spawn`` otherwise."""
     env = os.environ if env is None else env
-    if env.get("CI"):
-        return "off"
-    if sys.platform.startswith("linux") and not (env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")):
+    if env.get("CI") or not has_display(env):
         return "off"
     return "spawn"
+
+
+def sink_kind(spec: str | None, env: dict | None = None) -> str:
+    """The kind of sink a ``--rerun`` value (None: the default) names."""
+    return parse_sink(default_sink(env) if spec is None else spec)[0]
 
 
 def parse_sink(spec: str) -> tuple[str, str | None]:
@@ -93,6 +109,141 @@ def parse_sink(spec: str) -> tuple[str, str | None]:
         if u.scheme not in ("rerun", "rerun+http", "rerun+https") or not u.hostname:
             raise BadInput(f"--rerun connect=URL needs a rerun URL like {DEFAULT_CONNECT_URL}, got {arg!r}")
     return kind, arg
+
+
+def check_sink(spec: str | None, *, who: str = "--rerun", env: dict | None = None) -> tuple[str, str | None]:
+    """The sink a ``--rerun`` value resolves to, with what it needs of the machine checked before
+    a run: a display for spawn, a file that can be written for save, a free 127.0.0.1 port for
+    serve. Raises BadInput (one line starting with ``who``)."""
+    kind, arg = parse_sink(default_sink(env) if spec is None else spec)
+    if kind == "spawn" and not has_display(env):
+        raise BadInput(f"{who} spawn: no display to open a viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+                       "use save=FILE.rrd, or serve[=PORT] and a viewer where there is a display")
+    if kind == "save":
+        check_writable_file(arg, who=f"{who} save")
+    if kind == "serve":
+        check_port_free(int(arg) if arg else DEFAULT_SERVE_PORT, who=f"{who} serve")
+    return kind, arg
+
+
+def check_writable_file(path, *, who: str) -> None:
+    """Refuse (BadInput, one line) a file that cannot be written: its directory missing, a
+    directory in its place, no permission. Tried for real (opened, then the probe removed), not by
+    the permission bits, which root passes; an existing file is opened without truncating it."""
+    from labrig.record import shown_path
+
+    p = os.fspath(path)
+    shown = f"{who} {shown_path(p)}"
+    if os.path.isdir(p):
+        raise BadInput(f"{shown}: is a directory, not a file")
+    parent = os.path.dirname(p) or "."
+    if not os.path.isdir(parent):
+        why = "is not a directory" if os.path.lexists(parent) else "does not exist"
+        raise BadInput(f"{shown}: the directory {shown_path(parent)} {why}")
+    try:
+        if os.path.lexists(p):
+            os.close(os.open(p, os.O_WRONLY | os.O_APPEND))
+        else:
+            os.close(os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+            os.unlink(p)
+    except OSError as exc:
+        raise BadInput(f"{shown}: cannot be written: {exc.strerror}") from None
+
+
+def check_port_free(port: int, *, who: str) -> None:
+    """Refuse (BadInput, one line) a port that a server cannot listen on at 127.0.0.1 (in use,
+    or not allowed). The probe binds as the server will (SO_REUSEADDR: a port whose old
+    connections linger in TIME_WAIT is free), then lets go."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((LOOPBACK, int(port)))
+        except OSError as exc:
+            raise BadInput(f"{who}={port}: cannot listen on {LOOPBACK}:{port}: {exc.strerror}") from None
+
+
+def listening(port: int, host: str = LOOPBACK, timeout: float = 0.2) -> bool:
+    """Something accepts TCP connections on host:port."""
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+        return True
+    except OSError:
+        return False
+
+
+def wait_listening(port: int, within_s: float, host: str = LOOPBACK, proc=None) -> bool:
+    """Poll until host:port accepts connections, at most ``within_s`` (and, given the process
+    that is to listen, not after it exited)."""
+    end = time.monotonic() + within_s
+    while True:
+        if listening(port, host):
+            return True
+        if time.monotonic() >= end or (proc is not None and proc.poll() is not None):
+            return False
+        time.sleep(0.05)
+
+
+def viewer_url(port: int) -> str:
+    return f"rerun+http://{LOOPBACK}:{int(port)}/proxy"
+
+
+def viewer_executable() -> str | None:
+    """rerun's native viewer: the binary rerun-sdk ships (rerun_cli/rerun), else ``rerun`` on PATH.
+    The binary itself, not ``python -m rerun``: that would start an interpreter first, and with
+    RERUN_APP_ONLY set (which spares the viewer its first-run analytics prompt) rerun-sdk 0.41's
+    Python package does not import."""
+    import importlib.util
+    import shutil
+
+    try:
+        spec = importlib.util.find_spec("rerun_cli")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        for folder in spec.submodule_search_locations:
+            exe = os.path.join(folder, "rerun.exe" if sys.platform.startswith("win") else "rerun")
+            if os.access(exe, os.X_OK):
+                return exe
+    return shutil.which("rerun")
+
+
+def viewer_command(port: int | None = None, executable: str | None = None) -> list[str]:
+    """The command line of the viewer that ``spawn`` starts: its gRPC server bound to 127.0.0.1
+    only (the viewer's default bind, which ``rr.spawn`` keeps, is 0.0.0.0: every interface)."""
+    exe = executable or viewer_executable()
+    if exe is None:
+        raise BadInput("the rerun viewer was not found (rerun-sdk's rerun_cli/rerun, or rerun on PATH); "
+                       "pip install 'rerun-sdk>=0.41,<0.42'")
+    port = VIEWER_PORT if port is None else int(port)
+    return [exe, "--bind", LOOPBACK, "--port", str(port), "--memory-limit", "75%", "--expect-data-soon"]
+
+
+_viewers: list = []        # the viewers started here (kept: a Popen collected while running warns)
+
+
+def spawn_viewer(port: int | None = None) -> str:
+    """Start a viewer listening on 127.0.0.1:port — or reuse one already listening there, as
+    ``rr.spawn`` does — and return its URL at once; whoever streams to it waits for it to listen
+    (:func:`wait_listening`). It runs detached, in a session of its own (a Ctrl-C in the terminal
+    leaves it open, and it outlives labrig, as ``rr.spawn``'s does), its logs discarded."""
+    return _spawn_viewer(port)[0]
+
+
+def _spawn_viewer(port: int | None = None):
+    """(URL, the viewer's Popen, or None when one was already listening)."""
+    import subprocess
+
+    port = VIEWER_PORT if port is None else int(port)
+    if listening(port):
+        return viewer_url(port), None
+    cmd = viewer_command(port)
+    try:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True, close_fds=True, env={**os.environ, "RERUN_APP_ONLY": "true"})
+    except OSError as exc:
+        raise BadInput(f"cannot start the rerun viewer {cmd[0]}: {exc.strerror}") from None
+    _viewers.append(proc)
+    return viewer_url(port), proc
 
 
 # ---------------------------------------------------------------------------- the modal filter
@@ -383,14 +534,27 @@ def new_recording(name: str | None = None):
 
 
 def attach_sink(rec, kind: str, arg: str | None, bp) -> str | None:
-    """Attach the sink; returns a warning text if the viewer cannot be reached (rec then stays unused)."""
+    """Attach the sink; returns what went wrong if the viewer cannot be reached (rec then stays unused).
+
+    ``spawn``: ``arg`` is the URL of the viewer :func:`spawn_viewer` started (None: start one here),
+    waited for until it listens (at most VIEWER_START_S). ``serve``: returns once the server listens."""
     import rerun as rr
 
     if kind == "save":
         rec.set_sinks(rr.FileSink(arg), default_blueprint=bp)
     elif kind == "serve":
-        sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=int(arg) if arg else DEFAULT_SERVE_PORT)
-        rec.set_sinks(sink, default_blueprint=bp)
+        port = int(arg) if arg else DEFAULT_SERVE_PORT
+        rec.set_sinks(rr.GrpcServerSink(bind_ip=LOOPBACK, port=port), default_blueprint=bp)
+        if not wait_listening(port, VIEWER_START_S):
+            return f"the rerun gRPC server did not listen on {LOOPBACK}:{port}"
+    elif kind == "spawn":
+        url, proc = (arg, None) if arg else _spawn_viewer()
+        if not wait_listening(urlparse(url).port, VIEWER_START_S, proc=proc):
+            if proc is not None and proc.poll() is not None:
+                return (f"the rerun viewer exited (status {proc.returncode}) before it listened at {url} "
+                        "(no usable display?)")
+            return f"the rerun viewer spawned at {url} did not listen within {VIEWER_START_S:g} s (no usable display?)"
+        rec.set_sinks(rr.GrpcSink(url), default_blueprint=bp)
     elif kind == "connect":
         url = arg or DEFAULT_CONNECT_URL
         u = urlparse(url)
@@ -398,10 +562,8 @@ def attach_sink(rec, kind: str, arg: str | None, bp) -> str | None:
         try:
             socket.create_connection((u.hostname, port), timeout=0.5).close()
         except OSError as exc:
-            return f"rerun viewer at {url} not reachable ({exc.__class__.__name__}: {exc}); live view off for this run"
+            return f"rerun viewer at {url} not reachable ({exc.__class__.__name__}: {exc})"
         rec.set_sinks(rr.GrpcSink(url), default_blueprint=bp)
-    elif kind == "spawn":
-        rec.spawn(default_blueprint=bp)
     return None
 
 
@@ -481,6 +643,12 @@ class LiveStream:
         self.rec = recording
         self._name = name
         self.enabled = self.kind != "off"
+        if self.kind == "spawn" and self.arg is None:
+            try:                                 # here: the viewer is started before the run begins
+                self.arg = spawn_viewer()
+            except BadInput as exc:
+                self._warn(f"{exc}; live view off for this run")
+                self.enabled = False
         self.process = self.enabled and recording is None   # stream from a child process
         self._events: list | None = None
         self._n_events = 0
@@ -807,9 +975,12 @@ def _child_main(shm_name: str, cfg, keys: list[str], cap: int, kind: str, arg: s
         rec = new_recording(name)
         problem = attach_sink(rec, kind, arg, blueprint(cfg.n_gauges))
         if problem:
-            out.send(("warn", problem))
+            out.send(("warn", f"{problem}; live view off for this run"))
             hdr[_STATE] = -1
         else:
+            if kind == "serve":                  # it listens now: say where (the loop may be armed)
+                url = viewer_url(int(arg) if arg else DEFAULT_SERVE_PORT)
+                print(f"live view served at {url}: open it with  rerun {url}", file=sys.stderr, flush=True)
             logger = Logger(rec, cfg, rate_hz=rate_hz, torque_shaping=torque_shaping, beam_hz=beam_hz)
             logger.send_static()
             hdr[_STATE] = 1

@@ -52,8 +52,10 @@ __all__ = [
     "RecordingError",
     "Recorder",
     "Run",
+    "check_root",
     "load",
     "new_run_dir",
+    "shown_path",
 ]
 
 FORMAT = "labrig-run/1"
@@ -1029,12 +1031,52 @@ def new_run_dir(
         when = when.replace(tzinfo=_dt.timezone.utc)
     stamp = when.astimezone(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
     base = Path(root)
-    base.mkdir(parents=True, exist_ok=True)
+    check_root(base)
     for k in range(1, 10_000):
         path = base / (f"{stamp}-{slug}" if k == 1 else f"{stamp}-{slug}-{k}")
         try:
             path.mkdir()
         except FileExistsError:
             continue
+        except OSError as exc:
+            raise RecordingError(f"{shown_path(base)}: cannot create a run directory: {exc.strerror}") from None
         return path
     raise RecordingError(f"{base}: cannot create a unique run directory for {stamp}-{slug}")
+
+
+def shown_path(path: str | os.PathLike[str], limit: int = 160) -> str:
+    """A path for a one-line message: past ``limit`` characters it is cut in the middle."""
+    text = os.fspath(path)
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit // 2 - 2]}...{text[-(limit // 2 - 1):]}"
+
+
+def check_root(root: str | os.PathLike[str], what: str = "recording root") -> Path:
+    """Make sure ``root`` can hold run directories, before anything is connected or armed.
+
+    Creates ``root`` (and its parents) if missing, then creates and removes a probe directory in
+    it: the very operation :func:`new_run_dir` performs, so a root that passes can take a run (a
+    permission check alone would pass as root on a read-only mount or under /proc). Raises
+    :class:`RecordingError` (one line: ``what``, the path, why) if a file is in the way, the
+    directory cannot be created, or it is not writable.
+    """
+    base = Path(root)
+    shown = f"{what} {shown_path(base)}"
+    for p in (base, *base.parents):              # the nearest part of the path that exists
+        if os.path.lexists(p):
+            if not p.is_dir():
+                where = "" if p == base else f" ({shown_path(p)})"
+                raise RecordingError(f"{shown}: a file is in the way{where}, not a directory")
+            break
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecordingError(f"{shown}: cannot be created: {exc.strerror}") from None
+    try:
+        probe = base / f".labrig-probe-{os.getpid()}-{threading.get_ident()}"
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as exc:
+        raise RecordingError(f"{shown}: not writable: {exc.strerror}") from None
+    return base

@@ -1,6 +1,7 @@
 """`labrig slew` on the command line: the JSON object, the screen, and bad input (exit 2, one line)."""
 
 import json
+import sys
 
 import pytest
 
@@ -95,3 +96,161 @@ def test_sigterm_outside_the_armed_loop_exits_130(monkeypatch, capsys):
     assert main(["slew", "--rig", "steel-beam", "--virtual", "--no-record"]) == 130
     assert capsys.readouterr().err.strip() == "terminated"
     assert signal.getsignal(signal.SIGTERM) is before          # main puts the old handler back
+
+
+# ---------------------------------------------------------------- the environment is input too
+
+
+def _no_rig(monkeypatch):
+    """Make building the rig a test failure: the checks below must come before it."""
+    import labrig.rig
+
+    def refuse(*a, **k):
+        raise AssertionError("the rig was built before the bad environment was refused")
+
+    monkeypatch.setattr(labrig.rig, "build_rig", refuse)
+
+
+def _one_line(err: str) -> str:
+    assert "Traceback" not in err and err.count("\n") == 1 and err.startswith("error: "), err
+    return err.strip()
+
+
+@pytest.mark.parametrize("case", ["proc", "file", "under_file"])
+@pytest.mark.parametrize("as_json", [False, True])
+def test_a_bad_recording_root_is_one_line_exit_2_before_anything_is_built(tmp_path, monkeypatch, capsys, case,
+                                                                          as_json):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    root, why = {"proc": ("/proc/nope", "cannot be created: No such file or directory"),
+                 "file": (str(afile), "a file is in the way"),
+                 "under_file": (str(afile / "runs"), "a file is in the way")}[case]
+    if case == "proc" and not sys.platform.startswith("linux"):
+        pytest.skip("/proc is Linux's")
+    _no_rig(monkeypatch)
+    argv = ["slew", "--virtual", "--record", root, "--rerun", "off"] + (["--json"] if as_json else [])
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""                                  # nothing half-printed, with --json or without
+    line = _one_line(cap.err)
+    assert f"--record {root}: " in line and why in line
+
+
+def _busy_port():
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen()
+    return s, s.getsockname()[1]
+
+
+def test_what_the_live_view_needs_is_checked_before_anything_is_built(tmp_path, monkeypatch, capsys):
+    _no_rig(monkeypatch)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    base = ["slew", "--virtual", "--no-record", "--json"]
+    holder, port = _busy_port()
+    with holder:
+        cases = [
+            (["--rerun", "save=/nonexistent/x.rrd"], "--rerun save /nonexistent/x.rrd: the directory /nonexistent "
+                                                      "does not exist"),
+            (["--rerun", f"save={tmp_path}"], "is a directory, not a file"),
+            (["--rerun", f"serve={port}"], f"--rerun serve={port}: cannot listen on 127.0.0.1:{port}: "
+                                           "Address already in use"),
+            (["--rerun", "serve=99999"], "needs a port number"),
+        ]
+        if sys.platform.startswith("linux"):
+            cases.append((["--rerun", "spawn"], "no display to open a viewer on"))
+        for extra, needle in cases:
+            assert main(base + extra) == 2, extra
+            cap = capsys.readouterr()
+            assert cap.out == "" and needle in _one_line(cap.err), (extra, cap.err)
+    assert list(tmp_path.iterdir()) == []                  # the probes left nothing behind
+
+
+def test_a_virtual_run_never_waits_for_a_viewer_it_is_replayed_afterwards(tmp_path, monkeypatch, capsys):
+    # With a display (here only pretended), spawn is the default sink. A virtual run is sent to the
+    # viewer from its recording by `labrig view` in a process of its own, started after the run:
+    # no live stream (no viewer waited for), one detached command.
+    import subprocess
+
+    import labrig.live
+    import labrig.view_cmd
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.delenv("CI", raising=False)
+    started = []
+
+    class FakePopen:
+        def __init__(self, argv, **kw):
+            started.append((argv, kw))
+
+    def no_stream(*a, **k):
+        raise AssertionError("a virtual run with a recording streamed live (and would wait for the viewer)")
+
+    monkeypatch.setattr(labrig.view_cmd.subprocess, "Popen", FakePopen)
+    monkeypatch.setattr(labrig.live, "build_stream", no_stream)
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.3", "--record", str(tmp_path / "runs"),
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(started) == 1
+    argv, kw = started[0]
+    assert argv == [sys.executable, "-m", "labrig.cli", "view", out["record_dir"]]
+    assert kw["start_new_session"] and kw["stdin"] == kw["stdout"] == kw["stderr"] == subprocess.DEVNULL
+    # the command is a working `labrig view` of that run (here into a file: there is no display)
+    monkeypatch.undo()
+    rrd = tmp_path / "replay.rrd"
+    done = subprocess.run(argv + ["--save", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert f"{load(out['record_dir']).n_rows} rows of" in done.stderr and rrd.stat().st_size > 0
+
+
+def test_a_virtual_run_without_a_recording_streams_live(tmp_path, monkeypatch, capsys):
+    import labrig.live
+    import labrig.view_cmd
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.delenv("CI", raising=False)
+    asked = []
+    monkeypatch.setattr(labrig.live, "build_stream", lambda spec, *a, **k: asked.append(spec))
+    monkeypatch.setattr(labrig.view_cmd, "replay_detached", lambda d: asked.append(("replay", d)))
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.2", "--no-record", "--json"]) == 0
+    assert asked == [None]                                 # the default sink (spawn), streamed; no replay
+
+
+def test_emulate_spin_is_milliseconds_like_slews(monkeypatch, capsys):
+    from labrig.sim import emulator
+
+    got = []
+    monkeypatch.setattr(emulator, "serve_on_new_pty", lambda rig, seed=None, spin_s=None: got.append(spin_s) or 0)
+    assert main(["emulate", "--spin", "0.2"]) == 0
+    assert main(["emulate"]) == 0
+    assert got == [pytest.approx(2e-4), emulator.SPIN_S]
+    for bad in ("abc", "-1", "nan", "full", "inf"):
+        assert main(["emulate", "--spin", bad]) == 2
+        line = _one_line(capsys.readouterr().err)
+        assert line == f"error: labrig emulate: --spin must be milliseconds >= 0, got {bad!r}"
+
+
+def test_every_command_defaults_to_the_solar_panel(capsys):
+    from labrig.cli import _parser
+
+    p = _parser()
+    for argv in (["design"], ["slew"], ["calibrate"], ["emulate"]):
+        assert p.parse_args(argv).rig == "solar-panel", argv
+    assert main(["design", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["rig"] == "solar-panel"
+
+
+@pytest.mark.parametrize("command", ["slew", "design"])
+def test_feedback_is_explained_in_the_help(command, capsys):
+    with pytest.raises(SystemExit) as done:
+        main([command, "--help"])
+    assert done.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())      # argparse wraps lines
+    i = text.rindex("--feedback {angle,angle+root,all}")      # the options list, after the usage
+    help_text = text[i:i + 400]
+    for words in ("angle, the hub angle alone", "angle+root, the angle and the root strain gauge",
+                  "all, the angle and every strain gauge", "default: the rig file's controller.feedback"):
+        assert words in help_text, words

@@ -123,7 +123,29 @@ def test_reconstructed_tip_deflection_matches_the_truth(tmp_path):
     assert err < 0.05 * peak, (err, peak)
 
 
-def test_serve_listens_on_loopback_only(tmp_path):
+def _listen_addrs(port):
+    """The local addresses (hex, as /proc/net/tcp{,6} give them) with a socket listening on port."""
+    listening = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = open(table).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            f = line.split()
+            addr, p = f[1].rsplit(":", 1)
+            if int(p, 16) == port and f[3] == "0A":          # LISTEN
+                listening.append(addr)
+    return listening
+
+
+def _assert_loopback_only(port, what):
+    listening = _listen_addrs(port)
+    assert listening, f"{what} is not listening"
+    assert all(a == "0100007F" for a in listening), listening   # 127.0.0.1, never 0.0.0.0 / ::
+
+
+def test_serve_listens_on_loopback_only_and_says_where(tmp_path, capfd):
     cfg = config.load("steel-beam")
     port = _free_port()
     live = LiveStream(cfg, f"serve={port}")
@@ -132,22 +154,14 @@ def test_serve_listens_on_loopback_only(tmp_path):
         while not live._live and time.monotonic() < deadline and not live.warnings:
             time.sleep(0.02)
         assert live._live, live.warnings
-        listening = []
-        for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-            try:
-                lines = open(table).read().splitlines()[1:]
-            except OSError:
-                continue
-            for line in lines:
-                f = line.split()
-                addr, p = f[1].rsplit(":", 1)
-                if int(p, 16) == port and f[3] == "0A":          # LISTEN
-                    listening.append(addr)
-        assert listening, "the gRPC server is not listening"
-        assert all(a == "0100007F" for a in listening), listening   # 127.0.0.1, never 0.0.0.0 / ::
+        _assert_loopback_only(port, "the gRPC server")
         socket.create_connection(("127.0.0.1", port), timeout=1).close()
     finally:
         live.close()
+    # the streaming process said where to connect, once, after its server listened
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    lines = [ln for ln in capfd.readouterr().err.splitlines() if url in ln]
+    assert lines == [f"live view served at {url}: open it with  rerun {url}"]
 
 
 def test_unreachable_viewer_never_changes_the_run(tmp_path):
@@ -299,3 +313,182 @@ def test_arrow_columns_are_the_arrays_reruns_own_builders_make():
         assert mine.as_arrow_array().type == ref.as_arrow_array().type
         assert mine.as_arrow_array().equals(ref.as_arrow_array())
         assert len(mine.as_arrow_array()) == k
+
+
+# ---------------------------------------------------------------- the spawned viewer, labrig view
+
+
+def _stop(proc):
+    import signal
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except Exception:                                  # noqa: BLE001
+            proc.kill()
+            proc.wait()
+
+
+def test_the_spawned_viewer_is_reruns_own_bound_to_loopback():
+    """The command line spawn starts, checked without starting a viewer: rerun's own CLI (asked
+    only its version), its server bound to 127.0.0.1, never 0.0.0.0 (the viewer's default)."""
+    import subprocess
+
+    from labrig.live import viewer_command
+
+    cmd = viewer_command(9876)
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and cmd[cmd.index("--port") + 1] == "9876"
+    assert not {"0.0.0.0", "::", "--serve-web", "--web-viewer"} & set(cmd)
+    version = subprocess.run([cmd[0], "--version"], capture_output=True, text=True, timeout=30).stdout
+    assert version.startswith(f"rerun-cli {rr.__version__} ")
+
+
+def _read_viewer_file(path):
+    """An .rrd the viewer's --save wrote: it ends without the footer a FileSink writes (the viewer
+    was stopped by a signal), which rerun's reader warns about and reads past."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        return read_rrd(path)
+
+
+def _headless(monkeypatch, tmp_path, port):
+    """spawn's own command line and its real viewer binary, with a file in place of the window
+    (the viewer's --save: it listens and receives exactly as with a display)."""
+    import labrig.live as live
+
+    real = live.viewer_command
+    saved = tmp_path / "viewer.rrd"
+    monkeypatch.setattr(live, "VIEWER_PORT", port)
+    monkeypatch.setattr(live, "viewer_command", lambda p=None, executable=None: real(p) + ["--save", str(saved)])
+    n_before = len(live._viewers)
+    return saved, lambda: live._viewers[n_before:]
+
+
+def test_a_spawned_viewer_listens_on_loopback_only_and_gets_the_live_stream(tmp_path, monkeypatch):
+    from labrig.record import load
+
+    port = _free_port()
+    saved, spawned = _headless(monkeypatch, tmp_path, port)
+    cfg = config.load("steel-beam")
+    live = LiveStream(cfg, "spawn")
+    try:
+        (viewer,) = spawned()                              # started before the run, by labrig itself
+        _, res = _slew(live, duration=0.4, record_dir=tmp_path / "run")
+        assert live.close() == 0 and res.exit_code == 0 and not live.warnings
+        _assert_loopback_only(port, "the spawned viewer")
+    finally:
+        for proc in spawned():
+            _stop(proc)
+    run = load(tmp_path / "run")
+    got = _read_viewer_file(saved)
+    np.testing.assert_array_equal(got["/angle"]["tick"], run["tick"])
+    np.testing.assert_array_equal(got["/angle"]["values"][:, 0], run["angle_rad"])
+
+
+def test_view_spawns_a_loopback_viewer_where_there_is_a_display(tmp_path, monkeypatch):
+    from labrig.cli import main
+    from labrig.record import load
+
+    _slew(None, duration=0.3, record_dir=tmp_path / "run")
+    port = _free_port()
+    saved, spawned = _headless(monkeypatch, tmp_path, port)
+    monkeypatch.setenv("DISPLAY", ":0")
+    try:
+        assert main(["view", str(tmp_path / "run")]) == 0
+        (viewer,) = spawned()
+        _assert_loopback_only(port, "the spawned viewer")
+    finally:
+        for proc in spawned():
+            _stop(proc)
+    np.testing.assert_array_equal(_read_viewer_file(saved)["/angle"]["values"][:, 0],
+                                  load(tmp_path / "run")["angle_rad"])
+
+
+def test_view_without_a_display_or_with_a_bad_file_is_one_line_before_the_replay(tmp_path, monkeypatch, capsys):
+    import labrig.live
+    import labrig.view_cmd
+    from labrig.cli import main
+
+    _slew(None, duration=0.2, record_dir=tmp_path / "run")
+    run = str(tmp_path / "run")
+
+    def refuse(*a, **k):
+        raise AssertionError("replayed, or a viewer started, despite the bad environment")
+
+    monkeypatch.setattr(labrig.view_cmd, "replay", refuse)
+    monkeypatch.setattr(labrig.live, "_spawn_viewer", refuse)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", 0))
+    holder.listen()
+    busy = holder.getsockname()[1]
+    cases = [
+        ([run], "labrig view: no display to open a viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+                "use --save FILE.rrd, or --serve[=PORT]"),
+        ([run, "--save", "/nonexistent/x.rrd"], "labrig view: --save /nonexistent/x.rrd: the directory /nonexistent "
+                                                "does not exist"),
+        ([run, "--save", str(tmp_path)], "is a directory, not a file"),
+        ([run, f"--serve={busy}"], f"labrig view: --serve={busy}: cannot listen on 127.0.0.1:{busy}: "
+                                   "Address already in use"),
+        ([run, "--serve=0"], "needs a port number 1-65535, got '0'"),
+        ([run, "--serve", "--save", "x.rrd"], "--save and --serve cannot be combined"),
+    ]
+    with holder:
+        for argv, needle in cases:
+            assert main(["view", *argv]) == 2, argv
+            err = capsys.readouterr().err
+            assert needle in err and err.count("\n") == 1 and "Traceback" not in err, (argv, err)
+
+
+def test_view_serve_holds_the_replay_on_loopback_for_a_viewer_until_ctrl_c(tmp_path):
+    """``labrig view RUN --serve=PORT`` with no display: it prints the URL, listens on 127.0.0.1
+    only, a viewer started by hand receives the run (here rerun's binary saving to a file), and
+    Ctrl-C ends it with exit 130."""
+    import signal
+    import subprocess
+    import sys
+
+    from labrig.live import viewer_command
+    from labrig.record import load
+
+    _slew(None, duration=0.3, record_dir=tmp_path / "run")
+    run = load(tmp_path / "run")
+    port = _free_port()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    view = subprocess.Popen([sys.executable, "-m", "labrig.cli", "view", str(tmp_path / "run"), f"--serve={port}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    client = None
+    try:
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        line = view.stderr.readline()
+        assert line.strip() == (f"serving {run.n_rows} rows of {tmp_path / 'run'} at {url}: open it with  "
+                                f"rerun {url}  (Ctrl-C ends)")
+        _assert_loopback_only(port, "labrig view --serve")
+        saved = tmp_path / "client.rrd"
+        cmd = viewer_command(_free_port())
+        client = subprocess.Popen([*cmd[:cmd.index("--memory-limit")], "--save", str(saved), url],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  env={**env, "RERUN_APP_ONLY": "true"})
+        got, deadline = None, time.monotonic() + 60
+        while time.monotonic() < deadline:                 # until the client has every row
+            try:
+                got = _read_viewer_file(saved)
+                if len(got.get("/angle", {}).get("values", [])) == run.n_rows:
+                    break
+            except Exception:                              # noqa: BLE001 - not written yet, or mid-write
+                pass
+            time.sleep(0.2)
+        np.testing.assert_array_equal(got["/angle"]["values"][:, 0], run["angle_rad"])
+        np.testing.assert_array_equal(got["/angle"]["tick"], run["tick"])
+        view.send_signal(signal.SIGINT)
+        assert view.wait(timeout=30) == 130
+        assert view.stderr.read().strip() == "interrupted"
+    finally:
+        for proc in (view, client):
+            if proc is not None:
+                _stop(proc)
+        view.stderr.close()

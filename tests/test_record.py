@@ -520,3 +520,51 @@ def test_new_run_dir(tmp_path: Path) -> None:
     c = new_run_dir(tmp_path / "runs", "../evil/rig", now=when.astimezone(local))
     assert c.parent == tmp_path / "runs" and c.name == "20261214-052337-evil-rig"
     assert new_run_dir(tmp_path, "x").name.endswith("-x")
+
+
+# ----------------------------------------------------------------------------- the recording root
+
+
+def test_check_root_creates_a_usable_root_and_leaves_nothing_else(tmp_path: Path) -> None:
+    from labrig.record import check_root
+
+    root = tmp_path / "a" / "b" / "runs"
+    assert check_root(root) == root and root.is_dir()
+    assert list(root.iterdir()) == []                       # the probe directory is gone
+    assert check_root(root) == root                          # an existing empty root is fine too
+    assert new_run_dir(root, "x").parent == root
+
+
+@pytest.mark.parametrize("case", ["file", "under_file", "proc_missing", "proc"])
+def test_check_root_refuses_a_root_that_cannot_take_a_run_with_one_line(tmp_path: Path, case: str) -> None:
+    from labrig.record import check_root
+
+    afile = tmp_path / "afile"
+    afile.write_text("not a directory")
+    root, why = {
+        "file": (afile, "a file is in the way, not a directory"),
+        "under_file": (afile / "sub" / "runs", f"a file is in the way ({afile}), not a directory"),
+        "proc_missing": (Path("/proc/nope"), "cannot be created: No such file or directory"),
+        "proc": (Path("/proc"), "not writable"),
+    }[case]
+    if str(root).startswith("/proc") and not sys.platform.startswith("linux"):
+        pytest.skip("/proc is Linux's")
+    with pytest.raises(RecordingError) as err:
+        check_root(root, what="--record")
+    msg = str(err.value)
+    assert msg.startswith(f"--record {root}: ") and why in msg and "\n" not in msg
+    assert afile.read_text() == "not a directory"            # what was in the way is untouched
+    with pytest.raises(RecordingError):                      # the run directory's maker says the same
+        new_run_dir(root, "x")
+
+
+def test_a_long_root_is_named_within_bounds(tmp_path: Path) -> None:
+    from labrig.record import check_root
+
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    root = afile / ("x" * 5000)
+    with pytest.raises(RecordingError) as err:
+        check_root(root)
+    msg = str(err.value)
+    assert len(msg) < 400 and "a file is in the way" in msg and msg.startswith(f"recording root {str(root)[:40]}")
