@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
-from typing import Callable, Protocol, TextIO
+from typing import Callable, ContextManager, Protocol, TextIO
 
 
 class Aborted(Exception):
@@ -53,15 +54,22 @@ class OperatorSetter:
 
     At each prompt: Enter samples, ``r`` redoes the point (after sampling: discards it), ``q``
     aborts without writing anything.
+
+    ``hold``: called for each prompt, a context manager the prompt waits inside — whatever keeps
+    the device safe and its link alive for as long as the person takes (the caller's: this package
+    knows no device; ``labrig.calib_cmd`` passes the rig's ``keep_safe``). None: nothing to keep.
     """
 
-    def __init__(self, ask: Callable[[str], str] = input, out: TextIO | None = None) -> None:
+    def __init__(self, ask: Callable[[str], str] = input, out: TextIO | None = None,
+                 hold: Callable[[], ContextManager] | None = None) -> None:
         self._ask = ask
         self._out = out
+        self._hold = hold if hold is not None else contextlib.nullcontext
 
     def _prompt(self, text: str) -> str:
         try:
-            answer = self._ask(text)
+            with self._hold():
+                answer = self._ask(text)
         except EOFError:
             raise Aborted("input closed") from None
         answer = answer.strip().lower()

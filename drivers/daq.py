@@ -16,6 +16,8 @@ are concrete here, so the safety rules are enforced once, for every backend:
   that is pulled, must not leave the motor powered. A backend whose hardware has no watchdog
   emulates one with :class:`Watchdog` on the device side of the link (the sim, a microcontroller).
   Consequence for the loop: it writes every tick, zeros included (a write is the keep-alive).
+  While the host waits on something else (a person at a prompt), ``keep_safe()`` holds the
+  outputs at 0 V and keeps the link fed from a thread, for any backend.
 * **Faults are typed** — ``read()`` validates each sample with a :class:`SampleCheck` (sequence
   +1, time strictly increasing, optional max age, device status) and raises the matching
   :mod:`drivers.faults` exception; an ``OSError`` from a backend hook becomes ``Disconnected``.
@@ -30,6 +32,7 @@ from __future__ import annotations
 import abc
 import enum
 import math
+import threading
 import time
 from dataclasses import dataclass
 from types import TracebackType
@@ -56,7 +59,7 @@ _isfinite = math.isfinite
 
 __all__ = [
     "DAQ", "DAQFault", "DeviceFault", "DeviceStatus", "Disconnected", "DroppedSamples",
-    "LimitSwitchTripped", "NotOpen", "OpenBridge", "ReadTimeout", "Sample", "SampleCheck",
+    "LimitSwitchTripped", "NotOpen", "OpenBridge", "ReadTimeout", "SafeHold", "Sample", "SampleCheck",
     "SensorRail", "StaleSample", "Watchdog", "describe_status",
 ]
 
@@ -345,6 +348,9 @@ class DAQ(abc.ABC):
         self.name = _checks.name(type(self).__name__, "name", name)
         self.sample_check = sample_check if sample_check is not None else SampleCheck(self.name)
         self._is_open = False
+        # Taken by what uses the device from a second thread (the keep-alive of keep_safe) and by
+        # what may run beside it (a backend's out-of-band requests); never on the tick path.
+        self._io_lock = threading.RLock()
 
     # ---- what a backend provides -------------------------------------------------------
 
@@ -535,6 +541,18 @@ class DAQ(abc.ABC):
     def _idle(self) -> None:
         """Backend hook for :meth:`idle` (default: nothing)."""
 
+    def keep_safe(self, period_s: float | None = None) -> "SafeHold":
+        """A context manager for the times the host waits on something else (a person at a prompt):
+        inside it the device is kept at 0 V with its digital outputs low and the link fed, for as
+        long as it lasts, by a thread that writes the zero outputs every ``period_s`` (default a
+        fifth of ``watchdog_s``) and drops the samples that arrive (``discard_buffered``). On exit
+        the thread is joined, what arrived meanwhile is dropped and the sequence check starts
+        afresh: the next read is a fresh sample, not a stale one nor a false gap. A fault the thread
+        met (the link gone) is raised on exit; a sample with status bits is kept for the next read.
+        The caller must not read or write while inside (out-of-band requests that take
+        ``_io_lock``, such as an emulator's fixture, may)."""
+        return SafeHold(self, self.watchdog_s / 5.0 if period_s is None else period_s)
+
     def zero_outputs(self) -> None:
         """Write 0 V on every analog output and clear the digital outputs (stays open)."""
         self._require_open("zero outputs")
@@ -557,3 +575,56 @@ class DAQ(abc.ABC):
             return fn(*args)
         except OSError as e:
             raise Disconnected(f"{self.name}: {what} failed: {e}") from e
+
+
+class SafeHold:
+    """:meth:`DAQ.keep_safe`'s context manager (see there)."""
+
+    def __init__(self, daq: DAQ, period_s: float) -> None:
+        self.daq = daq
+        self.period_s = _checks.positive("SafeHold", "period_s", period_s)
+        self.writes = 0                      # zero writes made by the thread
+        self.dropped = 0                     # samples it dropped
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> "SafeHold":
+        daq = self.daq
+        daq._require_open("keep the outputs safe")
+        with daq._io_lock:
+            daq._guard("write", daq._write_zero)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"{daq.name} keep-alive", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        daq = self.daq
+        while not self._stop.wait(self.period_s):
+            try:
+                with daq._io_lock:
+                    daq._guard("write", daq._write_zero)
+                    self.writes += 1
+                    self.dropped += daq.discard_buffered()
+            except BaseException as e:  # noqa: BLE001 - kept for the waiting thread, raised on exit
+                self.error = e
+                return
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        daq = self.daq
+        try:
+            if self.error is None and daq.is_open:
+                with daq._io_lock:
+                    daq._guard("write", daq._write_zero)
+                    self.dropped += daq.discard_buffered()
+        except DAQFault as e:
+            self.error = e
+        daq.sample_check.reset()
+        if self.error is not None and exc_type is None:
+            raise self.error

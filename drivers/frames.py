@@ -10,17 +10,24 @@ units, so no scaling is agreed between the two ends and nothing is lost to it).
 
 Host → device:
 
-* ``HELLO``  u16 protocol version.                        The device answers ``INFO``.
-* ``START``  (empty) outputs to 0 V, digital outputs low, sample seq restarts at 0, stream on.
-* ``CMD``    u32 digital-output word, n_ao × f64 volts.   Applied on arrival; feeds the watchdog.
-* ``STOP``   (empty) outputs to 0 V, digital outputs low, stream off.
+* ``HELLO``   u16 protocol version.                        The device answers ``INFO``.
+* ``START``   (empty) outputs to 0 V, digital outputs low, sample seq restarts at 0, stream on.
+* ``CMD``     u32 digital-output word, n_ao × f64 volts.   Applied on arrival; feeds the watchdog.
+* ``STOP``    (empty) outputs to 0 V, digital outputs low, stream off.
+* ``FIXTURE`` u8 op, i8 direction, f64 value: put the rig at a known calibration point. Only an
+              emulated device (INFO flag ``EMULATED``) acts on it and answers ``ACK``; a real device
+              must ignore it (the host never sends it one).
 
 Device → host:
 
-* ``INFO``   u16 version, u8 n_ai, u8 n_ao, u8 n_do, f64 sample rate Hz, f64 watchdog s,
-             f64 device clock now s, then the device's name (UTF-8, the rest of the payload).
+* ``INFO``   u16 version, u8 n_ai, u8 n_ao, u8 n_do, u8 flags, f64 sample rate Hz, f64 watchdog s,
+             f64 device clock now s, u8 length of the rig name, the rig name (UTF-8), then the
+             device's name (UTF-8, the rest of the payload).
 * ``SAMPLE`` u32 seq, f64 t (device clock, s), u16 status (``drivers.daq.DeviceStatus``),
              u32 digital inputs, n_ai × f64 volts.
+* ``ACK``    u8 type acknowledged (FIXTURE), u8 result (0 applied), u32 seq of the first sample
+             taken under the new state, then why not (UTF-8, when the result is not 0). Sent after
+             every sample taken before the point was set and before any taken after it.
 
 :class:`FrameParser` takes bytes as they come (any chunking) and yields whole frames. Bytes that
 are not a valid frame (no sync, a bad CRC, an unknown type, a length that disagrees with the
@@ -34,18 +41,26 @@ import binascii
 import struct
 from dataclasses import dataclass
 
-VERSION = 1
+VERSION = 2                      # 2: INFO carries flags and the rig's name; FIXTURE and ACK
 SYNC = b"\xa5\x5a"
 HEADER = 4                       # sync (2) + type + len
 OVERHEAD = HEADER + 2            # + crc
 MAX_PAYLOAD = 255
 
-HELLO, START, CMD, STOP = 0x01, 0x02, 0x03, 0x04
-INFO, SAMPLE = 0x81, 0x82
-NAMES = {HELLO: "HELLO", START: "START", CMD: "CMD", STOP: "STOP", INFO: "INFO", SAMPLE: "SAMPLE"}
+HELLO, START, CMD, STOP, FIXTURE = 0x01, 0x02, 0x03, 0x04, 0x05
+INFO, SAMPLE, ACK = 0x81, 0x82, 0x83
+NAMES = {HELLO: "HELLO", START: "START", CMD: "CMD", STOP: "STOP", FIXTURE: "FIXTURE", INFO: "INFO",
+         SAMPLE: "SAMPLE", ACK: "ACK"}
+
+EMULATED = 0x01                  # INFO flag: the device is an emulator (it has a fixture: FIXTURE frames)
+# FIXTURE ops, by code: the known points of calibration.points.Point (its kind) and taking them off.
+FIXTURE_OPS = ("release", "rest", "angle", "load", "deflection")
 
 _HELLO = struct.Struct("<H")
-_INFO = struct.Struct("<HBBBddd")
+_INFO_V1 = struct.Struct("<HBBBddd")          # version 1 (no flags, no rig name): parsed to be refused by name
+_INFO = struct.Struct("<HBBBBdddB")
+_FIXTURE = struct.Struct("<Bbd")
+_ACK = struct.Struct("<BBI")
 _CMD_HEAD = struct.Struct("<I")
 _SAMPLE_HEAD = struct.Struct("<IdHI")
 _CRC = struct.Struct("<H")
@@ -74,6 +89,8 @@ class DeviceInfo:
     watchdog_s: float
     device_now: float
     name: str
+    rig: str = ""                # the rig the device serves ("" from a device that does not say)
+    emulated: bool = False       # an emulator: it accepts FIXTURE (INFO flag EMULATED)
 
 
 def frame(kind: int, payload: bytes = b"") -> bytes:
@@ -88,11 +105,33 @@ def hello(version: int = VERSION) -> bytes:
     return frame(HELLO, _HELLO.pack(version))
 
 
+def _cut(text: str, n: int) -> bytes:
+    """``text`` as UTF-8 in at most ``n`` bytes, cut at a character boundary (never half a sequence)."""
+    return text.encode("utf-8")[:max(0, n)].decode("utf-8", errors="ignore").encode("utf-8")
+
+
 def info(d: DeviceInfo) -> bytes:
-    # The name is cut to fit the frame at a character boundary (never half a UTF-8 sequence).
-    name = d.name.encode("utf-8")[:MAX_PAYLOAD - _INFO.size].decode("utf-8", errors="ignore").encode("utf-8")
-    return frame(INFO, _INFO.pack(d.version, d.n_ai, d.n_ao, d.n_do, d.sample_rate_hz, d.watchdog_s,
-                                  d.device_now) + name)
+    """An INFO frame: the rig's name first, the device's name in what is left (``d.version`` 1: the
+    old layout, without flags or rig, as a device of that version sends it)."""
+    if d.version == 1:
+        return frame(INFO, _INFO_V1.pack(1, d.n_ai, d.n_ao, d.n_do, d.sample_rate_hz, d.watchdog_s, d.device_now)
+                     + _cut(d.name, MAX_PAYLOAD - _INFO_V1.size))
+    rig = _cut(d.rig, min(255, MAX_PAYLOAD - _INFO.size))
+    name = _cut(d.name, MAX_PAYLOAD - _INFO.size - len(rig))
+    flags = EMULATED if d.emulated else 0
+    return frame(INFO, _INFO.pack(d.version, d.n_ai, d.n_ao, d.n_do, flags, d.sample_rate_hz, d.watchdog_s,
+                                  d.device_now, len(rig)) + rig + name)
+
+
+def fixture(op: str, value: float = 0.0, direction: int = 0) -> bytes:
+    """A FIXTURE frame: ``op`` one of FIXTURE_OPS, ``value`` the point's (rad, N or m), ``direction``
+    the approach of an angle point (+1 from below, −1 from above, 0 none)."""
+    return frame(FIXTURE, _FIXTURE.pack(FIXTURE_OPS.index(op), int(direction), float(value)))
+
+
+def ack(kind: int, result: int, next_seq: int, why: str = "") -> bytes:
+    """An ACK frame of a ``kind`` frame: ``result`` 0 applied (else refused, ``why``)."""
+    return frame(ACK, _ACK.pack(kind, result, next_seq & 0xFFFFFFFF) + _cut(why, MAX_PAYLOAD - _ACK.size))
 
 
 def command(ao_volts, do: int) -> bytes:
@@ -112,9 +151,36 @@ def parse_hello(payload: bytes) -> int:
 
 
 def parse_info(payload: bytes) -> DeviceInfo:
-    v, n_ai, n_ao, n_do, rate, wd, now = _INFO.unpack_from(payload)
-    name = payload[_INFO.size:].decode("utf-8", errors="replace")
-    return DeviceInfo(v, n_ai, n_ao, n_do, rate, wd, now, name)
+    """The INFO of a version-2 device, or of a version-1 one (no flags, no rig name: a host refuses
+    it by its version, and names it). ValueError if the payload is too short for its version."""
+    (v,) = _HELLO.unpack_from(payload)
+    if v == 1:
+        v, n_ai, n_ao, n_do, rate, wd, now = _INFO_V1.unpack_from(payload)
+        return DeviceInfo(v, n_ai, n_ao, n_do, rate, wd, now, payload[_INFO_V1.size:].decode("utf-8", "replace"))
+    if len(payload) < _INFO.size:
+        raise ValueError(f"INFO of protocol version {v} with a {len(payload)}-byte payload (at least "
+                         f"{_INFO.size} needed)")
+    v, n_ai, n_ao, n_do, flags, rate, wd, now, n_rig = _INFO.unpack_from(payload)
+    end = _INFO.size + n_rig
+    if end > len(payload):
+        raise ValueError(f"INFO says its rig name is {n_rig} bytes long, {len(payload) - _INFO.size} follow")
+    return DeviceInfo(v, n_ai, n_ao, n_do, rate, wd, now, payload[end:].decode("utf-8", errors="replace"),
+                      rig=payload[_INFO.size:end].decode("utf-8", errors="replace"),
+                      emulated=bool(flags & EMULATED))
+
+
+def parse_fixture(payload: bytes) -> tuple[str, float, int]:
+    """(op, value, direction) of a FIXTURE payload; ValueError for an op code that is not one."""
+    code, direction, value = _FIXTURE.unpack(payload)
+    if code >= len(FIXTURE_OPS):
+        raise ValueError(f"unknown FIXTURE op {code}")
+    return FIXTURE_OPS[code], value, direction
+
+
+def parse_ack(payload: bytes) -> tuple[int, int, int, str]:
+    """(type acknowledged, result, next sample seq, why) of an ACK payload."""
+    kind, result, seq = _ACK.unpack_from(payload)
+    return kind, result, seq, payload[_ACK.size:].decode("utf-8", errors="replace")
 
 
 def parse_command(payload: bytes) -> tuple[list[float], int]:
@@ -136,7 +202,11 @@ def _length_ok(kind: int, n: int) -> bool:
     if kind == HELLO:
         return n == _HELLO.size
     if kind == INFO:
-        return n >= _INFO.size
+        return n >= _INFO_V1.size            # the shortest layout (version 1); parse_info checks the rest
+    if kind == FIXTURE:
+        return n == _FIXTURE.size
+    if kind == ACK:
+        return n >= _ACK.size
     if kind == CMD:
         return n >= _CMD_HEAD.size and (n - _CMD_HEAD.size) % 8 == 0
     if kind == SAMPLE:

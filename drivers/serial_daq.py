@@ -7,11 +7,13 @@ and a deadline (pyserial's ``timeout`` setter reconfigures the port with a syste
 ``inter_byte_timeout`` does nothing on Linux).
 
 Open: STOP (a device still streaming from an earlier session goes quiet), HELLO, wait for INFO,
-check it against what the rig file says the device has (channel counts, watchdog, sample rate;
-:class:`drivers.faults.LinkProtocol` if it differs), then START: the device zeroes its outputs and
-streams from seq 0. The device clock is mapped onto the host's ``time.monotonic`` once, at INFO
-(host receive time − the device's ``now``: the offset includes one transfer, so sample times are
-at most that late); drift between the two clocks is not tracked (over a 10-s slew at 50 ppm it is
+check it against what the rig file says the device has (protocol version, the rig it serves,
+channel counts, watchdog, sample rate; :class:`drivers.faults.LinkProtocol` if it differs), then
+START: the device zeroes its outputs and streams from seq 0. ``identify()`` does the same without
+the START (who is there, before anything is armed or recorded). ``fixture()`` sets a known
+calibration point on an emulated device (FIXTURE, answered by ACK). The device clock is mapped
+onto the host's ``time.monotonic`` once, at INFO (host receive time − the device's ``now``: the
+offset includes one transfer, so sample times are at most that late); drift between the two clocks is not tracked (over a 10-s slew at 50 ppm it is
 0.5 ms, below the sample-age checks; a long acquisition would need a tracked offset).
 
 Faults: a corrupt frame (bad sync, CRC, type or length) raises ``LinkProtocol`` naming the bytes;
@@ -25,6 +27,7 @@ import io
 import math
 import os
 import select
+import struct
 import time
 
 import numpy as np
@@ -48,13 +51,16 @@ class SerialDAQ(DAQ):
                      device's INFO must agree (n_do: at least this many digital outputs)
     baudrate:        for a real UART (a pty ignores it)
     open_timeout:    how long to wait for the device's INFO, s
+    rig:             the rig file's name: the device must say it serves this rig (None: not checked)
     """
 
     def __init__(self, port: str, *, n_ai: int, n_ao: int, n_do: int, watchdog_s: float,
                  sample_rate_hz: float | None = None, baudrate: int = 921600, open_timeout: float = 2.0,
-                 name: str = "serial rig", sample_check: SampleCheck | None = None) -> None:
+                 name: str = "serial rig", sample_check: SampleCheck | None = None,
+                 rig: str | None = None) -> None:
         super().__init__(name=name, sample_check=sample_check)
         self.port_name = str(port)
+        self.rig = rig
         self._n_ai, self._n_ao, self._n_do = int(n_ai), int(n_ao), int(n_do)
         self._watchdog_s = float(watchdog_s)
         self._rate = None if sample_rate_hz is None else float(sample_rate_hz)
@@ -146,9 +152,90 @@ class SerialDAQ(DAQ):
         """Runs of corrupt bytes discarded since the DAQ was built."""
         return self._parser.errors
 
+    def fixture(self, op: str, value: float = 0.0, direction: int = 0, timeout: float = 1.0) -> int:
+        """Put an emulated device's rig at a known calibration point (FIXTURE, ``frames.FIXTURE_OPS``)
+        and wait for its ACK; returns the seq of the first sample taken under the new state.
+
+        The samples that arrive before the ACK were taken before the point was set: they are dropped
+        (one with status bits is kept for the next read, which raises its fault), and the sequence
+        check starts afresh, so the next read is the first sample under the new state. The link
+        stays fed while it waits (zero CMDs: 0 V, outputs low). Only for a device whose INFO says it
+        is emulated (RuntimeError otherwise: FIXTURE is never sent to a real device); LinkProtocol
+        if the device refuses the point or no ACK comes within ``timeout`` s."""
+        self._require_open("set a fixture")
+        info = self.info
+        if info is None or not info.emulated:
+            raise RuntimeError(f"{self.name}: the device on {self.port_name} is not an emulator: it has no fixture")
+        data = frames.fixture(op, value, direction)
+        feed_every = self._watchdog_s / 5.0
+        with self._io_lock:
+            keep = self._pending if self._pending is not None and self._pending.status else None
+            self._pending = None
+            self._send(data)
+            now = _monotonic()
+            deadline, next_feed = now + timeout, now + feed_every
+            while True:
+                try:
+                    fr = self._parser.next()
+                except frames.FrameError as e:
+                    raise LinkProtocol(f"{self.name}: {e} on {self.port_name}, awaiting the fixture's ACK") from None
+                if fr is not None:
+                    kind, payload = fr
+                    if kind == _SAMPLE:
+                        s = self._sample(payload)
+                        if s.status and keep is None:
+                            keep = s
+                    elif kind == frames.ACK:
+                        what, result, seq, why = frames.parse_ack(payload)
+                        if what != frames.FIXTURE:
+                            continue
+                        if result:
+                            raise LinkProtocol(f"{self.name}: the device on {self.port_name} refused the fixture "
+                                               f"{op} {value:g} (result {result}: {why[:80]})")
+                        break
+                    continue
+                now = _monotonic()
+                if now >= deadline:
+                    raise LinkProtocol(f"{self.name}: no ACK of the fixture {op} {value:g} from {self.port_name} "
+                                       f"within {timeout:g} s")
+                if now >= next_feed:
+                    self._write_zero()
+                    next_feed = now + feed_every
+                self._fill(min(deadline, next_feed) - now)
+        self._pending = keep
+        self.sample_check.reset()
+        return self._seq_base + seq
+
     # ---- backend hooks -------------------------------------------------------------------------
 
     def _open(self) -> None:
+        self._open_port()
+        try:
+            self._handshake()
+            self._send(frames.frame(frames.START))
+        except BaseException:
+            self.info = None
+            self._release()
+            raise
+        self._seq_base, self._last_raw, self._last_t, self._pending = 0, -1, -math.inf, None
+
+    def identify(self) -> frames.DeviceInfo:
+        """Who is on the port, without starting the stream: open the port, STOP, HELLO, the INFO
+        checked as ``open`` checks it, release the port. The device is left stopped (0 V, outputs
+        low). Raises what ``open`` raises (``Disconnected``: nothing answers; ``LinkProtocol``: not
+        the device the rig file says)."""
+        if self.is_open:
+            raise RuntimeError(f"{self.name}: identify() is for a closed port (it is open)")
+        try:
+            self._open_port()
+            try:
+                return self._handshake()
+            finally:
+                self._release()
+        except OSError as e:
+            raise Disconnected(f"{self.name}: identify failed on {self.port_name}: {e}") from e
+
+    def _open_port(self) -> None:
         import serial  # pyserial; here so that the drivers package imports without it
 
         try:
@@ -164,19 +251,18 @@ class SerialDAQ(DAQ):
             self._release()
             raise Disconnected(f"{self.name}: cannot use {self.port_name}: no file descriptor to wait on "
                                f"({e.__class__.__name__}: {e})") from None
-        try:
-            self._port.reset_input_buffer()
-            self._parser.clear()
-            self._send(frames.frame(frames.STOP))
-            self._send(frames.hello())
-            self.info = info = self._await_info()
-            self._check_info(info)
-            self._send(frames.frame(frames.START))
-        except BaseException:
-            self.info = None
-            self._release()
-            raise
-        self._seq_base, self._last_raw, self._last_t, self._pending = 0, -1, -math.inf, None
+
+    def _handshake(self) -> frames.DeviceInfo:
+        """STOP, HELLO, the INFO awaited and checked (``self.info``, None if it fails)."""
+        self.info = None
+        self._port.reset_input_buffer()
+        self._parser.clear()
+        self._send(frames.frame(frames.STOP))
+        self._send(frames.hello())
+        info = self._await_info()
+        self._check_info(info)
+        self.info = info
+        return info
 
     def _await_info(self) -> frames.DeviceInfo:
         deadline = _monotonic() + self.open_timeout
@@ -193,7 +279,14 @@ class SerialDAQ(DAQ):
                 kind, payload = fr
                 if kind == frames.INFO:
                     rx = _monotonic()
-                    info = frames.parse_info(payload)
+                    try:
+                        info = frames.parse_info(payload)
+                    except (ValueError, struct.error) as e:
+                        raise LinkProtocol(f"{self.name}: the device on {self.port_name} sent an INFO that "
+                                           f"does not parse: {e}") from None
+                    if info.version != frames.VERSION:
+                        raise LinkProtocol(f"{self.name}: the device on {self.port_name} ({info.name[:60]}) "
+                                           f"speaks protocol version {info.version}, labrig speaks {frames.VERSION}")
                     for what, v in (("clock", info.device_now), ("sample rate", info.sample_rate_hz),
                                     ("watchdog", info.watchdog_s)):
                         if not math.isfinite(v) or (what != "clock" and v <= 0):
@@ -211,9 +304,12 @@ class SerialDAQ(DAQ):
                                    f"within {self.open_timeout:g} s")
 
     def _check_info(self, info: frames.DeviceInfo) -> None:
-        where = f"{self.name}: the device on {self.port_name} ({info.name})"
+        where = f"{self.name}: the device on {self.port_name} ({info.name[:60]})"
         if info.version != frames.VERSION:
             raise LinkProtocol(f"{where} speaks protocol version {info.version}, labrig speaks {frames.VERSION}")
+        if self.rig is not None and info.rig != self.rig:
+            serves = f"serves rig {info.rig[:60]!r}" if info.rig else "does not say which rig it serves"
+            raise LinkProtocol(f"{where} {serves}, the rig file is {self.rig!r}")
         for what, got, want in (("analog inputs", info.n_ai, self._n_ai), ("analog outputs", info.n_ao, self._n_ao)):
             if got != want:
                 raise LinkProtocol(f"{where} has {got} {what}, the rig file's wiring needs {want}")

@@ -1,11 +1,22 @@
 """``labrig calibrate``: run the calibration procedures on a rig, write the calibration file, and
 find and apply the calibration in force.
 
-* :class:`SimFixtureSetter` sets each known point on the simulated rig through ``rig.sim.fixture``
-  (the procedures in :mod:`calibration` never touch the simulated physics themselves).
+* Who sets the points: :class:`SimFixtureSetter` on the in-process simulated rig
+  (``rig.sim.fixture.set_point``), :class:`LinkFixtureSetter` on an emulated device over its link
+  (FIXTURE frames, the same ``set_point`` in the emulator), ``calibration.OperatorSetter`` on
+  hardware — each prompt waits inside :func:`keep_safe` (0 V, amplifier disabled, the link fed).
 * :func:`load_calibration` validates a file (labrig.schema) against the rig: BadInput, one line.
-* :func:`newest_valid` is what ``labrig slew`` uses; :func:`apply_calibration` puts a calibration
-  into a Rig's pot and gauges.
+* Where: ``labrig calibrate`` writes to the per-user data directory (:func:`user_calibration_dir`:
+  ``$LABRIG_DATA_DIR``, else ``$XDG_DATA_HOME/labrig``, else ``~/.local/share/labrig``, then
+  ``calibrations/``) unless ``--dir``/``--out`` say otherwise; the lookup searches that directory
+  and the rig file's ``calibration.directory`` (relative to the working directory).
+* Which may arm what (:func:`unusable`): a calibration of the simulated rig (made on ``sim`` or
+  ``emulator``) serves only the simulated backends; one made over the serial link (``serial``)
+  serves only ``serial``, and only the same kind of device (an emulated device's arms an emulated
+  device, hardware's arms hardware: the device says which in its INFO); on hardware c_p and c_s
+  must have been fitted (not the rig file's nominal values).
+* :func:`newest_valid` and :func:`slew_calibration` are what ``labrig slew`` uses;
+  :func:`apply_calibration` puts a calibration into a Rig's pot and gauges.
 """
 
 from __future__ import annotations
@@ -15,6 +26,7 @@ import dataclasses
 import datetime as _dt
 import json
 import math
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,13 +34,22 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from drivers.faults import DAQFault, LinkProtocol
 from labrig import __version__
 from labrig.errors import BadInput
 from labrig.rig import SIMULATED, check_port   # SIMULATED: the simulated rig, in this process or as a device
 from labrig.schema import build, spec
 
 SENSORS = ("zero", "angle", "strain", "all")
-EXIT_ABORTED = 130
+FITTED = ("c_p", "c_s")      # what a hardware calibration must have fitted (not nominal) to arm
+MAX_SKIPPED_SHOWN = 2        # skipped files named in a lookup's message (the rest counted)
+
+
+class CalibrationStopped(BadInput):
+    """A calibration stopped by a fault of the device or its link (the rig left at 0 V): one line,
+    exit 3 as an interlock stop of a slew (a BadInput only for the CLI's one-line reporting)."""
+
+    exit_code = 3
 
 
 # ---- the calibration file's schema -------------------------------------------------------------
@@ -59,6 +80,7 @@ class CalFile:
     software: dict = spec({})
     method: dict = spec({})
     result: CalResult = spec()
+    device: dict | None = spec(None, doc="the device it was made over (a link backend): name, rig, emulated")
     zero: dict | None = spec(None)
     angle: dict | None = spec(None)
     # strain: a list of per-gauge mappings, checked by _check_file (the schema has no list[dict])
@@ -107,61 +129,186 @@ def load_calibration(path: str | Path, cfg: Any) -> dict:
     return out
 
 
-def _directory(cfg: Any, directory: str | Path | None) -> Path:
-    return Path(directory) if directory is not None else Path(cfg.calibration.directory)
+def user_data_dir() -> Path:
+    """The per-user data directory: ``$LABRIG_DATA_DIR``, else ``$XDG_DATA_HOME/labrig`` (an absolute
+    path, as the XDG spec requires), else ``~/.local/share/labrig``."""
+    env = os.environ.get("LABRIG_DATA_DIR")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_DATA_HOME")
+    if xdg and os.path.isabs(xdg):
+        return Path(xdg) / "labrig"
+    return Path.home() / ".local" / "share" / "labrig"
+
+
+def user_calibration_dir() -> Path:
+    """Where ``labrig calibrate`` writes by default: ``calibrations/`` in :func:`user_data_dir`."""
+    return user_data_dir() / "calibrations"
+
+
+def calibration_dirs(cfg: Any, directory: str | Path | None = None) -> list[Path]:
+    """The directories searched for calibrations: ``directory`` alone if given, else the rig file's
+    ``calibration.directory`` (relative to the working directory) and :func:`user_calibration_dir`."""
+    if directory is not None:
+        return [Path(directory)]
+    dirs = [Path(cfg.calibration.directory)]
+    try:
+        user = user_calibration_dir()
+    except RuntimeError:        # no home directory to be found: the rig file's directory only
+        return dirs
+    if user.resolve() != dirs[0].resolve():
+        dirs.append(user)
+    return dirs
+
+
+def _rig_arg(cfg: Any) -> str:
+    """What ``--rig`` takes for this rig: its name if it is a shipped rig, else its file."""
+    from labrig.config import RIGS_DIR
+
+    src = str(getattr(cfg, "source", "") or "")
+    if not src or src.startswith("<") or (os.sep not in src and (RIGS_DIR / src).is_file()):
+        return cfg.name
+    return src
+
+
+def fix_command(cfg: Any, backend: str, port: str | None = None) -> str:
+    """The command that makes a calibration for ``backend`` (a sim calibration serves the emulator too)."""
+    rig = _rig_arg(cfg)
+    if backend in SIMULATED:
+        return f"labrig calibrate --rig {rig} --yes"
+    if backend == "serial":
+        return f"labrig calibrate --rig {rig} --backend serial --port {port or 'PATH'}"
+    return f"labrig calibrate --rig {rig} --backend {backend}"
+
+
+def device_record(info: Any) -> dict | None:
+    """A device's INFO as a calibration file records it (None: no device, the in-process sim)."""
+    if info is None:
+        return None
+    return {"name": info.name, "rig": info.rig, "emulated": bool(info.emulated), "protocol": info.version}
+
+
+def _created(cal: dict) -> _dt.datetime:
+    created = _dt.datetime.fromisoformat(cal["created"])
+    return created if created.tzinfo is not None else created.replace(tzinfo=_dt.timezone.utc)
 
 
 def _age_days(cal: dict, now: _dt.datetime) -> float:
-    created = _dt.datetime.fromisoformat(cal["created"])
-    if created.tzinfo is None:
-        created = created.replace(tzinfo=_dt.timezone.utc)
-    return (now - created).total_seconds() / 86400.0
+    return (now - _created(cal)).total_seconds() / 86400.0
+
+
+def unusable(cal: dict, backend: str, *, device: dict | None = None, fitted: bool = True) -> str | None:
+    """Why calibration ``cal`` may not be used on ``backend`` (None: it may).
+
+    A calibration of the simulated rig (made on ``sim`` or ``emulator``) never arms hardware, nor
+    the reverse: its constants are the simulation's, whatever the rig's name. One made over the
+    serial link serves ``serial`` only, on the same kind of device (``device``: the INFO of the
+    device the slew will drive; None: not known, not checked). On hardware (``fitted``) c_p and c_s
+    must have been fitted, not left at the rig file's nominal values (a ``--sensor zero`` run)."""
+    p, made_on = cal.get("file", "<calibration>"), cal.get("backend")
+    if (made_on in SIMULATED) != (backend in SIMULATED):
+        return (f"{p} was made on {'the simulated rig' if made_on in SIMULATED else 'hardware'} "
+                f"(backend {made_on!r}), not {backend!r}")
+    if backend in SIMULATED:
+        return None
+    if device is not None:
+        made = bool((cal.get("device") or {}).get("emulated", False))
+        if made != bool(device.get("emulated")):
+            return (f"{p} was made on {'an emulated device' if made else 'hardware'}, the device now attached is "
+                    f"{'an emulator' if device.get('emulated') else 'hardware'} ({str(device.get('name'))[:40]})")
+    if fitted:
+        sources = (cal.get("result") or {}).get("sources") or {}
+        missing = [k for k in FITTED if sources.get(k, "nominal") == "nominal"]
+        if missing:
+            return f"{p} did not fit {' and '.join(missing)} (nominal in its result.sources)"
+    return None
+
+
+def _shown(items: list[str]) -> str:
+    """The first MAX_SKIPPED_SHOWN items (each at most 200 characters), and how many more."""
+    out = [i if len(i) <= 200 else i[:197] + "..." for i in items[:MAX_SKIPPED_SHOWN]]
+    if len(items) > MAX_SKIPPED_SHOWN:
+        out.append(f"{len(items) - MAX_SKIPPED_SHOWN} more")
+    return "; ".join(out)
 
 
 def newest_valid(cfg: Any, backend: str, directory: str | Path | None = None,
-                 now: _dt.datetime | None = None) -> tuple[dict | None, str | None]:
-    """The newest valid, fresh calibration file of the rig, or (None, why not).
+                 now: _dt.datetime | None = None, *, device: dict | None = None, port: str | None = None,
+                 fitted: bool = True) -> tuple[dict | None, str | None]:
+    """The newest (by ``created``) valid, fresh calibration of the rig that may be used on
+    ``backend`` (:func:`unusable`) over :func:`calibration_dirs`, or (None, why not).
 
-    Invalid files are skipped (the warning names them). A calibration older than
-    ``calibration.max_age_days`` is stale: None with a warning (the loop then uses the nominal
-    constants on the simulated rig and refuses to arm on hardware)."""
+    Invalid or unusable files newer than the one chosen are skipped and named in the note. A
+    calibration older than ``calibration.max_age_days`` is stale: None with a warning (the loop then
+    uses the nominal constants on the simulated rig and refuses to arm on hardware). Every note
+    without a calibration names the command that makes one (``port``: the serial port's)."""
     from calibration import results
 
-    d = _directory(cfg, directory)
+    dirs = calibration_dirs(cfg, directory)
     now = now or _dt.datetime.now(_dt.timezone.utc)
-    skipped = []
-    for p in results.candidates(d, cfg.name):
-        try:
-            cal = load_calibration(p, cfg)
-        except BadInput as exc:
-            skipped.append(str(exc))
+    found: list[dict] = []
+    broken: list[tuple[str, str]] = []          # (file name, why) of the files that do not load
+    for d in dirs:
+        for p in results.candidates(d, cfg.name):
+            try:
+                found.append(load_calibration(p, cfg))
+            except BadInput as exc:
+                broken.append((p.name, str(exc)))
+    found.sort(key=_created, reverse=True)
+    skipped: list[str] = []
+    for cal in found:
+        why = unusable(cal, backend, device=device, fitted=fitted)
+        if why is not None:
+            skipped.append(why)
             continue
-        if not _serves(cal.get("backend"), backend):
-            # A calibration of the simulated rig must never arm hardware (nor the other way round):
-            # its constants are the simulation's, whatever the rig's name.
-            skipped.append(f"{p} was made on {'the simulated rig' if cal.get('backend') in SIMULATED else 'hardware'} "
-                           f"(backend {cal.get('backend')!r}), not {backend!r}")
-            continue
+        name = Path(cal["file"]).name
+        skipped += [w for n, w in broken if n >= name]
         age = _age_days(cal, now)
         if age > cfg.calibration.max_age_days:
-            return None, (f"calibration {p} is stale ({age:.1f} days old; calibration.max_age_days is "
-                          f"{cfg.calibration.max_age_days:g})" + _nominal_note(backend))
-        note = f"; skipped: {'; '.join(skipped)}" if skipped else ""
-        return cal, (f"newer calibration files are invalid{note}" if skipped else None)
-    why = f"no valid calibration of {cfg.name} in {d}/"
+            return None, (f"calibration {cal['file']} is stale ({age:.1f} days old; calibration.max_age_days is "
+                          f"{cfg.calibration.max_age_days:g})" + _nominal_note(cfg, backend, port))
+        return cal, (f"newer calibration files are invalid; skipped: {_shown(skipped)}" if skipped else None)
+    skipped += [w for _, w in broken]
+    why = f"no valid calibration of {cfg.name} in {' or '.join(f'{d}/' for d in dirs)}"
     if skipped:
-        why += f" (skipped: {'; '.join(skipped)})"
-    return None, why + _nominal_note(backend)
+        why += f" (skipped: {_shown(skipped)})"
+    return None, why + _nominal_note(cfg, backend, port)
 
 
-def _serves(made_on: Any, backend: str) -> bool:
-    """Whether a calibration made on backend ``made_on`` may be used on ``backend``."""
-    return (made_on in SIMULATED) == (backend in SIMULATED)
+def _nominal_note(cfg: Any, backend: str, port: str | None = None) -> str:
+    if backend in SIMULATED:
+        return (f"; using the rig file's nominal constants (simulated rig): `{fix_command(cfg, backend)}` "
+                "calibrates it")
+    return f"; run `{fix_command(cfg, backend, port)}` before arming hardware"
 
 
-def _nominal_note(backend: str) -> str:
-    return ("; using the rig file's nominal constants (simulated rig)" if backend in SIMULATED
-            else "; run `labrig calibrate` before arming hardware")
+def slew_calibration(rig: Any, file: str | Path | None = None, port: str | None = None,
+                     now: _dt.datetime | None = None) -> tuple[dict | None, str | None]:
+    """The calibration ``labrig slew`` arms with, and the note to show (why there is none, files
+    skipped): ``file`` (``--calibration``) if given — BadInput (one line) if it is not valid for
+    this rig, its backend and its device, or stale — else :func:`newest_valid`. On the serial
+    backend the device is asked who it is first (``Rig.identify``: nothing armed, nothing
+    recorded): a port where nothing answers is BadInput, a device serving another rig (or not
+    what the rig file says) is ``link_protocol``, exit 2."""
+    cfg, backend = rig.cfg, rig.backend
+    device = None
+    if backend == "serial":
+        try:
+            device = device_record(rig.identify())
+        except LinkProtocol as exc:
+            raise BadInput(f"link_protocol: {exc} (never armed)") from None
+    if file is None:
+        return newest_valid(cfg, backend, now=now, device=device, port=port)
+    cal = load_calibration(file, cfg)
+    why = unusable(cal, backend, device=device)
+    if why is None:
+        age = _age_days(cal, now or _dt.datetime.now(_dt.timezone.utc))
+        if age > cfg.calibration.max_age_days:
+            why = f"is stale ({age:.1f} days old; calibration.max_age_days is {cfg.calibration.max_age_days:g})"
+    if why is not None:
+        raise BadInput(f"labrig slew: --calibration {file}: {why.removeprefix(str(file) + ' ')}; "
+                       f"`{fix_command(cfg, backend, port)}` makes one")
+    return cal, None
 
 
 def apply_calibration(rig: Any, cal: dict) -> None:
@@ -186,53 +333,76 @@ def apply_calibration(rig: Any, cal: dict) -> None:
 # ---- who sets the points -------------------------------------------------------------------------
 
 class SimFixtureSetter:
-    """Sets each known point on the simulated rig with ``rig.sim.fixture`` (unattended ``--yes``).
-
-    Angles with backlash: the known angle is set on the drive side of the gear train (the motor is
-    turned to the mark) and the hub, dragged through the dead zone from the approach direction,
-    rests against the trailing tooth flank, half the gap behind — as on the real rig, where the
-    same mark approached from below and from above gives two pot readings.
+    """Sets each known point on the in-process simulated rig with ``rig.sim.fixture.set_point``
+    (unattended ``--yes``; see there for how angles are set through the gear backlash).
     ``wrong``: {point index: angle error, rad} — an operator who set those points wrongly (tests).
     """
 
     def __init__(self, rig: Any, wrong: dict[int, float] | None = None) -> None:
         self.fx = rig.sim.fixture
-        self.model = rig.sim.model
         self.wrong = dict(wrong or {})
         self.count = 0
 
-    def _half_gap(self) -> float:
-        bl = self.model.sim.backlash
-        return 0.5 * bl.gap if self.model.split else 0.0
-
     def set(self, point: Any) -> None:
-        fx = self.fx
         err = self.wrong.get(self.count, 0.0)
         self.count += 1
         if point.kind in ("rest", "angle"):
-            drive = (0.0 if point.kind == "rest" else point.value) + err
-            hub = drive - point.direction * self._half_gap()
-            fx.set_angle(hub)
-            if fx.load != 0.0:
-                fx.tip_load(0.0)
-            if self.model.split:
-                fx.set_state(theta_motor=drive)
-        elif point.kind == "load":
-            if not fx.clamped:
-                fx.set_angle(0.0)
-            fx.tip_load(point.value)
-        elif point.kind == "deflection":
-            if not fx.clamped:
-                fx.set_angle(0.0)
-            fx.tip_deflection(point.value)
+            value = (0.0 if point.kind == "rest" else point.value) + err
         else:
-            raise BadInput(f"sim fixture: cannot set a {point.kind!r} point")
+            value = point.value
+        self.fx.set_point(point.kind, value, point.direction)
 
     def review(self, point: Any, volts: list[float]) -> bool:
         return True
 
     def finish(self) -> None:
         self.fx.release()
+
+
+class LinkFixtureSetter:
+    """Sets each known point on an emulated device over its link (``SerialDAQ.fixture``: a FIXTURE
+    frame, applied by the emulator with the same ``Fixture.set_point``), unattended: ``--backend
+    emulator``, or ``--backend serial`` on a device whose INFO says it is emulated. Only such a
+    device accepts FIXTURE; a real one has no fixture (the operator sets its points)."""
+
+    def __init__(self, rig: Any) -> None:
+        info = getattr(rig.daq, "info", None)
+        if info is None or not info.emulated:
+            raise BadInput(f"labrig calibrate: the device on {getattr(rig.daq, 'port_name', rig.backend)} is not "
+                           "an emulator: it has no fixture (the operator sets each point)")
+        self.daq = rig.daq
+        self.release_error: DAQFault | None = None
+
+    def set(self, point: Any) -> None:
+        self.daq.fixture(point.kind, point.value, point.direction)
+
+    def review(self, point: Any, volts: list[float]) -> bool:
+        return True
+
+    def finish(self) -> None:
+        # Called on every way out of the procedures (also after a fault of the link): a release that
+        # cannot reach the device must not hide the fault that ended the run.
+        if not self.daq.is_open:
+            return
+        try:
+            self.daq.fixture("release")
+        except DAQFault as exc:
+            self.release_error = exc
+
+
+def keep_safe(rig: Any):
+    """What a person is waited for inside (``OperatorSetter(hold=...)``, the confirmation prompt):
+    the amplifier disabled and braked, then the DAQ's ``keep_safe`` (0 V and outputs low written
+    from a thread well inside the device watchdog, the arriving samples dropped, fresh ones after)."""
+    rig.safe()
+    return rig.daq.keep_safe()
+
+
+def _ask(text: str) -> str:
+    """A prompt on stderr (stdout is the result's: --json), the answer from stdin."""
+    sys.stderr.write(text)
+    sys.stderr.flush()
+    return input()
 
 
 # ---- running a calibration -----------------------------------------------------------------------
@@ -284,9 +454,11 @@ def strain_values(cfg: Any, method: str) -> list[float]:
 
 
 def calibrate(rig: Any, setter: Any, opts: CalOptions, base: dict | None = None,
-              backend: str = "sim") -> dict:
+              backend: str = "sim", device: dict | None = None) -> dict:
     """Run the chosen procedures on an open rig and return the calibration file's mapping (not
-    written). Raises CalibrationRejected / Aborted from the procedures."""
+    written). ``backend``: what the file records it was made on (the link: sim, emulator, serial);
+    ``device``: the device's INFO (:func:`device_record`) on a link backend. Raises
+    CalibrationRejected / Aborted from the procedures, the DAQ's faults."""
     import calibration as C
     from calibration.procedures import BeamGeometry
 
@@ -307,7 +479,7 @@ def calibrate(rig: Any, setter: Any, opts: CalOptions, base: dict | None = None,
 
     now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0)
     doc: dict = {"format": 1, "rig": cfg.name, "date": now.date().isoformat(), "created": now.isoformat(),
-                 "backend": backend,
+                 "backend": backend, **({"device": device} if device is not None else {}),
                  "software": {"labrig": __version__, "calibration": "1", "numpy": np.__version__,
                               "python": sys.version.split()[0]},
                  "method": {}}
@@ -364,11 +536,20 @@ def calibrate(rig: Any, setter: Any, opts: CalOptions, base: dict | None = None,
 
 
 def write(cfg: Any, doc: dict, opts: CalOptions) -> Path:
+    """Write ``doc`` to ``opts.out``, or ``<rig>-<date>.yaml`` in ``opts.directory`` (default:
+    :func:`user_calibration_dir`), atomically."""
     from calibration import results
 
-    path = opts.out or (_directory(cfg, opts.directory) / results.file_name(cfg.name,
-                                                                             _dt.date.fromisoformat(doc["date"])))
-    return results.write_atomic(Path(path), doc)
+    return results.write_atomic(Path(out_path(cfg, doc, opts)), doc)
+
+
+def out_path(cfg: Any, doc: dict, opts: CalOptions) -> Path:
+    from calibration import results
+
+    if opts.out is not None:
+        return Path(opts.out)
+    d = Path(opts.directory) if opts.directory is not None else user_calibration_dir()
+    return d / results.file_name(cfg.name, _dt.date.fromisoformat(doc["date"]))
 
 
 def summary_json(doc: dict, path: Path | str | None) -> dict:
@@ -417,7 +598,9 @@ def format_table(doc: dict, path: Path | str | None) -> str:
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     c = subparsers.add_parser("calibrate", help="calibrate c_p, c_s and the zero offsets; write a calibration file")
     c.add_argument("--rig", default="solar-panel", help="shipped rig name or path (default: solar-panel)")
-    c.add_argument("--backend", default="sim", help="DAQ backend: sim (the simulated rig, the default) or serial")
+    c.add_argument("--backend", default="sim",
+                   help="DAQ backend: sim (the simulated rig, the default), emulator (the simulated rig as a "
+                        "device, over its link) or serial (a labrig I/O device, --port)")
     c.add_argument("--port", default=None, metavar="PATH", help="serial port of the serial backend")
     c.add_argument("--sensor", choices=SENSORS, default="all", help="which procedure(s) to run (default: all)")
     c.add_argument("--points", type=int, default=None, metavar="N",
@@ -425,10 +608,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     c.add_argument("--samples", type=int, default=None, metavar="N", help="samples averaged per point")
     c.add_argument("--method", choices=("load", "deflection"), default="load",
                    help="strain the beam by known tip loads or known tip deflections (default: load)")
-    c.add_argument("--yes", action="store_true", help="run unattended (simulated rig: the fixture sets each point)")
+    c.add_argument("--yes", action="store_true",
+                   help="start without asking; on the simulated rig or an emulated device the fixture sets each "
+                        "point (unattended), on hardware the operator still sets each one when prompted")
     c.add_argument("--out", default=None, metavar="FILE", help="write the calibration here")
     c.add_argument("--dir", default=None, metavar="DIR",
-                   help="calibration directory (default: the rig file's calibration.directory, calibrations/)")
+                   help="calibration directory (default: write to the per-user data directory, "
+                        "$LABRIG_DATA_DIR or ~/.local/share/labrig, calibrations/; search it and the rig "
+                        "file's calibration.directory)")
     c.add_argument("--show", action="store_true", help="print the calibration in force and exit")
     c.add_argument("--file", default=None, metavar="FILE", help="with --show: this calibration file")
     c.add_argument("--seed", type=int, default=None, help="simulated rig's random seed")
@@ -438,7 +625,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from calibration import Aborted, CalibrationError, OperatorSetter
     from labrig import config
     from labrig.rig import build_rig
 
@@ -447,7 +633,8 @@ def run(args: argparse.Namespace) -> int:
         if args.file is not None:
             cal = load_calibration(args.file, cfg)
         else:
-            cal, why = newest_valid(cfg, args.backend, args.dir)
+            # Shown also when it would not arm hardware (c_p or c_s nominal): that is what --show is for.
+            cal, why = newest_valid(cfg, args.backend, args.dir, fitted=False)
             if cal is None:
                 raise BadInput(f"labrig calibrate --show: {why.split(';')[0]}")
         print(json.dumps(summary_json(cal, cal["file"])) if args.json else format_table(cal, cal["file"]))
@@ -456,37 +643,72 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"labrig calibrate: --points must be >= 5 (the pot fit needs 5 angles), got {args.points}")
     if args.samples is not None and args.samples < 2:
         raise BadInput(f"labrig calibrate: --samples must be >= 2, got {args.samples}")
-    if args.backend == "emulator":
-        raise BadInput("labrig calibrate: the emulator's fixture is in its own process; calibrate the "
-                       "simulated rig with --backend sim (its calibration serves the emulator too)")
     check_port("labrig calibrate", args.backend, args.port)
-    rig = build_rig(cfg, args.backend, seed=args.seed, port=args.port, realtime=args.backend != "sim")
-    if rig.sim is not None:
-        if not args.yes:
-            if not sys.stdin.isatty():
-                raise BadInput("labrig calibrate: the simulated fixture sets every point; pass --yes to run "
-                               "unattended")
-            if input(f"calibrate {cfg.name} on the simulated rig (the fixture sets each point)? [y/N] ") \
-                    .strip().lower() not in ("y", "yes"):
-                print("calibration aborted; nothing written", file=sys.stderr)
-                return EXIT_ABORTED
-        setter: Any = SimFixtureSetter(rig)
-    else:
-        setter = OperatorSetter(out=sys.stderr)
-    base, _ = newest_valid(cfg, args.backend, args.dir) if args.sensor != "all" else (None, None)
+    if args.backend in SIMULATED and not args.yes and not sys.stdin.isatty():
+        raise BadInput("labrig calibrate: the simulated fixture sets every point; pass --yes to run unattended")
+    rig = build_rig(cfg, args.backend, seed=args.seed, port=args.port, realtime=args.backend != "sim",
+                    device_fixture=True)
+    try:
+        return _calibrate_on(rig, cfg, args)
+    finally:
+        rig.release()
+
+
+def _calibrate_on(rig: Any, cfg: Any, args: argparse.Namespace) -> int:
+    from calibration import Aborted, CalibrationError, OperatorSetter
+    from labrig.safety import interlock_for
+
     opts = CalOptions(sensors=args.sensor, points=args.points, samples=args.samples, method=args.method,
                       directory=None if args.dir is None else Path(args.dir),
                       out=None if args.out is None else Path(args.out),
                       progress=lambda line: print(line, file=sys.stderr, flush=True))
+    hold = lambda: keep_safe(rig)  # noqa: E731 - a factory: one hold per prompt
+    where = args.port or args.backend
     try:
-        with rig:
-            doc = calibrate(rig, setter, opts, base=base, backend=args.backend)
+        with rig:          # a port where nothing answers: BadInput from Rig.open, one line
+            device = device_record(getattr(rig.daq, "info", None))
+            emulated = rig.sim is not None or bool(device and device["emulated"])
+            if emulated and not args.yes and not sys.stdin.isatty():
+                raise BadInput(f"labrig calibrate: the emulated device on {where} has a fixture that sets every "
+                               "point; pass --yes to run unattended")
+            with hold():   # the device kept safe and fed while the files are read and the person answers
+                base = None
+                if args.sensor != "all":
+                    base, _ = newest_valid(cfg, args.backend, args.dir, device=device, fitted=False)
+                if not args.yes:
+                    on = ("the simulated rig (the fixture sets each point)" if rig.sim is not None else
+                          f"the emulated device on {where} (its fixture sets each point)" if emulated else
+                          f"the device on {where} (you set each point when prompted; the motor stays off)")
+                    try:
+                        answer = _ask(f"calibrate {cfg.name} on {on}? [y/N] ")
+                    except EOFError:
+                        answer = ""
+                    if answer.strip().lower() not in ("y", "yes"):
+                        raise BadInput("labrig calibrate: not confirmed; nothing written")
+            if rig.sim is not None:
+                setter: Any = SimFixtureSetter(rig)
+            elif emulated:
+                setter = LinkFixtureSetter(rig)
+            else:
+                setter = OperatorSetter(ask=_ask, out=sys.stderr, hold=hold)
+            doc = calibrate(rig, setter, opts, base=base, backend=args.backend, device=device)
     except Aborted as exc:
-        print(f"calibration aborted ({exc}); nothing written", file=sys.stderr)
-        return EXIT_ABORTED
+        text = str(exc) if str(exc).startswith("aborted") else f"aborted ({exc})"
+        raise BadInput(f"labrig calibrate: {text}; nothing written") from None
     except CalibrationError as exc:
         raise BadInput(f"labrig calibrate: {exc}; nothing written") from None
-    path = write(cfg, doc, opts)
+    except LinkProtocol as exc:
+        raise BadInput(f"labrig calibrate: link_protocol: {exc}; nothing written") from None
+    except DAQFault as exc:
+        raise CalibrationStopped(f"labrig calibrate: {interlock_for(exc)}: {exc}; the rig is at 0 V, "
+                                 "nothing written") from None
+    if isinstance(setter, LinkFixtureSetter) and setter.release_error is not None:
+        print(f"warning: the emulated fixture was not released: {setter.release_error}", file=sys.stderr)
+    path = out_path(cfg, doc, opts)
+    try:
+        path = write(cfg, doc, opts)
+    except OSError as exc:
+        raise BadInput(f"labrig calibrate: cannot write {path} ({exc.strerror or exc}); nothing written") from None
     print(json.dumps(summary_json(doc, path)) if args.json else format_table(doc, path))
     return 0
 

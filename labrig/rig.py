@@ -35,7 +35,7 @@ import numpy as np
 from drivers.amplifier import AmpOutput, AmplifierConfig, MotorAmplifier
 from drivers.chain import AnalogChannel
 from drivers.daq import DAQ, Sample, SampleCheck
-from drivers.faults import DAQFault
+from drivers.faults import DAQFault, Disconnected
 from drivers.sensors import PotBridge, StrainBridge
 from drivers.switches import LimitSwitch, LimitSwitchConfig
 from labrig import config as _config
@@ -111,10 +111,34 @@ class Rig:
         return self.daq.is_open
 
     def open(self) -> "Rig":
-        """Open the DAQ (outputs 0 V, digital outputs low) with the amplifier disabled and braked."""
+        """Open the DAQ (outputs 0 V, digital outputs low) with the amplifier disabled and braked.
+
+        On the serial backend a port that cannot be opened or where nothing answers is the
+        environment, not a fault of a run: BadInput (one line, exit 2), the same from every command."""
         self.amplifier.disable(engage_brake=True)
-        self.daq.open()
+        try:
+            self.daq.open()
+        except Disconnected as exc:
+            if self.backend != "serial":
+                raise
+            raise _no_device(exc) from None
         return self
+
+    def identify(self) -> Any:
+        """The device's INFO (``drivers.frames.DeviceInfo``) checked against the rig file — the rig it
+        serves, its channels, watchdog and clock — without opening the rig (the device is left
+        stopped: 0 V, outputs low); None for a backend that has no device to ask (the in-process
+        sim). A port where nothing answers is BadInput, as at :meth:`open`; a device that is not
+        what the rig file says raises ``LinkProtocol``."""
+        ask = getattr(self.daq, "identify", None)
+        if ask is None:
+            return None
+        try:
+            return ask()
+        except Disconnected as exc:
+            if self.backend != "serial":
+                raise
+            raise _no_device(exc) from None
 
     def close(self) -> None:
         """:meth:`safe`, then close the DAQ (even if safe could not reach the device)."""
@@ -222,6 +246,12 @@ class Rig:
         self._write(0.0)
 
 
+def _no_device(exc: Disconnected) -> BadInput:
+    """A serial port that cannot be opened or where nothing answers, as bad environment (one line)."""
+    text = " ".join(str(exc).split())
+    return BadInput(text if len(text) <= 300 else text[:297] + "...")
+
+
 def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChannel:
     chain = cfg.signal_chain
     return AnalogChannel(name=name, range_v=chain.adc_range, bits=chain.adc_bits, gain=gain,
@@ -252,7 +282,8 @@ def check_port(command: str, backend: str, port: str | None) -> None:
 def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | None = None,
               realtime: bool = False, sim_options: Any = None, max_sample_age: float | None = None,
               sample_rate: float | None = None, port: str | None = None,
-              device_cpus: set[int] | None = None, device_spin_s: float | None = None) -> Rig:
+              device_cpus: set[int] | None = None, device_spin_s: float | None = None,
+              device_fixture: bool = False) -> Rig:
     """The Rig of a rig file (a RigConfig, a shipped rig's name or a path).
 
     backend:        "sim" (the simulated rig, in this process), "emulator" (the simulated rig in its
@@ -268,6 +299,7 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
     device_cpus:    the CPUs the emulator's process may use ("emulator"; see
                     ``labrig.sim.emulator.placement``); None = any
     device_spin_s:  how long the emulator spins before each sample instant (None: its default)
+    device_fixture: the emulator ready for FIXTURE frames (a calibration over its link)
     """
     if backend not in BACKENDS:
         raise BadInput(f"backend {backend!r} is not available (available: {', '.join(BACKENDS)})")
@@ -294,7 +326,7 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
                 raise BadInput("the emulator backend runs in real time only (--virtual needs --backend sim)")
             from labrig.sim import emulator
 
-            device = emulator.spawn(cfg, seed=seed, sim_options=sim_options, cpus=device_cpus,
+            device = emulator.spawn(cfg, seed=seed, sim_options=sim_options, cpus=device_cpus, fixture=device_fixture,
                                     **({} if device_spin_s is None else {"spin_s": device_spin_s}))
             port = device.port
         elif not port:
@@ -306,7 +338,7 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
         w = cfg.wiring
         daq = SerialDAQ(port, n_ai=1 + max(w.pot_channel, *w.strain_channels), n_ao=1 + w.motor_channel,
                         n_do=1 + max(w.enable_bit, w.brake_bit), watchdog_s=w.watchdog, sample_rate_hz=rate,
-                        name=f"{backend} rig", sample_check=check)
+                        name=f"{backend} rig", sample_check=check, rig=cfg.name)
     chain, w = cfg.signal_chain, cfg.wiring
     pot = PotBridge.from_adc_cp(channel=_channel("pot", cfg, chain.pot_gain, w.pot_channel),
                                 c_p=chain.c_p * chain.machine_unit)

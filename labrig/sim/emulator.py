@@ -17,9 +17,14 @@ Each sample period the device (``DeviceEmulator.serve``):
 
 Everything else is the sim's own device behaviour (watchdog, faults of the rig file's ``sim:``
 section, FIFO catch-up after a stall). Frames it cannot use are counted and ignored, as a device
-would; HELLO is answered at any time; START restarts the stream from seq 0 with 0 V out; STOP
-zeroes the outputs and stops it. The host going away is not seen on the link (the pty stays open:
-its other end is held by the spawning parent, or by ``labrig emulate``), so a host that stops
+would; HELLO is answered at any time (its INFO names the rig served and carries the ``EMULATED``
+flag); START restarts the stream from seq 0 with 0 V out; STOP zeroes the outputs and stops it.
+FIXTURE sets a known calibration point on the simulated mechanics (``Fixture.set_point``, as the
+in-process setter does: what an operator does by hand on the real rig) and is answered by ACK, sent
+before any sample taken under the new state (``fixture=True`` builds the clamped mechanics first:
+~1 s, which the first point would otherwise stall the device for). The host going away is not seen
+on the link (the pty stays open: its other end is held by the spawning parent, or by ``labrig
+emulate``), so a host that stops
 writing without a STOP leaves the stream running: the device watchdog zeroes the outputs. Frames
 leave through a transmit FIFO (:class:`_TxFifo`): a host that stops reading makes it overflow and
 lose whole frames (a gap in ``seq``), never tear one.
@@ -152,13 +157,15 @@ class DeviceEmulator:
     """Serves one RigSim (real time) on a file descriptor speaking :mod:`drivers.frames`."""
 
     def __init__(self, sim: RigSim, fd: int, *, name: str = "labrig emulator", spin_s: float = SPIN_S,
-                 parent: int | None = None, tx_limit: int = TX_LIMIT) -> None:
+                 parent: int | None = None, tx_limit: int = TX_LIMIT, fixture: bool = False) -> None:
         if not sim.realtime:
             raise ValueError("the emulator needs a real-time RigSim")
         self.sim, self.fd, self.name = sim, fd, name
         self.spin_s = float(spin_s)
         # Every transition matrix now (~0.1 s), not at START: a host's first read would time out.
         sim.stepper.warm()
+        if fixture:
+            sim.fixture.warm()   # a calibration's clamp: its first point set must not stall the device
         self.parser = frames.FrameParser()
         self.streaming = False
         self.ignored = 0          # frames the device could not use (wrong size, not finite, ...)
@@ -168,7 +175,7 @@ class DeviceEmulator:
         # after the seconds of start-up, it may already be init's (the parent died meanwhile).
         self._parent = os.getppid() if parent is None else int(parent)
         self._info = frames.DeviceInfo(frames.VERSION, sim.n_ai, sim.n_ao, sim.n_do, sim.sample_clock_hz,
-                                       sim.watchdog_s, 0.0, name)
+                                       sim.watchdog_s, 0.0, name, rig=sim.cfg.name, emulated=True)
 
     @property
     def sent(self) -> int:
@@ -262,6 +269,8 @@ class DeviceEmulator:
             self.streaming = False
             self._tx.discard_waiting()
             self._close_sim()        # 0 V and outputs low before the mechanics pause
+        elif kind == frames.FIXTURE:
+            self._fixture(payload)
         elif kind == frames.CMD and self.streaming:
             ao, do = frames.parse_command(payload)
             try:
@@ -273,6 +282,18 @@ class DeviceEmulator:
         else:
             self.ignored += 1
         return False
+
+    def _fixture(self, payload: bytes) -> None:
+        """Set the point (the mechanics change now: a sample computed ahead is void) and ACK it with
+        the seq of the next sample, the first taken under it."""
+        try:
+            op, value, direction = frames.parse_fixture(payload)
+            self.sim.fixture.set_point(op, value, direction)
+            result, why = 0, ""
+        except (ValueError, BadInput) as e:
+            self.ignored += 1
+            result, why = 1, str(e)
+        self._send(frames.ack(frames.FIXTURE, result, self.sim._k if self.streaming else 0, why))
 
     def _close_sim(self) -> None:
         if not self.sim.is_open:
@@ -373,14 +394,14 @@ def _sim_document(cfg: RigConfig, seed: int | None, sim_options: Mapping | None)
 
 
 def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | None = None,
-          cpus: set[int] | None = None, spin_s: float = SPIN_S) -> EmulatorProcess:
+          cpus: set[int] | None = None, spin_s: float = SPIN_S, fixture: bool = False) -> EmulatorProcess:
     """Start the emulator of ``cfg`` in a child process on a new pty (see the module docstring).
-    ``cpus``: the CPUs it may run on (None: any)."""
+    ``cpus``: the CPUs it may run on (None: any); ``fixture``: ready for FIXTURE (a calibration)."""
     doc = json.dumps(_sim_document(cfg, seed, sim_options))
     master, slave, port = open_pty()
     try:
         proc = subprocess.Popen([sys.executable, "-m", "labrig.sim.emulator", "--fd", str(master),
-                                 "--spin", repr(float(spin_s))],
+                                 "--spin", repr(float(spin_s)), *(["--fixture"] if fixture else [])],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 pass_fds=(master,), close_fds=True,
                                 # Its own session: a terminal's Ctrl-C (SIGINT to the foreground
@@ -461,7 +482,7 @@ def serve_on_new_pty(rig: str, *, seed: int | None = None, spin_s: float = SPIN_
     sim = RigSim(config.load(rig), seed=seed, realtime=True, name="emulated rig")
     fd, slave, port = open_pty()     # the slave stays open for as long as we serve (a pty's rule)
     try:
-        emu = DeviceEmulator(sim, fd, spin_s=spin_s)
+        emu = DeviceEmulator(sim, fd, spin_s=spin_s, fixture=True)   # by hand: slews and calibrations
         set_timer_slack(1)
         print(f"serving {sim.cfg.name} on {port}: labrig slew --backend serial --port "
               f"{port} --rig {rig}  (Ctrl-C ends)", file=out or sys.stdout, flush=True)
@@ -483,6 +504,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fd", type=int, default=None, help="serve on this inherited fd (spawn() uses it)")
     p.add_argument("--rig", default="solar-panel", help="serve this rig on a new pty and print its path")
     p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--fixture", action="store_true", help="build the fixture's clamped mechanics first (calibrations)")
     p.add_argument("--spin", type=float, default=SPIN_S,
                    help=f"s the device spins before each sample instant (default {SPIN_S:g}; 0: select alone)")
     args = p.parse_args(argv)
@@ -494,7 +516,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0             # it died before the death signal was asked for: none will come
         set_timer_slack(1)       # the sample instants are kept by select's timeout
         emu = DeviceEmulator(_build_sim(json.loads(sys.stdin.read())), args.fd, spin_s=_check_spin(args.spin),
-                             parent=parent)
+                             parent=parent, fixture=args.fixture)
         sys.stdout.buffer.write(READY)
         sys.stdout.flush()
         _serve_reporting(emu)

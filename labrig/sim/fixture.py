@@ -15,6 +15,9 @@ tests do them through ``rig_sim.fixture``. The mechanics change at the current s
   modes, applied as ``tip_load``; clamps the hub where it is if it was free. Returns F.
 * ``release()``: clamp and load off; the beam rings from where it is.
 * ``set_state(...)``: any initial condition (tests).
+* ``set_point(kind, value, direction)``: a known calibration point (``calibration.points.Point``)
+  set as an operator sets it on the real rig. The one implementation of the in-process setter
+  (``labrig.calib_cmd.SimFixtureSetter``) and of the emulated device's FIXTURE frames.
 """
 
 from __future__ import annotations
@@ -104,6 +107,45 @@ class Fixture:
         st.set_load(np.zeros(m.nq))
         st.set_inputs(clamp=False)
         st.state_changed()
+
+    def warm(self) -> None:
+        """Build the clamped hub's transitions now (~1 s), not at the first point set: a device on a
+        real-time clock (the emulator) must not stall that long in a fixture call."""
+        self._sim.stepper._warm_pieces(True)
+
+    def set_point(self, kind: str, value: float = 0.0, direction: int = 0) -> None:
+        """Put the rig at one known calibration point, as an operator sets it on the real rig.
+
+        ``rest``: the hub at 0 (``value`` is an error in setting it, rad: tests), unloaded.
+        ``angle``: the hub at ``value`` rad approached from ``direction`` (+1 below, −1 above). With
+        backlash the known angle is set on the drive side of the gear train (the motor is turned
+        to the mark) and the hub, dragged through the dead zone from the approach direction, rests
+        against the trailing tooth flank, half the gap behind: the same mark approached from below
+        and from above gives two pot readings, as on the real rig. Any tip load is taken off.
+        ``load``: a static tip force ``value`` N on the clamped hub (clamped at 0 if it was free).
+        ``deflection``: the clamped beam's tip pushed ``value`` m (clamped at 0 if it was free).
+        ``release``: clamp and load off. BadInput for another kind or a value that is not finite."""
+        m = self._sim.model
+        if kind in ("rest", "angle"):
+            drive = _finite("angle", value)
+            half_gap = 0.5 * m.sim.backlash.gap if m.split else 0.0
+            self.set_angle(drive - (direction if kind == "angle" else 0) * half_gap)
+            if self._force != 0.0:
+                self.tip_load(0.0)
+            if m.split:
+                self.set_state(theta_motor=drive)
+        elif kind == "load":
+            if not self.clamped:
+                self.set_angle(0.0)
+            self.tip_load(value)
+        elif kind == "deflection":
+            if not self.clamped:
+                self.set_angle(0.0)
+            self.tip_deflection(value)
+        elif kind == "release":
+            self.release()
+        else:
+            raise BadInput(f"sim fixture: cannot set a {kind!r} point")
 
     def set_state(self, *, theta: float | None = None, dtheta: float | None = None,
                   q=None, dq=None, theta_motor: float | None = None) -> None:

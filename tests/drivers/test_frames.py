@@ -104,7 +104,7 @@ def test_hello_round_trip():
         kind, payload = parse_one(F.hello(v))
         assert kind == F.HELLO and F.parse_hello(payload) == v
     kind, payload = parse_one(F.hello())
-    assert F.parse_hello(payload) == F.VERSION == 1
+    assert F.parse_hello(payload) == F.VERSION == 2
 
 
 @pytest.mark.parametrize("kind", [F.START, F.STOP])
@@ -114,24 +114,81 @@ def test_empty_frames_round_trip(kind):
     assert parse_one(fr) == (kind, b"")
 
 
-@pytest.mark.parametrize("name", ["", "labrig µC", "Prüfstand ✓ 梁 🛠", "x" * 226])
-def test_info_round_trip(name):
+@pytest.mark.parametrize("name, rig", [("", ""), ("labrig µC", "solar-panel"),
+                                       ("Prüfstand ✓ 梁 🛠", "Stahl ✓"), ("x" * 200, "steel-beam")])
+@pytest.mark.parametrize("emulated", [False, True])
+def test_info_round_trip(name, rig, emulated):
     d = DeviceInfo(version=0xBEEF, n_ai=255, n_ao=3, n_do=17, sample_rate_hz=1000.0 / 3.0,
-                   watchdog_s=0.1, device_now=123456.789012345, name=name)
+                   watchdog_s=0.1, device_now=123456.789012345, name=name, rig=rig, emulated=emulated)
     kind, payload = parse_one(F.info(d))
     assert kind == F.INFO
     got = F.parse_info(payload)
     assert got == d
     assert bits(got.sample_rate_hz) == bits(d.sample_rate_hz)
     assert bits(got.device_now) == bits(d.device_now)
-    assert payload[29:] == name.encode("utf-8")
+    # The layout of version 2, packed by hand: 31 fixed bytes, the rig's name, the device's name.
+    r = rig.encode("utf-8")
+    head = (struct.pack("<HBBBB", 0xBEEF, 255, 3, 17, 1 if emulated else 0) + bits(1000.0 / 3.0) + bits(0.1)
+            + bits(123456.789012345) + bytes((len(r),)))
+    assert payload == head + r + name.encode("utf-8")
 
 
-def test_info_long_name_is_cut_to_fit_one_frame():
-    d = DeviceInfo(1, 2, 2, 8, 1000.0, 0.1, 0.0, "n" * 400)
+def test_a_version_1_info_parses_for_its_refusal():
+    # The old layout (29 fixed bytes, no flags, no rig): what a host needs to name it and refuse it.
+    payload = struct.pack("<HBBB", 1, 2, 2, 8) + bits(1000.0) + bits(0.1) + bits(5.0) + "old µC".encode()
+    got = F.parse_info(payload)
+    assert (got.version, got.n_ai, got.name, got.rig, got.emulated) == (1, 2, "old µC", "", False)
+    assert F.info(got)[4:-2] == payload
+
+
+@pytest.mark.parametrize("payload, why", [
+    (struct.pack("<HBBBB", 2, 2, 2, 8, 0) + bits(1e3) + bits(0.1) + bits(0.0), "payload"),        # no rig length
+    (struct.pack("<HBBBB", 2, 2, 2, 8, 0) + bits(1e3) + bits(0.1) + bits(0.0) + b"\x09abc", "rig name is 9"),
+])
+def test_a_version_2_info_that_is_too_short_is_refused(payload, why):
+    with pytest.raises(ValueError, match=why):
+        F.parse_info(payload)
+
+
+def test_info_long_names_are_cut_to_fit_one_frame():
+    d = DeviceInfo(2, 2, 2, 8, 1000.0, 0.1, 0.0, "n" * 400, rig="r" * 20)
     fr = F.info(d)
     assert len(fr) == F.OVERHEAD + F.MAX_PAYLOAD
-    assert F.parse_info(parse_one(fr)[1]).name == "n" * (F.MAX_PAYLOAD - 29)
+    got = F.parse_info(parse_one(fr)[1])
+    assert got.rig == "r" * 20 and got.name == "n" * (F.MAX_PAYLOAD - 31 - 20)
+    # A rig name that alone would not fit is cut first to what the frame holds, at a character boundary.
+    got = F.parse_info(parse_one(F.info(DeviceInfo(2, 2, 2, 8, 1e3, 0.1, 0.0, "dev", rig="梁" * 100)))[1])
+    n = (F.MAX_PAYLOAD - 31) // 3                      # 74 three-byte characters, 2 bytes left for the name
+    assert got.rig == "梁" * n and got.name == "dev"[:F.MAX_PAYLOAD - 31 - 3 * n]
+
+
+@pytest.mark.parametrize("op", F.FIXTURE_OPS)
+@pytest.mark.parametrize("value, direction", [(0.0, 0), (-0.123456789, -1), (5e-324, 1), (1e300, 0)])
+def test_fixture_round_trip_and_layout(op, value, direction):
+    fr = F.fixture(op, value, direction)
+    kind, payload = parse_one(fr)
+    assert kind == F.FIXTURE and payload == struct.pack("<Bb", F.FIXTURE_OPS.index(op), direction) + bits(value)
+    got = F.parse_fixture(payload)
+    assert got[0] == op and bits(got[1]) == bits(value) and got[2] == direction
+    assert fr[2] == 0x05 and F.FIXTURE_OPS[:5] == ("release", "rest", "angle", "load", "deflection")
+
+
+def test_fixture_with_an_unknown_op_or_length_is_refused():
+    with pytest.raises(ValueError, match="unknown FIXTURE op 9"):
+        F.parse_fixture(struct.pack("<Bb", 9, 0) + bits(0.0))
+    with pytest.raises(ValueError):
+        F.fixture("clamp", 1.0)
+    p = FrameParser()
+    p.feed(F.frame(F.FIXTURE, b"\x01\x00"))      # 2 bytes, not 10
+    with pytest.raises(FrameError, match="FIXTURE frame with a 2-byte payload"):
+        p.next()
+
+
+@pytest.mark.parametrize("result, why", [(0, ""), (1, "sim fixture: angle must be a finite number, got nan")])
+def test_ack_round_trip_and_layout(result, why):
+    kind, payload = parse_one(F.ack(F.FIXTURE, result, 0x1_0000_0007, why))     # seq wraps at 2**32
+    assert kind == F.ACK and payload == struct.pack("<BBI", 0x05, result, 7) + why.encode()
+    assert F.parse_ack(payload) == (F.FIXTURE, result, 7, why)
 
 
 @pytest.mark.parametrize("ao", [[], [0.0], AWKWARD[:3], AWKWARD])

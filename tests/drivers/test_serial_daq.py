@@ -57,14 +57,19 @@ class FakeDevice:
     on_hello:  bytes to answer HELLO with (called with the host's version); default an INFO frame
                built from ``info`` with the device clock's now. Return b"" to stay silent.
     period:    stream a sample every ``period`` s after START (None: only on :meth:`emit`).
+    on_fixture: bytes to answer FIXTURE with (called with (op, value, direction) under the device's
+               lock, so it may send samples of its own first with ``_sample_frame``); None: ignored,
+               as a real device must.
     """
 
     def __init__(self, master_fd: int, info: F.DeviceInfo = INFO, *, period: float | None = None,
-                 on_hello: Callable[[int], bytes] | None = None) -> None:
+                 on_hello: Callable[[int], bytes] | None = None,
+                 on_fixture: Callable[[str, float, int], bytes] | None = None) -> None:
         self.fd = master_fd
         self.info = info
         self.period = period
         self.on_hello = on_hello
+        self.on_fixture = on_fixture
         self.parser = F.FrameParser()
         self.received: list[tuple[int, bytes]] = []      # every frame from the host, in order
         self.rx_errors: list[F.FrameError] = []
@@ -225,6 +230,8 @@ class FakeDevice:
                     self._next_due = time.monotonic()
                 elif kind == F.STOP:
                     self.streaming, self._next_due = False, math.inf
+                elif kind == F.FIXTURE and self.on_fixture is not None:
+                    self._out += self.on_fixture(*F.parse_fixture(payload))
                 self._cond.notify_all()
 
 
@@ -273,6 +280,8 @@ class Rig:
             if not self.master_closed:
                 os.close(self.master)
             os.close(self.slave)
+            for fd in getattr(self, "extra_fds", []):
+                os.close(fd)
 
 
 @pytest.fixture
@@ -531,7 +540,11 @@ MISMATCHES = {
     "watchdog": (replace(INFO, watchdog_s=0.25), {}, "has a 0.25-s watchdog, the rig file says "
                                                     "wiring.watchdog = 0.1 s"),
     "sample rate": (replace(INFO, sample_rate_hz=500.0), {}, "samples at 500 Hz, the host needs 1000 Hz (one sample per loop tick)"),
-    "version": (replace(INFO, version=2), {}, "speaks protocol version 2, labrig speaks 1"),
+    "old version": (replace(INFO, version=1), {}, "speaks protocol version 1, labrig speaks 2"),
+    "new version": (replace(INFO, version=3), {}, "speaks protocol version 3, labrig speaks 2"),
+    "another rig": (replace(INFO, rig="steel-beam"), {"rig": "solar-panel"},
+                    "serves rig 'steel-beam', the rig file is 'solar-panel'"),
+    "no rig": (INFO, {"rig": "solar-panel"}, "does not say which rig it serves, the rig file is 'solar-panel'"),
 }
 
 
@@ -792,3 +805,146 @@ def test_a_port_without_a_file_descriptor_is_disconnected_in_one_line():
     with pytest.raises(Disconnected) as ei:
         daq.open()
     assert "cannot use loop://" in str(ei.value) and "\n" not in str(ei.value) and not daq.is_open
+
+
+# ---- identify, fixture, keep_safe ------------------------------------------------------------------
+
+def test_identify_says_who_is_there_without_starting_the_stream(rig):
+    dev = rig.start(replace(INFO, rig="solar-panel", emulated=True))
+    daq = rig.daq(rig="solar-panel")
+    info = daq.identify()
+    assert (info.rig, info.emulated, info.name, info.version) == ("solar-panel", True, "fake labrig µC", F.VERSION)
+    dev.wait_kinds(F.STOP, F.HELLO)
+    time.sleep(0.02)
+    assert dev.kinds() == [F.STOP, F.HELLO]           # no START, no CMD: left stopped at 0 V
+    assert not daq.is_open and port_is_free(rig)
+    daq.open()                                        # and the port opens as usual afterwards
+    assert daq.is_open and daq.info.rig == "solar-panel"
+
+
+def test_identify_refuses_what_open_refuses(rig):
+    rig.start(replace(INFO, rig="steel-beam"))
+    with pytest.raises(LinkProtocol, match="serves rig 'steel-beam', the rig file is 'solar-panel'"):
+        rig.daq(rig="solar-panel").identify()
+    assert port_is_free(rig)
+    with pytest.raises(Disconnected, match="no labrig device answered"):
+        rig.daq(open_timeout=0.1, port=_silent_pty(rig)).identify()
+
+
+def _silent_pty(rig: Rig) -> str:
+    """A second pty nobody answers on (its master kept open and silent until the test ends)."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    rig.extra_fds = getattr(rig, "extra_fds", []) + [master, slave]
+    return os.ttyname(slave)
+
+
+EMULATED = replace(INFO, emulated=True, rig="solar-panel")
+
+
+def _acking(dev_ref: list, extra: int = 3, result: int = 0, why: str = ""):
+    """A fixture answer: ``extra`` samples taken before the point was set, then the ACK."""
+    def answer(op: str, value: float, direction: int) -> bytes:
+        dev = dev_ref[0]
+        dev.fixtures = getattr(dev, "fixtures", []) + [(op, value, direction)]
+        out = b""
+        for _ in range(extra):
+            out += dev._sample_frame(dev.seq)
+            dev.seq += 1
+        return out + F.ack(F.FIXTURE, result, dev.seq, why)
+    return answer
+
+
+def test_fixture_drops_the_samples_before_the_ack_and_the_next_read_is_fresh(rig):
+    ref: list = []
+    dev = rig.start(EMULATED, on_fixture=_acking(ref))
+    ref.append(dev)
+    daq = rig.daq()
+    daq.open()
+    dev.emit(5)
+    for k in range(2):                                # two read; three stay buffered, old
+        assert daq.read(0.5).seq == k
+    first = daq.fixture("angle", -0.25, -1)
+    assert dev.fixtures == [("angle", -0.25, -1)]
+    assert first == 8                                 # 5 emitted + 3 before the ACK
+    dev.emit(2)
+    s = daq.read(0.5)                                 # no DroppedSamples for the gap: it was the fixture's
+    assert s.seq == first and daq.read(0.5).seq == first + 1
+
+
+def test_fixture_with_a_status_sample_before_the_ack_keeps_it_for_the_next_read(rig):
+    ref: list = []
+
+    def answer(op, value, direction):
+        dev = ref[0]
+        out = dev._sample_frame(dev.seq, status=int(DeviceStatus.AMP_FAULT))
+        dev.seq += 1
+        return out + F.ack(F.FIXTURE, 0, dev.seq)
+
+    dev = rig.start(EMULATED, on_fixture=answer)
+    ref.append(dev)
+    daq = rig.daq()
+    daq.open()
+    daq.fixture("load", 1.5)
+    with pytest.raises(DeviceFault, match="AMP_FAULT"):
+        daq.read(0.5)
+
+
+def test_fixture_is_never_sent_to_a_device_that_is_not_emulated(rig):
+    dev = rig.start()                                 # INFO without the EMULATED flag
+    daq = rig.daq()
+    daq.open()
+    with pytest.raises(RuntimeError, match="not an emulator"):
+        daq.fixture("rest")
+    daq.write([0.0, 0.0], 0)
+    dev.wait_kinds(F.STOP, F.HELLO, F.START, F.CMD, F.CMD)     # no FIXTURE among them
+
+
+def test_a_fixture_ignored_or_refused_is_link_protocol_and_the_link_stays_fed(rig):
+    dev = rig.start(EMULATED)                         # emulated, but ignores FIXTURE: no ACK
+    daq = rig.daq()
+    daq.open()
+    with pytest.raises(LinkProtocol, match="no ACK of the fixture rest 0 .* within 0.3 s"):
+        daq.fixture("rest", timeout=0.3)
+    zeros = [c for c in dev.commands()[1:]]           # after open's own zero CMD: the waits' keep-alives
+    assert zeros and all(c == ([0.0, 0.0], 0) for c in zeros)
+    rig2 = Rig()
+    try:
+        ref: list = []
+        dev2 = rig2.start(EMULATED, on_fixture=_acking(ref, extra=0, result=1, why="sim fixture: no"))
+        ref.append(dev2)
+        d2 = rig2.daq()
+        d2.open()
+        with pytest.raises(LinkProtocol, match="refused the fixture deflection 0.01 .*sim fixture: no"):
+            d2.fixture("deflection", 0.01)
+    finally:
+        rig2.close()
+
+
+def test_keep_safe_writes_zero_outputs_drops_samples_and_the_next_read_is_fresh(rig):
+    dev = rig.start(period=1e-3)                      # streams on its own clock
+    daq = rig.daq()
+    daq.open()
+    daq.write([1.0, -2.0], 3)                         # some outputs live before the wait
+    for _ in range(3):
+        daq.read(0.5)
+    before = len(dev.commands())
+    with daq.keep_safe() as hold:
+        time.sleep(0.5)                               # five watchdog times
+        t_end = time.monotonic()
+    after = dev.commands()[before:]
+    assert hold.writes >= 1 and hold.dropped >= 1
+    assert after and all(c == ([0.0, 0.0], 0) for c in after)      # 0 V, every digital output low
+    s = daq.read(0.5)                                 # no DroppedSamples for the pause's gap
+    assert s.t > t_end - 0.05                         # taken at the end of the wait, not ~0.5 s old
+    assert daq.read(0.5).seq == s.seq + 1
+
+
+def test_keep_safe_raises_on_exit_what_the_link_did_meanwhile(rig):
+    dev = rig.start(period=1e-3)
+    daq = rig.daq()
+    daq.open()
+    with pytest.raises(Disconnected):
+        with daq.keep_safe():
+            rig.hang_up()                             # the device goes away during the wait
+            time.sleep(0.3)

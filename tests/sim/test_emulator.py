@@ -383,3 +383,86 @@ def test_labrig_emulate_bad_input_is_one_line_exit_2(argv, needle):
     out = subprocess.run([sys.executable, "-m", "labrig.cli", "emulate", *argv], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 2 and needle in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+# ---- the device's identity and its fixture (FIXTURE frames) ------------------------------------------
+
+def test_the_device_names_the_rig_it_serves_and_says_it_is_an_emulator(emulated):
+    rig = emulated("steel-beam")
+    with rig:
+        info = rig.daq.info
+    assert (info.rig, info.emulated, info.version) == ("steel-beam", True, frames.VERSION)
+
+
+def _quiet(cfg) -> dict:
+    """The rig file's sim without noise, drift or quantization: every sample a function of the
+    mechanics alone, so the emulator's and an in-process sim's can be compared to rounding."""
+    return {**cfg.sim, "noise": [0.0], "drift": [0.0], "quantization": False}
+
+
+def test_a_point_set_over_the_link_is_the_in_process_fixtures_point(emulated):
+    # The emulator applies FIXTURE with the same Fixture.set_point as the in-process setter: a
+    # clamped static point reads the same volts from both (backlash: the two approaches differ by
+    # the half gap on the pot; loads and deflections on the gauges).
+    cfg = config.load("steel-beam")
+    rig = emulated("steel-beam", sim_options=_quiet(cfg), device_fixture=True)
+    ref = RigSim(cfg, options=_quiet(cfg))
+    points = [("angle", 0.3, 1), ("angle", 0.3, -1), ("rest", 0.0, 0), ("load", -0.6, 0),
+              ("deflection", 0.012, 0), ("angle", -0.1, 1)]
+    got, want = [], []
+    with rig:            # the link first (nothing slow between its reads: its watchdog is 50 ms)
+        for op, value, direction in points:
+            first = rig.daq.fixture(op, value, direction)
+            rig.command(0.0)
+            s = rig.read(0.05)
+            assert s.seq == first                    # the first sample under the point, nothing older
+            got.append(s.ai)
+        rig.daq.fixture("release")
+        rig.command(0.0)
+        rig.read(0.05)
+    with ref:
+        for op, value, direction in points:
+            ref.fixture.set_point(op, value, direction)
+            ref.write([0.0], 0)
+            want.append(ref.read(1.0).ai)
+    got, want = np.array(got), np.array(want)
+    assert np.allclose(got, want, rtol=0, atol=1e-9), got - want
+    pot_gap = got[0, 0] - got[1, 0]                  # approached from below reads half a gap low
+    c_p = cfg.sim["true_c_p"] * cfg.signal_chain.machine_unit
+    assert pot_gap == pytest.approx(-c_p * cfg.sim["backlash"]["gap"], rel=1e-6)
+    # The root gauge against the static cantilever's closed forms (Eq. 22): a tip load F strains it
+    # h F ℓ / EI, a tip deflection δ 3 h δ / ℓ² (6 truth modes: within a few per mille).
+    b, chain = cfg.beam, cfg.signal_chain
+    per_strain = chain.strain_gain * cfg.sim["true_c_s"][0]
+    assert got[3, 1] - got[2, 1] == pytest.approx(per_strain * b.h * -0.6 * b.length / b.EI, rel=0.01)
+    assert got[4, 1] - got[2, 1] == pytest.approx(per_strain * 3 * b.h * 0.012 / b.length**2, rel=0.01)
+
+
+def test_a_point_the_fixture_cannot_set_is_refused_in_the_ack(emulated):
+    from drivers.faults import LinkProtocol
+
+    rig = emulated("steel-beam", device_fixture=True)
+    with rig:
+        with pytest.raises(LinkProtocol, match="refused the fixture angle nan .*must be a finite number"):
+            rig.daq.fixture("angle", float("nan"), 1)
+        rig.command(0.0)
+        assert rig.read(0.05).status == 0            # the stream goes on
+
+
+def test_keep_safe_holds_the_emulated_device_for_a_long_wait(emulated):
+    # A person's pause, twenty watchdog times long: the device's own watchdog is the judge.
+    rig = emulated("steel-beam")
+    wd = rig.cfg.wiring.watchdog
+    with rig:
+        rig.command(0.0)
+        rig.read(0.05)
+        with rig.daq.keep_safe():
+            time.sleep(20 * wd)
+            t_end = time.monotonic()
+        reads = []
+        for _ in range(20):
+            rig.command(0.0)
+            reads.append(rig.read(0.05))
+    assert not any(s.status for s in reads)          # no WATCHDOG_TRIPPED
+    assert reads[0].t > t_end - 0.02                 # fresh: not a sample buffered during the wait
+    assert [s.seq for s in reads] == list(range(reads[0].seq, reads[0].seq + 20))
