@@ -19,8 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from labrig import safe_yaml
 from labrig.errors import ConfigError
 from labrig.schema import build, spec, to_dict
 
@@ -341,7 +340,11 @@ def shipped_rigs() -> list[str]:
 def resolve(rig: str) -> Path:
     """A rig name (``steel-beam``) or a path to a YAML file → the file's path."""
     p = Path(rig)
-    if p.suffix in (".yaml", ".yml") or p.exists() or "/" in rig:
+    try:
+        exists = p.exists()
+    except OSError:         # a name too long for the file system: not a rig here, said by load
+        exists = False
+    if p.suffix in (".yaml", ".yml") or exists or "/" in rig:
         return p
     return RIGS_DIR / f"{rig}.yaml"
 
@@ -350,27 +353,23 @@ def load(rig: str | Path) -> RigConfig:
     """Load and validate a rig file by name or path. Raises ConfigError (one clear line) on any problem."""
     path = resolve(str(rig))
     src = path.name if path.parent == RIGS_DIR else str(path)
-    if not path.is_file():
-        if path.parent == RIGS_DIR:
-            raise ConfigError(str(rig), "", f"no such rig (shipped rigs: {', '.join(shipped_rigs())})",
-                              show_value=False)
-        raise ConfigError(src, "", "no such rig file", show_value=False)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(src, "", f"cannot be read ({exc.__class__.__name__}: {exc})", show_value=False) from None
-    return loads(text, src)
+        exists = path.exists()
+    except OSError as exc:          # a name too long for the file system, say
+        raise ConfigError(src, "", f"cannot be read ({exc.__class__.__name__}: {exc.strerror})",
+                          show_value=False) from None
+    if not exists and path.parent == RIGS_DIR:
+        raise ConfigError(str(rig), "", f"no such rig (shipped rigs: {', '.join(shipped_rigs())})",
+                          show_value=False)
+    if not exists:
+        raise ConfigError(src, "", "no such rig file", show_value=False)
+    # A regular file of bounded size (not a FIFO, a device or a gigabyte), UTF-8.
+    return loads(safe_yaml.read_text(path, src), src)
 
 
 def loads(text: str, src: str = "<string>") -> RigConfig:
     """Validate a rig file's text."""
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "YAML"
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(src, where, f"is not valid YAML ({problem})", show_value=False) from None
+    data = safe_yaml.parse(text, src)   # strict: duplicate keys, alias bombs, deep nesting refused
     if data is None:
         raise ConfigError(src, "", "is empty", show_value=False)
     cfg = dataclasses.replace(build(RigConfig, data, "", src), source=src)
