@@ -397,6 +397,19 @@ class DAQ(abc.ABC):
         a device streaming on its own clock. Default: nothing to drop."""
         return 0
 
+    @property
+    def streams(self) -> bool:
+        """Whether the device samples on its own clock and its samples arrive by themselves, so
+        that a host paces itself by their arrival (a read waits for the next one) rather than by a
+        grid of its own. Default False: a software-paced or lock-step backend, whose read takes a
+        sample when asked."""
+        return False
+
+    # A read that must wait for a sample polls without sleeping when this is set (the loop sets it
+    # while armed in real time: a thread that sleeps gives its CPU back, and getting it back is
+    # late by the wake-up latency, on a VM by the host's scheduling). Backends that wait may use it.
+    busy_wait: bool = False
+
     def next_sample_time(self) -> float | None:
         """When the device's next sample is due, on :meth:`now`'s timebase; None if the backend
         does not know (software-paced sampling, nothing read yet). A fixed-rate loop uses it to put

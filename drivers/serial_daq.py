@@ -99,6 +99,11 @@ class SerialDAQ(DAQ):
     def sample_clock_hz(self) -> float | None:
         return self.info.sample_rate_hz if self.info is not None else self._rate
 
+    @property
+    def streams(self) -> bool:
+        """The device streams on its own sample clock (START … STOP)."""
+        return True
+
     def next_sample_time(self) -> float | None:
         """When the device's next sample is due, on :meth:`now`'s timebase (None before the first)."""
         rate = self.sample_clock_hz
@@ -353,7 +358,9 @@ class SerialDAQ(DAQ):
             now = _monotonic()
             if not deadline:
                 deadline = now + timeout
-            if now >= deadline or not self._fill(deadline - now):
+            if now >= deadline or not self._fill(0.0 if self.busy_wait else deadline - now):
+                if self.busy_wait and now < deadline:
+                    continue                 # nothing yet: poll again (DAQ.busy_wait)
                 raise ReadTimeout(f"{self.name}: no sample from {self.port_name} within {timeout:g} s",
                                   timeout_s=timeout)
 

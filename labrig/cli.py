@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import json
+import errno
 import math
 import signal
 import sys
@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from labrig import __version__
+from labrig import __version__, jsonout
 from labrig.errors import BadInput
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERLOCK, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -26,14 +26,18 @@ class _Parser(argparse.ArgumentParser):
         raise BadInput(f"{self.prog}: {message}")
 
 
+_FEEDBACK_HELP = ("what the law feeds back (with the rates too when the rate gains are on): angle, the hub "
+                  "angle alone; angle+root, the angle and the root strain gauge; all, the angle and every "
+                  "strain gauge (default: the rig file's controller.feedback)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="labrig", description="Control and data acquisition for a flexible-structure slewing rig.")
     p.add_argument("--version", action="version", version=f"labrig {__version__}")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
     d = sub.add_parser("design", help="controller gains and predicted closed-loop modes (Tables 3-5)")
-    d.add_argument("--rig", default="steel-beam", help="shipped rig name or path to a rig file (default: steel-beam)")
-    d.add_argument("--feedback", choices=("angle", "angle+root", "all"), default=None,
-                   help="which measurements are fed back (default: the rig file's)")
+    d.add_argument("--rig", default="solar-panel", help="shipped rig name or path to a rig file (default: solar-panel)")
+    d.add_argument("--feedback", choices=("angle", "angle+root", "all"), default=None, help=_FEEDBACK_HELP)
     d.add_argument("--torque-shaping", action="store_true", help="design with the torque-shaping state")
     d.add_argument("--velocity-gains", action=argparse.BooleanOptionalAction, default=None,
                    help="keep the rate gains in the closed loop (default: the rig file's controller.velocity_gains)")
@@ -56,7 +60,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--time", type=float, default=None, metavar="S", help="slew time t_f in s (default: rig file)")
     s.add_argument("--duration", type=float, default=None, metavar="S",
                    help="run time in s (default: slew time + the rig file's controller.settle_time)")
-    s.add_argument("--feedback", choices=("angle", "angle+root", "all"), default=None)
+    s.add_argument("--feedback", choices=("angle", "angle+root", "all"), default=None, help=_FEEDBACK_HELP)
     s.add_argument("--gains", choices=("design", "paper"), default="design",
                    help="labrig's Eq. 43 gains or the paper's Table 3 gains (default: design)")
     s.add_argument("--time-varying", action="store_true", help="add the time-varying terms of Eqs. 40-41")
@@ -71,8 +75,18 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--record", default="runs", metavar="DIR", help="root directory of run recordings (default: runs)")
     s.add_argument("--no-record", action="store_true", help="do not record the run")
     s.add_argument("--seed", type=int, default=None, help="simulated rig's random seed")
-    s.add_argument("--overrun-limit", type=int, default=5, metavar="N",
-                   help="consecutive overruns that trip the loop watchdog (default 5)")
+    s.add_argument("--calibration", default=None, metavar="FILE",
+                   help="arm with this calibration file (default: the newest valid one for the rig and backend)")
+    s.add_argument("--allow-unstable", action="store_true",
+                   help="arm even if the design model closed with these gains is unstable (experiments; "
+                        "the limit_cycle interlock stops a run held on the voltage clamp)")
+    s.add_argument("--bias-removal", action=argparse.BooleanOptionalAction, default=True,
+                   help="measure the strain gauges' zero offsets at rest before arming and remove them "
+                        "(default: on; the rig file's bias_removal: bounds refuse a moving beam)")
+    s.add_argument("--overrun-limit", type=int, default=None, metavar="N",
+                   help="also trip the loop watchdog after N consecutive overruns (default: off; the "
+                        "watchdog always bounds the time between two commands, the rig file's "
+                        "wiring.loop_watchdog)")
     s.add_argument("--rt", action="store_true", help="try real-time priority (SCHED_FIFO); never required")
     s.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU when the OS allows")
     s.add_argument("--spin", default=None, metavar="MS|full",
@@ -80,15 +94,17 @@ def _parser() -> argparse.ArgumentParser:
                         "run, fewest overruns); MS sleeps until MS milliseconds before each deadline, then spins")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--rerun", default=None, metavar="SINK",
-                   help="live view: spawn | connect[=URL] | serve[=PORT] (127.0.0.1 only) | save=FILE.rrd | off "
-                        "(default: off in CI or without a display, else spawn)")
+                   help="live view: spawn (a viewer on 127.0.0.1; a --virtual run's is sent the recording "
+                        "afterwards) | connect[=URL] | serve[=PORT] (127.0.0.1 only; prints the URL to open) | "
+                        "save=FILE.rrd | off (default: off in CI or without a display, else spawn)")
     s.set_defaults(func=_cmd_slew)
 
     e = sub.add_parser("emulate", help="serve the simulated rig as a serial device on a new pty")
     e.add_argument("--rig", default="solar-panel", help="shipped rig name or path (default: solar-panel)")
     e.add_argument("--seed", type=int, default=None, help="simulated rig's random seed")
-    e.add_argument("--spin", type=float, default=None, metavar="S",
-                   help="s the device spins before each sample instant (default 0: it waits in select alone)")
+    e.add_argument("--spin", default=None, metavar="MS",
+                   help="milliseconds the device spins before each sample instant, as slew's --spin "
+                        "(default 0: it waits in select alone)")
     e.set_defaults(func=_cmd_emulate)
 
     from labrig import calib_cmd
@@ -117,23 +133,24 @@ def _cmd_design(args: argparse.Namespace) -> int:
     rep = design_report(cfg, feedback=args.feedback, torque_shaping=args.torque_shaping,
                         velocity_gains=args.velocity_gains, schedule_dt=1.0 / args.schedule_rate)
     if args.json:
-        print(json.dumps(rep, allow_nan=False))
+        print(jsonout.dumps(rep))
     else:
         print(format_design(rep))
     return EXIT_OK
 
 
-def _spin(value: str | None) -> float | None:
-    """--spin: milliseconds of spin before each deadline; 'full' (and no option) is None, the loop's
-    whole-period spin."""
-    if value is None or value == "full":
+def _spin(value: str | None, command: str = "slew") -> float | None:
+    """--spin: milliseconds of spin before each deadline, in s; 'full' (and no option) is None, the
+    loop's whole-period spin (slew only: the device emulator has no whole-period spin)."""
+    if value is None or (value == "full" and command == "slew"):
         return None
     try:
         ms = float(value)
     except ValueError:
         ms = math.nan
     if not (math.isfinite(ms) and ms >= 0.0):
-        raise BadInput(f"labrig slew: --spin must be milliseconds >= 0 or 'full', got {value!r}")
+        what = "milliseconds >= 0 or 'full'" if command == "slew" else "milliseconds >= 0"
+        raise BadInput(f"labrig {command}: --spin must be {what}, got {value[:40]!r}")
     return ms * 1e-3
 
 
@@ -148,7 +165,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
 
     for name, value in (("--time", args.time), ("--duration", args.duration), ("--rate", args.rate)):
         _positive(name, value)
-    if args.overrun_limit < 1:
+    if args.overrun_limit is not None and args.overrun_limit < 1:
         raise BadInput(f"labrig slew: --overrun-limit must be >= 1, got {args.overrun_limit}")
     if args.deg is not None and not np.isfinite(args.deg):
         raise BadInput(f"labrig slew: --deg must be a finite angle, got {args.deg}")
@@ -163,6 +180,7 @@ def _cmd_slew(args: argparse.Namespace) -> int:
     check_port("labrig slew", args.backend, args.port)
     if args.virtual and args.backend != "sim":
         raise BadInput(f"labrig slew: --virtual needs the in-process simulated rig (--backend sim), not {args.backend}")
+    _check_environment(args)             # the recording root, the live view's needs: before the rig is built
     device_cpus = None
     if args.backend == "emulator":
         from labrig.sim.emulator import placement
@@ -176,23 +194,34 @@ def _cmd_slew(args: argparse.Namespace) -> int:
         rig.release()
 
 
+def _check_environment(args: argparse.Namespace) -> None:
+    """What a slew needs of the machine besides the rig, refused with one line (exit 2) before
+    anything is connected or armed: a recording root that can take a run directory, and what the
+    --rerun sink needs (a display, a writable file, a free port)."""
+    from labrig.live import check_sink
+    from labrig.record import check_root
+
+    if not args.no_record:
+        check_root(args.record, what="labrig slew: --record")
+    check_sink(args.rerun, who="labrig slew: --rerun")
+
+
 def _slew_on(rig, cfg, args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from labrig.calib_cmd import apply_calibration, newest_valid
+    from labrig.calib_cmd import apply_calibration, slew_calibration
     from labrig.control import design
     from labrig.control.law import LawOptions
-    from labrig.live import build_stream
+    from labrig.live import build_stream, sink_kind
     from labrig.loop import SlewLoop, SlewOptions
     from labrig.slew_report import format_slew, slew_json
 
     spin_s = _spin(args.spin)
 
-    cal, cal_warning = newest_valid(cfg, args.backend)
+    # --calibration FILE, or the newest valid one (the serial device asked first which rig it serves).
+    cal, cal_warning = slew_calibration(rig, args.calibration, args.port)
     if cal is not None:
         apply_calibration(rig, cal)
-    if cal is not None and cal_warning and not args.json:
-        print(f"warning: {cal_warning}", file=sys.stderr)     # e.g. newer files were invalid and skipped
     d = design(cfg, torque_shaping=args.torque_shaping and args.gains == "design",
                velocity_gains=args.velocity_gains)
     target = math.radians(args.deg) if args.deg is not None else cfg.controller.slew_angle
@@ -202,22 +231,54 @@ def _slew_on(rig, cfg, args: argparse.Namespace) -> int:
                                       velocity_gains=args.velocity_gains),
                        record_root=None if args.no_record else Path(args.record), rt_priority=args.rt,
                        overrun_limit=args.overrun_limit, calibration=cal,
-                       calibration_note=None if cal is not None else cal_warning,
-                       cpu=args.cpu, spin_s=spin_s)
+                       calibration_note=cal_warning,     # the loop warns with it (text, --json, events)
+                       cpu=args.cpu, spin_s=spin_s, bias_removal=args.bias_removal,
+                       allow_unstable=args.allow_unstable)
 
-    stream = build_stream(args.rerun, cfg, rate_hz=args.rate, torque_shaping=args.torque_shaping,
-                          warn=lambda text: print(f"warning: {text}", file=sys.stderr))
+    # A virtual run is over in moments: a spawned viewer gets it from its recording afterwards
+    # (labrig view, in a process of its own), so the run never waits for a viewer to start.
+    replay_later = args.virtual and not args.no_record and sink_kind(args.rerun) == "spawn"
+    stream = None if replay_later else build_stream(args.rerun, cfg, rate_hz=args.rate,
+                                                    torque_shaping=args.torque_shaping,
+                                                    warn=lambda text: print(f"warning: {text}", file=sys.stderr))
     opts.stream = stream
+    # Warnings are printed as they arise (before arming for those of the checks), once; on a
+    # terminal, a live status line besides (labrig.status).
+    shown: list[str] = []
+    status = None
+    if not args.json and _isatty(sys.stdout):
+        from labrig.status import StatusLine
+
+        status = StatusLine(sys.stdout)
+
+    def on_event(ev: dict) -> None:
+        if ev["name"] == "warning" and not args.json:
+            shown.append(ev["text"])
+            print(f"warning: {ev['text']}", file=sys.stderr, flush=True)
+        if status is not None:
+            status.event(ev)
+
+    opts.on_event = on_event
     loop = SlewLoop(rig, d, opts)
+    if status is not None:
+        status.attach(loop)
     if stream is not None:
         stream.watch_events(loop.events)
     try:
         result = loop.run()
     finally:
+        if status is not None:
+            status.close()
         drops = stream.close() if stream is not None else 0
     result.summary["stream_drops"] = result.summary.get("stream_drops", 0) + drops
+    if replay_later and result.record_dir is not None:
+        from labrig.view_cmd import replay_detached
+
+        replay_detached(result.record_dir)
+        if not args.json:
+            print(f"viewer: the run is replayed into a viewer (labrig view {result.record_dir})", file=sys.stderr)
     if args.json:
-        print(json.dumps(slew_json(result), allow_nan=True))
+        print(jsonout.dumps(slew_json(result)))      # strict JSON: a metric that is NaN is null
     elif result.summary["loop"]["ticks"] == 0 and result.interlocks:
         # Stopped before the first tick (a device that is not what the rig file says, a port
         # that answers nothing): the slew's screen would be all dashes; the reason is one line.
@@ -226,13 +287,27 @@ def _slew_on(rig, cfg, args: argparse.Namespace) -> int:
         print(f"error: {first['interlock']}: {first.get('detail', '')} (never armed{where})", file=sys.stderr)
     else:
         for w in result.warnings:
-            print(f"warning: {w}", file=sys.stderr)
+            if w not in shown:
+                print(f"warning: {w}", file=sys.stderr)
         print(format_slew(result))
     return result.exit_code
 
 
+def _isatty(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM outside the armed loop (which handles it itself): building, designing, reporting."""
+
+
+# Besides SIGINT (KeyboardInterrupt): the signals that end the process, each an interruption (exit
+# 130, the rig made safe on the way out). SIGHUP: the terminal or the SSH session closed;
+# SIGQUIT: Ctrl-\\ (by default a core dump, which would skip the safe stop).
+_ENDING_SIGNALS = ("SIGTERM", "SIGHUP", "SIGQUIT")
 
 
 def _on_sigterm(signum, frame) -> None:
@@ -242,21 +317,25 @@ def _on_sigterm(signum, frame) -> None:
 def _cmd_emulate(args: argparse.Namespace) -> int:
     from labrig.sim import emulator
 
-    spin = emulator.SPIN_S if args.spin is None else args.spin
-    return emulator.serve_on_new_pty(args.rig, seed=args.seed, spin_s=spin)
+    spin = _spin(args.spin, "emulate")
+    return emulator.serve_on_new_pty(args.rig, seed=args.seed, spin_s=emulator.SPIN_S if spin is None else spin)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    # SIGTERM is an interruption like Ctrl-C wherever it lands (exit 130, the rig made safe on the
-    # way out); the loop installs its own while armed and puts this one back.
-    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() \
-        else None
+    # SIGTERM, SIGHUP and SIGQUIT are interruptions like Ctrl-C wherever they land (exit 130, the
+    # rig made safe on the way out); the loop installs its own while armed and puts these back.
+    saved = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in _ENDING_SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is not None:
+                saved[sig] = signal.signal(sig, _on_sigterm)
     try:
         return _main(argv)
     finally:
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
 
 
 def _main(argv: list[str]) -> int:
@@ -266,16 +345,29 @@ def _main(argv: list[str]) -> int:
             raise BadInput("labrig: a command is required (design, slew, calibrate, view, emulate); see labrig --help")
         return args.func(args)
     except BadInput as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        _say(f"error: {exc}")
         return exc.exit_code
     except KeyboardInterrupt as exc:
-        print("terminated" if isinstance(exc, Terminated) else "interrupted", file=sys.stderr)
+        _say("terminated" if isinstance(exc, Terminated) else "interrupted")
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
-    except Exception as exc:  # an internal error: say what it was, once, without a traceback wall
-        print(f"internal error: {exc.__class__.__name__}: {exc} (please report it)", file=sys.stderr)
+    except OSError as exc:
+        if exc.errno == errno.EIO:       # the terminal is gone (SIGHUP's aftermath): nothing to print on
+            return EXIT_INTERRUPTED
+        _say(f"internal error: {exc.__class__.__name__}: {exc} (please report it)")
         return EXIT_INTERNAL
+    except Exception as exc:  # an internal error: say what it was, once, without a traceback wall
+        _say(f"internal error: {exc.__class__.__name__}: {exc} (please report it)")
+        return EXIT_INTERNAL
+
+
+def _say(line: str) -> None:
+    """The one line of an error or a stop, on stderr; a terminal that is gone swallows it."""
+    try:
+        print(line, file=sys.stderr)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

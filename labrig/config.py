@@ -177,11 +177,21 @@ class Wiring:
     limit_active_high: bool = spec(False, doc="normally-closed switches read low when tripped (fail-safe)")
     limit_debounce: int = spec(2, check="positive", doc="consecutive samples before a trip counts")
     watchdog: float = spec(0.05, check="positive", doc="device watchdog: outputs to 0 V without a write, s")
+    loop_watchdog: float = spec(0.02, check="positive",
+                                doc="host loop watchdog: an armed run stops when its command has gone "
+                                    "unrefreshed this long, s (below watchdog: the host stops first)")
+    max_sample_age: float = spec(0.02, check="positive",
+                                 doc="while armed, a sample older than this when read is stale_sample: the "
+                                     "law acts on fresh data or the run stops, s")
     pot_channel: int = spec(0, check="nonneg", doc="analog input of the pot")
     strain_channels: list[int] = spec([1, 2, 3], check="nonneg", doc="analog inputs of the gauges")
     motor_channel: int = spec(0, check="nonneg", doc="analog output to the motor amplifier")
 
     def validate(self, src: str, prefix: str) -> None:
+        if not self.loop_watchdog < self.watchdog:
+            raise ConfigError(src, f"{prefix}.loop_watchdog", f"must be shorter than wiring.watchdog "
+                              f"({self.watchdog:g} s): the host must stop before the device's watchdog acts",
+                              self.loop_watchdog)
         if self.enable_bit == self.brake_bit:
             raise ConfigError(src, f"{prefix}.brake_bit", "must differ from enable_bit", self.brake_bit)
         if self.limit_low_bit == self.limit_high_bit:
@@ -216,7 +226,8 @@ class Paper:
 class Calibration:
     """How ``labrig calibrate`` runs on this rig and when its result counts (calibration/, issue 5)."""
 
-    directory: str = spec("calibrations", doc="calibration files, relative to the working directory")
+    directory: str = spec("calibrations", doc="calibration files searched here too (relative to the working "
+                                              "directory) besides the per-user data directory")
     max_age_days: float = spec(30.0, check="positive", doc="older calibrations are stale (hardware refuses to arm)")
     angles_deg: list[float] = spec([], doc="known hub angles, deg (default: 7 over the soft range)")
     max_strain: float = spec(4e-4, check="positive", doc="largest root strain of the known loads")

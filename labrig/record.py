@@ -90,11 +90,7 @@ _RESERVED_META_KEYS = frozenset(
 )
 
 
-class RecordingError(BadInput):
-    """A recording cannot be written or read; the message is one line naming the file.
-
-    A ValueError (through labrig.errors.BadInput, so the CLI prints it and exits 2).
-    """
+from labrig.errors import RecordingError  # noqa: E402,F401  (defined there; raised and caught as labrig.record's)
 
 
 # --------------------------------------------------------------------------- helpers

@@ -14,7 +14,11 @@ seen (the loop calls ``Rig.safe()`` at once) and stay latched for the rest of th
                    says (LinkProtocol); bad input from the wire, so its exit code is 2
   device_fault     the device reported a fault bit (DeviceFault); device_watchdog when that bit is
                    WATCHDOG_TRIPPED (the backend zeroed its outputs because commands stopped)
-  loop_watchdog    N consecutive overruns, or a read that blocked longer than allowed (ReadTimeout)
+  loop_watchdog    the command went unrefreshed longer than wiring.loop_watchdog (a stall anywhere:
+                   a wait, a read that blocked (ReadTimeout), the law, the OS), or --overrun-limit N
+                   consecutive overruns when that is set
+  recording_failed the run's recording stopped taking rows (a full or failing disk): the run stops
+                   at 0 V rather than go on unrecorded; the environment's fault, so exit 2
   control_exception  the control law raised
   limit_cycle      the command sat on the voltage clamp for at least limits.limit_cycle_fraction of
                    the last limits.limit_cycle_window s: a loop that would grow without the clamp,
@@ -40,7 +44,7 @@ EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERLOCK, EXIT_INTERRUPTED = 0, 1,
 
 STOPPING = ("limit_switch", "soft_limit", "sensor_range", "sensor_rail", "open_bridge", "stale_sample",
             "dropped_samples", "disconnect", "link_protocol", "device_fault", "device_watchdog", "loop_watchdog",
-            "control_exception", "limit_cycle", "interrupted", "terminated")
+            "recording_failed", "control_exception", "limit_cycle", "interrupted", "terminated")
 
 
 # Most specific class first: OpenBridge is a SensorRail, ReadTimeout and DroppedSamples are StaleSamples.
@@ -66,7 +70,7 @@ def exit_code_for(interlock: str | None) -> int:
         return EXIT_OK
     if interlock in ("interrupted", "terminated"):
         return EXIT_INTERRUPTED
-    if interlock == "link_protocol":
+    if interlock in ("link_protocol", "recording_failed"):
         return EXIT_BAD_INPUT
     return EXIT_INTERLOCK
 
@@ -89,7 +93,7 @@ class Supervisor:
     v_max: float
     slew_rate: float                       # V/s on e_a; inf = off
     dt: float
-    overrun_limit: int = 5
+    overrun_limit: int | None = None
     trip: Trip | None = None
     clamps: int = 0
     slew_limited: int = 0
@@ -123,8 +127,11 @@ class Supervisor:
         return None
 
     def check_overrun(self, overrun: bool) -> str | None:
+        """``loop_watchdog`` after ``overrun_limit`` consecutive overruns (None: never; the loop
+        bounds the time between two commands itself, wiring.loop_watchdog)."""
         self.consecutive_overruns = self.consecutive_overruns + 1 if overrun else 0
-        return "loop_watchdog" if self.consecutive_overruns >= self.overrun_limit else None
+        limit = self.overrun_limit
+        return "loop_watchdog" if limit is not None and self.consecutive_overruns >= limit else None
 
     def limit_command(self, e_a: float) -> float:
         """Slew-rate limit then clamp the armature command (both counted, neither stops the run)."""

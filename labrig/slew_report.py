@@ -19,7 +19,9 @@ def slew_json(r: SlewResult) -> dict:
                  "compute_us": loop["compute_us"], "work_cpu_us": loop["work_cpu_us"],
                  "cpu_bound_ticks": loop["cpu_bound_ticks"], "skipped_samples": loop["skipped_samples"],
                  "realtime": loop["realtime"], "rate_hz": loop["rate_hz"],
-                 "spin_s": loop["spin_s"]},
+                 "spin_s": loop["spin_s"], "paced_by": loop.get("paced_by"), "run_s": loop.get("run_s"),
+                 "wall_s": loop.get("wall_s"), "behind_s": loop.get("behind_s"),
+                 "kept_real_time": loop.get("kept_real_time")},
         "final_error_deg": s["final_error_deg"], "limits": s["limits"], "stream_drops": s["stream_drops"],
         "warnings": r.warnings, "record_dir": str(r.record_dir) if r.record_dir is not None else None,
         "modes": s.get("modes"),
@@ -28,6 +30,17 @@ def slew_json(r: SlewResult) -> dict:
 
 def _f(v: float, fmt: str, unit: str = "") -> str:
     return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:{fmt}}{unit}"
+
+
+def _pace(loop: dict) -> str:
+    """How the run was paced, honestly: a run that fell behind real time does not say real time."""
+    if not loop["realtime"]:
+        return "virtual time"
+    if loop.get("wall_s") is None:
+        return "real time, never armed"
+    if loop.get("kept_real_time"):
+        return f"real time: {loop['run_s']:.3f} s armed in {loop['wall_s']:.3f} s"
+    return f"FELL BEHIND real time: {loop['run_s']:.3f} s of run took {loop['wall_s']:.3f} s"
 
 
 def format_slew(r: SlewResult) -> str:
@@ -47,7 +60,7 @@ def format_slew(r: SlewResult) -> str:
         *([f"  stopped by         {r.interlocks[0]['interlock']} at t = {r.interlocks[0]['t_s']:.3f} s: "
            f"{r.interlocks[0]['detail']}"] if r.interlocks and r.interlocks[0].get("detail") else []),
         f"  loop               {loop['ticks']} ticks at {loop['rate_hz']:g} Hz "
-        f"({'real time' if loop['realtime'] else 'virtual time'}), {loop['overruns']} overruns, "
+        f"({_pace(loop)}), {loop['overruns']} overruns, "
         f"period error p50/p99/max {pe['p50']:.0f}/{pe['p99']:.0f}/{pe['max']:.0f} µs",
         *([f"                     loop CPU per tick p99/max {loop['work_cpu_us']['p99']:.0f}/"
            f"{loop['work_cpu_us']['max']:.0f} µs, {loop['cpu_bound_ticks']} ticks over the period"

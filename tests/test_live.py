@@ -318,9 +318,24 @@ def test_arrow_columns_are_the_arrays_reruns_own_builders_make():
 # ---------------------------------------------------------------- the spawned viewer, labrig view
 
 
-def _stop(proc):
+def _settled(path, quiet_s=0.5, timeout=30.0):
+    """Wait until the viewer's --save file exists and has stopped growing (a viewer on a busy
+    machine may still be taking the stream when the command that sent it has returned)."""
+    t_end, last, since = time.monotonic() + timeout, -1, time.monotonic()
+    while time.monotonic() < t_end:
+        size = path.stat().st_size if path.exists() else -1
+        if size != last:
+            last, since = size, time.monotonic()
+        elif size > 0 and time.monotonic() - since >= quiet_s:
+            return
+        time.sleep(0.05)
+
+
+def _stop(proc, saved=None):
     import signal
 
+    if saved is not None and proc.poll() is None:
+        _settled(saved)
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
@@ -381,7 +396,7 @@ def test_a_spawned_viewer_listens_on_loopback_only_and_gets_the_live_stream(tmp_
         _assert_loopback_only(port, "the spawned viewer")
     finally:
         for proc in spawned():
-            _stop(proc)
+            _stop(proc, saved)
     run = load(tmp_path / "run")
     got = _read_viewer_file(saved)
     np.testing.assert_array_equal(got["/angle"]["tick"], run["tick"])
@@ -402,7 +417,7 @@ def test_view_spawns_a_loopback_viewer_where_there_is_a_display(tmp_path, monkey
         _assert_loopback_only(port, "the spawned viewer")
     finally:
         for proc in spawned():
-            _stop(proc)
+            _stop(proc, saved)
     np.testing.assert_array_equal(_read_viewer_file(saved)["/angle"]["values"][:, 0],
                                   load(tmp_path / "run")["angle_rad"])
 

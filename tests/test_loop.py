@@ -21,6 +21,7 @@ from labrig.record import load
 from labrig.rig import build_rig
 from labrig.sim import Fault
 from labrig.sim.config import nominal_sensors
+from rig_helpers import loose, loose_rig_file
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -76,7 +77,8 @@ def test_time_varying_slew_lands_on_target_and_is_recorded(tmp_path):
     (Fault(kind="amp_fault", at=0.6), "device_fault"),
 ])
 def test_each_fault_trips_its_interlock_and_ends_at_0v(tmp_path, fault, interlock):
-    loop, r, rig = _run("steel-beam", tmp_path, faults=[fault])
+    # Bias removal off: its 0.5-s window would move the armed run's clock off the fault's sim time.
+    loop, r, rig = _run("steel-beam", tmp_path, faults=[fault], bias_removal=False)
     assert r.exit_code == 3 and r.exit_status == interlock
     assert r.summary["interlocks"] == [interlock]
     if interlock != "disconnect":
@@ -155,28 +157,33 @@ def test_soft_limit_interlock(tmp_path):
 
 def _slew_process(tmp_path, *extra):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", "steel-beam", "--duration", "8",
-                             "--record", str(tmp_path), "--json",
-                             # a loaded CI machine must not trip the loop watchdog before the signal
-                             "--overrun-limit", "100000", *extra],
+    # a loaded CI machine must not trip the loop watchdog before the signal (the rig's name and its
+    # run directories' are steel-beam's)
+    rig = loose_rig_file(tmp_path)
+    return subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", str(rig), "--duration", "8",
+                             "--record", str(tmp_path), "--json", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
 
 
-def _wait_armed(tmp_path, timeout=30.0):
+def _wait_armed(tmp_path, timeout=60.0, proc=None):
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         for d in tmp_path.glob("*-steel-beam"):
             ev = d / "events.jsonl"
             if ev.exists() and '"armed"' in ev.read_text():
                 return d
+        if proc is not None and proc.poll() is not None:
+            out, err = proc.communicate()
+            raise AssertionError(f"the slew ended before arming (exit {proc.returncode}): {err.strip()[-500:]}")
         time.sleep(0.05)
     raise AssertionError("the slew never armed")
 
 
-@pytest.mark.parametrize("sig,times", [(signal.SIGINT, 1), (signal.SIGINT, 2), (signal.SIGTERM, 1)])
+@pytest.mark.parametrize("sig,times", [(signal.SIGINT, 1), (signal.SIGINT, 2), (signal.SIGTERM, 1),
+                                       (signal.SIGHUP, 1), (signal.SIGQUIT, 1)])
 def test_signals_stop_through_safe_with_exit_130(tmp_path, sig, times):
     p = _slew_process(tmp_path)
-    run_dir = _wait_armed(tmp_path)
+    run_dir = _wait_armed(tmp_path, proc=p)
     time.sleep(0.8)
     for _ in range(times):
         p.send_signal(sig)
@@ -184,7 +191,7 @@ def test_signals_stop_through_safe_with_exit_130(tmp_path, sig, times):
     out, err = p.communicate(timeout=30)
     assert p.returncode == 130, err
     res = json.loads(out)
-    expect = "terminated" if sig == signal.SIGTERM else "interrupted"
+    expect = "interrupted" if sig == signal.SIGINT else "terminated"
     assert res["exit_status"] == expect and res["interlocks"] == [expect]
     run = load(run_dir)
     assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
@@ -197,7 +204,7 @@ def test_signals_stop_through_safe_with_exit_130(tmp_path, sig, times):
 
 def test_kill_9_during_a_realtime_run_leaves_a_readable_recording(tmp_path):
     p = _slew_process(tmp_path)
-    run_dir = _wait_armed(tmp_path)
+    run_dir = _wait_armed(tmp_path, proc=p)
     time.sleep(1.5)
     killed_at = time.time()
     p.kill()
@@ -214,7 +221,7 @@ def test_loop_watchdog_trips_on_consecutive_overruns(tmp_path):
     def hook(loop, tick):
         if tick >= 200:
             time.sleep(0.003)                       # every tick now takes three periods
-    cfg = config.load("steel-beam")
+    cfg = loose(config.load("steel-beam"))          # the rule on its own (no time bound to meet first)
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
     opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_dir=tmp_path / "run",
                        record_root=None, install_signals=False, on_tick=hook, overrun_limit=5, duration=1.0)
@@ -222,6 +229,79 @@ def test_loop_watchdog_trips_on_consecutive_overruns(tmp_path):
     assert r.exit_status == "loop_watchdog" and r.exit_code == 3
     assert r.summary["loop"]["overruns"] >= 5
     _ends_safe(r, rig)
+
+
+def _stall_run(tmp_path, **kw):
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=_clean_sim(cfg))
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False, duration=1.0, **kw)
+    loop = SlewLoop(rig, design(cfg), opts)
+    return loop, loop.run(), rig, cfg
+
+
+@pytest.mark.parametrize("where", ["in the tick", "in the wait"])
+def test_a_stall_longer_than_the_loop_watchdog_stops_at_0v_whatever_the_ticks_counted(tmp_path, monkeypatch, where):
+    # One stall of 0.15 s, longer than wiring.loop_watchdog (20 ms) and than the device's watchdog:
+    # the consecutive-overrun rule is off (the default); in the tick, the stall comes after the
+    # tick was found on time (it is not counted late); in the wait, the tick starts late.
+    stalled = {}
+
+    def hook(loop, tick):
+        if tick == 300 and where == "in the tick":
+            stalled["at"] = loop.clock.now()
+            time.sleep(0.15)
+
+    if where == "in the wait":
+        from labrig.loop import WallClock
+
+        real_wait = WallClock.wait_until
+
+        def wait_until(self, deadline):
+            stalled["waits"] = stalled.get("waits", 0) + 1
+            if stalled["waits"] == 301:            # tick 300's wait (one wait a tick, from tick 0)
+                stalled["at"] = time.monotonic()
+                time.sleep(0.15)
+            real_wait(self, deadline)
+        monkeypatch.setattr(WallClock, "wait_until", wait_until)
+    loop, r, rig, cfg = _stall_run(tmp_path, on_tick=hook)
+    assert cfg.wiring.loop_watchdog == 0.02 and loop.supervisor.overrun_limit is None
+    assert r.exit_status == "loop_watchdog" and r.exit_code == 3
+    run = _ends_safe(r, rig)
+    trip = [e for e in run.events if e["name"] == "interlock"][0]
+    assert trip["interlock"] == "loop_watchdog" and "unrefreshed for" in trip["detail"]
+    gap_ms = float(trip["detail"].split("unrefreshed for ")[1].split(" ms")[0])
+    assert 150.0 <= gap_ms < 1000.0
+    assert trip["t_s"] == pytest.approx(0.3, abs=0.0015)      # the tick of the stall, not later
+    assert "at" in stalled
+    # Nothing was written after the stall but the stop: the last armed command precedes it.
+    assert np.all(run["t_s"][run["amp_enabled"]] < 0.3)
+
+
+def test_the_loop_watchdog_must_act_before_the_devices(tmp_path):
+    from labrig.errors import ConfigError
+
+    text = (config.RIGS_DIR / "steel-beam.yaml").read_text() + "wiring:\n  watchdog: 0.05\n  loop_watchdog: 0.05\n"
+    with pytest.raises(ConfigError, match=r"wiring.loop_watchdog.*must be shorter than wiring.watchdog"):
+        config.loads(text, "x.yaml")
+
+
+def test_a_run_that_falls_behind_real_time_does_not_call_itself_real_time(tmp_path):
+    # Every tick 1.5 periods of work: the grid re-anchors after each late tick, so 1 s of run
+    # takes ~1.5 s of wall time; the summary says so, and the text does not claim real time.
+    from labrig.slew_report import format_slew
+
+    def hook(loop, tick):
+        if tick >= 1:
+            time.sleep(0.0015)
+    loop, r, rig, cfg = _stall_run(tmp_path, on_tick=hook)
+    lp = r.summary["loop"]
+    assert lp["paced_by"] == "host" and lp["run_s"] == pytest.approx(1.0, abs=1e-9)
+    assert lp["wall_s"] > 1.3 and lp["behind_s"] > 0.3 and lp["kept_real_time"] is False
+    text = format_slew(r)
+    assert "FELL BEHIND real time" in text and "(real time" not in text
+    _, calm, _, _ = _stall_run(tmp_path / "calm")
+    assert calm.summary["loop"]["wall_s"] == pytest.approx(1.0, abs=0.2)
 
 
 def test_hardware_without_a_calibration_refuses_to_arm(tmp_path):
@@ -266,7 +346,7 @@ class _WakeSink:
 def test_a_realtime_loop_tells_the_live_sink_when_it_next_wakes(tmp_path):
     """next_wake is the next deadline less the spin window: on the loop's deadline grid (one period
     apart while no tick overruns), and back to +inf once the run is over."""
-    cfg = config.load("steel-beam")
+    cfg = loose(config.load("steel-beam"))
     sink = _WakeSink()
     opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None, install_signals=False,
                        stream=sink, duration=0.3, overrun_limit=10**9, spin_s=2e-4)
@@ -293,7 +373,7 @@ def test_virtual_time_leaves_the_sink_ungated_and_spin_must_be_sane(tmp_path):
 def test_the_loop_thread_cpu_per_tick_counts_its_work_and_not_its_wait():
     """work_cpu: the loop thread's CPU from a tick's start to the next wait (here an idle() that burns
     0.3 ms of CPU), not the spin before the deadline (a full-period spin would count 1 ms)."""
-    cfg = config.load("steel-beam")
+    cfg = loose(config.load("steel-beam"))
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
     idle = rig.daq.idle
 

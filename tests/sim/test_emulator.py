@@ -377,7 +377,7 @@ def test_labrig_emulate_serves_a_pty_for_the_serial_backend_and_ctrl_c_ends_it()
 
 @pytest.mark.parametrize("argv, needle", [
     (["--rig", "no-such-rig"], "no such rig"),
-    (["--spin", "-1"], "spin must be seconds >= 0, got -1.0"),
+    (["--spin", "-1"], "--spin must be milliseconds >= 0, got '-1'"),
 ])
 def test_labrig_emulate_bad_input_is_one_line_exit_2(argv, needle):
     out = subprocess.run([sys.executable, "-m", "labrig.cli", "emulate", *argv], capture_output=True, text=True,
