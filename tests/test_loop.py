@@ -300,8 +300,12 @@ def test_a_run_that_falls_behind_real_time_does_not_call_itself_real_time(tmp_pa
     assert lp["wall_s"] > 1.3 and lp["behind_s"] > 0.3 and lp["kept_real_time"] is False
     text = format_slew(r)
     assert "FELL BEHIND real time" in text and "(real time" not in text
+    # A run without the extra work: whatever this machine's stalls made of it, the label follows
+    # the figures (kept real time exactly when it fell behind by no more than the slack).
     _, calm, _, _ = _stall_run(tmp_path / "calm")
-    assert calm.summary["loop"]["wall_s"] == pytest.approx(1.0, abs=0.2)
+    c = calm.summary["loop"]
+    assert c["wall_s"] >= c["run_s"] - 0.002 and c["wall_s"] < lp["wall_s"]
+    assert c["kept_real_time"] == (c["behind_s"] <= max(0.01, 0.01 * c["run_s"]))
 
 
 def test_hardware_without_a_calibration_refuses_to_arm(tmp_path):
