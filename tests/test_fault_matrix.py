@@ -184,3 +184,65 @@ def test_an_ending_signal_during_preflight_never_arms(tmp_path, name):
     assert "armed" not in [e["name"] for e in run.events]
     assert not run["amp_enabled"].any() and run["command_v"][-1] == 0.0
     _at_the_device_safe(rig)
+
+
+def _streaming_sim(monkeypatch, cfg):
+    """The in-process simulated rig dressed as a device that streams on its own clock (the loop
+    then paces itself by its samples, as with the serial backend), in real time."""
+    from labrig.sim.daq import RigSim
+
+    monkeypatch.setattr(RigSim, "streams", property(lambda self: True))
+    return _rig(cfg)
+
+
+def test_a_device_that_streams_faster_than_it_declared_is_stopped_not_followed(tmp_path, monkeypatch):
+    # Its sequence numbers run twice as fast as its clock (two samples per declared period): the
+    # loop would act on a time that is not the rig's. The two must agree at the declared rate.
+    import dataclasses
+
+    cfg = loose(config.load("steel-beam"))
+    rig = _streaming_sim(monkeypatch, cfg)
+    real_read = rig.read
+    armed = []
+
+    def read(timeout=None):
+        s = real_read(timeout)
+        return dataclasses.replace(s, seq=2 * s.seq) if armed else s
+
+    rig.read = read
+    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=1.0, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False, bias_removal=False,
+                       on_event=lambda ev: armed.append(1) if ev["name"] == "armed" else None)
+    r = SlewLoop(rig, design(cfg), opts).run()
+    assert r.summary["loop"]["paced_by"] == "device"
+    assert r.exit_status == "link_protocol" and r.exit_code == 2
+    run = _recorded_safe(r)
+    trip = [e for e in run.events if e["name"] == "interlock"][0]
+    assert "disagrees with its declared rate" in trip["detail"] and trip["t_s"] < 0.05
+    _at_the_device_safe(rig)
+
+
+def test_a_sample_older_than_the_bound_stops_the_run(tmp_path, monkeypatch):
+    # From 0.3 s on the device's samples reach the host 30 ms after their instants (a lagging
+    # link): older than wiring.max_sample_age (20 ms) when read is stale_sample, at 0 V.
+    cfg = loose(config.load("steel-beam"))
+    rig = _streaming_sim(monkeypatch, cfg)
+    sim = rig.daq
+    real_now = sim.now
+    t_arm = []
+
+    def now():
+        t = real_now()
+        return t + 0.03 if t_arm and t - t_arm[0] > 0.3 else t
+
+    monkeypatch.setattr(sim, "now", now)
+    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=1.0, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False, bias_removal=False,
+                       on_event=lambda ev: t_arm.append(real_now()) if ev["name"] == "armed" else None)
+    r = SlewLoop(rig, design(cfg), opts).run()
+    assert cfg.wiring.max_sample_age == 0.02
+    assert r.exit_status == "stale_sample" and r.exit_code == 3
+    run = _recorded_safe(r)
+    trip = [e for e in run.events if e["name"] == "interlock"][0]
+    assert 0.29 < trip["t_s"] < 0.33
+    _at_the_device_safe(rig)
