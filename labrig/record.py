@@ -19,8 +19,15 @@ library buffering between "flushed" and "on disk"; the bytes are exactly those p
 stream writer produces, so any Arrow reader (``pyarrow.ipc.open_stream``, polars, arrow-rs)
 can read a recording.
 
-Start-up order is samples (schema fsynced) → events.jsonl → meta.json; meta.json is the
-"commit" of the start, so a directory that has it always has the other two files.
+Start-up order is samples (schema fsynced) → events.jsonl → the reserve (an unlinked file
+of space kept for the last writes of a disk that fills; see Recorder) → meta.json; meta.json
+is the "commit" of the start, so a directory that has it always has the other two files.
+All JSON is strict (RFC 8259): a number that is not finite is written as null.
+
+Reading (``load``) treats a recording as input: whatever its files hold — flipped bytes in
+the Arrow metadata, wrong types or missing keys in meta.json, JSON nested without end, a
+samples.arrows that is a link to a device or a FIFO, a file that keeps growing — ends in a
+:class:`Run` or one RecordingError line, after reading at most ``MAX_*_BYTES`` per file.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ import platform
 import queue
 import re
 import socket
+import stat
 import struct
 import sys
 import threading
@@ -45,7 +53,8 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from labrig.errors import BadInput
+from labrig import jsonout
+from labrig.errors import clip, show
 
 __all__ = [
     "FORMAT",
@@ -152,14 +161,59 @@ def _fsync_dir(path: Path) -> None:
 
 def _atomic_write_text(path: Path, text: str) -> None:
     """temp file + fsync + os.replace + dir fsync: readers see the old or new file, never
-    half of one, even across a power cut."""
+    half of one, even across a power cut. A write that fails (a full disk) removes its
+    temporary file before the error goes on: nothing is left behind."""
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
     _fsync_dir(path.parent)
+
+
+def _cut_back(fd: int, end: int, *, seek: bool) -> None:
+    """Truncate the file at ``fd`` to ``end`` bytes (the end of its last whole message or line)
+    if it is longer: a write that failed part-way leaves a torn tail, and the next write must
+    follow a whole message. ``seek`` for a file written at its offset (not O_APPEND)."""
+    try:
+        if os.fstat(fd).st_size != end:
+            os.ftruncate(fd, end)
+        if seek:
+            os.lseek(fd, end, os.SEEK_SET)
+    except OSError:
+        pass                      # a disk that fails this too: the reader drops a torn tail anyway
+
+
+def _make_reserve(directory: Path, size: int) -> int:
+    """An unlinked file of ``size`` bytes in ``directory``, written for real and fsynced; its
+    descriptor is returned (-1 for size 0). It holds that much of the filesystem for the
+    recording's last writes when the disk fills (see Recorder); unlinked at once, so that no
+    path, not even a ``kill -9``, leaves it behind: its space returns when it is closed.
+    The bytes are random, not zeros, so that a compressing filesystem stores all of them."""
+    if size <= 0:
+        return -1
+    path = directory / f".reserve-{os.getpid()}-{threading.get_ident()}"
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o600)
+    try:
+        os.unlink(path)
+        chunk = os.urandom(min(size, 1 << 20))
+        left = size
+        while left > 0:
+            _write_all(fd, memoryview(chunk)[: min(left, len(chunk))])
+            left -= min(left, len(chunk))
+        os.fsync(fd)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
 
 
 def _write_all(fd: int, data: Any) -> None:
@@ -365,9 +419,27 @@ class Recorder:
     10-minute run at 1 kHz × 20 float64 columns queues at most ~96 MB. The durability bound
     then also depends on the writer keeping up; ``durable_t_s`` says how far it has got.
 
-    Not thread-safe: call every method from the one (control-loop) thread. A writer-thread
-    I/O error is re-raised as RecordingError at the next flush/append hand-off or at close.
+    Not thread-safe: call every method from the one (control-loop) thread.
+
+    A write that fails (the disk filled: ENOSPC, EDQUOT; or EIO) is raised once, as
+    RecordingError, from the next ``append``/``event``/``flush`` hand-off (or from ``close`` if
+    there was none), after that call's own data was taken. From the failure on the recorder
+    writes nothing until ``close``: the torn tail is cut back to the last whole message, and the
+    batch that failed and everything given afterwards (rows, events) are held in memory, at most
+    ``hold_bytes`` of sample messages (beyond that the oldest held batches are dropped, counted in
+    meta.json's ``lost_rows``). At start the recorder writes a reserve of ``reserve_bytes``
+    (default: ``hold_bytes`` + the room a final meta.json needs) to an unlinked file on the
+    recording's filesystem; ``close`` releases it in two steps — first what the held rows and
+    events need, then the rest for meta.json — so that on a disk another process filled the
+    recording still ends with the rows given before the failure that fit, those given after it
+    (a controller's safe row), the events, the end of stream and a finalised meta.json naming
+    the cause (``recording_error``). A disk too full for the reserve refuses the recording at
+    start. No temporary file is left behind on any path.
     """
+
+    HOLD_BYTES = 1 << 20      # ~5 s of a 1-kHz slew's rows; a loop stops within a hand-off or two
+    META_ROOM = 256 << 10     # a final meta.json's growth past the start's: events, summary
+    MAX_RESERVE = 64 << 20
 
     def __init__(
         self,
@@ -379,6 +451,8 @@ class Recorder:
         flush_every_s: float = 0.1,
         flush_every_rows: int = 1024,
         background: bool = False,
+        reserve_bytes: int | None = None,
+        hold_bytes: int | None = None,
     ) -> None:
         self.run_dir = Path(run_dir)
         if not columns:
@@ -427,7 +501,18 @@ class Recorder:
         self._durable_t_s: float | None = None
         self._events: list[dict[str, Any]] = []
         self._closed = False
-        self._writer_error: BaseException | None = None
+        # After a failed write (see the class docstring): its cause, whether the caller has been
+        # told, and what is held for close. Set and filled by whichever thread writes.
+        self._failure: RecordingError | None = None
+        self._reported = False
+        self.hold_bytes = self.HOLD_BYTES if hold_bytes is None else max(0, int(hold_bytes))
+        self._held: list[_Batch] = []
+        self._held_bytes = 0
+        self._held_events: list[bytes] = []
+        self._lost_rows = 0
+        self._lost_events = 0
+        self._samples_end = 0          # bytes of samples.arrows that are whole messages on disk
+        self._events_end = 0           # bytes of events.jsonl that are whole lines on disk
         self._queue: queue.SimpleQueue[tuple[Any, ...]] | None = None
         self._thread: threading.Thread | None = None
 
@@ -457,7 +542,7 @@ class Recorder:
         self.meta.update(user_meta)
         # Fail now, before the run is armed, rather than at stop when the data is in.
         try:
-            meta_text = json.dumps(self.meta, indent=2, default=_json_default)
+            meta_text = jsonout.dumps(self.meta, indent=2, default=_json_default)
         except (TypeError, ValueError) as exc:
             raise RecordingError(
                 f"{self.run_dir / META_FILE}: meta is not JSON-serialisable: {exc}"
@@ -468,23 +553,41 @@ class Recorder:
         self._meta_path = self.run_dir / META_FILE
         self._samples_fd = -1
         self._events_fd = -1
+        self._reserve_fd = -1
+        if reserve_bytes is None:
+            reserve_bytes = self.hold_bytes + len(meta_text) + self.META_ROOM
+        self.reserve_bytes = min(max(0, int(reserve_bytes)), self.MAX_RESERVE)
+        created: list[Path] = []
         try:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             if self._meta_path.exists() or self._samples_path.exists():
                 raise RecordingError(f"{self.run_dir}: already holds a recording")
             flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
             self._samples_fd = os.open(self._samples_path, flags, 0o644)
-            _write_all(self._samples_fd, self._schema.serialize())
+            created.append(self._samples_path)
+            schema = self._schema.serialize()
+            _write_all(self._samples_fd, schema)
             os.fsync(self._samples_fd)
+            self._samples_end = len(schema)
             self._events_fd = os.open(self._events_path, flags | os.O_APPEND, 0o644)
+            created.append(self._events_path)
             os.fsync(self._events_fd)
+            try:
+                self._reserve_fd = _make_reserve(self.run_dir, self.reserve_bytes)
+            except OSError as exc:
+                raise RecordingError(f"{self.run_dir}: cannot start recording: no room for its "
+                                     f"{self.reserve_bytes}-byte reserve ({exc.strerror})") from None
             _atomic_write_text(self._meta_path, meta_text)
             _fsync_dir(self.run_dir.parent)
-        except RecordingError:
+        except (RecordingError, OSError) as exc:
             self._close_fds()
-            raise
-        except OSError as exc:
-            self._close_fds()
+            for path in created:              # what this recorder made, and nothing else
+                try:
+                    os.unlink(path)
+                except OSError:
+                    pass
+            if isinstance(exc, RecordingError):
+                raise
             where = exc.filename or self.run_dir
             raise RecordingError(f"{where}: cannot start recording: {exc.strerror}") from None
 
@@ -560,70 +663,95 @@ class Recorder:
     def _new_buffers(self) -> list[np.ndarray]:
         return [np.empty(self.flush_every_rows, dtype=d) for d in self._np_dtypes]
 
-    def _flush_pending(self) -> None:
+    def _flush_pending(self, report: bool = True) -> None:
         """Encode the buffered rows as one record-batch message, here in the caller's thread (the
-        buffers are then free again), and hand it to the writer (inline or via the queue)."""
+        buffers are then free again), and hand it to the writer (inline or via the queue); then,
+        if ``report``, raise a write failure the caller has not been told of (the rows are taken
+        first: a failure never loses the call's own data)."""
         n = self._n
-        if n == 0:
-            return
-        self._n = 0
-        assert self._t_last is not None
-        if self._encoder.ok:
-            message = self._encoder.encode(n)
-        else:
-            message = _BatchEncoder.pyarrow_message(self._schema, [b[:n] for b in self._bufs])
-        batch = _Batch(message, n, self._t_last)
-        if self._queue is not None:
-            self._raise_writer_error()
-            self._queue.put(("batch", batch))
-        else:
-            self._write_batch(batch)
+        if n:
+            self._n = 0
+            assert self._t_last is not None
+            if self._encoder.ok:
+                message = self._encoder.encode(n)
+            else:
+                message = _BatchEncoder.pyarrow_message(self._schema, [b[:n] for b in self._bufs])
+            batch = _Batch(message, n, self._t_last)
+            if self._queue is not None:
+                self._queue.put(("batch", batch))
+            else:
+                self._put_batch(batch)
+        if report:
+            self._report()
+
+    def _report(self) -> None:
+        """Raise the write failure once (the caller then stops; the recorder holds what follows)."""
+        if self._failure is not None and not self._reported:
+            self._reported = True
+            raise RecordingError(str(self._failure)) from None
 
     # ---------------------------------------------------------------- I/O (either thread)
 
     def _write_batch(self, batch: _Batch) -> None:
         # Only system calls, which release the GIL: the writer thread needs it for a few
         # bytecodes around them, never for the encoding.
-        try:
-            _write_all(self._samples_fd, batch.message)
-            os.fsync(self._samples_fd)
-        except OSError as exc:
-            raise RecordingError(f"{self._samples_path}: write failed: {exc.strerror}") from None
+        _write_all(self._samples_fd, batch.message)
+        os.fsync(self._samples_fd)
+        self._samples_end += len(batch.message)
         self._durable_t_s = batch.t_last
 
     def _write_event_line(self, line: bytes) -> None:
-        try:
-            _write_all(self._events_fd, line)
-            os.fsync(self._events_fd)
-        except OSError as exc:
-            raise RecordingError(f"{self._events_path}: write failed: {exc.strerror}") from None
+        _write_all(self._events_fd, line)
+        os.fsync(self._events_fd)
+        self._events_end += len(line)
+
+    def _fail(self, path: Path, exc: BaseException) -> None:
+        if self._failure is None:
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else _first_line(exc)
+            self._failure = RecordingError(f"{shown_path(path)}: write failed: {why}")
+
+    def _put_batch(self, batch: _Batch) -> None:
+        """Write a batch, or hold it: after a failure nothing is written until close."""
+        if self._failure is None:
+            try:
+                self._write_batch(batch)
+                return
+            except Exception as exc:  # noqa: BLE001 - an OSError, or anything else: held, reported
+                self._fail(self._samples_path, exc)
+                _cut_back(self._samples_fd, self._samples_end, seek=True)
+        self._held.append(batch)
+        self._held_bytes += len(batch.message)
+        while self._held_bytes > self.hold_bytes and len(self._held) > 1:
+            old = self._held.pop(0)           # the newest (a controller's safe row) are kept
+            self._held_bytes -= len(old.message)
+            self._lost_rows += old.n
+
+    def _put_event(self, line: bytes) -> None:
+        if self._failure is None:
+            try:
+                self._write_event_line(line)
+                return
+            except Exception as exc:  # noqa: BLE001 - as _put_batch
+                self._fail(self._events_path, exc)
+                _cut_back(self._events_fd, self._events_end, seek=False)
+        if len(self._held_events) < 10_000:   # every event is in meta.json's list besides
+            self._held_events.append(line)
+        else:
+            self._lost_events += 1
 
     def _writer_main(self) -> None:
         assert self._queue is not None
         while True:
             item = self._queue.get()
             kind = item[0]
-            if self._writer_error is None:
-                try:
-                    if kind == "batch":
-                        self._write_batch(item[1])
-                    elif kind == "event":
-                        self._write_event_line(item[1])
-                except BaseException as exc:  # noqa: BLE001 - surfaced in the loop thread
-                    self._writer_error = exc
-            if kind == "sync":
+            if kind == "batch":
+                self._put_batch(item[1])
+            elif kind == "event":
+                self._put_event(item[1])
+            elif kind == "sync":
                 item[1].set()
             elif kind == "stop":
                 return
-
-    def _raise_writer_error(self) -> None:
-        err = self._writer_error
-        if err is not None:
-            if isinstance(err, RecordingError):
-                raise RecordingError(str(err)) from None
-            raise RecordingError(
-                f"{self._samples_path}: writer thread failed: {_first_line(err)}"
-            ) from None
 
     def _sync_writer(self) -> None:
         if self._queue is not None and self._thread is not None and self._thread.is_alive():
@@ -637,9 +765,9 @@ class Recorder:
         """Write buffered rows now and wait until they (and queued events) are fsynced."""
         if self._closed:
             return
-        self._flush_pending()
+        self._flush_pending(report=False)
         self._sync_writer()
-        self._raise_writer_error()
+        self._report()
 
     def event(self, name: str, t_s: float, **details: Any) -> dict[str, Any]:
         """Record an event (interlock, warning, mode change) at loop time ``t_s``.
@@ -651,15 +779,16 @@ class Recorder:
             raise RecordingError(f"{self.run_dir}: event after close")
         record: dict[str, Any] = {"name": str(name), "t_s": float(t_s), "wall_time": _utc_now_iso()}
         record.update(details)
-        line = (json.dumps(record, default=_lenient_default) + "\n").encode("utf-8")
+        line = (jsonout.dumps(record, default=_lenient_default) + "\n").encode("utf-8")
         # Keep the in-memory copy identical to what is on disk (JSON-normalised).
         record = json.loads(line)
         self._events.append(record)
-        self._flush_pending()
+        self._flush_pending(report=False)
         if self._queue is not None:
             self._queue.put(("event", line))
         else:
-            self._write_event_line(line)
+            self._put_event(line)
+        self._report()
         return record
 
     @property
@@ -685,29 +814,13 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
-        error: RecordingError | None = None
-        try:
-            self._flush_pending()
-        except RecordingError as exc:
-            error = exc
+        self._flush_pending(report=False)
         if self._queue is not None and self._thread is not None:
             self._queue.put(("stop",))
             self._thread.join()
-        if error is None and self._writer_error is not None:
-            try:
-                self._raise_writer_error()
-            except RecordingError as exc:
-                error = exc
-        try:
-            if error is None:
-                # EOS only after every batch landed: its presence means "closed cleanly".
-                _write_all(self._samples_fd, _EOS)
-                os.fsync(self._samples_fd)
-        except OSError as exc:
-            error = RecordingError(f"{self._samples_path}: write failed: {exc.strerror}")
-        finally:
-            self._close_fds()
-
+        # One thread from here on. A write cut short (a failure, an interrupt) leaves no torn tail.
+        _cut_back(self._samples_fd, self._samples_end, seek=True)
+        _cut_back(self._events_fd, self._events_end, seek=False)
         final = dict(self.meta)
         final.update(
             finalised=True,
@@ -720,20 +833,84 @@ class Recorder:
         )
         if exception is not None:
             final["exception"] = exception
-        if error is not None:
-            # Still finalise so the run says what happened, but never claim it was fine.
-            final["recording_error"] = str(error)
+        if self._held or self._held_events:
+            # The reserve's first step: all of it but the room the final meta.json needs (with
+            # slack for its block rounding and the counts written below) goes to the held data.
+            room = len(jsonout.dumps(final, indent=2, default=_lenient_default)) + (64 << 10)
+            self._shrink_reserve(room)
+            self._land_held()
+        self._write_eos()
+        self._close_fds()                # the reserve's second step: the rest, for meta.json
+        unreported = self._failure is not None and not self._reported
+        if self._failure is not None:
+            # Finalised so that the run says what happened, never claiming it was fine.
+            final["recording_error"] = str(self._failure)
+            final["lost_rows"] = self._lost_rows
+            final["lost_events"] = self._lost_events
+            if unreported and final["exit_status"] == "ok":
+                final["exit_status"], final["exit_code"] = "recording_failed", 2
         try:
-            text = json.dumps(final, indent=2, default=_lenient_default)
+            text = jsonout.dumps(final, indent=2, default=_lenient_default)
             _atomic_write_text(self._meta_path, text)
         except OSError as exc:
-            error = error or RecordingError(f"{self._meta_path}: write failed: {exc.strerror}")
+            self.meta = final
+            raise RecordingError(f"{shown_path(self._meta_path)}: write failed: {exc.strerror} (not finalised; "
+                                 f"the rows and events are in {SAMPLES_FILE} and {EVENTS_FILE})") from None
         self.meta = final
-        if error is not None:
-            raise error
+        if unreported:
+            self._reported = True
+            raise RecordingError(f"{self._failure} (meta.json finalised: {self._lost_rows} rows lost)")
+
+    def _land_held(self) -> None:
+        """Write what was held since a failure: events first (small, and they name the cause),
+        then the batches in order; one that still does not fit is cut back and counted lost,
+        and the next (smaller: the last rows) is still tried."""
+        for line in self._held_events:
+            try:
+                self._write_event_line(line)
+            except OSError:
+                _cut_back(self._events_fd, self._events_end, seek=False)
+                self._lost_events += 1
+        for batch in self._held:
+            try:
+                self._write_batch(batch)
+            except OSError:
+                _cut_back(self._samples_fd, self._samples_end, seek=True)
+                self._lost_rows += batch.n
+        self._held, self._held_events, self._held_bytes = [], [], 0
+
+    def _write_eos(self) -> None:
+        """The end-of-stream marker: the recorder closed the stream (after every batch it could
+        land). Tried again with all of the reserve released if the first write fails."""
+        for attempt in range(2):
+            try:
+                _write_all(self._samples_fd, _EOS)
+                os.fsync(self._samples_fd)
+                self._samples_end += len(_EOS)
+                return
+            except OSError as exc:
+                _cut_back(self._samples_fd, self._samples_end, seek=True)
+                if attempt:
+                    self._fail(self._samples_path, exc)
+                self._shrink_reserve(0)
+
+    def _shrink_reserve(self, keep: int) -> None:
+        """Give back all of the reserve but ``keep`` bytes (0: all of it) to the filesystem."""
+        fd = self._reserve_fd
+        if fd < 0:
+            return
+        try:
+            if keep <= 0:
+                self._reserve_fd = -1
+                os.close(fd)
+            elif keep < self.reserve_bytes:
+                os.ftruncate(fd, keep)
+                self.reserve_bytes = keep
+        except OSError:
+            pass
 
     def _close_fds(self) -> None:
-        for attr in ("_samples_fd", "_events_fd"):
+        for attr in ("_samples_fd", "_events_fd", "_reserve_fd"):
             fd = getattr(self, attr, -1)
             if fd >= 0:
                 try:
@@ -796,6 +973,197 @@ class Run:
         return pd.DataFrame(self.columns)
 
 
+# Bounds on what load() reads. A recording is input like any other: a samples.arrows that is a
+# link to /dev/zero, a file another process appends to without end, a meta.json of a million
+# brackets must each end in one RecordingError, never a hang or an exhausted memory.
+MAX_META_BYTES = 16 << 20
+MAX_EVENTS_BYTES = 64 << 20
+MAX_SAMPLES_BYTES = 4 << 30
+MAX_JSON_DEPTH = 32          # nesting of meta.json or of one event (the recorder's own: under 10)
+MAX_COLUMNS = 1024
+MAX_COLUMN_NAME = 256
+
+_NOT_REGULAR = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
+                (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"))
+
+
+def _not_regular(mode: int) -> str | None:
+    """What a file of ``mode`` is when it is not a regular file (None when it is)."""
+    if stat.S_ISREG(mode):
+        return None
+    return next((k for test, k in _NOT_REGULAR if test(mode)), "a special file")
+
+
+def _read_bounded(path: Path, limit: int, missing: str = "missing") -> bytearray:
+    """The bytes of the regular file at ``path`` (a link to one is followed), at most ``limit``.
+
+    Opened without blocking (the open of a FIFO would wait for a writer) and checked on the
+    open descriptor, so what is read is what was checked: a device, FIFO, socket or directory
+    is refused before a byte is read; a file past the bound — also one still growing — is
+    refused once the bound is read, never read to its end.
+    """
+    shown = shown_path(path)
+    flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise RecordingError(f"{shown}: {missing}") from None
+    except OSError as exc:                       # a socket (ENXIO), a link loop (ELOOP), no permission
+        try:
+            kind = _not_regular(os.stat(path).st_mode)
+        except OSError:
+            kind = None
+        why = f"{kind}, not a regular file" if kind else f"cannot read: {exc.strerror}"
+        raise RecordingError(f"{shown}: {why}") from None
+    try:
+        st = os.fstat(fd)
+        kind = _not_regular(st.st_mode)
+    except OSError as exc:
+        os.close(fd)
+        raise RecordingError(f"{shown}: cannot read: {exc.strerror}") from None
+    if kind:
+        os.close(fd)
+        raise RecordingError(f"{shown}: {kind}, not a regular file")
+    with open(fd, "rb", buffering=0) as f:
+        try:
+            buf = bytearray(min(st.st_size, limit) + 1)
+            n = 0
+            with memoryview(buf) as view:
+                while n < len(buf):
+                    got = f.readinto(view[n:])
+                    if not got:
+                        break
+                    n += got
+            del buf[n:]
+            while 0 < len(buf) <= limit and n == min(st.st_size, limit) + 1:
+                chunk = f.read(min(1 << 20, limit + 1 - len(buf)))      # it grew since fstat
+                if not chunk:
+                    break
+                buf += chunk
+        except OSError as exc:
+            raise RecordingError(f"{shown}: cannot read: {exc.strerror}") from None
+    if len(buf) > limit:
+        raise RecordingError(f"{shown}: larger than {limit} bytes, the bound for this file of a recording")
+    return buf
+
+
+def _json_depth(obj: Any, limit: int) -> bool:
+    """True if ``obj`` nests objects and arrays at most ``limit`` deep (iteratively: any depth)."""
+    stack = [(obj, 1)]
+    while stack:
+        o, depth = stack.pop()
+        if isinstance(o, dict):
+            children: Any = o.values()
+        elif isinstance(o, list):
+            children = o
+        else:
+            continue
+        if depth > limit:
+            return False
+        stack.extend((c, depth + 1) for c in children)
+    return True
+
+
+def _parse_json(raw: bytes | bytearray, where: str) -> Any:
+    """One JSON document; every way it can be bad (encoding, syntax, nesting, a number Python
+    refuses) is one RecordingError naming ``where``."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RecordingError(f"{where}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise RecordingError(f"{where}: not valid JSON (line {exc.lineno} column {exc.colno}: {exc.msg})") from None
+    except RecursionError:
+        raise RecordingError(f"{where}: JSON nested too deeply") from None
+    except ValueError as exc:        # e.g. an integer of more digits than Python converts
+        raise RecordingError(f"{where}: not valid JSON ({clip(_first_line(exc), 80)})") from None
+    if not _json_depth(obj, MAX_JSON_DEPTH):
+        raise RecordingError(f"{where}: JSON nested deeper than {MAX_JSON_DEPTH} levels")
+    return obj
+
+
+def _is_count(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+# meta.json's keys that load() or its readers use: the check each value must pass, and its words.
+_META_FIELDS: tuple[tuple[str, Any, str], ...] = (
+    ("finalised", lambda v: isinstance(v, bool), "true or false"),
+    ("n_rows", _is_count, "a row count (an integer >= 0)"),
+    ("lost_rows", _is_count, "a row count (an integer >= 0)"),
+    ("lost_events", _is_count, "a count (an integer >= 0)"),
+    ("exit_status", lambda v: v is None or isinstance(v, str), "a string"),
+    ("exit_code", lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "an integer"),
+    ("summary", lambda v: isinstance(v, dict), "an object"),
+    ("rig", lambda v: isinstance(v, dict), "an object"),
+    ("calibration", lambda v: isinstance(v, dict), "an object"),
+    ("gains", lambda v: isinstance(v, dict), "an object"),
+)
+
+
+def _check_events(events: Any, where: str) -> list[dict[str, Any]]:
+    if not isinstance(events, list):
+        raise RecordingError(f"{where}: 'events' must be a list, got {show(events)}")
+    for k, ev in enumerate(events):
+        _check_event(ev, f"{where}: event {k}")
+    return events
+
+
+def _check_event(ev: Any, where: str) -> None:
+    if not isinstance(ev, dict):
+        raise RecordingError(f"{where}: expected a JSON object, got {show(ev)}")
+    if not isinstance(ev.get("name"), str):
+        raise RecordingError(f"{where}: 'name' must be a string, got {show(ev.get('name'))}")
+    if not (_is_number(ev.get("t_s")) or ev.get("t_s", 0) is None):   # null: a time that was not finite
+        raise RecordingError(f"{where}: 't_s' must be a number, got {show(ev.get('t_s'))}")
+
+
+def _read_meta(path: Path) -> dict[str, Any]:
+    shown = shown_path(path)
+    meta = _parse_json(_read_bounded(path, MAX_META_BYTES, "missing (not a labrig run directory?)"), shown)
+    if not isinstance(meta, dict):
+        raise RecordingError(f"{shown}: expected a JSON object, got {type(meta).__name__}")
+    spec = meta.get("columns")
+    if (not isinstance(spec, dict) or not 0 < len(spec) <= MAX_COLUMNS
+            or any(not 0 < len(k) <= MAX_COLUMN_NAME for k in spec)
+            or any(not isinstance(v, str) or v not in _ARROW_TYPES for v in spec.values())):
+        raise RecordingError(f"{shown}: 'columns' must map 1 to {MAX_COLUMNS} column names (at most "
+                             f"{MAX_COLUMN_NAME} characters) to {'/'.join(_ARROW_TYPES)}, got {show(spec)}")
+    for key, ok, want in _META_FIELDS:
+        if key in meta and not ok(meta[key]):
+            raise RecordingError(f"{shown}: {key!r} must be {want}, got {show(meta[key])}")
+    if "time_column" in meta and not (isinstance(meta["time_column"], str) and meta["time_column"] in spec):
+        raise RecordingError(f"{shown}: 'time_column' must name one of the columns, got "
+                             f"{show(meta['time_column'])}")
+    return meta
+
+
+def _read_events(path: Path) -> tuple[list[dict[str, Any]], bool]:
+    """Events from events.jsonl; a torn final line (crash mid-append) is dropped."""
+    raw = _read_bounded(path, MAX_EVENTS_BYTES)
+    lines = bytes(raw).split(b"\n")
+    torn = False
+    if lines and lines[-1] == b"":
+        lines.pop()
+    elif lines:
+        # Every complete record ends with "\n"; a tail without one was cut mid-write.
+        lines.pop()
+        torn = True
+    shown = shown_path(path)
+    events: list[dict[str, Any]] = []
+    for number, line in enumerate(lines, start=1):
+        obj = _parse_json(line, f"{shown}: line {number}")
+        _check_event(obj, f"{shown}: line {number}")
+        events.append(obj)
+    return events, torn
+
+
 @dataclass
 class _StreamScan:
     end: int  # byte offset just past the last complete message
@@ -803,48 +1171,93 @@ class _StreamScan:
     torn: bool  # bytes after `end` that are an incomplete message (crash mid-write)
 
 
-def _flatbuffer_message_header(meta: memoryview) -> tuple[int, int]:
-    """(header_type, bodyLength) of an IPC ``Message`` flatbuffer (Message.fbs).
+class _Flat:
+    """Bounds-checked reading of one flatbuffer (an Arrow IPC message's metadata: Message.fbs):
+    every offset followed is checked against the buffer and every count against what the buffer
+    can hold, so corrupt metadata is a ValueError, never a read outside it nor a long loop."""
 
-    Parsed by hand because pyarrow only reports a short read as an opaque error, and telling
-    "torn by a crash" from "corrupt" needs the declared body length.
-    """
-    size = len(meta)
+    def __init__(self, buf: memoryview) -> None:
+        self.buf, self.size = buf, len(buf)
 
-    def u16(off: int) -> int:
-        if off < 0 or off + 2 > size:
+    def get(self, fmt: str, off: int) -> int:
+        if off < 0 or off + struct.calcsize(fmt) > self.size:
             raise ValueError("offset out of range")
-        return struct.unpack_from("<H", meta, off)[0]
+        return struct.unpack_from(fmt, self.buf, off)[0]
 
-    def i32(off: int) -> int:
-        if off < 0 or off + 4 > size:
-            raise ValueError("offset out of range")
-        return struct.unpack_from("<i", meta, off)[0]
+    def table(self, at: int) -> int:
+        """The table whose offset is stored at ``at`` (0: the root table)."""
+        pos = at + self.get("<I", at)
+        vtable = pos - self.get("<i", pos)
+        size = self.get("<H", vtable)
+        if size < 4 or size % 2:
+            raise ValueError("bad vtable")
+        self.get("<H", vtable + size - 2)
+        return pos
 
-    table = i32(0)
-    vtable = table - i32(table)
-    vt_size = u16(vtable)
+    def field(self, table: int, i: int) -> int | None:
+        vtable = table - self.get("<i", table)
+        slot = 4 + 2 * i
+        if slot + 2 > self.get("<H", vtable):
+            return None
+        off = self.get("<H", vtable + slot)
+        return table + off if off else None
 
-    def field_off(index: int) -> int:
-        slot = 4 + 2 * index
-        return u16(vtable + slot) if slot + 2 <= vt_size else 0
+    def scalar(self, table: int, i: int, fmt: str) -> int:
+        pos = self.field(table, i)
+        return 0 if pos is None else self.get(fmt, pos)
 
-    # Message fields: 0 version, 1 header_type, 2 header, 3 bodyLength, 4 custom_metadata.
-    off = field_off(1)
-    header_type = meta[table + off] if off and table + off < size else 0
-    off = field_off(3)
-    body_len = 0
-    if off:
-        if table + off + 8 > size:
-            raise ValueError("offset out of range")
-        body_len = struct.unpack_from("<q", meta, table + off)[0]
-    if body_len < 0:
-        raise ValueError("negative body length")
-    return header_type, body_len
+    def vector(self, table: int, i: int, item: int) -> tuple[int, int]:
+        """(start, count) of a vector of ``item``-byte structs (0, 0 if absent)."""
+        pos = self.field(table, i)
+        if pos is None:
+            return 0, 0
+        vec = pos + self.get("<I", pos)
+        count = self.get("<I", vec)
+        if vec + 4 + count * item > self.size:
+            raise ValueError("vector out of range")
+        return vec + 4, count
 
 
-def _scan_stream(data: memoryview, path: Path) -> _StreamScan:
-    """Walk the IPC framing, finding the complete prefix and classifying the tail."""
+def _batch_problem(fb: _Flat, message: int, body_len: int, layout: list[tuple[bool, int]]) -> str | None:
+    """What is wrong with a record batch's header for this recording's columns (None: nothing).
+
+    The recorder writes one layout only (no nulls, no compression, per column a validity buffer
+    and a data buffer of the batch's length, inside the body), so anything else is corruption,
+    refused here before pyarrow reads the batch: a flipped row count or buffer offset cannot send
+    a reader past the message. (RecordBatch table, Message.fbs: 0 length, 1 nodes, 2 buffers,
+    3 compression.)"""
+    pos = fb.field(message, 2)
+    if pos is None:
+        return "no record batch header"
+    rb = fb.table(pos)
+    n = fb.scalar(rb, 0, "<q")
+    if n < 0:
+        return f"a row count of {n}"
+    if fb.field(rb, 3) is not None:
+        return "compressed (the recorder never compresses)"
+    nodes, n_nodes = fb.vector(rb, 1, 16)
+    buffers, n_buffers = fb.vector(rb, 2, 16)
+    if n_nodes != len(layout) or n_buffers != 2 * len(layout):
+        return f"{n_nodes} field nodes and {n_buffers} buffers for {len(layout)} columns"
+    for j, (is_bool, itemsize) in enumerate(layout):
+        length, nulls = fb.get("<q", nodes + 16 * j), fb.get("<q", nodes + 16 * j + 8)
+        if length != n or nulls != 0:
+            return f"column {j} has {length} values ({nulls} null) in a batch of {n} rows"
+        bits = (n + 7) // 8
+        for k, need in ((0, bits), (1, bits if is_bool else n * itemsize)):
+            at = buffers + 16 * (2 * j + k)
+            off, size = fb.get("<q", at), fb.get("<q", at + 8)
+            if off < 0 or size < 0 or off + size > body_len:
+                return f"column {j}: a buffer outside the message body"
+            if size < need and not (k == 0 and size == 0):
+                return f"column {j}: a {size}-byte buffer for {n} rows"
+    return None
+
+
+def _scan_stream(data: memoryview, path: Path, layout: list[tuple[bool, int]], check_schema: Any) -> _StreamScan:
+    """Walk the IPC framing, finding the complete prefix and classifying the tail. The schema
+    message goes to ``check_schema`` (it raises if the columns are not meta.json's), then each
+    complete record batch's header is checked against those columns (``_batch_problem``)."""
     n = len(data)
     if n == 0:
         raise RecordingError(f"{path}: empty file, not an Arrow IPC stream")
@@ -852,7 +1265,7 @@ def _scan_stream(data: memoryview, path: Path) -> _StreamScan:
     index = 0
     while pos < n:
         remaining = n - pos
-        if index > 0 and not any(data[pos:]):
+        if index > 0 and data[pos] == 0 and not np.frombuffer(data, np.uint8, offset=pos).any():
             # Zero fill past the last fsync is what some filesystems leave after a crash.
             return _StreamScan(pos, eos=False, torn=True)
         if remaining < 8:
@@ -865,6 +1278,8 @@ def _scan_stream(data: memoryview, path: Path) -> _StreamScan:
                 raise RecordingError(f"{path}: not an Arrow IPC stream")
             raise RecordingError(f"{path}: corrupt Arrow message framing at byte {pos}")
         if meta_len == 0:
+            if index == 0:
+                raise RecordingError(f"{path}: an Arrow IPC stream without a schema")
             if pos + 8 < n:
                 raise RecordingError(f"{path}: {n - pos - 8} unexpected bytes after end of stream")
             return _StreamScan(pos + 8, eos=True, torn=False)
@@ -874,9 +1289,13 @@ def _scan_stream(data: memoryview, path: Path) -> _StreamScan:
             if index == 0:
                 raise RecordingError(f"{path}: truncated inside the Arrow schema")
             return _StreamScan(pos, eos=False, torn=True)
+        fb = _Flat(data[pos + 8 : pos + 8 + meta_len])
         try:
-            header_type, body_len = _flatbuffer_message_header(data[pos + 8 : pos + 8 + meta_len])
-        except (ValueError, IndexError, struct.error):
+            message = fb.table(0)
+            # Message fields: 0 version, 1 header_type, 2 header, 3 bodyLength, 4 custom_metadata.
+            header_type = fb.scalar(message, 1, "<B")
+            body_len = fb.scalar(message, 3, "<q")
+        except (ValueError, struct.error):
             what = "not an Arrow IPC stream" if index == 0 else f"corrupt message at byte {pos}"
             raise RecordingError(f"{path}: {what}") from None
         expected = _MSG_SCHEMA if index == 0 else _MSG_RECORD_BATCH
@@ -885,87 +1304,68 @@ def _scan_stream(data: memoryview, path: Path) -> _StreamScan:
             raise RecordingError(
                 f"{path}: expected an Arrow {what} at byte {pos}, found message type {header_type}"
             )
+        if body_len < 0 or (index == 0 and body_len != 0):
+            raise RecordingError(f"{path}: corrupt Arrow message body length {body_len} at byte {pos}")
         if remaining - 8 - meta_len < body_len:
             if index == 0:
                 raise RecordingError(f"{path}: truncated inside the Arrow schema")
             return _StreamScan(pos, eos=False, torn=True)
+        if index == 0:
+            check_schema(data[pos : pos + 8 + meta_len])
+        else:
+            try:
+                problem = _batch_problem(fb, message, body_len, layout)
+            except (ValueError, struct.error):
+                problem = "its header does not parse"
+            if problem is not None:
+                raise RecordingError(f"{path}: corrupt record batch at byte {pos}: {problem}")
         pos += 8 + meta_len + body_len
         index += 1
     return _StreamScan(pos, eos=False, torn=False)
 
 
-def _read_meta(path: Path) -> dict[str, Any]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise RecordingError(f"{path}: missing (not a labrig run directory?)") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RecordingError(f"{path}: cannot read: {_first_line(exc)}") from None
-    try:
-        meta = json.loads(text)
-    except json.JSONDecodeError as exc:
-        where = f"line {exc.lineno} column {exc.colno}"
-        raise RecordingError(f"{path}: not valid JSON ({where}: {exc.msg})") from None
-    if not isinstance(meta, dict):
-        raise RecordingError(f"{path}: expected a JSON object, got {type(meta).__name__}")
-    spec = meta.get("columns")
-    if not isinstance(spec, dict) or not spec or any(v not in _ARROW_TYPES for v in spec.values()):
-        raise RecordingError(f"{path}: 'columns' must map column names to {'/'.join(_ARROW_TYPES)}")
-    return meta
-
-
-def _read_events(path: Path) -> tuple[list[dict[str, Any]], bool]:
-    """Events from events.jsonl; a torn final line (crash mid-append) is dropped."""
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise RecordingError(f"{path}: missing") from None
-    except OSError as exc:
-        raise RecordingError(f"{path}: cannot read: {exc.strerror}") from None
-    lines = raw.split(b"\n")
-    torn = False
-    if lines and lines[-1] == b"":
-        lines.pop()
-    elif lines:
-        # Every complete record ends with "\n"; a tail without one was cut mid-write.
-        lines.pop()
-        torn = True
-    events: list[dict[str, Any]] = []
-    for number, line in enumerate(lines, start=1):
-        try:
-            obj = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            raise RecordingError(f"{path}: line {number}: not valid JSON") from None
-        if not isinstance(obj, dict):
-            raise RecordingError(f"{path}: line {number}: expected a JSON object")
-        events.append(obj)
-    return events, torn
+# What pyarrow raises for bytes that are not what they claim (its IO errors are OSErrors, a name
+# that is not UTF-8 a UnicodeDecodeError): after the checks above, each is corrupt data.
+_ARROW_ERRORS = (pa.ArrowException, OSError, ValueError, TypeError, IndexError, OverflowError, MemoryError)
 
 
 def _read_samples(path: Path, spec: dict[str, str]) -> tuple[dict[str, np.ndarray], _StreamScan]:
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise RecordingError(f"{path}: missing") from None
-    except OSError as exc:
-        raise RecordingError(f"{path}: cannot read: {exc.strerror}") from None
-    scan = _scan_stream(memoryview(raw), path)
+    raw = _read_bounded(path, MAX_SAMPLES_BYTES)
+    shown = shown_path(path)
+    layout = [(d == "bool", np.dtype(d).itemsize) for d in spec.values()]
+    expected = pa.schema([(n, _ARROW_TYPES[d]) for n, d in spec.items()])
+
+    def check_schema(message: memoryview) -> None:
+        try:
+            schema = pa.ipc.read_schema(pa.py_buffer(message))
+            same = schema.equals(expected)
+            got = "" if same else clip(", ".join(f"{f.name}:{f.type}" for f in schema), 120)
+        except _ARROW_ERRORS as exc:
+            raise RecordingError(f"{shown}: corrupt Arrow schema: {clip(_first_line(exc), 100)}") from None
+        if not same:
+            raise RecordingError(f"{shown}: columns ({got}) do not match meta.json")
+
+    scan = _scan_stream(memoryview(raw), Path(shown), layout, check_schema)
     buf = pa.py_buffer(raw).slice(0, scan.end)
     try:
         reader = pa.ipc.open_stream(pa.BufferReader(buf))
         schema = reader.schema
-        expected = pa.schema([(n, _ARROW_TYPES[d]) for n, d in spec.items()])
         if not schema.equals(expected):
-            got = ", ".join(f"{f.name}:{f.type}" for f in schema)
-            raise RecordingError(f"{path}: columns ({got}) do not match meta.json")
-        table = pa.Table.from_batches(list(reader), schema=schema)
-    except pa.ArrowException as exc:
-        raise RecordingError(f"{path}: corrupt Arrow data: {_first_line(exc)}") from None
+            raise RecordingError(f"{shown}: columns do not match meta.json")
+        batches = []
+        for batch in reader:
+            batch.validate(full=True)        # every buffer consistent with its declared length
+            batches.append(batch)
+        table = pa.Table.from_batches(batches, schema=schema)
+    except RecordingError:
+        raise
+    except _ARROW_ERRORS as exc:
+        raise RecordingError(f"{shown}: corrupt Arrow data: {clip(_first_line(exc), 100)}") from None
     columns: dict[str, np.ndarray] = {}
     for name, dtype in spec.items():
         col = table.column(name)
         if col.null_count:
-            raise RecordingError(f"{path}: column {name!r} has {col.null_count} nulls")
+            raise RecordingError(f"{shown}: column {name!r} has {col.null_count} nulls")
         arr = np.asarray(col.to_numpy(), dtype=np.dtype(dtype))
         if not arr.flags.writeable:
             # Zero-copy views of the read buffer are read-only; callers expect plain arrays.
@@ -979,24 +1379,29 @@ def load(run_dir: str | os.PathLike[str]) -> Run:
 
     ``meta['exit_status'] == 'incomplete'`` if the run was never closed (events then come
     from events.jsonl); ``meta['truncated']`` is True if a torn tail (samples or events)
-    was dropped or a finalised run lost batches. Raises RecordingError on anything else.
+    was dropped or a finalised run lost rows (a disk that filled: ``lost_rows``; or batches
+    cut after the fact). Raises RecordingError (one line) on anything else: a recording is
+    input, and whatever its files hold (flipped bytes, wrong types, deep nesting, links to
+    devices or FIFOs, files without end) ends in a run or that error, after reading at most
+    the bounds above.
     """
     d = Path(run_dir)
     if not d.is_dir():
-        raise RecordingError(f"{d}: no such run directory")
+        raise RecordingError(f"{shown_path(d)}: no such run directory")
     meta = _read_meta(d / META_FILE)
     spec = {str(k): str(v) for k, v in meta["columns"].items()}
     columns, scan = _read_samples(d / SAMPLES_FILE, spec)
     n_rows = len(next(iter(columns.values())))
     truncated = scan.torn
     if meta.get("finalised"):
-        events = meta.get("events")
-        if not isinstance(events, list):
-            raise RecordingError(f"{d / META_FILE}: 'events' must be a list")
+        events = _check_events(meta.get("events"), shown_path(d / META_FILE))
+        if not isinstance(meta.get("exit_status"), str):     # a closed run says how it ended
+            raise RecordingError(f"{shown_path(d / META_FILE)}: a finalised run needs 'exit_status' (a string), "
+                                 f"got {show(meta.get('exit_status'))}")
         # A finalised run always ends with EOS; missing EOS or rows means the file was cut
-        # after the fact (interrupted copy, disk trouble).
+        # after the fact (interrupted copy, disk trouble) or rows could not be written.
         expected_rows = meta.get("n_rows")
-        if not scan.eos or (isinstance(expected_rows, int) and n_rows < expected_rows):
+        if not scan.eos or (isinstance(expected_rows, int) and n_rows < expected_rows) or meta.get("lost_rows"):
             truncated = True
     else:
         events, events_torn = _read_events(d / EVENTS_FILE)

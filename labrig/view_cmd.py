@@ -19,24 +19,21 @@ from pathlib import Path
 
 import yaml
 
-from labrig.errors import BadInput
+from labrig.errors import BadInput, RecordingError, clip, show
 
 
 def replay(run_dir, sink: str = "spawn", *, recording=None, chunk_rows: int = 100_000) -> int:
     """Send a recorded run to ``sink`` (a ``--rerun`` spec other than off) or to ``recording`` (a
     RecordingStream with its sink set, left connected); returns the rows sent."""
-    from labrig import config
-    from labrig.live import Logger, attach_sink, blueprint, new_recording, parse_sink
-    from labrig.record import load
+    from labrig.live import Logger, attach_sink, blueprint, new_recording, parse_sink, stream_keys
+    from labrig.record import load, shown_path
 
     run = load(run_dir)
-    meta = run.meta
-    try:
-        cfg = config.loads(yaml.safe_dump(meta["rig"]), src=str(meta.get("rig_source", "recording")))
-    except KeyError:
-        raise BadInput(f"labrig view: {run_dir}: the recording has no rig in its meta") from None
-    rate_hz = float(meta.get("slew", {}).get("rate_hz", 1000.0))
-    torque_shaping = bool(meta.get("gains", {}).get("torque_shaping", False))
+    cfg, rate_hz, torque_shaping = replay_settings(run)
+    missing = [k for k in stream_keys(cfg, torque_shaping=torque_shaping) if k not in run]
+    if missing:                                  # before any viewer or file is opened
+        raise RecordingError(f"labrig view: {shown_path(run.path)}: the recording has no column "
+                             f"{', '.join(missing)[:120]} (the live layout needs it)")
     bp = blueprint(cfg.n_gauges)
     rec = recording
     if rec is None:
@@ -54,11 +51,49 @@ def replay(run_dir, sink: str = "spawn", *, recording=None, chunk_rows: int = 10
     n = run.n_rows
     for lo in range(0, n, chunk_rows):
         logger.send({k: run[k][lo:lo + chunk_rows] for k in logger.keys})
-    logger.send_events(run.events)
+    # An event whose time was not a number (written as null) is shown at the start.
+    logger.send_events([e if e["t_s"] is not None else {**e, "t_s": 0.0} for e in run.events])
     rec.flush()
     if recording is None:
         rec.disconnect()
     return n
+
+
+# The fastest loop rate a recording may claim (the live layout decimates by it).
+MAX_RATE_HZ = 1e6
+
+
+def replay_settings(run):
+    """(rig config, loop rate in Hz, torque shaping) of a loaded run, from its meta.json: the rig
+    snapshot validated as a rig file, the rate a finite positive number, the flag a boolean.
+    Anything else is a RecordingError naming meta.json and the bad value (one line, exit 2)."""
+    from labrig import config
+    from labrig.record import META_FILE, shown_path
+
+    where = shown_path(run.path / META_FILE)
+    meta = run.meta
+    if not isinstance(meta.get("rig"), dict) or not meta["rig"]:
+        raise RecordingError(f"labrig view: {where}: the recording has no rig snapshot ('rig')")
+    try:
+        cfg = config.loads(yaml.safe_dump(meta["rig"]), src=f"{where}: rig")
+    except BadInput:
+        raise
+    except (yaml.YAMLError, TypeError, ValueError, KeyError, AttributeError, IndexError, OverflowError,
+            RecursionError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise RecordingError(f"labrig view: {where}: the rig snapshot is not a valid rig: {clip(first, 120)}") from None
+    slew, gains = meta.get("slew", {}), meta.get("gains", {})
+    if not isinstance(slew, dict):
+        raise RecordingError(f"labrig view: {where}: 'slew' must be an object, got {show(slew)}")
+    rate_hz = slew.get("rate_hz", 1000.0)
+    if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not 0.0 < rate_hz <= MAX_RATE_HZ:
+        raise RecordingError(f"labrig view: {where}: 'slew.rate_hz' must be a rate in Hz in (0, {MAX_RATE_HZ:g}], "
+                             f"got {show(rate_hz)}")
+    torque_shaping = gains.get("torque_shaping", False)
+    if not isinstance(torque_shaping, bool):
+        raise RecordingError(f"labrig view: {where}: 'gains.torque_shaping' must be true or false, "
+                             f"got {show(torque_shaping)}")
+    return cfg, float(rate_hz), torque_shaping
 
 
 def replay_command(run_dir) -> list[str]:
