@@ -1,32 +1,28 @@
-"""``labrig calibrate``: run the calibration procedures on a rig, write the calibration file, and
-find and apply the calibration in force.
+"""``labrig calibrate``: run the calibration procedures on a rig and write the calibration file.
 
 * Who sets the points: :class:`SimFixtureSetter` on the in-process simulated rig
   (``rig.sim.fixture.set_point``), :class:`LinkFixtureSetter` on an emulated device over its link
   (FIXTURE frames, the same ``set_point`` in the emulator), ``calibration.OperatorSetter`` on
   hardware — each prompt waits inside :func:`keep_safe` (0 V, amplifier disabled, the link fed).
-* :func:`load_calibration` validates a file (labrig.schema) against the rig: BadInput, one line.
+* What a valid file holds, which one is in force and how a rig takes it: ``labrig.calib_file``
+  (:func:`load_calibration`, :func:`newest_valid`, :func:`unusable`, :func:`slew_calibration`,
+  :func:`apply_calibration`, re-exported here).
 * Where: ``labrig calibrate`` writes to the per-user data directory (:func:`user_calibration_dir`:
   ``$LABRIG_DATA_DIR``, else ``$XDG_DATA_HOME/labrig``, else ``~/.local/share/labrig``, then
-  ``calibrations/``) unless ``--dir``/``--out`` say otherwise; the lookup searches that directory
-  and the rig file's ``calibration.directory`` (relative to the working directory).
-* Which may arm what (:func:`unusable`): a calibration of the simulated rig (made on ``sim`` or
-  ``emulator``) serves only the simulated backends; one made over the serial link (``serial``)
-  serves only ``serial``, and only the same kind of device (an emulated device's arms an emulated
-  device, hardware's arms hardware: the device says which in its INFO); on hardware c_p and c_s
-  must have been fitted (not the rig file's nominal values).
-* :func:`newest_valid` and :func:`slew_calibration` are what ``labrig slew`` uses;
-  :func:`apply_calibration` puts a calibration into a Rig's pot and gauges.
+  ``calibrations/``) unless ``--dir``/``--out`` say otherwise, under a file name built from the
+  rig's name escaped (``calibration.results.safe_stem``: never a path, never a pattern). Only a
+  regular file is written: the destination is checked before the procedure runs
+  (:func:`check_destination`: not a device, FIFO, directory or link; a file can be created in its
+  directory, probed for real), and a write that still fails at the end keeps the result in
+  :func:`keep_elsewhere` and says where (exit 2), so an operator's points are never lost.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime as _dt
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,13 +32,13 @@ import numpy as np
 
 from drivers.faults import DAQFault, LinkProtocol
 from labrig import __version__
-from labrig.errors import BadInput
+from labrig.calib_file import (FITTED, apply_calibration, calibration_dirs, check, device_record,  # noqa: F401
+                               fix_command, load_calibration, newest_valid, slew_calibration, unusable,
+                               user_calibration_dir, user_data_dir)
+from labrig.errors import BadInput, clip
 from labrig.rig import SIMULATED, check_port   # SIMULATED: the simulated rig, in this process or as a device
-from labrig.schema import build, spec
 
 SENSORS = ("zero", "angle", "strain", "all")
-FITTED = ("c_p", "c_s")      # what a hardware calibration must have fitted (not nominal) to arm
-MAX_SKIPPED_SHOWN = 2        # skipped files named in a lookup's message (the rest counted)
 
 
 class CalibrationStopped(BadInput):
@@ -52,282 +48,14 @@ class CalibrationStopped(BadInput):
     exit_code = 3
 
 
-# ---- the calibration file's schema -------------------------------------------------------------
+class NotACalibration(BadInput):
+    """A finished procedure whose result a calibration file of this rig cannot hold (its check,
+    labrig.calib_file: e.g. a c_p far from the rig file's nominal). ``doc``: the result, kept by
+    the command so that the operator's points are not lost."""
 
-@dataclass(frozen=True, kw_only=True)
-class CalResult:
-    """The constants in force. c_p in machine units per rad (as ``signal_chain.c_p``), c_s in V per
-    strain at the bridge, offsets in V at the converter (pot, then the gauges)."""
-
-    c_p: float = spec(check="positive")
-    c_p_se: float = spec(0.0, check="nonneg")
-    pot_e0_v: float = spec(0.0, doc="pot-fit intercept: converter volts at θ = 0")
-    c_s: list[float] = spec(check="positive", min_len=1)
-    c_s_se: list[float] = spec([], check="nonneg")
-    offsets_v: list[float] = spec(min_len=2)
-    offsets_se_v: list[float] = spec([], check="nonneg")
-    noise_v: list[float] = spec([], check="nonneg")
-    sources: dict = spec({}, doc="where each constant came from: this run, an earlier file, nominal")
-
-
-@dataclass(frozen=True, kw_only=True)
-class CalFile:
-    format: int = spec(1, check="positive")
-    rig: str = spec()
-    date: str = spec()
-    created: str = spec()
-    backend: str = spec("sim")
-    software: dict = spec({})
-    method: dict = spec({})
-    result: CalResult = spec()
-    device: dict | None = spec(None, doc="the device it was made over (a link backend): name, rig, emulated")
-    zero: dict | None = spec(None)
-    angle: dict | None = spec(None)
-    # strain: a list of per-gauge mappings, checked by _check_file (the schema has no list[dict])
-
-    def validate(self, src: str, prefix: str) -> None:
-        from labrig.errors import ConfigError
-        try:
-            _dt.date.fromisoformat(self.date)
-            _dt.datetime.fromisoformat(self.created)
-        except ValueError:
-            raise ConfigError(src, "date", "must be an ISO date (created: an ISO date and time)",
-                              self.date) from None
-
-
-def _check_file(data: dict, src: str, cfg: Any) -> dict:
-    raw = dict(data)
-    strain = raw.pop("strain", None)
-    if strain is not None and not (isinstance(strain, list) and all(isinstance(s, dict) for s in strain)):
-        raise BadInput(f"{src}: strain must be a list of per-gauge mappings")
-    raw.pop("file", None)
-    f = build(CalFile, raw, "", src)
-    if f.rig != cfg.name:
-        raise BadInput(f"{src}: is a calibration of rig {f.rig!r}, not of {cfg.name!r}")
-    n_g = cfg.n_gauges
-    r = f.result
-    if len(r.c_s) != n_g:
-        raise BadInput(f"{src}: result.c_s must have one entry per gauge ({n_g}), got {r.c_s}")
-    if len(r.offsets_v) != 1 + n_g:
-        raise BadInput(f"{src}: result.offsets_v must have {1 + n_g} entries (pot, then each gauge), "
-                       f"got {r.offsets_v}")
-    return data
-
-
-def load_calibration(path: str | Path, cfg: Any) -> dict:
-    """A calibration file, validated against the rig; BadInput (one line) if missing, corrupt or
-    another rig's."""
-    from calibration import results
-
-    try:
-        data = results.read(Path(path))
-    except results.CalibrationFileError as exc:
-        raise BadInput(str(exc)) from None
-    _check_file(data, str(path), cfg)
-    out = dict(data)
-    out["file"] = str(path)
-    return out
-
-
-def user_data_dir() -> Path:
-    """The per-user data directory: ``$LABRIG_DATA_DIR``, else ``$XDG_DATA_HOME/labrig`` (an absolute
-    path, as the XDG spec requires), else ``~/.local/share/labrig``."""
-    env = os.environ.get("LABRIG_DATA_DIR")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_DATA_HOME")
-    if xdg and os.path.isabs(xdg):
-        return Path(xdg) / "labrig"
-    return Path.home() / ".local" / "share" / "labrig"
-
-
-def user_calibration_dir() -> Path:
-    """Where ``labrig calibrate`` writes by default: ``calibrations/`` in :func:`user_data_dir`."""
-    return user_data_dir() / "calibrations"
-
-
-def calibration_dirs(cfg: Any, directory: str | Path | None = None) -> list[Path]:
-    """The directories searched for calibrations: ``directory`` alone if given, else the rig file's
-    ``calibration.directory`` (relative to the working directory) and :func:`user_calibration_dir`."""
-    if directory is not None:
-        return [Path(directory)]
-    dirs = [Path(cfg.calibration.directory)]
-    try:
-        user = user_calibration_dir()
-    except RuntimeError:        # no home directory to be found: the rig file's directory only
-        return dirs
-    if user.resolve() != dirs[0].resolve():
-        dirs.append(user)
-    return dirs
-
-
-def _rig_arg(cfg: Any) -> str:
-    """What ``--rig`` takes for this rig: its name if it is a shipped rig, else its file."""
-    from labrig.config import RIGS_DIR
-
-    src = str(getattr(cfg, "source", "") or "")
-    if not src or src.startswith("<") or (os.sep not in src and (RIGS_DIR / src).is_file()):
-        return cfg.name
-    return src
-
-
-def fix_command(cfg: Any, backend: str, port: str | None = None) -> str:
-    """The command that makes a calibration for ``backend`` (a sim calibration serves the emulator too)."""
-    rig = _rig_arg(cfg)
-    if backend in SIMULATED:
-        return f"labrig calibrate --rig {rig} --yes"
-    if backend == "serial":
-        return f"labrig calibrate --rig {rig} --backend serial --port {port or 'PATH'}"
-    return f"labrig calibrate --rig {rig} --backend {backend}"
-
-
-def device_record(info: Any) -> dict | None:
-    """A device's INFO as a calibration file records it (None: no device, the in-process sim)."""
-    if info is None:
-        return None
-    return {"name": info.name, "rig": info.rig, "emulated": bool(info.emulated), "protocol": info.version}
-
-
-def _created(cal: dict) -> _dt.datetime:
-    created = _dt.datetime.fromisoformat(cal["created"])
-    return created if created.tzinfo is not None else created.replace(tzinfo=_dt.timezone.utc)
-
-
-def _age_days(cal: dict, now: _dt.datetime) -> float:
-    return (now - _created(cal)).total_seconds() / 86400.0
-
-
-def unusable(cal: dict, backend: str, *, device: dict | None = None, fitted: bool = True) -> str | None:
-    """Why calibration ``cal`` may not be used on ``backend`` (None: it may).
-
-    A calibration of the simulated rig (made on ``sim`` or ``emulator``) never arms hardware, nor
-    the reverse: its constants are the simulation's, whatever the rig's name. One made over the
-    serial link serves ``serial`` only, on the same kind of device (``device``: the INFO of the
-    device the slew will drive; None: not known, not checked). On hardware (``fitted``) c_p and c_s
-    must have been fitted, not left at the rig file's nominal values (a ``--sensor zero`` run)."""
-    p, made_on = cal.get("file", "<calibration>"), cal.get("backend")
-    if (made_on in SIMULATED) != (backend in SIMULATED):
-        return (f"{p} was made on {'the simulated rig' if made_on in SIMULATED else 'hardware'} "
-                f"(backend {made_on!r}), not {backend!r}")
-    if backend in SIMULATED:
-        return None
-    if device is not None:
-        made = bool((cal.get("device") or {}).get("emulated", False))
-        if made != bool(device.get("emulated")):
-            return (f"{p} was made on {'an emulated device' if made else 'hardware'}, the device now attached is "
-                    f"{'an emulator' if device.get('emulated') else 'hardware'} ({str(device.get('name'))[:40]})")
-    if fitted:
-        sources = (cal.get("result") or {}).get("sources") or {}
-        missing = [k for k in FITTED if sources.get(k, "nominal") == "nominal"]
-        if missing:
-            return f"{p} did not fit {' and '.join(missing)} (nominal in its result.sources)"
-    return None
-
-
-def _shown(items: list[str]) -> str:
-    """The first MAX_SKIPPED_SHOWN items (each at most 200 characters), and how many more."""
-    out = [i if len(i) <= 200 else i[:197] + "..." for i in items[:MAX_SKIPPED_SHOWN]]
-    if len(items) > MAX_SKIPPED_SHOWN:
-        out.append(f"{len(items) - MAX_SKIPPED_SHOWN} more")
-    return "; ".join(out)
-
-
-def newest_valid(cfg: Any, backend: str, directory: str | Path | None = None,
-                 now: _dt.datetime | None = None, *, device: dict | None = None, port: str | None = None,
-                 fitted: bool = True) -> tuple[dict | None, str | None]:
-    """The newest (by ``created``) valid, fresh calibration of the rig that may be used on
-    ``backend`` (:func:`unusable`) over :func:`calibration_dirs`, or (None, why not).
-
-    Invalid or unusable files newer than the one chosen are skipped and named in the note. A
-    calibration older than ``calibration.max_age_days`` is stale: None with a warning (the loop then
-    uses the nominal constants on the simulated rig and refuses to arm on hardware). Every note
-    without a calibration names the command that makes one (``port``: the serial port's)."""
-    from calibration import results
-
-    dirs = calibration_dirs(cfg, directory)
-    now = now or _dt.datetime.now(_dt.timezone.utc)
-    found: list[dict] = []
-    broken: list[tuple[str, str]] = []          # (file name, why) of the files that do not load
-    for d in dirs:
-        for p in results.candidates(d, cfg.name):
-            try:
-                found.append(load_calibration(p, cfg))
-            except BadInput as exc:
-                broken.append((p.name, str(exc)))
-    found.sort(key=_created, reverse=True)
-    skipped: list[str] = []
-    for cal in found:
-        why = unusable(cal, backend, device=device, fitted=fitted)
-        if why is not None:
-            skipped.append(why)
-            continue
-        name = Path(cal["file"]).name
-        skipped += [w for n, w in broken if n >= name]
-        age = _age_days(cal, now)
-        if age > cfg.calibration.max_age_days:
-            return None, (f"calibration {cal['file']} is stale ({age:.1f} days old; calibration.max_age_days is "
-                          f"{cfg.calibration.max_age_days:g})" + _nominal_note(cfg, backend, port))
-        return cal, (f"newer calibration files are invalid; skipped: {_shown(skipped)}" if skipped else None)
-    skipped += [w for _, w in broken]
-    why = f"no valid calibration of {cfg.name} in {' or '.join(f'{d}/' for d in dirs)}"
-    if skipped:
-        why += f" (skipped: {_shown(skipped)})"
-    return None, why + _nominal_note(cfg, backend, port)
-
-
-def _nominal_note(cfg: Any, backend: str, port: str | None = None) -> str:
-    if backend in SIMULATED:
-        return (f"; using the rig file's nominal constants (simulated rig): `{fix_command(cfg, backend)}` "
-                "calibrates it")
-    return f"; run `{fix_command(cfg, backend, port)}` before arming hardware"
-
-
-def slew_calibration(rig: Any, file: str | Path | None = None, port: str | None = None,
-                     now: _dt.datetime | None = None) -> tuple[dict | None, str | None]:
-    """The calibration ``labrig slew`` arms with, and the note to show (why there is none, files
-    skipped): ``file`` (``--calibration``) if given — BadInput (one line) if it is not valid for
-    this rig, its backend and its device, or stale — else :func:`newest_valid`. On the serial
-    backend the device is asked who it is first (``Rig.identify``: nothing armed, nothing
-    recorded): a port where nothing answers is BadInput, a device serving another rig (or not
-    what the rig file says) is ``link_protocol``, exit 2."""
-    cfg, backend = rig.cfg, rig.backend
-    device = None
-    if backend == "serial":
-        try:
-            device = device_record(rig.identify())
-        except LinkProtocol as exc:
-            raise BadInput(f"link_protocol: {exc} (never armed)") from None
-    if file is None:
-        return newest_valid(cfg, backend, now=now, device=device, port=port)
-    cal = load_calibration(file, cfg)
-    why = unusable(cal, backend, device=device)
-    if why is None:
-        age = _age_days(cal, now or _dt.datetime.now(_dt.timezone.utc))
-        if age > cfg.calibration.max_age_days:
-            why = f"is stale ({age:.1f} days old; calibration.max_age_days is {cfg.calibration.max_age_days:g})"
-    if why is not None:
-        raise BadInput(f"labrig slew: --calibration {file}: {why.removeprefix(str(file) + ' ')}; "
-                       f"`{fix_command(cfg, backend, port)}` makes one")
-    return cal, None
-
-
-def apply_calibration(rig: Any, cal: dict) -> None:
-    """Put a calibration (a file's mapping, as :func:`load_calibration` returns) into the rig's pot
-    and gauges: c_p and the pot's zero (the fit's e_0), c_s and the zero offset of each gauge."""
-    r = cal["result"]
-    chain = rig.cfg.signal_chain
-    c_s, offsets = list(r["c_s"]), list(r["offsets_v"])
-    if len(c_s) != len(rig.gauges) or len(offsets) != 1 + len(rig.gauges):
-        raise BadInput(f"calibration {cal.get('file', '')}: does not match the rig's {len(rig.gauges)} gauges")
-    from drivers.sensors import PotBridge
-
-    pot = rig.pot
-    pot_zero = float(r.get("pot_e0_v", offsets[0]))
-    rig.pot = PotBridge.from_adc_cp(channel=dataclasses.replace(pot.channel, offset_v=pot_zero),
-                                    c_p=float(r["c_p"]) * chain.machine_unit, theta_null=pot.theta_null,
-                                    rail_fraction=pot.rail_fraction)
-    rig.gauges = [dataclasses.replace(g, c_s=float(c), channel=dataclasses.replace(g.channel, offset_v=float(o)))
-                  for g, c, o in zip(rig.gauges, c_s, offsets[1:])]
+    def __init__(self, message: str, doc: dict) -> None:
+        super().__init__(message)
+        self.doc = doc
 
 
 # ---- who sets the points -------------------------------------------------------------------------
@@ -531,25 +259,87 @@ def calibrate(rig: Any, setter: Any, opts: CalOptions, base: dict | None = None,
     finally:
         setter.finish()
     doc["result"] = res
-    _check_file(doc, "<new calibration>", cfg)
+    try:
+        check(doc, "<new calibration>", cfg)
+    except BadInput as exc:
+        raise NotACalibration(str(exc), doc) from None
     return doc
 
 
 def write(cfg: Any, doc: dict, opts: CalOptions) -> Path:
-    """Write ``doc`` to ``opts.out``, or ``<rig>-<date>.yaml`` in ``opts.directory`` (default:
-    :func:`user_calibration_dir`), atomically."""
+    """Write ``doc`` to ``opts.out``, or ``<stem>-<date>.yaml`` in ``opts.directory`` (default:
+    :func:`user_calibration_dir`), atomically, as a regular file only (``results.write_atomic``:
+    CalibrationFileError for anything else; OSError from the filesystem)."""
     from calibration import results
 
     return results.write_atomic(Path(out_path(cfg, doc, opts)), doc)
 
 
 def out_path(cfg: Any, doc: dict, opts: CalOptions) -> Path:
+    """Where ``doc`` goes: ``opts.out``, or a file named from the rig's escaped name and the date
+    inside the directory (never outside it, whatever the rig's name holds)."""
     from calibration import results
 
     if opts.out is not None:
         return Path(opts.out)
-    d = Path(opts.directory) if opts.directory is not None else user_calibration_dir()
-    return d / results.file_name(cfg.name, _dt.date.fromisoformat(doc["date"]))
+    if opts.directory is not None:
+        d = Path(opts.directory)
+    else:
+        try:
+            d = user_calibration_dir()
+        except RuntimeError:          # Path.home(): no home directory to be found
+            raise BadInput("labrig calibrate: no per-user data directory (no home directory, LABRIG_DATA_DIR "
+                           "unset): pass --dir or --out") from None
+    path = d / results.file_name(cfg.name, _dt.date.fromisoformat(doc["date"]))
+    if path.parent != d:      # file_name has no separator: a bug, not an input
+        raise AssertionError(f"calibration file name {path.name!r} leaves its directory")
+    return path
+
+
+def check_destination(cfg: Any, opts: CalOptions, today: _dt.date | None = None) -> Path:
+    """Before any point is set: the file the result will be written to (today's name) must be a
+    regular file or not exist yet, and its directory must take a new file (created if needed and
+    probed for real: ``results.probe_dir``). BadInput (one line, exit 2) otherwise."""
+    from calibration import results
+
+    today = today or _dt.datetime.now(_dt.timezone.utc).date()
+    path = out_path(cfg, {"date": today.isoformat()}, opts)
+    why = results.not_regular(path)
+    if why is not None:
+        raise BadInput(clip(f"labrig calibrate: {path} {why} (a calibration is written only as a regular "
+                            "file); nothing written", 600))
+    try:
+        results.probe_dir(path.parent)
+    except OSError as exc:
+        raise BadInput(clip(f"labrig calibrate: cannot write {path} ({exc.strerror or exc}); "
+                            "nothing written", 600)) from None
+    return path
+
+
+def keep_elsewhere(doc: dict, failed: Path) -> Path | None:
+    """Keep a result whose destination failed at the end: in a new directory under the per-user
+    data directory's ``unsaved/`` (not searched by the lookup: it is not in force until moved
+    into place), else under the system's temporary directory. The path, or None if neither works."""
+    import tempfile
+
+    from calibration import results
+
+    bases: list[Path] = []
+    try:
+        bases.append(user_data_dir() / "unsaved")
+    except RuntimeError:
+        pass
+    bases.append(Path(tempfile.gettempdir()))
+    for base in bases:
+        try:
+            if base.resolve() == failed.parent.resolve():
+                continue
+            base.mkdir(parents=True, exist_ok=True)
+            d = Path(tempfile.mkdtemp(prefix="labrig-calibration-", dir=base))
+            return results.write_atomic(d / failed.name, doc)
+        except (OSError, results.CalibrationFileError):
+            continue
+    return None
 
 
 def summary_json(doc: dict, path: Path | str | None) -> dict:
@@ -646,6 +436,8 @@ def run(args: argparse.Namespace) -> int:
     check_port("labrig calibrate", args.backend, args.port)
     if args.backend in SIMULATED and not args.yes and not sys.stdin.isatty():
         raise BadInput("labrig calibrate: the simulated fixture sets every point; pass --yes to run unattended")
+    # Where the result goes, before a point is set (an operator may set every one).
+    check_destination(cfg, _options(args))
     rig = build_rig(cfg, args.backend, seed=args.seed, port=args.port, realtime=args.backend != "sim",
                     device_fixture=True)
     try:
@@ -654,14 +446,18 @@ def run(args: argparse.Namespace) -> int:
         rig.release()
 
 
+def _options(args: argparse.Namespace) -> CalOptions:
+    return CalOptions(sensors=args.sensor, points=args.points, samples=args.samples, method=args.method,
+                      directory=None if args.dir is None else Path(args.dir),
+                      out=None if args.out is None else Path(args.out),
+                      progress=lambda line: print(line, file=sys.stderr, flush=True))
+
+
 def _calibrate_on(rig: Any, cfg: Any, args: argparse.Namespace) -> int:
     from calibration import Aborted, CalibrationError, OperatorSetter
     from labrig.safety import interlock_for
 
-    opts = CalOptions(sensors=args.sensor, points=args.points, samples=args.samples, method=args.method,
-                      directory=None if args.dir is None else Path(args.dir),
-                      out=None if args.out is None else Path(args.out),
-                      progress=lambda line: print(line, file=sys.stderr, flush=True))
+    opts = _options(args)
     hold = lambda: keep_safe(rig)  # noqa: E731 - a factory: one hold per prompt
     where = args.port or args.backend
     try:
@@ -692,6 +488,12 @@ def _calibrate_on(rig: Any, cfg: Any, args: argparse.Namespace) -> int:
             else:
                 setter = OperatorSetter(ask=_ask, out=sys.stderr, hold=hold)
             doc = calibrate(rig, setter, opts, base=base, backend=args.backend, device=device)
+    except NotACalibration as exc:
+        # Every point was set: keep what was measured (not in force) for the one who must look at it.
+        kept = keep_elsewhere(exc.doc, out_path(cfg, exc.doc, opts))
+        where = f"the result is kept in {kept} (not in force)" if kept is not None else "nothing written"
+        what = str(exc).removeprefix("<new calibration>: ")
+        raise BadInput(clip(f"labrig calibrate: {what}; {where}", 600)) from None
     except Aborted as exc:
         text = str(exc) if str(exc).startswith("aborted") else f"aborted ({exc})"
         raise BadInput(f"labrig calibrate: {text}; nothing written") from None
@@ -704,11 +506,22 @@ def _calibrate_on(rig: Any, cfg: Any, args: argparse.Namespace) -> int:
                                  "nothing written") from None
     if isinstance(setter, LinkFixtureSetter) and setter.release_error is not None:
         print(f"warning: the emulated fixture was not released: {setter.release_error}", file=sys.stderr)
+    from calibration.results import CalibrationFileError
+
     path = out_path(cfg, doc, opts)
     try:
         path = write(cfg, doc, opts)
-    except OSError as exc:
-        raise BadInput(f"labrig calibrate: cannot write {path} ({exc.strerror or exc}); nothing written") from None
+    except (OSError, CalibrationFileError) as exc:
+        # Checked before the procedure, failed after it (the disk filled, the directory went): the
+        # operator's points are not thrown away.
+        why = (exc.strerror or str(exc)) if isinstance(exc, OSError) else str(exc).removeprefix(f"{path}: ")
+        kept = keep_elsewhere(doc, path)
+        if kept is None:
+            raise BadInput(clip(f"labrig calibrate: cannot write {path} ({why}), nor keep the result in the user "
+                                "data or temporary directory; nothing written", 600)) from None
+        raise BadInput(clip(f"labrig calibrate: cannot write {path} ({why}); the result is kept in {kept} "
+                            f"(`labrig slew --calibration {kept}` uses it; move it into place to keep it)",
+                            600)) from None
     print(json.dumps(summary_json(doc, path)) if args.json else format_table(doc, path))
     return 0
 
