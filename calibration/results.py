@@ -128,6 +128,8 @@ def probe_dir(directory: Path) -> None:
     PROBE_BYTES written, synced and removed (for real, not by permission bits: root passes those,
     and a full or read-only filesystem passes nothing). Raises OSError."""
     d = Path(directory)
+    if d.exists() and not d.is_dir():       # mkdir would say "File exists"
+        raise NotADirectoryError(errno.ENOTDIR, f"{d} is not a directory")
     d.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".labrig-probe-", suffix=".tmp", dir=d)
     try:

@@ -483,3 +483,20 @@ def run(max_examples: int, work: Path) -> Counter:
     harness()
     stats["examples"] = sum(stats[k] for k in ("shown+armed", "shown+refused", "refused+refused"))
     return stats
+
+
+# For a driver of several files' harnesses (benchmarks/fuzz.py): ``HARNESS`` is (strategies, check),
+# the check making its base calibration and work directory once, on first use.
+_state: dict = {}
+
+
+def check_example(muts: list[tuple]) -> str:
+    """:func:`check` of one example against a base made once per process; the outcome."""
+    if not _state:
+        import tempfile
+
+        _state.update(base=make_base(), truth=truth(), work=Path(tempfile.mkdtemp(prefix="labrig-calfuzz-")))
+    return check(muts, _state["base"], _state["truth"], _state["work"])
+
+
+HARNESS = ({"muts": mutations()}, check_example)
