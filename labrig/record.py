@@ -434,7 +434,8 @@ class Recorder:
     recording still ends with the rows given before the failure that fit, those given after it
     (a controller's safe row), the events, the end of stream and a finalised meta.json naming
     the cause (``recording_error``). A disk too full for the reserve refuses the recording at
-    start. No temporary file is left behind on any path.
+    start. No temporary file is left behind on any path the process lives through (a ``kill -9``
+    in the middle of a meta.json write can leave ``.meta.json.tmp``, which ``load`` ignores).
     """
 
     HOLD_BYTES = 1 << 20      # ~5 s of a 1-kHz slew's rows; a loop stops within a hand-off or two
