@@ -20,9 +20,11 @@ name to ``(strategies, check)`` for a driver that runs several files' harnesses.
 from __future__ import annotations
 
 import argparse
+import atexit
 import collections
 import io
 import json
+import shutil
 import sys
 import tempfile
 import time
@@ -37,7 +39,8 @@ from hypothesis import strategies as st  # noqa: E402
 import fuzz_recordings as fz  # noqa: E402
 import fuzz_wire as fw  # noqa: E402
 
-_WORK = Path(tempfile.mkdtemp(prefix="labrig-fuzz-"))
+_WORK = Path(tempfile.mkdtemp(prefix="labrig-fuzz-records-"))
+atexit.register(shutil.rmtree, _WORK, ignore_errors=True)
 
 
 class _Capture:
