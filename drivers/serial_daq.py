@@ -43,6 +43,13 @@ FUTURE_S = 0.05      # how far ahead of the host clock a sample's mapped stamp m
                      # the offset's own error, are ~0.1 ms): beyond it the stamp is not the device's clock
 
 
+def _printable(text: str, limit: int = 60) -> str:
+    """A string the device sent, fit for a one-line message: what is not printable (a newline,
+    a control character) escaped, so a device's name cannot break the line; cut to ``limit``."""
+    shown = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text)[:limit])
+    return shown if len(text) <= limit else shown + "…"
+
+
 class SerialDAQ(DAQ):
     """A labrig I/O device on a serial port (see the module docstring).
 
@@ -290,7 +297,7 @@ class SerialDAQ(DAQ):
                         raise LinkProtocol(f"{self.name}: the device on {self.port_name} sent an INFO that "
                                            f"does not parse: {e}") from None
                     if info.version != frames.VERSION:
-                        raise LinkProtocol(f"{self.name}: the device on {self.port_name} ({info.name[:60]}) "
+                        raise LinkProtocol(f"{self.name}: the device on {self.port_name} ({_printable(info.name)}) "
                                            f"speaks protocol version {info.version}, labrig speaks {frames.VERSION}")
                     for what, v in (("clock", info.device_now), ("sample rate", info.sample_rate_hz),
                                     ("watchdog", info.watchdog_s)):
@@ -309,7 +316,7 @@ class SerialDAQ(DAQ):
                                    f"within {self.open_timeout:g} s")
 
     def _check_info(self, info: frames.DeviceInfo) -> None:
-        where = f"{self.name}: the device on {self.port_name} ({info.name[:60]})"
+        where = f"{self.name}: the device on {self.port_name} ({_printable(info.name)})"
         if info.version != frames.VERSION:
             raise LinkProtocol(f"{where} speaks protocol version {info.version}, labrig speaks {frames.VERSION}")
         if self.rig is not None and info.rig != self.rig:

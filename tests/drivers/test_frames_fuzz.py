@@ -57,9 +57,7 @@ def test_serial_daq_against_a_device_sending_garbage_faults_cleanly_with_0v_writ
     fw.check_serial(garbage, when, valid_before)
 
 
-@pytest.mark.xfail(strict=True, reason="drivers/serial_daq.py puts the device's name from its INFO into the "
-                                       "LinkProtocol message unescaped: a newline in it breaks the one-line "
-                                       "promise (found by benchmarks/fuzz_records.py --harness serial)")
 def test_a_device_whose_name_holds_a_newline_is_still_refused_in_one_line():
+    # Found by the serial fuzzer: the device's name from its INFO went into the message unescaped.
     payload = struct.pack("<HBBBBdddB", 0, 2, 2, 8, 0, 1000.0, 0.1, 0.0, 0) + b"evil\ndevice"   # version 0
     fw.check_serial(F.frame(F.INFO, payload), "info", 0)
