@@ -224,8 +224,8 @@ def check(data: dict, src: str, cfg: Any, now: _dt.datetime | None = None) -> di
         if k not in SOURCE_KEYS:
             raise ConfigError(src, f"result.sources.{clip(str(k), 40)}", f"is not a known key (known: "
                               f"{', '.join(SOURCE_KEYS)})", show_value=False)
-        if not isinstance(v, str):
-            raise ConfigError(src, f"result.sources.{k}", "must be a string", v)
+        if not isinstance(v, str) or not v.isprintable() or len(v) > 1000:   # shown in --show's table
+            raise ConfigError(src, f"result.sources.{k}", "must be one line of text (at most 1000 characters)", v)
     bad = implausible(r, cfg)
     if bad is not None:
         key, value, why = bad

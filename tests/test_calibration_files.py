@@ -207,7 +207,8 @@ FIELD_CASES = {                   # a newer file that must not win, and what its
                                      "device.emulated must be true for a calibration made on 'sim'"),
     "unknown backend": ({"backend": "can"}, "backend must be one of sim, emulator, serial, got 'can'"),
     "created not a time": ({"created": "yesterday"}, "created must be an ISO date and time, got 'yesterday'"),
-    "a source that is not text": ({"result": "sources"}, "result.sources.c_p must be a string"),
+    "a source that is not text": ({"result": ["this run"]}, "result.sources.c_p must be one line of text"),
+    "a source of two lines": ({"result": "this run\nc_s: nominal"}, "result.sources.c_p must be one line of text"),
 }
 
 
@@ -216,8 +217,8 @@ def test_a_newer_file_with_a_field_no_calibration_of_this_rig_can_have_never_win
     over, needle = FIELD_CASES[case]
     older = _put(tmp_path / "a.yaml", _at(made, NOW - dt.timedelta(days=2)))
     doc = _at(made, NOW - dt.timedelta(hours=1))
-    if over.get("result") == "sources":
-        doc["result"]["sources"]["c_p"] = ["this run"]
+    if "result" in over:                  # the value of result.sources.c_p
+        doc["result"]["sources"]["c_p"] = over["result"]
     else:
         doc.update(over)
     newer = _put(tmp_path / "b.yaml", doc)
