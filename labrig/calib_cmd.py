@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import math
 import sys
 from dataclasses import dataclass
@@ -31,7 +30,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from drivers.faults import DAQFault, LinkProtocol
-from labrig import __version__
+from labrig import __version__, jsonout
 from labrig.calib_file import (FITTED, apply_calibration, calibration_dirs, check, device_record,  # noqa: F401
                                fix_command, load_calibration, newest_valid, slew_calibration, unusable,
                                user_calibration_dir, user_data_dir)
@@ -427,7 +426,7 @@ def run(args: argparse.Namespace) -> int:
             cal, why = newest_valid(cfg, args.backend, args.dir, fitted=False)
             if cal is None:
                 raise BadInput(f"labrig calibrate --show: {why.split(';')[0]}")
-        print(json.dumps(summary_json(cal, cal["file"])) if args.json else format_table(cal, cal["file"]))
+        print(jsonout.dumps(summary_json(cal, cal["file"])) if args.json else format_table(cal, cal["file"]))
         return 0
     if args.points is not None and args.points < 5:
         raise BadInput(f"labrig calibrate: --points must be >= 5 (the pot fit needs 5 angles), got {args.points}")
@@ -522,7 +521,7 @@ def _calibrate_on(rig: Any, cfg: Any, args: argparse.Namespace) -> int:
         raise BadInput(clip(f"labrig calibrate: cannot write {path} ({why}); the result is kept in {kept} "
                             f"(`labrig slew --calibration {kept}` uses it; move it into place to keep it)",
                             600)) from None
-    print(json.dumps(summary_json(doc, path)) if args.json else format_table(doc, path))
+    print(jsonout.dumps(summary_json(doc, path)) if args.json else format_table(doc, path))
     return 0
 
 

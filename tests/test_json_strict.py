@@ -71,3 +71,16 @@ def test_design_json_is_strict(capsys, rig):
     assert main(["design", "--rig", rig, "--json"]) == 0
     obj = strict_loads(capsys.readouterr().out)
     assert obj["rig"] and obj["g_ss"]
+
+
+def test_calibrate_json_is_strict_and_its_result_and_show_agree(tmp_path, capsys):
+    # A zero-only calibration leaves the fits' figures (hysteresis, nonlinearity) unset: strict
+    # JSON all the same, and --show of the file written prints the same constants.
+    code = main(["calibrate", "--rig", "steel-beam", "--yes", "--sensor", "zero", "--dir", str(tmp_path), "--json"])
+    out = capsys.readouterr().out
+    assert code == 0
+    made = strict_loads(out)
+    assert main(["calibrate", "--rig", "steel-beam", "--show", "--file", made["file"], "--json"]) == 0
+    shown = strict_loads(capsys.readouterr().out)
+    assert shown["c_p"] == made["c_p"] and shown["offsets_v"] == made["offsets_v"]
+    assert made["hysteresis_deg"] is None
