@@ -19,33 +19,55 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from labrig import safe_yaml
 from labrig.errors import ConfigError
 from labrig.schema import build, spec, to_dict
 
 RIGS_DIR = Path(__file__).parent / "rigs"
 
+# Bounds of a rig file's values (each check states its bound in its message). They are far from any
+# lab rig's values and keep what the numbers drive bounded and well-posed: array sizes and loop
+# lengths (modes, channels, samples, seconds), the digital words of the serial protocol, and the
+# conditioning of the model and of the Riccati design in double precision (a beam of 1e-308 m, a
+# weight of 1e-300 are not rigs, and they end in overflow or a singular matrix, not in a result).
+MAX_GAUGES = 15             # the pot and the gauges on at most 16 analog inputs
+MAX_CHANNEL = 15            # analog input/output numbers 0..15
+MAX_BIT = 31                # the serial protocol's digital words are 32 bits (docs/serial-protocol.md)
+MAX_MODES = 12              # assumed modes of the design: its cost grows as n³ (12: ~1 s with torque shaping)
+MAX_ANGLE = 2 * math.pi     # rad: angles of a hub with limit switches, within a turn either way
+NAME_CHARS = 64
+_NAME_PUNCT = set(" ._+-")
+
 
 @dataclass(frozen=True, kw_only=True)
 class Beam:
     """The cantilevered beam (Eqs. 1–13, 22). Positions of the gauges as fractions of ℓ."""
 
-    length: float = spec(check="positive", doc="ℓ, m")
-    EI: float = spec(check="positive", doc="bending rigidity, N·m²")
-    rho: float = spec(check="positive", doc="mass per unit length, kg/m")
-    h: float = spec(check="positive", doc="half-thickness (Eq. 22), m")
-    gauges: list[float] = spec([0.0, 0.22, 0.5], check="fraction", min_len=1,
+    length: float = spec(check="positive", lo=0.01, hi=100.0, doc="ℓ, m")
+    EI: float = spec(check="positive", lo=1e-4, hi=1e8, doc="bending rigidity, N·m²")
+    rho: float = spec(check="positive", lo=1e-4, hi=1e4, doc="mass per unit length, kg/m")
+    h: float = spec(check="positive", lo=1e-6, hi=0.5, doc="half-thickness (Eq. 22), m")
+    gauges: list[float] = spec([0.0, 0.22, 0.5], check="fraction", min_len=1, max_len=MAX_GAUGES,
                                doc="strain-gauge positions x/ℓ")
-    gauge_names: list[str] = spec([], doc="labels for the gauges (default: root, 0.22l, ...)")
+    gauge_names: list[str] = spec([], max_len=MAX_GAUGES, item_len=32,
+                                  doc="labels for the gauges (default: root, 0.22l, ...)")
 
     def validate(self, src: str, prefix: str) -> None:
         for i, g in enumerate(self.gauges):
             if not 0.0 <= g < 1.0:
                 # ε = h y,xx vanishes at the free tip: a gauge there measures nothing.
                 raise ConfigError(src, f"{prefix}.gauges[{i}]", "must lie on the beam, within [0, 1) of its length", g)
+            if g in self.gauges[:i]:
+                # Two gauges at one point read the same strain: Ĉ (Eq. 26) is singular, no g = −K Ĉ⁻¹.
+                raise ConfigError(src, f"{prefix}.gauges[{i}]", f"must differ from gauges[{self.gauges.index(g)}] "
+                                  "(two gauges at one point measure one strain)", g)
         if self.gauge_names and len(self.gauge_names) != len(self.gauges):
             raise ConfigError(src, f"{prefix}.gauge_names", f"must have {len(self.gauges)} entries (one per gauge)",
                               self.gauge_names)
+        for i, label in enumerate(self.gauge_names):
+            if not label.strip():
+                raise ConfigError(src, f"{prefix}.gauge_names[{i}]", "must not be empty", label)
 
     @property
     def gauge_x(self) -> list[float]:
@@ -63,7 +85,7 @@ class Beam:
 class Model:
     """Assumed-modes model options (Eqs. 6–20)."""
 
-    n_modes: int = spec(3, check="positive", doc="number of assumed cantilever modes n")
+    n_modes: int = spec(3, check="positive", lo=1, hi=MAX_MODES, doc="number of assumed cantilever modes n")
     coupling: str = spec("coupled", choices=("coupled", "decoupled"),
                          doc="decoupled grounds m[0, 1:] as the paper does for the steel beam")
     armature_current: bool = spec(False, doc="keep i_a as a state instead of neglecting L_a/R_a")
@@ -73,30 +95,32 @@ class Model:
 class Motor:
     """Geared DC motor (Eqs. 14–18, Table 1), SI at the motor shaft."""
 
-    k_t: float = spec(check="positive", doc="torque constant, N·m/A")
-    k_b: float = spec(check="positive", doc="back-EMF constant, V·s/rad")
-    R_a: float = spec(check="positive", doc="armature resistance, Ω")
-    L_a: float = spec(check="positive", doc="armature inductance, H")
-    I_m: float = spec(check="positive", doc="motor + gear-train inertia, kg·m²")
-    N_g: float = spec(check="positive", doc="overall gear ratio")
-    c_v: float = spec(check="nonneg", doc="gear-train viscous drag at the motor shaft, N·m·s/rad")
+    k_t: float = spec(check="positive", lo=1e-5, hi=100.0, doc="torque constant, N·m/A")
+    k_b: float = spec(check="positive", lo=1e-5, hi=100.0, doc="back-EMF constant, V·s/rad")
+    R_a: float = spec(check="positive", lo=1e-4, hi=1e4, doc="armature resistance, Ω")
+    L_a: float = spec(check="positive", lo=1e-7, hi=10.0, doc="armature inductance, H")
+    I_m: float = spec(check="positive", lo=1e-10, hi=100.0, doc="motor + gear-train inertia, kg·m²")
+    N_g: float = spec(check="positive", lo=1e-2, hi=1e5, doc="overall gear ratio")
+    c_v: float = spec(check="nonneg", hi=100.0, doc="gear-train viscous drag at the motor shaft, N·m·s/rad")
 
 
 @dataclass(frozen=True, kw_only=True)
 class SignalChain:
     """Sensors, amplifiers and the analog-computer scale (Eqs. 21, 24; 'Discussion of Results')."""
 
-    c_p: float = spec(check="positive", doc="pot conversion factor, machine units per rad (after the ×20 amp)")
-    c_s: list[float] = spec(check="positive", min_len=1, doc="strain conversion per gauge, V per strain at the bridge")
-    gauge_factor: float = spec(check="positive", doc="G")
-    bridge_excitation: float = spec(check="positive", doc="e_i, V")
-    pot_gain: float = spec(20.0, check="positive")
-    strain_gain: float = spec(100.0, check="positive")
-    motor_gain: float = spec(2.7, check="positive", doc="power-amplifier gain, armature V per DAC V")
-    machine_unit: float = spec(10.0, check="positive", doc="volts per analog-computer machine unit")
-    adc_bits: int = spec(16, check="positive")
-    adc_range: float = spec(10.0, check="positive", doc="ADC input range ±V")
-    dac_range: float = spec(10.0, check="positive", doc="DAC output range ±V")
+    c_p: float = spec(check="positive", lo=1e-4, hi=1e4,
+                      doc="pot conversion factor, machine units per rad (after the ×20 amp)")
+    c_s: list[float] = spec(check="positive", lo=1e-4, hi=1e4, min_len=1, max_len=MAX_GAUGES,
+                            doc="strain conversion per gauge, V per strain at the bridge")
+    gauge_factor: float = spec(check="positive", lo=1e-2, hi=1e4, doc="G")
+    bridge_excitation: float = spec(check="positive", lo=1e-3, hi=1e3, doc="e_i, V")
+    pot_gain: float = spec(20.0, check="positive", lo=1e-3, hi=1e6)
+    strain_gain: float = spec(100.0, check="positive", lo=1e-3, hi=1e6)
+    motor_gain: float = spec(2.7, check="positive", lo=1e-3, hi=1e3, doc="power-amplifier gain, armature V per DAC V")
+    machine_unit: float = spec(10.0, check="positive", lo=1e-3, hi=1e3, doc="volts per analog-computer machine unit")
+    adc_bits: int = spec(16, check="positive", lo=2, hi=32, why="the converters the drivers model")
+    adc_range: float = spec(10.0, check="positive", lo=1e-3, hi=1e3, doc="ADC input range ±V")
+    dac_range: float = spec(10.0, check="positive", lo=1e-3, hi=1e3, doc="DAC output range ±V")
 
     @property
     def c_s_spec(self) -> float:
@@ -113,27 +137,31 @@ class SignalChain:
 class TorqueShaping:
     """Torque shaping (the paper's last case): e_a becomes a state, ė_a the input, penalised."""
 
-    constant: float = spec(-6.5, check="negative", doc="closed-loop pole of the torque state, 1/s (Table 3)")
+    constant: float = spec(-6.5, check="negative", lo=-1e4, hi=-1e-3,
+                           doc="closed-loop pole of the torque state, 1/s (Table 3)")
 
 
 @dataclass(frozen=True, kw_only=True)
 class Controller:
     """Optimal terminal controller weights and the slew (Eqs. 27–43, Table 2)."""
 
-    Q: list[float] = spec(check="nonneg", min_len=2, doc="diag of Q on (e, ė), Table 2")
-    R: float = spec(check="positive", doc="control weight, Table 2")
-    weight_scale: float = spec(1.0, check="positive",
+    Q: list[float] = spec(check="nonneg", hi=1e12, min_len=2, max_len=2 * (1 + MAX_GAUGES),
+                          doc="diag of Q on (e, ė), Table 2")
+    R: float = spec(check="positive", lo=1e-12, hi=1e12, doc="control weight, Table 2")
+    weight_scale: float = spec(1.0, check="positive", lo=1e-6, hi=1e6,
                                doc="inferred scale s: the design uses s²·Q with R (docs/reproduction.md)")
-    slew_angle: float = spec(doc="slew angle, rad")
-    slew_time: float = spec(check="positive", doc="terminal time t_f − t_0, s")
-    settle_time: float = spec(3.0, check="positive", doc="a slew runs this long past t_f by default, s")
+    slew_angle: float = spec(lo=-MAX_ANGLE, hi=MAX_ANGLE, doc="slew angle, rad")
+    slew_time: float = spec(check="positive", hi=60.0, why="the time-varying schedule holds a step per tick of t_f",
+                            doc="terminal time t_f − t_0, s")
+    settle_time: float = spec(3.0, check="positive", hi=600.0, why="a run's columns are reserved before arming",
+                              doc="a slew runs this long past t_f by default, s")
     H: Any = spec("identity", doc="terminal constraint matrix on e(t_f) (Eq. 30): 'identity' (the paper's "
                                   "rank 4: angle and every strain), 'angle' (the angle only) or rows")
     feedback: str = spec("all", choices=("angle", "angle+root", "all"))
     velocity_gains: bool = spec(False, doc="keep the ė gains in the loop (the paper drops them)")
-    rate_cutoff_hz: float = spec(50.0, check="positive",
+    rate_cutoff_hz: float = spec(50.0, check="positive", lo=1e-3, hi=1e4,
                                  doc="bandwidth of the filtered derivative that gives ė, Hz (labrig.control.law)")
-    terminal_freeze: float = spec(0.25, check="positive",
+    terminal_freeze: float = spec(0.25, check="positive", hi=60.0,
                                   doc="the terminal multiplier is frozen this long before t_f, s")
     torque_shaping: TorqueShaping = field(default_factory=TorqueShaping)
 
@@ -142,13 +170,15 @@ class Controller:
 class Limits:
     """Travel and command limits."""
 
-    soft_angle: list[float] = spec(check="finite", min_len=2, doc="[min, max] hub angle, rad")
-    limit_switch_angle: list[float] = spec(check="finite", min_len=2, doc="[min, max] switch angles, rad")
-    motor_voltage: float = spec(check="positive", doc="|e_a| limit at the armature, V")
+    soft_angle: list[float] = spec(check="finite", lo=-MAX_ANGLE, hi=MAX_ANGLE, min_len=2, max_len=2,
+                                   doc="[min, max] hub angle, rad")
+    limit_switch_angle: list[float] = spec(check="finite", lo=-MAX_ANGLE, hi=MAX_ANGLE, min_len=2, max_len=2,
+                                           doc="[min, max] switch angles, rad")
+    motor_voltage: float = spec(check="positive", hi=1000.0, doc="|e_a| limit at the armature, V")
     # The limit_cycle interlock (labrig.safety). A slew's start sits on the clamp for up to ~1.1 s
     # on the shipped rigs (the panel's largest slews); a limit cycle of an unstable law held by the
     # clamp sits there ~60 % of the time: 3 s and a half trips the one and never the other.
-    limit_cycle_window: float = spec(3.0, check="positive",
+    limit_cycle_window: float = spec(3.0, check="positive", hi=60.0,
                                      doc="window of the limit_cycle interlock, s: the run stops when the "
                                          "command sat on the voltage clamp for limit_cycle_fraction of it")
     limit_cycle_fraction: float = spec(0.5, check="fraction",
@@ -170,22 +200,24 @@ class Limits:
 class Wiring:
     """Digital lines and device timing of the DAQ (which bit does what)."""
 
-    enable_bit: int = spec(0, check="nonneg", doc="digital output: amplifier enable (high = enabled)")
-    brake_bit: int = spec(1, check="nonneg", doc="digital output: brake release (high = released)")
-    limit_low_bit: int = spec(0, check="nonneg", doc="digital input: limit switch at the low end")
-    limit_high_bit: int = spec(1, check="nonneg", doc="digital input: limit switch at the high end")
+    enable_bit: int = spec(0, check="nonneg", hi=MAX_BIT, doc="digital output: amplifier enable (high = enabled)")
+    brake_bit: int = spec(1, check="nonneg", hi=MAX_BIT, doc="digital output: brake release (high = released)")
+    limit_low_bit: int = spec(0, check="nonneg", hi=MAX_BIT, doc="digital input: limit switch at the low end")
+    limit_high_bit: int = spec(1, check="nonneg", hi=MAX_BIT, doc="digital input: limit switch at the high end")
     limit_active_high: bool = spec(False, doc="normally-closed switches read low when tripped (fail-safe)")
-    limit_debounce: int = spec(2, check="positive", doc="consecutive samples before a trip counts")
-    watchdog: float = spec(0.05, check="positive", doc="device watchdog: outputs to 0 V without a write, s")
+    limit_debounce: int = spec(2, check="positive", hi=1000, doc="consecutive samples before a trip counts")
+    watchdog: float = spec(0.05, check="positive", lo=1e-3, hi=10.0,
+                           doc="device watchdog: outputs to 0 V without a write, s")
     loop_watchdog: float = spec(0.02, check="positive",
                                 doc="host loop watchdog: an armed run stops when its command has gone "
                                     "unrefreshed this long, s (below watchdog: the host stops first)")
-    max_sample_age: float = spec(0.02, check="positive",
+    max_sample_age: float = spec(0.02, check="positive", hi=10.0,
                                  doc="while armed, a sample older than this when read is stale_sample: the "
                                      "law acts on fresh data or the run stops, s")
-    pot_channel: int = spec(0, check="nonneg", doc="analog input of the pot")
-    strain_channels: list[int] = spec([1, 2, 3], check="nonneg", doc="analog inputs of the gauges")
-    motor_channel: int = spec(0, check="nonneg", doc="analog output to the motor amplifier")
+    pot_channel: int = spec(0, check="nonneg", hi=MAX_CHANNEL, doc="analog input of the pot")
+    strain_channels: list[int] = spec([1, 2, 3], check="nonneg", hi=MAX_CHANNEL, max_len=MAX_GAUGES,
+                                      doc="analog inputs of the gauges")
+    motor_channel: int = spec(0, check="nonneg", hi=MAX_CHANNEL, doc="analog output to the motor amplifier")
 
     def validate(self, src: str, prefix: str) -> None:
         if not self.loop_watchdog < self.watchdog:
@@ -206,16 +238,16 @@ class Wiring:
 class PaperModes:
     """Frequencies (Hz) and damping ratios (%) of a Table 4/5 half, modes 1..k."""
 
-    frequency_hz: list[float] = spec([], check="positive")
-    damping_percent: list[float] = spec([], check="nonneg")
+    frequency_hz: list[float] = spec([], check="positive", lo=1e-6, hi=1e5, max_len=64)
+    damping_percent: list[float] = spec([], check="nonneg", hi=1000.0, max_len=64)
 
 
 @dataclass(frozen=True, kw_only=True)
 class Paper:
     """The paper's own numbers for this rig, kept beside the model for comparison (never used to run)."""
 
-    gains: list[float] = spec([], doc="Table 3 g_ss, in the units of e")
-    torque_shaping_constant: float | None = spec(None)
+    gains: list[float] = spec([], lo=-1e9, hi=1e9, max_len=2 * (1 + MAX_GAUGES), doc="Table 3 g_ss, in the units of e")
+    torque_shaping_constant: float | None = spec(None, check="negative", lo=-1e4)
     analysis_angle: PaperModes = field(default_factory=PaperModes)
     analysis_all: PaperModes = field(default_factory=PaperModes)
     experiment_angle: PaperModes = field(default_factory=PaperModes)
@@ -226,20 +258,24 @@ class Paper:
 class Calibration:
     """How ``labrig calibrate`` runs on this rig and when its result counts (calibration/, issue 5)."""
 
-    directory: str = spec("calibrations", doc="calibration files searched here too (relative to the working "
+    directory: str = spec("calibrations", max_len=1024, doc="calibration files searched here too (relative to the working "
                                               "directory) besides the per-user data directory")
-    max_age_days: float = spec(30.0, check="positive", doc="older calibrations are stale (hardware refuses to arm)")
-    angles_deg: list[float] = spec([], doc="known hub angles, deg (default: 7 over the soft range)")
-    max_strain: float = spec(4e-4, check="positive", doc="largest root strain of the known loads")
-    strain_steps: int = spec(3, check="positive", doc="known loads of each sign, up to max_strain")
-    samples: int = spec(200, check="positive", doc="samples averaged per point")
-    settle_samples: int = spec(20, check="nonneg", doc="samples discarded after each point is set")
-    zero_samples: int = spec(1000, check="positive", doc="samples of the zero/bias window")
-    max_residual_deg: float = spec(0.02, check="positive", doc="largest pot-fit residual accepted, deg")
-    max_nonlinearity_percent: float = spec(0.1, check="positive", doc="largest residual accepted, % of span")
-    max_strain_residual_percent: float = spec(0.5, check="positive",
+    max_age_days: float = spec(30.0, check="positive", hi=3650.0,
+                               doc="older calibrations are stale (hardware refuses to arm)")
+    angles_deg: list[float] = spec([], lo=-360.0, hi=360.0, max_len=64,
+                                   doc="known hub angles, deg (default: 7 over the soft range)")
+    max_strain: float = spec(4e-4, check="positive", hi=1e-2, doc="largest root strain of the known loads")
+    strain_steps: int = spec(3, check="positive", hi=100, doc="known loads of each sign, up to max_strain")
+    samples: int = spec(200, check="positive", hi=100_000, doc="samples averaged per point")
+    settle_samples: int = spec(20, check="nonneg", hi=100_000, doc="samples discarded after each point is set")
+    zero_samples: int = spec(1000, check="positive", hi=100_000, doc="samples of the zero/bias window")
+    max_residual_deg: float = spec(0.02, check="positive", hi=10.0, doc="largest pot-fit residual accepted, deg")
+    max_nonlinearity_percent: float = spec(0.1, check="positive", hi=100.0,
+                                           doc="largest residual accepted, % of span")
+    max_strain_residual_percent: float = spec(0.5, check="positive", hi=100.0,
                                               doc="largest gauge-fit residual accepted, % of span")
-    hysteresis_detect_deg: float = spec(0.01, check="positive", doc="hysteresis above this is reported, deg")
+    hysteresis_detect_deg: float = spec(0.01, check="positive", hi=10.0,
+                                        doc="hysteresis above this is reported, deg")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -249,11 +285,12 @@ class BiasRemoval:
     and drift (the spread of the window's block means, which a slow mode's swing shows as well as a
     drifting amplifier). Strains are dimensionless (1e-6 = 1 µε), read with the gauge's c_s."""
 
-    samples: int = spec(500, check="positive", doc="samples at rest averaged per gauge (one per loop period)")
-    max_noise: float = spec(1.0e-5, check="positive", doc="largest σ of a gauge's strain at rest (strain)")
-    max_drift: float = spec(5.0e-6, check="positive",
+    samples: int = spec(500, check="positive", hi=10_000, why="the preflight holds the rig that long",
+                        doc="samples at rest averaged per gauge (one per loop period)")
+    max_noise: float = spec(1.0e-5, check="positive", hi=1e-2, doc="largest σ of a gauge's strain at rest (strain)")
+    max_drift: float = spec(5.0e-6, check="positive", hi=1e-2,
                             doc="largest spread of a gauge's block means over the window (strain)")
-    blocks: int = spec(5, check="positive", doc="consecutive blocks of the window whose means give the drift")
+    blocks: int = spec(5, check="positive", hi=100, doc="consecutive blocks of the window whose means give the drift")
 
     def validate(self, src: str, prefix: str) -> None:
         if self.blocks < 2 or self.samples < 2 * self.blocks:
@@ -265,8 +302,8 @@ class BiasRemoval:
 class RigConfig:
     """One rig file, validated. ``source`` is the file it came from (for messages)."""
 
-    name: str = spec()
-    description: str = spec("")
+    name: str = spec(max_len=NAME_CHARS, doc="the rig's name: in file names, run directories and the device's INFO")
+    description: str = spec("", max_len=4096, multiline=True)
     beam: Beam = spec()
     model: Model = field(default_factory=Model)
     motor: Motor = spec()
@@ -281,6 +318,11 @@ class RigConfig:
     source: str = field(default="<memory>", metadata={"doc": "file path"})
 
     def validate(self, src: str, prefix: str) -> None:
+        name = self.name
+        if not (name and name[0].isalnum() and not name.endswith(" ")
+                and all(c.isalnum() or c in _NAME_PUNCT for c in name)):
+            raise ConfigError(src, "name", "must be letters, digits, spaces and ._+- only, starting with a letter "
+                              "or digit (it names files and directories)", name)
         n_g = len(self.beam.gauges)
         if len(self.signal_chain.c_s) != n_g:
             raise ConfigError(src, "signal_chain.c_s", f"must have one entry per gauge ({n_g})",
@@ -293,6 +335,14 @@ class RigConfig:
             raise ConfigError(src, "controller.Q",
                               f"must have {2 * n_e} entries (weights on e then ė for the pot and {n_g} gauges)",
                               self.controller.Q)
+        if not self.controller.Q[0] > 0:
+            # Only the angle's weight sees the rigid-body mode (a pole at 0): without it no stabilising
+            # solution of Eq. 31 exists, and no gain holds the hub.
+            raise ConfigError(src, "controller.Q[0]", "must be > 0 (the weight on the angle: without it nothing "
+                              "holds the hub)", self.controller.Q[0])
+        if self.paper.gains and len(self.paper.gains) != n_e:
+            raise ConfigError(src, "paper.gains", f"must be empty or have {n_e} entries (Table 3: one per "
+                              "measurement)", self.paper.gains)
         H = self.controller.H
         if isinstance(H, str):
             if H not in ("identity", "angle"):
@@ -300,10 +350,20 @@ class RigConfig:
         else:
             if (not isinstance(H, list) or not H or not all(isinstance(r, list) and len(r) == n_e for r in H)):
                 raise ConfigError(src, "controller.H", f"must be 'identity', 'angle' or rows of {n_e} numbers", H)
+            if len(H) > n_e:
+                raise ConfigError(src, "controller.H", f"must have at most {n_e} rows (one constraint per "
+                                  "measurement)", H)
             for i, row in enumerate(H):
                 for j, v in enumerate(row):
                     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                         raise ConfigError(src, f"controller.H[{i}][{j}]", "must be a finite number", v)
+                    if abs(v) > 1e6:
+                        raise ConfigError(src, f"controller.H[{i}][{j}]", "must be within [-1e+06, 1e+06]", v)
+            # Eq. 30's constraints must be independent: dependent rows make the terminal Gramian of
+            # Eqs. 36-41 singular (no multiplier solves them).
+            if np.linalg.matrix_rank(np.asarray(H, dtype=float)) < len(H):
+                raise ConfigError(src, "controller.H", "must have independent rows (rank "
+                                  f"{np.linalg.matrix_rank(np.asarray(H, dtype=float))} of {len(H)})", H)
         if not self.controller.terminal_freeze < self.controller.slew_time:
             raise ConfigError(src, "controller.terminal_freeze", "must be shorter than controller.slew_time "
                               f"({self.controller.slew_time:g} s)", self.controller.terminal_freeze)

@@ -19,6 +19,7 @@ from labrig.config import RigConfig
 from labrig.control.lqr import care, care_residual, output_gain, state_gain
 from labrig.control.modes import Mode, modal_table
 from labrig.control.terminal import GainSchedule, TerminalTerms, schedule, terminal_terms
+from labrig.control.wellposed import WEIGHTS_HINT, DegenerateDesign, check_finite, numerics
 from labrig.model.plant import Plant, build_plant
 from labrig.numeric import bisect
 
@@ -118,7 +119,12 @@ class Design:
     def terminal(self) -> TerminalTerms:
         if not self._terms:
             Hy = np.hstack([np.asarray(self.cfg.H_matrix), np.zeros((len(self.cfg.H_matrix), self.n_e))])
-            self._terms.append(terminal_terms(self.A, self.B, self.R, self.P, self.C, Hy))
+            src = self.cfg.source
+            what = "gives no terminal constraint: Eqs. 36-37 fail"
+            with numerics(src, "controller.H", what):
+                terms = terminal_terms(self.A, self.B, self.R, self.P, self.C, Hy)
+            check_finite(src, "controller.H", what, terms.Z_f, terms.F, terms.W)
+            self._terms.append(terms)
         return self._terms[0]
 
     def gain_schedule(self, *, dt: float, t0: float = 0.0, t_f: float | None = None,
@@ -126,7 +132,18 @@ class Design:
         """Z_m⁻¹ and S_m on a grid of step dt (Eqs. 40–41), ending ``freeze`` before t_f."""
         t_f = t0 + self.cfg.controller.slew_time if t_f is None else t_f
         freeze = self.cfg.controller.terminal_freeze if freeze is None else freeze
-        return schedule(self.terminal(), self.B, self.R, self.C, t0=t0, t_f=t_f, dt=dt, freeze=freeze)
+        terms = self.terminal()
+        # The schedule exponentiates −Ā over one step (Van Loan's block): a pole far faster than
+        # 1/dt overflows it. Said with the pole, the step and the keys that set them.
+        fastest = float(np.max(np.abs(np.linalg.eigvals(terms.Abar))))
+        hint = (f"the closed loop's fastest pole, {fastest:.3g} 1/s, is too fast for steps of {dt:g} s (set by "
+                "the motor constants and controller.Q/R)")
+        what = "gives no time-varying schedule: Eqs. 40-41 fail"
+        with numerics(self.cfg.source, "controller", what, hint):
+            sched = schedule(terms, self.B, self.R, self.C, t0=t0, t_f=t_f, dt=dt, freeze=freeze)
+        check_finite(self.cfg.source, "controller", what, sched.Kx, sched.Ks, sched.g, sched.mu_x, sched.mu_psi,
+                     sched.Lff, hint=hint)
+        return sched
 
 
 def closed_loop_matrix(A, B, C, g=None, torque: tuple[float, np.ndarray] | None = None) -> np.ndarray:
@@ -144,7 +161,7 @@ def closed_loop_matrix(A, B, C, g=None, torque: tuple[float, np.ndarray] | None 
     return Acl
 
 
-def _torque_shaping(A, B, Qx, R, C, constant: float) -> TorqueShapingDesign:
+def _torque_shaping(A, B, Qx, R, C, constant: float, source: str = "<design>") -> TorqueShapingDesign:
     nx = A.shape[0]
     Az = np.zeros((nx + 1, nx + 1))
     Az[:nx, :nx] = A
@@ -174,7 +191,8 @@ def _torque_shaping(A, B, Qx, R, C, constant: float) -> TorqueShapingDesign:
             continue
     pairs = [(a, b) for (a, fa), (b, fb) in zip(grid, grid[1:]) if fa * fb <= 0]
     if not pairs:
-        raise ValueError(f"torque-shaping constant {constant} 1/s cannot be placed by a rate weight")
+        raise DegenerateDesign(source, "controller.torque_shaping.constant", "cannot be placed by a rate weight "
+                               "on this plant (no weight in e^±24 gives that pole)", constant)
     lo, hi = pairs[0]
     log_rv = bisect(f, lo, hi, xtol=1e-10)
     P, K = solve(log_rv)
@@ -186,21 +204,44 @@ def _torque_shaping(A, B, Qx, R, C, constant: float) -> TorqueShapingDesign:
 def design(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool = False,
            velocity_gains: bool | None = None, plant: Plant | None = None) -> Design:
     """Design the constant part of Eq. 43 for a rig (and torque shaping if asked)."""
-    plant = plant or build_plant(cfg)
+    src = cfg.source
+    what, hint = "gives no model: the matrices of Eqs. 8-26 fail", "the beam and motor constants are out of proportion"
+    with numerics(src, "beam", what, hint):
+        plant = plant or build_plant(cfg)
+    check_finite(src, "beam", what, plant.A, plant.B, plant.C, hint=hint)
     ctl = cfg.controller
     feedback = feedback or ctl.feedback
     velocity = ctl.velocity_gains if velocity_gains is None else bool(velocity_gains)
     A = plant.A
     B = plant.B * cfg.signal_chain.command_scale
     C = plant.C
+    if C.shape[0] == C.shape[1] and np.linalg.cond(plant.C_hat) > 1e12:
+        # Eq. 42's g = −K Ĉ⁻¹ needs the gauges to tell the modes apart.
+        raise DegenerateDesign(src, "beam.gauges", f"cannot tell the {plant.n_modes} modes apart: Ĉ (Eq. 26) is "
+                               f"singular (condition {np.linalg.cond(plant.C_hat):.3g}): move a gauge", cfg.beam.gauges)
     Q = np.diag(np.asarray(ctl.Q, dtype=float)) * ctl.weight_scale**2
     R = np.array([[ctl.R]])
-    Qx = C.T @ Q @ C
-    P = care(A, B, Qx, R)
-    K = state_gain(B, R, P)
-    g = output_gain(K, C)[0]
-    resid = care_residual(A, B, Qx, R, P)
-    ts = _torque_shaping(A, B, Qx, R, C, ctl.torque_shaping.constant) if torque_shaping else None
+    what = "gives no design: the Riccati equation (Eq. 31) fails"
+    with numerics(src, "controller", what):
+        Qx = C.T @ Q @ C
+        P = care(A, B, Qx, R)
+        K = state_gain(B, R, P)
+        g = output_gain(K, C)[0]
+        resid = care_residual(A, B, Qx, R, P)
+        closed = np.linalg.eigvals(A - B @ K)
+    check_finite(src, "controller", what, P, K, g)
+    if not (resid < 1e-3 and np.max(closed.real) < 0):
+        # An inaccurate P (residual) or one that does not stabilise is no design: the weights and
+        # the plant span more than double precision resolves.
+        raise DegenerateDesign(src, "controller", f"gives no design: the Riccati equation (Eq. 31) has no accurate "
+                               f"stabilising solution (relative residual {resid:.2g}): {WEIGHTS_HINT}",
+                               show_value=False)
+    ts = None
+    if torque_shaping:
+        what = "gives no torque-shaping design: its Riccati equation fails"
+        with numerics(src, "controller.torque_shaping.constant", what):
+            ts = _torque_shaping(A, B, Qx, R, C, ctl.torque_shaping.constant, src)
+        check_finite(src, "controller.torque_shaping.constant", what, ts.K, ts.g_y, ts.P)
     d = Design(cfg=cfg, plant=plant, feedback=feedback, velocity_gains=velocity, A=A, B=B, C=C, Q=Q, R=R,
                P=P, K=K, g_ss=g, mask=output_mask(feedback, plant.C_hat.shape[0] - 1, velocity),
                residual=resid, torque=ts)

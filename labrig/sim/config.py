@@ -16,6 +16,7 @@ converters. The shipped rig files switch the realistic effects on.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -25,6 +26,14 @@ from labrig.sim.faults import KINDS, Fault
 
 if TYPE_CHECKING:  # only for annotations; importing labrig.config here would be a cycle
     from labrig.config import RigConfig
+
+# Bounds of the sim: section (each check states its bound). The simulator's cost per sample grows
+# with the truth modes (~4 ms a sample at 30: not a rig that runs at 1 kHz), its memory with the
+# substeps and drag points; the physical values stay where double precision keeps the physics sane.
+MAX_TRUTH_MODES = 24
+MAX_SENSORS = 16            # the pot and the gauges (labrig.config.MAX_GAUGES + 1)
+MAX_FAULTS = 64
+MAX_ANGLE = 2 * math.pi
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -36,7 +45,7 @@ class MotorSim:
     gear_drag: bool = spec(True, doc="gear-train viscous drag c_v (Eq. 18)")
     armature_current: bool = spec(False, doc="integrate L_a di_a/dt = e_a − R_a i_a − k_b N_g θ̇_m (Eq. 14) "
                                              "instead of neglecting L_a/R_a")
-    brake_torque: float = spec(20.0, check="nonneg", doc="holding torque of the spring-applied brake at the "
+    brake_torque: float = spec(20.0, check="nonneg", hi=1e4, doc="holding torque of the spring-applied brake at the "
                                                          "output shaft, N·m")
 
 
@@ -45,7 +54,7 @@ class Backlash:
     """Gear backlash: a dead zone between the motor side and the hub side of the output shaft."""
 
     enabled: bool = spec(False)
-    gap: float = spec(0.0035, check="positive", doc="total width of the dead zone at the output shaft, rad")
+    gap: float = spec(0.0035, check="positive", hi=0.5, doc="total width of the dead zone at the output shaft, rad")
     restitution: float = spec(0.0, check="nonneg", doc="coefficient of restitution of a tooth impact, [0, 1)")
 
     def validate(self, src: str, prefix: str) -> None:
@@ -59,7 +68,7 @@ class Friction:
     """Coulomb friction on the motor side of the gear train (output-shaft units)."""
 
     enabled: bool = spec(False)
-    torque: float = spec(1.0, check="nonneg", doc="Coulomb (and breakaway) torque, N·m at the output shaft")
+    torque: float = spec(1.0, check="nonneg", hi=1e4, doc="Coulomb (and breakaway) torque, N·m at the output shaft")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -76,14 +85,18 @@ class Drag:
     """
 
     enabled: bool = spec(False)
-    rho_air: float = spec(1.204, check="positive", doc="air density, kg/m³")
-    Cd: float = spec(1.98, check="positive", doc="steady-flow drag coefficient of the section (flat plate, normal flow)")
-    width: float | None = spec(None, check="positive", doc="beam width facing the flow, m (required when enabled)")
-    points: int = spec(16, check="positive", doc="Gauss–Legendre points along the beam")
-    kc_coefficient: float | None = spec(None, check="positive",
+    rho_air: float = spec(1.204, check="positive", hi=2000.0, doc="air density, kg/m³")
+    Cd: float = spec(1.98, check="positive", hi=100.0,
+                     doc="steady-flow drag coefficient of the section (flat plate, normal flow)")
+    width: float | None = spec(None, check="positive", hi=10.0,
+                               doc="beam width facing the flow, m (required when enabled)")
+    points: int = spec(16, check="positive", hi=256, doc="Gauss–Legendre points along the beam")
+    kc_coefficient: float | None = spec(None, check="positive", hi=1e3,
                                         doc="a in C_d = a·KC^(−1/3) for oscillatory flow (None: C_d = Cd always)")
-    Cd_max: float = spec(20.0, check="positive", doc="upper bound of the oscillatory-flow C_d (very short strokes)")
-    kc_min: float = spec(0.2, check="positive", doc="a velocity reversal counts only after a stroke of KC ≥ this")
+    Cd_max: float = spec(20.0, check="positive", hi=1e3,
+                         doc="upper bound of the oscillatory-flow C_d (very short strokes)")
+    kc_min: float = spec(0.2, check="positive", hi=1e3,
+                         doc="a velocity reversal counts only after a stroke of KC ≥ this")
 
     def validate(self, src: str, prefix: str) -> None:
         if self.enabled and self.width is None:
@@ -94,41 +107,58 @@ class Drag:
 class SimConfig:
     """The ``sim:`` section. Per-sensor lists are ordered pot, then the gauges; one entry = all."""
 
-    seed: int = spec(0, check="nonneg", doc="seed of every random draw (noise, drift)")
-    sample_rate: float = spec(1000.0, check="positive", doc="device sample clock, Hz")
-    truth_modes: int = spec(6, check="positive", doc="cantilever modes in the truth model")
-    substeps: int = spec(1, check="positive",
+    seed: int = spec(0, check="nonneg", hi=2**63 - 1, doc="seed of every random draw (noise, drift)")
+    sample_rate: float = spec(1000.0, check="positive", lo=10.0, hi=20_000.0, doc="device sample clock, Hz")
+    truth_modes: int = spec(6, check="positive", hi=MAX_TRUTH_MODES, why="the simulator's cost per sample",
+                            doc="cantilever modes in the truth model")
+    substeps: int = spec(1, check="positive", hi=64,
                          doc="steps per sample while a nonlinearity is on (a power of 2)")
-    event_bisections: int = spec(10, check="nonneg",
+    event_bisections: int = spec(10, check="nonneg", hi=24,
                                  doc="halvings that locate a switching event (T/2^k resolution)")
-    modal_damping: list[float] = spec([0.0], check="nonneg", min_len=1,
+    modal_damping: list[float] = spec([0.0], check="nonneg", hi=1.0, min_len=1, max_len=MAX_TRUTH_MODES,
                                       doc="structural ζ_i per truth mode (one value = all)")
-    initial_angle: float = spec(0.0, doc="hub angle at power-up, rad")
+    initial_angle: float = spec(0.0, lo=-MAX_ANGLE, hi=MAX_ANGLE, doc="hub angle at power-up, rad")
     motor: MotorSim = field(default_factory=MotorSim)
     backlash: Backlash = field(default_factory=Backlash)
     friction: Friction = field(default_factory=Friction)
     drag: Drag = field(default_factory=Drag)
-    true_c_p: float | None = spec(None, check="positive",
+    true_c_p: float | None = spec(None, check="positive", lo=1e-4, hi=1e4,
                                   doc="true pot factor, MU/rad (None = signal_chain.c_p)")
-    true_c_s: list[float] | None = spec(None, check="positive",
+    true_c_s: list[float] | None = spec(None, check="positive", lo=1e-4, hi=1e4, max_len=MAX_SENSORS,
                                         doc="true strain factors, V/strain at the bridge (None = nominal)")
-    pot_null: float = spec(0.0, doc="angle where the pot bridge reads 0 V (the reference pot), rad")
-    offsets: list[float] = spec([0.0], min_len=1, doc="amplifier offsets, V at the ADC")
-    noise: list[float] = spec([0.0], check="nonneg", min_len=1, doc="white noise σ, V at the ADC")
-    drift: list[float] = spec([0.0], check="nonneg", min_len=1,
+    pot_null: float = spec(0.0, lo=-MAX_ANGLE, hi=MAX_ANGLE,
+                           doc="angle where the pot bridge reads 0 V (the reference pot), rad")
+    offsets: list[float] = spec([0.0], min_len=1, max_len=MAX_SENSORS, doc="amplifier offsets, V at the ADC")
+    noise: list[float] = spec([0.0], check="nonneg", hi=10.0, min_len=1, max_len=MAX_SENSORS,
+                              doc="white noise σ, V at the ADC")
+    drift: list[float] = spec([0.0], check="nonneg", hi=10.0, min_len=1, max_len=MAX_SENSORS,
                               doc="σ of the slow offset drift (Gauss–Markov), V at the ADC")
-    drift_time: float = spec(100.0, check="positive", doc="correlation time of the drift, s")
+    drift_time: float = spec(100.0, check="positive", lo=1e-3, hi=1e6, doc="correlation time of the drift, s")
     quantization: bool = spec(True, doc="quantize the ADC and the DAC (false: range clipping only)")
-    dac_bits: int = spec(16, check="positive", doc="motor-command DAC resolution")
+    dac_bits: int = spec(16, check="positive", lo=2, hi=32, doc="motor-command DAC resolution")
     amp_rail: float = spec(9.9, check="positive", doc="conditioning amplifiers saturate at ±this, V")
-    faults: list[Fault] = spec([], doc="faults injected at given sim times")
+    faults: list[Fault] = spec([], max_len=MAX_FAULTS, doc="faults injected at given sim times")
 
     def validate(self, src: str, prefix: str) -> None:
         s = self.substeps
         if s & (s - 1):
             raise ConfigError(src, f"{prefix}.substeps", "must be a power of 2 (1, 2, 4, ...)", s)
-        if self.event_bisections > 24:
-            raise ConfigError(src, f"{prefix}.event_bisections", "must be <= 24", self.event_bisections)
+        for i, f in enumerate(self.faults):
+            _check_fault_sizes(f, src, f"{prefix}.faults[{i}]")
+
+
+# A fault's times and counts (labrig.sim.faults checks what each kind uses): bounded like every size.
+# The simulator lives through each dropped sample (~50 µs of physics each): 10 000 is half a second.
+_FAULT_BOUNDS = {"at": 1e6, "duration": 1e6, "sigma": 100.0, "delay": 1e3, "count": 10_000}
+
+
+def _check_fault_sizes(f: Fault, src: str, where: str) -> None:
+    for name, hi in _FAULT_BOUNDS.items():
+        v = getattr(f, name)
+        if v is not None and v > hi:
+            raise ConfigError(src, f"{where}.{name}", f"must be <= {hi:g}", v)
+    if f.volts is not None and abs(f.volts) > 1e3:
+        raise ConfigError(src, f"{where}.volts", "must be within [-1000, 1000]", f.volts)
 
 
 def _per(values: list[float], n: int, src: str, key: str, what: str) -> list[float]:
@@ -190,8 +220,6 @@ def resolve(cfg: "RigConfig", sim: SimConfig, src: str | None = None) -> Resolve
     if sim.amp_rail > chain.adc_range:
         raise ConfigError(src, "sim.amp_rail", f"must be <= signal_chain.adc_range ({chain.adc_range:g} V)",
                           sim.amp_rail)
-    if sim.dac_bits < 2 or sim.dac_bits > 32:
-        raise ConfigError(src, "sim.dac_bits", "must be within [2, 32]", sim.dac_bits)
     if sim.drag.enabled and sim.drag.points < 2:
         raise ConfigError(src, "sim.drag.points", "must be >= 2", sim.drag.points)
     w = cfg.wiring
@@ -236,6 +264,7 @@ def check_fault(cfg: "RigConfig", fault: Fault, src: str = "inject") -> Fault:
                           fault.channel)
     if fault.switch is not None and fault.switch not in ("low", "high"):
         raise ConfigError(src, "fault.switch", "must be one of low, high", fault.switch)
+    _check_fault_sizes(fault, src, "fault")
     return fault
 
 
