@@ -20,7 +20,8 @@ octal eight; ``1_000`` is a string; dates stay strings.
 
 Errors are :class:`labrig.errors.ConfigError` (a BadInput, a ValueError: exit 2). ``parse`` takes
 the text and the source name only, so a reader that may not import labrig (``calibration/``) can be
-handed it and catch ``ValueError``.
+handed it and catch ``ValueError``. :func:`dump` writes what ``parse`` reads back unchanged
+(``yaml.safe_dump`` leaves a string such as ``1e3`` or ``0o17`` unquoted: a number to the core schema).
 """
 
 from __future__ import annotations
@@ -279,6 +280,28 @@ def parse(text: str, src: str = "<string>", *, max_depth: int = MAX_DEPTH, max_n
         raise ConfigError(src, "", f"nests deeper than {max_depth} levels: not accepted", show_value=False) from None
     finally:
         loader.dispose()
+
+
+class _Dumper(yaml.SafeDumper):
+    """safe_dump, with every string :func:`parse` would read as something else quoted."""
+
+
+_RESOLVE = _CoreResolver()
+
+
+def _represent_str(dumper: yaml.SafeDumper, data: str) -> Any:
+    # PyYAML quotes what YAML 1.1 would misread ('yes', '1:30'); a string that only the core schema
+    # reads as a number or a boolean ('1e3', '0o17', 'True') is quoted too, so it comes back a string.
+    plain = _RESOLVE.resolve(ScalarNode, data, (True, False))
+    return dumper.represent_scalar(_TAG + "str", data, style="'" if plain != _TAG + "str" else None)
+
+
+_Dumper.add_representer(str, _represent_str)
+
+
+def dump(data: Any, stream: Any = None, **kw: Any) -> Any:
+    """``yaml.safe_dump`` whose output :func:`parse` reads back as the same data (kw: safe_dump's)."""
+    return yaml.dump(data, stream, Dumper=_Dumper, **kw)
 
 
 def read_text(path: Path, src: str, *, max_bytes: int = MAX_BYTES) -> str:

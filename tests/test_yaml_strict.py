@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from labrig import config, safe_yaml
 from labrig.cli import main
@@ -209,3 +211,24 @@ def test_a_rig_name_too_long_for_the_file_system_is_one_line(capsys):
     assert main(["design", "--rig", "a" * 5000]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and len(err) <= LINE_MAX and "Traceback" not in err
+
+
+_plain = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**20, 10**20) | st.floats(allow_nan=False)
+    | st.text(st.characters(blacklist_categories=("Cs",)), max_size=12)
+    | st.sampled_from(["1e3", "0o17", "0x1F", "True", "yes", "1:30", "~", "", "null", ".inf", "010", "1_000"]),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
+    max_leaves=20)
+
+
+@settings(max_examples=150, derandomize=True, database=None, deadline=None)
+@given(data=_plain)
+def test_dump_writes_what_parse_reads_back(data):
+    assert safe_yaml.parse(safe_yaml.dump(data), "f.yaml") == data
+
+
+def test_safe_dump_alone_would_not_round_trip_what_looks_like_a_core_number():
+    # Why dump exists: PyYAML's dumper quotes by YAML 1.1, which reads these as strings.
+    for text in ("1e3", "0o17"):
+        assert safe_yaml.parse(yaml.safe_dump({"name": text}), "f.yaml")["name"] != text
+        assert safe_yaml.parse(safe_yaml.dump({"name": text}), "f.yaml")["name"] == text
