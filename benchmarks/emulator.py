@@ -46,6 +46,7 @@ class _Still:
         self.sample_clock_hz, self.watchdog_s = rate, watchdog
         self.is_open, self._k, self._t0 = False, 0, 0.0
         self.stepper = type("S", (), {"warm": staticmethod(lambda: None)})()
+        self.cfg = type("C", (), {"name": "floor"})()      # the rig the device says it serves (INFO)
         self._ai = np.zeros(n_ai)
 
     def open(self) -> None:
