@@ -222,6 +222,20 @@ def resolve(cfg: "RigConfig", sim: SimConfig, src: str | None = None) -> Resolve
                           sim.amp_rail)
     if sim.drag.enabled and sim.drag.points < 2:
         raise ConfigError(src, "sim.drag.points", "must be >= 2", sim.drag.points)
+    if sim.drag.enabled:
+        # The stepper holds the drag force explicitly over a sample (labrig.sim.stepper: drag is weak).
+        # Its damping rate ρ_air·C_d·w·|v|/ρ at the tip's top speed (the motor's no-load speed at
+        # limits.motor_voltage) must stay below the sample rate, or the simulated beam blows up (a
+        # 3-g/m panel 0.64 m wide: NaN within 0.1 s). The shipped panel's is 55 times below.
+        d, m = sim.drag, cfg.motor
+        tip_speed = cfg.beam.length * cfg.limits.motor_voltage / (m.k_b * m.N_g)
+        cd = max(d.Cd, d.Cd_max) if d.kc_coefficient is not None else d.Cd
+        rate = d.rho_air * cd * d.width * tip_speed / cfg.beam.rho
+        if not rate < sim.sample_rate:
+            raise ConfigError(src, "sim.drag", f"is too strong for this beam: its damping rate at the tip's top "
+                              f"speed ({tip_speed:.3g} m/s) must be below sim.sample_rate ({sim.sample_rate:g} Hz) "
+                              f"for the simulator (beam.rho {cfg.beam.rho:.3g} kg/m, width {d.width:g} m, C_d up "
+                              f"to {cd:g})", f"{rate:.3g} 1/s")
     w = cfg.wiring
     n_ai = 1 + max(w.pot_channel, *w.strain_channels)
     for i, f in enumerate(sim.faults):

@@ -91,3 +91,21 @@ def test_sim_section_must_be_a_mapping():
 def test_seed_override_is_checked(steel):
     with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
         RigSim(steel, seed=-1)
+
+
+def test_drag_too_strong_for_the_stepper_is_refused_with_its_rate():
+    """ρ_air·C_d·w·v/ρ: the shipped panel's drag damps at ~18 1/s at the tip's top speed (27 V over
+    k_b·N_g, times ℓ); a panel 1000 times lighter (3 g/m, 0.64 m wide) damps at ~18 000 1/s, far
+    beyond the 1-kHz sample rate: the simulated beam once blew up to NaN (exit 1)."""
+    panel = yaml.safe_load((Path(config.RIGS_DIR) / "solar-panel.yaml").read_text(encoding="utf-8"))
+    cfg = config.loads(yaml.safe_dump(panel), "panel.yaml")
+    tip = cfg.beam.length * cfg.limits.motor_voltage / (cfg.motor.k_b * cfg.motor.N_g)
+    d = cfg.sim["drag"]
+    rate = 1.204 * 20.0 * d["width"] * tip / cfg.beam.rho      # kc_coefficient set: C_d up to Cd_max = 20
+    assert 10 < rate < 30
+    panel["beam"]["rho"] *= 1e-3
+    with pytest.raises(ConfigError, match=r"panel\.yaml: sim\.drag is too strong for this beam: .* must be below "
+                                          r"sim\.sample_rate \(1000 Hz\).*, got '1\.8e\+04 1/s'"):
+        config.loads(yaml.safe_dump(panel), "panel.yaml")
+    panel["beam"]["rho"] *= 100.0                          # 10 times lighter than shipped: ~180 1/s, simulated
+    assert config.loads(yaml.safe_dump(panel), "panel.yaml").beam.rho == pytest.approx(0.30897)
