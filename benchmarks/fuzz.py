@@ -23,9 +23,11 @@ A broken promise ends its harness with the example and the error, and the exit s
 from __future__ import annotations
 
 import argparse
+import atexit
 import collections
 import json
 import resource
+import shutil
 import sys
 import tempfile
 import time
@@ -41,6 +43,7 @@ import fuzz_calibration as fc  # noqa: E402
 import fuzz_rigfiles as fr  # noqa: E402
 
 _WORK = Path(tempfile.mkdtemp(prefix="labrig-fuzz-"))
+atexit.register(shutil.rmtree, _WORK, ignore_errors=True)
 # A mutated file that escaped every bound could ask for gigabytes: this process stops at 4 GiB of
 # address space (a MemoryError, which the harness reports as the broken promise it is).
 MEMORY_BYTES = 4 << 30
