@@ -60,8 +60,10 @@ def file_name(rig: str, date: _dt.date) -> str:
     return f"{safe_stem(rig)}-{date.isoformat()}{SUFFIX}"
 
 
-def _dump(data: dict, fh) -> None:
-    yaml.safe_dump(data, fh, sort_keys=False, default_flow_style=None, width=110)
+def _dump(data: dict, fh, dumper=None) -> None:
+    """``dumper``: a ``yaml.safe_dump``-like function (the application's, whose output its strict
+    reader reads back unchanged); PyYAML's own by default."""
+    (dumper or yaml.safe_dump)(data, fh, sort_keys=False, default_flow_style=None, width=110)
 
 
 def _kind(mode: int) -> str:
@@ -86,7 +88,7 @@ def not_regular(path: Path) -> str | None:
     return f"is {_kind(st.st_mode)}, not a regular file"
 
 
-def write_atomic(path: Path, data: dict) -> Path:
+def write_atomic(path: Path, data: dict, dumper=None) -> Path:
     """Write ``data`` as YAML to ``path`` via a temporary file in the same directory and an atomic
     rename: a crash or an error at any point leaves the previous file as it was. Only a regular
     file is written or replaced (CalibrationFileError otherwise: the rename would replace a device
@@ -99,7 +101,7 @@ def write_atomic(path: Path, data: dict) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            _dump(data, fh)
+            _dump(data, fh, dumper)
             fh.flush()
             os.fsync(fh.fileno())
         why = not_regular(path)      # again, just before the rename: it may have changed meanwhile

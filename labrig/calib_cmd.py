@@ -30,7 +30,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from drivers.faults import DAQFault, LinkProtocol
-from labrig import __version__, jsonout
+from labrig import __version__, jsonout, safe_yaml
 from labrig.calib_file import (FITTED, apply_calibration, calibration_dirs, check, device_record,  # noqa: F401
                                fix_command, load_calibration, newest_valid, slew_calibration, unusable,
                                user_calibration_dir, user_data_dir)
@@ -271,7 +271,7 @@ def write(cfg: Any, doc: dict, opts: CalOptions) -> Path:
     CalibrationFileError for anything else; OSError from the filesystem)."""
     from calibration import results
 
-    return results.write_atomic(Path(out_path(cfg, doc, opts)), doc)
+    return results.write_atomic(Path(out_path(cfg, doc, opts)), doc, safe_yaml.dump)
 
 
 def out_path(cfg: Any, doc: dict, opts: CalOptions) -> Path:
@@ -335,7 +335,7 @@ def keep_elsewhere(doc: dict, failed: Path) -> Path | None:
                 continue
             base.mkdir(parents=True, exist_ok=True)
             d = Path(tempfile.mkdtemp(prefix="labrig-calibration-", dir=base))
-            return results.write_atomic(d / failed.name, doc)
+            return results.write_atomic(d / failed.name, doc, safe_yaml.dump)
         except (OSError, results.CalibrationFileError):
             continue
     return None

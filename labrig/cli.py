@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from labrig import __version__, jsonout
-from labrig.errors import BadInput
+from labrig.errors import BadInput, clip
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERLOCK, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -154,17 +154,25 @@ def _spin(value: str | None, command: str = "slew") -> float | None:
     return ms * 1e-3
 
 
-def _positive(name: str, value: float | None) -> None:
+# The largest a slew's options may ask for: the loop reserves its per-tick columns for the whole
+# run before arming (an hour at 1 kHz is ~0.3 GB), and the simulated rig samples at --rate.
+MAX_RUN_S, MAX_RATE_HZ = 3600.0, 10_000.0
+
+
+def _positive(name: str, value: float | None, most: float | None = None) -> None:
     if value is not None and not (np.isfinite(value) and value > 0):
         raise BadInput(f"labrig slew: {name} must be > 0, got {value}")
+    if value is not None and most is not None and value > most:
+        raise BadInput(f"labrig slew: {name} must be at most {most:g}, got {value:g}")
 
 
 def _cmd_slew(args: argparse.Namespace) -> int:
     from labrig import config
     from labrig.rig import build_rig, check_port
 
-    for name, value in (("--time", args.time), ("--duration", args.duration), ("--rate", args.rate)):
-        _positive(name, value)
+    for name, value, most in (("--time", args.time, MAX_RUN_S), ("--duration", args.duration, MAX_RUN_S),
+                              ("--rate", args.rate, MAX_RATE_HZ)):
+        _positive(name, value, most)
     if args.overrun_limit is not None and args.overrun_limit < 1:
         raise BadInput(f"labrig slew: --overrun-limit must be >= 1, got {args.overrun_limit}")
     if args.deg is not None and not np.isfinite(args.deg):
@@ -355,10 +363,10 @@ def _main(argv: list[str]) -> int:
     except OSError as exc:
         if exc.errno == errno.EIO:       # the terminal is gone (SIGHUP's aftermath): nothing to print on
             return EXIT_INTERRUPTED
-        _say(f"internal error: {exc.__class__.__name__}: {exc} (please report it)")
+        _say(f"internal error: {exc.__class__.__name__}: {clip(str(exc), 300)} (please report it)")
         return EXIT_INTERNAL
     except Exception as exc:  # an internal error: say what it was, once, without a traceback wall
-        _say(f"internal error: {exc.__class__.__name__}: {exc} (please report it)")
+        _say(f"internal error: {exc.__class__.__name__}: {clip(str(exc), 300)} (please report it)")
         return EXIT_INTERNAL
 
 

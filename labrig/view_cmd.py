@@ -67,7 +67,7 @@ def replay_settings(run):
     """(rig config, loop rate in Hz, torque shaping) of a loaded run, from its meta.json: the rig
     snapshot validated as a rig file, the rate a finite positive number, the flag a boolean.
     Anything else is a RecordingError naming meta.json and the bad value (one line, exit 2)."""
-    from labrig import config
+    from labrig import config, safe_yaml
     from labrig.record import META_FILE, shown_path
 
     where = shown_path(run.path / META_FILE)
@@ -75,7 +75,7 @@ def replay_settings(run):
     if not isinstance(meta.get("rig"), dict) or not meta["rig"]:
         raise RecordingError(f"labrig view: {where}: the recording has no rig snapshot ('rig')")
     try:
-        cfg = config.loads(yaml.safe_dump(meta["rig"]), src=f"{where}: rig")
+        cfg = config.loads(safe_yaml.dump(meta["rig"]), src=f"{where}: rig")
     except BadInput:
         raise
     except (yaml.YAMLError, TypeError, ValueError, KeyError, AttributeError, IndexError, OverflowError,

@@ -1,6 +1,7 @@
 """Rig files for tests that run a slew in real time to test something other than its watchdogs.
 
-A shipped rig's wiring.loop_watchdog (20 ms) stops a run at any longer stall, as it must on a rig;
+A shipped rig's wiring.loop_watchdog (20 ms) stops a run at any longer stall, and its
+wiring.max_sample_age (20 ms) at any older sample, as they must on a rig;
 a test machine that is busy with other tests (or other processes) stalls that long now and then.
 Those tests run the same rig with the host's and the simulated device's watchdogs loosened — the
 in-process simulated rig's device watchdog counts its own (simulated) time, so it is not loosened
@@ -13,7 +14,7 @@ from pathlib import Path
 
 from labrig import config
 
-LOOSE_WIRING = {"watchdog": 2.0, "loop_watchdog": 1.0}
+LOOSE_WIRING = {"watchdog": 2.0, "loop_watchdog": 1.0, "max_sample_age": 1.0}
 
 
 def loose(cfg):
@@ -22,10 +23,12 @@ def loose(cfg):
 
 
 def loose_rig_file(tmp_path: Path, name: str = "steel-beam") -> Path:
-    """A copy of shipped rig ``name`` with the watchdogs loosened, as a rig file in ``tmp_path``."""
+    """A copy of shipped rig ``name`` with the watchdogs loosened, as a rig file in ``tmp_path``
+    (created if needed)."""
     text = (config.RIGS_DIR / f"{name}.yaml").read_text(encoding="utf-8")
     assert "\nwiring:" not in text, "the shipped rig has a wiring section: merge into it instead"
     text += "wiring:\n" + "".join(f"  {k}: {v}\n" for k, v in LOOSE_WIRING.items())
+    Path(tmp_path).mkdir(parents=True, exist_ok=True)
     path = Path(tmp_path) / f"{name}.yaml"
     path.write_text(text, encoding="utf-8")
     return path

@@ -31,11 +31,12 @@ from labrig.sim.daq import RigSim
 QUICK = {"zero_samples": 100, "settle_samples": 5, "strain_steps": 1}     # with --points 5 --samples 100
 
 
-def _quick_rig(tmp_path, name: str = "steel-beam") -> tuple[config.RigConfig, str]:
+def _quick_rig(tmp_path, name: str = "steel-beam", wiring: dict | None = None) -> tuple[config.RigConfig, str]:
     """The shipped rig with the fewest calibration points, as a rig file (same name: the device
-    serves it)."""
+    serves it); ``wiring``: keys of its wiring section replaced."""
     doc = config.load(name).to_dict()
     doc["calibration"].update(QUICK)
+    doc["wiring"].update(wiring or {})
     path = tmp_path / f"{name}-quick.yaml"
     path.write_text(yaml.safe_dump(doc))
     return config.load(path), str(path)
@@ -149,7 +150,11 @@ def _by_hand(rig, person: Person, sensors: str) -> dict:
 
 def test_a_person_pausing_at_every_prompt_calibrates_over_the_link_and_only_the_full_result_arms(
         tmp_path, device, capsys):
-    cfg, rig_file = _quick_rig(tmp_path)
+    # The device's watchdog at 0.5 s, not 50 ms: on this VM the emulated device itself stalls now
+    # and then, and computes its backlog of samples faster than the host's keep-alives can answer
+    # them, which a 50-ms watchdog counts against the host. The pauses tested (1 s at every
+    # prompt, 30 s at one) are far longer than 0.5 s: without the hold, each would trip it.
+    cfg, rig_file = _quick_rig(tmp_path, wiring={"watchdog": 0.5, "loop_watchdog": 0.2, "max_sample_age": 0.2})
     port = device(cfg, sim_options=_no_drift(cfg), fixture=True)
     rig = build_rig(cfg, "serial", port=port, realtime=True)
 

@@ -217,7 +217,7 @@ def test_failed_write_leaves_the_previous_file_untouched(full, cfg, tmp_path, mo
     path = cc.write(cfg, full, cc.CalOptions(directory=tmp_path))
     before = path.read_bytes()
 
-    def broken(data, fh):
+    def broken(data, fh, dumper=None):
         fh.write("rig: steel-beam\n")
         raise OSError("disk full")
 

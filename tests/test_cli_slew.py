@@ -35,6 +35,9 @@ def test_slew_screen(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv,needle", [
     (["slew", "--rate", "-1"], "--rate must be > 0, got -1.0"),
+    (["slew", "--rate", "1e6"], "--rate must be at most 10000, got 1e+06"),
+    (["slew", "--duration", "1e7"], "--duration must be at most 3600, got 1e+07"),
+    (["slew", "--time", "1e308"], "--time must be at most 3600, got 1e+308"),
     (["slew", "--deg", "nan"], "--deg must be a finite angle, got nan"),
     (["slew", "--time", "0"], "--time must be > 0, got 0.0"),
     (["slew", "--time", "0.1"], "--time must be longer than controller.terminal_freeze"),

@@ -224,8 +224,9 @@ def test_a_device_that_streams_faster_than_it_declared_is_stopped_not_followed(t
 
 def test_a_sample_older_than_the_bound_stops_the_run(tmp_path, monkeypatch):
     # From 0.3 s on the device's samples reach the host 30 ms after their instants (a lagging
-    # link): older than wiring.max_sample_age (20 ms) when read is stale_sample, at 0 V.
-    cfg = loose(config.load("steel-beam"))
+    # link): older than wiring.max_sample_age (20 ms) when read is stale_sample, at 0 V. (The
+    # watchdogs loosened, the sample-age bound the shipped one.)
+    cfg = config.load("steel-beam").replace(wiring={"watchdog": 2.0, "loop_watchdog": 1.0})
     rig = _streaming_sim(monkeypatch, cfg)
     sim = rig.daq
     real_now = sim.now

@@ -232,3 +232,20 @@ def test_safe_dump_alone_would_not_round_trip_what_looks_like_a_core_number():
     for text in ("1e3", "0o17"):
         assert safe_yaml.parse(yaml.safe_dump({"name": text}), "f.yaml")["name"] != text
         assert safe_yaml.parse(safe_yaml.dump({"name": text}), "f.yaml")["name"] == text
+
+
+def test_a_rig_named_like_a_number_survives_every_round_trip_through_yaml(tmp_path):
+    # The emulator (its rig snapshot), labrig view (the recording's) and the calibration file
+    # (its rig:) each write a rig's data as YAML and read it back strictly: a name such as 1e3 must
+    # come back the string it was (PyYAML's safe_dump leaves it bare, a number to the core schema).
+    from calibration import results
+    from labrig import config, safe_yaml
+    from labrig.sim.emulator import _build_sim
+
+    text = (config.RIGS_DIR / "steel-beam.yaml").read_text().replace("name: steel-beam", "name: '1e3'", 1)
+    cfg = config.loads(text, "x.yaml")
+    assert cfg.name == "1e3"
+    assert config.loads(safe_yaml.dump(cfg.to_dict()), "snapshot").name == "1e3"
+    assert _build_sim({"rig": cfg.to_dict()}).cfg.name == "1e3"
+    path = results.write_atomic(tmp_path / "c.yaml", {"rig": "1e3", "x": "0o17"}, safe_yaml.dump)
+    assert safe_yaml.parse(path.read_text(), str(path)) == {"rig": "1e3", "x": "0o17"}

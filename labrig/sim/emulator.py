@@ -445,12 +445,11 @@ def _ready_line(proc: subprocess.Popen) -> bytes:
 
 
 def _build_sim(doc: dict) -> RigSim:
-    import yaml
-
-    from labrig import config
+    from labrig import config, safe_yaml
     from labrig.sim.daq import RigSim
 
-    cfg = config.loads(yaml.safe_dump(doc["rig"]), doc.get("source") or "<emulator>")
+    # safe_yaml.dump: what parse reads back unchanged (a rig named 1e3 stays a string)
+    cfg = config.loads(safe_yaml.dump(doc["rig"]), doc.get("source") or "<emulator>")
     return RigSim(cfg, seed=doc.get("seed"), realtime=True, name="emulated rig")
 
 

@@ -26,6 +26,7 @@ from labrig.rig import build_rig
 from labrig.sim import emulator
 from labrig.sim.daq import RigSim
 from labrig.sim.emulator import placement
+from rig_helpers import loose_rig_file
 
 
 @pytest.fixture
@@ -315,14 +316,16 @@ def test_the_emulator_dies_with_its_host():
 def test_sigterm_mid_slew_on_the_emulator_exits_130_with_0_v_recorded(tmp_path):
     from labrig.record import load
 
-    proc = subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", "steel-beam", "--backend",
-                             "emulator", "--duration", "20", "--record", str(tmp_path), "--json", "--rerun", "off",
-                             "--overrun-limit", "100000"],   # a loaded machine must not end the run first
+    # A loaded machine's stalls must not end the run first: the watchdogs loosened (the test is the
+    # signal's), in a copy of the rig file that keeps its name.
+    rig = loose_rig_file(tmp_path / "rig")
+    proc = subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", str(rig), "--backend",
+                             "emulator", "--duration", "20", "--record", str(tmp_path), "--json", "--rerun", "off"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 30
 
     def armed() -> bool:
-        return any('"armed"' in p.read_text() for p in tmp_path.glob("*/events.jsonl"))
+        return any('"armed"' in p.read_text() for p in tmp_path.glob("*-steel-beam/events.jsonl"))
 
     while not armed() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
