@@ -35,7 +35,6 @@ import datetime as dt
 import io
 import json
 import math
-import signal
 import time
 from collections import Counter
 from pathlib import Path
@@ -43,6 +42,7 @@ from typing import Any
 
 import yaml
 from hypothesis import strategies as st
+from fuzz_guard import hang_guard as _hang_guard
 
 HANG_S = 30.0        # a show takes milliseconds and a 0.2-s virtual slew well under a second: a hang only
 RIG = "steel-beam"
@@ -52,23 +52,9 @@ SHOW = ["calibrate", "--rig", RIG, "--show", "--json"]
 MAX_LINE = 1200      # one error line, bounded (labrig's own bound is lower; this one says "bounded")
 
 
-class Hang(Exception):
-    """The call under test ran past HANG_S."""
-
-
-@contextlib.contextmanager
 def hang_guard(seconds: float = HANG_S):
-    """Interrupt the main thread's call after ``seconds`` (SIGALRM) with :class:`Hang`."""
-    def on_alarm(signum, frame):
-        raise Hang(f"still running after {seconds:g} s")
-
-    old = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, old)
+    """The shared guard (tests/fuzz_guard.py) at this harness's bound."""
+    return _hang_guard(seconds)
 
 
 # ---- the file mutated -----------------------------------------------------------------------------

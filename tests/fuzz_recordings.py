@@ -20,11 +20,9 @@ was done to the recording:
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
-import signal
 import socket
 import struct
 from pathlib import Path
@@ -33,6 +31,7 @@ import numpy as np
 from hypothesis import strategies as st
 
 from labrig.record import RecordingError, Recorder, Run, load
+from fuzz_guard import hang_guard as _hang_guard
 
 HANG_S = 10.0          # a load of these few-KB recordings takes milliseconds: this catches a hang only
 FILES = ("samples.arrows", "meta.json", "events.jsonl")
@@ -41,24 +40,9 @@ COLUMNS = {"t_s": "float64", "seq": "uint32", "k": "int64", "ok": "bool", "theta
 N_ROWS, BATCH = 300, 50
 
 
-class Hang(Exception):
-    """The call under test ran past HANG_S."""
-
-
-@contextlib.contextmanager
 def hang_guard(seconds: float = HANG_S):
-    """Interrupt the main thread's call after ``seconds`` (SIGALRM; interrupts a blocking open or
-    read too) with :class:`Hang`."""
-    def on_alarm(signum, frame):
-        raise Hang(f"still running after {seconds:g} s")
-
-    old = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, old)
+    """The shared guard (tests/fuzz_guard.py) at this harness's bound."""
+    return _hang_guard(seconds)
 
 
 # ---- the recordings mutated ---------------------------------------------------------------------

@@ -32,7 +32,6 @@ import dataclasses
 import io
 import json
 import math
-import signal
 import time
 import types
 import typing
@@ -43,6 +42,7 @@ from typing import Any
 
 import yaml
 from hypothesis import strategies as st
+from fuzz_guard import hang_guard as _hang_guard
 
 HANG_S = 30.0        # a design takes ~0.1 s, a 0.2-s virtual slew ~0.3 s: only a hang gets near this
 RIGS = ("steel-beam", "solar-panel")
@@ -54,23 +54,9 @@ SECTIONS = ("beam", "model", "motor", "signal_chain", "controller", "limits", "w
 REQUIRED = ("name", "beam", "motor", "signal_chain", "controller", "limits")
 
 
-class Hang(Exception):
-    """The call under test ran past HANG_S."""
-
-
-@contextlib.contextmanager
 def hang_guard(seconds: float = HANG_S):
-    """Interrupt the main thread's call after ``seconds`` (SIGALRM) with :class:`Hang`."""
-    def on_alarm(signum, frame):
-        raise Hang(f"still running after {seconds:g} s")
-
-    old = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, old)
+    """The shared guard (tests/fuzz_guard.py) at this harness's bound."""
+    return _hang_guard(seconds)
 
 
 # ---- the files mutated ---------------------------------------------------------------------------

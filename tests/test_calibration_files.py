@@ -20,7 +20,6 @@ import resource
 import stat
 import subprocess
 import sys
-import uuid
 from pathlib import Path
 
 import pytest
@@ -321,30 +320,6 @@ def test_a_directory_that_cannot_take_a_file_is_refused_before_any_point(tmp_pat
                                         f"{dt.datetime.now(dt.timezone.utc).date()}.yaml (File too large); "
                                         "nothing written"], done.stderr
     assert list(d.iterdir()) == []
-
-
-@pytest.fixture
-def tiny_tmpfs(tmp_path):
-    """A tmpfs of ``size`` bytes mounted by the test, unmounted after it (root only)."""
-    mounted = []
-
-    def mount(size: int) -> Path:
-        where = tmp_path / f"tmpfs-{uuid.uuid4().hex[:8]}"
-        where.mkdir()
-        if os.geteuid() != 0:
-            pytest.skip("mounting a tmpfs needs root")
-        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
-                              capture_output=True, text=True)
-        if done.returncode != 0:
-            pytest.skip(f"mounting a tmpfs is not permitted here: {done.stderr.strip()[:200]}")
-        mounted.append(where)
-        return where
-
-    try:
-        yield mount
-    finally:
-        for where in mounted:
-            subprocess.run(["umount", "-l", str(where)], capture_output=True)
 
 
 def _fill(where: Path, leave: int) -> None:

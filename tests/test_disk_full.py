@@ -22,7 +22,6 @@ import os
 import stat
 import subprocess
 import sys
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -362,30 +361,6 @@ def test_labrig_slew_json_on_a_full_disk_prints_its_object_exit_2(tmp_path, disk
 
 
 # ---- a real full disk -------------------------------------------------------------------------------
-
-
-@pytest.fixture
-def tiny_tmpfs(tmp_path):
-    """A tmpfs of ``size`` bytes mounted by the test, unmounted after it (root only)."""
-    mounted = []
-
-    def mount(size: int) -> Path:
-        where = tmp_path / f"tmpfs-{uuid.uuid4().hex[:8]}"
-        where.mkdir()
-        if os.geteuid() != 0:
-            pytest.skip("mounting a tmpfs needs root")
-        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
-                              capture_output=True, text=True)
-        if done.returncode != 0:
-            pytest.skip(f"mounting a tmpfs is not permitted here: {done.stderr.strip()[:200]}")
-        mounted.append(where)
-        return where
-
-    try:
-        yield mount
-    finally:
-        for where in mounted:
-            subprocess.run(["umount", "-l", str(where)], capture_output=True)
 
 
 def test_the_reserve_is_real_space_on_the_recordings_filesystem_and_given_back(tiny_tmpfs):
