@@ -13,27 +13,23 @@ tests/drivers/fuzz_wire.py; the test suite runs each with a small deterministic 
     serial           SerialDAQ against a pty device sending garbage: LinkProtocol/ReadTimeout/
                      Disconnected, 0 V the last command
 
-A failure is hypothesis's (shrunk) counterexample and a non-zero exit. ``HARNESSES`` maps each
-name to ``(strategies, check)`` for a driver that runs several files' harnesses.
+``HARNESSES`` maps each name to ``(strategies, check)``; benchmarks/fuzz.py runs them (this file's
+main runs only these, through it). A broken promise is the example and error printed, and a
+non-zero exit.
 """
 
 from __future__ import annotations
 
-import argparse
 import atexit
-import collections
 import io
-import json
 import shutil
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "tests" / "drivers")]
 
-from hypothesis import HealthCheck, Phase, given, seed, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 import fuzz_recordings as fz  # noqa: E402
@@ -108,57 +104,16 @@ HARNESSES = {
 }
 
 
-def run(name: str, examples: int, seed_: int) -> dict:
-    """Run one harness; the counts are of generated examples (no shrinking, so that every example
-    counted is one the strategy drew). A violated promise ends the harness: its example and error
-    are in ``failure`` (rerun the test suite's harness for a shrunk one)."""
-    strategies, check = HARNESSES[name]
-    counts: collections.Counter = collections.Counter()
-    failing: list = []
-
-    @seed(seed_)
-    @settings(max_examples=examples, database=None, deadline=None, derandomize=False, report_multiple_bugs=False,
-              phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck))
-    @given(**strategies)
-    def harness(**kw):
-        try:
-            counts[check(**kw)] += 1
-        except BaseException as exc:
-            failing[:] = [kw, exc]
-            raise
-
-    t0 = time.perf_counter()
-    failure = None
-    try:
-        harness()
-    except Exception:
-        kw, exc = failing or ({}, None)
-        failure = {"example": {k: repr(v)[:400] for k, v in kw.items()},
-                   "error": f"{type(exc).__name__}: {str(exc)[:400]}" if exc is not None else "?"}
-    return {"harness": name, "examples": sum(counts.values()), "seconds": round(time.perf_counter() - t0, 1),
-            "outcomes": dict(sorted(counts.items())), "failure": failure}
-
-
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--examples", type=int, default=2000, help="examples per harness (default 2000)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--harness", action="append", choices=sorted(HARNESSES), help="only these (repeatable)")
-    ap.add_argument("--json", action="store_true", help="one JSON object per harness")
-    args = ap.parse_args(argv)
-    failed = 0
-    for name in args.harness or list(HARNESSES):
-        res = run(name, args.examples, args.seed)
-        failed += res["failure"] is not None
-        if args.json:
-            print(json.dumps(res), flush=True)
-            continue
-        print(f"{name:16s} {res['examples']:6d} examples in {res['seconds']:7.1f} s: "
-              + ", ".join(f"{k} {v}" for k, v in res["outcomes"].items()), flush=True)
-        if res["failure"] is not None:
-            print(f"{'':16s} PROMISE BROKEN after those: {res['failure']['error']}\n{'':16s} by "
-                  + ", ".join(f"{k}={v}" for k, v in res["failure"]["example"].items()), flush=True)
-    return 1 if failed else 0
+    """These harnesses alone, through benchmarks/fuzz.py (one runner for every file's harnesses)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import fuzz  # here: fuzz imports this module for its HARNESSES
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--harness" not in argv:
+        for name in HARNESSES:
+            argv += ["--harness", name]
+    return fuzz.main(argv)
 
 
 if __name__ == "__main__":
