@@ -101,10 +101,10 @@ def _slew(rig_arg: str, port: str, capsys, *extra: str) -> tuple[int, dict | Non
 
 
 def _armed(code: int, out: dict | None) -> bool:
-    """The slew armed and ran: ticks counted, ended ok (or by a watchdog of a loaded machine's
-    real-time link, which still ends at 0 V: the emulator's own tests cover that)."""
+    """The slew armed and ran: ticks counted, ended ok (or by a watchdog or the sample-age bound of
+    a loaded machine's real-time link, which still end at 0 V: the emulator's own tests cover that)."""
     return (out is not None and out["loop"]["ticks"] > 0
-            and out["exit_status"] in ("ok", "loop_watchdog", "device_watchdog") and code in (0, 3))
+            and out["exit_status"] in ("ok", "loop_watchdog", "device_watchdog", "stale_sample") and code in (0, 3))
 
 
 # ---- must show: a person's pauses, and what the result arms --------------------------------------

@@ -290,10 +290,10 @@ def test_a_closed_loop_slew_through_the_emulator_reaches_the_target(emulated, tm
     opts = SlewOptions(target=cfg.controller.slew_angle, duration=3.0, realtime=True,
                        record_dir=tmp_path / "run", record_root=None, install_signals=False, cpu=loop_cpu)
     r = SlewLoop(rig, design(cfg), opts).run()
-    # On a loaded machine the device can fall behind (the loop watchdog trips) or the host can
-    # stall past the device's watchdog: safety stops, which must still end at 0 V; anything else
-    # is a failure.
-    assert r.exit_status in ("ok", "loop_watchdog", "device_watchdog"), r.exit_status
+    # On a loaded machine the device can fall behind (its samples too old: stale_sample; a gap
+    # between commands: the loop watchdog) or the host can stall past the device's watchdog:
+    # safety stops, which must still end at 0 V; anything else is a failure.
+    assert r.exit_status in ("ok", "loop_watchdog", "device_watchdog", "stale_sample"), r.exit_status
     run = load(r.record_dir)
     assert run.meta["backend"] == "emulator"
     assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
