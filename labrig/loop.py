@@ -531,21 +531,19 @@ class SlewLoop:
             self.recorder.event("warning", 0.0, text=w)
         return run_dir
 
-    def _make_safe(self, t_s: float) -> bool:
+    def _make_safe(self, t_s: float) -> None:
         """``Rig.safe()`` (0 V, amplifier disabled, brake), written to the device. If the device
         cannot be reached (the link is gone), the stop is still made on the host's side (its
         amplifier state disabled, its command 0 — what the recording's last row says was
         commanded) and recorded once, with when and why it could not be written
-        (``safe_unreached``); the device's own watchdog zeroes its outputs. True if it was written."""
+        (``safe_unreached``, and ``_safe_error``); the device's own watchdog zeroes its outputs."""
         try:
             self.rig.safe()
-            return True
         except (DAQFault, OSError) as exc:
             if self._safe_error is None:
                 self._safe_error = exc
                 self.event("safe_unreached", t_s, detail=f"0 V and disable could not be written to the device "
                            f"({exc}); its watchdog ({self.rig.daq.watchdog_s:g} s) zeroes its outputs")
-            return False
 
     _STOP_DETAIL = {"soft": "Ctrl-C: the command ramps to 0 V", "hard": "a second Ctrl-C: 0 V at once",
                     "term": "SIGTERM: 0 V at once", "hup": "SIGHUP (the terminal closed): 0 V at once",
@@ -577,10 +575,10 @@ class SlewLoop:
             sample = rig.read(self._read_timeout)
             reading = rig.read_engineering(sample, check_limits=False)
             e_a = e_a_from * (1.0 - j / n)
-            if clock.realtime and clock.now() - last_write > self._loop_watchdog_s:
+            gap = clock.now() - last_write
+            if clock.realtime and gap > self._loop_watchdog_s:
                 self.event("stop", t, request="loop_watchdog",
-                           detail=f"the ramp's command went unrefreshed for "
-                                  f"{(clock.now() - last_write) * 1e3:.1f} ms: 0 V at once")
+                           detail=f"the ramp's command went unrefreshed for {gap * 1e3:.1f} ms: 0 V at once")
                 return
             out = rig.command(e_a)
             last_write = clock.now()
@@ -775,16 +773,17 @@ class SlewLoop:
             sys.setswitchinterval(old_switch)
             if old_slack is not None:
                 set_timer_slack(old_slack)
-            reached = self._make_safe(t + dt)
-            self.safe_at = clock.now()
             # The run's own time: what its rows covered (on the grid, or on the device's sample clock).
             rows_t = self._rows["t_s"]
             t_end = (float(rows_t.values[-1]) + dt) if len(rows_t) else 0.0
+            self._make_safe(t_end)
+            self.safe_at = clock.now()
             self.run_time_s = t_end
             # The recording ends with the 0 V command, amplifier disabled.
             self._record(self._row(tick + 1, t_end, sample, reading, target, 0.0, 0.0, 0.0,
                                    self.dt, 0.0, False, -1), metrics=False)
-            self.event("safe", t_end, **({} if reached and self._safe_error is None else {"reached": False}))
+            # _safe_error: a safe stop of this run (this one or an earlier) could not reach the device.
+            self.event("safe", t_end, **({} if self._safe_error is None else {"reached": False}))
 
     def _first_deadline(self) -> float:
         """The first tick's deadline. In real time, with a device that streams on its own clock,
