@@ -1,9 +1,20 @@
-"""Exceptions that the CLI turns into exit codes (DESIGN.md: 0 ok, 1 internal, 2 bad input, 3 interlock, 130)."""
+"""Exceptions that the CLI turns into exit codes, and the exit codes themselves (`ExitCode`)."""
 
 from __future__ import annotations
 
+import enum
 import numbers
 import reprlib
+
+
+class ExitCode(enum.IntEnum):
+    """The exit status of every ``labrig`` command; an ``int``, so it compares and serialises as one."""
+
+    OK = 0
+    INTERNAL = 1         # a bug: the traceback is printed
+    BAD_INPUT = 2        # usage, configuration, a bad file or environment: one line, no traceback
+    INTERLOCK = 3        # the run was stopped by an interlock (and ended safe)
+    INTERRUPTED = 130    # a signal ended the run (and it ended safe)
 
 
 class BadInput(ValueError):
@@ -12,7 +23,7 @@ class BadInput(ValueError):
     The message is one line naming what, where and the bad value; the CLI prints it and exits 2.
     """
 
-    exit_code = 2
+    exit_code = ExitCode.BAD_INPUT
 
 
 # Bounds of what one error line shows of text that came from outside (a file's path, a key, a value):
