@@ -8,7 +8,7 @@ import reprlib
 
 
 class ExitCode(enum.IntEnum):
-    """The exit status of every ``labrig`` command; an ``int``, so it compares and serialises as one."""
+    """The exit status of every ``labrig`` command; an ``int``: compares and serialises as one."""
 
     OK = 0
     INTERNAL = 1         # a bug: the traceback is printed
@@ -26,8 +26,9 @@ class BadInput(ValueError):
     exit_code = ExitCode.BAD_INPUT
 
 
-# Bounds of what one error line shows of text that came from outside (a file's path, a key, a value):
-# a file can hold a key of a megabyte or a tree of a billion nodes, and the line must stay one line.
+# Bounds of what one error line shows of text that came from outside (a file's path, a key, a
+# value): a file can hold a key of a megabyte or a tree of a billion nodes, and the line must stay
+# one line.
 SOURCE_CHARS, KEY_CHARS, VALUE_CHARS = 160, 100, 80
 
 
@@ -47,8 +48,9 @@ _SHOW.maxstring, _SHOW.maxother = VALUE_CHARS, VALUE_CHARS
 def show(value: object, limit: int = VALUE_CHARS) -> str:
     """A value as an error line shows it: numbers plain (``nan``, ``1e+308``), strings quoted, big
     or deep containers elided — bounded in time and length whatever the value."""
-    if isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value).bit_length() > 256:
-        return f"<an integer of {int(value).bit_length()} bits>"      # repr would be slow, or refused
+    if (isinstance(value, numbers.Integral) and not isinstance(value, bool)
+            and int(value).bit_length() > 256):
+        return f"<an integer of {int(value).bit_length()} bits>"    # repr would be slow, or refused
     if isinstance(value, (bool, numbers.Number)) or value is None:
         text = str(value)
     else:
@@ -57,12 +59,14 @@ def show(value: object, limit: int = VALUE_CHARS) -> str:
 
 
 class ConfigError(BadInput):
-    """A rig, calibration or sweep file that does not validate: ``<file>: <key> <problem>, got <value>``.
+    """A rig, calibration or sweep file that does not validate:
+    ``<file>: <key> <problem>, got <value>``.
 
     The file's path, the key and the value are shown bounded (:func:`show`, :func:`clip`): one line
     whatever the file holds."""
 
-    def __init__(self, source: str, key: str, problem: str, value: object = None, *, show_value: bool = True):
+    def __init__(self, source: str, key: str, problem: str, value: object = None, *,
+                 show_value: bool = True):
         self.source, self.key, self.problem, self.value = source, key, problem, value
         where, what = clip(str(source), SOURCE_CHARS), clip(str(key), KEY_CHARS)
         msg = f"{where}: {what} {problem}" if key else f"{where}: {problem}"
