@@ -1,17 +1,20 @@
 """Small numerical helpers shared by the model and the design.
 
-Why not scipy.optimize.brentq: importing scipy.optimize costs ~0.5 s of start-up, half the
-budget of `labrig design` (benchmarks/design.py); the two scalar roots we need (cantilever
-eigenvalues, the torque-shaping weight) are bracketed and smooth, so bisection is enough.
+Why not scipy.optimize.brentq: importing scipy.optimize would take a large share of the start-up
+budget of `labrig design` (benchmarks/design.py, docs/benchmarks.md); the two scalar roots we need
+(cantilever eigenvalues, the torque-shaping weight) are bracketed and smooth, so bisection is
+enough.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 
-def bisect(f: Callable[[float], float], lo: float, hi: float, *, xtol: float = 1e-14, maxiter: int = 200) -> float:
-    """A root of f in [lo, hi], given f(lo)·f(hi) ≤ 0; stops when the bracket is below xtol·(1+|x|)."""
+def bisect(f: Callable[[float], float], lo: float, hi: float, *, xtol: float = 1e-14,
+           maxiter: int = 200) -> float:
+    """A root of f in [lo, hi], given f(lo)·f(hi) ≤ 0; stops when the bracket is below
+    xtol·(1+|x|)."""
     flo, fhi = f(lo), f(hi)
     if flo == 0.0:
         return lo

@@ -27,7 +27,7 @@ FEEDBACK_CHOICES = ("angle", "angle+root", "all")
 
 
 def feedback_mask(feedback: str, n_gauges: int) -> np.ndarray:
-    """Which entries of e keep their gain: the angle only, angle + root strain, or all (Tables 4–5)."""
+    """Which entries of e keep their gain (Tables 4–5): the angle, angle + root strain, or all."""
     if feedback == "angle":
         keep = 1
     elif feedback == "angle+root":
@@ -105,7 +105,8 @@ class Design:
         mask = self.mask if mask is None else mask
         if self.torque is None:
             return closed_loop_matrix(self.A, self.B, self.C, self.g_ss * mask)
-        return closed_loop_matrix(self.A, self.B, self.C, torque=(self.torque.constant, self.torque.g_y * mask))
+        torque = (self.torque.constant, self.torque.g_y * mask)
+        return closed_loop_matrix(self.A, self.B, self.C, torque=torque)
 
     def open_loop_modes(self) -> tuple[list[Mode], list[float]]:
         return modal_table(self.A)
@@ -118,7 +119,8 @@ class Design:
 
     def terminal(self) -> TerminalTerms:
         if not self._terms:
-            Hy = np.hstack([np.asarray(self.cfg.H_matrix), np.zeros((len(self.cfg.H_matrix), self.n_e))])
+            H = np.asarray(self.cfg.H_matrix)
+            Hy = np.hstack([H, np.zeros((len(H), self.n_e))])
             src = self.cfg.source
             what = "gives no terminal constraint: Eqs. 36-37 fail"
             with numerics(src, "controller.H", what):
@@ -136,17 +138,18 @@ class Design:
         # The schedule exponentiates −Ā over one step (Van Loan's block): a pole far faster than
         # 1/dt overflows it. Said with the pole, the step and the keys that set them.
         fastest = float(np.max(np.abs(np.linalg.eigvals(terms.Abar))))
-        hint = (f"the closed loop's fastest pole, {fastest:.3g} 1/s, is too fast for steps of {dt:g} s (set by "
-                "the motor constants and controller.Q/R)")
+        hint = (f"the closed loop's fastest pole, {fastest:.3g} 1/s, is too fast for steps of "
+                f"{dt:g} s (set by the motor constants and controller.Q/R)")
         what = "gives no time-varying schedule: Eqs. 40-41 fail"
         with numerics(self.cfg.source, "controller", what, hint):
             sched = schedule(terms, self.B, self.R, self.C, t0=t0, t_f=t_f, dt=dt, freeze=freeze)
-        check_finite(self.cfg.source, "controller", what, sched.Kx, sched.Ks, sched.g, sched.mu_x, sched.mu_psi,
-                     sched.Lff, hint=hint)
+        check_finite(self.cfg.source, "controller", what, sched.Kx, sched.Ks, sched.g, sched.mu_x,
+                     sched.mu_psi, sched.Lff, hint=hint)
         return sched
 
 
-def closed_loop_matrix(A, B, C, g=None, torque: tuple[float, np.ndarray] | None = None) -> np.ndarray:
+def closed_loop_matrix(A, B, C, g=None,
+                       torque: tuple[float, np.ndarray] | None = None) -> np.ndarray:
     """The plant closed with output gains g on y = Cx (u = g·y), or with torque shaping, the command
     a state: u̇ = a·u + g_y·y for torque = (a, g_y) (Eq. 28 augmented; state (x, u))."""
     if torque is None:
@@ -161,7 +164,8 @@ def closed_loop_matrix(A, B, C, g=None, torque: tuple[float, np.ndarray] | None 
     return Acl
 
 
-def _torque_shaping(A, B, Qx, R, C, constant: float, source: str = "<design>") -> TorqueShapingDesign:
+def _torque_shaping(A, B, Qx, R, C, constant: float,
+                    source: str = "<design>") -> TorqueShapingDesign:
     nx = A.shape[0]
     Az = np.zeros((nx + 1, nx + 1))
     Az[:nx, :nx] = A
@@ -191,8 +195,9 @@ def _torque_shaping(A, B, Qx, R, C, constant: float, source: str = "<design>") -
             continue
     pairs = [(a, b) for (a, fa), (b, fb) in zip(grid, grid[1:]) if fa * fb <= 0]
     if not pairs:
-        raise DegenerateDesign(source, "controller.torque_shaping.constant", "cannot be placed by a rate weight "
-                               "on this plant (no weight in e^±24 gives that pole)", constant)
+        raise DegenerateDesign(source, "controller.torque_shaping.constant",
+                               "cannot be placed by a rate weight on this plant "
+                               "(no weight in e^±24 gives that pole)", constant)
     lo, hi = pairs[0]
     log_rv = bisect(f, lo, hi, xtol=1e-10)
     P, K = solve(log_rv)
@@ -205,7 +210,8 @@ def design(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool 
            velocity_gains: bool | None = None, plant: Plant | None = None) -> Design:
     """Design the constant part of Eq. 43 for a rig (and torque shaping if asked)."""
     src = cfg.source
-    what, hint = "gives no model: the matrices of Eqs. 8-26 fail", "the beam and motor constants are out of proportion"
+    what = "gives no model: the matrices of Eqs. 8-26 fail"
+    hint = "the beam and motor constants are out of proportion"
     with numerics(src, "beam", what, hint):
         plant = plant or build_plant(cfg)
     check_finite(src, "beam", what, plant.A, plant.B, plant.C, hint=hint)
@@ -217,8 +223,10 @@ def design(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool 
     C = plant.C
     if C.shape[0] == C.shape[1] and np.linalg.cond(plant.C_hat) > 1e12:
         # Eq. 42's g = −K Ĉ⁻¹ needs the gauges to tell the modes apart.
-        raise DegenerateDesign(src, "beam.gauges", f"cannot tell the {plant.n_modes} modes apart: Ĉ (Eq. 26) is "
-                               f"singular (condition {np.linalg.cond(plant.C_hat):.3g}): move a gauge", cfg.beam.gauges)
+        raise DegenerateDesign(src, "beam.gauges",
+                               f"cannot tell the {plant.n_modes} modes apart: Ĉ (Eq. 26) is "
+                               f"singular (condition {np.linalg.cond(plant.C_hat):.3g}): "
+                               "move a gauge", cfg.beam.gauges)
     Q = np.diag(np.asarray(ctl.Q, dtype=float)) * ctl.weight_scale**2
     R = np.array([[ctl.R]])
     what = "gives no design: the Riccati equation (Eq. 31) fails"
@@ -233,16 +241,18 @@ def design(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool 
     if not (resid < 1e-3 and np.max(closed.real) < 0):
         # An inaccurate P (residual) or one that does not stabilise is no design: the weights and
         # the plant span more than double precision resolves.
-        raise DegenerateDesign(src, "controller", f"gives no design: the Riccati equation (Eq. 31) has no accurate "
-                               f"stabilising solution (relative residual {resid:.2g}): {WEIGHTS_HINT}",
-                               show_value=False)
+        raise DegenerateDesign(src, "controller",
+                               "gives no design: the Riccati equation (Eq. 31) has no accurate "
+                               f"stabilising solution (relative residual {resid:.2g}): "
+                               f"{WEIGHTS_HINT}", show_value=False)
     ts = None
     if torque_shaping:
         what = "gives no torque-shaping design: its Riccati equation fails"
         with numerics(src, "controller.torque_shaping.constant", what):
             ts = _torque_shaping(A, B, Qx, R, C, ctl.torque_shaping.constant, src)
         check_finite(src, "controller.torque_shaping.constant", what, ts.K, ts.g_y, ts.P)
-    d = Design(cfg=cfg, plant=plant, feedback=feedback, velocity_gains=velocity, A=A, B=B, C=C, Q=Q, R=R,
-               P=P, K=K, g_ss=g, mask=output_mask(feedback, plant.C_hat.shape[0] - 1, velocity),
+    d = Design(cfg=cfg, plant=plant, feedback=feedback, velocity_gains=velocity,
+               A=A, B=B, C=C, Q=Q, R=R, P=P, K=K, g_ss=g,
+               mask=output_mask(feedback, plant.C_hat.shape[0] - 1, velocity),
                residual=resid, torque=ts)
     return d

@@ -23,15 +23,16 @@ def modal_table(A: np.ndarray, *, tol: float = 1e-9) -> tuple[list[Mode], list[f
     """
     lam = np.linalg.eigvals(np.asarray(A, dtype=float))
     scale = max(1.0, float(np.max(np.abs(lam))))
-    osc = [l for l in lam if l.imag > tol * scale]
-    real = sorted(float(l.real) for l in lam if abs(l.imag) <= tol * scale)
-    modes = [Mode(abs(l) / (2 * np.pi), -l.real / abs(l) * 100.0) for l in osc]
+    osc = [p for p in lam if p.imag > tol * scale]
+    real = sorted(float(p.real) for p in lam if abs(p.imag) <= tol * scale)
+    modes = [Mode(abs(p) / (2 * np.pi), -p.real / abs(p) * 100.0) for p in osc]
     modes.sort(key=lambda m: m.frequency_hz)
     return modes, real
 
 
-# Damping ratio below −ZETA_TOL (and a real pole above ZETA_TOL·max|λ|) is unstable. The tolerance is far above
-# the eigensolver's rounding (undamped modes come out at |ζ| ~ 1e-16) and far below any physical damping.
+# Damping ratio below −ZETA_TOL (and a real pole above ZETA_TOL·max|λ|) is unstable. The tolerance
+# is far above the eigensolver's rounding (undamped modes come out at |ζ| ~ 1e-16) and far below any
+# physical damping.
 ZETA_TOL = 1e-9
 
 
@@ -46,7 +47,8 @@ def unstable_poles(A: np.ndarray) -> tuple[list[Mode], list[float]]:
     (each beyond rounding). Both empty: every pole has Re λ ≤ 0 (a rigid-body pole at 0 is
     marginal, not unstable)."""
     modes, real = modal_table(A)
-    scale = max(1.0, max((2 * np.pi * m.frequency_hz for m in modes), default=0.0), max(map(abs, real), default=0.0))
+    fastest_mode = max((2 * np.pi * m.frequency_hz for m in modes), default=0.0)
+    scale = max(1.0, fastest_mode, max(map(abs, real), default=0.0))
     return [m for m in modes if is_unstable(m)], [r for r in real if r > ZETA_TOL * scale]
 
 

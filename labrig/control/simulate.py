@@ -36,10 +36,10 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return E[:nx, :nx], E[:nx, nx:]
 
 
-def slew_linear(d: Design, *, angle: float | None = None, t_f: float | None = None, duration: float | None = None,
-                dt: float = 1e-3, time_varying: bool = True, state_feedback: bool = True,
-                absolute: bool = False) -> LinearRun:
-    """Slew the linear model by ``angle`` (rad) with the constant law, plus Eqs. 40–41 if time_varying.
+def slew_linear(d: Design, *, angle: float | None = None, t_f: float | None = None,
+                duration: float | None = None, dt: float = 1e-3, time_varying: bool = True,
+                state_feedback: bool = True, absolute: bool = False) -> LinearRun:
+    """Slew the linear model by ``angle`` (rad): the constant law, plus Eqs. 40–41 if time_varying.
 
     state_feedback=True uses u = −(K + Kx(t)) x (the law of Eq. 33); False uses the retained output
     gains of the loop (u = g_retained·y + g(t)·y), which is what the rig runs.

@@ -55,7 +55,8 @@ def terminal_terms(A: np.ndarray, B: np.ndarray, R: np.ndarray, P: np.ndarray, C
                    Hy: np.ndarray) -> TerminalTerms:
     BRB = B @ np.linalg.solve(R, B.T)
     Abar = A - BRB @ P
-    # Z_ss of Eq. 39 is never formed: M(τ) = G(τ) + Z_m(t_f) needs only the Gramian (module docstring).
+    # Z_ss of Eq. 39 is never formed: M(τ) = G(τ) + Z_m(t_f) needs only the Gramian (module
+    # docstring).
     Gc = Hy @ C                                    # constrained outputs as rows on x
     L = sla.cholesky(P, lower=True)
     V = sla.solve_triangular(L, Gc.T, lower=True)  # L⁻¹Gᵀ, so that W⁻¹ = Gc P⁻¹ Gcᵀ = VᵀV
@@ -125,7 +126,7 @@ class GainSchedule:
         return self.t0 + self.dt * len(self.Kx)
 
     def phase(self, t: float) -> tuple[str, int]:
-        """('tv', k) before the freeze, ('ff', k) from the freeze to t_f, ('const', -1) after t_f."""
+        """('tv', k) before the freeze, ('ff', k) from it to t_f, ('const', -1) from t_f on."""
         k = int(np.floor((t - self.t0) / self.dt + 1e-9))
         if t >= self.t_f or k >= len(self.Kx) + len(self.Lff):
             return "const", -1
@@ -139,9 +140,9 @@ class GainSchedule:
         return k if ph == "tv" else None
 
 
-def schedule(terms: TerminalTerms, B: np.ndarray, R: np.ndarray, C: np.ndarray, *, t0: float, t_f: float,
-             dt: float, freeze: float) -> GainSchedule:
-    """Z_m⁻¹(t), S_m(t) (Eqs. 40–41) on the grid before t_f − freeze, and the frozen-multiplier end."""
+def schedule(terms: TerminalTerms, B: np.ndarray, R: np.ndarray, C: np.ndarray, *, t0: float,
+             t_f: float, dt: float, freeze: float) -> GainSchedule:
+    """Z_m⁻¹(t), S_m(t) (Eqs. 40–41) on the grid before t_f − freeze, then the held multiplier."""
     if not t_f - freeze > t0:
         raise ValueError(f"terminal time {t_f} s minus freeze {freeze} s must be after t0 = {t0} s")
     n_all = int(np.ceil((t_f - t0) / dt - 1e-9))          # grid points t_k < t_f
@@ -164,7 +165,8 @@ def schedule(terms: TerminalTerms, B: np.ndarray, R: np.ndarray, C: np.ndarray, 
     P1, G1 = Phis[:n_tv], Gs[:n_tv]
     M = G1 + terms.Z_f
     M = 0.5 * (M + M.transpose(0, 2, 1))
-    X = np.linalg.solve(M, np.concatenate([P1, np.broadcast_to(terms.F, (n_tv,) + terms.F.shape)], axis=2))
+    F = np.broadcast_to(terms.F, (n_tv,) + terms.F.shape)
+    X = np.linalg.solve(M, np.concatenate([P1, F], axis=2))        # [M⁻¹Φ | M⁻¹F] in one solve
     MinvPhi, MinvF = X[:, :, :nx], X[:, :, nx:]
     PhiT = P1.transpose(0, 2, 1)
     Kx = RinvBt @ (PhiT @ MinvPhi)                         # R⁻¹Bᵀ Z_m⁻¹

@@ -12,17 +12,20 @@ functions accurate to ~1e-13 for 30 and more modes.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
 from labrig.numeric import bisect
 
 
-@lru_cache(maxsize=None)
+@cache
 def _roots(n: int) -> tuple[float, ...]:
-    # cos b + 1/cosh b = 0 is cos b cosh b = −1 without overflow; root i lies within 0.5 of (2i−1)π/2.
-    f = lambda b: np.cos(b) + 1.0 / np.cosh(b)
+    # cos b + 1/cosh b = 0 is cos b cosh b = −1 without overflow; root i lies within 0.5 of
+    # (2i−1)π/2.
+    def f(b: float) -> float:
+        return np.cos(b) + 1.0 / np.cosh(b)
+
     out = []
     for i in range(1, n + 1):
         c = (2 * i - 1) * np.pi / 2
@@ -69,7 +72,8 @@ class CantileverModes:
         z = np.multiply.outer(x, b)                    # (..., n)
         om, op = _sigma_terms(self.beta_l)
         sigma = 1.0 - om
-        # Hyperbolic part h_k = d^k/dz^k [cosh z − σ sinh z]; trigonometric part t_k = d^k/dz^k [−cos z + σ sin z].
+        # Hyperbolic part h_k = d^k/dz^k [cosh z − σ sinh z];
+        # trigonometric part t_k = d^k/dz^k [−cos z + σ sin z].
         e_pos = np.exp(np.minimum(z, 700.0)) * om       # (1−σ) e^{z}, bounded: (1−σ) ~ 2e^{−βℓ}
         e_neg = np.exp(-z) * op
         if deriv % 2 == 0:

@@ -7,8 +7,8 @@ Generalised coordinates q = (θ, q_1..q_n) (Eq. 11). With the motor (Eq. 18, L_a
     m = [[I_b, c_iᵀ], [c_j, ρℓ·1]],  c_i = ∫ρ x φ_i dx,  I_b = ρℓ³/3,  k = diag(0, ρℓω_i²)
 
 First-order state x = (q, q̇): A = [[0, I], [−m̂⁻¹k, −m̂⁻¹d]], B = [0; m̂⁻¹b̂] (Eq. 20).
-With ``armature_current`` the state gains i_a (Eqs. 14–16 kept whole): L_a i̇_a = e_a − R_a i_a − k_b N_g θ̇
-and the hub sees N_g k_t i_a − c_v N_g² θ̇.
+With ``armature_current`` the state gains i_a (Eqs. 14–16 kept whole):
+L_a i̇_a = e_a − R_a i_a − k_b N_g θ̇, and the hub sees N_g k_t i_a − c_v N_g² θ̇.
 
 The measurement e = Ĉ q (Eq. 26): e_1 = c_p θ, e_{1+k} = c_s,k h Σ φ_i,xx(x_k) q_i. With rates,
 C = blockdiag(Ĉ, Ĉ) maps (q, q̇) to (e, ė).
@@ -63,7 +63,8 @@ class Plant:
         return names + (["i_a"] if self.armature_current else [])
 
     def deflection(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """Bending deflection y(x) = Σ q_i φ_i(x) (Eq. 6), m, for modal coordinates q (n,) or (k, n)."""
+        """Bending deflection y(x) = Σ q_i φ_i(x) (Eq. 6), m, for modal coordinates q, (n,) or
+        (k, n)."""
         return np.asarray(q) @ self.modes.phi(x).T
 
     def strain(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -72,7 +73,8 @@ class Plant:
 
 
 def mass_matrix(modes: CantileverModes, rho: float, coupled: bool) -> np.ndarray:
-    """m of Eq. 12 (beam only). ``coupled=False`` grounds m[0, 1:] as the paper does for the steel beam."""
+    """m of Eq. 12 (beam only). ``coupled=False`` grounds m[0, 1:] as the paper does for the steel
+    beam."""
     n, L = modes.n, modes.length
     m = np.zeros((n + 1, n + 1))
     m[0, 0] = rho * L**3 / 3.0
@@ -98,7 +100,8 @@ def build_plant(cfg: RigConfig, *, n_modes: int | None = None, coupling: str | N
     """The plant of a rig file; keyword arguments override the rig's ``model`` section."""
     n = int(n_modes if n_modes is not None else cfg.model.n_modes)
     coupled = (coupling or cfg.model.coupling) == "coupled"
-    with_current = cfg.model.armature_current if armature_current is None else bool(armature_current)
+    with_current = (cfg.model.armature_current if armature_current is None
+                    else bool(armature_current))
     beam, mot, chain = cfg.beam, cfg.motor, cfg.signal_chain
     modes = CantileverModes(beam.length, n)
     omega = modes.frequencies(beam.EI, beam.rho)
@@ -137,7 +140,7 @@ def build_plant(cfg: RigConfig, *, n_modes: int | None = None, coupling: str | N
         A[-1, -1] = -mot.R_a / mot.L_a
         B = np.zeros((2 * nq + 1, 1))
         B[-1, 0] = 1.0 / mot.L_a
-        bvec = torque / mot.R_a                                 # static torque per volt, for reference
+        bvec = torque / mot.R_a                               # static torque per volt (reference)
         C = np.hstack([sla.block_diag(Ch, Ch), np.zeros((2 * Ch.shape[0], 1))])
     return Plant(n_modes=n, coupled=coupled, armature_current=with_current, M=M, D=D, K=k, b=bvec,
                  A=A, B=B, C_hat=Ch, C=C, omega=omega, modes=modes, rho=beam.rho, h=beam.h)
