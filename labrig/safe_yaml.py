@@ -1,4 +1,4 @@
-"""Strict YAML: the one parser for every YAML file labrig reads (rig files, calibration files, sweeps).
+"""Strict YAML: the one parser for every YAML file labrig reads (rig, calibration and sweep files).
 
 ``yaml.safe_load`` builds no objects but trusts the document's shape, and YAML 1.1 reads some
 things no one writing a rig file means. This parser keeps safe_load's semantics (plain data: dict,
@@ -21,7 +21,8 @@ octal eight; ``1_000`` is a string; dates stay strings.
 Errors are :class:`labrig.errors.ConfigError` (a BadInput, a ValueError: exit 2). ``parse`` takes
 the text and the source name only, so a reader that may not import labrig (``calibration/``) can be
 handed it and catch ``ValueError``. :func:`dump` writes what ``parse`` reads back unchanged
-(``yaml.safe_dump`` leaves a string such as ``1e3`` or ``0o17`` unquoted: a number to the core schema).
+(``yaml.safe_dump`` leaves a string such as ``1e3`` or ``0o17`` unquoted: a number to the core
+schema).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from yaml.reader import Reader
 from yaml.resolver import BaseResolver
 from yaml.scanner import Scanner
 
-from labrig.errors import ConfigError
+from labrig.errors import ConfigError, clip
 
 MAX_DEPTH = 32          # rig files nest 4 deep (sim.faults[0].channel), calibration files 5
 MAX_NODES = 100_000     # every node of the document as read, aliases expanded (a rig file has ~300)
@@ -58,12 +59,16 @@ _NULL = re.compile(r"^(?:~|null|Null|NULL|)$")
 
 
 class _CoreResolver(BaseResolver):
-    """YAML 1.2 core schema (https://yaml.org/spec/1.2.2/#103-core-schema); no merge keys, no dates."""
+    """YAML 1.2 core schema (https://yaml.org/spec/1.2.2/#103-core-schema).
+
+    No merge keys, no dates.
+    """
 
 
 _CoreResolver.yaml_implicit_resolvers = {}
 _CoreResolver.add_implicit_resolver(_TAG + "bool", _BOOL, list("tTfF"))
-_CoreResolver.add_implicit_resolver(_TAG + "int", _INT, list("-+0123456789"))      # before float: "1" is an int
+# int before float: "1" is an int.
+_CoreResolver.add_implicit_resolver(_TAG + "int", _INT, list("-+0123456789"))
 _CoreResolver.add_implicit_resolver(_TAG + "float", _FLOAT, list("-+0123456789."))
 _CoreResolver.add_implicit_resolver(_TAG + "null", _NULL, ["~", "n", "N", ""])
 
@@ -102,10 +107,12 @@ class _StrictComposer(Composer):
             event = self.get_event()
             anchor = event.anchor
             if anchor in self._open:
-                raise _Refused(f"line {_line(event)}", f"alias *{_clip(anchor)} lies inside its own anchor "
+                raise _Refused(f"line {_line(event)}",
+                               f"alias *{_clip(anchor)} lies inside its own anchor "
                                "(a recursive structure): not accepted")
             if anchor not in self.anchors:
-                raise _Refused(f"line {_line(event)}", f"alias *{_clip(anchor)} is not defined above")
+                raise _Refused(f"line {_line(event)}",
+                               f"alias *{_clip(anchor)} is not defined above")
             node = self.anchors[anchor]
             self._count(self._size[id(node)], event)
             return node
@@ -113,7 +120,8 @@ class _StrictComposer(Composer):
         self._depth += 1
         try:
             if self._depth > self._max_depth:
-                raise _Refused(f"line {_line(event)}", f"nests deeper than {self._max_depth} levels: not accepted")
+                raise _Refused(f"line {_line(event)}",
+                               f"nests deeper than {self._max_depth} levels: not accepted")
             anchor = event.anchor
             if anchor is not None and anchor in self.anchors:
                 raise _Refused(f"line {_line(event)}", f"anchor &{_clip(anchor)} is defined twice "
@@ -149,7 +157,8 @@ class _StrictConstructor(SafeConstructor):
 
     def construct_object(self, node: Any, deep: bool = False) -> Any:
         if node.tag not in _CORE_TAGS:
-            raise _Refused(f"line {_line(node)}", f"tag {_clip(node.tag)} is not accepted (plain data only)")
+            raise _Refused(f"line {_line(node)}",
+                           f"tag {_clip(node.tag)} is not accepted (plain data only)")
         return super().construct_object(node, deep)
 
     def construct_core_int(self, node: Any) -> int:
@@ -158,8 +167,8 @@ class _StrictConstructor(SafeConstructor):
             raise _Refused(f"line {_line(node)}", f"{_clip(text)!r} is not an integer")
         digits = len(text.lstrip("+-"))
         if digits > self._max_digits:
-            raise _Refused(f"line {_line(node)}", f"an integer of {digits} digits is too long (at most "
-                           f"{self._max_digits}): not accepted")
+            raise _Refused(f"line {_line(node)}", f"an integer of {digits} digits is too long "
+                           f"(at most {self._max_digits}): not accepted")
         if text.startswith(("0o", "0x")):
             return int(text[2:], 8 if text[1] == "o" else 16)
         return int(text, 10)
@@ -169,8 +178,8 @@ class _StrictConstructor(SafeConstructor):
         if not _FLOAT.match(text) and not _INT.match(text):
             raise _Refused(f"line {_line(node)}", f"{_clip(text)!r} is not a number")
         if len(text) > 4 * self._max_digits:
-            raise _Refused(f"line {_line(node)}", f"a number of {len(text)} characters is too long (at most "
-                           f"{4 * self._max_digits}): not accepted")
+            raise _Refused(f"line {_line(node)}", f"a number of {len(text)} characters is too long "
+                           f"(at most {4 * self._max_digits}): not accepted")
         low = text.lower()
         if low.lstrip("+-") == ".inf":
             return float("-inf") if low.startswith("-") else float("inf")
@@ -189,11 +198,14 @@ class _StrictConstructor(SafeConstructor):
 
 _StrictConstructor.yaml_constructors = dict(SafeConstructor.yaml_constructors)
 for _name in ("int", "float", "bool"):
-    _StrictConstructor.add_constructor(_TAG + _name, getattr(_StrictConstructor, f"construct_core_{_name}"))
+    _StrictConstructor.add_constructor(_TAG + _name,
+                                       getattr(_StrictConstructor, f"construct_core_{_name}"))
 
 
-try:        # libyaml's parser: ten times faster, and its scanner's look-ahead is C (a flow line of 1000
-    from yaml._yaml import CParser as _FastParser     # opening brackets costs the Python one ~0.5 s)
+# libyaml's parser: much faster, and its scanner's look-ahead is C, so a hostile flow line of many
+# opening brackets is cheap to refuse.
+try:
+    from yaml._yaml import CParser as _FastParser
 except ImportError:     # pragma: no cover - PyYAML built without libyaml
     _FastParser = None
 
@@ -206,8 +218,8 @@ class _PyParser(Reader, Scanner, Parser):
 
 
 def _make_loader(parser: type) -> type:
-    """The loader class on ``parser`` (libyaml's or PyYAML's own). The composer's get_single_node must
-    be ours, not CParser's (which composes in C): hence the order of the bases."""
+    """The loader class on ``parser`` (libyaml's or PyYAML's own). The composer's get_single_node
+    must be ours, not CParser's (which composes in C): hence the order of the bases."""
 
     class _Loader(_StrictComposer, _StrictConstructor, _CoreResolver, parser):  # type: ignore[misc, valid-type]
         def __init__(self, text: str, max_depth: int, max_nodes: int, max_digits: int) -> None:
@@ -223,8 +235,6 @@ _Loader = _make_loader(_FastParser if _FastParser is not None else _PyParser)
 
 
 def _clip(text: Any, limit: int = 40) -> str:
-    from labrig.errors import clip
-
     return clip(str(text), limit)
 
 
@@ -233,7 +243,8 @@ def _key_text(node: ScalarNode) -> str:
 
 
 def _check_keys(loader: Any, node: Any, path: str, seen: set[int]) -> None:
-    """Refuse a mapping key given twice (at any depth, named by its dotted path) and non-scalar keys."""
+    """Refuse a mapping key given twice (at any depth, named by its dotted path) and non-scalar
+    keys."""
     if id(node) in seen:
         return
     seen.add(id(node))
@@ -244,7 +255,8 @@ def _check_keys(loader: Any, node: Any, path: str, seen: set[int]) -> None:
         first: dict[Any, ScalarNode] = {}
         for key_node, value_node in node.value:
             if not isinstance(key_node, ScalarNode):
-                raise _Refused(f"line {_line(key_node)}", f"{path or 'the top level'} has a key that is a "
+                raise _Refused(f"line {_line(key_node)}",
+                               f"{path or 'the top level'} has a key that is a "
                                "list or a mapping: keys must be plain names")
             key = loader.construct_object(key_node)
             dotted = f"{path}.{_key_text(key_node)}" if path else _key_text(key_node)
@@ -253,14 +265,14 @@ def _check_keys(loader: Any, node: Any, path: str, seen: set[int]) -> None:
             except TypeError:   # pragma: no cover - scalars are hashable
                 earlier = None
             if earlier is not None:
-                raise _Refused(dotted, f"is given twice (lines {_line(earlier)} and {_line(key_node)}): "
-                               "each key once")
+                raise _Refused(dotted, f"is given twice (lines {_line(earlier)} and "
+                               f"{_line(key_node)}): each key once")
             first[key] = key_node
             _check_keys(loader, value_node, dotted, seen)
 
 
-def parse(text: str, src: str = "<string>", *, max_depth: int = MAX_DEPTH, max_nodes: int = MAX_NODES,
-          max_digits: int = MAX_DIGITS) -> Any:
+def parse(text: str, src: str = "<string>", *, max_depth: int = MAX_DEPTH,
+          max_nodes: int = MAX_NODES, max_digits: int = MAX_DIGITS) -> Any:
     """The plain data of one YAML document (None for an empty one), or ConfigError (one line)."""
     loader = _Loader(text, max_depth, max_nodes, max_digits)
     try:
@@ -275,9 +287,11 @@ def parse(text: str, src: str = "<string>", *, max_depth: int = MAX_DEPTH, max_n
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(src, where, f"is not valid YAML ({_clip(problem, 80)})", show_value=False) from None
+        raise ConfigError(src, where, f"is not valid YAML ({_clip(problem, 80)})",
+                          show_value=False) from None
     except RecursionError:   # pragma: no cover - the depth bound comes first
-        raise ConfigError(src, "", f"nests deeper than {max_depth} levels: not accepted", show_value=False) from None
+        raise ConfigError(src, "", f"nests deeper than {max_depth} levels: not accepted",
+                          show_value=False) from None
     finally:
         loader.dispose()
 
@@ -291,7 +305,8 @@ _RESOLVE = _CoreResolver()
 
 def _represent_str(dumper: yaml.SafeDumper, data: str) -> Any:
     # PyYAML quotes what YAML 1.1 would misread ('yes', '1:30'); a string that only the core schema
-    # reads as a number or a boolean ('1e3', '0o17', 'True') is quoted too, so it comes back a string.
+    # reads as a number or a boolean ('1e3', '0o17', 'True') is quoted too, so it comes back a
+    # string.
     plain = _RESOLVE.resolve(ScalarNode, data, (True, False))
     return dumper.represent_scalar(_TAG + "str", data, style="'" if plain != _TAG + "str" else None)
 
@@ -300,7 +315,8 @@ _Dumper.add_representer(str, _represent_str)
 
 
 def dump(data: Any, stream: Any = None, **kw: Any) -> Any:
-    """``yaml.safe_dump`` whose output :func:`parse` reads back as the same data (kw: safe_dump's)."""
+    """``yaml.safe_dump`` whose output :func:`parse` reads back as the same data (``kw``:
+    safe_dump's)."""
     return yaml.dump(data, stream, Dumper=_Dumper, **kw)
 
 
@@ -313,17 +329,20 @@ def read_text(path: Path, src: str, *, max_bytes: int = MAX_BYTES) -> str:
         with open(path, "rb") as fh:
             data = fh.read(max_bytes + 1)
     except OSError as exc:
-        raise ConfigError(src, "", f"cannot be read ({exc.__class__.__name__}: {_clip(exc.strerror, 60)})",
-                          show_value=False) from None
+        error = f"{exc.__class__.__name__}: {_clip(exc.strerror, 60)}"
+        raise ConfigError(src, "", f"cannot be read ({error})", show_value=False) from None
     if len(data) > max_bytes:
-        raise ConfigError(src, "", f"is larger than {max_bytes // 1024} KiB: not accepted", show_value=False)
+        raise ConfigError(src, "", f"is larger than {max_bytes // 1024} KiB: not accepted",
+                          show_value=False)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ConfigError(src, "", f"is not UTF-8 text (byte {exc.start})", show_value=False) from None
+        raise ConfigError(src, "", f"is not UTF-8 text (byte {exc.start})",
+                          show_value=False) from None
 
 
 def load(path: Path, src: str | None = None, **bounds: Any) -> Any:
-    """``parse(read_text(path))``: the plain data of a YAML file; ConfigError (one line) on any problem."""
+    """``parse(read_text(path))``: the plain data of a YAML file; ConfigError (one line) on any
+    problem."""
     src = str(path) if src is None else src
     return parse(read_text(path, src), src, **bounds)
