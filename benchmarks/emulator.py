@@ -31,7 +31,7 @@ sys.path.append(str(Path(__file__).resolve().parent))
 from _machine import steal_percent, steal_s  # noqa: E402
 
 from drivers.daq import Sample  # noqa: E402
-from drivers.serial_daq import SerialDAQ  # noqa: E402
+from drivers.serial import SerialDAQ  # noqa: E402
 from labrig import config  # noqa: E402
 from labrig.sim import emulator  # noqa: E402
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from drivers import _checks
+import drivers._checks as _checks
 from drivers.chain import MACHINE_UNIT_V
 
 

@@ -27,7 +27,7 @@ from typing import Union
 import numpy as np
 import numpy.typing as npt
 
-from drivers import _checks
+import drivers._checks as _checks
 
 MACHINE_UNIT_V = 10.0
 """Volts per analog-computer machine unit (EAI 2000 reference: 1 MU = 10 V)."""

@@ -1,8 +1,9 @@
 """The DAQ contract: the one interface every backend implements (simulated rig, CAN, serial).
 
-A backend subclasses :class:`DAQ` and implements five small hooks (``_open``, ``_close``,
-``_read``, ``_write`` and the properties ``n_ai``, ``n_ao``, ``watchdog_s``). The public methods
-are concrete here, so the safety rules are enforced once, for every backend:
+A backend subclasses :class:`DAQ`, implements four small hooks (``_open``, ``_close``, ``_read``,
+``_write``) and tells ``DAQ.__init__`` its channel counts and watchdog (``n_ai``, ``n_ao``,
+``n_do``, ``watchdog_s``). The public methods are concrete here, so the safety rules are enforced
+once, for every backend:
 
 * **Power-up safety** — ``open()`` writes 0 V on every analog output and clears every digital
   output (amplifier enable low, brake line low = braked) before it returns.
@@ -30,17 +31,16 @@ timestamps maps them onto that timebase, and unwraps a device's wrapping counter
 from __future__ import annotations
 
 import abc
-import enum
 import math
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from types import TracebackType
-from typing import Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 
-from drivers import _checks
+import drivers._checks as _checks
 from drivers.faults import (  # re-exported: the contract's faults live with the contract
     DAQFault,
     DeviceFault,
@@ -53,142 +53,21 @@ from drivers.faults import (  # re-exported: the contract's faults live with the
     SensorRail,
     StaleSample,
 )
+from drivers.sample import (  # re-exported: the contract's data, in a module of its own
+    DeviceStatus,
+    Sample,
+    describe_status,
+)
 
 _INF = math.inf
 _isfinite = math.isfinite
+_T = TypeVar("_T")
 
 __all__ = [
     "DAQ", "DAQFault", "DeviceFault", "DeviceStatus", "Disconnected", "DroppedSamples",
     "LimitSwitchTripped", "NotOpen", "OpenBridge", "ReadTimeout", "SafeHold", "Sample", "SampleCheck",
     "SensorRail", "StaleSample", "Watchdog", "describe_status",
 ]
-
-
-class DeviceStatus(enum.IntFlag):
-    """Status bits a device reports with each sample. ``OK`` (0) means no fault.
-
-    Backends map their device's own bits onto these; a bit with no equivalent is kept as an
-    unnamed bit (>= 0x100) rather than dropped, so it still counts as a fault.
-    """
-
-    OK = 0
-    AMP_FAULT = 0x01         # power amplifier reports a fault (overcurrent, overtemperature)
-    OVERRANGE = 0x02         # an ADC input is beyond its conversion range
-    WATCHDOG_TRIPPED = 0x04  # no write within watchdog_s: the device zeroed its outputs
-    BUFFER_OVERRUN = 0x08    # the device's sample FIFO overflowed (samples lost on the device)
-    COMM_ERROR = 0x10        # CRC/framing errors or a bus error counter above its threshold
-    SUPPLY_FAULT = 0x20      # a supply rail (sensor excitation, amplifier) is out of tolerance
-    ESTOP = 0x40             # a hardware emergency stop is active
-
-
-def describe_status(status: int) -> str:
-    """``'AMP_FAULT|WATCHDOG_TRIPPED'`` for the set bits (unnamed bits as hex), ``'OK'`` for 0.
-
-    Spelled out here because ``str()`` of an IntFlag differs between Python 3.10 and 3.11.
-    """
-    status = int(status)
-    if status == 0:
-        return "OK"
-    names = []
-    rest = status
-    for member in DeviceStatus:
-        if member.value and status & member.value:
-            names.append(member.name)
-            rest &= ~member.value
-    if rest:
-        names.append(hex(rest))
-    return "|".join(names)
-
-
-_STATUS: dict[int, DeviceStatus] = {0: DeviceStatus.OK}
-"""``DeviceStatus(bits)`` by bits: building an IntFlag member costs about a microsecond, and a
-device reports the same few status words over and over (almost always 0)."""
-_STATUS_MAX = 1024  # a device sending ever-new words must not grow the cache without bound
-
-
-def _status(bits: int) -> DeviceStatus:
-    st = _STATUS.get(bits)
-    if st is None:
-        st = DeviceStatus(bits)
-        if len(_STATUS) < _STATUS_MAX:
-            _STATUS[bits] = st
-    return st
-
-
-@dataclass(frozen=True, init=False)
-class Sample:
-    """One acquisition from the device.
-
-    t:      timestamp, s, on the DAQ's monotonic timebase (:meth:`DAQ.now`)
-    seq:    sequence number, +1 per sample on the device (a gap means samples were lost)
-    ai:     analog-input volts at the converter, one per channel (read-only float64 array)
-    di:     digital inputs as a bit field (bit k = input line k)
-    status: device status bits (:class:`DeviceStatus`)
-    """
-
-    t: float
-    seq: int
-    ai: np.ndarray
-    di: int = 0
-    status: DeviceStatus = DeviceStatus.OK
-
-    # Written out instead of the generated __init__ + __post_init__ because a backend builds one
-    # of these every tick: each field is validated and stored once (the generated pair stored
-    # each twice), plain floats and ints skip the numbers ABC checks, and the fields go straight
-    # into the instance dict (what the frozen dataclass's object.__setattr__ would do, slower).
-    # Checks, their order and their messages are those of the _checks helpers.
-    def __init__(self, t: float, seq: int, ai: np.ndarray, di: int = 0,
-                 status: DeviceStatus | int = DeviceStatus.OK) -> None:
-        if type(t) is not float or not _isfinite(t):
-            t = _checks.finite("Sample", "t", t)
-        if type(seq) is not int or seq < 0:
-            seq = _checks.integer("Sample", "seq", seq, lo=0)
-        if type(di) is not int or di < 0:
-            di = _checks.integer("Sample", "di", di, lo=0)
-        if type(status) is not int or status < 0:
-            status = _checks.integer("Sample", "status", status, lo=0)
-        try:
-            arr = np.array(ai, dtype=np.float64)  # a copy: the caller's buffer may be reused
-        except (TypeError, ValueError):
-            raise ValueError(f"Sample: ai must be a sequence of volts, got {ai!r}") from None
-        if arr.ndim != 1:
-            raise ValueError(f"Sample: ai must be one-dimensional, got shape {arr.shape}")
-        # _checks.all_finite, inlined (the sum test is exact: see there).
-        if not ((arr.shape[0] <= 64 and _isfinite(sum(arr.tolist()))) or _checks.all_finite(arr)):
-            k = int(np.flatnonzero(~np.isfinite(arr))[0])
-            raise ValueError(f"Sample: ai[{k}] must be finite volts, got {float(arr[k])!r} (seq {seq})")
-        arr.setflags(write=False)
-        st = _STATUS.get(status)
-        d = self.__dict__
-        d["t"] = t
-        d["seq"] = seq
-        d["ai"] = arr
-        d["di"] = di
-        d["status"] = st if st is not None else _status(status)
-
-    def __post_init__(self) -> None:
-        # Only a dataclass *subclass* with a generated __init__ gets here: validate the same way.
-        Sample.__init__(self, self.t, self.seq, self.ai, self.di, self.status)
-
-    # The generated __eq__ would compare arrays element-wise and fail on truth-testing.
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, Sample):
-            return NotImplemented
-        return (self.t == other.t and self.seq == other.seq and self.di == other.di
-                and self.status == other.status and np.array_equal(self.ai, other.ai))
-
-    def __hash__(self) -> int:
-        return hash((self.t, self.seq, self.ai.tobytes(), self.di, int(self.status)))
-
-    @property
-    def n_ai(self) -> int:
-        """Number of analog-input channels in this sample."""
-        return int(self.ai.shape[0])
-
-    def bit(self, k: int) -> bool:
-        """Digital input line ``k`` (True = high)."""
-        _checks.integer("Sample.bit", "k", k, lo=0)
-        return bool((self.di >> k) & 1)
 
 
 class Watchdog:
@@ -338,14 +217,29 @@ class SampleCheck:
 class DAQ(abc.ABC):
     """The contract every backend implements. See the module docstring for the safety rules.
 
-    Backends implement ``_open``, ``_close``, ``_read``, ``_write`` and the properties
-    ``n_ai``, ``n_ao``, ``watchdog_s`` (optionally ``n_do``, ``sample_clock_hz``, ``now``),
-    and call ``super().__init__(...)``. Users call ``open``/``close`` (or ``with``), ``read``
-    and ``write``.
+    Backends implement ``_open``, ``_close``, ``_read``, ``_write``, and call
+    ``super().__init__(...)`` with what the device has: ``n_ai``, ``n_ao``, ``watchdog_s`` (and
+    ``n_do`` if not 32), which the properties of the same names then return; a backend whose
+    counts are not fixed when it is built overrides the properties instead. Optionally it
+    overrides ``sample_clock_hz`` and ``now``. Users call ``open``/``close`` (or ``with``),
+    ``read`` and ``write``.
     """
 
-    def __init__(self, *, name: str = "DAQ", sample_check: SampleCheck | None = None) -> None:
+    def __init__(self, *, name: str = "DAQ", sample_check: SampleCheck | None = None,
+                 n_ai: int | None = None, n_ao: int | None = None, n_do: int = 32,
+                 watchdog_s: float | None = None) -> None:
         self.name = _checks.name(type(self).__name__, "name", name)
+        # Refused as building a class with an abstract method is: a count neither given nor
+        # provided by an overriding property would otherwise surface as a 0-channel device.
+        cls = type(self)
+        for what, given, prop in (("n_ai", n_ai, DAQ.n_ai), ("n_ao", n_ao, DAQ.n_ao),
+                                  ("watchdog_s", watchdog_s, DAQ.watchdog_s)):
+            if given is None and getattr(cls, what) is prop:
+                raise TypeError(f"{cls.__name__}: give {what} to DAQ.__init__ or override it")
+        self._n_ai = 0 if n_ai is None else n_ai
+        self._n_ao = 0 if n_ao is None else n_ao
+        self._n_do = n_do
+        self._watchdog_s = math.nan if watchdog_s is None else watchdog_s
         self.sample_check = sample_check if sample_check is not None else SampleCheck(self.name)
         self._is_open = False
         # Taken by what uses the device from a second thread (the keep-alive of keep_safe) and by
@@ -354,26 +248,27 @@ class DAQ(abc.ABC):
 
     # ---- what a backend provides -------------------------------------------------------
 
+    # Plain reads of what __init__ was given: read/write consult them on every tick.
     @property
-    @abc.abstractmethod
     def n_ai(self) -> int:
         """Number of analog-input channels (length of ``Sample.ai``)."""
+        return self._n_ai
 
     @property
-    @abc.abstractmethod
     def n_ao(self) -> int:
         """Number of analog-output channels (length of the ``ao_volts`` passed to ``write``)."""
+        return self._n_ao
 
     @property
-    @abc.abstractmethod
     def watchdog_s(self) -> float:
         """Device-side watchdog timeout, s: with no write for this long the device must zero
         its outputs and report ``WATCHDOG_TRIPPED`` (required by the contract; finite, > 0)."""
+        return self._watchdog_s
 
     @property
     def n_do(self) -> int:
         """Width of the digital-output word in bits; ``write`` rejects bits beyond it."""
-        return 32
+        return self._n_do
 
     @property
     def sample_clock_hz(self) -> float | None:
@@ -473,7 +368,7 @@ class DAQ(abc.ABC):
         finally:
             self._guard("close", self._close)
 
-    def __enter__(self) -> "DAQ":
+    def __enter__(self) -> DAQ:
         if not self._is_open:
             self.open()
         return self
@@ -554,7 +449,7 @@ class DAQ(abc.ABC):
     def _idle(self) -> None:
         """Backend hook for :meth:`idle` (default: nothing)."""
 
-    def keep_safe(self, period_s: float | None = None) -> "SafeHold":
+    def keep_safe(self, period_s: float | None = None) -> SafeHold:
         """A context manager for the times the host waits on something else (a person at a prompt):
         inside it the device is kept at 0 V with its digital outputs low and the link fed, for as
         long as it lasts, by a thread that writes the zero outputs every ``period_s`` (default a
@@ -582,7 +477,7 @@ class DAQ(abc.ABC):
         if not self._is_open:
             raise NotOpen(f"{self.name}: cannot {what}: the DAQ is not open")
 
-    def _guard(self, what: str, fn, *args):  # type: ignore[no-untyped-def]
+    def _guard(self, what: str, fn: Callable[..., _T], *args: Any) -> _T:
         # OS-level failures (port vanished, socket closed) are a lost link, typed as such.
         try:
             return fn(*args)
@@ -602,7 +497,7 @@ class SafeHold:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def __enter__(self) -> "SafeHold":
+    def __enter__(self) -> SafeHold:
         daq = self.daq
         daq._require_open("keep the outputs safe")
         with daq._io_lock:

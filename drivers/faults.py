@@ -21,10 +21,7 @@ Hierarchy::
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:  # only for annotations: daq.py imports this module, not the other way round
-    from drivers.daq import DeviceStatus, Sample
+from drivers.sample import DeviceStatus, Sample  # the data a fault carries (a module below both)
 
 
 class DAQFault(Exception):
@@ -35,8 +32,8 @@ class StaleSample(DAQFault):
     """The data is not fresh: the sequence number did not advance (repeat or backwards), the
     timestamp did not increase, the sample is older than allowed, or no sample arrived."""
 
-    def __init__(self, message: str, *, sample: "Sample | None" = None,
-                 previous: "Sample | None" = None) -> None:
+    def __init__(self, message: str, *, sample: Sample | None = None,
+                 previous: Sample | None = None) -> None:
         super().__init__(message)
         self.sample = sample
         self.previous = previous
@@ -56,8 +53,8 @@ class DroppedSamples(StaleSample):
     ``sample`` is itself valid; a caller that tolerates gaps may catch this and use it.
     """
 
-    def __init__(self, message: str, *, count: int, sample: "Sample | None" = None,
-                 previous: "Sample | None" = None) -> None:
+    def __init__(self, message: str, *, count: int, sample: Sample | None = None,
+                 previous: Sample | None = None) -> None:
         super().__init__(message, sample=sample, previous=previous)
         self.count = count
 
@@ -73,8 +70,8 @@ class NotOpen(Disconnected):
 class DeviceFault(DAQFault):
     """The device reports fault bits in ``status`` (amplifier fault, overrange, watchdog, ...)."""
 
-    def __init__(self, message: str, *, status: "DeviceStatus | int",
-                 sample: "Sample | None" = None) -> None:
+    def __init__(self, message: str, *, status: DeviceStatus | int,
+                 sample: Sample | None = None) -> None:
         super().__init__(message)
         self.status = status
         self.sample = sample

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
-from drivers import _checks
+import drivers._checks as _checks
 from drivers.chain import AnalogChannel, ArrayLike, FloatOrArray
-from drivers.daq import Sample
 from drivers.faults import OpenBridge, SensorRail
+from drivers.sample import Sample
 
 DEFAULT_RAIL_FRACTION = 0.98
 """|V| >= this fraction of the converter range counts as "at the rail": a railed amplifier sits a
@@ -98,6 +99,9 @@ class PotBridge:
     c_p_raw: float
     theta_null: float = 0.0
     rail_fraction: float = DEFAULT_RAIL_FRACTION
+    # read()'s constants: each instance sets its own in __post_init__. Declared ClassVar so that
+    # the dataclass (and its type checkers) do not take it for a field.
+    _read_consts: ClassVar[tuple[Any, ...] | None] = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.channel, AnalogChannel):
@@ -117,7 +121,7 @@ class PotBridge:
 
     @classmethod
     def from_adc_cp(cls, *, channel: AnalogChannel, c_p: float, theta_null: float = 0.0,
-                    rail_fraction: float = DEFAULT_RAIL_FRACTION) -> "PotBridge":
+                    rail_fraction: float = DEFAULT_RAIL_FRACTION) -> PotBridge:
         """Build from c_p in V/rad *at the converter* (after the channel gain), the number a
         calibration slope gives: c_p_raw = c_p / gain. (A c_p in machine units per rad, as in
         Table 1, is c_p·mu_volts V/rad.)"""
@@ -171,7 +175,7 @@ class PotBridge:
         """True where the volts would raise SensorRail."""
         return _is_at_rail(self.channel, self.rail_fraction, volts)
 
-    def with_null(self, theta_null: float) -> "PotBridge":
+    def with_null(self, theta_null: float) -> PotBridge:
         """The same bridge with the reference pot re-nulled at ``theta_null`` rad."""
         return dataclasses.replace(self, theta_null=theta_null)
 
@@ -192,6 +196,7 @@ class StrainBridge:
     channel: AnalogChannel
     c_s: float
     rail_fraction: float = DEFAULT_RAIL_FRACTION
+    _read_consts: ClassVar[tuple[Any, ...] | None] = None   # see PotBridge
 
     def __post_init__(self) -> None:
         if not isinstance(self.channel, AnalogChannel):
@@ -208,7 +213,7 @@ class StrainBridge:
 
     @classmethod
     def from_gage_factor(cls, *, channel: AnalogChannel, gage_factor: float, excitation_v: float,
-                         rail_fraction: float = DEFAULT_RAIL_FRACTION) -> "StrainBridge":
+                         rail_fraction: float = DEFAULT_RAIL_FRACTION) -> StrainBridge:
         """Build with the specification c_s = G·e_i/4 (Eq. 24)."""
         return cls(channel=channel, c_s=bridge_factor(gage_factor, excitation_v),
                    rail_fraction=rail_fraction)
@@ -261,7 +266,7 @@ class StrainBridge:
         """True where the volts would raise OpenBridge."""
         return _is_at_rail(self.channel, self.rail_fraction, volts)
 
-    def zeroed(self, rest_volts: ArrayLike) -> "StrainBridge":
+    def zeroed(self, rest_volts: ArrayLike) -> StrainBridge:
         """A copy whose zero-strain offset is the mean of ``rest_volts`` (converter volts read
         with the beam at rest): bias removal. Raises OpenBridge if any of them sits at a rail.
 

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from drivers import _checks
-from drivers.daq import Sample
+import drivers._checks as _checks
 from drivers.faults import LimitSwitchTripped
+from drivers.sample import Sample
 
 
 @dataclass(frozen=True, kw_only=True)

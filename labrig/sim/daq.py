@@ -84,20 +84,23 @@ class RigSim(DAQ):
                 raise ConfigError("RigSim", "seed", "must be an integer >= 0", seed)
             sim = dataclasses.replace(sim, seed=int(seed))
         res = resolve(cfg, sim)
-        super().__init__(name=name, sample_check=sample_check)
+        model = TruthModel(cfg, res)
+        instruments = Instruments(cfg, res, model)
+        w = cfg.wiring
+        super().__init__(name=name, sample_check=sample_check, n_ai=instruments.n_ai,
+                         n_ao=instruments.n_ao, n_do=max(8, w.enable_bit + 1, w.brake_bit + 1),
+                         watchdog_s=w.watchdog)
         self.cfg = cfg
         self.config = sim
-        self.model = TruthModel(cfg, res)
+        self.model = model
         self.stepper = Stepper(self.model, sim.initial_angle)
-        self.instruments = Instruments(cfg, res, self.model)
+        self.instruments = instruments
         self.fixture = Fixture(self)
         self.faults = FaultSchedule()
         for f in sim.faults:
             self.faults.add(f)
         self._realtime = bool(realtime)
-        w = cfg.wiring
         self._enable_bit, self._brake_bit = w.enable_bit, w.brake_bit
-        self._n_do = max(8, w.enable_bit + 1, w.brake_bit + 1)
         self._motor_gain = cfg.signal_chain.motor_gain
         self._v_max = cfg.limits.motor_voltage
         # Device watchdog in integer ticks of the sim clock (exact; the drivers' Watchdog semantics:
@@ -120,22 +123,6 @@ class RigSim(DAQ):
         self._stuck: dict[int, float] = {}
 
     # ---- the contract's properties --------------------------------------------------------
-
-    @property
-    def n_ai(self) -> int:
-        return self.instruments.n_ai
-
-    @property
-    def n_ao(self) -> int:
-        return self.instruments.n_ao
-
-    @property
-    def n_do(self) -> int:
-        return self._n_do
-
-    @property
-    def watchdog_s(self) -> float:
-        return self.cfg.wiring.watchdog
 
     @property
     def sample_clock_hz(self) -> float:

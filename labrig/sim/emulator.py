@@ -4,8 +4,8 @@ A real rig's I/O device samples, converts and runs its watchdog on its own hardw
 exchanges frames with it. The in-process ``sim`` backend instead computes the physics on the loop's
 thread (in ``DAQ.idle``, up to ~1 ms for a sample dense with backlash and friction events). The
 emulator moves that work where a device's is: a child process owns a real-time :class:`RigSim`
-and speaks :mod:`drivers.frames` on a pseudo-terminal; the host drives it with the ordinary
-serial backend, :class:`drivers.serial_daq.SerialDAQ` — the same code that drives hardware.
+and speaks :mod:`drivers.serial.frames` on a pseudo-terminal; the host drives it with the ordinary
+serial backend, :class:`drivers.serial.SerialDAQ` — the same code that drives hardware.
 
 Each sample period the device (``DeviceEmulator.serve``):
 
@@ -53,7 +53,7 @@ import tty
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from drivers import frames
+import drivers.serial.frames as frames
 from drivers.faults import DAQFault
 from labrig.errors import BadInput
 from labrig.ostime import die_with_parent, set_timer_slack
@@ -154,7 +154,7 @@ class _TxFifo:
 
 
 class DeviceEmulator:
-    """Serves one RigSim (real time) on a file descriptor speaking :mod:`drivers.frames`."""
+    """Serves one RigSim (real time) on a file descriptor speaking :mod:`drivers.serial.frames`."""
 
     def __init__(self, sim: RigSim, fd: int, *, name: str = "labrig emulator", spin_s: float = SPIN_S,
                  parent: int | None = None, tx_limit: int = TX_LIMIT, fixture: bool = False) -> None:
@@ -239,18 +239,14 @@ class DeviceEmulator:
             raise EOFError(f"{self.name}: link closed")
         self.parser.feed(data)
         commanded = False
-        while True:
-            try:
-                fr = self.parser.next()
-            except frames.FrameError:
-                self.ignored += 1
-                continue
-            if fr is None:
-                break
+        for fr in self.parser.drain(self._ignore):
             commanded |= self._handle(*fr)
         if commanded and self.streaming:
             self.sim.idle()          # the next sample, under the command just applied
         return True
+
+    def _ignore(self, error: frames.FrameError) -> None:
+        self.ignored += 1            # bytes that are not a frame: counted, the stream goes on
 
     def _handle(self, kind: int, payload: bytes) -> bool:
         sim = self.sim

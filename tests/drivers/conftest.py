@@ -18,8 +18,8 @@ from drivers.daq import DAQ, DeviceStatus, ReadTimeout, Sample, SampleCheck, Wat
 class FakeDAQ(DAQ):
     def __init__(self, *, n_ai: int = 4, n_ao: int = 1, n_do: int = 8, watchdog_s: float = 0.1,
                  sample_check: SampleCheck | None = None) -> None:
-        super().__init__(name="fake DAQ", sample_check=sample_check)
-        self._n_ai, self._n_ao, self._n_do, self._watchdog_s = n_ai, n_ao, n_do, watchdog_s
+        super().__init__(name="fake DAQ", sample_check=sample_check, n_ai=n_ai, n_ao=n_ao,
+                         n_do=n_do, watchdog_s=watchdog_s)
         self.t = 100.0                       # virtual monotonic clock, s
         self.queue: deque[Sample] = deque()
         self.events: list[tuple] = []        # ("open",), ("write", ao tuple, do), ("close",)
@@ -29,23 +29,6 @@ class FakeDAQ(DAQ):
         self.read_error: BaseException | None = None
         self.write_error: BaseException | None = None
         self._next_seq = 0
-
-    # contract properties
-    @property
-    def n_ai(self) -> int:
-        return self._n_ai
-
-    @property
-    def n_ao(self) -> int:
-        return self._n_ao
-
-    @property
-    def n_do(self) -> int:
-        return self._n_do
-
-    @property
-    def watchdog_s(self) -> float:
-        return self._watchdog_s
 
     def now(self) -> float:
         return self.t

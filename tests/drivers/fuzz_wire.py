@@ -2,7 +2,7 @@
 to. Used by tests/drivers/test_frames_fuzz.py (a small deterministic budget) and
 benchmarks/fuzz_records.py (a large one, with counts per outcome).
 
-* ``check_parser(data, cuts)`` — ``drivers.frames.FrameParser`` fed ``data`` cut at ``cuts``:
+* ``check_parser(data, cuts)`` — ``drivers.serial.frames.FrameParser`` fed ``data`` cut at ``cuts``:
   only whole valid frames or FrameError (never another exception), each frame one that was on
   the wire byte for byte, the same frames and the same bytes discarded whatever the chunking,
   every byte accounted for (frames + discarded + still buffered), and what stays buffered at
@@ -10,13 +10,13 @@ benchmarks/fuzz_records.py (a large one, with counts per outcome).
 * ``check_embedded(before, frame, after, cuts)`` — a valid frame inside garbage is found, unless
   the garbage and the frame's own bytes happen to form another valid frame over it (then that
   one, checked by an independent scan with its own CRC).
-* ``check_serial(garbage, when, valid_before)`` — ``drivers.serial_daq.SerialDAQ`` against a
+* ``check_serial(garbage, when, valid_before)`` — ``drivers.serial.SerialDAQ`` against a
   device on a pty that sends ``garbage`` instead of its INFO or after START: the host sees
   LinkProtocol, ReadTimeout or Disconnected only (another DAQFault only for a valid SAMPLE frame
   that the garbage happens to hold), and 0 V with the outputs low is the last command the device
   receives, before STOP.
 
-The frame layout is written out here from docs/serial-protocol.md, not taken from drivers.frames:
+The frame layout is written out here from docs/serial-protocol.md, not taken from drivers.serial.frames:
 A5 5A | type | len | payload | CRC-16/XMODEM (LE) over type, len and payload.
 """
 
@@ -34,7 +34,7 @@ import tty
 
 from hypothesis import strategies as st
 
-from drivers import frames as F
+from drivers.serial import frames as F
 from drivers.faults import DAQFault, Disconnected, LinkProtocol, ReadTimeout
 
 SYNC = b"\xa5\x5a"
@@ -224,13 +224,7 @@ class GarbageDevice:
 
     def _handle(self, data: bytes) -> None:
         self.parser.feed(data)
-        while True:
-            try:
-                fr = self.parser.next()
-            except F.FrameError:
-                continue
-            if fr is None:
-                return
+        for fr in self.parser.drain():
             kind, payload = fr
             with self.lock:
                 self.received.append(fr)
@@ -264,7 +258,7 @@ class GarbageDevice:
 
 
 def check_serial(garbage_: bytes, when: str, valid_before: int) -> str:
-    from drivers.serial_daq import SerialDAQ
+    from drivers.serial import SerialDAQ
 
     master, slave = os.openpty()
     tty.setraw(slave)

@@ -1,4 +1,4 @@
-"""The serial wire protocol (drivers.frames) against independent truth.
+"""The serial wire protocol (drivers.serial.frames) against independent truth.
 
 The CRC is checked against a bitwise CRC-16/XMODEM written here from its definition (not
 ``binascii``), frames against a layout packed here by hand, and the parser against streams whose
@@ -14,8 +14,8 @@ import struct
 import numpy as np
 import pytest
 
-from drivers import frames as F
-from drivers.frames import DeviceInfo, FrameError, FrameParser
+from drivers.serial import frames as F
+from drivers.serial.frames import DeviceInfo, FrameError, FrameParser
 
 
 # ---- independent truth ---------------------------------------------------------------------

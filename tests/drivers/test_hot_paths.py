@@ -25,10 +25,9 @@ from drivers.daq import (
     Sample,
     SampleCheck,
     StaleSample,
-    _STATUS,
-    _STATUS_MAX,
 )
 from drivers.faults import OpenBridge, SensorRail
+from drivers.sample import _STATUS, _STATUS_MAX
 from drivers.sensors import PotBridge, StrainBridge
 from drivers.switches import LimitSwitch, LimitSwitchConfig
 

@@ -1,7 +1,7 @@
 """SerialDAQ against a fake labrig I/O device on a pseudo-terminal (no hardware, no network).
 
 The fake device owns the pty master: a thread reads it with ``select`` and a deadline, parses the
-host's frames with :mod:`drivers.frames`, answers HELLO with INFO, and after START streams SAMPLE
+host's frames with :mod:`drivers.serial.frames`, answers HELLO with INFO, and after START streams SAMPLE
 frames (every 1 ms, or one by one on the test's demand); it records every frame it received. The
 host (``SerialDAQ``) opens the pty slave's path through pyserial like a real port.
 """
@@ -22,7 +22,7 @@ from typing import Callable
 
 import pytest
 
-from drivers import frames as F
+from drivers.serial import frames as F
 from drivers.daq import DeviceStatus, SampleCheck
 from drivers.faults import (
     DAQFault,
@@ -34,7 +34,7 @@ from drivers.faults import (
     ReadTimeout,
     StaleSample,
 )
-from drivers.serial_daq import SerialDAQ
+from drivers.serial import SerialDAQ
 
 DEVICE_CLOCK_OFFSET = 5000.25          # device clock = host monotonic + this (a different timebase)
 RATE = 1000.0
@@ -209,14 +209,7 @@ class FakeDevice:
 
     def _handle(self, data: bytes) -> None:
         self.parser.feed(data)
-        while True:
-            try:
-                fr = self.parser.next()
-            except F.FrameError as e:
-                self.rx_errors.append(e)
-                continue
-            if fr is None:
-                return
+        for fr in self.parser.drain(self.rx_errors.append):
             kind, payload = fr
             with self._cond:
                 self.received.append(fr)

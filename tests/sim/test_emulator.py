@@ -18,7 +18,7 @@ import tty
 import numpy as np
 import pytest
 
-from drivers import frames
+from drivers.serial import frames
 from drivers.daq import DeviceStatus
 from drivers.faults import DAQFault, DeviceFault, ReadTimeout
 from labrig import config

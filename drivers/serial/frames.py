@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import binascii
 import struct
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 VERSION = 2                      # 2: INFO carries flags and the rig's name; FIXTURE and ACK
@@ -243,6 +244,22 @@ class FrameParser:
     @property
     def buffered(self) -> int:
         return len(self._buf) - self._pos
+
+    def drain(self, on_error: Callable[[FrameError], object] | None = None
+              ) -> Iterator[tuple[int, bytes]]:
+        """Every whole frame buffered, in order, until none is left. A run of discarded bytes is
+        passed to ``on_error`` (which may raise it) and skipped; without one it is just skipped
+        (it is counted in ``errors`` all the same)."""
+        while True:
+            try:
+                fr = self.next()
+            except FrameError as e:
+                if on_error is not None:
+                    on_error(e)
+                continue
+            if fr is None:
+                return
+            yield fr
 
     def next(self) -> tuple[int, bytes] | None:
         buf, pos = self._buf, self._pos

@@ -1,4 +1,4 @@
-"""``SerialDAQ``: the DAQ contract over a serial link, speaking :mod:`drivers.frames`.
+"""``SerialDAQ``: the DAQ contract over a serial link, speaking :mod:`drivers.serial.frames`.
 
 The device samples on its own clock and streams one SAMPLE frame per sample; the host sends one
 CMD frame per write. pyserial opens and configures the port (raw mode, baud rate, an exclusive
@@ -29,12 +29,17 @@ import os
 import select
 import struct
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from drivers import frames
-from drivers.daq import DAQ, Sample, SampleCheck
+import drivers.serial.frames as frames
+from drivers.daq import DAQ, SampleCheck
 from drivers.faults import Disconnected, LinkProtocol, ReadTimeout
+from drivers.sample import Sample
+
+if TYPE_CHECKING:  # pyserial is imported where the port is opened: drivers import without it
+    from serial import Serial
 
 _read, _write = os.read, os.write
 _monotonic = time.monotonic
@@ -65,18 +70,17 @@ class SerialDAQ(DAQ):
                  sample_rate_hz: float | None = None, baudrate: int = 921600, open_timeout: float = 2.0,
                  name: str = "serial rig", sample_check: SampleCheck | None = None,
                  rig: str | None = None) -> None:
-        super().__init__(name=name, sample_check=sample_check)
+        super().__init__(name=name, sample_check=sample_check, n_ai=int(n_ai), n_ao=int(n_ao),
+                         n_do=int(n_do), watchdog_s=float(watchdog_s))
         self.port_name = str(port)
         self.rig = rig
-        self._n_ai, self._n_ao, self._n_do = int(n_ai), int(n_ao), int(n_do)
-        self._watchdog_s = float(watchdog_s)
         self._rate = None if sample_rate_hz is None else float(sample_rate_hz)
         self.baudrate = int(baudrate)
         self.open_timeout = float(open_timeout)
         self.info: frames.DeviceInfo | None = None
-        self._port = None
+        self._port: Serial | None = None
         self._fd = -1
-        self._poll = None
+        self._poll = select.poll()           # replaced by one on the port's fd at open
         self._parser = frames.FrameParser()
         self._offset = 0.0                   # host monotonic − device clock, s
         self._seq_base = 0
@@ -85,22 +89,6 @@ class SerialDAQ(DAQ):
         self._pending: Sample | None = None   # the newest sample, kept by skip_to_newest
 
     # ---- the contract's properties ---------------------------------------------------------
-
-    @property
-    def n_ai(self) -> int:
-        return self._n_ai
-
-    @property
-    def n_ao(self) -> int:
-        return self._n_ao
-
-    @property
-    def n_do(self) -> int:
-        return self._n_do
-
-    @property
-    def watchdog_s(self) -> float:
-        return self._watchdog_s
 
     @property
     def sample_clock_hz(self) -> float | None:
@@ -147,17 +135,14 @@ class SerialDAQ(DAQ):
         self._pending = None
         while True:
             more = self._fill(0.0)
-            while True:
-                try:
-                    fr = self._parser.next()
-                except frames.FrameError as e:
-                    raise LinkProtocol(f"{self.name}: {e} on {self.port_name}") from None
-                if fr is None:
-                    break
-                if fr[0] == _SAMPLE:
-                    out.append(self._sample(fr[1]))
+            for kind, payload in self._parser.drain(self._corrupt):
+                if kind == _SAMPLE:
+                    out.append(self._sample(payload))
             if not more:
                 return out
+
+    def _corrupt(self, e: frames.FrameError) -> None:
+        raise LinkProtocol(f"{self.name}: {e} on {self.port_name}") from None
 
     @property
     def link_errors(self) -> int:
@@ -251,12 +236,13 @@ class SerialDAQ(DAQ):
         import serial  # pyserial; here so that the drivers package imports without it
 
         try:
-            self._port = serial.serial_for_url(self.port_name, baudrate=self.baudrate, timeout=0,
-                                               write_timeout=1.0, exclusive=True)
+            port = serial.serial_for_url(self.port_name, baudrate=self.baudrate, timeout=0,
+                                         write_timeout=1.0, exclusive=True)
         except (serial.SerialException, ValueError) as e:
             raise Disconnected(f"{self.name}: cannot open {self.port_name}: {e}") from None
+        self._port = port
         try:
-            self._fd = self._port.fileno()
+            self._fd = port.fileno()
             self._poll = select.poll()
             self._poll.register(self._fd, select.POLLIN | select.POLLPRI)
         except (AttributeError, OSError, ValueError, io.UnsupportedOperation) as e:
@@ -267,6 +253,8 @@ class SerialDAQ(DAQ):
     def _handshake(self) -> frames.DeviceInfo:
         """STOP, HELLO, the INFO awaited and checked (``self.info``, None if it fails)."""
         self.info = None
+        if self._port is None:
+            raise Disconnected(f"{self.name}: {self.port_name} is not open")
         self._port.reset_input_buffer()
         self._parser.clear()
         self._send(frames.frame(frames.STOP))

@@ -1,0 +1,148 @@
+"""What a device reports: one :class:`Sample` per acquisition and its :class:`DeviceStatus` bits.
+
+The contract's data, below the contract itself (:mod:`drivers.daq`) and its typed faults
+(:mod:`drivers.faults`), which both carry samples: neither imports the other for them.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+import drivers._checks as _checks
+
+_isfinite = math.isfinite
+
+__all__ = ["DeviceStatus", "Sample", "describe_status"]
+
+
+class DeviceStatus(enum.IntFlag):
+    """Status bits a device reports with each sample. ``OK`` (0) means no fault.
+
+    Backends map their device's own bits onto these; a bit with no equivalent is kept as an
+    unnamed bit (>= 0x100) rather than dropped, so it still counts as a fault.
+    """
+
+    OK = 0
+    AMP_FAULT = 0x01         # power amplifier reports a fault (overcurrent, overtemperature)
+    OVERRANGE = 0x02         # an ADC input is beyond its conversion range
+    WATCHDOG_TRIPPED = 0x04  # no write within watchdog_s: the device zeroed its outputs
+    BUFFER_OVERRUN = 0x08    # the device's sample FIFO overflowed (samples lost on the device)
+    COMM_ERROR = 0x10        # CRC/framing errors or a bus error counter above its threshold
+    SUPPLY_FAULT = 0x20      # a supply rail (sensor excitation, amplifier) is out of tolerance
+    ESTOP = 0x40             # a hardware emergency stop is active
+
+
+def describe_status(status: int) -> str:
+    """``'AMP_FAULT|WATCHDOG_TRIPPED'`` for the set bits (unnamed bits as hex), ``'OK'`` for 0.
+
+    Spelled out here because ``str()`` of an IntFlag differs between Python 3.10 and 3.11.
+    """
+    status = int(status)
+    if status == 0:
+        return "OK"
+    names = []
+    rest = status
+    for member in DeviceStatus:
+        if member.value and status & member.value:
+            names.append(str(member.name))  # a member of a flag enum always has its name
+            rest &= ~member.value
+    if rest:
+        names.append(hex(rest))
+    return "|".join(names)
+
+
+_STATUS: dict[int, DeviceStatus] = {0: DeviceStatus.OK}
+"""``DeviceStatus(bits)`` by bits: building an IntFlag member costs about a microsecond, and a
+device reports the same few status words over and over (almost always 0)."""
+_STATUS_MAX = 1024  # a device sending ever-new words must not grow the cache without bound
+
+
+def _status(bits: int) -> DeviceStatus:
+    st = _STATUS.get(bits)
+    if st is None:
+        st = DeviceStatus(bits)
+        if len(_STATUS) < _STATUS_MAX:
+            _STATUS[bits] = st
+    return st
+
+
+@dataclass(frozen=True, init=False)
+class Sample:
+    """One acquisition from the device.
+
+    t:      timestamp, s, on the DAQ's monotonic timebase (:meth:`DAQ.now`)
+    seq:    sequence number, +1 per sample on the device (a gap means samples were lost)
+    ai:     analog-input volts at the converter, one per channel (read-only float64 array)
+    di:     digital inputs as a bit field (bit k = input line k)
+    status: device status bits (:class:`DeviceStatus`)
+    """
+
+    t: float
+    seq: int
+    ai: np.ndarray
+    di: int = 0
+    status: DeviceStatus = DeviceStatus.OK
+
+    # Written out instead of the generated __init__ + __post_init__ because a backend builds one
+    # of these every tick: each field is validated and stored once (the generated pair stored
+    # each twice), plain floats and ints skip the numbers ABC checks, and the fields go straight
+    # into the instance dict (what the frozen dataclass's object.__setattr__ would do, slower).
+    # Checks, their order and their messages are those of the _checks helpers.
+    def __init__(self, t: float, seq: int, ai: np.ndarray, di: int = 0,
+                 status: DeviceStatus | int = DeviceStatus.OK) -> None:
+        if type(t) is not float or not _isfinite(t):
+            t = _checks.finite("Sample", "t", t)
+        if type(seq) is not int or seq < 0:
+            seq = _checks.integer("Sample", "seq", seq, lo=0)
+        if type(di) is not int or di < 0:
+            di = _checks.integer("Sample", "di", di, lo=0)
+        if type(status) is not int or status < 0:
+            status = _checks.integer("Sample", "status", status, lo=0)
+        try:
+            arr = np.array(ai, dtype=np.float64)  # a copy: the caller's buffer may be reused
+        except (TypeError, ValueError):
+            raise ValueError(f"Sample: ai must be a sequence of volts, got {ai!r}") from None
+        if arr.ndim != 1:
+            raise ValueError(f"Sample: ai must be one-dimensional, got shape {arr.shape}")
+        # _checks.all_finite, inlined (the sum test is exact: see there).
+        if not ((arr.shape[0] <= 64 and _isfinite(sum(arr.tolist()))) or _checks.all_finite(arr)):
+            k = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise ValueError(f"Sample: ai[{k}] must be finite volts, got {float(arr[k])!r} (seq {seq})")
+        arr.setflags(write=False)
+        st = _STATUS.get(status)
+        d = self.__dict__
+        d["t"] = t
+        d["seq"] = seq
+        d["ai"] = arr
+        d["di"] = di
+        d["status"] = st if st is not None else _status(status)
+
+    def __post_init__(self) -> None:
+        # Only a dataclass *subclass* with a generated __init__ gets here: validate the same way.
+        Sample.__init__(self, self.t, self.seq, self.ai, self.di, self.status)
+
+    # The generated __eq__ would compare arrays element-wise and fail on truth-testing.
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Sample):
+            return NotImplemented
+        return (self.t == other.t and self.seq == other.seq and self.di == other.di
+                and self.status == other.status and np.array_equal(self.ai, other.ai))
+
+    def __hash__(self) -> int:
+        return hash((self.t, self.seq, self.ai.tobytes(), self.di, int(self.status)))
+
+    @property
+    def n_ai(self) -> int:
+        """Number of analog-input channels in this sample."""
+        return int(self.ai.shape[0])
+
+    def bit(self, k: int) -> bool:
+        """Digital input line ``k`` (True = high)."""
+        _checks.integer("Sample.bit", "k", k, lo=0)
+        return bool((self.di >> k) & 1)
+
+
