@@ -41,8 +41,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from hypothesis import strategies as st
 from fuzz_guard import hang_guard as _hang_guard
+from hypothesis import strategies as st
 
 HANG_S = 30.0        # a design takes ~0.1 s, a 0.2-s virtual slew ~0.3 s: only a hang gets near this
 RIGS = ("steel-beam", "solar-panel")

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-control = pytest.importorskip("control")  # the test extra installs it; an oracle independent of scipy's CARE
-
 from labrig import config
 from labrig.control import design, modal_table
 from labrig.control.simulate import slew_linear
+
+# The test extra installs python-control: an oracle independent of scipy's CARE.
+control = pytest.importorskip("control")
 
 RIGS = ["steel-beam", "solar-panel"]
 
@@ -24,7 +25,8 @@ def test_care_residual_and_state_gain_match_python_control(rig):
     Qx = d.C.T @ d.Q @ d.C
     K, S, E = control.lqr(d.A, d.B, 0.5 * (Qx + Qx.T), d.R)
     np.testing.assert_allclose(d.K, K, rtol=1e-8, atol=1e-12 * np.abs(K).max())
-    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(d.Abar)), np.sort_complex(E), rtol=1e-7)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(d.Abar)), np.sort_complex(E),
+                               rtol=1e-7)
 
 
 def test_output_gains_reproduce_the_state_gain_through_c():
@@ -37,12 +39,13 @@ def test_angle_gain_is_the_rigid_body_closed_form_and_reproduces_table_3(rig):
     d = design(rig)
     expect = -np.sqrt(d.Q[0, 0] / d.R[0, 0])
     assert d.g_ss[0] == pytest.approx(expect, rel=1e-4)
-    # With the inferred scale s this is Table 3's angle gain (the scale is inferred from exactly this).
+    # With the inferred scale s this is Table 3's angle gain (s is inferred from exactly this).
     assert d.g_ss[0] == pytest.approx(rig.paper.gains[0], rel=2e-3)
 
 
 def test_angle_only_feedback_leaves_the_decoupled_steel_beam_undamped():
-    # Table 4, upper half: the grounded coupling terms leave no path from the hub to the beam's damping.
+    # Table 4, upper half: the grounded coupling terms leave no path from the hub to the beam's
+    # damping.
     d = design(config.load("steel-beam"), feedback="angle")
     modes, real = d.closed_loop_modes()
     assert len(modes) == 3
@@ -53,7 +56,8 @@ def test_angle_only_feedback_leaves_the_decoupled_steel_beam_undamped():
 
 
 def test_paper_gains_damp_the_steel_beam_with_strain_feedback():
-    # Closing Table 3's gains on the model (κ = 27 V/MU) damps every flexible mode once strains are fed back.
+    # Closing Table 3's gains on the model (κ = 27 V/MU) damps every flexible mode once strains are
+    # fed back.
     cfg = config.load("steel-beam")
     d = design(cfg)
     g = np.concatenate([cfg.paper.gains, np.zeros(4)])
@@ -83,12 +87,14 @@ def test_torque_shaping_places_the_torque_pole_at_the_table_3_constant():
 
 def test_torque_shaping_with_table_3_gains_is_the_closed_loop_torque_equation():
     """Fig. 7: u̇ = a·u + g·e with a = −6.5 1/s and g case 2's Table 3 gains. For a constant e the
-    command is the closed form u(t) = (g·e/−a)(1 − e^{a t}), one sample late (u holds over a tick)."""
+    command is the closed form u(t) = (g·e/−a)(1 − e^{a t}), one sample late (u holds over a
+    tick)."""
     from labrig.control.law import ControlLaw, LawOptions
 
     cfg = config.load("solar-panel")
     dt = 1e-3
-    law = ControlLaw(design(cfg), dt, LawOptions(feedback="all", gains="paper", torque_shaping=True))
+    law = ControlLaw(design(cfg), dt,
+                     LawOptions(feedback="all", gains="paper", torque_shaping=True))
     e = np.array([0.05, 0.01, -0.02, 0.004])
     law.reset(e)
     u = np.array([law.step(k * dt, e) for k in range(3001)])
@@ -99,8 +105,8 @@ def test_torque_shaping_with_table_3_gains_is_the_closed_loop_torque_equation():
 
 
 def test_terminal_law_equals_an_independent_riccati_recursion_far_from_tf():
-    """P_ss + Z_m⁻¹(t) (Eq. 40) against a backward discrete Riccati recursion on a fine grid with a stiff
-    terminal penalty ρ·(HC)ᵀ(HC): an independent solver of the same constrained problem."""
+    """P_ss + Z_m⁻¹(t) (Eq. 40) against a backward discrete Riccati recursion on a fine grid with a
+    stiff terminal penalty ρ·(HC)ᵀ(HC): an independent solver of the same constrained problem."""
     from labrig.control.simulate import zoh
 
     cfg = config.load("solar-panel").replace(controller={"H": "identity"})   # the paper's rank-4 H
@@ -125,7 +131,8 @@ def test_terminal_law_equals_an_independent_riccati_recursion_far_from_tf():
 
 @pytest.mark.parametrize("absolute", [False, True])
 def test_time_varying_law_meets_the_terminal_constraint_on_a_fast_slew(absolute):
-    # Steel beam 45° in 0.5 s: the constant gains miss; Eqs. 40–41 (ending with the frozen multiplier) do not.
+    # Steel beam 45° in 0.5 s: the constant gains miss; Eqs. 40–41 (ending with the frozen
+    # multiplier) do not.
     cfg = config.load("steel-beam").replace(controller={"H": "identity"})   # the paper's rank-4 H
     d = design(cfg)
     angle = cfg.controller.slew_angle
@@ -133,7 +140,8 @@ def test_time_varying_law_meets_the_terminal_constraint_on_a_fast_slew(absolute)
     tv = slew_linear(d, t_f=0.5, absolute=absolute)
     const = slew_linear(d, t_f=0.5, time_varying=False, absolute=absolute)
     # H e(t_f) − ψ, expressed as angle (e_1/c_p) and as strains in the same angular scale.
-    err_tv = np.abs(tv.e[-1] - np.r_[target, 0, 0, 0]) / np.r_[cfg.signal_chain.c_p, cfg.signal_chain.c_s]
+    scale = np.r_[cfg.signal_chain.c_p, cfg.signal_chain.c_s]
+    err_tv = np.abs(tv.e[-1] - np.r_[target, 0, 0, 0]) / scale
     err_const = abs(const.e[-1][0] - target) / cfg.signal_chain.c_p
     assert err_tv.max() <= 1e-3 * angle
     assert err_const > 0.2 * angle
@@ -188,10 +196,12 @@ def test_unstable_poles_finds_negative_damping_and_right_half_plane_poles_only()
         w = 2 * np.pi * f_hz
         return np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
 
-    A = sla.block_diag(pair(0.5, 0.02), pair(7.0, -0.03), pair(3.0, 0.0), [[0.0]], [[0.4]], [[-2.0]])
+    A = sla.block_diag(pair(0.5, 0.02), pair(7.0, -0.03), pair(3.0, 0.0),
+                       [[0.0]], [[0.4]], [[-2.0]])
     modes, real = unstable_poles(A)
-    assert len(modes) == 1 and modes[0].frequency_hz == pytest.approx(7.0) and modes[0].damping_percent == \
-        pytest.approx(-3.0)
+    assert (len(modes) == 1 and modes[0].frequency_hz == pytest.approx(7.0)
+            and modes[0].damping_percent == pytest.approx(-3.0))
     assert real == [pytest.approx(0.4)]        # not the rigid pole at 0, nor the undamped 3 Hz pair
     assert is_unstable({"frequency_hz": 1.0, "damping_percent": -1e-3})
-    assert not is_unstable({"frequency_hz": 1.0, "damping_percent": -1e-14})    # rounding of an undamped mode
+    # -1e-14 is the rounding of an undamped mode.
+    assert not is_unstable({"frequency_hz": 1.0, "damping_percent": -1e-14})

@@ -10,8 +10,8 @@ from labrig.model import CantileverModes, build_plant, cantilever_roots
 
 def test_cantilever_roots_match_the_closed_form_table():
     # Roots of cos βℓ cosh βℓ = −1 as tabulated (Blevins): 1.87510, 4.69409, 7.85476, 10.99554.
-    np.testing.assert_allclose(cantilever_roots(4), [1.875104069, 4.694091133, 7.854757438, 10.995540735],
-                               rtol=1e-9)
+    np.testing.assert_allclose(cantilever_roots(4),
+                               [1.875104069, 4.694091133, 7.854757438, 10.995540735], rtol=1e-9)
     b = cantilever_roots(12)
     # cos βℓ cosh βℓ = −1 written without overflow: cos βℓ + 1/cosh βℓ = 0.
     np.testing.assert_allclose(np.cos(b) + 1.0 / np.cosh(b), 0.0, atol=1e-14)
@@ -20,7 +20,8 @@ def test_cantilever_roots_match_the_closed_form_table():
 def test_steel_beam_open_loop_frequencies_within_0p1_percent_of_the_closed_form():
     cfg = config.load("steel-beam")
     p = build_plant(cfg)
-    # ω_i = (β_iℓ)² √(EI/(ρℓ⁴)) with the rig's own numbers, and the paper's 0.6748 / 4.2287 / 11.840 Hz.
+    # ω_i = (β_iℓ)² √(EI/(ρℓ⁴)) with the rig's own numbers, and the paper's 0.6748 / 4.2287 /
+    # 11.840 Hz.
     EI, rho, L = 0.7060, 0.4792, 1.0033
     closed = np.array([1.87510, 4.69409, 7.85476]) ** 2 * np.sqrt(EI / (rho * L**4)) / (2 * np.pi)
     np.testing.assert_allclose(p.omega / (2 * np.pi), closed, rtol=1e-5)
@@ -35,14 +36,22 @@ def test_steel_beam_open_loop_frequencies_within_0p1_percent_of_the_closed_form(
 def test_mode_integrals_match_quadrature_to_1e10(n):
     L = 1.7
     m = CantileverModes(L, n)
+
+    def f(x, i):
+        return m.phi(x)[i]
+
+    def integral(g, *args):
+        # The mode indices go through quad's args, so no closure holds a loop variable.
+        return quad(g, 0, L, args=args, limit=500, epsabs=1e-13, epsrel=1e-13)[0]
+
     for i in range(n):
-        f = lambda x: m.phi(x)[i]
-        opts = dict(limit=500, epsabs=1e-13, epsrel=1e-13)
-        assert quad(lambda x: f(x) ** 2, 0, L, **opts)[0] == pytest.approx(L, rel=1e-10)
-        assert quad(lambda x: x * f(x), 0, L, **opts)[0] == pytest.approx(m.first_moment()[i], rel=1e-10, abs=1e-12)
-        assert quad(lambda x: m.ddphi(x)[i] ** 2, 0, L, **opts)[0] == pytest.approx(m.beta[i] ** 4 * L, rel=1e-10)
+        assert integral(lambda x, i: f(x, i) ** 2, i) == pytest.approx(L, rel=1e-10)
+        assert integral(lambda x, i: x * f(x, i), i) == pytest.approx(m.first_moment()[i],
+                                                                      rel=1e-10, abs=1e-12)
+        assert integral(lambda x, i: m.ddphi(x)[i] ** 2, i) == pytest.approx(m.beta[i] ** 4 * L,
+                                                                             rel=1e-10)
         for j in range(i):
-            assert abs(quad(lambda x: f(x) * m.phi(x)[j], 0, L, **opts)[0]) < 1e-10 * L
+            assert abs(integral(lambda x, i, j: f(x, i) * f(x, j), i, j)) < 1e-10 * L
 
 
 def test_mode_shapes_satisfy_the_clamped_free_boundary_conditions():
@@ -50,7 +59,8 @@ def test_mode_shapes_satisfy_the_clamped_free_boundary_conditions():
     np.testing.assert_allclose(m.phi(0.0), 0, atol=1e-12)
     np.testing.assert_allclose(m.dphi(0.0), 0, atol=1e-11)
     np.testing.assert_allclose(m.ddphi(2.0) / m.beta**2, 0, atol=1e-10)     # no moment at the tip
-    np.testing.assert_allclose(np.abs(m.phi(2.0)), 2.0, rtol=1e-10)         # tip value ±2 in this normalisation
+    # The tip value is ±2 in this normalisation.
+    np.testing.assert_allclose(np.abs(m.phi(2.0)), 2.0, rtol=1e-10)
     # Curvature from the analytic second derivative agrees with a finite difference of φ.
     x, h = 0.7, 1e-4
     fd = (m.phi(x + h) - 2 * m.phi(x) + m.phi(x - h)) / h**2
@@ -63,10 +73,12 @@ def test_mass_matrix_and_motor_terms_follow_eq_19():
     rho, L = cfg.beam.rho, cfg.beam.length
     mot = cfg.motor
     assert p.M[0, 0] == pytest.approx(rho * L**3 / 3 + mot.I_m * mot.N_g**2, rel=1e-12)
-    c = [quad(lambda x: rho * x * p.modes.phi(x)[i], 0, L, epsabs=1e-13)[0] for i in range(3)]
+    c = [quad(lambda x, i: rho * x * p.modes.phi(x)[i], 0, L, args=(i,), epsabs=1e-13)[0]
+         for i in range(3)]
     np.testing.assert_allclose(p.M[1:, 0], c, rtol=1e-10)
     np.testing.assert_allclose(p.M[0, 1:], c, rtol=1e-10)          # coupled
-    assert p.D[0, 0] == pytest.approx((mot.k_t * mot.k_b / mot.R_a + mot.c_v) * mot.N_g**2, rel=1e-12)
+    assert p.D[0, 0] == pytest.approx((mot.k_t * mot.k_b / mot.R_a + mot.c_v) * mot.N_g**2,
+                                      rel=1e-12)
     assert p.b[0] == pytest.approx(mot.N_g * mot.k_t / mot.R_a, rel=1e-12)
     # c_v is "4 % of the back-EMF term".
     assert mot.c_v == pytest.approx(0.04 * mot.k_t * mot.k_b / mot.R_a, rel=1e-3)
@@ -76,7 +88,8 @@ def test_mass_matrix_and_motor_terms_follow_eq_19():
 
 def test_measurement_matrix_is_eq_26_at_any_gauge_positions():
     cfg = config.load("steel-beam")
-    cfg2 = cfg.replace(beam={"gauges": [0.1, 0.35, 0.6, 0.9]}, signal_chain={"c_s": [1.0, 2.0, 3.0, 4.0]},
+    cfg2 = cfg.replace(beam={"gauges": [0.1, 0.35, 0.6, 0.9]},
+                       signal_chain={"c_s": [1.0, 2.0, 3.0, 4.0]},
                        wiring={"strain_channels": [1, 2, 3, 4]}, controller={"Q": [1.0] * 10})
     p = build_plant(cfg2, n_modes=4)
     x = np.array([0.1, 0.35, 0.6, 0.9]) * cfg.beam.length

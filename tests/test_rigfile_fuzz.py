@@ -4,17 +4,17 @@ swapped, sections nested, YAML 1.1 forms, tags, alias bombs, deep nesting, huge 
 stop on an interlock, exit 3) or print one line and exit 2 — never exit 1, a traceback, a warning
 or a hang — and what no rig file can hold is refused (tests/fuzz_rigfiles.py: harness and oracle).
 
-A small deterministic budget here; ``python -P benchmarks/fuzz.py --harness rigfiles`` runs a large one."""
+A small deterministic budget here; ``python -P benchmarks/fuzz.py --harness rigfiles`` runs a
+large one."""
 
 from __future__ import annotations
 
 from collections import Counter
 
+import fuzz_rigfiles as fz
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-import fuzz_rigfiles as fz
 
 SUITE = settings(max_examples=60, derandomize=True, database=None, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -48,7 +48,8 @@ def test_the_harness_reaches_both_outcomes_and_its_oracle_bites(work):
     ([("bigint", ("model", "n_modes"), 4300)], "bigint"),
     ([("raw", ("controller", "slew_time"), "1:30")], "controller.slew_time not a finite number"),
     ([("set", ("name",), "")], "name"),
-    ([("set", ("sim", "truth_modes"), 100_000)], None),        # refused by labrig's bound, not the oracle's
+    # refused by labrig's bound, not the oracle's
+    ([("set", ("sim", "truth_modes"), 100_000)], None),
     ([("raw", ("beam", "h"), "1e-3")], None),                  # a float in YAML 1.2: may be valid
 ])
 def test_the_oracle_says_what_must_be_refused(muts, refused):
