@@ -6,8 +6,10 @@ constants that calibration has to find, noise, and injected faults. The design m
 it. Validation uses :func:`labrig.schema.build`, so a bad key reads like every other rig-file
 error: ``steel-beam.yaml: sim.backlash.gap must be > 0, got -0.1`` (ConfigError, exit 2).
 
-This module imports only :mod:`labrig.schema` / :mod:`labrig.errors` (never ``labrig.config``),
-so ``labrig.config`` may import it to type ``RigConfig.sim`` without an import cycle.
+This module imports only :mod:`labrig.schema`, :mod:`labrig.errors` and the fault schema
+(:mod:`labrig.sim.faults`) — never ``labrig.config``: it checks a section against a rig typed as
+the :class:`RigFile` protocol, so ``labrig.config`` may import it to validate ``sim:`` at load
+without an import cycle.
 
 Defaults (no ``sim:`` section) are a *clean* simulated rig: 6 truth modes, motor with back-EMF and
 gear drag, no structural damping, no backlash, friction, drag, noise or offsets, 16-bit
@@ -18,14 +20,35 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from labrig.errors import ConfigError
 from labrig.schema import build, spec
 from labrig.sim.faults import KINDS, Fault
 
-if TYPE_CHECKING:  # only for annotations; importing labrig.config here would be a cycle
-    from labrig.config import RigConfig
+
+class RigFile(Protocol):
+    """The parts of a rig (``labrig.config.RigConfig``) that a ``sim:`` section is checked against:
+    the protocol, not the class, because ``labrig.config`` imports this module to validate the
+    section at load."""
+
+    @property
+    def source(self) -> str: ...
+    @property
+    def sim(self) -> Any: ...
+    @property
+    def n_gauges(self) -> int: ...
+    @property
+    def beam(self) -> Any: ...
+    @property
+    def motor(self) -> Any: ...
+    @property
+    def signal_chain(self) -> Any: ...
+    @property
+    def limits(self) -> Any: ...
+    @property
+    def wiring(self) -> Any: ...
+
 
 # Bounds of the sim: section (each check states its bound). The simulator's cost per sample grows
 # with the truth modes (~4 ms a sample at 30: not a rig that runs at 1 kHz), its memory with the
@@ -182,7 +205,7 @@ class Resolved:
     drift: tuple[float, ...]
 
 
-def sim_config(cfg: "RigConfig", section: Any = None) -> SimConfig:
+def sim_config(cfg: RigFile, section: Any = None) -> SimConfig:
     """Validate a rig's ``sim:`` section (``cfg.sim``, or ``section`` if given).
 
     Accepts the raw mapping (``RigConfig.sim`` is a dict today) or an already built SimConfig.
@@ -198,7 +221,7 @@ def sim_config(cfg: "RigConfig", section: Any = None) -> SimConfig:
     return sim
 
 
-def resolve(cfg: "RigConfig", sim: SimConfig, src: str | None = None) -> Resolved:
+def resolve(cfg: RigFile, sim: SimConfig, src: str | None = None) -> Resolved:
     """Cross-check ``sim`` against the rig and expand its per-sensor lists (ConfigError if wrong).
 
     ``src`` names the file in messages (default ``cfg.source``; pass it when calling from
@@ -252,7 +275,7 @@ def resolve(cfg: "RigConfig", sim: SimConfig, src: str | None = None) -> Resolve
     )
 
 
-def check_fault(cfg: "RigConfig", fault: Fault, src: str = "inject") -> Fault:
+def check_fault(cfg: RigFile, fault: Fault, src: str = "inject") -> Fault:
     """Validate a programmatic Fault (``RigSim.inject``) as if it were in the rig file."""
     if not isinstance(fault, Fault):
         raise ConfigError(src, "fault", "must be a labrig.sim.Fault", fault)

@@ -22,14 +22,22 @@ tests do them through ``rig_sim.fixture``. The mechanics change at the current s
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from labrig.errors import BadInput
+from labrig.sim.physics import TruthModel
+from labrig.sim.stepper import Stepper
 
-if TYPE_CHECKING:
-    from labrig.sim.daq import RigSim
+
+class Mechanics(Protocol):
+    """What a fixture acts on: the sim's truth model, its stepper, and the sample it computed ahead
+    (``RigSim``; typed against this so that the fixture need not import the DAQ that holds it)."""
+
+    model: TruthModel
+    stepper: Stepper
+    _ready: Any
 
 
 def _finite(what: str, v: float) -> float:
@@ -41,7 +49,7 @@ def _finite(what: str, v: float) -> float:
 class Fixture:
     """The fixtures of one :class:`~labrig.sim.daq.RigSim` (``rig_sim.fixture``)."""
 
-    def __init__(self, sim: "RigSim") -> None:
+    def __init__(self, sim: Mechanics) -> None:
         self._sim = sim
         self._force = 0.0
 
