@@ -1,4 +1,5 @@
-"""Fuzz harness for rig files: hypothesis strategies of mutated rig files and the promise each is held to.
+"""Fuzz harness for rig files: hypothesis strategies of mutated rig files, and the promise each is
+held to.
 
 The promise: ``labrig design --rig F --json`` and a short ``labrig slew --rig F --virtual --duration
 0.2 --no-record --json`` (labrig.cli.main, in this process) each exit 0 with a valid result (the
@@ -12,12 +13,14 @@ an empty or control-character name, a required section dropped.
 Used by tests/test_rigfile_fuzz.py (a small deterministic budget) and benchmarks/fuzz.py (a large
 one, with counts per outcome). A mutation is a plain tuple, so a failure prints what was done:
 
-* ``("set", path, value)`` / ``("scale", path, factor)`` / ``("drop", path)`` / ``("swap", path, kind)``
-  — a value at ``path`` (a tuple of keys and indices; keys the file leaves at their defaults too)
-  replaced by an extreme, scaled, removed, or its type changed;
-* ``("nest", section, into)`` — a whole section moved inside another (``into`` None: inside itself);
+* ``("set", path, value)`` / ``("scale", path, factor)`` / ``("drop", path)`` /
+  ``("swap", path, kind)`` — a value at ``path`` (a tuple of keys and indices; keys the file
+  leaves at their defaults too) replaced by an extreme, scaled, removed, or its type changed;
+* ``("nest", section, into)`` — a whole section moved inside another (``into`` None: inside
+  itself);
 * ``("dup", path, same)`` — the key at ``path`` given twice, with the same value or another;
-* ``("raw", path, text)`` — the value written as YAML text: ``1:30``, ``1e-3``, ``yes``, ``010``, a tag, ...;
+* ``("raw", path, text)`` — the value written as YAML text: ``1:30``, ``1e-3``, ``yes``, ``010``, a
+  tag, ...;
 * ``("bomb", path, levels)`` — the value an alias of a billion-laughs tree ``levels`` deep;
 * ``("deep", path, depth)`` — the value a list nested ``depth`` deep;
 * ``("bigint", path, digits)`` — the value an integer of ``digits`` digits;
@@ -44,13 +47,14 @@ import yaml
 from fuzz_guard import hang_guard as _hang_guard
 from hypothesis import strategies as st
 
-HANG_S = 30.0        # a design takes ~0.1 s, a 0.2-s virtual slew ~0.3 s: only a hang gets near this
+HANG_S = 30.0        # a design and a 0.2-s virtual slew take a fraction of a second: only a hang
+                     # gets near this
 RIGS = ("steel-beam", "solar-panel")
 DESIGN = ["design", "--json"]
 SLEW = ["slew", "--virtual", "--duration", "0.2", "--no-record", "--rerun", "off", "--json"]
 MAX_LINE = 600       # one error line, bounded (labrig's own bounds give ~400 at most)
-SECTIONS = ("beam", "model", "motor", "signal_chain", "controller", "limits", "wiring", "paper", "calibration",
-            "bias_removal", "sim")
+SECTIONS = ("beam", "model", "motor", "signal_chain", "controller", "limits", "wiring", "paper",
+            "calibration", "bias_removal", "sim")
 REQUIRED = ("name", "beam", "motor", "signal_chain", "controller", "limits")
 
 
@@ -101,24 +105,30 @@ PATHS = _schema_paths()
 NUMERIC = {p for p, t in PATHS if t in ("float", "int")}
 COUNTS = {p for p, t in PATHS if t == "int"}
 EXTREMES = (0, -0.0, 1, -1, 2, 3, 0.5, 100, 2000, 10**6, 10**7, 2**30, 2**31, 2**63, 10**30,
-            1e-300, -1e-300, 5e-324, 1e-12, 1e12, 1e300, 1e308, -1e308, math.nan, math.inf, -math.inf,
+            1e-300, -1e-300, 5e-324, 1e-12, 1e12, 1e300, 1e308, -1e308,
+            math.nan, math.inf, -math.inf,
             "", " ", "x", "nan", "1:30", "yes", "/etc/passwd", "a\x01b", "rig\nname", "x" * 5000,
             True, False, None, [], {}, [1.0, 2.0], [0.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.0] * 1000,
             [[1.0, 0.0, 0.0, 0.0]], [[1, 0, 0, 0], [2, 0, 0, 0]])
 FACTORS = (0.0, 1e-9, 1e-3, 0.5, 0.99, 1.01, 2.0, 1e3, 1e9, -1.0)
-RAW = ("1:30", "1:30:00", "1e-3", "1E3", "2.5e+2", "0x10", "0o17", "010", "1_000", ".inf", "-.inf", ".nan", "~",
-       "yes", "off", "2024-01-01", "!!binary aGVsbG8=", "!!python/object/apply:os.system ['true']", "!foo 1",
+RAW = ("1:30", "1:30:00", "1e-3", "1E3", "2.5e+2", "0x10", "0o17", "010", "1_000",
+       ".inf", "-.inf", ".nan", "~", "yes", "off", "2024-01-01",
+       "!!binary aGVsbG8=", "!!python/object/apply:os.system ['true']", "!foo 1",
        "*undefined", '"a\\x01"', "&x 1", "[1, 2", "{a: 1}", "- 1")
-FAULTS = ([{"kind": "stuck", "channel": 1}], [{"kind": "disconnect", "at": 0.1}], [{"kind": "drop", "count": 10**6}], [{"kind": "drop", "count": 10_000}],
+FAULTS = ([{"kind": "stuck", "channel": 1}], [{"kind": "disconnect", "at": 0.1}],
+          [{"kind": "drop", "count": 10**6}], [{"kind": "drop", "count": 10_000}],
           [{"kind": "late", "count": 3, "delay": 1e9}], [{"kind": "stuck", "channel": 10**6}],
           [{"kind": "noise_burst", "sigma": 1e300}], [{"kind": "amp_fault", "at": 0.05}] * 100)
 
 
-PHYSICAL = [("beam", k) for k in ("length", "EI", "rho", "h")] + [("motor", k) for k in (
-    "k_t", "k_b", "R_a", "L_a", "I_m", "N_g", "c_v")] + [("signal_chain", k) for k in (
-    "c_p", "c_s", "gauge_factor", "bridge_excitation", "motor_gain", "machine_unit")] + [("controller", k) for k in (
-    "Q", "R", "weight_scale", "slew_time", "rate_cutoff_hz")] + [("limits", "motor_voltage"), ("sim", "modal_damping"),
-    ("sim", "drag", "Cd"), ("sim", "friction", "torque"), ("sim", "backlash", "gap"), ("sim", "true_c_s")]
+PHYSICAL = (
+    [("beam", k) for k in ("length", "EI", "rho", "h")]
+    + [("motor", k) for k in ("k_t", "k_b", "R_a", "L_a", "I_m", "N_g", "c_v")]
+    + [("signal_chain", k) for k in ("c_p", "c_s", "gauge_factor", "bridge_excitation",
+                                     "motor_gain", "machine_unit")]
+    + [("controller", k) for k in ("Q", "R", "weight_scale", "slew_time", "rate_cutoff_hz")]
+    + [("limits", "motor_voltage"), ("sim", "modal_damping"), ("sim", "drag", "Cd"),
+       ("sim", "friction", "torque"), ("sim", "backlash", "gap"), ("sim", "true_c_s")])
 
 
 @st.composite
@@ -129,8 +139,9 @@ def _path(draw, numeric: bool = False):
 
 @st.composite
 def mutation(draw):
-    kind = draw(st.sampled_from(("set", "set", "set", "set", "scale", "scale", "drop", "swap", "nest", "dup",
-                                 "raw", "raw", "bomb", "deep", "bigint", "faults", "perturb", "perturb", "perturb")))
+    kind = draw(st.sampled_from(("set", "set", "set", "set", "scale", "scale", "drop", "swap",
+                                 "nest", "dup", "raw", "raw", "bomb", "deep", "bigint", "faults",
+                                 "perturb", "perturb", "perturb")))
     if kind == "perturb":
         # Several physical numbers moved by up to three decades each: the combinations inside the
         # bounds, where a design may be degenerate although every number is plausible alone.
@@ -141,23 +152,27 @@ def mutation(draw):
     if kind == "scale":
         return ("scale", draw(_path(numeric=True)), draw(st.sampled_from(FACTORS)))
     if kind == "drop":
-        return ("drop", draw(st.sampled_from([p for p, _ in PATHS] + [(s,) for s in SECTIONS + ("name",)])))
+        paths = [p for p, _ in PATHS] + [(s,) for s in SECTIONS + ("name",)]
+        return ("drop", draw(st.sampled_from(paths)))
     if kind == "swap":
-        return ("swap", draw(_path()), draw(st.sampled_from(("str", "list", "map", "null", "bool"))))
+        kinds = ("str", "list", "map", "null", "bool")
+        return ("swap", draw(_path()), draw(st.sampled_from(kinds)))
     if kind == "nest":
         return ("nest", draw(st.sampled_from(SECTIONS)), draw(st.sampled_from(SECTIONS + (None,))))
     if kind == "dup":
-        return ("dup", draw(st.sampled_from([p for p, _ in PATHS] + [(s,) for s in SECTIONS])), draw(st.booleans()))
+        paths = [p for p, _ in PATHS] + [(s,) for s in SECTIONS]
+        return ("dup", draw(st.sampled_from(paths)), draw(st.booleans()))
     if kind == "raw":
         return ("raw", draw(_path()), draw(st.sampled_from(RAW)))
     if kind == "bomb":
-        return ("bomb", draw(st.sampled_from([("controller", "H"), ("beam", "gauges"), ("name",), ("sim",),
-                                              ("description",)] + [p for p, _ in PATHS])),
+        paths = [("controller", "H"), ("beam", "gauges"), ("name",), ("sim",), ("description",)]
+        return ("bomb", draw(st.sampled_from(paths + [p for p, _ in PATHS])),
                 draw(st.sampled_from((3, 6, 9))))
     if kind == "deep":
         return ("deep", draw(_path()), draw(st.sampled_from((20, 40, 1000, 20_000))))
     if kind == "bigint":
-        return ("bigint", draw(_path(numeric=True)), draw(st.sampled_from((20, 33, 400, 4300, 20_000))))
+        return ("bigint", draw(_path(numeric=True)),
+                draw(st.sampled_from((20, 33, 400, 4300, 20_000))))
     return ("set", ("sim", "faults"), draw(st.sampled_from(FAULTS)))
 
 
@@ -166,7 +181,8 @@ def mutations():
 
 
 def _parent(doc: Any, path: tuple, create: bool) -> tuple[Any, Any] | None:
-    """(container, last key) of ``path`` in ``doc`` (sections made on the way if ``create``), or None."""
+    """(container, last key) of ``path`` in ``doc`` (sections made on the way if ``create``), or
+    None."""
     node = doc
     for key in path[:-1]:
         if isinstance(node, dict):
@@ -194,15 +210,16 @@ def _scaled(v: Any, factor: float) -> Any:
 
 
 def _swap(value: Any, kind: str) -> Any:
-    return {"str": str(value)[:100], "list": [value], "map": {"v": value}, "null": None, "bool": True}[kind]
+    return {"str": str(value)[:100], "list": [value], "map": {"v": value}, "null": None,
+            "bool": True}[kind]
 
 
 # How the oracle reads each RAW text, by the YAML 1.2 core schema (written out here, not taken from
 # labrig's parser): a number, or text (a string where a number goes is refused), or not plain data.
-RAW_NUMBERS = {"1e-3": 1e-3, "1E3": 1e3, "2.5e+2": 250.0, "0x10": 16, "0o17": 15, "010": 10, ".inf": math.inf,
-               "-.inf": -math.inf, ".nan": math.nan, "~": None, "&x 1": 1}
-RAW_NOT_DATA = ("!!binary aGVsbG8=", "!!python/object/apply:os.system ['true']", "!foo 1", "*undefined", "[1, 2",
-                "- 1")
+RAW_NUMBERS = {"1e-3": 1e-3, "1E3": 1e3, "2.5e+2": 250.0, "0x10": 16, "0o17": 15, "010": 10,
+               ".inf": math.inf, "-.inf": -math.inf, ".nan": math.nan, "~": None, "&x 1": 1}
+RAW_NOT_DATA = ("!!binary aGVsbG8=", "!!python/object/apply:os.system ['true']", "!foo 1",
+                "*undefined", "[1, 2", "- 1")
 _RAW_TEXT = {"1:30": "1:30", "1:30:00": "1:30:00", "1_000": "1_000", "yes": "yes", "off": "off",
              "2024-01-01": "2024-01-01", '"a\\x01"': "a\x01", "{a: 1}": {"a": 1}}
 
@@ -212,7 +229,7 @@ def apply(muts: list[tuple], doc0: dict) -> tuple[str, dict, set[str]]:
     and the flags that make it refused whatever labrig's bounds are ("dup", "bomb", ...: text-level
     mutations the document cannot show), counted only where their mark survives in the text."""
     doc = copy.deepcopy(doc0)
-    marks: dict[str, tuple[str, Any, str | None]] = {}     # mark -> (YAML text, the oracle's value, flag)
+    marks: dict[str, tuple[str, Any, str | None]] = {}  # mark -> (YAML text, oracle's value, flag)
     prefix = ""
     for m in muts:
         kind = m[0]
@@ -267,17 +284,22 @@ def apply(muts: list[tuple], doc0: dict) -> tuple[str, dict, set[str]]:
                 if text in RAW_NOT_DATA:
                     marks[mark] = (text, None, "not plain data")
                 else:
-                    marks[mark] = (text, RAW_NUMBERS[text] if text in RAW_NUMBERS else _RAW_TEXT[text], None)
+                    value = RAW_NUMBERS[text] if text in RAW_NUMBERS else _RAW_TEXT[text]
+                    marks[mark] = (text, value, None)
             elif kind == "bomb":
                 levels = m[2]
                 tree = ["lol0: &lol0 [" + ", ".join(["lol"] * 10) + "]"]
-                tree += [f"lol{k}: &lol{k} [" + ", ".join([f"*lol{k - 1}"] * 10) + "]" for k in range(1, levels)]
+                tree += [f"lol{k}: &lol{k} [" + ", ".join([f"*lol{k - 1}"] * 10) + "]"
+                         for k in range(1, levels)]
                 prefix = "\n".join(tree) + "\n"
-                # 10^levels strings: a bomb from 6 levels on; a small tree is an unknown top-level key.
-                marks[mark] = (f"*lol{levels - 1}", None, "bomb" if levels >= 6 else "unknown key lol0")
+                # 10^levels strings: a bomb from 6 levels on; a small tree is an unknown top-level
+                # key.
+                marks[mark] = (f"*lol{levels - 1}", None,
+                               "bomb" if levels >= 6 else "unknown key lol0")
             elif kind == "deep":
                 depth = m[2]
-                marks[mark] = ("[" * depth + "1" + "]" * depth, None, "deep" if depth >= 40 else None)
+                marks[mark] = ("[" * depth + "1" + "]" * depth, None,
+                               "deep" if depth >= 40 else None)
                 if depth < 40:
                     nested: Any = 1
                     for _ in range(depth):
@@ -287,7 +309,8 @@ def apply(muts: list[tuple], doc0: dict) -> tuple[str, dict, set[str]]:
                 digits = m[2]
                 marks[mark] = ("1" * digits, None if digits >= 33 else int("1" * digits),
                                "bigint" if digits >= 33 else None)
-    text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=False, width=4096, allow_unicode=True)
+    text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=False, width=4096,
+                          allow_unicode=True)
     flags: set[str] = set()
     for mark, (yaml_text, _, flag) in marks.items():
         if mark in text:
@@ -300,7 +323,8 @@ def apply(muts: list[tuple], doc0: dict) -> tuple[str, dict, set[str]]:
 
 def _substitute(node: Any, values: dict[str, Any]) -> Any:
     if isinstance(node, dict):
-        return {k: _substitute(v, values) for k, v in node.items() if not (isinstance(k, str) and k in values)}
+        return {k: _substitute(v, values) for k, v in node.items()
+                if not (isinstance(k, str) and k in values)}
     if isinstance(node, list):
         return [_substitute(v, values) for v in node]
     if isinstance(node, str) and node in values:
@@ -308,14 +332,14 @@ def _substitute(node: Any, values: dict[str, Any]) -> Any:
     return node
 
 
-# ---- the oracle -------------------------------------------------------------------------------------
+# ---- the oracle ----------------------------------------------------------------------------------
 
 def _real(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-OPTIONAL_NONE = ("width", "kc_coefficient", "true_c_p", "true_c_s", "duration", "channel", "volts", "sigma", "delay",
-                 "torque_shaping_constant")
+OPTIONAL_NONE = ("width", "kc_coefficient", "true_c_p", "true_c_s", "duration", "channel", "volts",
+                 "sigma", "delay", "torque_shaping_constant")
 
 
 def must_refuse(doc: Any, flags: set[str]) -> str | None:
@@ -345,7 +369,7 @@ def must_refuse(doc: Any, flags: set[str]) -> str | None:
     return None
 
 
-# ---- the promise ------------------------------------------------------------------------------------
+# ---- the promise ---------------------------------------------------------------------------------
 
 def _call(argv: list[str]) -> tuple[int, str, str, list]:
     from labrig.cli import main
@@ -356,7 +380,8 @@ def _call(argv: list[str]) -> tuple[int, str, str, list]:
         warnings.simplefilter("always")
         with hang_guard(), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             code = main(argv)
-    # The alarm may land where labrig catches exceptions (the loop's fault handling): the clock says.
+    # The alarm may land where labrig catches exceptions (the loop's fault handling): the clock
+    # says.
     took = time.monotonic() - t0
     assert took < HANG_S, (argv[0], f"ran {took:.1f} s (a hang)", err.getvalue()[-300:])
     # What a user's terminal would show of them (the default filters hide deprecations).
@@ -365,7 +390,8 @@ def _call(argv: list[str]) -> tuple[int, str, str, list]:
 
 
 def _lines(err: str) -> list[str]:
-    """stderr's lines that are not labrig's own warnings (``warning: ...``, allowed beside a result)."""
+    """stderr's lines that are not labrig's own warnings (``warning: ...``, allowed beside a
+    result)."""
     return [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("warning: ")]
 
 
@@ -373,7 +399,8 @@ def _one_line(what: str, code: int, out: str, err: str) -> None:
     assert out == "", (what, out[:300])
     lines = _lines(err)
     assert len(lines) == 1 and lines[0].startswith("error: "), (what, err[-1500:])
-    assert len(lines[0]) <= MAX_LINE and "Traceback" not in err, (what, len(lines[0]), lines[0][:300])
+    assert len(lines[0]) <= MAX_LINE and "Traceback" not in err, (what, len(lines[0]),
+                                                                  lines[0][:300])
 
 
 def check(rig: str, muts: list[tuple], work: Path, stats: Counter | None = None) -> str:
@@ -405,8 +432,9 @@ def check(rig: str, muts: list[tuple], work: Path, stats: Counter | None = None)
         else:
             summary = json.loads(out)
             if code == 0:
-                assert summary["exit_status"] == "ok" and summary["loop"]["ticks"] > 0, (what, summary)
-            else:                              # an interlock stop: named, and the run's summary printed
+                assert (summary["exit_status"] == "ok"
+                        and summary["loop"]["ticks"] > 0), (what, summary)
+            else:                              # an interlock stop: named, the run's summary printed
                 assert summary["interlocks"] and summary["exit_status"] != "ok", (what, summary)
         outcome = f"design 0, slew {code}"
     if stats is not None:

@@ -24,7 +24,8 @@ LINE_MAX = SOURCE_CHARS + KEY_CHARS + VALUE_CHARS + 200
 
 @pytest.fixture(params=["libyaml", "python"])
 def parser(request, monkeypatch):
-    """Every behaviour holds on both parsers: libyaml's (the default) and PyYAML's own (the fallback)."""
+    """Every behaviour holds on both parsers: libyaml's (the default) and PyYAML's own (the
+    fallback)."""
     if request.param == "libyaml":
         if safe_yaml._FastParser is None:
             pytest.skip("PyYAML without libyaml")
@@ -50,9 +51,9 @@ def test_shipped_rig_files_parse_to_what_safe_load_gives(parser, name):
 
 
 def test_numbers_as_people_write_them_and_nothing_yaml_1_1_reads_into_them(parser):
-    data = parser("a: 1e-3\nb: 1.0e-3\nc: 1:30\nd: yes\ne: 010\nf: 0x1F\ng: 0o17\nh: .inf\ni: -.INF\n"
-                  "j: ~\nk: 1_000\nl: 2024-01-01\nm: '1'\nn: +1\no: .5\np: 1.\nq: null\nr: True\ns: off\n"
-                  "t: 2E+2\nu: -0\nv:\n", "f.yaml")
+    data = parser("a: 1e-3\nb: 1.0e-3\nc: 1:30\nd: yes\ne: 010\nf: 0x1F\ng: 0o17\n"
+                  "h: .inf\ni: -.INF\nj: ~\nk: 1_000\nl: 2024-01-01\nm: '1'\nn: +1\n"
+                  "o: .5\np: 1.\nq: null\nr: True\ns: off\nt: 2E+2\nu: -0\nv:\n", "f.yaml")
     assert data["a"] == data["b"] == 0.001 and type(data["a"]) is float
     assert data["c"] == "1:30"                      # YAML 1.1: the sexagesimal 90
     assert data["d"] == "yes" and data["s"] == "off"    # YAML 1.1: booleans
@@ -70,13 +71,17 @@ def test_numbers_as_people_write_them_and_nothing_yaml_1_1_reads_into_them(parse
 
 @pytest.mark.parametrize("text, pattern", [
     ("a: 1\na: 2\n", r"^f\.yaml: a is given twice \(lines 1 and 2\)"),
-    ("beam:\n  EI: 0.7\n  rho: 0.5\n  EI: 1.0e-3\n", r"^f\.yaml: beam\.EI is given twice \(lines 2 and 4\)"),
+    ("beam:\n  EI: 0.7\n  rho: 0.5\n  EI: 1.0e-3\n",
+     r"^f\.yaml: beam\.EI is given twice \(lines 2 and 4\)"),
     ("beam: {x: 1}\nother: 2\nbeam: {y: 2}\n", r"^f\.yaml: beam is given twice \(lines 1 and 3\)"),
-    ("x:\n  - {a: 1}\n  - {a: 1, b: 2, a: 3}\n", r"^f\.yaml: x\[1\]\.a is given twice \(lines 3 and 3\)"),
-    ("s:\n  t:\n    u:\n      v: 1\n      v: 2\n", r"^f\.yaml: s\.t\.u\.v is given twice \(lines 4 and 5\)"),
+    ("x:\n  - {a: 1}\n  - {a: 1, b: 2, a: 3}\n",
+     r"^f\.yaml: x\[1\]\.a is given twice \(lines 3 and 3\)"),
+    ("s:\n  t:\n    u:\n      v: 1\n      v: 2\n",
+     r"^f\.yaml: s\.t\.u\.v is given twice \(lines 4 and 5\)"),
     ("1: a\n01: b\n", r"^f\.yaml: 01 is given twice \(lines 1 and 2\)"),     # the same integer key
 ])
-def test_duplicate_keys_are_refused_at_any_depth_naming_the_key_and_both_lines(parser, text, pattern):
+def test_duplicate_keys_are_refused_at_any_depth_naming_the_key_and_both_lines(parser, text,
+                                                                              pattern):
     _refused(parser, text, pattern)
 
 
@@ -86,7 +91,8 @@ def test_a_duplicate_in_a_rig_file_fails_its_load_and_the_cli_exits_2(tmp_path, 
     bad = text.replace("  rho:", "  EI: 1.0e-3\n  rho:", 1)
     p = tmp_path / "dup.yaml"
     p.write_text(bad, encoding="utf-8")
-    with pytest.raises(ConfigError, match=rf"dup\.yaml: beam\.EI is given twice \(lines {first} and \d+\)"):
+    pattern = rf"dup\.yaml: beam\.EI is given twice \(lines {first} and \d+\)"
+    with pytest.raises(ConfigError, match=pattern):
         config.load(p)
     whole = text + "beam:\n  length: 2.0\n"
     p.write_text(whole, encoding="utf-8")
@@ -109,10 +115,12 @@ def test_a_billion_laughs_is_refused_while_it_is_composed(parser):
     msg = _refused(parser, _laughs(9), r"^f\.yaml: line 5 expands to more than 100000 nodes")
     assert "lol" not in msg
     # A few aliases are fine: they are ordinary YAML.
-    assert parser("a: &a [1, 2]\nb: *a\nc: *a\n", "f.yaml") == {"a": [1, 2], "b": [1, 2], "c": [1, 2]}
+    assert (parser("a: &a [1, 2]\nb: *a\nc: *a\n", "f.yaml")
+            == {"a": [1, 2], "b": [1, 2], "c": [1, 2]})
 
 
-@pytest.mark.parametrize("where", ["controller:\n  H: *l8\n", "name: *l8\n", "beam:\n  gauges: [*l8]\n"])
+@pytest.mark.parametrize("where", ["controller:\n  H: *l8\n", "name: *l8\n",
+                                   "beam:\n  gauges: [*l8]\n"])
 def test_an_alias_bomb_in_a_rig_file_is_one_short_line(tmp_path, capsys, where):
     bomb = _laughs(9).rsplit("\n", 2)[0] + "\n" + where
     p = tmp_path / "bomb.yaml"
@@ -129,10 +137,14 @@ def test_recursive_and_undefined_aliases_are_refused(parser):
     _refused(parser, "a: &x 1\nb: &x 2\n", r"line 2 anchor &x is defined twice \(first at line 1\)")
 
 
-@pytest.mark.parametrize("text", ["[" * 20000 + "]" * 20000, "a: " + "{b: " * 5000 + "1" + "}" * 5000,
-                                  "".join(" " * i + "- \n" for i in range(0, 400, 2)) + " " * 400 + "- 1\n"])
+@pytest.mark.parametrize("text", [
+    "[" * 20000 + "]" * 20000,
+    "a: " + "{b: " * 5000 + "1" + "}" * 5000,
+    "".join(" " * i + "- \n" for i in range(0, 400, 2)) + " " * 400 + "- 1\n",
+])
 def test_deep_nesting_is_refused_before_python_recurses(parser, text):
-    _refused(parser, text, r"^f\.yaml: (line \d+ nests deeper than 32 levels|line \d+ is not valid YAML)")
+    _refused(parser, text,
+             r"^f\.yaml: (line \d+ nests deeper than 32 levels|line \d+ is not valid YAML)")
 
 
 def test_nesting_up_to_the_bound_is_accepted(parser):
@@ -145,7 +157,8 @@ def test_nesting_up_to_the_bound_is_accepted(parser):
 
 def test_integers_with_absurdly_many_digits_are_refused(parser):
     assert parser("seed: " + "9" * 32, "f.yaml")["seed"] == int("9" * 32)
-    _refused(parser, "seed: " + "9" * 33, r"line 1 an integer of 33 digits is too long \(at most 32\)")
+    _refused(parser, "seed: " + "9" * 33,
+             r"line 1 an integer of 33 digits is too long \(at most 32\)")
     msg = _refused(parser, "seed: " + "1" * 4300, r"an integer of 4300 digits is too long")
     assert "1111111111" not in msg
     _refused(parser, "x: 1." + "0" * 200, r"a number of 202 characters is too long")
@@ -155,7 +168,8 @@ def test_integers_with_absurdly_many_digits_are_refused(parser):
     ("a: !!binary aGVsbG8=\n", r"line 1 tag tag:yaml.org,2002:binary is not accepted"),
     ("a: !!timestamp 2024-01-01\n", r"tag tag:yaml.org,2002:timestamp is not accepted"),
     ("a: !!set {x, y}\n", r"tag tag:yaml.org,2002:set is not accepted"),
-    ("a: !!python/object/apply:os.system [echo]\n", r"tag tag:yaml.org,2002:python/object/apply:o… is not accepted"),
+    ("a: !!python/object/apply:os.system [echo]\n",
+     r"tag tag:yaml.org,2002:python/object/apply:o… is not accepted"),
     ("a: !foo x\n", r"tag !foo is not accepted"),
     ("a: !!int 1:30\n", r"line 1 '1:30' is not an integer"),
     ("a: !!float 1:30\n", r"line 1 '1:30' is not a number"),
@@ -175,7 +189,8 @@ def test_core_tags_given_explicitly_still_work(parser):
 
 def test_error_lines_are_bounded_whatever_the_file_holds(parser):
     long_key = "k" * 100_000          # an explicit key: an implicit one is at most 1024 characters
-    msg = _refused(parser, f"? {long_key}\n: 1\n? {long_key}\n: 2\n", r"is given twice \(lines 1 and 3\)")
+    msg = _refused(parser, f"? {long_key}\n: 1\n? {long_key}\n: 2\n",
+                   r"is given twice \(lines 1 and 3\)")
     assert "…" in msg
     ctrl = _refused(parser, '"a\\x01\\nb": 1\n"a\\x01\\nb": 2\n', r"is given twice")
     assert "\x01" not in ctrl and "\\x01" in ctrl
@@ -216,8 +231,10 @@ def test_a_rig_name_too_long_for_the_file_system_is_one_line(capsys):
 _plain = st.recursive(
     st.none() | st.booleans() | st.integers(-10**20, 10**20) | st.floats(allow_nan=False)
     | st.text(st.characters(blacklist_categories=("Cs",)), max_size=12)
-    | st.sampled_from(["1e3", "0o17", "0x1F", "True", "yes", "1:30", "~", "", "null", ".inf", "010", "1_000"]),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
+    | st.sampled_from(["1e3", "0o17", "0x1F", "True", "yes", "1:30", "~", "", "null", ".inf", "010",
+                       "1_000"]),
+    lambda inner: (st.lists(inner, max_size=4)
+                   | st.dictionaries(st.text(max_size=6), inner, max_size=4)),
     max_leaves=20)
 
 
@@ -242,7 +259,8 @@ def test_a_rig_named_like_a_number_survives_every_round_trip_through_yaml(tmp_pa
     from labrig import config, safe_yaml
     from labrig.sim.emulator import _build_sim
 
-    text = (config.RIGS_DIR / "steel-beam.yaml").read_text().replace("name: steel-beam", "name: '1e3'", 1)
+    text = (config.RIGS_DIR / "steel-beam.yaml").read_text()
+    text = text.replace("name: steel-beam", "name: '1e3'", 1)
     cfg = config.loads(text, "x.yaml")
     assert cfg.name == "1e3"
     assert config.loads(safe_yaml.dump(cfg.to_dict()), "snapshot").name == "1e3"
