@@ -5,8 +5,8 @@ the rows and events given after it (the loop's safe row, the `recording_failed` 
 the end of the Arrow stream and a finalised meta.json naming the cause; no temporary file on any
 path; `labrig slew --json` prints its object (exit 2).
 
-Two disks. `FakeDisk` stands in for the filesystem inside labrig.record alone (its `os` and
-`open`): a byte budget that every write charges and every truncate, unlink and close of an
+Two disks. `FakeDisk` stands in for the filesystem inside labrig.record's writers alone (their
+`os` and `open`): a byte budget that every write charges and every truncate, unlink and close of an
 unlinked file gives back — writes past the budget are cut short, then refused with ENOSPC — or
 an errno at the k-th batch. The real one is a tmpfs of a few hundred KiB mounted by the test
 (root only; skipped, with the reason, where mounting is not permitted).
@@ -28,14 +28,14 @@ import numpy as np
 import pytest
 
 from labrig import config
-from labrig import record as record_mod
 from labrig.control import design
 from labrig.loop import SlewLoop, SlewOptions
-from labrig.record import RecordingError, Recorder, load
+from labrig.record import RecordingError, Recorder, durable, load, recorder
 from labrig.rig import build_rig
 from labrig.sim.config import nominal_sensors
 
 RUN_FILES = {"meta.json", "events.jsonl", "samples.arrows"}
+WRITERS = (recorder, durable)         # the modules of labrig.record that write to the disk
 
 
 class FakeDisk:
@@ -142,8 +142,9 @@ class FakeDisk:
 def disk(monkeypatch):
     def install(**kw) -> FakeDisk:
         d = FakeDisk(**kw)
-        monkeypatch.setattr(record_mod, "os", d)
-        monkeypatch.setattr(record_mod, "open", d.open_file, raising=False)
+        for module in WRITERS:
+            monkeypatch.setattr(module, "os", d)
+        monkeypatch.setattr(durable, "open", d.open_file, raising=False)
         return d
     return install
 

@@ -123,15 +123,15 @@ def test_file_is_a_plain_arrow_stream_batched_by_time(tmp_path: Path) -> None:
 
 
 def test_batches_are_byte_for_byte_what_pyarrow_serialises(tmp_path: Path) -> None:
-    """The recorder's own record-batch messages (labrig.record._BatchEncoder) against
+    """The recorder's own record-batch messages (labrig.record.arrow_writer.BatchEncoder) against
     pyarrow's RecordBatch.serialize, for every column type, mixed orders, any row count."""
-    from labrig.record import _BatchEncoder
+    from labrig.record.arrow_writer import BatchEncoder
 
     rng = np.random.default_rng(7)
     names = ["a", "flag", "n", "u", "b", "flag2", "c"]
     dtypes = [np.dtype(d) for d in ("float64", "bool", "int64", "uint32", "float64", "bool", "uint32")]
     schema = pa.schema([(n, pa.from_numpy_dtype(d)) for n, d in zip(names, dtypes)])
-    enc = _BatchEncoder(schema, dtypes)
+    enc = BatchEncoder(schema, dtypes)
     assert enc.ok
     bufs = [np.empty(1100, dtype=d) for d in dtypes]
     enc.bind(bufs)
@@ -154,13 +154,13 @@ def test_the_writer_thread_only_writes(tmp_path: Path, monkeypatch: pytest.Monke
     import threading
 
     rec = Recorder(tmp_path / "r", COLUMNS, {"rig": {"name": "test"}}, background=True, flush_every_rows=64)
-    from labrig.record import _BatchEncoder
+    from labrig.record.arrow_writer import BatchEncoder
 
     calls: list[str] = []
-    real_array, real_message = pa.array, _BatchEncoder.pyarrow_message
+    real_array, real_message = pa.array, BatchEncoder.pyarrow_message
     monkeypatch.setattr(pa, "array", lambda *a, **k: calls.append(threading.current_thread().name)
                         or real_array(*a, **k))
-    monkeypatch.setattr(_BatchEncoder, "pyarrow_message", staticmethod(
+    monkeypatch.setattr(BatchEncoder, "pyarrow_message", staticmethod(
         lambda *a: calls.append(threading.current_thread().name) or real_message(*a)))
     appending = []
     real_write = os.write
@@ -182,9 +182,9 @@ def test_the_writer_thread_only_writes(tmp_path: Path, monkeypatch: pytest.Monke
 
 
 def test_falls_back_to_pyarrow_when_the_encoder_is_off(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from labrig.record import _BatchEncoder
+    from labrig.record.arrow_writer import BatchEncoder
 
-    monkeypatch.setattr(_BatchEncoder, "_self_check", lambda self: False)
+    monkeypatch.setattr(BatchEncoder, "_self_check", lambda self: False)
     rec = record(tmp_path / "r", 300, flush_every_rows=100, background=True)
     assert not rec._encoder.ok
     rec.close()

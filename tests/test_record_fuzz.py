@@ -16,8 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 
 import fuzz_recordings as fz
-from labrig import record
-from labrig.record import RecordingError, load
+from labrig.record import RecordingError, arrow_reader, load
 
 SUITE = settings(max_examples=60, derandomize=True, database=None, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -206,9 +205,9 @@ def test_a_file_that_is_a_device_fifo_or_link_is_one_error_without_reading(bases
 def test_a_file_past_the_bound_is_refused_and_not_read_to_its_end(bases, work, monkeypatch):
     path = fz.apply(("insert", "events.jsonl", 0, b""), bases["final"], work)
     size = (path / "samples.arrows").stat().st_size
-    monkeypatch.setattr(record, "MAX_SAMPLES_BYTES", size - 1)
+    monkeypatch.setattr(arrow_reader, "MAX_SAMPLES_BYTES", size - 1)
     assert f"larger than {size - 1} bytes" in _load_error(path)
-    monkeypatch.setattr(record, "MAX_SAMPLES_BYTES", size)
+    monkeypatch.setattr(arrow_reader, "MAX_SAMPLES_BYTES", size)
     assert load(path).n_rows == fz.N_ROWS
 
 
@@ -216,7 +215,7 @@ def test_a_samples_file_that_keeps_growing_is_refused_at_the_bound(bases, work, 
     # Another process appends to samples.arrows for as long as the load runs: it must end, at the
     # bound, with one error (or refuse the bytes after the end of stream) — never read on forever.
     path = fz.apply(("insert", "events.jsonl", 0, b""), bases["final"], work)
-    monkeypatch.setattr(record, "MAX_SAMPLES_BYTES", 4 << 20)
+    monkeypatch.setattr(arrow_reader, "MAX_SAMPLES_BYTES", 4 << 20)
     stop = threading.Event()
     chunk = os.urandom(64 << 10)
 
