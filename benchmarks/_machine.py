@@ -31,7 +31,8 @@ def machine_busy_s() -> float:
 
 
 def steal_s() -> float:
-    """CPU seconds stolen by the hypervisor so far, over all CPUs (0 on bare metal or without /proc)."""
+    """CPU seconds stolen by the hypervisor so far, over all CPUs (0 on bare metal or without
+    /proc)."""
     v = _proc_stat()
     return v[7] / os.sysconf("SC_CLK_TCK") if len(v) > 7 else 0.0
 
@@ -58,7 +59,8 @@ def set_rt() -> str:
 
 
 def thread_timed(fn, store: list):
-    """``fn`` wrapped to append the calling thread's CPU seconds per call (time.thread_time) to ``store``."""
+    """``fn`` wrapped to append the calling thread's CPU seconds per call (time.thread_time) to
+    ``store``."""
     import time
 
     tt = time.thread_time

@@ -53,18 +53,20 @@ def main() -> None:
         base_cmd = [sys.executable, "-m", "labrig.cli", "design", "--rig", name]
         proc = process_wall(base_cmd)
         proc_ts = process_wall(base_cmd + ["--torque-shaping"])
-        rows[name] = {"design_wall_s": proc, "torque_shaping_wall_s": proc_ts, "in_process_s": statistics.median(walls),
+        rows[name] = {"design_wall_s": proc, "torque_shaping_wall_s": proc_ts,
+                      "in_process_s": statistics.median(walls),
                       "care_s": statistics.median(cares), "slew_time_s": cfg.controller.slew_time,
                       "ratio_vs_bare_start": proc / bare}
     worst = max(r["design_wall_s"] for r in rows.values())
     if args.json:
-        print(json.dumps({"design_wall_s": worst, "goal_s": 1.0, "bare_start_s": bare, "rigs": rows}))
+        print(json.dumps({"design_wall_s": worst, "goal_s": 1.0, "bare_start_s": bare,
+                          "rigs": rows}))
         return
     print(f"{'rig':<14}{'t_f (s)':>8}{'process (s)':>13}{'+torque (s)':>13}{'in-process (s)':>16}"
           f"{'one CARE (s)':>14}{'÷ bare start':>14}")
     for name, r in rows.items():
-        print(f"{name:<14}{r['slew_time_s']:>8.2f}{r['design_wall_s']:>13.3f}{r['torque_shaping_wall_s']:>13.3f}"
-              f"{r['in_process_s']:>16.3f}"
+        print(f"{name:<14}{r['slew_time_s']:>8.2f}{r['design_wall_s']:>13.3f}"
+              f"{r['torque_shaping_wall_s']:>13.3f}{r['in_process_s']:>16.3f}"
               f"{r['care_s']:>14.5f}{r['ratio_vs_bare_start']:>14.2f}")
     print(f"bare python + numpy + scipy.linalg + yaml start: {bare:.3f} s")
     print(f"slowest `labrig design` incl. the 1 kHz schedule: {worst:.3f} s (goal < 1 s)")

@@ -4,11 +4,11 @@
 
 Rows, µs per call (best of ``--repeat`` timing runs, each auto-sized to ~0.1 s):
 
-* ``Sample(...)``            from a list of 4 Python floats (what the sim's backend does), and from a
-                             float64 array (what a decoding backend does)
+* ``Sample(...)``            from a list of 4 Python floats (what the sim's backend does), and from
+                             a float64 array (what a decoding backend does)
 * ``SampleCheck.check``      a clean stream (seq +1, t increasing, status OK)
-* ``DAQ.read``               the public wrapper incl. SampleCheck, on a backend whose ``_read`` hands
-                             out pre-built samples (so the figure is the wrapper's own cost)
+* ``DAQ.read``               the public wrapper incl. SampleCheck, on a backend whose ``_read``
+                             hands out pre-built samples (so the figure is the wrapper's own cost)
 * ``DAQ.write``              the public wrapper, 1 analog output (a tuple, and an array as the Rig
                              passes it), on a backend whose ``_write`` does nothing
 * ``PotBridge.read``, ``StrainBridge.read``   converter volts of one Sample channel → θ / ε
@@ -26,9 +26,10 @@ Baselines, measured in the same run (this machine is noisy): a plain ``@dataclas
 construction of 5 fields, ``np.array(list, dtype=float64)`` (the one copy a Sample needs), a bare
 Python method call, a plain-float ``(v - offset) / c`` with a rail compare, a bare clamp.
 
-``--drivers DIR`` times the ``drivers`` package found in DIR instead of the repo's (``DIR/drivers``);
-``--compare DIR`` runs this script in subprocesses, alternating DIR's drivers and the repo's
-``--rounds`` times (best figure of each kept), and prints both columns and the speed-up. With ``--json`` either prints one JSON object of the figures.
+``--drivers DIR`` times the ``drivers`` package found in DIR instead of the repo's
+(``DIR/drivers``); ``--compare DIR`` runs this script in subprocesses, alternating DIR's drivers
+and the repo's ``--rounds`` times (best figure of each kept), and prints both columns and the
+speed-up. With ``--json`` either prints one JSON object of the figures.
 """
 
 from __future__ import annotations
@@ -75,7 +76,9 @@ def measure(repeat: int) -> dict:
 
     ops: dict[str, float] = {}
     base: dict[str, float] = {}
-    T = lambda fn, **kw: _timer(fn, repeat=repeat, **kw)  # noqa: E731
+
+    def T(fn, **kw):
+        return _timer(fn, repeat=repeat, **kw)
 
     # ---- baselines ----------------------------------------------------------------------------
     @dataclass(frozen=True)
@@ -114,7 +117,7 @@ def measure(repeat: int) -> dict:
     ops["Sample(list of 4 floats)"] = T(lambda: Sample(t=1.0, seq=3, ai=volts, di=0, status=0))
     ops["Sample(float64 array of 4)"] = T(lambda: Sample(t=1.0, seq=3, ai=arr, di=0, status=0))
 
-    # ---- SampleCheck, DAQ.read, DAQ.write ---------------------------------------------------------
+    # ---- SampleCheck, DAQ.read, DAQ.write ----------------------------------------------------
     K = 4000
     pool = [Sample(t=1e-3 * (k + 1), seq=k, ai=volts, di=0, status=0) for k in range(K)]
 
@@ -181,10 +184,11 @@ def measure(repeat: int) -> dict:
     ops["DAQ.write (array)"] = T(lambda: write(ao_a, 3))
     base["backend _write alone"] = T(lambda: daq._write(ao_a, 3))
 
-    # ---- sensors, amplifier, switches --------------------------------------------------------------
+    # ---- sensors, amplifier, switches ----------------------------------------------------------
     pot = PotBridge.from_adc_cp(channel=AnalogChannel(name="pot", gain=20.0, index=0), c_p=1.7)
-    gauges = [StrainBridge(channel=AnalogChannel(name=f"strain gauge {k + 1}", gain=100.0, index=k + 1),
-                           c_s=2.64) for k in range(3)]
+    gauges = [StrainBridge(channel=AnalogChannel(name=f"strain gauge {k + 1}", gain=100.0,
+                                                 index=k + 1), c_s=2.64)
+              for k in range(3)]
     s = pool[0]
     ops["PotBridge.read"] = T(lambda: pot.read(s))
     ops["StrainBridge.read"] = T(lambda: gauges[0].read(s))
@@ -215,7 +219,8 @@ def measure(repeat: int) -> dict:
         base["frozen dataclass, 5 fields"] + base["np.array(list of 4, float64)"]
         + base["backend _read alone"] + 2 * base["bare method call"]
         + 4 * base["plain (v - offset) / c, rail compare"] + base["clamp + frozen dataclass"]
-        + base["bare method call"] + base["np.array(array of 4, float64)"] + base["backend _write alone"])
+        + base["bare method call"] + base["np.array(array of 4, float64)"]
+        + base["backend _write alone"])
     daq.close()
 
     # ---- the whole Rig on the sim ----------------------------------------------------------------
@@ -227,8 +232,8 @@ def measure(repeat: int) -> dict:
     n = 1000
     dt = 1e-3
     t = [k * dt for k in range(n)]
-    u = [3.0 * math.copysign(1.0, math.sin(2 * math.pi * 0.25 * x)) + 2.0 * math.sin(2 * math.pi * 1.3 * x)
-         for x in t]
+    u = [3.0 * math.copysign(1.0, math.sin(2 * math.pi * 0.25 * x))
+         + 2.0 * math.sin(2 * math.pi * 1.3 * x) for x in t]
 
     def rig_run() -> float:
         rig = build_rig(cfg)
@@ -288,14 +293,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--drivers", metavar="DIR", help="time DIR/drivers instead of the repo's")
-    ap.add_argument("--compare", metavar="DIR", help="DIR/drivers (before) against the repo's (after)")
+    ap.add_argument("--compare", metavar="DIR",
+                    help="DIR/drivers (before) against the repo's (after)")
     ap.add_argument("--rounds", type=int, default=3, help="alternating runs of each with --compare")
     args = ap.parse_args(argv)
 
     if args.compare:
         def sub(extra: list[str]) -> dict:
-            out = subprocess.run([sys.executable, __file__, "--json", "--repeat", str(args.repeat), *extra],
-                                 check=True, capture_output=True, text=True).stdout
+            cmd = [sys.executable, __file__, "--json", "--repeat", str(args.repeat), *extra]
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
             return json.loads(out)
         # Alternate the two, --rounds times, and keep each figure's best: load on this machine
         # comes and goes, and would otherwise favour whichever ran in the quiet moment.
@@ -313,10 +319,11 @@ def main(argv: list[str] | None = None) -> int:
         rows = {}
         for group in ("us_per_call", "baseline_us_per_call"):
             rows[group] = {k: {"before": before[group][k], "after": after[group].get(k),
-                               "speedup": before[group][k] / after[group][k] if after[group].get(k) else None}
+                               "speedup": (before[group][k] / after[group][k]
+                                           if after[group].get(k) else None)}
                            for k in before[group]}
-        result = {"before": before["drivers_path"], "after": after["drivers_path"], "rounds": args.rounds,
-                  **rows,
+        result = {"before": before["drivers_path"], "after": after["drivers_path"],
+                  "rounds": args.rounds, **rows,
                   "python": platform.python_version(), "machine": platform.machine()}
         if args.json:
             print(json.dumps(result))

@@ -44,15 +44,18 @@ def one_run(backend: str, deg: float, record: Path) -> dict:
     loop = res["loop"]
     row.update(exit_status=res["exit_status"], interlocks=res["interlocks"],
                final_angle_deg=res["final_angle_deg"], overruns=loop["overruns"],
-               skipped_samples=loop["skipped_samples"], period_error_max_us=loop["period_error_us"]["max"],
+               skipped_samples=loop["skipped_samples"],
+               period_error_max_us=loop["period_error_us"]["max"],
                kept_real_time=loop.get("kept_real_time"), behind_s=loop.get("behind_s"))
     return row
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sim", type=int, default=20, metavar="N", help="runs on --backend sim (default 20)")
-    ap.add_argument("--emulator", type=int, default=10, metavar="N", help="runs on --backend emulator (default 10)")
+    ap.add_argument("--sim", type=int, default=20, metavar="N",
+                    help="runs on --backend sim (default 20)")
+    ap.add_argument("--emulator", type=int, default=10, metavar="N",
+                    help="runs on --backend emulator (default 10)")
     ap.add_argument("--deg", type=float, default=30.0)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
@@ -64,17 +67,20 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(row)
                 if not a.json:
                     print(f"{backend:8s} {i + 1:2d}/{n}  {row['exit_status']:16s} "
-                          f"{row.get('final_angle_deg', float('nan')):8.3f}°  overruns {row.get('overruns', '-'):>4}  "
+                          f"{row.get('final_angle_deg', float('nan')):8.3f}°  "
+                          f"overruns {row.get('overruns', '-'):>4}  "
                           f"skipped {row.get('skipped_samples', '-'):>4}  max period error "
                           f"{row.get('period_error_max_us', float('nan')):8.0f} µs  real time "
-                          f"{row.get('kept_real_time')}  steal {row['steal_percent']:.1f} %", flush=True)
+                          f"{row.get('kept_real_time')}  steal {row['steal_percent']:.1f} %",
+                          flush=True)
     summary = {}
     for backend in ("sim", "emulator"):
         rs = [r for r in rows if r["backend"] == backend]
         if not rs:
             continue
+        not_ok = {r["exit_status"] for r in rs if r["exit_status"] != "ok"}
         summary[backend] = {"runs": len(rs), "ok": sum(r["exit_status"] == "ok" for r in rs),
-                            "interlocked": sorted({r["exit_status"] for r in rs if r["exit_status"] != "ok"}),
+                            "interlocked": sorted(not_ok),
                             "kept_real_time": sum(bool(r.get("kept_real_time")) for r in rs),
                             "overruns_max": max((r.get("overruns", 0) or 0) for r in rs),
                             "steal_percent_max": max(r["steal_percent"] for r in rs)}
@@ -82,9 +88,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"summary": summary, "runs": rows}))
     else:
         for backend, s in summary.items():
-            print(f"{backend}: {s['ok']} of {s['runs']} runs ok (kept real time {s['kept_real_time']}), "
-                  f"not ok: {', '.join(s['interlocked']) or 'none'}; overruns max {s['overruns_max']}, "
-                  f"steal max {s['steal_percent_max']:.1f} %")
+            print(f"{backend}: {s['ok']} of {s['runs']} runs ok "
+                  f"(kept real time {s['kept_real_time']}), "
+                  f"not ok: {', '.join(s['interlocked']) or 'none'}; "
+                  f"overruns max {s['overruns_max']}, steal max {s['steal_percent_max']:.1f} %")
     return 0
 
 

@@ -27,12 +27,18 @@ CASES = [
     ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 10.0, {}, dict(feedback="all", gains="paper")),
     ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 10.0, {}, dict(feedback="angle")),
     ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 10.0, {}, dict(feedback="all")),
-    ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 10.0, {}, dict(feedback="all", velocity_gains=False)),
-    ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 10.0, {}, dict(feedback="all", time_varying=True)),
-    ("Fig. 7 panel, torque shaping", "solar-panel", 10.0, {}, dict(feedback="angle", gains="paper", torque_shaping=True)),
-    ("Fig. 7 panel, torque shaping", "solar-panel", 10.0, {}, dict(feedback="all", gains="paper", torque_shaping=True)),
-    ("torque shaping, labrig design", "solar-panel", 10.0, {}, dict(feedback="all", torque_shaping=True)),
-    ("fast: steel 20° in 1.0 s", "steel-beam", 2.0, {"slew_time": 1.0, "target_deg": 20.0}, dict(feedback="all")),
+    ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 10.0, {},
+     dict(feedback="all", velocity_gains=False)),
+    ("Fig. 5 panel 30° in 3.5 s", "solar-panel", 10.0, {},
+     dict(feedback="all", time_varying=True)),
+    ("Fig. 7 panel, torque shaping", "solar-panel", 10.0, {},
+     dict(feedback="angle", gains="paper", torque_shaping=True)),
+    ("Fig. 7 panel, torque shaping", "solar-panel", 10.0, {},
+     dict(feedback="all", gains="paper", torque_shaping=True)),
+    ("torque shaping, labrig design", "solar-panel", 10.0, {},
+     dict(feedback="all", torque_shaping=True)),
+    ("fast: steel 20° in 1.0 s", "steel-beam", 2.0, {"slew_time": 1.0, "target_deg": 20.0},
+     dict(feedback="all")),
     ("fast: steel 20° in 1.0 s", "steel-beam", 2.0, {"slew_time": 1.0, "target_deg": 20.0},
      dict(feedback="all", time_varying=True)),
 ]
@@ -42,19 +48,23 @@ def run_case(rig_name: str, duration: float, extra: dict, law: dict) -> dict:
     cfg = config.load(rig_name)
     if "slew_time" in extra:
         cfg = cfg.replace(controller={"slew_time": extra["slew_time"]})
-    target = math.radians(extra["target_deg"]) if "target_deg" in extra else cfg.controller.slew_angle
+    target = (math.radians(extra["target_deg"]) if "target_deg" in extra
+              else cfg.controller.slew_angle)
     loop = SlewLoop(build_rig(cfg, sim_options=nominal_sensors(cfg.sim)),
-                    design(cfg, torque_shaping=law.get("torque_shaping", False), velocity_gains=law.get("velocity_gains")),
+                    design(cfg, torque_shaping=law.get("torque_shaping", False),
+                           velocity_gains=law.get("velocity_gains")),
                     SlewOptions(target=target, realtime=False, record_root=None, duration=duration,
                                 install_signals=False, law=LawOptions(**law)))
     r = loop.run()
     s = r.summary
     angle = np.asarray(loop._rows["angle_rad"])
     k_tf = int(round(cfg.controller.slew_time / loop.dt))
-    return {"exit_status": r.exit_status, "final_error_deg": s["final_error_deg"], "overshoot_deg": s["overshoot_deg"],
+    return {"exit_status": r.exit_status, "final_error_deg": s["final_error_deg"],
+            "overshoot_deg": s["overshoot_deg"],
             "error_at_tf_deg": math.degrees(angle[min(k_tf, len(angle) - 1)] - target),
             "settling_time_s": s["settling_time_s"], "peak_root_strain": s["peak_root_strain"],
-            "residual_rms_root_strain": s["residual_rms_root_strain"], "peak_command_v": s["peak_command_v"],
+            "residual_rms_root_strain": s["residual_rms_root_strain"],
+            "peak_command_v": s["peak_command_v"],
             "peak_command_rate_v_per_s": s["peak_command_rate_v_per_s"], "duration_s": duration,
             "modes": s["modes"]}
 
@@ -65,17 +75,19 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for title, rig_name, duration, extra, law in CASES:
-        rows.append({"case": title, "rig": rig_name, "law": law, **run_case(rig_name, duration, extra, law)})
+        rows.append({"case": title, "rig": rig_name, "law": law,
+                     **run_case(rig_name, duration, extra, law)})
     if args.json:
         print(json.dumps(rows))
         return
-    print(f"{'case':<30}{'law':<44}{'err@tf °':>9}{'final °':>9}{'over °':>8}{'resid µε':>10}{'peak µε':>9}"
-          f"{'rate V/s':>10}  ERA mode 1 (predicted)")
+    print(f"{'case':<30}{'law':<44}{'err@tf °':>9}{'final °':>9}{'over °':>8}{'resid µε':>10}"
+          f"{'peak µε':>9}{'rate V/s':>10}  ERA mode 1 (predicted)")
     for r in rows:
         law = ",".join(f"{k}={v}" for k, v in r["law"].items())
         print(f"{r['case']:<30}{law:<44}{r['error_at_tf_deg']:>9.3f}{r['final_error_deg']:>9.3f}"
               f"{r['overshoot_deg']:>8.2f}{r['residual_rms_root_strain'] * 1e6:>10.1f}"
-              f"{r['peak_root_strain'] * 1e6:>9.1f}{r['peak_command_rate_v_per_s']:>10.0f}  {_mode1(r['modes'])}")
+              f"{r['peak_root_strain'] * 1e6:>9.1f}{r['peak_command_rate_v_per_s']:>10.0f}  "
+              f"{_mode1(r['modes'])}")
 
 
 def _mode1(modes: dict | None) -> str:

@@ -10,7 +10,8 @@ temporary directory, no signal handlers), with ``time.thread_time`` around each 
 * ``read_engineering``  ``rig.read_engineering``
 * ``e``                 ``SlewLoop._e``
 * ``law.step``          ``ControlLaw.step`` (wrapped at class level: the law is built in ``run()``)
-* ``command``           ``rig.command`` (amplifier + ``Rig._write`` + ``DAQ.write`` + the sim's hook)
+* ``command``           ``rig.command`` (amplifier + ``Rig._write`` + ``DAQ.write`` + the sim's
+                        hook)
 * ``row``               ``SlewLoop._row``
 * ``record``            ``SlewLoop._record`` (columns, Recorder.append)
 
@@ -32,7 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
-# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is shadowed).
+# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is
+# shadowed).
 sys.path.append(str(Path(__file__).resolve().parent))
 from _machine import thread_timed  # noqa: E402
 
@@ -53,9 +55,9 @@ def measure(rig_name: str, duration: float) -> dict:
     rig = build_rig(cfg)
     times: dict[str, list[float]] = {k: [] for k in PIECES}
     with tempfile.TemporaryDirectory() as tmp:
-        loop = SlewLoop(rig, design(cfg), SlewOptions(target=cfg.controller.slew_angle, duration=duration,
-                                                     realtime=False, record_root=Path(tmp),
-                                                     install_signals=False))
+        opts = SlewOptions(target=cfg.controller.slew_angle, duration=duration, realtime=False,
+                           record_root=Path(tmp), install_signals=False)
+        loop = SlewLoop(rig, design(cfg), opts)
         rig.read = thread_timed(rig.read, times["read"])
         rig.read_engineering = thread_timed(rig.read_engineering, times["read_engineering"])
         rig.command = thread_timed(rig.command, times["command"])
@@ -74,7 +76,8 @@ def measure(rig_name: str, duration: float) -> dict:
     out = {"exit": res.exit_status, "total_cpu_s": total}
     for k, v in times.items():
         a = np.asarray(v[-n:]) * 1e6          # the armed ticks (preflight's calls dropped)
-        out[k] = {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "n": len(v)}
+        out[k] = {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+                  "n": len(v)}
     return out
 
 
@@ -97,17 +100,21 @@ def main() -> None:
         for _ in range(args.rounds):
             for label, path in (("old", args.compare), ("new", str(ROOT))):
                 env = dict(os.environ, PYTHONPATH=path)
-                cmd = [sys.executable, "-P", str(Path(__file__).resolve()), "--json", "--rig", args.rig,
-                       "--duration", str(args.duration)]
-                r = json.loads(subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout)
+                cmd = [sys.executable, "-P", str(Path(__file__).resolve()), "--json",
+                       "--rig", args.rig, "--duration", str(args.duration)]
+                done = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+                r = json.loads(done.stdout)
                 runs[label].append(r)
                 _print(label, r)
         print("median over the runs, p50/p99, and new/old of the p50s")
-        med = {label: {k: {q: statistics.median(r[k][q] for r in rs) for q in ("p50", "p99")} for k in PIECES}
+        med = {label: {k: {q: statistics.median(r[k][q] for r in rs) for q in ("p50", "p99")}
+                       for k in PIECES}
                for label, rs in runs.items()}
         for label in ("old", "new"):
-            _print(label, dict(med[label], total_cpu_s=statistics.median(r["total_cpu_s"] for r in runs[label])))
-        print("  new/old  " + "  ".join(f"{k} {med['new'][k]['p50'] / med['old'][k]['p50']:.2f}" for k in PIECES))
+            total = statistics.median(r["total_cpu_s"] for r in runs[label])
+            _print(label, dict(med[label], total_cpu_s=total))
+        ratios = (f"{k} {med['new'][k]['p50'] / med['old'][k]['p50']:.2f}" for k in PIECES)
+        print("  new/old  " + "  ".join(ratios))
         return
     r = measure(args.rig, args.duration)
     if args.json:
