@@ -69,11 +69,11 @@ from labrig import __version__
 from labrig.bias import BiasWindow, remove_bias
 from labrig.control.design import Design
 from labrig.control.law import ControlLaw, LawOptions
-from labrig.errors import BadInput, RecordingError
+from labrig.errors import BadInput, ExitCode, RecordingError
 from labrig.metrics import slew_metrics
 from labrig.ostime import RT_PRIORITY, rt_throttle, set_rt_priority, set_timer_slack
 from labrig.rig import Rig
-from labrig.safety import EXIT_INTERNAL, Supervisor, exit_code_for, interlock_for
+from labrig.safety import Supervisor, exit_code_for, interlock_for
 from labrig.series import Column
 
 # The armed phase kept real time if its wall time exceeded the time its rows covered by no more
@@ -480,7 +480,7 @@ class SlewLoop:
                 if self.supervisor.trip is None:
                     self._trip(interlock_for(exc), self.run_time_s, f"at the close: {exc}")
         except BaseException as exc:                  # internal error outside the tick: still safe (with rig)
-            exit_status, code = f"internal error: {exc.__class__.__name__}: {exc}", EXIT_INTERNAL
+            exit_status, code = f"internal error: {exc.__class__.__name__}: {exc}", ExitCode.INTERNAL
             self.event("internal_error", 0.0, detail=str(exc))
             if not isinstance(exc, Exception):
                 raise

@@ -21,7 +21,12 @@ from typing import Any, TextIO
 
 import numpy as np
 
-PHASES = {0: "constant gains", 1: "time-varying", 2: "terminal (frozen)", 3: "torque shaping", 4: "stop ramp"}
+from labrig.control.phases import PhaseCode
+
+# What the status line calls each recorded phase (the final 0 V row is never shown: SAFE is).
+PHASES = {PhaseCode.CONST: "constant gains", PhaseCode.TV: "time-varying",
+          PhaseCode.FF: "terminal (frozen)", PhaseCode.SHAPING: "torque shaping",
+          PhaseCode.STOP_RAMP: "stop ramp"}
 CLEAR = "\r\x1b[2K"
 
 
@@ -38,7 +43,7 @@ class StatusLine:
         self.loop: Any = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._lock = threading.Lock()          # one writer at a time: the loop's events, the updater
+        self._lock = threading.Lock()          # one writer at a time: loop events, updater
         self._live = False                     # a status line is on the screen (to be cleared)
 
     def attach(self, loop: Any) -> None:
@@ -50,10 +55,12 @@ class StatusLine:
         name = ev.get("name")
         if name == "armed":
             target = math.degrees(ev.get("target_rad", math.nan))
-            self._line(f"ARMED — motor live, slewing to {target:.3f}°  (Ctrl-C stops: ramp to 0 V)")
+            self._line(f"ARMED — motor live, slewing to {target:.3f}°  "
+                       "(Ctrl-C stops: ramp to 0 V)")
             self._start()
         elif name == "interlock":
-            self._line(f"INTERLOCK {ev.get('interlock')} at t = {ev.get('t_s', 0.0):.3f} s: {ev.get('detail', '')}")
+            self._line(f"INTERLOCK {ev.get('interlock')} at t = {ev.get('t_s', 0.0):.3f} s: "
+                       f"{ev.get('detail', '')}")
         elif name == "stop":
             self._line(f"stop: {ev.get('detail', '')}")
         elif name == "safe":
@@ -82,7 +89,8 @@ class StatusLine:
         phase = PHASES.get(getattr(law, "phase_code", -1), "?")
         overruns = int(np.count_nonzero(loop.timing["overrun"].values))
         target = math.degrees(loop.opts.target)
-        return (f"{phase:17s} t {t:6.2f}/{loop.duration:.2f} s   θ {math.degrees(theta):8.3f}° → {target:.3f}°   "
+        return (f"{phase:17s} t {t:6.2f}/{loop.duration:.2f} s   "
+                f"θ {math.degrees(theta):8.3f}° → {target:.3f}°   "
                 f"root {root * 1e6:7.1f} µε   e_a {e_a:+6.2f} V   overruns {overruns}")
 
     def _start(self) -> None:

@@ -10,12 +10,14 @@ from labrig import config
 from labrig.cli import main
 from labrig.control import design
 from labrig.control.law import ControlLaw, LawOptions
-from labrig.errors import BadInput
+from labrig.errors import BadInput, ExitCode
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.record import load
 from labrig.rig import build_rig
 from labrig.run_modes import predicted_unstable
-from labrig.safety import EXIT_INTERLOCK, STOPPING, Supervisor, exit_code_for
+from labrig.safety import STOPPING, Supervisor, exit_code_for
+
+EXIT_INTERLOCK = ExitCode.INTERLOCK
 
 
 def _law(cfg, **law):

@@ -16,6 +16,9 @@ Z_m⁻¹ terms act; ``GainSchedule`` documents the frozen-multiplier end). Optio
   gain coefficient for the state e_a ... in the closed-loop torque state equation"):
   u̇ = a·u + g·e with g Table 3's case-2 gains. Its DC gain is g/|a|; docs/reproduction.md.
 
+``phase`` says which of these a tick computed (labrig.control.phases: ``Phase``), and
+``phase_code`` is the integer the recording's ``phase`` column holds (``PhaseCode``).
+
 Rates ė come from a filtered derivative, not an observer: ė ≈ s/(1 + s/ω_c) e with ω_c = 2π f_c,
 f_c = ``controller.rate_cutoff_hz``. An observer would rest on the design model, which the real
 rig (and the simulated one: 6 modes, backlash, drag) does not obey; the derivative needs no model.
@@ -32,6 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from labrig.control.design import Design, feedback_mask, output_mask
+from labrig.control.phases import PHASE_CODES, Phase, PhaseCode
+
+__all__ = ["ControlLaw", "LawOptions", "Phase", "PhaseCode", "RateFilter"]
+
+# The phases as module constants: step() sets and compares them every tick, and a global is
+# read faster than an enum class's attribute.
+_CONST, _TV, _FF, _SHAPING = Phase.CONST, Phase.TV, Phase.FF, Phase.SHAPING
 
 
 class RateFilter:
@@ -67,7 +77,8 @@ class RateFilter:
             return list(self._rate)
         prev = self._prev
         if len(e) != len(prev):                 # numpy's broadcasting (and its error) decides
-            rate = (self._a * np.array(self._rate) + self._b * (np.array(e, dtype=float) - np.array(prev))).tolist()
+            rate = (self._a * np.array(self._rate)
+                    + self._b * (np.array(e, dtype=float) - np.array(prev))).tolist()
         else:
             a, b = self._a, self._b
             rate = [a * r + b * (x - p) for r, x, p in zip(self._rate, e, prev)]
@@ -82,13 +93,13 @@ class LawOptions:
     gains: str = "design"           # "design" | "paper"
     time_varying: bool = False
     torque_shaping: bool = False
-    velocity_gains: bool | None = None     # None: the design's (the rig file's controller.velocity_gains)
+    velocity_gains: bool | None = None     # None: the design's (controller.velocity_gains)
     rate_cutoff_hz: float | None = None    # None: the rig file's controller.rate_cutoff_hz
 
 
 class ControlLaw:
-    """Eq. 43 on a fixed sample grid. ``step(t, e)`` returns u (MU) for the tick at time t (s from the
-    start of the slew) given e (the measurement from the target, paper units)."""
+    """Eq. 43 on a fixed sample grid. ``step(t, e)`` returns u (MU) for the tick at time t (s from
+    the start of the slew) given e (the measurement from the target, paper units)."""
 
     def __init__(self, d: Design, dt: float, opts: LawOptions) -> None:
         if opts.gains not in ("design", "paper"):
@@ -102,17 +113,19 @@ class ControlLaw:
         n_e = d.n_e
         self.n_e = n_e
         pos = feedback_mask(opts.feedback, n_e - 1)
-        if opts.velocity_gains is None:               # Table 3 has none; the design's as the rig file says
+        if opts.velocity_gains is None:     # Table 3 has none; the design's as the rig file says
             velocity = d.velocity_gains and opts.gains == "design"
         else:
             velocity = bool(opts.velocity_gains)
         if velocity and opts.gains == "paper":
-            raise ValueError("Table 3 has no rate gains: velocity gains need the design's gains (--gains design)")
+            raise ValueError("Table 3 has no rate gains: velocity gains need the design's gains "
+                             "(--gains design)")
         self.mask = output_mask(opts.feedback, n_e - 1, velocity)
         if opts.gains == "paper":
             g = np.asarray(d.cfg.paper.gains, dtype=float)
             if g.size != n_e:
-                raise ValueError(f"the rig file has no Table 3 gains for {n_e} measurements (paper.gains)")
+                raise ValueError(f"the rig file has no Table 3 gains for {n_e} measurements "
+                                 "(paper.gains)")
             self.g = np.concatenate([g * pos, np.zeros(n_e)])
         else:
             self.g = d.g_ss * self.mask
@@ -124,18 +137,21 @@ class ControlLaw:
                 gy = self.g                           # u̇ = a·u + g·e: case 2's gains, Fig. 7's text
             else:
                 if d.torque is None:
-                    raise ValueError("torque shaping needs a design made with torque_shaping=True")
+                    raise ValueError("torque shaping needs a design made with "
+                                     "torque_shaping=True")
                 a = d.torque.constant
                 gy = d.torque.g_y * self.mask
             self.torque = (float(a), gy)
             phi = np.exp(a * dt)
             self.shaping = (phi, (phi - 1.0) / a * gy)   # u_{k+1} = φ u_k + (φ−1)/a · g_y·y_k
         self.schedule = d.gain_schedule(dt=dt) if opts.time_varying else None
-        cutoff = d.cfg.controller.rate_cutoff_hz if opts.rate_cutoff_hz is None else opts.rate_cutoff_hz
+        cutoff = opts.rate_cutoff_hz
+        if cutoff is None:
+            cutoff = d.cfg.controller.rate_cutoff_hz
         self.rates = RateFilter(n_e, dt, cutoff)
         self.u = 0.0
         self.mu = None
-        self.phase = "const"
+        self.phase: str = _CONST      # a Phase, or the schedule's equal string ("tv", "ff")
 
     def reset(self, e0: np.ndarray) -> None:
         self.rates.reset(e0)
@@ -150,7 +166,7 @@ class ControlLaw:
             u = self.u                                 # the command state holds over this sample
             phi, gain = self.shaping
             self.u = phi * self.u + float(gain.dot(y))
-            self.phase = "shaping"
+            self.phase = _SHAPING
             return u
         # ndarray.dot, not @: for two vectors both are numpy's DOUBLE_dot (the same sum, bit for
         # bit), and the method skips the matmul ufunc's dispatch (a third of the cost).
@@ -158,19 +174,20 @@ class ControlLaw:
         if self.schedule is not None:
             phase, k = self.schedule.phase(t)
             self.phase = phase
-            if phase == "tv":
+            if phase == _TV:
                 u += float(self.schedule.g[k, 0] @ y)
-            elif phase == "ff":
+            elif phase == _FF:
                 if self.mu is None:                    # freeze the terminal multiplier (ψ = 0)
                     C = self.d.C                       # once per slew: the state behind y
-                    x = np.linalg.solve(C, y) if C.shape[0] == C.shape[1] else np.linalg.lstsq(C, y, rcond=None)[0]
+                    if C.shape[0] == C.shape[1]:
+                        x = np.linalg.solve(C, y)
+                    else:
+                        x = np.linalg.lstsq(C, y, rcond=None)[0]
                     self.mu = self.schedule.mu_x @ x
                 u -= float(self.schedule.Lff[k, 0] @ self.mu)
         return u
 
     @property
     def phase_code(self) -> int:
-        return _PHASE_CODES[self.phase]
-
-
-_PHASE_CODES = {"const": 0, "tv": 1, "ff": 2, "shaping": 3}
+        """The recorded integer of this tick's phase (``PhaseCode``'s value, as a plain int)."""
+        return PHASE_CODES[self.phase]
