@@ -1,4 +1,5 @@
-"""Validation helpers for the drivers' config dataclasses: one line naming what, where and the value.
+"""Validation helpers for the drivers' config dataclasses: one line naming what, where and the
+value.
 
 Kept private to ``drivers`` on purpose: the layer must not import ``labrig`` (DESIGN.md), so it
 cannot share ``labrig.schema``. A rig file is validated there first; these checks catch the
@@ -63,7 +64,8 @@ def fraction(owner: str, field: str, value: Any) -> float:
     return v
 
 
-def integer(owner: str, field: str, value: Any, *, lo: int | None = None, hi: int | None = None) -> int:
+def integer(owner: str, field: str, value: Any, *, lo: int | None = None,
+            hi: int | None = None) -> int:
     """``value`` as an int within [lo, hi], or ValueError."""
     if type(value) is int and (lo is None or value >= lo) and (hi is None or value <= hi):
         return value  # fast path: a plain int in range (bool is a subclass, so not this type)

@@ -56,7 +56,8 @@ class AmplifierConfig:
         set_(self, "v_max", _checks.positive(owner, "v_max", self.v_max))
         set_(self, "enable_bit", _checks.integer(owner, "enable_bit", self.enable_bit, lo=0, hi=63))
         if self.brake_bit is not None:
-            set_(self, "brake_bit", _checks.integer(owner, "brake_bit", self.brake_bit, lo=0, hi=63))
+            set_(self, "brake_bit",
+                 _checks.integer(owner, "brake_bit", self.brake_bit, lo=0, hi=63))
             if self.brake_bit == self.enable_bit:
                 raise ValueError(f"{owner}: brake_bit and enable_bit must differ, "
                                  f"both are {self.enable_bit}")

@@ -3,8 +3,8 @@ saturation, and the analog computer's machine units.
 
 Picture of an input channel (pot or strain bridge)::
 
-    sensor volts ──▶ [amplifier: × gain, + offset_v] ──▶ converter volts ──▶ [ADC: bits, ±range_v] ──▶ counts
-       ("input")                                          (Sample.ai)
+    sensor volts ──▶ [amplifier: × gain, + offset_v] ──▶ converter volts ──▶ [ADC] ──▶ counts
+       ("input")                                          (Sample.ai)     bits, ±range_v
 
 The DAQ contract delivers converter volts (``Sample.ai``); a backend that receives raw codes
 (a CANopen node sends counts) converts them with :meth:`AnalogChannel.counts_to_volts`. For an
@@ -22,7 +22,6 @@ non-finite input: a NaN turned into a plausible count would be a silent wrong nu
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 import numpy.typing as npt
@@ -32,9 +31,9 @@ import drivers._checks as _checks
 MACHINE_UNIT_V = 10.0
 """Volts per analog-computer machine unit (EAI 2000 reference: 1 MU = 10 V)."""
 
-ArrayLike = Union[float, int, npt.ArrayLike]
+ArrayLike = float | int | npt.ArrayLike
 """A float or anything numpy turns into an array of floats."""
-FloatOrArray = Union[float, np.ndarray]
+FloatOrArray = float | np.ndarray
 """A float for scalar input, an array for array input."""
 
 
@@ -113,7 +112,8 @@ class AnalogChannel:
         return 2 ** (self._require_bits() - 1) - 1
 
     def counts_to_volts(self, counts: ArrayLike) -> FloatOrArray:
-        """Converter code(s) → converter volts; ValueError for a non-integer or out-of-range code."""
+        """Converter code(s) → converter volts; ValueError for a non-integer or out-of-range
+        code."""
         owner = f"AnalogChannel {self.name!r}"
         arr = np.asarray(counts)
         scalar = arr.ndim == 0

@@ -65,8 +65,8 @@ _T = TypeVar("_T")
 
 __all__ = [
     "DAQ", "DAQFault", "DeviceFault", "DeviceStatus", "Disconnected", "DroppedSamples",
-    "LimitSwitchTripped", "NotOpen", "OpenBridge", "ReadTimeout", "SafeHold", "Sample", "SampleCheck",
-    "SensorRail", "StaleSample", "Watchdog", "describe_status",
+    "LimitSwitchTripped", "NotOpen", "OpenBridge", "ReadTimeout", "SafeHold", "Sample",
+    "SampleCheck", "SensorRail", "StaleSample", "Watchdog", "describe_status",
 ]
 
 
@@ -201,7 +201,8 @@ class SampleCheck:
                 raise StaleSample(f"{src}: sample seq {sample.seq} is {age:.6g} s old "
                                   f"(max {self.max_age_s:.6g} s)", sample=sample, previous=prev)
 
-        bad = int(sample.status) if self.fault_mask is None else int(sample.status) & self.fault_mask
+        status = int(sample.status)
+        bad = status if self.fault_mask is None else status & self.fault_mask
         if bad:
             raise DeviceFault(f"{src}: device status {describe_status(bad)} at sample seq "
                               f"{sample.seq}", status=DeviceStatus(bad), sample=sample)
@@ -422,7 +423,8 @@ class DAQ(abc.ABC):
                              f"expected n_ao = {self.n_ao}")
         if not ((ao.shape[0] <= 64 and _isfinite(sum(ao.tolist()))) or _checks.all_finite(ao)):
             k = int(np.flatnonzero(~np.isfinite(ao))[0])
-            raise ValueError(f"{self.name}: analog output {k} must be finite volts, got {float(ao[k])!r}")
+            raise ValueError(f"{self.name}: analog output {k} must be finite volts, "
+                             f"got {float(ao[k])!r}")
         if type(do) is not int or do < 0:
             do = _checks.integer(self.name, "digital-output word", do, lo=0)
         if do >> self.n_do:
@@ -435,7 +437,8 @@ class DAQ(abc.ABC):
             raise Disconnected(f"{self.name}: write failed: {e}") from e
 
     def idle(self) -> None:
-        """Time the host does not need before its next read: a backend may do device-side work in it.
+        """Time the host does not need before its next read: a backend may do device-side work
+        in it.
 
         The loop calls this after its write, before it waits for the next sample. A hardware
         backend's device samples on its own clock whatever the host does, so the default does
@@ -446,7 +449,7 @@ class DAQ(abc.ABC):
         if self._is_open:
             self._idle()
 
-    def _idle(self) -> None:
+    def _idle(self) -> None:  # noqa: B027 - an optional hook: most devices need no idle work
         """Backend hook for :meth:`idle` (default: nothing)."""
 
     def keep_safe(self, period_s: float | None = None) -> SafeHold:
@@ -503,7 +506,8 @@ class SafeHold:
         with daq._io_lock:
             daq._guard("write", daq._write_zero)
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"{daq.name} keep-alive", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=f"{daq.name} keep-alive",
+                                        daemon=True)
         self._thread.start()
         return self
 

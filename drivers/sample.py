@@ -111,7 +111,8 @@ class Sample:
         # _checks.all_finite, inlined (the sum test is exact: see there).
         if not ((arr.shape[0] <= 64 and _isfinite(sum(arr.tolist()))) or _checks.all_finite(arr)):
             k = int(np.flatnonzero(~np.isfinite(arr))[0])
-            raise ValueError(f"Sample: ai[{k}] must be finite volts, got {float(arr[k])!r} (seq {seq})")
+            raise ValueError(f"Sample: ai[{k}] must be finite volts, got {float(arr[k])!r} "
+                             f"(seq {seq})")
         arr.setflags(write=False)
         st = _STATUS.get(status)
         d = self.__dict__

@@ -53,7 +53,8 @@ def _check_rail(channel: AnalogChannel, rail_fraction: float, volts: ArrayLike,
                   f"{where} — {hint}", sensor=channel.name, volts=v, rail_v=rail_v)
 
 
-def _is_at_rail(channel: AnalogChannel, rail_fraction: float, volts: ArrayLike) -> bool | np.ndarray:
+def _is_at_rail(channel: AnalogChannel, rail_fraction: float,
+                volts: ArrayLike) -> bool | np.ndarray:
     arr, scalar = _checks.finite_array(channel.name, "input volts", volts)
     at = (np.abs(arr) >= rail_fraction * channel.range_v) | np.asarray(channel.is_saturated(arr))
     return bool(at) if scalar else at
@@ -200,7 +201,8 @@ class StrainBridge:
 
     def __post_init__(self) -> None:
         if not isinstance(self.channel, AnalogChannel):
-            raise ValueError(f"StrainBridge: channel must be an AnalogChannel, got {self.channel!r}")
+            raise ValueError("StrainBridge: channel must be an AnalogChannel, "
+                             f"got {self.channel!r}")
         owner = f"StrainBridge {self.channel.name!r}"
         set_ = object.__setattr__
         set_(self, "c_s", _checks.nonzero(owner, "c_s", self.c_s))

@@ -36,7 +36,8 @@ class LimitSwitchConfig:
         owner = f"LimitSwitchConfig {self.name!r}"
         object.__setattr__(self, "bit", _checks.integer(owner, "bit", self.bit, lo=0, hi=63))
         if not isinstance(self.active_high, bool):
-            raise ValueError(f"{owner}: active_high must be true or false, got {self.active_high!r}")
+            raise ValueError(f"{owner}: active_high must be true or false, "
+                             f"got {self.active_high!r}")
         object.__setattr__(self, "debounce",
                            _checks.integer(owner, "debounce", self.debounce, lo=1))
 

@@ -13,8 +13,9 @@ START: the device zeroes its outputs and streams from seq 0. ``identify()`` does
 the START (who is there, before anything is armed or recorded). ``fixture()`` sets a known
 calibration point on an emulated device (FIXTURE, answered by ACK). The device clock is mapped
 onto the host's ``time.monotonic`` once, at INFO (host receive time − the device's ``now``: the
-offset includes one transfer, so sample times are at most that late); drift between the two clocks is not tracked (over a 10-s slew at 50 ppm it is
-0.5 ms, below the sample-age checks; a long acquisition would need a tracked offset).
+offset includes one transfer, so sample times are at most that late); drift between the two
+clocks is not tracked (over a 10-s slew at 50 ppm it is 0.5 ms, below the sample-age checks; a
+long acquisition would need a tracked offset).
 
 Faults: a corrupt frame (bad sync, CRC, type or length) raises ``LinkProtocol`` naming the bytes;
 no frame within the read's timeout raises ``ReadTimeout``; a vanished port (EOF, EIO) raises
@@ -44,14 +45,16 @@ if TYPE_CHECKING:  # pyserial is imported where the port is opened: drivers impo
 _read, _write = os.read, os.write
 _monotonic = time.monotonic
 _SAMPLE = frames.SAMPLE
-FUTURE_S = 0.05      # how far ahead of the host clock a sample's mapped stamp may be (one transfer, and
-                     # the offset's own error, are ~0.1 ms): beyond it the stamp is not the device's clock
+# How far ahead of the host clock a sample's mapped stamp may be (one transfer, and the offset's
+# own error, are ~0.1 ms): beyond it the stamp is not the device's clock.
+FUTURE_S = 0.05
 
 
 def _printable(text: str, limit: int = 60) -> str:
     """A string the device sent, fit for a one-line message: what is not printable (a newline,
     a control character) escaped, so a device's name cannot break the line; cut to ``limit``."""
-    shown = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text)[:limit])
+    shown = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                    for c in str(text)[:limit])
     return shown if len(text) <= limit else shown + "…"
 
 
@@ -67,7 +70,8 @@ class SerialDAQ(DAQ):
     """
 
     def __init__(self, port: str, *, n_ai: int, n_ao: int, n_do: int, watchdog_s: float,
-                 sample_rate_hz: float | None = None, baudrate: int = 921600, open_timeout: float = 2.0,
+                 sample_rate_hz: float | None = None, baudrate: int = 921600,
+                 open_timeout: float = 2.0,
                  name: str = "serial rig", sample_check: SampleCheck | None = None,
                  rig: str | None = None) -> None:
         super().__init__(name=name, sample_check=sample_check, n_ai=int(n_ai), n_ao=int(n_ao),
@@ -100,7 +104,8 @@ class SerialDAQ(DAQ):
         return True
 
     def next_sample_time(self) -> float | None:
-        """When the device's next sample is due, on :meth:`now`'s timebase (None before the first)."""
+        """When the device's next sample is due, on :meth:`now`'s timebase (None before the
+        first)."""
         rate = self.sample_clock_hz
         return None if rate is None or self._last_t == -math.inf else self._last_t + 1.0 / rate
 
@@ -110,7 +115,8 @@ class SerialDAQ(DAQ):
         return self._drop_arrived(keep_newest=False)
 
     def skip_to_newest(self) -> int:
-        """Keep only the newest sample that has arrived, for the next read (``DAQ.skip_to_newest``)."""
+        """Keep only the newest sample that has arrived, for the next read
+        (``DAQ.skip_to_newest``)."""
         return self._drop_arrived(keep_newest=True)
 
     def _drop_arrived(self, *, keep_newest: bool) -> int:
@@ -150,8 +156,9 @@ class SerialDAQ(DAQ):
         return self._parser.errors
 
     def fixture(self, op: str, value: float = 0.0, direction: int = 0, timeout: float = 1.0) -> int:
-        """Put an emulated device's rig at a known calibration point (FIXTURE, ``frames.FIXTURE_OPS``)
-        and wait for its ACK; returns the seq of the first sample taken under the new state.
+        """Put an emulated device's rig at a known calibration point (FIXTURE,
+        ``frames.FIXTURE_OPS``) and wait for its ACK; returns the seq of the first sample taken
+        under the new state.
 
         The samples that arrive before the ACK were taken before the point was set: they are dropped
         (one with status bits is kept for the next read, which raises its fault), and the sequence
@@ -162,7 +169,8 @@ class SerialDAQ(DAQ):
         self._require_open("set a fixture")
         info = self.info
         if info is None or not info.emulated:
-            raise RuntimeError(f"{self.name}: the device on {self.port_name} is not an emulator: it has no fixture")
+            raise RuntimeError(f"{self.name}: the device on {self.port_name} is not an emulator: "
+                               "it has no fixture")
         data = frames.fixture(op, value, direction)
         feed_every = self._watchdog_s / 5.0
         with self._io_lock:
@@ -175,7 +183,8 @@ class SerialDAQ(DAQ):
                 try:
                     fr = self._parser.next()
                 except frames.FrameError as e:
-                    raise LinkProtocol(f"{self.name}: {e} on {self.port_name}, awaiting the fixture's ACK") from None
+                    raise LinkProtocol(f"{self.name}: {e} on {self.port_name}, awaiting the "
+                                       "fixture's ACK") from None
                 if fr is not None:
                     kind, payload = fr
                     if kind == _SAMPLE:
@@ -187,14 +196,15 @@ class SerialDAQ(DAQ):
                         if what != frames.FIXTURE:
                             continue
                         if result:
-                            raise LinkProtocol(f"{self.name}: the device on {self.port_name} refused the fixture "
-                                               f"{op} {value:g} (result {result}: {why[:80]})")
+                            raise LinkProtocol(f"{self.name}: the device on {self.port_name} "
+                                               f"refused the fixture {op} {value:g} (result "
+                                               f"{result}: {why[:80]})")
                         break
                     continue
                 now = _monotonic()
                 if now >= deadline:
-                    raise LinkProtocol(f"{self.name}: no ACK of the fixture {op} {value:g} from {self.port_name} "
-                                       f"within {timeout:g} s")
+                    raise LinkProtocol(f"{self.name}: no ACK of the fixture {op} {value:g} from "
+                                       f"{self.port_name} within {timeout:g} s")
                 if now >= next_feed:
                     self._write_zero()
                     next_feed = now + feed_every
@@ -247,8 +257,8 @@ class SerialDAQ(DAQ):
             self._poll.register(self._fd, select.POLLIN | select.POLLPRI)
         except (AttributeError, OSError, ValueError, io.UnsupportedOperation) as e:
             self._release()
-            raise Disconnected(f"{self.name}: cannot use {self.port_name}: no file descriptor to wait on "
-                               f"({e.__class__.__name__}: {e})") from None
+            raise Disconnected(f"{self.name}: cannot use {self.port_name}: no file descriptor to "
+                               f"wait on ({e.__class__.__name__}: {e})") from None
 
     def _handshake(self) -> frames.DeviceInfo:
         """STOP, HELLO, the INFO awaited and checked (``self.info``, None if it fails)."""
@@ -282,45 +292,53 @@ class SerialDAQ(DAQ):
                     try:
                         info = frames.parse_info(payload)
                     except (ValueError, struct.error) as e:
-                        raise LinkProtocol(f"{self.name}: the device on {self.port_name} sent an INFO that "
-                                           f"does not parse: {e}") from None
+                        raise LinkProtocol(f"{self.name}: the device on {self.port_name} sent an "
+                                           f"INFO that does not parse: {e}") from None
                     if info.version != frames.VERSION:
-                        raise LinkProtocol(f"{self.name}: the device on {self.port_name} ({_printable(info.name)}) "
-                                           f"speaks protocol version {info.version}, labrig speaks {frames.VERSION}")
-                    for what, v in (("clock", info.device_now), ("sample rate", info.sample_rate_hz),
+                        raise LinkProtocol(f"{self.name}: the device on {self.port_name} "
+                                           f"({_printable(info.name)}) speaks protocol version "
+                                           f"{info.version}, labrig speaks {frames.VERSION}")
+                    for what, v in (("clock", info.device_now),
+                                    ("sample rate", info.sample_rate_hz),
                                     ("watchdog", info.watchdog_s)):
                         if not math.isfinite(v) or (what != "clock" and v <= 0):
-                            raise LinkProtocol(f"{self.name}: the device on {self.port_name} reports a "
-                                               f"{what} of {v!r} in its INFO")
+                            raise LinkProtocol(f"{self.name}: the device on {self.port_name} "
+                                               f"reports a {what} of {v!r} in its INFO")
                     self._offset = rx - info.device_now
                     return info
                 continue                     # samples of a stream that was still running
             left = deadline - _monotonic()
             if left <= 0 or not self._fill(left):
                 if garbage is not None:
-                    raise LinkProtocol(f"{self.name}: no labrig device on {self.port_name}: no INFO within "
-                                       f"{self.open_timeout:g} s, only bytes that are not frames: {garbage}")
+                    raise LinkProtocol(f"{self.name}: no labrig device on {self.port_name}: no "
+                                       f"INFO within {self.open_timeout:g} s, only bytes that are "
+                                       f"not frames: {garbage}")
                 raise Disconnected(f"{self.name}: no labrig device answered on {self.port_name} "
                                    f"within {self.open_timeout:g} s")
 
     def _check_info(self, info: frames.DeviceInfo) -> None:
         where = f"{self.name}: the device on {self.port_name} ({_printable(info.name)})"
         if info.version != frames.VERSION:
-            raise LinkProtocol(f"{where} speaks protocol version {info.version}, labrig speaks {frames.VERSION}")
+            raise LinkProtocol(f"{where} speaks protocol version {info.version}, labrig speaks "
+                               f"{frames.VERSION}")
         if self.rig is not None and info.rig != self.rig:
-            serves = f"serves rig {info.rig[:60]!r}" if info.rig else "does not say which rig it serves"
+            serves = (f"serves rig {info.rig[:60]!r}" if info.rig
+                      else "does not say which rig it serves")
             raise LinkProtocol(f"{where} {serves}, the rig file is {self.rig!r}")
-        for what, got, want in (("analog inputs", info.n_ai, self._n_ai), ("analog outputs", info.n_ao, self._n_ao)):
+        for what, got, want in (("analog inputs", info.n_ai, self._n_ai),
+                                ("analog outputs", info.n_ao, self._n_ao)):
             if got != want:
                 raise LinkProtocol(f"{where} has {got} {what}, the rig file's wiring needs {want}")
         if info.n_do < self._n_do:
-            raise LinkProtocol(f"{where} has {info.n_do} digital outputs, the rig file's wiring needs {self._n_do}")
+            raise LinkProtocol(f"{where} has {info.n_do} digital outputs, the rig file's wiring "
+                               f"needs {self._n_do}")
         if not math.isclose(info.watchdog_s, self._watchdog_s, rel_tol=1e-6):
             raise LinkProtocol(f"{where} has a {info.watchdog_s:g}-s watchdog, the rig file says "
                                f"wiring.watchdog = {self._watchdog_s:g} s")
-        if self._rate is not None and not math.isclose(info.sample_rate_hz, self._rate, rel_tol=1e-6):
-            raise LinkProtocol(f"{where} samples at {info.sample_rate_hz:g} Hz, the host needs {self._rate:g} Hz "
-                               "(one sample per loop tick)")
+        rate = self._rate
+        if rate is not None and not math.isclose(info.sample_rate_hz, rate, rel_tol=1e-6):
+            raise LinkProtocol(f"{where} samples at {info.sample_rate_hz:g} Hz, the host needs "
+                               f"{rate:g} Hz (one sample per loop tick)")
 
     def _close(self) -> None:
         try:
@@ -356,8 +374,8 @@ class SerialDAQ(DAQ):
             if now >= deadline or not self._fill(0.0 if self.busy_wait else deadline - now):
                 if self.busy_wait and now < deadline:
                     continue                 # nothing yet: poll again (DAQ.busy_wait)
-                raise ReadTimeout(f"{self.name}: no sample from {self.port_name} within {timeout:g} s",
-                                  timeout_s=timeout)
+                raise ReadTimeout(f"{self.name}: no sample from {self.port_name} within "
+                                  f"{timeout:g} s", timeout_s=timeout)
 
     def _fill(self, wait: float) -> bool:
         """Wait up to ``wait`` s for bytes and feed what has arrived; False if none came.
@@ -382,18 +400,18 @@ class SerialDAQ(DAQ):
     def _sample(self, payload: bytes) -> Sample:
         seq, t, status, di, ai = frames.parse_sample(payload)
         if len(ai) != self._n_ai:
-            raise LinkProtocol(f"{self.name}: SAMPLE with {len(ai)} analog inputs on {self.port_name}, "
-                               f"expected {self._n_ai}")
+            raise LinkProtocol(f"{self.name}: SAMPLE with {len(ai)} analog inputs on "
+                               f"{self.port_name}, expected {self._n_ai}")
         t_host = t + self._offset
         ahead = t_host - _monotonic()
         if not ahead <= FUTURE_S:
             # A stamp from the future (or not a number) is not the device's clock: a deadline put on
             # it would hold the armed loop that long.
-            raise LinkProtocol(f"{self.name}: SAMPLE seq {seq} on {self.port_name} is stamped {t!r} s, "
-                               f"{ahead:.6g} s ahead of the host clock")
+            raise LinkProtocol(f"{self.name}: SAMPLE seq {seq} on {self.port_name} is stamped "
+                               f"{t!r} s, {ahead:.6g} s ahead of the host clock")
         if not math.isfinite(sum(ai)):
-            raise LinkProtocol(f"{self.name}: SAMPLE seq {seq} on {self.port_name} carries volts that "
-                               f"are not numbers: {list(ai)}")
+            raise LinkProtocol(f"{self.name}: SAMPLE seq {seq} on {self.port_name} carries volts "
+                               f"that are not numbers: {list(ai)}")
         if seq < self._last_raw - 0x80000000:     # the device's 32-bit counter wrapped
             self._seq_base += 0x100000000
         self._last_raw = seq

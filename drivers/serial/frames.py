@@ -53,12 +53,12 @@ INFO, SAMPLE, ACK = 0x81, 0x82, 0x83
 NAMES = {HELLO: "HELLO", START: "START", CMD: "CMD", STOP: "STOP", FIXTURE: "FIXTURE", INFO: "INFO",
          SAMPLE: "SAMPLE", ACK: "ACK"}
 
-EMULATED = 0x01                  # INFO flag: the device is an emulator (it has a fixture: FIXTURE frames)
+EMULATED = 0x01                  # INFO flag: the device is an emulator (it has a fixture: FIXTURE)
 # FIXTURE ops, by code: the known points of calibration.points.Point (its kind) and taking them off.
 FIXTURE_OPS = ("release", "rest", "angle", "load", "deflection")
 
 _HELLO = struct.Struct("<H")
-_INFO_V1 = struct.Struct("<HBBBddd")          # version 1 (no flags, no rig name): parsed to be refused by name
+_INFO_V1 = struct.Struct("<HBBBddd")   # version 1 (no flags, no rig name): parsed to be refused
 _INFO = struct.Struct("<HBBBBdddB")
 _FIXTURE = struct.Struct("<Bbd")
 _ACK = struct.Struct("<BBI")
@@ -75,7 +75,8 @@ class FrameError(ValueError):
         self.why = why
         self.data = bytes(data)
         shown = self.data[:16].hex(" ") + (" …" if len(self.data) > 16 else "")
-        super().__init__(f"{why} ({len(self.data)} byte{'s' if len(self.data) != 1 else ''} discarded: {shown})")
+        n = len(self.data)
+        super().__init__(f"{why} ({n} byte{'s' if n != 1 else ''} discarded: {shown})")
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,8 @@ def hello(version: int = VERSION) -> bytes:
 
 
 def _cut(text: str, n: int) -> bytes:
-    """``text`` as UTF-8 in at most ``n`` bytes, cut at a character boundary (never half a sequence)."""
+    """``text`` as UTF-8 in at most ``n`` bytes, cut at a character boundary (never half a
+    sequence)."""
     return text.encode("utf-8")[:max(0, n)].decode("utf-8", errors="ignore").encode("utf-8")
 
 
@@ -115,24 +117,26 @@ def info(d: DeviceInfo) -> bytes:
     """An INFO frame: the rig's name first, the device's name in what is left (``d.version`` 1: the
     old layout, without flags or rig, as a device of that version sends it)."""
     if d.version == 1:
-        return frame(INFO, _INFO_V1.pack(1, d.n_ai, d.n_ao, d.n_do, d.sample_rate_hz, d.watchdog_s, d.device_now)
+        return frame(INFO, _INFO_V1.pack(1, d.n_ai, d.n_ao, d.n_do, d.sample_rate_hz,
+                                         d.watchdog_s, d.device_now)
                      + _cut(d.name, MAX_PAYLOAD - _INFO_V1.size))
     rig = _cut(d.rig, min(255, MAX_PAYLOAD - _INFO.size))
     name = _cut(d.name, MAX_PAYLOAD - _INFO.size - len(rig))
     flags = EMULATED if d.emulated else 0
-    return frame(INFO, _INFO.pack(d.version, d.n_ai, d.n_ao, d.n_do, flags, d.sample_rate_hz, d.watchdog_s,
-                                  d.device_now, len(rig)) + rig + name)
+    return frame(INFO, _INFO.pack(d.version, d.n_ai, d.n_ao, d.n_do, flags, d.sample_rate_hz,
+                                  d.watchdog_s, d.device_now, len(rig)) + rig + name)
 
 
 def fixture(op: str, value: float = 0.0, direction: int = 0) -> bytes:
-    """A FIXTURE frame: ``op`` one of FIXTURE_OPS, ``value`` the point's (rad, N or m), ``direction``
-    the approach of an angle point (+1 from below, −1 from above, 0 none)."""
+    """A FIXTURE frame: ``op`` one of FIXTURE_OPS, ``value`` the point's (rad, N or m),
+    ``direction`` the approach of an angle point (+1 from below, −1 from above, 0 none)."""
     return frame(FIXTURE, _FIXTURE.pack(FIXTURE_OPS.index(op), int(direction), float(value)))
 
 
 def ack(kind: int, result: int, next_seq: int, why: str = "") -> bytes:
     """An ACK frame of a ``kind`` frame: ``result`` 0 applied (else refused, ``why``)."""
-    return frame(ACK, _ACK.pack(kind, result, next_seq & 0xFFFFFFFF) + _cut(why, MAX_PAYLOAD - _ACK.size))
+    return frame(ACK, _ACK.pack(kind, result, next_seq & 0xFFFFFFFF)
+                 + _cut(why, MAX_PAYLOAD - _ACK.size))
 
 
 def command(ao_volts, do: int) -> bytes:
@@ -144,7 +148,8 @@ def command(ao_volts, do: int) -> bytes:
 def sample(seq: int, t: float, status: int, di: int, ai) -> bytes:
     """A SAMPLE frame (seq wraps at 2**32; the host unwraps it)."""
     ai = [float(v) for v in ai]
-    return frame(SAMPLE, _SAMPLE_HEAD.pack(seq & 0xFFFFFFFF, t, status, di) + struct.pack(f"<{len(ai)}d", *ai))
+    return frame(SAMPLE, _SAMPLE_HEAD.pack(seq & 0xFFFFFFFF, t, status, di)
+                 + struct.pack(f"<{len(ai)}d", *ai))
 
 
 def parse_hello(payload: bytes) -> int:
@@ -157,15 +162,18 @@ def parse_info(payload: bytes) -> DeviceInfo:
     (v,) = _HELLO.unpack_from(payload)
     if v == 1:
         v, n_ai, n_ao, n_do, rate, wd, now = _INFO_V1.unpack_from(payload)
-        return DeviceInfo(v, n_ai, n_ao, n_do, rate, wd, now, payload[_INFO_V1.size:].decode("utf-8", "replace"))
+        return DeviceInfo(v, n_ai, n_ao, n_do, rate, wd, now,
+                          payload[_INFO_V1.size:].decode("utf-8", "replace"))
     if len(payload) < _INFO.size:
-        raise ValueError(f"INFO of protocol version {v} with a {len(payload)}-byte payload (at least "
-                         f"{_INFO.size} needed)")
+        raise ValueError(f"INFO of protocol version {v} with a {len(payload)}-byte payload (at "
+                         f"least {_INFO.size} needed)")
     v, n_ai, n_ao, n_do, flags, rate, wd, now, n_rig = _INFO.unpack_from(payload)
     end = _INFO.size + n_rig
     if end > len(payload):
-        raise ValueError(f"INFO says its rig name is {n_rig} bytes long, {len(payload) - _INFO.size} follow")
-    return DeviceInfo(v, n_ai, n_ao, n_do, rate, wd, now, payload[end:].decode("utf-8", errors="replace"),
+        raise ValueError(f"INFO says its rig name is {n_rig} bytes long, "
+                         f"{len(payload) - _INFO.size} follow")
+    return DeviceInfo(v, n_ai, n_ao, n_do, rate, wd, now,
+                      payload[end:].decode("utf-8", errors="replace"),
                       rig=payload[_INFO.size:end].decode("utf-8", errors="replace"),
                       emulated=bool(flags & EMULATED))
 
@@ -203,7 +211,7 @@ def _length_ok(kind: int, n: int) -> bool:
     if kind == HELLO:
         return n == _HELLO.size
     if kind == INFO:
-        return n >= _INFO_V1.size            # the shortest layout (version 1); parse_info checks the rest
+        return n >= _INFO_V1.size   # the shortest layout (version 1); parse_info checks the rest
     if kind == FIXTURE:
         return n == _FIXTURE.size
     if kind == ACK:
@@ -276,7 +284,8 @@ class FrameParser:
         if kind not in NAMES:
             self._discard(pos, self._resync_point(pos + 1), f"unknown frame type 0x{kind:02x}")
         if not _length_ok(kind, n):
-            self._discard(pos, self._resync_point(pos + 1), f"{NAMES[kind]} frame with a {n}-byte payload")
+            self._discard(pos, self._resync_point(pos + 1),
+                          f"{NAMES[kind]} frame with a {n}-byte payload")
         stop = pos + HEADER + n + 2
         if stop > end:
             return None                                  # a frame still arriving
