@@ -30,10 +30,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "tests" / "drivers")]
 
-from hypothesis import strategies as st  # noqa: E402
-
 import fuzz_recordings as fz  # noqa: E402
 import fuzz_wire as fw  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 _WORK = Path(tempfile.mkdtemp(prefix="labrig-fuzz-records-"))
 atexit.register(shutil.rmtree, _WORK, ignore_errors=True)

@@ -12,8 +12,8 @@ was done to the recording:
 * ``("truncate", file, offset)``, ``("insert", file, offset, bytes)``;
 * ``("meta", key, value)`` / ``("meta_delete", key)`` — a meta.json field set to any JSON value;
 * ``("meta_text", key, text)`` — a field set to raw JSON text (huge numbers, NaN, deep nesting);
-* ``("event", index, key, value)`` — a field of an event (in meta.json, or in events.jsonl of a run
-  that was never closed);
+* ``("event", index, key, value)`` — a field of an event (in meta.json, or in events.jsonl of a
+  run that was never closed);
 * ``("special", file, kind)`` — the file replaced by a link to /dev/zero, /dev/urandom or
   /dev/null, a FIFO, a directory, a socket, a dangling link or a link loop.
 """
@@ -28,14 +28,15 @@ import struct
 from pathlib import Path
 
 import numpy as np
+from fuzz_guard import hang_guard as _hang_guard
 from hypothesis import strategies as st
 
-from labrig.record import RecordingError, Recorder, Run, load
-from fuzz_guard import hang_guard as _hang_guard
+from labrig.record import Recorder, RecordingError, Run, load
 
-HANG_S = 10.0          # a load of these few-KB recordings takes milliseconds: this catches a hang only
+HANG_S = 10.0    # a load of these few-KB recordings takes milliseconds: this catches a hang only
 FILES = ("samples.arrows", "meta.json", "events.jsonl")
-SPECIAL = ("/dev/zero", "/dev/urandom", "/dev/null", "fifo", "directory", "socket", "dangling", "loop")
+SPECIAL = ("/dev/zero", "/dev/urandom", "/dev/null", "fifo", "directory", "socket", "dangling",
+           "loop")
 COLUMNS = {"t_s": "float64", "seq": "uint32", "k": "int64", "ok": "bool", "theta_rad": "float64"}
 N_ROWS, BATCH = 300, 50
 
@@ -58,14 +59,16 @@ def make_bases(root: Path) -> dict[str, Path]:
     root.mkdir(parents=True, exist_ok=True)
     final, opened = root / "final", root / "open"
     if not final.exists():
-        rec = Recorder(final, COLUMNS, {"rig": {"name": "fuzz"}}, flush_every_rows=BATCH, reserve_bytes=0)
+        rec = Recorder(final, COLUMNS, {"rig": {"name": "fuzz"}}, flush_every_rows=BATCH,
+                       reserve_bytes=0)
         for i in range(N_ROWS):
             rec.append(_row(i))
         rec.event("armed", 0.0, target_rad=0.5)
         rec.event("safe", 0.3)
         rec.close(summary={"rms": 0.1})
     if not opened.exists():
-        rec = Recorder(root / "open-src", COLUMNS, {"rig": {"name": "fuzz"}}, flush_every_rows=BATCH, reserve_bytes=0)
+        rec = Recorder(root / "open-src", COLUMNS, {"rig": {"name": "fuzz"}},
+                       flush_every_rows=BATCH, reserve_bytes=0)
         for i in range(N_ROWS):
             rec.append(_row(i))
         rec.event("armed", 0.0)
@@ -93,26 +96,30 @@ def message_spans(data: bytes) -> list[tuple[int, int, int]]:
     return spans
 
 
-# ---- strategies -------------------------------------------------------------------------------------
+# ---- strategies ----------------------------------------------------------------------------------
 
 json_values = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=20),
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=20),
+    lambda children: st.lists(children, max_size=4)
+    | st.dictionaries(st.text(max_size=8), children, max_size=4),
     max_leaves=12)
-META_KEYS = ("columns", "finalised", "n_rows", "events", "exit_status", "exit_code", "time_column", "summary",
-             "rig", "lost_rows", "format")
-NUMBER_TEXTS = ("1e999", "-1e999", "NaN", "Infinity", "1" + "0" * 5000, "9" * 400, "-0", "1e-400", "2.5",
-                "18446744073709551617")
+META_KEYS = ("columns", "finalised", "n_rows", "events", "exit_status", "exit_code", "time_column",
+             "summary", "rig", "lost_rows", "format")
+NUMBER_TEXTS = ("1e999", "-1e999", "NaN", "Infinity", "1" + "0" * 5000, "9" * 400, "-0", "1e-400",
+                "2.5", "18446744073709551617")
 
 
 @st.composite
 def mutations(draw):
-    kind = draw(st.sampled_from(("flip", "flip", "flip", "truncate", "insert", "meta", "meta_delete",
-                                 "meta_text", "nest", "event", "special")))
+    kind = draw(st.sampled_from(("flip", "flip", "flip", "truncate", "insert", "meta",
+                                 "meta_delete", "meta_text", "nest", "event", "special")))
     if kind == "flip":
         file = draw(st.sampled_from(FILES))
-        region = draw(st.sampled_from(("schema", "batch_meta", "body", "any"))) if file == FILES[0] else "any"
-        flips = draw(st.lists(st.tuples(st.integers(0, 1 << 20), st.integers(1, 255)), min_size=1, max_size=8))
+        region = (draw(st.sampled_from(("schema", "batch_meta", "body", "any")))
+                  if file == FILES[0] else "any")
+        flips = draw(st.lists(st.tuples(st.integers(0, 1 << 20), st.integers(1, 255)),
+                              min_size=1, max_size=8))
         return ("flip", file, region, flips)
     if kind == "truncate":
         return ("truncate", draw(st.sampled_from(FILES)), draw(st.integers(0, 1 << 20)))
@@ -127,16 +134,18 @@ def mutations(draw):
         return ("meta_text", draw(st.sampled_from(META_KEYS)), draw(st.sampled_from(NUMBER_TEXTS)))
     if kind == "nest":
         depth = draw(st.sampled_from((5, 30, 33, 100, 900, 5000, 200_000)))
-        return ("meta_text", draw(st.sampled_from(("summary", "rig", "n_rows"))), "[" * depth + "]" * depth)
+        return ("meta_text", draw(st.sampled_from(("summary", "rig", "n_rows"))),
+                "[" * depth + "]" * depth)
     if kind == "event":
-        return ("event", draw(st.integers(0, 2)), draw(st.sampled_from(("name", "t_s", "detail"))), draw(json_values))
+        return ("event", draw(st.integers(0, 2)), draw(st.sampled_from(("name", "t_s", "detail"))),
+                draw(json_values))
     return ("special", draw(st.sampled_from(FILES)), draw(st.sampled_from(SPECIAL)))
 
 
 bases = st.sampled_from(("final", "open"))
 
 
-# ---- applying a mutation ------------------------------------------------------------------------------
+# ---- applying a mutation -------------------------------------------------------------------------
 
 
 def _special(path: Path, kind: str, tmp: Path) -> None:
@@ -224,7 +233,7 @@ def _region(spans, region: str, pick: int) -> tuple[int, int]:
     return (start, body) if region == "batch_meta" else (body, end)
 
 
-# ---- the promises ---------------------------------------------------------------------------------------
+# ---- the promises --------------------------------------------------------------------------------
 
 
 def check_run(run: Run) -> None:
@@ -244,7 +253,8 @@ def check_run(run: Run) -> None:
 
 
 def check_load(mutation: tuple, base_name: str, bases_: dict[str, Path], work: Path) -> str:
-    """Load the mutated recording; assert the promise; return the outcome ("run" or "RecordingError")."""
+    """Load the mutated recording; assert the promise; return the outcome ("run" or
+    "RecordingError")."""
     base = bases_[base_name]
     path = apply(mutation, base, work)
     run = None
@@ -266,11 +276,12 @@ def _expectations(mutation, base_name, base, outcome, run) -> None:
     """The outcomes known independently for some mutations."""
     kind = mutation[0]
     if kind == "special" and (mutation[1] != "events.jsonl" or base_name == "open"):
-        assert outcome == "RecordingError", mutation          # every file that is read must be regular
+        assert outcome == "RecordingError", mutation    # every file that is read must be regular
     if kind == "special" and mutation[1] == "events.jsonl" and base_name == "final":
-        assert outcome == "run"                                # a finalised run reads meta.json's events
+        assert outcome == "run"                         # a finalised run reads meta.json's events
     if kind == "flip" and mutation[1] == FILES[0] and mutation[2] == "body":
-        assert outcome == "run" and run.n_rows == N_ROWS, mutation   # data is data: every row still there
+        # data is data: every row still there
+        assert outcome == "run" and run.n_rows == N_ROWS, mutation
     if kind == "truncate" and mutation[1] == FILES[0]:
         data = (base / FILES[0]).read_bytes()
         k = mutation[2] % (len(data) + 1)

@@ -30,7 +30,7 @@ import pytest
 from labrig import config
 from labrig.control import design
 from labrig.loop import SlewLoop, SlewOptions
-from labrig.record import RecordingError, Recorder, durable, load, recorder
+from labrig.record import Recorder, RecordingError, durable, load, recorder
 from labrig.rig import build_rig
 from labrig.sim.config import nominal_sensors
 
@@ -47,8 +47,8 @@ class FakeDisk:
     unlink, replace and on closing an unlinked file, as on a real filesystem.
     """
 
-    def __init__(self, free: int | None = None, *, fail_batch: int | None = None, errno_: int = errno.ENOSPC,
-                 fail_times: int = 1) -> None:
+    def __init__(self, free: int | None = None, *, fail_batch: int | None = None,
+                 errno_: int = errno.ENOSPC, fail_times: int = 1) -> None:
         self.free = math.inf if free is None else free
         self.fail_batch, self.errno, self.fail_left = fail_batch, errno_, fail_times
         self.samples_writes = 0
@@ -75,7 +75,8 @@ class FakeDisk:
         data = memoryview(data).cast("B")
         if self._is_samples(fd) and os.fstat(fd).st_size > 0:
             self.samples_writes += 1
-            if self.fail_batch is not None and self.samples_writes >= self.fail_batch and self.fail_left > 0:
+            if (self.fail_batch is not None and self.samples_writes >= self.fail_batch
+                    and self.fail_left > 0):
                 self.fail_left -= 1
                 self._refuse(fd, self.errno)
         if self.free <= 0:
@@ -157,7 +158,7 @@ def _row(i: int) -> dict:
 
 
 def _no_leftovers(run_dir: Path) -> None:
-    assert set(os.listdir(run_dir)) == RUN_FILES          # no .meta.json.tmp, no reserve, nothing else
+    assert set(os.listdir(run_dir)) == RUN_FILES    # no .meta.json.tmp, no reserve, nothing else
 
 
 # ---- the recorder alone -------------------------------------------------------------------------
@@ -168,15 +169,15 @@ def test_a_full_disk_mid_recording_keeps_what_fits_and_finalises(tmp_path, disk,
     # 1 row = 17 bytes of data; a batch of 100 rows is a ~1.2-KB message. The disk has room for the
     # reserve, meta.json and ~20 batches: the 21st is cut short by the kernel, then refused.
     d = disk()
-    rec = Recorder(tmp_path / "run", COLUMNS, {"rig": {"name": "t"}}, flush_every_rows=100, background=background,
-                   hold_bytes=50_000)
+    rec = Recorder(tmp_path / "run", COLUMNS, {"rig": {"name": "t"}}, flush_every_rows=100,
+                   background=background, hold_bytes=50_000)
     d.free = 25_000                                    # what is left once the recording has started
     given, failure, after = 0, None, 0
     while after < 250:                                 # on until 250 rows past the failure's report
         try:
             rec.append(_row(given))
             if background and given % 100 == 99:
-                rec.flush()                            # a writer that keeps up, as at 1 kHz in real time
+                rec.flush()                    # a writer that keeps up, as at 1 kHz in real time
         except RecordingError as exc:
             failure = exc
         given += 1
@@ -189,7 +190,8 @@ def test_a_full_disk_mid_recording_keeps_what_fits_and_finalises(tmp_path, disk,
     rec.append(_row(given))                              # the "safe row", given after the failure
     rec.event("safe", given * 1e-3)
     rec.close(exit_status="recording_failed", exit_code=2, summary={"x": math.nan})
-    assert failure is not None and "No space left on device" in str(failure) and "\n" not in str(failure)
+    assert failure is not None and "No space left on device" in str(failure)
+    assert "\n" not in str(failure)
     assert d.first_refusal_bytes is not None                 # it did fill mid-run
     run = load(tmp_path / "run")
     m = run.meta
@@ -227,7 +229,9 @@ def test_the_hold_is_bounded_and_keeps_the_newest_rows(tmp_path, disk):
 
 
 @pytest.mark.parametrize("code", [errno.EIO, errno.EDQUOT, errno.ENOSPC])
-def test_a_write_failing_at_the_kth_batch_is_reported_once_and_nothing_is_lost(tmp_path, disk, code):
+def test_a_write_failing_at_the_kth_batch_is_reported_once_and_nothing_is_lost(
+    tmp_path, disk, code
+):
     disk(fail_batch=3, errno_=code)
     rec = Recorder(tmp_path / "run", COLUMNS, flush_every_rows=10)
     errors = []
@@ -238,7 +242,8 @@ def test_a_write_failing_at_the_kth_batch_is_reported_once_and_nothing_is_lost(t
             errors.append((i, str(exc)))
     rec.event("safe", 0.2)
     rec.close(exit_status="recording_failed", exit_code=2)
-    assert len(errors) == 1 and errors[0][0] == 29 and os.strerror(code) in errors[0][1]   # the 3rd batch
+    # reported once, by the append that handed over the 3rd batch (rows 20-29)
+    assert len(errors) == 1 and errors[0][0] == 29 and os.strerror(code) in errors[0][1]
     run = load(tmp_path / "run")
     assert run.n_rows == 200 and run.meta["lost_rows"] == 0 and not run.meta["truncated"]
     np.testing.assert_array_equal(run["k"], np.arange(200))
@@ -252,7 +257,7 @@ def test_a_failure_never_reported_before_close_is_raised_by_close_and_not_called
     for i in range(10):
         rec.append(_row(i))                                # no batch yet: nothing to fail
     with pytest.raises(RecordingError, match="No space left"):
-        rec.close()                                        # the one batch fails at close, lands after
+        rec.close()                                  # the one batch fails at close, lands after
     run = load(tmp_path / "run")
     assert run.meta["exit_status"] == "recording_failed" and run.meta["exit_code"] == 2
     assert run.n_rows == 10
@@ -264,37 +269,40 @@ def test_meta_json_that_cannot_be_written_leaves_no_temporary_file(tmp_path, dis
     rec = Recorder(tmp_path / "run", COLUMNS, reserve_bytes=0)
     rec.append(_row(0))
     rec.flush()
-    d.free = 100                                           # the end of stream fits, meta.json does not
-    with pytest.raises(RecordingError, match=r"meta\.json: write failed: No space left.*not finalised"):
+    d.free = 100                                 # the end of stream fits, meta.json does not
+    with pytest.raises(RecordingError,
+                       match=r"meta\.json: write failed: No space left.*not finalised"):
         rec.close()
     _no_leftovers(tmp_path / "run")
-    run = load(tmp_path / "run")                           # readable: the start's meta.json and the rows
+    run = load(tmp_path / "run")                 # readable: the start's meta.json and the rows
     assert run.meta["exit_status"] == "incomplete" and run.n_rows == 1
 
 
 def test_a_disk_too_full_for_the_reserve_refuses_the_recording_at_start(tmp_path, disk):
     d = disk(free=10_000)
-    with pytest.raises(RecordingError, match=r"cannot start recording: no room for its \d+-byte reserve"):
+    with pytest.raises(RecordingError,
+                       match=r"cannot start recording: no room for its \d+-byte reserve"):
         Recorder(tmp_path / "run", COLUMNS)
     assert os.listdir(tmp_path / "run") == []              # what it had made is removed
     assert d.free == 10_000
 
 
-# ---- a whole slew ---------------------------------------------------------------------------------
+# ---- a whole slew ------------------------------------------------------------------------------
 
 
 def _slew(tmp_path, duration=2.0):
     cfg = config.load("steel-beam")
     rig = build_rig(cfg, sim_options=nominal_sensors(cfg.sim))
     opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, duration=duration,
-                       record_dir=tmp_path / "run", record_root=None, install_signals=False, bias_removal=False)
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False,
+                       bias_removal=False)
     loop = SlewLoop(rig, design(cfg), opts)
     return loop, loop.run(), rig
 
 
 def _assert_landed(loop, r, rig, cause: str):
     assert r.exit_code == 2 and r.exit_status == "recording_failed"
-    out = rig.sim.outputs                                  # at the device: 0 V, amplifier off, brake on
+    out = rig.sim.outputs                        # at the device: 0 V, amplifier off, brake on
     assert out.armature_v == 0.0 and all(v == 0.0 for v in out.ao) and not out.amplifier_live
     run = load(r.record_dir)
     m = run.meta
@@ -309,7 +317,8 @@ def _assert_landed(loop, r, rig, cause: str):
     assert run["phase"][-1] == -1 and run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
     names = [e["name"] for e in run.events]
     trip = [e for e in run.events if e["name"] == "interlock"]
-    assert len(trip) == 1 and trip[0]["interlock"] == "recording_failed" and cause in trip[0]["detail"]
+    assert len(trip) == 1 and trip[0]["interlock"] == "recording_failed"
+    assert cause in trip[0]["detail"]
     assert names[-1] == "safe" and "armed" in names
     assert trip[0]["t_s"] == pytest.approx(ticks[-1])     # stopped in the tick that heard of it
     _no_leftovers(r.record_dir)
@@ -327,7 +336,9 @@ def _fill_after_start(monkeypatch, d: FakeDisk, free: int) -> None:
     monkeypatch.setattr(Recorder, "__init__", start_then_fill)
 
 
-def test_a_slew_on_a_disk_that_fills_stops_safe_and_lands_its_recording(tmp_path, disk, monkeypatch):
+def test_a_slew_on_a_disk_that_fills_stops_safe_and_lands_its_recording(
+    tmp_path, disk, monkeypatch
+):
     d = disk()
     _fill_after_start(monkeypatch, d, 100_000)            # ~0.5 s of a steel-beam slew's rows
     loop, r, rig = _slew(tmp_path)
@@ -346,11 +357,14 @@ def _refuse_nan(token):
     raise ValueError(f"not JSON: {token}")
 
 
-def test_labrig_slew_json_on_a_full_disk_prints_its_object_exit_2(tmp_path, disk, capsys, monkeypatch):
+def test_labrig_slew_json_on_a_full_disk_prints_its_object_exit_2(
+    tmp_path, disk, capsys, monkeypatch
+):
     from labrig.cli import main
 
     _fill_after_start(monkeypatch, disk(), 60_000)
-    code = main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "2", "--record", str(tmp_path), "--json"])
+    code = main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "2",
+                 "--record", str(tmp_path), "--json"])
     out = capsys.readouterr().out
     obj = json.loads(out, parse_constant=_refuse_nan)      # strict JSON: NaN/Infinity refused
     assert code == 2 and obj["exit_status"] == "recording_failed" and obj["exit_code"] == 2
@@ -361,7 +375,7 @@ def test_labrig_slew_json_on_a_full_disk_prints_its_object_exit_2(tmp_path, disk
     _no_leftovers(Path(obj["record_dir"]))
 
 
-# ---- a real full disk -------------------------------------------------------------------------------
+# ---- a real full disk --------------------------------------------------------------------------
 
 
 def test_the_reserve_is_real_space_on_the_recordings_filesystem_and_given_back(tiny_tmpfs):
@@ -370,7 +384,7 @@ def test_the_reserve_is_real_space_on_the_recordings_filesystem_and_given_back(t
     before = free()
     rec = Recorder(root / "run", COLUMNS, reserve_bytes=8 << 20)
     assert before - free() >= 8 << 20                      # written for real
-    assert set(os.listdir(root / "run")) == RUN_FILES      # unlinked at once: nothing to leave behind
+    assert set(os.listdir(root / "run")) == RUN_FILES  # unlinked at once: nothing to leave behind
     rec.close()
     assert before - free() < 64 << 10                      # given back at close
 
@@ -386,8 +400,8 @@ def test_a_slew_on_a_real_tmpfs_that_fills_lands_its_recording(tiny_tmpfs):
 
 def test_labrig_slew_json_on_a_real_full_tmpfs_in_a_child_process(tiny_tmpfs):
     root = tiny_tmpfs(Recorder.HOLD_BYTES + Recorder.META_ROOM + 64 * 1024 + 150 * 1024)
-    done = subprocess.run([sys.executable, "-m", "labrig.cli", "slew", "--rig", "steel-beam", "--virtual",
-                           "--duration", "3", "--record", str(root), "--json"],
+    done = subprocess.run([sys.executable, "-m", "labrig.cli", "slew", "--rig", "steel-beam",
+                           "--virtual", "--duration", "3", "--record", str(root), "--json"],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr

@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from labrig.record import RecordingError, Recorder, Run, load, new_run_dir
+from labrig.record import Recorder, RecordingError, Run, load, new_run_dir
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -129,7 +129,8 @@ def test_batches_are_byte_for_byte_what_pyarrow_serialises(tmp_path: Path) -> No
 
     rng = np.random.default_rng(7)
     names = ["a", "flag", "n", "u", "b", "flag2", "c"]
-    dtypes = [np.dtype(d) for d in ("float64", "bool", "int64", "uint32", "float64", "bool", "uint32")]
+    dtypes = [np.dtype(d)
+              for d in ("float64", "bool", "int64", "uint32", "float64", "bool", "uint32")]
     schema = pa.schema([(n, pa.from_numpy_dtype(d)) for n, d in zip(names, dtypes)])
     enc = BatchEncoder(schema, dtypes)
     assert enc.ok
@@ -144,7 +145,8 @@ def test_batches_are_byte_for_byte_what_pyarrow_serialises(tmp_path: Path) -> No
             else:
                 info = np.iinfo(d)
                 b[:] = rng.integers(info.min, info.max, b.size, dtype=d, endpoint=True)
-        want = pa.RecordBatch.from_arrays([pa.array(b[:n]) for b in bufs], schema=schema).serialize()
+        want = pa.RecordBatch.from_arrays([pa.array(b[:n]) for b in bufs],
+                                          schema=schema).serialize()
         assert bytes(enc.encode(n)) == want.to_pybytes(), n
 
 
@@ -153,7 +155,8 @@ def test_the_writer_thread_only_writes(tmp_path: Path, monkeypatch: pytest.Monke
     no Arrow work (it only writes and fsyncs), and the stream is the same as pyarrow's."""
     import threading
 
-    rec = Recorder(tmp_path / "r", COLUMNS, {"rig": {"name": "test"}}, background=True, flush_every_rows=64)
+    rec = Recorder(tmp_path / "r", COLUMNS, {"rig": {"name": "test"}}, background=True,
+                   flush_every_rows=64)
     from labrig.record.arrow_writer import BatchEncoder
 
     calls: list[str] = []
@@ -181,7 +184,9 @@ def test_the_writer_thread_only_writes(tmp_path: Path, monkeypatch: pytest.Monke
     assert table.column("theta_rad").to_pylist() == [0.25 * i for i in range(1000)]
 
 
-def test_falls_back_to_pyarrow_when_the_encoder_is_off(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_falls_back_to_pyarrow_when_the_encoder_is_off(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from labrig.record.arrow_writer import BatchEncoder
 
     monkeypatch.setattr(BatchEncoder, "_self_check", lambda self: False)
@@ -234,7 +239,7 @@ def test_empty_run(tmp_path: Path) -> None:
 def test_context_manager_records_exception(tmp_path: Path) -> None:
     with pytest.raises(ZeroDivisionError):
         with record(tmp_path / "r", 10):
-            1 / 0
+            _ = 1 / 0
     meta = load(tmp_path / "r").meta
     assert meta["exit_status"] == "exception" and meta["exit_code"] == 1
     assert meta["exception"].startswith("ZeroDivisionError")
@@ -536,7 +541,9 @@ def test_check_root_creates_a_usable_root_and_leaves_nothing_else(tmp_path: Path
 
 
 @pytest.mark.parametrize("case", ["file", "under_file", "proc_missing", "proc"])
-def test_check_root_refuses_a_root_that_cannot_take_a_run_with_one_line(tmp_path: Path, case: str) -> None:
+def test_check_root_refuses_a_root_that_cannot_take_a_run_with_one_line(
+    tmp_path: Path, case: str
+) -> None:
     from labrig.record import check_root
 
     afile = tmp_path / "afile"
@@ -554,7 +561,7 @@ def test_check_root_refuses_a_root_that_cannot_take_a_run_with_one_line(tmp_path
     msg = str(err.value)
     assert msg.startswith(f"--record {root}: ") and why in msg and "\n" not in msg
     assert afile.read_text() == "not a directory"            # what was in the way is untouched
-    with pytest.raises(RecordingError):                      # the run directory's maker says the same
+    with pytest.raises(RecordingError):              # the run directory's maker says the same
         new_run_dir(root, "x")
 
 
@@ -567,4 +574,5 @@ def test_a_long_root_is_named_within_bounds(tmp_path: Path) -> None:
     with pytest.raises(RecordingError) as err:
         check_root(root)
     msg = str(err.value)
-    assert len(msg) < 400 and "a file is in the way" in msg and msg.startswith(f"recording root {str(root)[:40]}")
+    assert len(msg) < 400 and "a file is in the way" in msg
+    assert msg.startswith(f"recording root {str(root)[:40]}")

@@ -12,10 +12,10 @@ import json
 import os
 import threading
 
+import fuzz_recordings as fz
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-import fuzz_recordings as fz
 from labrig.record import RecordingError, arrow_reader, load
 
 SUITE = settings(max_examples=60, derandomize=True, database=None, deadline=None,
@@ -38,8 +38,8 @@ def slew_run(tmp_path_factory):
     from labrig.cli import main
 
     root = tmp_path_factory.mktemp("slew-runs")
-    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.2", "--record", str(root),
-                 "--json"]) == 0
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.2",
+                 "--record", str(root), "--json"]) == 0
     (run,) = [p for p in root.iterdir() if p.is_dir()]
     return run
 
@@ -58,17 +58,21 @@ def _load_error(path) -> str:
 
 @SUITE
 @given(mutation=fz.mutations(), base=fz.bases)
-def test_a_hostile_recording_loads_as_a_valid_run_or_one_recording_error(mutation, base, bases, work):
+def test_a_hostile_recording_loads_as_a_valid_run_or_one_recording_error(
+    mutation, base, bases, work
+):
     fz.check_load(mutation, base, bases, work)
 
 
 @settings(SUITE, max_examples=15)
 @given(mutation=fz.mutations())
-def test_labrig_view_of_a_hostile_recording_exits_0_or_2_in_one_line(mutation, slew_run, work, capsys):
+def test_labrig_view_of_a_hostile_recording_exits_0_or_2_in_one_line(
+    mutation, slew_run, work, capsys
+):
     fz.check_view(mutation, slew_run, work, capsys)
 
 
-# ---- every byte of the Arrow metadata, flipped ---------------------------------------------------------
+# ---- every byte of the Arrow metadata, flipped ---------------------------------------------------
 
 
 @pytest.mark.parametrize("message", ["schema", "first batch", "last batch"])
@@ -98,7 +102,7 @@ def test_a_record_batch_claiming_more_rows_than_its_buffers_hold_is_refused(base
     assert "corrupt record batch at byte" in _load_error(path)
 
 
-# ---- meta.json fields -------------------------------------------------------------------------------------
+# ---- meta.json fields ----------------------------------------------------------------------------
 
 
 BAD_FIELDS = [
@@ -122,27 +126,31 @@ BAD_FIELDS = [
 ]
 
 
-@pytest.mark.parametrize("key,value,needle", BAD_FIELDS, ids=[f"{k}={v!r}"[:40] for k, v, _ in BAD_FIELDS])
+@pytest.mark.parametrize("key,value,needle", BAD_FIELDS,
+                         ids=[f"{k}={v!r}"[:40] for k, v, _ in BAD_FIELDS])
 def test_a_meta_field_of_the_wrong_type_is_one_error_naming_it(bases, work, key, value, needle):
     path = fz.apply(("meta", key, value), bases["final"], work)
     assert needle in _load_error(path)
 
 
 def test_a_missing_key_is_an_error_or_its_default(bases, work):
-    assert "'columns' must map" in _load_error(fz.apply(("meta_delete", "columns"), bases["final"], work))
-    assert "'events' must be a list" in _load_error(fz.apply(("meta_delete", "events"), bases["final"], work))
-    run = load(fz.apply(("meta_delete", "n_rows"), bases["final"], work))       # optional: no row check
+    final = bases["final"]
+    assert "'columns' must map" in _load_error(fz.apply(("meta_delete", "columns"), final, work))
+    no_events = fz.apply(("meta_delete", "events"), final, work)
+    assert "'events' must be a list" in _load_error(no_events)
+    run = load(fz.apply(("meta_delete", "n_rows"), final, work))       # optional: no row check
     assert run.n_rows == fz.N_ROWS and not run.meta["truncated"]
-    run = load(fz.apply(("meta_delete", "finalised"), bases["final"], work))    # then read as never closed
-    assert run.meta["exit_status"] == "incomplete" and [e["name"] for e in run.events] == ["armed", "safe"]
+    run = load(fz.apply(("meta_delete", "finalised"), final, work))    # then read as never closed
+    assert run.meta["exit_status"] == "incomplete"
+    assert [e["name"] for e in run.events] == ["armed", "safe"]
 
 
 @pytest.mark.parametrize("text,needle", [
     ("1" + "0" * 5000, "not valid JSON"),              # more digits than Python converts
     ("1e999", "'n_rows' must be a row count (an integer >= 0), got inf"),
     ("NaN", "'n_rows' must be a row count (an integer >= 0), got nan"),
-    ("[" * 200_000 + "]" * 200_000, "JSON nested too deeply"),        # past Python's recursion limit
-    ("[" * 40 + "]" * 40, "JSON nested deeper than 32 levels"),       # within it, past labrig's bound
+    ("[" * 200_000 + "]" * 200_000, "JSON nested too deeply"),     # past Python's recursion limit
+    ("[" * 40 + "]" * 40, "JSON nested deeper than 32 levels"),    # within it, past labrig's bound
 ])
 def test_huge_numbers_and_deep_nesting_in_meta_json_are_one_error(bases, work, text, needle):
     path = fz.apply(("meta_text", "n_rows", text), bases["final"], work)
@@ -180,7 +188,7 @@ def test_an_event_time_that_was_not_a_number_is_written_null_and_read_back(tmp_p
     assert run.meta["summary"] == {"settling_time_s": None}
 
 
-# ---- special files and files without end ------------------------------------------------------------
+# ---- special files and files without end ---------------------------------------------------------
 
 
 @pytest.mark.parametrize("file", fz.FILES)
@@ -194,8 +202,11 @@ def test_an_event_time_that_was_not_a_number_is_written_null_and_read_back(tmp_p
     ("dangling", "missing"),
     ("loop", "cannot read"),
 ])
-def test_a_file_that_is_a_device_fifo_or_link_is_one_error_without_reading(bases, work, file, kind, needle):
-    base = "open" if file == "events.jsonl" else "final"        # a finalised run never reads events.jsonl
+def test_a_file_that_is_a_device_fifo_or_link_is_one_error_without_reading(
+    bases, work, file, kind, needle
+):
+    # a finalised run never reads events.jsonl
+    base = "open" if file == "events.jsonl" else "final"
     path = fz.apply(("special", file, kind), bases[base], work)
     msg = _load_error(path)
     assert file in msg and needle in msg, msg
@@ -237,7 +248,7 @@ def test_a_samples_file_that_keeps_growing_is_refused_at_the_bound(bases, work, 
     assert "larger than" in msg or "unexpected bytes after end of stream" in msg
 
 
-# ---- labrig view: exit 2, one line --------------------------------------------------------------------
+# ---- labrig view: exit 2, one line ---------------------------------------------------------------
 
 
 @pytest.mark.parametrize("mutation,needle", [
@@ -253,7 +264,9 @@ def test_a_samples_file_that_keeps_growing_is_refused_at_the_bound(bases, work, 
     (("meta", "columns", {"t_s": "float64"}), "do not match meta.json"),
     (("flip", "samples.arrows", "schema", [(40, 0xFF)]), "samples.arrows"),
 ])
-def test_labrig_view_of_a_bad_recording_is_exit_2_and_one_line(slew_run, work, capsys, mutation, needle):
+def test_labrig_view_of_a_bad_recording_is_exit_2_and_one_line(
+    slew_run, work, capsys, mutation, needle
+):
     assert fz.check_view(mutation, slew_run, work, capsys) == 2
     path = fz.apply(mutation, slew_run, work)
     from labrig.cli import main
@@ -283,7 +296,7 @@ def test_labrig_view_of_a_recording_without_a_column_the_layout_needs(slew_run, 
     assert main(["view", str(path), "--save", str(work.parent / "x.rrd")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "has no column command_v" in err
-    assert not (work.parent / "x.rrd").exists()                 # refused before anything was written
+    assert not (work.parent / "x.rrd").exists()         # refused before anything was written
 
 
 def test_labrig_view_of_the_good_recording_is_exit_0(slew_run, work, capsys):
