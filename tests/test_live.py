@@ -205,13 +205,11 @@ def test_off_and_full_queue_drop_oldest_for_the_viewer_only(tmp_path):
 def test_put_nowait_never_raises_and_the_ring_hands_out_every_row_across_its_end(tmp_path):
     """Rows written across the end of the ring come out whole and in order; a row that lacks a
     streamed column (or holds a non-number) is streamed with NaN there, the run is not disturbed."""
-    from labrig.live import _take
-
     cfg = config.load("steel-beam")
     live = LiveStream(cfg, f"save={tmp_path / 'r.rrd'}", queue_size=8, flush_hz=0.01)
     for i in range(5):
         live.put_nowait(_row(cfg, i))
-    first = _take(live._hdr, live._ring, live.keys, True)          # as the streamer takes them
+    first = live._ring.take(True)                                  # as the streamer takes them
     np.testing.assert_array_equal(first["tick"], np.arange(5))
     bad = _row(cfg, 5)
     del bad["target_rad"]
@@ -219,7 +217,7 @@ def test_put_nowait_never_raises_and_the_ring_hands_out_every_row_across_its_end
     live.put_nowait(bad)
     for i in range(6, 12):                                         # slots 6, 7, 0, 1, 2, 3
         live.put_nowait(_row(cfg, i))
-    cols = _take(live._hdr, live._ring, live.keys, True)
+    cols = live._ring.take(True)
     np.testing.assert_array_equal(cols["tick"], np.arange(5, 12))
     np.testing.assert_array_equal(cols["angle_rad"], np.arange(5, 12))
     assert np.isnan(cols["target_rad"][0]) and np.isnan(cols["dac_v"][0])
@@ -242,7 +240,7 @@ def test_the_streaming_process_exits_with_the_loops_process(tmp_path):
         "live = LiveStream(config.load('steel-beam'), sys.argv[1])\n"
         "t = time.monotonic()\n"
         "while not live._live and time.monotonic() - t < 60: time.sleep(0.05)\n"
-        "print(live._proc.pid, flush=True)\n"
+        "print(live._child.pid, flush=True)\n"
         "time.sleep(60)\n"
     )
     p = subprocess.Popen([sys.executable, "-c", code, f"save={tmp_path / 'k.rrd'}"], stdout=subprocess.PIPE,
@@ -372,14 +370,15 @@ def _read_viewer_file(path):
 def _headless(monkeypatch, tmp_path, port):
     """spawn's own command line and its real viewer binary, with a file in place of the window
     (the viewer's --save: it listens and receives exactly as with a display)."""
-    import labrig.live as live
+    from labrig.live import viewer
 
-    real = live.viewer_command
+    real = viewer.viewer_command
     saved = tmp_path / "viewer.rrd"
-    monkeypatch.setattr(live, "VIEWER_PORT", port)
-    monkeypatch.setattr(live, "viewer_command", lambda p=None, executable=None: real(p) + ["--save", str(saved)])
-    n_before = len(live._viewers)
-    return saved, lambda: live._viewers[n_before:]
+    monkeypatch.setattr(viewer, "VIEWER_PORT", port)
+    monkeypatch.setattr(viewer, "viewer_command",
+                        lambda p=None, executable=None: real(p) + ["--save", str(saved)])
+    n_before = len(viewer._viewers)
+    return saved, lambda: viewer._viewers[n_before:]
 
 
 def test_a_spawned_viewer_listens_on_loopback_only_and_gets_the_live_stream(tmp_path, monkeypatch):
@@ -423,7 +422,7 @@ def test_view_spawns_a_loopback_viewer_where_there_is_a_display(tmp_path, monkey
 
 
 def test_view_without_a_display_or_with_a_bad_file_is_one_line_before_the_replay(tmp_path, monkeypatch, capsys):
-    import labrig.live
+    import labrig.live.viewer
     import labrig.view_cmd
     from labrig.cli import main
 
@@ -434,7 +433,7 @@ def test_view_without_a_display_or_with_a_bad_file_is_one_line_before_the_replay
         raise AssertionError("replayed, or a viewer started, despite the bad environment")
 
     monkeypatch.setattr(labrig.view_cmd, "replay", refuse)
-    monkeypatch.setattr(labrig.live, "_spawn_viewer", refuse)
+    monkeypatch.setattr(labrig.live.viewer, "_spawn_viewer", refuse)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     holder = socket.socket()
