@@ -14,7 +14,8 @@ Device behaviour (the drivers' contract, emulated on the device side):
 * sample clock: one sample per ``1/sim.sample_rate`` s, ``seq`` +1 each (a gap means samples were
   lost), ``t`` strictly increasing on the DAQ timebase :meth:`now`;
 * amplifier: live only when enabled, not faulted and not tripped; armature volts = DAC volts ×
-  ``motor_gain`` clamped to ±``limits.motor_voltage``; a disabled amplifier leaves the armature open.
+  ``motor_gain`` clamped to ±``limits.motor_voltage``; a disabled amplifier leaves the armature
+  open.
 
 Two time modes. **Virtual** (default): ``now()`` is the sim clock and each ``read()`` advances the
 mechanics by one sample period, as fast as the host can go; a write acts from the current sample
@@ -178,14 +179,16 @@ class RigSim(DAQ):
                              amplifier_live=r.driven, brake_engaged=r.brake)
 
     def truth(self) -> Truth:
-        """The true mechanical state now (test/calibration fixture, not part of the DAQ contract)."""
+        """The true mechanical state now (test/calibration fixture, not part of the DAQ
+        contract)."""
         m, st = self.model, self.stepper
         z = st.z
         q = z[m.iq].copy()
         dq = z[m.nq + m.iq.start:m.nq + m.iq.stop].copy()
         r = st.region
         return Truth(
-            t=st.time, theta=float(z[m.ih]), theta_motor=float(z[m.im]), dtheta=float(z[m.nq + m.ih]),
+            t=st.time, theta=float(z[m.ih]), theta_motor=float(z[m.im]),
+            dtheta=float(z[m.nq + m.ih]),
             dtheta_motor=float(z[m.nq + m.im]), q=q, dq=dq, tip_deflection=float(m.tip_phi @ q),
             strain=m.strain_rows @ q, armature_v=st.u if r.driven else 0.0,
             armature_current=None if m.icur is None else float(z[m.icur]),
@@ -223,7 +226,8 @@ class RigSim(DAQ):
         self._apply()
 
     def _advance_to(self, target: int) -> None:
-        """Advance the mechanics to tick ``target``, tripping the watchdog on the way if it expires."""
+        """Advance the mechanics to tick ``target``, tripping the watchdog on the way if it
+        expires."""
         st = self.stepper
         while st.tick < target:
             dl = None
@@ -242,7 +246,8 @@ class RigSim(DAQ):
 
     def _open(self) -> None:
         if self._link_down(self.stepper.time):
-            raise ConnectionRefusedError(f"no device (injected disconnect at t={self.stepper.time:.6g} s)")
+            raise ConnectionRefusedError(
+                f"no device (injected disconnect at t={self.stepper.time:.6g} s)")
         # Every transition the mechanics can need, built first (before the real-time clock starts):
         # a regime switch or an event bisection inside a sample is then a few cached matrix
         # products, never a matrix exponential.
@@ -252,7 +257,7 @@ class RigSim(DAQ):
         self._accepted = None
         self._k = 0
         P = self.stepper.ticks_per_sample
-        self._tick_open = -(-self.stepper.tick // P) * P    # sample instants stay on the period grid
+        self._tick_open = -(-self.stepper.tick // P) * P   # sample instants stay on the period grid
         self._mono_open = time.monotonic()
         self._last = None
         self._ready = None
@@ -274,7 +279,8 @@ class RigSim(DAQ):
             if tick > st.tick:
                 self._advance_to(tick)
         if self._link_down(st.time):
-            raise ConnectionResetError(f"link down (injected disconnect), write at t={st.time:.6g} s lost")
+            raise ConnectionResetError(
+                f"link down (injected disconnect), write at t={st.time:.6g} s lost")
         if self._tripped:
             return                      # tripped: outputs stay at 0 V until re-opened
         self._feed_tick = st.tick
@@ -315,7 +321,8 @@ class RigSim(DAQ):
     def _plain_until(self, tick: int) -> bool:
         """No fault due at ``tick`` and the watchdog not expiring before it: one plain period."""
         return (self.faults.quiet(tick * self.stepper.dt_tick)
-                and (self._feed_tick is None or self._tripped or self._feed_tick + self._wd_ticks + 1 > tick))
+                and (self._feed_tick is None or self._tripped
+                     or self._feed_tick + self._wd_ticks + 1 > tick))
 
     def _wait_for(self, k: int, timeout: float) -> float:
         """Real time: sleep until sample k's instant (ReadTimeout if that is beyond ``timeout``).
@@ -361,7 +368,8 @@ class RigSim(DAQ):
             if self._link_down(t_next):
                 self._run_to(k_next)
                 self.instruments.additive()     # the device sampled; the host never got it
-                raise ConnectionResetError(f"link down (injected disconnect), sample at t={t_next:.6g} s lost")
+                raise ConnectionResetError(
+                    f"link down (injected disconnect), sample at t={t_next:.6g} s lost")
             drop = self.faults.pending("drop", t_next)
             if drop is not None:
                 self.faults.consume_all(drop)
@@ -370,7 +378,8 @@ class RigSim(DAQ):
         return self._acquire(quiet, overrun)
 
     def _run_to(self, k: int) -> None:
-        """Advance to sample k, one period at a time (the device consumes one noise row per period)."""
+        """Advance to sample k, one period at a time (the device consumes one noise row per
+        period)."""
         inst = self.instruments
         while self._k < k - 1:
             self._k += 1

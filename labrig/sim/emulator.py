@@ -31,9 +31,9 @@ lose whole frames (a gap in ``seq``), never tear one.
 
 ``spawn(cfg, ...)`` starts the child on a fresh pty, in a session of its own (a terminal's Ctrl-C
 reaches the host only, which stops the device with STOP), and returns an :class:`EmulatorProcess`
-with the port path; the child dies with its parent (PR_SET_PDEATHSIG, and a parent-pid check). By hand,
-``labrig emulate --rig solar-panel`` serves on a new pty and prints its path, for a host started
-separately (``labrig slew --backend serial --port PATH``).
+with the port path; the child dies with its parent (PR_SET_PDEATHSIG, and a parent-pid check). By
+hand, ``labrig emulate --rig solar-panel`` serves on a new pty and prints its path, for a host
+started separately (``labrig slew --backend serial --port PATH``).
 """
 
 from __future__ import annotations
@@ -63,14 +63,13 @@ if TYPE_CHECKING:
     from labrig.sim.daq import RigSim
 
 READY = b"labrig-emulator ready\n"    # the child's one line on stdout once it serves
-SPIN_S = 0.0      # how long before each sample instant the device wakes and spins to it. 0: select
-                  # alone. Alternated 3-s runs (benchmarks/emulator.py, docs/benchmarks.md) gave the same
-                  # punctuality with 0.2 ms of spin as without (age p99 362-371 against 371-380 µs) for
-                  # ~8 % more of a core, and a busy second vCPU is what this VM steals from
-START_TIMEOUT_S = 30.0                 # building the sim and importing numpy/scipy: ~1-2 s here
-TX_LIMIT = 32768                       # bytes the device's transmit FIFO holds beyond the pty's own ~20 KB
-PARENT_CHECK_PERIODS = 1000            # while streaming, the parent-pid check every this many periods
-STDERR_TAIL_LINES = 10                 # of the child's stderr kept by EmulatorProcess.close (a traceback's end)
+# How long before each sample instant the device wakes and spins to it; 0: select alone. Spinning
+# bought no punctuality for its share of a core (benchmarks/emulator.py, docs/benchmarks.md).
+SPIN_S = 0.0
+START_TIMEOUT_S = 30.0       # building the sim and importing numpy/scipy take seconds
+TX_LIMIT = 32768             # bytes the device's transmit FIFO holds beyond the pty's own buffer
+PARENT_CHECK_PERIODS = 1000  # while streaming, the parent-pid check every this many periods
+STDERR_TAIL_LINES = 10       # of the child's stderr kept by EmulatorProcess.close (a traceback)
 
 
 class _TxFifo:
@@ -156,8 +155,9 @@ class _TxFifo:
 class DeviceEmulator:
     """Serves one RigSim (real time) on a file descriptor speaking :mod:`drivers.serial.frames`."""
 
-    def __init__(self, sim: RigSim, fd: int, *, name: str = "labrig emulator", spin_s: float = SPIN_S,
-                 parent: int | None = None, tx_limit: int = TX_LIMIT, fixture: bool = False) -> None:
+    def __init__(self, sim: RigSim, fd: int, *, name: str = "labrig emulator",
+                 spin_s: float = SPIN_S, parent: int | None = None, tx_limit: int = TX_LIMIT,
+                 fixture: bool = False) -> None:
         if not sim.realtime:
             raise ValueError("the emulator needs a real-time RigSim")
         self.sim, self.fd, self.name = sim, fd, name
@@ -165,7 +165,7 @@ class DeviceEmulator:
         # Every transition matrix now (~0.1 s), not at START: a host's first read would time out.
         sim.stepper.warm()
         if fixture:
-            sim.fixture.warm()   # a calibration's clamp: its first point set must not stall the device
+            sim.fixture.warm()   # a calibration's clamp: its first point must not stall the device
         self.parser = frames.FrameParser()
         self.streaming = False
         self.ignored = 0          # frames the device could not use (wrong size, not finite, ...)
@@ -174,8 +174,9 @@ class DeviceEmulator:
         # The pid whose death ends serving. main() passes the one it saw first thing: read here,
         # after the seconds of start-up, it may already be init's (the parent died meanwhile).
         self._parent = os.getppid() if parent is None else int(parent)
-        self._info = frames.DeviceInfo(frames.VERSION, sim.n_ai, sim.n_ao, sim.n_do, sim.sample_clock_hz,
-                                       sim.watchdog_s, 0.0, name, rig=sim.cfg.name, emulated=True)
+        self._info = frames.DeviceInfo(frames.VERSION, sim.n_ai, sim.n_ao, sim.n_do,
+                                       sim.sample_clock_hz, sim.watchdog_s, 0.0, name,
+                                       rig=sim.cfg.name, emulated=True)
 
     @property
     def sent(self) -> int:
@@ -218,7 +219,7 @@ class DeviceEmulator:
                 self.max_lag_s = lag
             try:
                 s = sim._read(1.0)       # the device's own output: no host-side checks here
-            except OSError:              # an injected disconnect: the device sampled, nothing is sent
+            except OSError:              # an injected disconnect: sampled, but nothing is sent
                 continue
             self._send(frames.sample(s.seq, s.t, int(s.status), s.di, s.ai.tolist()))
 
@@ -311,7 +312,7 @@ class EmulatorProcess:
 
     def __init__(self, proc: subprocess.Popen, port: str, slave_fd: int) -> None:
         self.proc, self.port, self._slave = proc, port, slave_fd
-        self.stderr_tail = ""     # the child's last lines on stderr (its report), once close() ended it
+        self.stderr_tail = ""     # the child's last lines on stderr (its report), once closed
 
     def close(self) -> None:
         proc = self.proc
@@ -340,7 +341,7 @@ class EmulatorProcess:
         if out is not None and not out.closed:
             out.close()
 
-    def __enter__(self) -> "EmulatorProcess":
+    def __enter__(self) -> EmulatorProcess:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -351,8 +352,8 @@ def placement(loop_cpu: int | None) -> tuple[int | None, set[int] | None]:
     """(the loop's CPU, the device's CPUs): each its own CPU when this process may use two or more.
 
     Left to the scheduler, the device wakes on the CPU of the thread that wrote to it (the loop's,
-    which spins) and the two take turns: samples then left ~0.8 ms after their instants (p50) on
-    this 2-CPU VM, against ~0.3 ms pinned apart. The loop gets ``loop_cpu`` (or the first CPU),
+    which spins) and the two take turns, which makes the samples leave late (docs/benchmarks.md
+    has the figures, pinned and not). The loop gets ``loop_cpu`` (or the first CPU),
     the device the highest other one."""
     try:
         cpus = sorted(os.sched_getaffinity(0))
@@ -384,27 +385,30 @@ def _sim_document(cfg: RigConfig, seed: int | None, sim_options: Mapping | None)
     doc = cfg.to_dict()
     if sim_options is not None:
         if not isinstance(sim_options, Mapping):
-            raise BadInput("the emulator backend takes sim options as a mapping (a rig file's sim: section)")
+            raise BadInput("the emulator backend takes sim options as a mapping (a rig file's "
+                           "sim: section)")
         doc["sim"] = dict(sim_options)
     return {"rig": doc, "source": cfg.source, "seed": seed}
 
 
 def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | None = None,
-          cpus: set[int] | None = None, spin_s: float = SPIN_S, fixture: bool = False) -> EmulatorProcess:
+          cpus: set[int] | None = None, spin_s: float = SPIN_S,
+          fixture: bool = False) -> EmulatorProcess:
     """Start the emulator of ``cfg`` in a child process on a new pty (see the module docstring).
     ``cpus``: the CPUs it may run on (None: any); ``fixture``: ready for FIXTURE (a calibration)."""
     doc = json.dumps(_sim_document(cfg, seed, sim_options))
     master, slave, port = open_pty()
     try:
-        proc = subprocess.Popen([sys.executable, "-m", "labrig.sim.emulator", "--fd", str(master),
-                                 "--spin", repr(float(spin_s)), *(["--fixture"] if fixture else [])],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                pass_fds=(master,), close_fds=True,
+        argv = [sys.executable, "-m", "labrig.sim.emulator", "--fd", str(master),
+                "--spin", repr(float(spin_s)), *(["--fixture"] if fixture else [])]
+        proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, pass_fds=(master,), close_fds=True,
                                 # Its own session: a terminal's Ctrl-C (SIGINT to the foreground
                                 # group) must reach the host only, whose soft stop still needs the
                                 # device. It dies with the host all the same (PR_SET_PDEATHSIG).
                                 start_new_session=True,
-                                preexec_fn=None if cpus is None else (lambda: os.sched_setaffinity(0, cpus)))
+                                preexec_fn=None if cpus is None
+                                else (lambda: os.sched_setaffinity(0, cpus)))
     except BaseException:
         os.close(slave)
         os.close(master)
@@ -461,9 +465,9 @@ def _serve_reporting(emu: DeviceEmulator) -> None:
         emu.serve()
     finally:
         # One line on stderr (a spawning parent can read it from proc.stderr once the child ended).
-        print(f"labrig emulator: {emu.sent} frames sent, {emu.dropped} dropped, {emu.ignored} ignored, "
-              f"latest sample {emu.max_lag_s * 1e3:.3f} ms after its instant, CPU {time.process_time():.3f} s",
-              file=sys.stderr, flush=True)
+        print(f"labrig emulator: {emu.sent} frames sent, {emu.dropped} dropped, "
+              f"{emu.ignored} ignored, latest sample {emu.max_lag_s * 1e3:.3f} ms after its "
+              f"instant, CPU {time.process_time():.3f} s", file=sys.stderr, flush=True)
 
 
 def serve_on_new_pty(rig: str, *, seed: int | None = None, spin_s: float = SPIN_S,
@@ -477,7 +481,7 @@ def serve_on_new_pty(rig: str, *, seed: int | None = None, spin_s: float = SPIN_
     sim = RigSim(config.load(rig), seed=seed, realtime=True, name="emulated rig")
     fd, slave, port = open_pty()     # the slave stays open for as long as we serve (a pty's rule)
     try:
-        emu = DeviceEmulator(sim, fd, spin_s=spin_s, fixture=True)   # by hand: slews and calibrations
+        emu = DeviceEmulator(sim, fd, spin_s=spin_s, fixture=True)   # by hand: slews, calibrations
         set_timer_slack(1)
         print(f"serving {sim.cfg.name} on {port}: labrig slew --backend serial --port "
               f"{port} --rig {rig}  (Ctrl-C ends)", file=out or sys.stdout, flush=True)
@@ -496,12 +500,16 @@ def main(argv: list[str] | None = None) -> int:
     parent = os.getppid()        # first: the parent may die during the start-up (imports, the sim)
     p = argparse.ArgumentParser(prog="python -m labrig.sim.emulator",
                                 description="the simulated rig as a serial I/O device")
-    p.add_argument("--fd", type=int, default=None, help="serve on this inherited fd (spawn() uses it)")
-    p.add_argument("--rig", default="solar-panel", help="serve this rig on a new pty and print its path")
+    p.add_argument("--fd", type=int, default=None,
+                   help="serve on this inherited fd (spawn() uses it)")
+    p.add_argument("--rig", default="solar-panel",
+                   help="serve this rig on a new pty and print its path")
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--fixture", action="store_true", help="build the fixture's clamped mechanics first (calibrations)")
+    p.add_argument("--fixture", action="store_true",
+                   help="build the fixture's clamped mechanics first (calibrations)")
     p.add_argument("--spin", type=float, default=SPIN_S,
-                   help=f"s the device spins before each sample instant (default {SPIN_S:g}; 0: select alone)")
+                   help=f"s the device spins before each sample instant (default {SPIN_S:g}; "
+                        "0: select alone)")
     args = p.parse_args(argv)
     try:
         if args.fd is None:
@@ -510,8 +518,8 @@ def main(argv: list[str] | None = None) -> int:
         if os.getppid() != parent:
             return 0             # it died before the death signal was asked for: none will come
         set_timer_slack(1)       # the sample instants are kept by select's timeout
-        emu = DeviceEmulator(_build_sim(json.loads(sys.stdin.read())), args.fd, spin_s=_check_spin(args.spin),
-                             parent=parent, fixture=args.fixture)
+        emu = DeviceEmulator(_build_sim(json.loads(sys.stdin.read())), args.fd,
+                             spin_s=_check_spin(args.spin), parent=parent, fixture=args.fixture)
         sys.stdout.buffer.write(READY)
         sys.stdout.flush()
         _serve_reporting(emu)

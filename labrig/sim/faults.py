@@ -33,7 +33,8 @@ from labrig.schema import spec
 
 KINDS = ("stuck", "open_bridge", "noise_burst", "limit_trip", "amp_fault", "drop", "stale", "late",
          "disconnect")
-LASTING = frozenset({"stuck", "open_bridge", "noise_burst", "limit_trip", "amp_fault", "disconnect"})
+LASTING = frozenset({"stuck", "open_bridge", "noise_burst", "limit_trip", "amp_fault",
+                     "disconnect"})
 ONE_SHOT = frozenset({"drop", "stale", "late"})
 
 # Which optional fields each kind reads; any other optional field given is a mistake in the file.
@@ -75,7 +76,8 @@ class Fault:
                 raise ConfigError(src, f"{where}.{name}", f"is not used by a {self.kind!r} fault",
                                   getattr(self, name))
         if self.count != 1 and "count" not in uses:
-            raise ConfigError(src, f"{where}.count", f"is not used by a {self.kind!r} fault", self.count)
+            raise ConfigError(src, f"{where}.count", f"is not used by a {self.kind!r} fault",
+                              self.count)
         for name in _REQUIRED.get(self.kind, ()):
             if getattr(self, name) is None:
                 raise ConfigError(src, f"{where}.{name}", f"is required for a {self.kind!r} fault",
@@ -83,7 +85,8 @@ class Fault:
         for name in ("at", "duration", "volts", "sigma", "delay"):
             v = getattr(self, name)
             # Programmatic Faults skip the schema's type checks: keep NaN/inf out here too.
-            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                  or not math.isfinite(v)):
                 raise ConfigError(src, f"{where}.{name}", "must be a finite number", v)
 
     @property

@@ -41,7 +41,8 @@ class Mechanics(Protocol):
 
 
 def _finite(what: str, v: float) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
+    if (isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer))
+            or not np.isfinite(v)):
         raise BadInput(f"sim fixture: {what} must be a finite number, got {v!r}")
     return float(v)
 
@@ -63,7 +64,8 @@ class Fixture:
         return self._force
 
     def set_angle(self, theta: float) -> None:
-        """Clamp the hub at ``theta`` rad, at rest; the beam in its static shape under the tip load."""
+        """Clamp the hub at ``theta`` rad, at rest; the beam in its static shape under the tip
+        load."""
         self._sim._ready = None             # a sample computed ahead in idle() is void
         theta = _finite("angle", theta)
         st, m = self._sim.stepper, self._sim.model
@@ -86,7 +88,8 @@ class Fixture:
         st, m = self._sim.stepper, self._sim.model
         settle = self.clamped if settle is None else settle
         if settle and not self.clamped:
-            raise BadInput("sim fixture: tip_load(settle=True) needs the hub clamped (set_angle first)")
+            raise BadInput("sim fixture: tip_load(settle=True) needs the hub clamped "
+                           "(set_angle first)")
         self._force = force
         st.set_load(m.load_vector(force))
         if settle:
@@ -96,7 +99,8 @@ class Fixture:
             st.state_changed()
 
     def tip_deflection(self, y: float) -> float:
-        """Deflect the clamped beam's tip by ``y`` m with a static tip force; returns that force, N."""
+        """Deflect the clamped beam's tip by ``y`` m with a static tip force; returns that force,
+        N."""
         self._sim._ready = None             # a sample computed ahead in idle() is void
         y = _finite("tip deflection", y)
         m = self._sim.model
@@ -157,7 +161,8 @@ class Fixture:
 
     def set_state(self, *, theta: float | None = None, dtheta: float | None = None,
                   q=None, dq=None, theta_motor: float | None = None) -> None:
-        """Set any part of the mechanical state (hub angle/rate, modal coordinates/rates, motor side)."""
+        """Set any part of the mechanical state (hub angle/rate, modal coordinates/rates, motor
+        side)."""
         self._sim._ready = None             # a sample computed ahead in idle() is void
         st, m = self._sim.stepper, self._sim.model
         z = st.z
@@ -169,16 +174,19 @@ class Fixture:
                 z[m.im] += shift
         if theta_motor is not None:
             if not m.split:
-                raise BadInput("sim fixture: theta_motor needs sim.backlash.enabled (otherwise it is theta)")
+                raise BadInput("sim fixture: theta_motor needs sim.backlash.enabled "
+                               "(otherwise it is theta)")
             z[m.im] = _finite("theta_motor", theta_motor)
         if dtheta is not None:
             z[m.nq + m.ih] = _finite("dtheta", dtheta)
             z[m.nq + m.im] = z[m.nq + m.ih]
-        for name, val, sl in (("q", q, m.iq), ("dq", dq, slice(m.nq + m.iq.start, m.nq + m.iq.stop))):
+        rates = slice(m.nq + m.iq.start, m.nq + m.iq.stop)
+        for name, val, sl in (("q", q, m.iq), ("dq", dq, rates)):
             if val is not None:
                 arr = np.asarray(val, dtype=float).reshape(-1)
                 if arr.shape[0] > m.n or not np.all(np.isfinite(arr)):
-                    raise BadInput(f"sim fixture: {name} must be at most {m.n} finite numbers, got {val!r}")
+                    raise BadInput(f"sim fixture: {name} must be at most {m.n} finite numbers, "
+                                   f"got {val!r}")
                 full = np.zeros(m.n)
                 full[:arr.shape[0]] = arr
                 z[sl] = full

@@ -9,7 +9,8 @@ and the hub side only the beam (m of Eq. 12); they interact only through tooth c
 
 State x = (q, q̇[, i_a]); the simulator works on z = (x, u, 1, f, ġ) where u = e_a (armature volts,
 held), 1 carries the constant terms, f is a generalized force held over the step (tip load + air
-drag at the step start) and ġ its slope, so that one matrix–vector product ``S @ z`` advances a step.
+drag at the step start) and ġ its slope, so that one matrix–vector product ``S @ z`` advances a
+step.
 
 Piecewise-linear pieces (:class:`Region`), each exact by matrix exponential:
 
@@ -93,7 +94,7 @@ class RegionSystem:
     bc: np.ndarray          # (nx,)   constant terms (friction while sliding)
     Bf: np.ndarray          # (nx, nq) per unit generalized force
     lam: np.ndarray | None  # (nz,) λ = lam @ z while engaged (torque on the hub, N·m)
-    hold: np.ndarray | None  # (nz,) R = hold @ z while stuck (friction torque holding the motor side)
+    hold: np.ndarray | None  # (nz,) R = hold @ z while stuck (friction torque on the motor side)
 
 
 @dataclass(frozen=True)
@@ -214,7 +215,7 @@ class TruthModel:
         X[:, self.ih] = x
         X[:, self.iq] = phi
         k = 0.5 * d.rho_air * d.width                              # C_d is applied per point
-        P = np.zeros((self.nq, d.points))                          # node forces → generalized forces
+        P = np.zeros((self.nq, d.points))                          # node → generalized forces
         P[self.ih] = -k * w * x
         P[self.iq] = (-k * w)[None, :] * phi.T
         self.drag_V, self.drag_P = V, P
@@ -223,15 +224,16 @@ class TruthModel:
         self._kc = (None if d.kc_coefficient is None else
                     (d.kc_coefficient, d.width, d.Cd, d.Cd_max, d.kc_min * d.width / (2.0 * np.pi)))
         # Stroke bookkeeping per point (Python floats: see drag_track), from the first sample on.
-        self._kc_turn: list[float] | None = None                   # displacement at the last reversal
-        self._kc_sign = [0.0] * d.points                           # direction of the current stroke
-        self._kc_amp = [math.inf] * d.points                       # amplitude of the last half cycle
+        self._kc_turn: list[float] | None = None   # displacement at the last reversal
+        self._kc_sign = [0.0] * d.points           # direction of the current stroke
+        self._kc_amp = [math.inf] * d.points       # amplitude of the last half cycle
 
     def drag_force(self, z: np.ndarray) -> np.ndarray:
-        """Generalized air-drag forces (nq,) at state z: ∫ (x | φ_i) · (−½ρC_d w |v| v) dx by quadrature."""
+        """Generalized air-drag forces (nq,) at state z: ∫ (x | φ_i) · (−½ρC_d w |v| v) dx by
+        quadrature."""
         v = self.drag_V.dot(z)
         t = self.drag_cd * v
-        t *= np.abs(v)                  # in place: the same products as cd * v * |v|, one temporary less
+        t *= np.abs(v)           # in place: the same products as cd * v * |v|, one temporary less
         return self.drag_P.dot(t)
 
     def drag_track(self, z: np.ndarray) -> None:
@@ -245,7 +247,7 @@ class TruthModel:
         bisections see one C_d (the force stays a function of the state within a sample, as the
         stepper's ETD2 ramp assumes). Runs on the loop's thread: the bookkeeping is a plain loop
         over the points' Python floats (a dozen points: far cheaper than a dozen small array
-        operations, each ~2 µs), and C_d is recomputed, as arrays, only when some amplitude changed."""
+        operations), and C_d is recomputed, as arrays, only when some amplitude changed."""
         if self._kc is None:
             return
         uv = self._drag_UV.dot(z).tolist()
@@ -258,12 +260,12 @@ class TruthModel:
             return
         half_min = self._kc[4]
         turn, sign, last = self._kc_turn, self._kc_sign, self._kc_amp
-        amp = last.copy()                          # the larger of the last and the current half cycle
+        amp = last.copy()                   # the larger of the last and the current half cycle
         changed = False
         for j in range(n):
             vj = v[j]
             sj = sign[j]
-            if sj == 0.0:                          # a point that had not moved yet takes its direction
+            if sj == 0.0:                   # a point that had not moved yet takes its direction
                 sj = sign[j] = _sign(vj)
             h = 0.5 * abs(u[j] - turn[j])
             if vj * sj < 0.0 and h >= half_min:    # a reversal: the half cycle just completed
@@ -285,7 +287,8 @@ class TruthModel:
         self.drag_cd = np.minimum(np.maximum(a * kc ** (-1.0 / 3.0), cd_lo), cd_hi)
 
     def load_vector(self, force: float) -> np.ndarray:
-        """Generalized forces of a tip force F (N, in the direction of positive θ and y): F·(ℓ, φ_i(ℓ))."""
+        """Generalized forces of a tip force F (N, in the direction of positive θ and y):
+        F·(ℓ, φ_i(ℓ))."""
         f = np.zeros(self.nq)
         f[self.ih] = force * self.length
         f[self.iq] = force * self.tip_phi
@@ -320,7 +323,8 @@ class TruthModel:
         return self.split or r.slip is not None
 
     def base(self, r: Region) -> int:
-        """Coarsest step level taken in ``r`` (T/2^base): substeps apply while a nonlinearity is on."""
+        """Coarsest step level taken in ``r`` (T/2^base): substeps apply while a nonlinearity is
+        on."""
         return self.base_level if (self.drag or self.switching(r)) else 0
 
     def regions(self, clamp: bool | None = None) -> list[Region]:
@@ -344,9 +348,10 @@ class TruthModel:
         return out
 
     def warm(self, clamp: bool | None = None) -> None:
-        """Build, once, every piece's system and its transitions for every step the stepper can take
-        in it (levels base..max_level: the period, the substeps and every event bisection), so that
-        no matrix exponential is computed while the mechanics run. ``clamp`` as in :meth:`regions`."""
+        """Build, once, every piece's system and its transitions for every step the stepper can
+        take in it (levels base..max_level: the period, the substeps and every event bisection), so
+        that no matrix exponential is computed while the mechanics run. ``clamp`` as in
+        :meth:`regions`."""
         clamps = (False, True) if clamp is None else (bool(clamp),)
         todo = [c for c in clamps if c not in self._warm_clamp]
         if not todo:
@@ -426,8 +431,9 @@ class TruthModel:
         return RegionSystem(A=A, Bu=Bu, bc=bc, Bf=Bf, lam=lam, hold=hold)
 
     def step_matrix(self, r: Region, level: int) -> np.ndarray:
-        """S with z(t+h) = S z(t) for h = T/2^level: exact for the region's linear dynamics with u and
-        the constant terms held and the force f + s·ġ ramping (one expm of the augmented system)."""
+        """S with z(t+h) = S z(t) for h = T/2^level: exact for the region's linear dynamics with u
+        and the constant terms held and the force f + s·ġ ramping (one expm of the augmented
+        system)."""
         key = (r, level)
         S = self._steps.get(key)
         if S is None:
@@ -465,7 +471,8 @@ class TruthModel:
         return Z
 
     def _build_step(self, r: Region, h: float) -> np.ndarray:
-        """The transition of ``r`` over h, computed afresh (one expm; :meth:`step_matrix` caches it)."""
+        """The transition of ``r`` over h, computed afresh (one expm; :meth:`step_matrix` caches
+        it)."""
         nx, nq = self.nx, self.nq
         fa = slice(nx + 2, nx + 2 + nq)
         ga = slice(nx + 2 + 2 * nq, nx + 2 + 3 * nq)
@@ -504,12 +511,14 @@ class TruthModel:
         return got
 
     def energy(self, z: np.ndarray) -> float:
-        """Kinetic + strain energy ½ q̇ᵀM q̇ + ½ qᵀK q, J (the magnetic energy of i_a not included)."""
+        """Kinetic + strain energy ½ q̇ᵀM q̇ + ½ qᵀK q, J (the magnetic energy of i_a not
+        included)."""
         nq = self.nq
         q, v = z[:nq], z[nq:2 * nq]
         return 0.5 * float(v @ self.M @ v) + 0.5 * float(q @ self.K @ q)
 
     def static_modes(self, f_gen: np.ndarray) -> np.ndarray:
-        """Modal coordinates of the clamped-root static equilibrium under generalized forces f_gen."""
+        """Modal coordinates of the clamped-root static equilibrium under generalized forces
+        f_gen."""
         k = np.diag(self.K)[self.iq]
         return f_gen[self.iq] / k

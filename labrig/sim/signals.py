@@ -1,11 +1,12 @@
-"""The simulated rig's electrical side: sensor volts at the ADC, noise and drift, converters, switches.
+"""The simulated rig's electrical side: sensor volts at the ADC, noise and drift, converters,
+switches.
 
 Readings follow the signal chain of the rig files (and of :mod:`drivers.sensors`):
 
 * pot (Eq. 21 with the reference pot's null): e_p = true_c_p · machine_unit · (θ − pot_null) V at
   the ADC — c_p = 0.17 MU/rad is 1.7 V/rad after the ×20 amplifier;
-* strain gauge k (Eqs. 22–24): e_k = strain_gain · true_c_s,k · ε_k V at the ADC, ε_k = h Σ φ_i''(x_k) q_i
-  on the *truth* modes;
+* strain gauge k (Eqs. 22–24): e_k = strain_gain · true_c_s,k · ε_k V at the ADC,
+  ε_k = h Σ φ_i''(x_k) q_i on the *truth* modes;
 * each channel adds its amplifier offset, a slow Gauss–Markov drift and white noise (σ, V), then
   saturates at the conditioning amplifier's rail (±amp_rail, a little inside the ADC range, as a
   real railed amplifier does — so an open bridge reads 9.9 V, not an overrange code), and is
@@ -39,8 +40,9 @@ if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.confi
 # The converters' product uses the ndarray.dot method: the very routine np.dot calls (the same
 # bits), without np.dot's __array_function__ dispatch (~0.5 µs a call).
 
-BLOCK = 64     # samples of noise/drift drawn at a time (small: a refill must fit in a sample period;
-               # the streams are the same whatever the block size)
+# Samples of noise/drift drawn at a time (small: a refill must fit in a sample period; the streams
+# are the same whatever the block size).
+BLOCK = 64
 
 
 class Instruments:
@@ -134,8 +136,8 @@ class Instruments:
     # ---- converters ------------------------------------------------------------------------------
 
     def volts(self, z: np.ndarray, add: list[float]) -> tuple[list[float], bool]:
-        """Converter volts of the sensors for state z: ideal + add, amplifier rail, ADC. Also returns
-        whether any input was beyond the ADC's range (the OVERRANGE status bit)."""
+        """Converter volts of the sensors for state z: ideal + add, amplifier rail, ADC. Also
+        returns whether any input was beyond the ADC's range (the OVERRANGE status bit)."""
         q = self._adc_q
         if q is None or self.can_overrange:
             return self.convert([v + a for v, a in zip((self.C @ z).tolist(), add)])
@@ -179,7 +181,8 @@ class Instruments:
     # ---- limit switches ------------------------------------------------------------------------
 
     def limit_di(self, theta: float, force_lo: bool = False, force_hi: bool = False) -> int:
-        """Digital-input word of the two limit switches at hub angle θ (active at or beyond their angle)."""
+        """Digital-input word of the two limit switches at hub angle θ (active at or beyond their
+        angle)."""
         lo_active = force_lo or theta <= self.limit_lo
         hi_active = force_hi or theta >= self.limit_hi
         ah = self.active_high

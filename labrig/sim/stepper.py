@@ -30,8 +30,9 @@ Why this scheme (and not fixed-step RK4):
   (exponential Adams–Bashforth 2, Cox & Matthews 2002), second order with one quadrature
   evaluation per step. The ramp is carried in the state (the transitions used inside a step
   advance f by h·ġ), so a step's trajectory is one and the same however it is split to locate an
-  event; the force is evaluated afresh only where the state jumps (an impact, a lock). ``sim.substeps`` (a power of 2) splits each sample when a nonlinearity is
-  on, for accuracy studies; 1 is plenty at 1 kHz.
+  event; the force is evaluated afresh only where the state jumps (an impact, a lock).
+  ``sim.substeps`` (a power of 2) splits each sample when a nonlinearity is on, for accuracy
+  studies; 1 is plenty at 1 kHz.
 
 Time is counted in integer ticks of T/2^max_level so sample instants never drift.
 """
@@ -101,7 +102,8 @@ class Stepper:
         self.dt_tick = model.period / self.ticks_per_sample
         self.f_load = np.zeros(model.nq)
         self._ramped: dict[Region, list] = {}          # region → ramped transitions by level (_S)
-        self._form_cache: dict[tuple, tuple[np.ndarray, list[float]]] = {}   # switching functions (_forms)
+        # switching functions (_forms)
+        self._form_cache: dict[tuple, tuple[np.ndarray, list[float]]] = {}
         self._row_cache: dict[Region, tuple] = {}      # switching rows of each piece (_rows)
         self._moves: dict[tuple, Region] = {}          # (piece, contact, slip) → piece (_moved)
         # Model constants the per-tick code reads (plain attributes: one lookup each).
@@ -121,9 +123,9 @@ class Stepper:
         self._load_in_slots()
 
     def warm(self) -> None:
-        """Build every transition the mechanics can need (all pieces, every step and bisection level)
-        now, so no sample ever pays for a matrix exponential; from then on a clamp change builds
-        the other clamp state's pieces at once (in the fixture call, not in a sample)."""
+        """Build every transition the mechanics can need (all pieces, every step and bisection
+        level) now, so no sample ever pays for a matrix exponential; from then on a clamp change
+        builds the other clamp state's pieces at once (in the fixture call, not in a sample)."""
         self._warm = True
         self._warm_pieces(self.region.clamp)
 
@@ -155,8 +157,8 @@ class Stepper:
     def u(self) -> float:
         return float(self.z[self.m.iu])
 
-    def set_inputs(self, *, u: float | None = None, driven: bool | None = None, brake: bool | None = None,
-                   clamp: bool | None = None) -> None:
+    def set_inputs(self, *, u: float | None = None, driven: bool | None = None,
+                   brake: bool | None = None, clamp: bool | None = None) -> None:
         """Change the held armature volts and the external pieces (amplifier, brake, clamp)."""
         m = self.m
         r = self.region
@@ -311,8 +313,8 @@ class Stepper:
         return S
 
     def _propagate(self, r: Region, z: np.ndarray, n: int) -> np.ndarray:
-        """z after ``n`` ticks in ``r`` (n ≤ the piece's coarsest step): one product per set bit of n,
-        the longest step first. The piece's transitions are read from its row of the cache
+        """z after ``n`` ticks in ``r`` (n ≤ the piece's coarsest step): one product per set bit
+        of n, the longest step first. The piece's transitions are read from its row of the cache
         directly (after warm() they are all there; :meth:`_S` builds any that is not)."""
         L = self.L
         row = self._ramped.get(r)
