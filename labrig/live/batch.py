@@ -44,7 +44,7 @@ def send_batch(logger: Logger | None, ring: Ring, events: list | None, newest: b
         if events:
             logger.gate()
             logger.send_events(events)
-    except Exception as exc:                     # noqa: BLE001 - a viewer problem never stops the run
+    except Exception as exc:  # noqa: BLE001 - a viewer problem never stops the run
         ring.header.state = SinkState.OFF
         return f"rerun streaming stopped ({exc.__class__.__name__}: {exc}); the run goes on"
     return None

@@ -56,7 +56,7 @@ class ChildStreamer:
     def send_events(self, events: list) -> None:
         try:
             self._ev_send.send([e for e in events if isinstance(e, dict)])
-        except Exception:                        # noqa: BLE001 - a full pipe or a dead child: drop them
+        except Exception:  # noqa: BLE001 - a full pipe or a dead child: drop them
             pass
 
     def poll(self) -> None:
@@ -100,7 +100,7 @@ def _received(events) -> list:
     try:
         while events.poll():
             new += events.recv()
-    except Exception:                            # noqa: BLE001 - a torn message: those events are lost
+    except Exception:  # noqa: BLE001 - a torn message: those events are lost
         pass
     return new
 
@@ -149,7 +149,7 @@ def main(shm_name: str, cfg, keys: list[str], cap: int, kind: str, arg: str | No
             logger = start_logger(rec, cfg, rate_hz=rate_hz, torque_shaping=torque_shaping,
                                   beam_hz=beam_hz)
             hdr.state = SinkState.LIVE
-    except Exception as exc:                     # noqa: BLE001 - a viewer problem never stops the run
+    except Exception as exc:  # noqa: BLE001 - a viewer problem never stops the run
         out.send(("warn", sink_failed(kind, exc)))
         hdr.state = SinkState.OFF
     cpu0 = _cpu()

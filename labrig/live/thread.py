@@ -60,7 +60,7 @@ class ThreadStreamer:
                                        torque_shaping=s.torque_shaping, beam_hz=s.beam_hz)
             self.logger.gate = self._gate
             self.ring.header.state = SinkState.LIVE
-        except Exception as exc:                 # noqa: BLE001 - a viewer problem never stops the run
+        except Exception as exc:  # noqa: BLE001 - a viewer problem never stops the run
             self.ring.header.state = SinkState.OFF
             s._warn(sink_failed(s.kind, exc))
         self.setup_cpu_s = time.thread_time()
