@@ -7,10 +7,21 @@ point: an operator on hardware, a simulated fixture on the simulated rig.
 """
 
 from calibration.points import Aborted, OperatorSetter, Point, PointSetter
-from calibration.procedures import (AngleFit, BeamGeometry, CalibrationError, CalibrationRejected, Limits, StrainFit,
-                                    ZeroResult, angle_points, calibrate_angle, calibrate_strain, strain_points,
-                                    zero_bias)
+from calibration.procedures import (
+                                    AngleFit,
+                                    BeamGeometry,
+                                    CalibrationError,
+                                    CalibrationRejected,
+                                    Limits,
+                                    StrainFit,
+                                    ZeroResult,
+                                    angle_points,
+                                    calibrate_angle,
+                                    calibrate_strain,
+                                    strain_points,
+                                    zero_bias,
+)
 
-__all__ = ["Aborted", "AngleFit", "CalibrationError", "CalibrationRejected", "Limits", "OperatorSetter",
-           "Point", "PointSetter", "StrainFit", "ZeroResult", "angle_points", "calibrate_angle",
-           "calibrate_strain", "strain_points", "zero_bias", "BeamGeometry"]
+__all__ = ["Aborted", "AngleFit", "CalibrationError", "CalibrationRejected", "Limits",
+           "OperatorSetter", "Point", "PointSetter", "StrainFit", "ZeroResult", "angle_points",
+           "calibrate_angle", "calibrate_strain", "strain_points", "zero_bias", "BeamGeometry"]

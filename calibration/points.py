@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
-from typing import Callable, ContextManager, Protocol, TextIO
+from typing import Protocol, TextIO
 
 
 class Aborted(Exception):
@@ -29,7 +31,8 @@ class Point:
         if self.kind == "rest":
             return "hub at 0°, beam unloaded and at rest"
         if self.kind == "angle":
-            arrow = {1: " approaching from below (increasing)", -1: " approaching from above (decreasing)"}
+            arrow = {1: " approaching from below (increasing)",
+                     -1: " approaching from above (decreasing)"}
             return f"hub at {math.degrees(self.value):.3f}°{arrow.get(self.direction, '')}"
         if self.kind == "load":
             return f"hub clamped, tip load {self.value:+.3f} N"
@@ -57,11 +60,12 @@ class OperatorSetter:
 
     ``hold``: called for each prompt, a context manager the prompt waits inside — whatever keeps
     the device safe and its link alive for as long as the person takes (the caller's: this package
-    knows no device; ``labrig.calib_cmd`` passes the rig's ``keep_safe``). None: nothing to keep.
+    knows no device; ``labrig.commands.calibrate`` passes the rig's ``keep_safe``). None: nothing
+    to keep.
     """
 
     def __init__(self, ask: Callable[[str], str] = input, out: TextIO | None = None,
-                 hold: Callable[[], ContextManager] | None = None) -> None:
+                 hold: Callable[[], AbstractContextManager] | None = None) -> None:
         self._ask = ask
         self._out = out
         self._hold = hold if hold is not None else contextlib.nullcontext

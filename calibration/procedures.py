@@ -10,8 +10,8 @@ file's limits raise :class:`CalibrationRejected` — a wrongly set point must no
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -47,7 +47,8 @@ class Limits:
 
 @dataclass(frozen=True)
 class BeamGeometry:
-    """What the known strains need: ℓ (m), EI (N·m²), h (half-thickness, m), gauge positions x (m)."""
+    """What the known strains need: ℓ (m), EI (N·m²), h (half-thickness, m), gauge positions
+    x (m)."""
 
     length: float
     EI: float
@@ -65,8 +66,8 @@ class BeamGeometry:
         raise ValueError(f"unknown strain point kind {kind!r}")
 
 
-def _measure(point: Point, setter: PointSetter, read: Callable[[], Sample], channels: list[int], n: int,
-             discard: int) -> Window:
+def _measure(point: Point, setter: PointSetter, read: Callable[[], Sample], channels: list[int],
+             n: int, discard: int) -> Window:
     while True:
         setter.set(point)
         w = window(read, channels, n, discard)
@@ -88,7 +89,8 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
 @dataclass(frozen=True)
 class ZeroResult:
-    """Converter volts of every channel at rest (pot first, then the gauges): the offsets and noise."""
+    """Converter volts of every channel at rest (pot first, then the gauges): the offsets and
+    noise."""
 
     names: list[str]
     offsets_v: list[float]
@@ -100,19 +102,20 @@ class ZeroResult:
         return asdict(self)
 
 
-def zero_bias(read: Callable[[], Sample], pot: PotBridge, gauges: Sequence[StrainBridge], setter: PointSetter,
-              *, n: int = 1000, discard: int = 20, progress: Progress | None = None) -> ZeroResult:
+def zero_bias(read: Callable[[], Sample], pot: PotBridge, gauges: Sequence[StrainBridge],
+              setter: PointSetter, *, n: int = 1000, discard: int = 20,
+              progress: Progress | None = None) -> ZeroResult:
     """Beam at rest, hub at the pot zero: mean (the offset) and σ (the noise) of every channel."""
     sensors = [pot, *gauges]
     point = Point("rest")
     w = _measure(point, setter, read, [s.channel.index for s in sensors], n, discard)
     if progress:
         progress("zero", 1, 1, point, w)
-    return ZeroResult(names=[s.name for s in sensors], offsets_v=w.mean.tolist(), offsets_se_v=w.se.tolist(),
-                      noise_v=w.sigma.tolist(), n=n)
+    return ZeroResult(names=[s.name for s in sensors], offsets_v=w.mean.tolist(),
+                      offsets_se_v=w.se.tolist(), noise_v=w.sigma.tolist(), n=n)
 
 
-# ---- c_p -------------------------------------------------------------------------------------------
+# ---- c_p -----------------------------------------------------------------------------------------
 
 def angle_points(lo: float, hi: float, n: int = 7) -> list[Point]:
     """``n`` angles over [lo, hi] rad, swept up (approached from below) then down (from above)."""
@@ -121,7 +124,8 @@ def angle_points(lo: float, hi: float, n: int = 7) -> list[Point]:
     if not lo < hi:
         raise CalibrationError(f"angle range must have lo < hi, got [{lo}, {hi}]")
     th = np.linspace(lo, hi, n)
-    return [Point("angle", float(t), +1) for t in th] + [Point("angle", float(t), -1) for t in th[::-1]]
+    return ([Point("angle", float(t), +1) for t in th]
+            + [Point("angle", float(t), -1) for t in th[::-1]])
 
 
 @dataclass(frozen=True)
@@ -159,17 +163,20 @@ def fit_angle(thetas: Sequence[float], directions: Sequence[int], volts: Sequenc
     h, h_se = (float(b[2]), float(se[2])) if both else (0.0, 0.0)
     span = float(np.ptp(v)) or 1.0
     h_rad = abs(h / c_p)
-    pts = [{"theta_rad": float(a), "direction": int(k), "volts": float(x)} for a, k, x in zip(th, d, v)]
+    pts = [{"theta_rad": float(a), "direction": int(k), "volts": float(x)}
+           for a, k, x in zip(th, d, v)]
     return AngleFit(c_p_v_per_rad=c_p, c_p_se=float(se[0]), e0_v=float(b[1]), e0_se_v=float(se[1]),
                     hysteresis_v=abs(h), hysteresis_se_v=h_se, hysteresis_rad=h_rad,
-                    hysteresis_detected=both and h_rad > limits.hysteresis_detect_rad and abs(h) > 3 * h_se,
+                    hysteresis_detected=(both and h_rad > limits.hysteresis_detect_rad
+                                         and abs(h) > 3 * h_se),
                     residuals_v=r.tolist(), max_residual_rad=float(np.max(np.abs(r)) / abs(c_p)),
-                    nonlinearity_percent=float(np.max(np.abs(r)) / span * 100.0), span_v=span, points=pts)
+                    nonlinearity_percent=float(np.max(np.abs(r)) / span * 100.0), span_v=span,
+                    points=pts)
 
 
-def calibrate_angle(read: Callable[[], Sample], pot: PotBridge, setter: PointSetter, points: Sequence[Point], *,
-                    n: int = 200, discard: int = 20, limits: Limits = Limits(),
-                    progress: Progress | None = None) -> AngleFit:
+def calibrate_angle(read: Callable[[], Sample], pot: PotBridge, setter: PointSetter,
+                    points: Sequence[Point], *, n: int = 200, discard: int = 20,
+                    limits: Limits = Limits(), progress: Progress | None = None) -> AngleFit:
     """c_p by least squares over known hub angles (Eq. 21); refuses a fit outside ``limits``."""
     volts, sig = [], []
     for i, p in enumerate(points):
@@ -186,23 +193,26 @@ def calibrate_angle(read: Callable[[], Sample], pot: PotBridge, setter: PointSet
     bad = points[k].describe()
     if fit.max_residual_rad > limits.max_residual_rad:
         raise CalibrationRejected(
-            f"pot fit rejected: residual {math.degrees(fit.max_residual_rad):.4f}° at the point '{bad}' exceeds "
-            f"calibration.max_residual_deg {math.degrees(limits.max_residual_rad):g}° (was it set right?)", fit)
+            f"pot fit rejected: residual {math.degrees(fit.max_residual_rad):.4f}° at the point "
+            f"'{bad}' exceeds calibration.max_residual_deg "
+            f"{math.degrees(limits.max_residual_rad):g}° (was it set right?)", fit)
     if fit.nonlinearity_percent > limits.max_nonlinearity_percent:
         raise CalibrationRejected(
-            f"pot fit rejected: nonlinearity {fit.nonlinearity_percent:.3f}% of span (worst at '{bad}') exceeds "
-            f"calibration.max_nonlinearity_percent {limits.max_nonlinearity_percent:g}%", fit)
+            f"pot fit rejected: nonlinearity {fit.nonlinearity_percent:.3f}% of span (worst at "
+            f"'{bad}') exceeds calibration.max_nonlinearity_percent "
+            f"{limits.max_nonlinearity_percent:g}%", fit)
     return fit
 
 
-# ---- c_s -------------------------------------------------------------------------------------------
+# ---- c_s -----------------------------------------------------------------------------------------
 
 def strain_points(values: Sequence[float], kind: str = "load") -> list[Point]:
     """Known loads (or deflections), each between two unloaded readings (return to zero: the
     slow amplifier drift cancels in the differences)."""
     vals = [float(v) for v in values]
     if len(vals) < 2 or not (any(v > 0 for v in vals) and any(v < 0 for v in vals)):
-        raise CalibrationError(f"the gauge calibration needs several {kind}s of both signs, got {vals}")
+        raise CalibrationError(f"the gauge calibration needs several {kind}s of both signs, "
+                               f"got {vals}")
     out = [Point(kind, 0.0)]
     for v in vals:
         out += [Point(kind, v), Point(kind, 0.0)]
@@ -227,9 +237,9 @@ class StrainFit:
         return asdict(self)
 
 
-def calibrate_strain(read: Callable[[], Sample], gauges: Sequence[StrainBridge], setter: PointSetter,
-                     geometry: BeamGeometry, points: Sequence[Point], *, spec_c_s: float, n: int = 200,
-                     discard: int = 20, limits: Limits = Limits(),
+def calibrate_strain(read: Callable[[], Sample], gauges: Sequence[StrainBridge],
+                     setter: PointSetter, geometry: BeamGeometry, points: Sequence[Point], *,
+                     spec_c_s: float, n: int = 200, discard: int = 20, limits: Limits = Limits(),
                      progress: Progress | None = None) -> list[StrainFit]:
     """c_s per gauge from known strains (``strain_points``), compared with the specification
     value G·e_i/4 (Eq. 24) as the paper does; refuses a fit outside ``limits``."""
@@ -245,7 +255,8 @@ def calibrate_strain(read: Callable[[], Sample], gauges: Sequence[StrainBridge],
         if p.value == 0.0:
             continue
         before = next(rows[j][1] for j in range(i - 1, -1, -1) if rows[j][0].value == 0.0)
-        after = next((rows[j][1] for j in range(i + 1, len(rows)) if rows[j][0].value == 0.0), before)
+        after = next((rows[j][1] for j in range(i + 1, len(rows)) if rows[j][0].value == 0.0),
+                     before)
         loaded.append(p)
         dv.append(v - 0.5 * (before + after))
     if len(loaded) < 2:
@@ -262,13 +273,13 @@ def calibrate_strain(read: Callable[[], Sample], gauges: Sequence[StrainBridge],
                for p, e, x in zip(loaded, eps[:, k], dv_arr[:, k])]
         fit = StrainFit(name=g.name, c_s=c_s, c_s_se=float(se[0]) / gain, intercept_v=float(b[1]),
                         spec_c_s=spec_c_s, spec_diff_percent=(c_s - spec_c_s) / spec_c_s * 100.0,
-                        residuals_v=r.tolist(), nonlinearity_percent=float(np.max(np.abs(r)) / span * 100.0),
-                        points=pts)
+                        residuals_v=r.tolist(),
+                        nonlinearity_percent=float(np.max(np.abs(r)) / span * 100.0), points=pts)
         if fit.nonlinearity_percent > limits.max_strain_residual_percent:
             j = int(np.argmax(np.abs(r)))
             raise CalibrationRejected(
-                f"{g.name} fit rejected: residual {fit.nonlinearity_percent:.3f}% of span at the point "
-                f"'{loaded[j].describe()}' exceeds calibration.max_strain_residual_percent "
+                f"{g.name} fit rejected: residual {fit.nonlinearity_percent:.3f}% of span at the "
+                f"point '{loaded[j].describe()}' exceeds calibration.max_strain_residual_percent "
                 f"{limits.max_strain_residual_percent:g}% (was it set right?)", fit)
         fits.append(fit)
     return fits

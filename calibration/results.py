@@ -3,7 +3,7 @@
 A file holds the rig id, the date and time, the method of each procedure, every raw point, the
 fits, their standard errors and the software versions — enough to redo the fit or audit a run.
 This module only reads, writes and lists files; what a valid file contains is checked by the
-application (``labrig.calib_file``), which knows the rig, and it is that content (not a file's
+application (``labrig.calibrations``), which knows the rig, and it is that content (not a file's
 name or mtime) that says which calibration is in force.
 
 Files are read bounded (a regular file of at most ``MAX_BYTES``, a parsed tree of at most
@@ -20,8 +20,9 @@ import os
 import stat
 import tempfile
 import urllib.parse
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import yaml
 
@@ -68,8 +69,8 @@ def _dump(data: dict, fh, dumper=None) -> None:
 
 def _kind(mode: int) -> str:
     for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
-                       (stat.S_ISLNK, "a symbolic link")):
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link")):
         if test(mode):
             return name
     return "not a regular file"
@@ -154,13 +155,14 @@ def _bounded(data: Any, path: Path) -> None:
         value, depth = stack.pop()
         nodes += 1
         if nodes > MAX_NODES:
-            raise CalibrationFileError(f"{path}: holds more than {MAX_NODES} values (aliases counted as "
-                                       "expanded): not a calibration file")
+            raise CalibrationFileError(f"{path}: holds more than {MAX_NODES} values (aliases "
+                                       "counted as expanded): not a calibration file")
         if depth > MAX_DEPTH:
-            raise CalibrationFileError(f"{path}: nests deeper than {MAX_DEPTH} levels: not a calibration file")
+            raise CalibrationFileError(f"{path}: nests deeper than {MAX_DEPTH} levels: not a "
+                                       "calibration file")
         if isinstance(value, str) and len(value) > MAX_STRING:
-            raise CalibrationFileError(f"{path}: holds a string of {len(value)} characters (at most "
-                                       f"{MAX_STRING}): not a calibration file")
+            raise CalibrationFileError(f"{path}: holds a string of {len(value)} characters "
+                                       f"(at most {MAX_STRING}): not a calibration file")
         if isinstance(value, dict):
             stack.extend((v, depth + 1) for kv in value.items() for v in kv)
         elif isinstance(value, (list, tuple)):
@@ -176,13 +178,15 @@ def _read_bytes(path: Path) -> bytes:
     except OSError as exc:
         if exc.errno == errno.ENOENT:
             raise CalibrationFileError(f"{path}: no such calibration file") from None
-        raise CalibrationFileError(f"{path}: cannot be read ({exc.strerror or exc.__class__.__name__})") from None
+        raise CalibrationFileError(f"{path}: cannot be read "
+                                   f"({exc.strerror or exc.__class__.__name__})") from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise CalibrationFileError(f"{path}: is {_kind(st.st_mode)}, not a calibration file")
         if st.st_size > MAX_BYTES:
-            raise CalibrationFileError(f"{path}: is {st.st_size} bytes (at most {MAX_BYTES}): not a calibration file")
+            raise CalibrationFileError(f"{path}: is {st.st_size} bytes (at most {MAX_BYTES}): "
+                                       "not a calibration file")
         chunks, size = [], 0
         while True:
             chunk = os.read(fd, 65536)
@@ -190,11 +194,13 @@ def _read_bytes(path: Path) -> bytes:
                 break
             size += len(chunk)
             if size > MAX_BYTES:
-                raise CalibrationFileError(f"{path}: is more than {MAX_BYTES} bytes: not a calibration file")
+                raise CalibrationFileError(f"{path}: is more than {MAX_BYTES} bytes: not a "
+                                           "calibration file")
             chunks.append(chunk)
         return b"".join(chunks)
     except OSError as exc:
-        raise CalibrationFileError(f"{path}: cannot be read ({exc.strerror or exc.__class__.__name__})") from None
+        raise CalibrationFileError(f"{path}: cannot be read "
+                                   f"({exc.strerror or exc.__class__.__name__})") from None
     finally:
         os.close(fd)
 
@@ -212,15 +218,18 @@ def read(path: Path, parse: Callable[[str, str], Any] | None = None) -> dict:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise CalibrationFileError(f"{path}: cannot be read (not UTF-8 text at byte {exc.start})") from None
+        raise CalibrationFileError(f"{path}: cannot be read (not UTF-8 text at byte "
+                                   f"{exc.start})") from None
     try:
         data = (parse or _safe_load)(text, str(path))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise CalibrationFileError(f"{path}: is not valid YAML{where} (corrupt calibration file)") from None
+        raise CalibrationFileError(f"{path}: is not valid YAML{where} (corrupt calibration "
+                                   "file)") from None
     except RecursionError:
-        raise CalibrationFileError(f"{path}: nests too deep to parse: not a calibration file") from None
+        raise CalibrationFileError(f"{path}: nests too deep to parse: not a calibration "
+                                   "file") from None
     except (ValueError, TypeError, OverflowError, MemoryError) as exc:
         # the strict parser's refusal (it names the file), or safe_load's: an integer beyond
         # Python's digit limit, an impossible timestamp

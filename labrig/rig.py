@@ -3,10 +3,10 @@
 :func:`build_rig` is the one way the CLI and the tests assemble a rig (DESIGN.md), so a test that
 needs the whole stack runs exactly what the CLI runs. The :class:`Rig` it returns owns:
 
-* ``daq``        the backend (``drivers.daq.DAQ``): ``sim``, the simulated rig in this process
-                 (``labrig.sim``); ``emulator``, the simulated rig as a device in its own process
-                 behind a pty, driven by the serial backend; ``serial``, a labrig I/O device on a
-                 serial port (``drivers.serial_daq``, ``port=``)
+* ``daq``        the backend (``drivers.daq.DAQ``), built by its module of ``labrig.backends``
+                 (the registry: ``sim``, the simulated rig in this process; ``emulator``, the
+                 simulated rig as a device in its own process behind a pty, driven by the serial
+                 backend; ``serial``, a labrig I/O device on a serial port, ``port=``)
 * ``pot``        :class:`drivers.PotBridge` on the pot's channel: c_p·machine_unit V/rad at the ADC
                  (c_p = 0.17 MU/rad → 1.7 V/rad after the ×pot_gain amplifier), nulled at 0
 * ``gauges``     one :class:`drivers.StrainBridge` per gauge: strain_gain·c_s V/strain at the ADC
@@ -24,7 +24,6 @@ exit, on any exception and on Ctrl-C. Enabling the amplifier is an explicit :met
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -32,18 +31,16 @@ from typing import Any
 
 import numpy as np
 
-from drivers.amplifier import AmpOutput, AmplifierConfig, MotorAmplifier
+from drivers.amplifier import AmplifierConfig, AmpOutput, MotorAmplifier
 from drivers.chain import AnalogChannel
 from drivers.daq import DAQ, Sample, SampleCheck
 from drivers.faults import DAQFault, Disconnected
 from drivers.sensors import PotBridge, StrainBridge
 from drivers.switches import LimitSwitch, LimitSwitchConfig
+from labrig import backends
 from labrig import config as _config
 from labrig.config import RigConfig
 from labrig.errors import BadInput
-
-BACKENDS = ("sim", "emulator", "serial")
-SIMULATED = ("sim", "emulator")    # backends whose rig may run on the rig file's nominal constants
 
 
 @dataclass(frozen=True, init=False)
@@ -84,7 +81,8 @@ class Rig:
 
     def __init__(self, cfg: RigConfig, daq: DAQ, *, pot: PotBridge, gauges: list[StrainBridge],
                  amplifier: MotorAmplifier, limit_low: LimitSwitch, limit_high: LimitSwitch,
-                 motor_channel: int = 0, sim: Any = None, backend: str = "sim", device: Any = None) -> None:
+                 motor_channel: int = 0, sim: Any = None, backend: str = "sim",
+                 device: Any = None) -> None:
         self.cfg = cfg
         self.daq = daq
         self.pot = pot
@@ -93,9 +91,9 @@ class Rig:
         self.limit_low = limit_low
         self.limit_high = limit_high
         self.motor_channel = motor_channel
-        self.sim = sim              # the RigSim when the backend is the in-process simulated rig, else None
+        self.sim = sim              # the RigSim of the in-process simulated rig, else None
         self.backend = backend
-        self.simulated = backend in SIMULATED
+        self.simulated = backends.is_simulated(backend)   # may arm on nominal constants
         self._device = device       # what the backend runs besides the DAQ (the emulator's process)
         self._other_do = 0          # digital outputs not owned by the amplifier (none yet)
         self.exit_errors: list[BaseException] = []
@@ -110,33 +108,34 @@ class Rig:
     def is_open(self) -> bool:
         return self.daq.is_open
 
-    def open(self) -> "Rig":
+    def open(self) -> Rig:
         """Open the DAQ (outputs 0 V, digital outputs low) with the amplifier disabled and braked.
 
-        On the serial backend a port that cannot be opened or where nothing answers is the
-        environment, not a fault of a run: BadInput (one line, exit 2), the same from every command."""
+        On a backend that takes a port (serial), a port that cannot be opened or where nothing
+        answers is the environment, not a fault of a run: BadInput (one line, exit 2), the same
+        from every command."""
         self.amplifier.disable(engage_brake=True)
         try:
             self.daq.open()
         except Disconnected as exc:
-            if self.backend != "serial":
+            if not backends.takes(self.backend, "port"):
                 raise
             raise _no_device(exc) from None
         return self
 
     def identify(self) -> Any:
-        """The device's INFO (``drivers.frames.DeviceInfo``) checked against the rig file — the rig it
-        serves, its channels, watchdog and clock — without opening the rig (the device is left
-        stopped: 0 V, outputs low); None for a backend that has no device to ask (the in-process
-        sim). A port where nothing answers is BadInput, as at :meth:`open`; a device that is not
-        what the rig file says raises ``LinkProtocol``."""
+        """The device's INFO (``drivers.serial.frames.DeviceInfo``) checked against the rig file —
+        the rig it serves, its channels, watchdog and clock — without opening the rig (the device
+        is left stopped: 0 V, outputs low); None for a backend that has no device to ask (the
+        in-process sim). A port where nothing answers is BadInput, as at :meth:`open`; a device
+        that is not what the rig file says raises ``LinkProtocol``."""
         ask = getattr(self.daq, "identify", None)
         if ask is None:
             return None
         try:
             return ask()
         except Disconnected as exc:
-            if self.backend != "serial":
+            if not backends.takes(self.backend, "port"):
                 raise
             raise _no_device(exc) from None
 
@@ -154,7 +153,7 @@ class Rig:
         if device is not None:
             device.close()
 
-    def __enter__(self) -> "Rig":
+    def __enter__(self) -> Rig:
         if not self.daq.is_open:
             self.open()
         return self
@@ -247,7 +246,8 @@ class Rig:
 
 
 def _no_device(exc: Disconnected) -> BadInput:
-    """A serial port that cannot be opened or where nothing answers, as bad environment (one line)."""
+    """A serial port that cannot be opened or where nothing answers, as bad environment (one
+    line)."""
     text = " ".join(str(exc).split())
     return BadInput(text if len(text) <= 300 else text[:297] + "...")
 
@@ -258,27 +258,6 @@ def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChanne
                          offset_v=0.0, mu_volts=chain.machine_unit, index=index)
 
 
-def check_port(command: str, backend: str, port: str | None) -> None:
-    """``--port`` as bad input (one line, exit 2) before anything is built: given for a backend
-    other than serial, missing, or not a terminal device. pyserial URLs (``socket://``,
-    ``rfc2217://``) pass; no port for the serial backend is build_rig's to refuse."""
-    if port is not None and backend != "serial":
-        raise BadInput(f"{command}: --port is for --backend serial, not {backend}")
-    if not port or "://" in port:
-        return
-    if not os.path.exists(port):
-        raise BadInput(f"{command}: --port {port}: no such device")
-    try:
-        fd = os.open(port, os.O_RDWR | os.O_NONBLOCK | os.O_NOCTTY)
-    except OSError as exc:
-        raise BadInput(f"{command}: --port {port}: cannot be opened ({exc.strerror})") from None
-    try:
-        if not os.isatty(fd):
-            raise BadInput(f"{command}: --port {port}: not a serial port (not a terminal device)")
-    finally:
-        os.close(fd)
-
-
 def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | None = None,
               realtime: bool = False, sim_options: Any = None, max_sample_age: float | None = None,
               sample_rate: float | None = None, port: str | None = None,
@@ -286,8 +265,9 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
               device_fixture: bool = False) -> Rig:
     """The Rig of a rig file (a RigConfig, a shipped rig's name or a path).
 
-    backend:        "sim" (the simulated rig, in this process), "emulator" (the simulated rig in its
-                    own process, real time only, through the serial backend) or "serial" (``port``)
+    backend:        a name of the registry (``labrig.backends``): "sim" (the simulated rig, in this
+                    process), "emulator" (the simulated rig in its own process, real time only,
+                    through the serial backend) or "serial" (``port``)
     seed:           overrides ``sim.seed`` (simulated backends)
     realtime:       pace the sim by the monotonic clock instead of virtual time ("sim")
     sim_options:    a ``sim:`` mapping / SimConfig replacing the rig file's section (tests)
@@ -301,57 +281,30 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
     device_spin_s:  how long the emulator spins before each sample instant (None: its default)
     device_fixture: the emulator ready for FIXTURE frames (a calibration over its link)
     """
-    if backend not in BACKENDS:
-        raise BadInput(f"backend {backend!r} is not available (available: {', '.join(BACKENDS)})")
+    entry = backends.get(backend)        # BadInput naming the available ones
     if not isinstance(cfg, RigConfig):
         cfg = _config.load(cfg)
-    if sample_rate is not None and backend in SIMULATED:
-        if sim_options is None:
-            sim_options = {**cfg.sim, "sample_rate": float(sample_rate)}
-        elif isinstance(sim_options, dict):
-            sim_options = {**sim_options, "sample_rate": float(sample_rate)}
-        else:   # a SimConfig
-            import dataclasses
-
-            sim_options = dataclasses.replace(sim_options, sample_rate=float(sample_rate))
-    check = SampleCheck(f"{backend} rig", max_age_s=max_sample_age)
-    sim, device = None, None
-    if backend == "sim":
-        from labrig.sim import RigSim   # here, so that building a hardware rig never imports the sim
-
-        daq = sim = RigSim(cfg, seed=seed, realtime=realtime, options=sim_options, sample_check=check)
-    else:
-        if backend == "emulator":
-            if not realtime:
-                raise BadInput("the emulator backend runs in real time only (--virtual needs --backend sim)")
-            from labrig.sim import emulator
-
-            device = emulator.spawn(cfg, seed=seed, sim_options=sim_options, cpus=device_cpus, fixture=device_fixture,
-                                    **({} if device_spin_s is None else {"spin_s": device_spin_s}))
-            port = device.port
-        elif not port:
-            raise BadInput("the serial backend needs a port (--port /dev/ttyUSB0)")
-        from drivers.serial_daq import SerialDAQ
-
-        rate = None if sample_rate is None else float(sample_rate)
-
-        w = cfg.wiring
-        daq = SerialDAQ(port, n_ai=1 + max(w.pot_channel, *w.strain_channels), n_ao=1 + w.motor_channel,
-                        n_do=1 + max(w.enable_bit, w.brake_bit), watchdog_s=w.watchdog, sample_rate_hz=rate,
-                        name=f"{backend} rig", sample_check=check, rig=cfg.name)
+    request = backends.Request(SampleCheck(f"{backend} rig", max_age_s=max_sample_age), seed=seed,
+                               realtime=realtime, sim_options=sim_options,
+                               sample_rate=None if sample_rate is None else float(sample_rate),
+                               port=port, device_cpus=device_cpus, device_spin_s=device_spin_s,
+                               device_fixture=device_fixture)
+    parts = backends.load(entry.name).build(cfg, request)
     chain, w = cfg.signal_chain, cfg.wiring
     pot = PotBridge.from_adc_cp(channel=_channel("pot", cfg, chain.pot_gain, w.pot_channel),
                                 c_p=chain.c_p * chain.machine_unit)
     names = cfg.beam.names
-    gauges = [StrainBridge(channel=_channel(f"strain gauge {k + 1} ({names[k]})", cfg, chain.strain_gain, ch),
-                           c_s=chain.c_s[k])
+    gauges = [StrainBridge(channel=_channel(f"strain gauge {k + 1} ({names[k]})", cfg,
+                                            chain.strain_gain, ch), c_s=chain.c_s[k])
               for k, ch in enumerate(w.strain_channels)]
-    amp = MotorAmplifier(AmplifierConfig(stage_gain=chain.motor_gain, v_max=cfg.limits.motor_voltage,
-                                         enable_bit=w.enable_bit, brake_bit=w.brake_bit,
-                                         dac_range_v=chain.dac_range, mu_volts=chain.machine_unit))
-    low = LimitSwitch(LimitSwitchConfig(name="low limit", bit=w.limit_low_bit,
-                                        active_high=w.limit_active_high, debounce=w.limit_debounce))
-    high = LimitSwitch(LimitSwitchConfig(name="high limit", bit=w.limit_high_bit,
-                                         active_high=w.limit_active_high, debounce=w.limit_debounce))
-    return Rig(cfg, daq, pot=pot, gauges=gauges, amplifier=amp, limit_low=low, limit_high=high,
-               motor_channel=w.motor_channel, sim=sim, backend=backend, device=device)
+    amp = MotorAmplifier(AmplifierConfig(stage_gain=chain.motor_gain,
+                                         v_max=cfg.limits.motor_voltage, enable_bit=w.enable_bit,
+                                         brake_bit=w.brake_bit, dac_range_v=chain.dac_range,
+                                         mu_volts=chain.machine_unit))
+    low, high = (LimitSwitch(LimitSwitchConfig(name=f"{side} limit", bit=bit,
+                                               active_high=w.limit_active_high,
+                                               debounce=w.limit_debounce))
+                 for side, bit in (("low", w.limit_low_bit), ("high", w.limit_high_bit)))
+    return Rig(cfg, parts.daq, pot=pot, gauges=gauges, amplifier=amp, limit_low=low,
+               limit_high=high, motor_channel=w.motor_channel, sim=parts.sim, backend=backend,
+               device=parts.device)

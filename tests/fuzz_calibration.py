@@ -4,7 +4,7 @@ promise each is held to.
 The promise: ``labrig calibrate --show --file F`` and a short ``labrig slew --virtual --calibration
 F`` (labrig.cli.main, in this process) each exit 0 with a valid result, or print one line and exit
 2 — never exit 1, a traceback, or a hang — and a file that should not be used never arms the rig.
-"Should not" is judged here, independently of labrig's own bounds (labrig.calib_file), against
+"Should not" is judged here, independently of labrig's own bounds (labrig.calibrations), against
 the simulated rig's true constants and what no calibration can be: a file of another rig, of an
 unknown or missing backend, of hardware (for the simulated slew), a future or inconsistent date, a
 format other than 1, c_p or a c_s more than a factor 2 from the truth (a slew that lands at double
@@ -62,14 +62,15 @@ def hang_guard(seconds: float = HANG_S):
 def make_base() -> dict:
     """A calibration of the simulated steel beam as ``labrig calibrate --yes`` makes it (fewest
     points), made a day ago."""
-    from labrig import calib_cmd as cc
+    from labrig import calibrations as cc
     from labrig import config
     from labrig.rig import build_rig
+    from labrig.sim.setter import SimFixtureSetter
 
     cfg = config.load(RIG)
     rig = build_rig(cfg)
     with rig:
-        doc = cc.calibrate(rig, cc.SimFixtureSetter(rig), cc.CalOptions(points=5, samples=50))
+        doc = cc.calibrate(rig, SimFixtureSetter(rig), cc.CalOptions(points=5, samples=50))
     when = dt.datetime.now(dt.timezone.utc).replace(microsecond=0) - dt.timedelta(days=1)
     doc.update(created=when.isoformat(), date=when.date().isoformat())
     return doc
@@ -432,7 +433,7 @@ def _check_lookup(text: str, base: dict, no_arm: str | None, work: Path, muts: l
     """The lookup over a directory holding the mutated file (under a name that would win by name)
     and an older valid calibration: it always finds one, and never the mutated file when that must
     not arm."""
-    from labrig import calib_cmd as cc
+    from labrig import calibrations as cc
     from labrig import config
 
     d = work / "dir"

@@ -11,7 +11,7 @@ from drivers.daq import Sample
 from drivers.sensors import StrainBridge
 from labrig import config
 from labrig.bias import BiasWindow
-from labrig.calib_cmd import apply_calibration, load_calibration
+from labrig.calibrations import apply_calibration, load_calibration
 from labrig.cli import main
 from labrig.control import design
 from labrig.control.law import LawOptions

@@ -21,12 +21,14 @@ import pytest
 import yaml
 
 import calibration as C
-from labrig import calib_cmd as cc
+from labrig import calibrations as cc
 from labrig import config
+from labrig.commands import calibrate as calibrate_cmd
 from labrig.cli import main
 from labrig.rig import build_rig
 from labrig.sim import emulator
 from labrig.sim.daq import RigSim
+from labrig.sim.setter import SimFixtureSetter
 
 QUICK = {"zero_samples": 100, "settle_samples": 5, "strain_steps": 1}     # with --points 5 --samples 100
 
@@ -139,7 +141,7 @@ class Person:
 
 
 def _by_hand(rig, person: Person, sensors: str) -> dict:
-    hands = Hands(ask=person, hold=lambda: cc.keep_safe(rig))
+    hands = Hands(ask=person, hold=lambda: calibrate_cmd.keep_safe(rig))
     person.hands = hands
     with rig:
         doc = cc.calibrate(rig, hands, cc.CalOptions(sensors=sensors, points=5, samples=100), backend="serial",
@@ -254,7 +256,7 @@ def _script(answers, pause: float = 0.0):
 
 def test_n_at_the_confirmation_is_one_line_exit_2_and_nothing_written(monkeypatch, capsys, labrig_data_dir):
     monkeypatch.setattr(sys.stdin, "isatty", lambda: True, raising=False)
-    monkeypatch.setattr(cc, "_ask", _script(["n"]))
+    monkeypatch.setattr(calibrate_cmd, "_ask", _script(["n"]))
     assert main(["calibrate", "--rig", "steel-beam"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "error: labrig calibrate: not confirmed; nothing written"
@@ -267,7 +269,7 @@ def test_a_pause_at_the_confirmation_and_q_at_an_operator_prompt_on_hardware(ben
     # times) at the confirmation and at the first point, then q at the review: aborted, not stopped
     # by the device watchdog.
     port, emu = bench()
-    monkeypatch.setattr(cc, "_ask", _script(["y", "", "q"], pause=0.5))
+    monkeypatch.setattr(calibrate_cmd, "_ask", _script(["y", "", "q"], pause=0.5))
     assert main(["calibrate", "--rig", "steel-beam", "--backend", "serial", "--port", port]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == "error: labrig calibrate: aborted by the operator; nothing written", err
@@ -278,7 +280,7 @@ def test_a_pause_at_the_confirmation_and_q_at_an_operator_prompt_on_hardware(ben
 
 def test_ctrl_c_at_an_operator_prompt_is_still_130(bench, monkeypatch, capsys):
     port, emu = bench()
-    monkeypatch.setattr(cc, "_ask", _script([KeyboardInterrupt()]))
+    monkeypatch.setattr(calibrate_cmd, "_ask", _script([KeyboardInterrupt()]))
     assert main(["calibrate", "--rig", "steel-beam", "--backend", "serial", "--port", port, "--yes"]) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == "interrupted"
     assert not emu.sim.outputs.amplifier_live
@@ -292,7 +294,7 @@ def test_yes_on_hardware_still_asks_the_operator_for_every_point(bench, monkeypa
         asked.append(text)
         return "q"
 
-    monkeypatch.setattr(cc, "_ask", ask)
+    monkeypatch.setattr(calibrate_cmd, "_ask", ask)
     assert main(["calibrate", "--rig", "steel-beam", "--backend", "serial", "--port", port, "--yes"]) == 2
     assert len(asked) == 1 and asked[0].startswith("set hub at 0°, beam unloaded and at rest")
 
@@ -368,7 +370,7 @@ def full_sim_cal():
     cfg = config.load("steel-beam")
     rig = build_rig(cfg)
     with rig:
-        return cc.calibrate(rig, cc.SimFixtureSetter(rig), cc.CalOptions(points=5, samples=100))
+        return cc.calibrate(rig, SimFixtureSetter(rig), cc.CalOptions(points=5, samples=100))
 
 
 def test_slew_calibration_file_is_validated_like_any_other(tmp_path, full_sim_cal, capsys):

@@ -12,9 +12,12 @@ import pytest
 
 import calibration as C
 from calibration import results
-from labrig import calib_cmd as cc
+from labrig import calibrations as cc
 from labrig import config
+from labrig.cli import main
+from labrig.report.calibration import format_table, summary_json
 from labrig.rig import build_rig
+from labrig.sim.setter import SimFixtureSetter
 
 TRUE_CP = 0.1785                   # +5.0 % from the nominal 0.17 MU/rad
 TRUE_CS = [2.77, 2.48, 2.75]       # +4.9 %, −6.1 %, +4.2 % from the nominal 2.64 V/strain
@@ -39,7 +42,7 @@ def cfg():
 def _calibrate(cfg, sim, setter_kw=None, **opts):
     rig = build_rig(cfg, sim_options=sim)
     with rig:
-        return cc.calibrate(rig, cc.SimFixtureSetter(rig, **(setter_kw or {})), cc.CalOptions(**opts)), rig
+        return cc.calibrate(rig, SimFixtureSetter(rig, **(setter_kw or {})), cc.CalOptions(**opts)), rig
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +79,8 @@ def test_backlash_hysteresis_detected_and_reported(full, cfg):
     gap = cfg.sim["backlash"]["gap"]
     assert a["hysteresis_detected"]
     assert a["hysteresis_rad"] == pytest.approx(gap, rel=0.1)
-    assert "DETECTED" in cc.format_table(full, None)
-    assert cc.summary_json(full, None)["hysteresis_detected"] is True
+    assert "DETECTED" in format_table(full, None)
+    assert summary_json(full, None)["hysteresis_detected"] is True
     assert len(a["points"]) == 14 and {p["direction"] for p in a["points"]} == {1, -1}
 
 
@@ -94,7 +97,7 @@ def test_a_wrongly_set_angle_is_caught_by_the_residual_check(cfg):
 
 def test_a_wrongly_set_load_is_caught(cfg):
     # point 3 of the strain sequence is the first negative load; the operator hung the wrong weight
-    class Heavy(cc.SimFixtureSetter):
+    class Heavy(SimFixtureSetter):
         def set(self, point):
             if point.kind == "load" and point.value < 0 and not getattr(self, "done", False):
                 self.done = True
@@ -160,7 +163,7 @@ def test_a_calibration_of_the_simulated_rig_never_arms_hardware_nor_the_reverse(
 
 
 def _show(path, capsys, rig="steel-beam"):
-    code = cc.main(["--rig", rig, "--show", "--file", str(path)])
+    code = main(["calibrate", "--rig", rig, "--show", "--file", str(path)])
     err = capsys.readouterr().err.strip()
     return code, err
 
@@ -199,7 +202,7 @@ def test_aborted_calibration_leaves_the_previous_file_untouched(full, cfg, tmp_p
         return next(answers)
 
     rig = build_rig(cfg, sim_options=_sim(cfg))
-    sim_setter = cc.SimFixtureSetter(rig)
+    sim_setter = SimFixtureSetter(rig)
 
     class Operator(C.OperatorSetter):       # the operator's hands are the sim fixture
         def set(self, point):
@@ -231,7 +234,7 @@ def test_failed_write_leaves_the_previous_file_untouched(full, cfg, tmp_path, mo
 # ---- the command -------------------------------------------------------------------------------------
 
 def test_cli_json_then_show(tmp_path, capsys):
-    code = cc.main(["--rig", "steel-beam", "--yes", "--dir", str(tmp_path), "--json", "--samples", "50"])
+    code = main(["calibrate", "--rig", "steel-beam", "--yes", "--dir", str(tmp_path), "--json", "--samples", "50"])
     out, err = capsys.readouterr()
     assert code == 0, err
     obj = json.loads(out)
@@ -242,19 +245,19 @@ def test_cli_json_then_show(tmp_path, capsys):
     assert "angle" in err and "strain" in err          # the progress display
     true_cp = config.load("steel-beam").sim["true_c_p"]
     assert abs(obj["c_p"] / true_cp - 1) < 0.005
-    assert cc.main(["--rig", "steel-beam", "--show", "--dir", str(tmp_path)]) == 0
+    assert main(["calibrate", "--rig", "steel-beam", "--show", "--dir", str(tmp_path)]) == 0
     shown = capsys.readouterr().out
     assert "c_p [MU/rad]" in shown and obj["file"] in shown
-    assert cc.main(["--rig", "solar-panel", "--show", "--dir", str(tmp_path)]) == 2
+    assert main(["calibrate", "--rig", "solar-panel", "--show", "--dir", str(tmp_path)]) == 2
     assert "no valid calibration of solar-panel" in capsys.readouterr().err
 
 
 def test_cli_refusals(tmp_path, capsys):
-    assert cc.main(["--rig", "steel-beam", "--yes", "--points", "4", "--dir", str(tmp_path)]) == 2
+    assert main(["calibrate", "--rig", "steel-beam", "--yes", "--points", "4", "--dir", str(tmp_path)]) == 2
     assert "--points must be >= 5" in capsys.readouterr().err
-    assert cc.main(["--rig", "steel-beam", "--dir", str(tmp_path)]) == 2     # stdin is not a tty
+    assert main(["calibrate", "--rig", "steel-beam", "--dir", str(tmp_path)]) == 2     # stdin is not a tty
     assert "--yes" in capsys.readouterr().err
-    assert cc.main(["--rig", "steel-beam", "--yes", "--sensor", "angle", "--points", "5", "--samples", "100",
+    assert main(["calibrate", "--rig", "steel-beam", "--yes", "--sensor", "angle", "--points", "5", "--samples", "100",
                     "--dir", str(tmp_path), "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
     assert obj["sources"]["c_s"] == "nominal"       # a partial run keeps what it did not measure

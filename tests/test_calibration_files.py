@@ -26,10 +26,13 @@ import pytest
 import yaml
 
 from calibration import results
-from labrig import calib_cmd as cc
+from labrig import calibrations as cc
 from labrig import config
+from labrig.commands import calibrate as calibrate_cmd
 from labrig.cli import main
+from labrig.errors import BadInput
 from labrig.rig import Rig, build_rig
+from labrig.sim.setter import SimFixtureSetter
 
 NOW = dt.datetime(2026, 12, 10, 12, 0, tzinfo=dt.timezone.utc)
 
@@ -44,7 +47,7 @@ def made(cfg):
     """A calibration of the simulated steel beam, as `labrig calibrate --yes` makes it (fewest points)."""
     rig = build_rig(cfg)
     with rig:
-        return cc.calibrate(rig, cc.SimFixtureSetter(rig), cc.CalOptions(points=5, samples=50))
+        return cc.calibrate(rig, SimFixtureSetter(rig), cc.CalOptions(points=5, samples=50))
 
 
 def _at(doc: dict, when: dt.datetime, **over) -> dict:
@@ -117,7 +120,7 @@ def test_what_may_arm_what_reads_the_validated_file(made, cfg):
     assert "the device now attached is an emulator" in cc.unusable(doc, "serial", device={"emulated": True})
     assert "was made on hardware (backend 'serial'), not 'sim'" in cc.unusable(doc, "sim")
     bad = _at(made, NOW, backend="serial", device={"name": "x", "rig": "steel-beam", "emulated": "yes"})
-    with pytest.raises(cc.BadInput, match=r"device\.emulated must be true or false, got 'yes'"):
+    with pytest.raises(BadInput, match=r"device\.emulated must be true or false, got 'yes'"):
         cc.check(bad, "<t>", cfg, NOW)
 
 
@@ -387,7 +390,7 @@ def test_a_destination_replaced_by_a_device_during_the_procedure_is_not_written(
         os.symlink("/dev/full", out)           # appears while the operator set the points
         return doc
 
-    monkeypatch.setattr(cc, "calibrate", calibrate_then_swap)
+    monkeypatch.setattr(calibrate_cmd, "calibrate", calibrate_then_swap)
     assert main(["calibrate", "--rig", "steel-beam", "--yes", "--sensor", "zero", "--out", str(out)]) == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last.startswith(f"error: labrig calibrate: cannot write {out} (is a symbolic link, not a regular file); "

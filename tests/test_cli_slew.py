@@ -182,7 +182,7 @@ def test_a_virtual_run_never_waits_for_a_viewer_it_is_replayed_afterwards(tmp_pa
     import subprocess
 
     import labrig.live
-    import labrig.view_cmd
+    import labrig.replay
 
     monkeypatch.setenv("DISPLAY", ":0")
     monkeypatch.delenv("CI", raising=False)
@@ -195,7 +195,7 @@ def test_a_virtual_run_never_waits_for_a_viewer_it_is_replayed_afterwards(tmp_pa
     def no_stream(*a, **k):
         raise AssertionError("a virtual run with a recording streamed live (and would wait for the viewer)")
 
-    monkeypatch.setattr(labrig.view_cmd.subprocess, "Popen", FakePopen)
+    monkeypatch.setattr(labrig.replay.subprocess, "Popen", FakePopen)
     monkeypatch.setattr(labrig.live, "build_stream", no_stream)
     assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.3", "--record", str(tmp_path / "runs"),
                  "--json"]) == 0
@@ -214,13 +214,13 @@ def test_a_virtual_run_never_waits_for_a_viewer_it_is_replayed_afterwards(tmp_pa
 
 def test_a_virtual_run_without_a_recording_streams_live(tmp_path, monkeypatch, capsys):
     import labrig.live
-    import labrig.view_cmd
+    import labrig.replay
 
     monkeypatch.setenv("DISPLAY", ":0")
     monkeypatch.delenv("CI", raising=False)
     asked = []
     monkeypatch.setattr(labrig.live, "build_stream", lambda spec, *a, **k: asked.append(spec))
-    monkeypatch.setattr(labrig.view_cmd, "replay_detached", lambda d: asked.append(("replay", d)))
+    monkeypatch.setattr(labrig.replay, "replay_detached", lambda d: asked.append(("replay", d)))
     assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.2", "--no-record", "--json"]) == 0
     assert asked == [None]                                 # the default sink (spawn), streamed; no replay
 

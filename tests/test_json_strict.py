@@ -18,7 +18,7 @@ from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
 from labrig.sim import Fault
 from labrig.sim.config import nominal_sensors
-from labrig.slew_report import slew_json
+from labrig.report.slew import slew_json
 
 
 def _refuse(token):

@@ -17,7 +17,7 @@ from labrig.live import LiveStream, default_sink, entity_paths, parse_sink, read
 from labrig.loop import SlewLoop, SlewOptions  # noqa: E402
 from labrig.rig import build_rig
 from labrig.sim.config import nominal_sensors  # noqa: E402
-from labrig.view_cmd import replay  # noqa: E402
+from labrig.replay import replay  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -422,8 +422,8 @@ def test_view_spawns_a_loopback_viewer_where_there_is_a_display(tmp_path, monkey
 
 
 def test_view_without_a_display_or_with_a_bad_file_is_one_line_before_the_replay(tmp_path, monkeypatch, capsys):
+    import labrig.commands.view
     import labrig.live.viewer
-    import labrig.view_cmd
     from labrig.cli import main
 
     _slew(None, duration=0.2, record_dir=tmp_path / "run")
@@ -432,7 +432,7 @@ def test_view_without_a_display_or_with_a_bad_file_is_one_line_before_the_replay
     def refuse(*a, **k):
         raise AssertionError("replayed, or a viewer started, despite the bad environment")
 
-    monkeypatch.setattr(labrig.view_cmd, "replay", refuse)
+    monkeypatch.setattr(labrig.commands.view, "replay", refuse)
     monkeypatch.setattr(labrig.live.viewer, "_spawn_viewer", refuse)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)

@@ -289,7 +289,7 @@ def test_the_loop_watchdog_must_act_before_the_devices(tmp_path):
 def test_a_run_that_falls_behind_real_time_does_not_call_itself_real_time(tmp_path):
     # Every tick 1.5 periods of work: the grid re-anchors after each late tick, so 1 s of run
     # takes ~1.5 s of wall time; the summary says so, and the text does not claim real time.
-    from labrig.slew_report import format_slew
+    from labrig.report.slew import format_slew
 
     def hook(loop, tick):
         if tick >= 1:

@@ -138,11 +138,12 @@ def test_reset_limit_after_moving_off(steel):
         assert not rig.read_engineering(s).limit_high
 
 
-@pytest.mark.parametrize("path", [ROOT / "labrig" / "rig.py", *sorted((ROOT / "labrig" / "sim").glob("*.py"))],
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize("path", [ROOT / "labrig" / "rig.py", *sorted((ROOT / "labrig" / "sim").glob("*.py")),
+                                  *sorted((ROOT / "labrig" / "backends").glob("*.py"))],
+                         ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_layering(path):
-    """labrig.rig and labrig.sim may use labrig.sim/model/config/schema/errors and drivers; never
-    labrig.control or labrig.cli (DESIGN.md)."""
+    """labrig.rig, labrig.backends and labrig.sim may use labrig.sim/model/config/schema/errors and
+    drivers; never labrig.control or labrig.cli (DESIGN.md)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     mods = set()
     for node in ast.walk(tree):

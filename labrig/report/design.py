@@ -1,4 +1,5 @@
-"""What ``labrig design`` reports: gains as Table 3, predicted modes as Tables 4–5, beside the paper.
+"""What ``labrig design`` reports: gains as Table 3, predicted modes as Tables 4–5, beside the
+paper.
 
 The comparison closes the loop on this rig's model three ways for each feedback choice (angle,
 angle + root strain, all): with labrig's design gains, and with the paper's own Table 3 gains
@@ -44,7 +45,8 @@ def _unstable_entries(A: np.ndarray, feedback: str, gains: str) -> list[dict]:
 
 def _paper_modes(cfg: RigConfig, key: str) -> list[dict]:
     pm = getattr(cfg.paper, key)
-    return [{"frequency_hz": f, "damping_percent": z} for f, z in zip(pm.frequency_hz, pm.damping_percent)]
+    return [{"frequency_hz": f, "damping_percent": z}
+            for f, z in zip(pm.frequency_hz, pm.damping_percent)]
 
 
 def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool = False,
@@ -54,41 +56,15 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
     d = design(cfg, feedback=feedback, torque_shaping=torque_shaping, velocity_gains=velocity_gains)
     sched = d.gain_schedule(dt=schedule_dt)
     wall = time.perf_counter() - t_start
-    n_e = d.n_e
     ol, ol_real = d.open_loop_modes()
     cl, cl_real = d.closed_loop_modes()
     ab, ab_real = modal_table(d.Abar)
 
-    comparisons = {}
-    unstable: list[dict] = []
-    paper_g = np.asarray(cfg.paper.gains, dtype=float)
-    for fb in FEEDBACK_CHOICES:
-        mask = d.mask_for(fb)
-        A_ours = d.closed_loop(mask)
-        ours, _ = modal_table(A_ours)
-        unstable += _unstable_entries(A_ours, fb, "labrig")
-        entry = {"labrig": _modes(ours)}
-        paper_modes = None
-        if paper_g.size == n_e:
-            g_full = np.concatenate([paper_g * feedback_mask(fb, n_e - 1), np.zeros(n_e)])
-            A_paper = closed_loop_matrix(d.A, d.B, d.C, g_full)
-            paper_modes = modal_table(A_paper)[0]
-            unstable += _unstable_entries(A_paper, fb, "paper")
-            entry["paper_gains_on_model"] = _modes(paper_modes)
-        if fb in _PAPER_ROWS:
-            ref = _paper_modes(cfg, _PAPER_ROWS[fb])
-            entry["paper"] = ref
-            ref_hz = [r["frequency_hz"] for r in ref]
-            entry["labrig_matched"] = [_mode(m) if m else None for m in match_modes(ours, ref_hz)]
-            if paper_modes is not None:
-                entry["paper_gains_matched"] = [_mode(m) if m else None for m in match_modes(paper_modes, ref_hz)]
-            entry["experiment"] = _paper_modes(cfg, "experiment_angle" if fb == "angle" else "experiment_all")
-        comparisons[fb] = entry
-
+    comparisons, unstable = _comparisons(cfg, d)
     ts = None
     if d.torque is not None:
-        ts = {"constant": d.torque.constant, "rate_weight": d.torque.r_v, "g_y": d.torque.g_y.tolist(),
-              "paper_constant": cfg.paper.torque_shaping_constant}
+        ts = {"constant": d.torque.constant, "rate_weight": d.torque.r_v,
+              "g_y": d.torque.g_y.tolist(), "paper_constant": cfg.paper.torque_shaping_constant}
     return {
         "rig": cfg.name,
         "source": cfg.source,
@@ -100,7 +76,8 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
                   "command_scale_v_per_mu": cfg.signal_chain.command_scale,
                   "weight_scale": cfg.controller.weight_scale,
                   "state": d.plant.state_names},
-        "A": d.A.tolist(), "B": d.B.tolist(), "C": d.C.tolist(), "Q": d.Q.tolist(), "R": d.R.tolist(),
+        "A": d.A.tolist(), "B": d.B.tolist(), "C": d.C.tolist(), "Q": d.Q.tolist(),
+        "R": d.R.tolist(),
         "P_ss": d.P.tolist(), "K": d.K.tolist(),
         "g_ss": d.g_ss.tolist(),
         "g_retained": d.g_retained.tolist(),
@@ -124,6 +101,43 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
     }
 
 
+def _matched(modes: list, ref_hz: list[float]) -> list[dict | None]:
+    return [_mode(m) if m else None for m in match_modes(modes, ref_hz)]
+
+
+def _comparisons(cfg: RigConfig, d) -> tuple[dict, list[dict]]:
+    """For each feedback choice, the closed loop with labrig's gains and with the paper's Table 3
+    gains on this rig's model, beside the paper's Tables 4-5; and every unstable mode of them."""
+    comparisons = {}
+    unstable: list[dict] = []
+    n_e = d.n_e
+    paper_g = np.asarray(cfg.paper.gains, dtype=float)
+    for fb in FEEDBACK_CHOICES:
+        mask = d.mask_for(fb)
+        A_ours = d.closed_loop(mask)
+        ours, _ = modal_table(A_ours)
+        unstable += _unstable_entries(A_ours, fb, "labrig")
+        entry = {"labrig": _modes(ours)}
+        paper_modes = None
+        if paper_g.size == n_e:
+            g_full = np.concatenate([paper_g * feedback_mask(fb, n_e - 1), np.zeros(n_e)])
+            A_paper = closed_loop_matrix(d.A, d.B, d.C, g_full)
+            paper_modes = modal_table(A_paper)[0]
+            unstable += _unstable_entries(A_paper, fb, "paper")
+            entry["paper_gains_on_model"] = _modes(paper_modes)
+        if fb in _PAPER_ROWS:
+            ref = _paper_modes(cfg, _PAPER_ROWS[fb])
+            entry["paper"] = ref
+            ref_hz = [r["frequency_hz"] for r in ref]
+            entry["labrig_matched"] = _matched(ours, ref_hz)
+            if paper_modes is not None:
+                entry["paper_gains_matched"] = _matched(paper_modes, ref_hz)
+            entry["experiment"] = _paper_modes(cfg, "experiment_angle" if fb == "angle" else
+                                               "experiment_all")
+        comparisons[fb] = entry
+    return comparisons, unstable
+
+
 def _fmt_mode(m: dict | None) -> str:
     if m is None:
         return "      —      "
@@ -137,10 +151,11 @@ def _stability_lines(unstable: list[dict]) -> list[str]:
         return ["  stability: every closed loop above is stable (no mode with negative damping)"]
     groups: dict[tuple[str, str], list[str]] = {}
     for u in unstable:
-        what = (f"{u['frequency_hz']:.3f} Hz at {damping_text(u['damping_percent'])} %" if "frequency_hz" in u
-                else f"a real pole at {u['real_pole_per_s']:+.3g} 1/s")
+        what = (f"{u['frequency_hz']:.3f} Hz at {damping_text(u['damping_percent'])} %"
+                if "frequency_hz" in u else f"a real pole at {u['real_pole_per_s']:+.3g} 1/s")
         groups.setdefault((u["feedback"], u["gains"]), []).append(what)
-    lines = ["  UNSTABLE closed loops (negative damping; `labrig slew` refuses to arm them unless --allow-unstable):"]
+    lines = ["  UNSTABLE closed loops (negative damping; `labrig slew` refuses to arm them unless "
+             "--allow-unstable):"]
     for (fb, gains), whats in groups.items():
         who = "labrig's design gains" if gains == "labrig" else "the paper's Table 3 gains"
         lines.append(f"    {fb} feedback with {who}: {', '.join(whats)}")
@@ -153,8 +168,9 @@ def format_design(rep: dict) -> str:
     names = ["e1 (angle)"] + [f"e{i + 2} (strain {i + 1})" for i in range(n_e - 1)]
     out = [f"labrig design — rig {rep['rig']} ({rep['source']}), feedback {rep['feedback']}"
            + (", torque shaping" if rep["torque_shaping"] else "")]
-    out.append(f"units: u in machine units, e_a = {rep['units']['command_scale_v_per_mu']:g} V/MU · u; "
-               f"weights Table 2 × s² (s = {rep['units']['weight_scale']:g}, inferred)")
+    units = rep["units"]
+    out.append(f"units: u in machine units, e_a = {units['command_scale_v_per_mu']:g} V/MU · u; "
+               f"weights Table 2 × s² (s = {units['weight_scale']:g}, inferred)")
     out.append(f"CARE residual {rep['care_residual']:.1e} (relative)")
     out.append("")
     out.append("Gains on e (Table 3 form: u = g·e)        labrig        paper")
@@ -166,18 +182,20 @@ def format_design(rep: dict) -> str:
     out.append("  " + "  ".join(f"{v:.4g}" for v in rep["g_ss"][n_e:]))
     if rep["torque_shaping"]:
         ts = rep["torque_shaping"]
-        out.append(f"Torque shaping: u̇ = {ts['constant']:.3f}·u + g_y·(e, ė); rate weight {ts['rate_weight']:.4g}; "
-                   f"paper constant {ts['paper_constant']}")
+        out.append(f"Torque shaping: u̇ = {ts['constant']:.3f}·u + g_y·(e, ė); rate weight "
+                   f"{ts['rate_weight']:.4g}; paper constant {ts['paper_constant']}")
         out.append("  g_y: " + "  ".join(f"{v:.4g}" for v in ts["g_y"]))
     out.append("")
     out.append("Closed-loop flexible modes (Tables 4–5 'Analysis')")
     out.append("  feedback     mode   labrig design      paper gains here   paper analysis")
     for fb, entry in rep["comparison"].items():
         ours = list(entry.get("labrig_matched") or entry["labrig"][:3])
-        theirs = list(entry.get("paper_gains_matched") or entry.get("paper_gains_on_model", [None] * 3)[:3])
+        theirs = list(entry.get("paper_gains_matched")
+                      or entry.get("paper_gains_on_model", [None] * 3)[:3])
         ref = entry.get("paper", [])
-        # An unstable mode the matched rows leave out gets a row of its own: every one is on screen.
-        for shown, every in ((ours, entry["labrig"]), (theirs, entry.get("paper_gains_on_model", []))):
+        # An unstable mode the matched rows leave out gets a row of its own: every one is shown.
+        pairs = ((ours, entry["labrig"]), (theirs, entry.get("paper_gains_on_model", [])))
+        for shown, every in pairs:
             extra = [m for m in every if is_unstable(m) and m not in shown]
             shown += extra
         n_rows = max(len(ours), len(theirs) if len(theirs) > 3 else 0, 1)
@@ -196,8 +214,9 @@ def format_design(rep: dict) -> str:
                + ", ".join(f"{p:.3f}" for p in rep["closed_loop_real_poles"]) + " 1/s")
     s = rep["schedule"]
     out.append("")
-    out.append(f"Time-varying schedule: {s['points']} points at {1 / s['dt_s']:g} Hz over t_f = {s['t_f_s']:g} s, "
-               f"multiplier frozen {s['freeze_s']:g} s before t_f; max|g(t)| {s['max_abs_g_start']:.3g} at start, "
-               f"{s['max_abs_g_at_freeze']:.3g} at the freeze")
+    out.append(f"Time-varying schedule: {s['points']} points at {1 / s['dt_s']:g} Hz over "
+               f"t_f = {s['t_f_s']:g} s, multiplier frozen {s['freeze_s']:g} s before t_f; "
+               f"max|g(t)| {s['max_abs_g_start']:.3g} at start, {s['max_abs_g_at_freeze']:.3g} at "
+               "the freeze")
     out.append(f"design took {rep['design_wall_s'] * 1e3:.0f} ms")
     return "\n".join(out)
