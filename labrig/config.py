@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from labrig import safe_yaml
 from labrig.errors import ConfigError
 from labrig.schema import build, spec, to_dict
@@ -33,8 +34,8 @@ RIGS_DIR = Path(__file__).parent / "rigs"
 # weight of 1e-300 are not rigs, and they end in overflow or a singular matrix, not in a result).
 MAX_GAUGES = 15             # the pot and the gauges on at most 16 analog inputs
 MAX_CHANNEL = 15            # analog input/output numbers 0..15
-MAX_BIT = 31                # the serial protocol's digital words are 32 bits (docs/serial-protocol.md)
-MAX_MODES = 12              # assumed modes of the design: its cost grows as n³ (12: ~1 s with torque shaping)
+MAX_BIT = 31                # digital words are 32 bits on the wire (docs/serial-protocol.md)
+MAX_MODES = 12              # assumed modes of the design: its cost grows as n³
 MAX_ANGLE = 2 * math.pi     # rad: angles of a hub with limit switches, within a turn either way
 NAME_CHARS = 64
 _NAME_PUNCT = set(" ._+-")
@@ -57,13 +58,17 @@ class Beam:
         for i, g in enumerate(self.gauges):
             if not 0.0 <= g < 1.0:
                 # ε = h y,xx vanishes at the free tip: a gauge there measures nothing.
-                raise ConfigError(src, f"{prefix}.gauges[{i}]", "must lie on the beam, within [0, 1) of its length", g)
+                raise ConfigError(src, f"{prefix}.gauges[{i}]",
+                                  "must lie on the beam, within [0, 1) of its length", g)
             if g in self.gauges[:i]:
-                # Two gauges at one point read the same strain: Ĉ (Eq. 26) is singular, no g = −K Ĉ⁻¹.
-                raise ConfigError(src, f"{prefix}.gauges[{i}]", f"must differ from gauges[{self.gauges.index(g)}] "
+                # Two gauges at one point read the same strain: Ĉ (Eq. 26) is singular, no
+                # g = −K Ĉ⁻¹.
+                raise ConfigError(src, f"{prefix}.gauges[{i}]",
+                                  f"must differ from gauges[{self.gauges.index(g)}] "
                                   "(two gauges at one point measure one strain)", g)
         if self.gauge_names and len(self.gauge_names) != len(self.gauges):
-            raise ConfigError(src, f"{prefix}.gauge_names", f"must have {len(self.gauges)} entries (one per gauge)",
+            raise ConfigError(src, f"{prefix}.gauge_names",
+                              f"must have {len(self.gauges)} entries (one per gauge)",
                               self.gauge_names)
         for i, label in enumerate(self.gauge_names):
             if not label.strip():
@@ -85,7 +90,8 @@ class Beam:
 class Model:
     """Assumed-modes model options (Eqs. 6–20)."""
 
-    n_modes: int = spec(3, check="positive", lo=1, hi=MAX_MODES, doc="number of assumed cantilever modes n")
+    n_modes: int = spec(3, check="positive", lo=1, hi=MAX_MODES,
+                        doc="number of assumed cantilever modes n")
     coupling: str = spec("coupled", choices=("coupled", "decoupled"),
                          doc="decoupled grounds m[0, 1:] as the paper does for the steel beam")
     armature_current: bool = spec(False, doc="keep i_a as a state instead of neglecting L_a/R_a")
@@ -101,7 +107,8 @@ class Motor:
     L_a: float = spec(check="positive", lo=1e-7, hi=10.0, doc="armature inductance, H")
     I_m: float = spec(check="positive", lo=1e-10, hi=100.0, doc="motor + gear-train inertia, kg·m²")
     N_g: float = spec(check="positive", lo=1e-2, hi=1e5, doc="overall gear ratio")
-    c_v: float = spec(check="nonneg", hi=100.0, doc="gear-train viscous drag at the motor shaft, N·m·s/rad")
+    c_v: float = spec(check="nonneg", hi=100.0,
+                      doc="gear-train viscous drag at the motor shaft, N·m·s/rad")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -116,8 +123,10 @@ class SignalChain:
     bridge_excitation: float = spec(check="positive", lo=1e-3, hi=1e3, doc="e_i, V")
     pot_gain: float = spec(20.0, check="positive", lo=1e-3, hi=1e6)
     strain_gain: float = spec(100.0, check="positive", lo=1e-3, hi=1e6)
-    motor_gain: float = spec(2.7, check="positive", lo=1e-3, hi=1e3, doc="power-amplifier gain, armature V per DAC V")
-    machine_unit: float = spec(10.0, check="positive", lo=1e-3, hi=1e3, doc="volts per analog-computer machine unit")
+    motor_gain: float = spec(2.7, check="positive", lo=1e-3, hi=1e3,
+                             doc="power-amplifier gain, armature V per DAC V")
+    machine_unit: float = spec(10.0, check="positive", lo=1e-3, hi=1e3,
+                               doc="volts per analog-computer machine unit")
     adc_bits: int = spec(16, check="positive", lo=2, hi=32, why="the converters the drivers model")
     adc_range: float = spec(10.0, check="positive", lo=1e-3, hi=1e3, doc="ADC input range ±V")
     dac_range: float = spec(10.0, check="positive", lo=1e-3, hi=1e3, doc="DAC output range ±V")
@@ -129,7 +138,8 @@ class SignalChain:
 
     @property
     def command_scale(self) -> float:
-        """Armature volts per machine unit of controller output: 1 MU = machine_unit V, then ×motor_gain."""
+        """Armature volts per machine unit of controller output: 1 MU = machine_unit V, then
+        ×motor_gain."""
         return self.machine_unit * self.motor_gain
 
 
@@ -149,18 +159,23 @@ class Controller:
                           doc="diag of Q on (e, ė), Table 2")
     R: float = spec(check="positive", lo=1e-12, hi=1e12, doc="control weight, Table 2")
     weight_scale: float = spec(1.0, check="positive", lo=1e-6, hi=1e6,
-                               doc="inferred scale s: the design uses s²·Q with R (docs/reproduction.md)")
+                               doc="inferred scale s: the design uses s²·Q with R "
+                                   "(docs/reproduction.md)")
     slew_angle: float = spec(lo=-MAX_ANGLE, hi=MAX_ANGLE, doc="slew angle, rad")
-    slew_time: float = spec(check="positive", hi=60.0, why="the time-varying schedule holds a step per tick of t_f",
+    slew_time: float = spec(check="positive", hi=60.0,
+                            why="the time-varying schedule holds a step per tick of t_f",
                             doc="terminal time t_f − t_0, s")
-    settle_time: float = spec(3.0, check="positive", hi=600.0, why="a run's columns are reserved before arming",
+    settle_time: float = spec(3.0, check="positive", hi=600.0,
+                              why="a run's columns are reserved before arming",
                               doc="a slew runs this long past t_f by default, s")
-    H: Any = spec("identity", doc="terminal constraint matrix on e(t_f) (Eq. 30): 'identity' (the paper's "
-                                  "rank 4: angle and every strain), 'angle' (the angle only) or rows")
+    H: Any = spec("identity",
+                  doc="terminal constraint matrix on e(t_f) (Eq. 30): 'identity' (the paper's "
+                      "rank 4: angle and every strain), 'angle' (the angle only) or rows")
     feedback: str = spec("all", choices=("angle", "angle+root", "all"))
     velocity_gains: bool = spec(False, doc="keep the ė gains in the loop (the paper drops them)")
     rate_cutoff_hz: float = spec(50.0, check="positive", lo=1e-3, hi=1e4,
-                                 doc="bandwidth of the filtered derivative that gives ė, Hz (labrig.control.law)")
+                                 doc="bandwidth of the filtered derivative that gives ė, Hz "
+                                     "(labrig.control.law)")
     terminal_freeze: float = spec(0.25, check="positive", hi=60.0,
                                   doc="the terminal multiplier is frozen this long before t_f, s")
     torque_shaping: TorqueShaping = field(default_factory=TorqueShaping)
@@ -170,67 +185,85 @@ class Controller:
 class Limits:
     """Travel and command limits."""
 
-    soft_angle: list[float] = spec(check="finite", lo=-MAX_ANGLE, hi=MAX_ANGLE, min_len=2, max_len=2,
-                                   doc="[min, max] hub angle, rad")
-    limit_switch_angle: list[float] = spec(check="finite", lo=-MAX_ANGLE, hi=MAX_ANGLE, min_len=2, max_len=2,
-                                           doc="[min, max] switch angles, rad")
+    soft_angle: list[float] = spec(check="finite", lo=-MAX_ANGLE, hi=MAX_ANGLE, min_len=2,
+                                   max_len=2, doc="[min, max] hub angle, rad")
+    limit_switch_angle: list[float] = spec(check="finite", lo=-MAX_ANGLE, hi=MAX_ANGLE, min_len=2,
+                                           max_len=2, doc="[min, max] switch angles, rad")
     motor_voltage: float = spec(check="positive", hi=1000.0, doc="|e_a| limit at the armature, V")
     # The limit_cycle interlock (labrig.safety). A slew's start sits on the clamp for up to ~1.1 s
     # on the shipped rigs (the panel's largest slews); a limit cycle of an unstable law held by the
     # clamp sits there ~60 % of the time: 3 s and a half trips the one and never the other.
     limit_cycle_window: float = spec(3.0, check="positive", hi=60.0,
-                                     doc="window of the limit_cycle interlock, s: the run stops when the "
-                                         "command sat on the voltage clamp for limit_cycle_fraction of it")
+                                     doc="window of the limit_cycle interlock, s: the run stops "
+                                         "when the command sat on the voltage clamp for "
+                                         "limit_cycle_fraction of it")
     limit_cycle_fraction: float = spec(0.5, check="fraction",
-                                       doc="fraction of limit_cycle_window on the clamp that trips it, (0, 1]")
+                                       doc="fraction of limit_cycle_window on the clamp that trips "
+                                           "it, (0, 1]")
 
     def validate(self, src: str, prefix: str) -> None:
         if self.limit_cycle_fraction <= 0.0:
-            raise ConfigError(src, f"{prefix}.limit_cycle_fraction", "must be > 0 (0 would trip at once)",
+            raise ConfigError(src, f"{prefix}.limit_cycle_fraction",
+                              "must be > 0 (0 would trip at once)",
                               self.limit_cycle_fraction)
         for key in ("soft_angle", "limit_switch_angle"):
             lo_hi = getattr(self, key)
             if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
-                raise ConfigError(src, f"{prefix}.{key}", "must be [min, max] with min < max", lo_hi)
-        if not (self.limit_switch_angle[0] <= self.soft_angle[0] and self.soft_angle[1] <= self.limit_switch_angle[1]):
-            raise ConfigError(src, f"{prefix}.soft_angle", "must lie inside limit_switch_angle", self.soft_angle)
+                raise ConfigError(src, f"{prefix}.{key}", "must be [min, max] with min < max",
+                                  lo_hi)
+        if not (self.limit_switch_angle[0] <= self.soft_angle[0]
+                and self.soft_angle[1] <= self.limit_switch_angle[1]):
+            raise ConfigError(src, f"{prefix}.soft_angle", "must lie inside limit_switch_angle",
+                              self.soft_angle)
 
 
 @dataclass(frozen=True, kw_only=True)
 class Wiring:
     """Digital lines and device timing of the DAQ (which bit does what)."""
 
-    enable_bit: int = spec(0, check="nonneg", hi=MAX_BIT, doc="digital output: amplifier enable (high = enabled)")
-    brake_bit: int = spec(1, check="nonneg", hi=MAX_BIT, doc="digital output: brake release (high = released)")
-    limit_low_bit: int = spec(0, check="nonneg", hi=MAX_BIT, doc="digital input: limit switch at the low end")
-    limit_high_bit: int = spec(1, check="nonneg", hi=MAX_BIT, doc="digital input: limit switch at the high end")
-    limit_active_high: bool = spec(False, doc="normally-closed switches read low when tripped (fail-safe)")
-    limit_debounce: int = spec(2, check="positive", hi=1000, doc="consecutive samples before a trip counts")
+    enable_bit: int = spec(0, check="nonneg", hi=MAX_BIT,
+                           doc="digital output: amplifier enable (high = enabled)")
+    brake_bit: int = spec(1, check="nonneg", hi=MAX_BIT,
+                          doc="digital output: brake release (high = released)")
+    limit_low_bit: int = spec(0, check="nonneg", hi=MAX_BIT,
+                              doc="digital input: limit switch at the low end")
+    limit_high_bit: int = spec(1, check="nonneg", hi=MAX_BIT,
+                               doc="digital input: limit switch at the high end")
+    limit_active_high: bool = spec(False,
+                                   doc="normally-closed switches read low when tripped (fail-safe)")
+    limit_debounce: int = spec(2, check="positive", hi=1000,
+                               doc="consecutive samples before a trip counts")
     watchdog: float = spec(0.05, check="positive", lo=1e-3, hi=10.0,
                            doc="device watchdog: outputs to 0 V without a write, s")
     loop_watchdog: float = spec(0.02, check="positive",
-                                doc="host loop watchdog: an armed run stops when its command has gone "
-                                    "unrefreshed this long, s (below watchdog: the host stops first)")
+                                doc="host loop watchdog: an armed run stops when its command has "
+                                    "gone unrefreshed this long, s (below watchdog: the host stops "
+                                    "first)")
     max_sample_age: float = spec(0.02, check="positive", hi=10.0,
-                                 doc="while armed, a sample older than this when read is stale_sample: the "
-                                     "law acts on fresh data or the run stops, s")
+                                 doc="while armed, a sample older than this when read is "
+                                     "stale_sample: the law acts on fresh data or the run stops, s")
     pot_channel: int = spec(0, check="nonneg", hi=MAX_CHANNEL, doc="analog input of the pot")
     strain_channels: list[int] = spec([1, 2, 3], check="nonneg", hi=MAX_CHANNEL, max_len=MAX_GAUGES,
                                       doc="analog inputs of the gauges")
-    motor_channel: int = spec(0, check="nonneg", hi=MAX_CHANNEL, doc="analog output to the motor amplifier")
+    motor_channel: int = spec(0, check="nonneg", hi=MAX_CHANNEL,
+                              doc="analog output to the motor amplifier")
 
     def validate(self, src: str, prefix: str) -> None:
         if not self.loop_watchdog < self.watchdog:
-            raise ConfigError(src, f"{prefix}.loop_watchdog", f"must be shorter than wiring.watchdog "
-                              f"({self.watchdog:g} s): the host must stop before the device's watchdog acts",
+            raise ConfigError(src, f"{prefix}.loop_watchdog",
+                              f"must be shorter than wiring.watchdog ({self.watchdog:g} s): the "
+                              "host must stop before the device's watchdog acts",
                               self.loop_watchdog)
         if self.enable_bit == self.brake_bit:
-            raise ConfigError(src, f"{prefix}.brake_bit", "must differ from enable_bit", self.brake_bit)
+            raise ConfigError(src, f"{prefix}.brake_bit", "must differ from enable_bit",
+                              self.brake_bit)
         if self.limit_low_bit == self.limit_high_bit:
-            raise ConfigError(src, f"{prefix}.limit_high_bit", "must differ from limit_low_bit", self.limit_high_bit)
+            raise ConfigError(src, f"{prefix}.limit_high_bit", "must differ from limit_low_bit",
+                              self.limit_high_bit)
         chans = [self.pot_channel, *self.strain_channels]
         if len(set(chans)) != len(chans):
-            raise ConfigError(src, f"{prefix}.strain_channels", "must not repeat the pot channel or each other",
+            raise ConfigError(src, f"{prefix}.strain_channels",
+                              "must not repeat the pot channel or each other",
                               chans)
 
 
@@ -244,9 +277,11 @@ class PaperModes:
 
 @dataclass(frozen=True, kw_only=True)
 class Paper:
-    """The paper's own numbers for this rig, kept beside the model for comparison (never used to run)."""
+    """The paper's own numbers for this rig, kept beside the model for comparison (never used to
+    run)."""
 
-    gains: list[float] = spec([], lo=-1e9, hi=1e9, max_len=2 * (1 + MAX_GAUGES), doc="Table 3 g_ss, in the units of e")
+    gains: list[float] = spec([], lo=-1e9, hi=1e9, max_len=2 * (1 + MAX_GAUGES),
+                              doc="Table 3 g_ss, in the units of e")
     torque_shaping_constant: float | None = spec(None, check="negative", lo=-1e4)
     analysis_angle: PaperModes = field(default_factory=PaperModes)
     analysis_all: PaperModes = field(default_factory=PaperModes)
@@ -256,20 +291,27 @@ class Paper:
 
 @dataclass(frozen=True, kw_only=True)
 class Calibration:
-    """How ``labrig calibrate`` runs on this rig and when its result counts (calibration/, issue 5)."""
+    """How ``labrig calibrate`` runs on this rig and when its result counts (calibration/,
+    issue 5)."""
 
-    directory: str = spec("calibrations", max_len=1024, doc="calibration files searched here too (relative to the working "
-                                              "directory) besides the per-user data directory")
+    directory: str = spec("calibrations", max_len=1024,
+                          doc="calibration files searched here too (relative to the working "
+                              "directory) besides the per-user data directory")
     max_age_days: float = spec(30.0, check="positive", hi=3650.0,
                                doc="older calibrations are stale (hardware refuses to arm)")
     angles_deg: list[float] = spec([], lo=-360.0, hi=360.0, max_len=64,
                                    doc="known hub angles, deg (default: 7 over the soft range)")
-    max_strain: float = spec(4e-4, check="positive", hi=1e-2, doc="largest root strain of the known loads")
-    strain_steps: int = spec(3, check="positive", hi=100, doc="known loads of each sign, up to max_strain")
+    max_strain: float = spec(4e-4, check="positive", hi=1e-2,
+                             doc="largest root strain of the known loads")
+    strain_steps: int = spec(3, check="positive", hi=100,
+                             doc="known loads of each sign, up to max_strain")
     samples: int = spec(200, check="positive", hi=100_000, doc="samples averaged per point")
-    settle_samples: int = spec(20, check="nonneg", hi=100_000, doc="samples discarded after each point is set")
-    zero_samples: int = spec(1000, check="positive", hi=100_000, doc="samples of the zero/bias window")
-    max_residual_deg: float = spec(0.02, check="positive", hi=10.0, doc="largest pot-fit residual accepted, deg")
+    settle_samples: int = spec(20, check="nonneg", hi=100_000,
+                               doc="samples discarded after each point is set")
+    zero_samples: int = spec(1000, check="positive", hi=100_000,
+                             doc="samples of the zero/bias window")
+    max_residual_deg: float = spec(0.02, check="positive", hi=10.0,
+                                   doc="largest pot-fit residual accepted, deg")
     max_nonlinearity_percent: float = spec(0.1, check="positive", hi=100.0,
                                            doc="largest residual accepted, % of span")
     max_strain_residual_percent: float = spec(0.5, check="positive", hi=100.0,
@@ -280,21 +322,26 @@ class Calibration:
 
 @dataclass(frozen=True, kw_only=True)
 class BiasRemoval:
-    """The strain gauges' zero offsets measured at rest just before arming (``labrig slew``; off with
-    ``--no-bias-removal``): the beam must be still, judged per gauge by its noise (σ over the window)
-    and drift (the spread of the window's block means, which a slow mode's swing shows as well as a
-    drifting amplifier). Strains are dimensionless (1e-6 = 1 µε), read with the gauge's c_s."""
+    """The strain gauges' zero offsets measured at rest just before arming (``labrig slew``; off
+    with ``--no-bias-removal``): the beam must be still, judged per gauge by its noise (σ over the
+    window) and drift (the spread of the window's block means, which a slow mode's swing shows as
+    well as a drifting amplifier). Strains are dimensionless (1e-6 = 1 µε), read with the gauge's
+    c_s."""
 
-    samples: int = spec(500, check="positive", hi=10_000, why="the preflight holds the rig that long",
+    samples: int = spec(500, check="positive", hi=10_000,
+                        why="the preflight holds the rig that long",
                         doc="samples at rest averaged per gauge (one per loop period)")
-    max_noise: float = spec(1.0e-5, check="positive", hi=1e-2, doc="largest σ of a gauge's strain at rest (strain)")
+    max_noise: float = spec(1.0e-5, check="positive", hi=1e-2,
+                            doc="largest σ of a gauge's strain at rest (strain)")
     max_drift: float = spec(5.0e-6, check="positive", hi=1e-2,
                             doc="largest spread of a gauge's block means over the window (strain)")
-    blocks: int = spec(5, check="positive", hi=100, doc="consecutive blocks of the window whose means give the drift")
+    blocks: int = spec(5, check="positive", hi=100,
+                       doc="consecutive blocks of the window whose means give the drift")
 
     def validate(self, src: str, prefix: str) -> None:
         if self.blocks < 2 or self.samples < 2 * self.blocks:
-            raise ConfigError(src, f"{prefix}.samples", f"must be at least twice bias_removal.blocks "
+            raise ConfigError(src, f"{prefix}.samples",
+                              f"must be at least twice bias_removal.blocks "
                               f"({self.blocks}, itself at least 2)", self.samples)
 
 
@@ -302,7 +349,8 @@ class BiasRemoval:
 class RigConfig:
     """One rig file, validated. ``source`` is the file it came from (for messages)."""
 
-    name: str = spec(max_len=NAME_CHARS, doc="the rig's name: in file names, run directories and the device's INFO")
+    name: str = spec(max_len=NAME_CHARS,
+                     doc="the rig's name: in file names, run directories and the device's INFO")
     description: str = spec("", max_len=4096, multiline=True)
     beam: Beam = spec()
     model: Model = field(default_factory=Model)
@@ -321,51 +369,65 @@ class RigConfig:
         name = self.name
         if not (name and name[0].isalnum() and not name.endswith(" ")
                 and all(c.isalnum() or c in _NAME_PUNCT for c in name)):
-            raise ConfigError(src, "name", "must be letters, digits, spaces and ._+- only, starting with a letter "
-                              "or digit (it names files and directories)", name)
+            raise ConfigError(src, "name",
+                              "must be letters, digits, spaces and ._+- only, starting with a "
+                              "letter or digit (it names files and directories)", name)
         n_g = len(self.beam.gauges)
         if len(self.signal_chain.c_s) != n_g:
             raise ConfigError(src, "signal_chain.c_s", f"must have one entry per gauge ({n_g})",
                               self.signal_chain.c_s)
         if len(self.wiring.strain_channels) != n_g:
-            raise ConfigError(src, "wiring.strain_channels", f"must have one entry per gauge ({n_g})",
+            raise ConfigError(src, "wiring.strain_channels",
+                              f"must have one entry per gauge ({n_g})",
                               self.wiring.strain_channels)
         n_e = 1 + n_g
         if len(self.controller.Q) != 2 * n_e:
             raise ConfigError(src, "controller.Q",
-                              f"must have {2 * n_e} entries (weights on e then ė for the pot and {n_g} gauges)",
+                              f"must have {2 * n_e} entries (weights on e then ė for the pot and "
+                              f"{n_g} gauges)",
                               self.controller.Q)
         if not self.controller.Q[0] > 0:
-            # Only the angle's weight sees the rigid-body mode (a pole at 0): without it no stabilising
-            # solution of Eq. 31 exists, and no gain holds the hub.
-            raise ConfigError(src, "controller.Q[0]", "must be > 0 (the weight on the angle: without it nothing "
+            # Only the angle's weight sees the rigid-body mode (a pole at 0): without it no
+            # stabilising solution of Eq. 31 exists, and no gain holds the hub.
+            raise ConfigError(src, "controller.Q[0]",
+                              "must be > 0 (the weight on the angle: without it nothing "
                               "holds the hub)", self.controller.Q[0])
         if self.paper.gains and len(self.paper.gains) != n_e:
-            raise ConfigError(src, "paper.gains", f"must be empty or have {n_e} entries (Table 3: one per "
+            raise ConfigError(src, "paper.gains",
+                              f"must be empty or have {n_e} entries (Table 3: one per "
                               "measurement)", self.paper.gains)
         H = self.controller.H
         if isinstance(H, str):
             if H not in ("identity", "angle"):
-                raise ConfigError(src, "controller.H", "must be 'identity', 'angle' or a list of rows", H)
+                raise ConfigError(src, "controller.H",
+                                  "must be 'identity', 'angle' or a list of rows", H)
         else:
-            if (not isinstance(H, list) or not H or not all(isinstance(r, list) and len(r) == n_e for r in H)):
-                raise ConfigError(src, "controller.H", f"must be 'identity', 'angle' or rows of {n_e} numbers", H)
+            if (not isinstance(H, list) or not H
+                    or not all(isinstance(r, list) and len(r) == n_e for r in H)):
+                raise ConfigError(src, "controller.H",
+                                  f"must be 'identity', 'angle' or rows of {n_e} numbers", H)
             if len(H) > n_e:
-                raise ConfigError(src, "controller.H", f"must have at most {n_e} rows (one constraint per "
+                raise ConfigError(src, "controller.H",
+                                  f"must have at most {n_e} rows (one constraint per "
                                   "measurement)", H)
             for i, row in enumerate(H):
                 for j, v in enumerate(row):
-                    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                        raise ConfigError(src, f"controller.H[{i}][{j}]", "must be a finite number", v)
+                    if (isinstance(v, bool) or not isinstance(v, (int, float))
+                            or not math.isfinite(v)):
+                        raise ConfigError(src, f"controller.H[{i}][{j}]",
+                                          "must be a finite number", v)
                     if abs(v) > 1e6:
-                        raise ConfigError(src, f"controller.H[{i}][{j}]", "must be within [-1e+06, 1e+06]", v)
+                        raise ConfigError(src, f"controller.H[{i}][{j}]",
+                                          "must be within [-1e+06, 1e+06]", v)
             # Eq. 30's constraints must be independent: dependent rows make the terminal Gramian of
             # Eqs. 36-41 singular (no multiplier solves them).
             if np.linalg.matrix_rank(np.asarray(H, dtype=float)) < len(H):
+                rank = np.linalg.matrix_rank(np.asarray(H, dtype=float))
                 raise ConfigError(src, "controller.H", "must have independent rows (rank "
-                                  f"{np.linalg.matrix_rank(np.asarray(H, dtype=float))} of {len(H)})", H)
+                                  f"{rank} of {len(H)})", H)
         if not self.controller.terminal_freeze < self.controller.slew_time:
-            raise ConfigError(src, "controller.terminal_freeze", "must be shorter than controller.slew_time "
+            raise ConfigError(src, "controller.terminal_freeze",
+                              "must be shorter than controller.slew_time "
                               f"({self.controller.slew_time:g} s)", self.controller.terminal_freeze)
         lim = self.limits
         target = self.controller.slew_angle
@@ -391,8 +453,9 @@ class RigConfig:
         d.pop("source", None)
         return d
 
-    def replace(self, **sections: Any) -> "RigConfig":
-        """A copy with whole sections or nested fields replaced, e.g. ``replace(model={'n_modes': 5})``."""
+    def replace(self, **sections: Any) -> RigConfig:
+        """A copy with whole sections or nested fields replaced, e.g.
+        ``replace(model={'n_modes': 5})``."""
         changes = {}
         for key, value in sections.items():
             current = getattr(self, key)
@@ -421,7 +484,8 @@ def resolve(rig: str) -> Path:
 
 
 def load(rig: str | Path) -> RigConfig:
-    """Load and validate a rig file by name or path. Raises ConfigError (one clear line) on any problem."""
+    """Load and validate a rig file by name or path. Raises ConfigError (one clear line) on any
+    problem."""
     path = resolve(str(rig))
     src = path.name if path.parent == RIGS_DIR else str(path)
     try:

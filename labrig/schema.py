@@ -35,7 +35,8 @@ _CHECKS = {
 }
 
 
-MAX_LEN = 256   # a list or a string without its own max_len: far above any rig file's, far below a hang
+# A list or a string without its own max_len: far above any rig file's, far below a hang.
+MAX_LEN = 256
 
 
 def spec(default: Any = dataclasses.MISSING, *, check: str = "finite", choices: tuple = (),
@@ -46,8 +47,8 @@ def spec(default: Any = dataclasses.MISSING, *, check: str = "finite", choices: 
     ``lo``/``hi`` bound a number (each entry of a list of numbers) inclusively; ``why`` is said
     after a bound's message. ``max_len`` bounds a list's entries or a string's characters;
     ``item_len`` the length of each entry of a list of lists or strings."""
-    meta = {"check": check, "choices": choices, "min_len": min_len, "max_len": max_len, "lo": lo, "hi": hi,
-            "item_len": item_len, "why": why, "multiline": multiline, "doc": doc}
+    meta = {"check": check, "choices": choices, "min_len": min_len, "max_len": max_len, "lo": lo,
+            "hi": hi, "item_len": item_len, "why": why, "multiline": multiline, "doc": doc}
     if isinstance(default, (list, dict)):
         return dataclasses.field(default_factory=lambda d=default: type(d)(d), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -108,7 +109,8 @@ def _text(value: str, meta: dict, key: str, src: str) -> None:
     allowed = "\n\t" if meta.get("multiline") else ""
     bad = next((c for c in value if not c.isprintable() and c not in allowed), None)
     if bad is not None:
-        raise ConfigError(src, key, f"must be printable text (it holds the control character {bad!r})", value)
+        raise ConfigError(src, key,
+                          f"must be printable text (it holds the control character {bad!r})", value)
 
 
 def _convert(tp: Any, value: Any, key: str, src: str, meta: dict) -> Any:
@@ -143,9 +145,11 @@ def _convert(tp: Any, value: Any, key: str, src: str, meta: dict) -> Any:
         if len(value) < min_len:
             raise ConfigError(src, key, f"must have at least {min_len} entries", value)
         if len(value) > max_len:
-            raise ConfigError(src, key, f"must have at most {max_len} entries ({len(value)})", value)
+            raise ConfigError(src, key, f"must have at most {max_len} entries ({len(value)})",
+                              value)
         (inner,) = typing.get_args(tp)[:1]
-        item = {**meta, "min_len": 0, "max_len": meta.get("item_len", MAX_LEN)}   # an entry's own length
+        # An entry's own length.
+        item = {**meta, "min_len": 0, "max_len": meta.get("item_len", MAX_LEN)}
         return [_convert(inner, v, f"{key}[{i}]", src, item) for i, v in enumerate(value)]
     if tp is Any:
         return value  # validated by the owning dataclass's validate()

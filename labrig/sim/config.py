@@ -63,13 +63,14 @@ MAX_ANGLE = 2 * math.pi
 class MotorSim:
     """The geared DC motor as simulated (Eqs. 14–18)."""
 
-    connected: bool = spec(True, doc="armature wired to the amplifier; false = disconnected: no drive, "
-                                     "no back-EMF (a test switch for free vibration)")
+    connected: bool = spec(True, doc="armature wired to the amplifier; false = disconnected: no "
+                                     "drive, no back-EMF (a test switch for free vibration)")
     gear_drag: bool = spec(True, doc="gear-train viscous drag c_v (Eq. 18)")
-    armature_current: bool = spec(False, doc="integrate L_a di_a/dt = e_a − R_a i_a − k_b N_g θ̇_m (Eq. 14) "
-                                             "instead of neglecting L_a/R_a")
-    brake_torque: float = spec(20.0, check="nonneg", hi=1e4, doc="holding torque of the spring-applied brake at the "
-                                                         "output shaft, N·m")
+    armature_current: bool = spec(False, doc="integrate L_a di_a/dt = e_a − R_a i_a − k_b N_g θ̇_m "
+                                             "(Eq. 14) instead of neglecting L_a/R_a")
+    brake_torque: float = spec(20.0, check="nonneg", hi=1e4,
+                               doc="holding torque of the spring-applied brake at the output "
+                                   "shaft, N·m")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -77,12 +78,15 @@ class Backlash:
     """Gear backlash: a dead zone between the motor side and the hub side of the output shaft."""
 
     enabled: bool = spec(False)
-    gap: float = spec(0.0035, check="positive", hi=0.5, doc="total width of the dead zone at the output shaft, rad")
-    restitution: float = spec(0.0, check="nonneg", doc="coefficient of restitution of a tooth impact, [0, 1)")
+    gap: float = spec(0.0035, check="positive", hi=0.5,
+                      doc="total width of the dead zone at the output shaft, rad")
+    restitution: float = spec(0.0, check="nonneg",
+                              doc="coefficient of restitution of a tooth impact, [0, 1)")
 
     def validate(self, src: str, prefix: str) -> None:
         if self.restitution >= 1.0:
-            raise ConfigError(src, f"{prefix}.restitution", "must be < 1 (an impact cannot gain energy)",
+            raise ConfigError(src, f"{prefix}.restitution",
+                              "must be < 1 (an impact cannot gain energy)",
                               self.restitution)
 
 
@@ -91,7 +95,8 @@ class Friction:
     """Coulomb friction on the motor side of the gear train (output-shaft units)."""
 
     enabled: bool = spec(False)
-    torque: float = spec(1.0, check="nonneg", hi=1e4, doc="Coulomb (and breakaway) torque, N·m at the output shaft")
+    torque: float = spec(1.0, check="nonneg", hi=1e4,
+                         doc="Coulomb (and breakaway) torque, N·m at the output shaft")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,7 +120,8 @@ class Drag:
                                doc="beam width facing the flow, m (required when enabled)")
     points: int = spec(16, check="positive", hi=256, doc="Gauss–Legendre points along the beam")
     kc_coefficient: float | None = spec(None, check="positive", hi=1e3,
-                                        doc="a in C_d = a·KC^(−1/3) for oscillatory flow (None: C_d = Cd always)")
+                                        doc="a in C_d = a·KC^(−1/3) for oscillatory flow "
+                                            "(None: C_d = Cd always)")
     Cd_max: float = spec(20.0, check="positive", hi=1e3,
                          doc="upper bound of the oscillatory-flow C_d (very short strokes)")
     kc_min: float = spec(0.2, check="positive", hi=1e3,
@@ -123,22 +129,27 @@ class Drag:
 
     def validate(self, src: str, prefix: str) -> None:
         if self.enabled and self.width is None:
-            raise ConfigError(src, f"{prefix}.width", "is required when drag is enabled", show_value=False)
+            raise ConfigError(src, f"{prefix}.width", "is required when drag is enabled",
+                              show_value=False)
 
 
 @dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """The ``sim:`` section. Per-sensor lists are ordered pot, then the gauges; one entry = all."""
 
-    seed: int = spec(0, check="nonneg", hi=2**63 - 1, doc="seed of every random draw (noise, drift)")
-    sample_rate: float = spec(1000.0, check="positive", lo=10.0, hi=20_000.0, doc="device sample clock, Hz")
-    truth_modes: int = spec(6, check="positive", hi=MAX_TRUTH_MODES, why="the simulator's cost per sample",
+    seed: int = spec(0, check="nonneg", hi=2**63 - 1,
+                     doc="seed of every random draw (noise, drift)")
+    sample_rate: float = spec(1000.0, check="positive", lo=10.0, hi=20_000.0,
+                              doc="device sample clock, Hz")
+    truth_modes: int = spec(6, check="positive", hi=MAX_TRUTH_MODES,
+                            why="the simulator's cost per sample",
                             doc="cantilever modes in the truth model")
     substeps: int = spec(1, check="positive", hi=64,
                          doc="steps per sample while a nonlinearity is on (a power of 2)")
     event_bisections: int = spec(10, check="nonneg", hi=24,
                                  doc="halvings that locate a switching event (T/2^k resolution)")
-    modal_damping: list[float] = spec([0.0], check="nonneg", hi=1.0, min_len=1, max_len=MAX_TRUTH_MODES,
+    modal_damping: list[float] = spec([0.0], check="nonneg", hi=1.0, min_len=1,
+                                      max_len=MAX_TRUTH_MODES,
                                       doc="structural ζ_i per truth mode (one value = all)")
     initial_angle: float = spec(0.0, lo=-MAX_ANGLE, hi=MAX_ANGLE, doc="hub angle at power-up, rad")
     motor: MotorSim = field(default_factory=MotorSim)
@@ -147,19 +158,24 @@ class SimConfig:
     drag: Drag = field(default_factory=Drag)
     true_c_p: float | None = spec(None, check="positive", lo=1e-4, hi=1e4,
                                   doc="true pot factor, MU/rad (None = signal_chain.c_p)")
-    true_c_s: list[float] | None = spec(None, check="positive", lo=1e-4, hi=1e4, max_len=MAX_SENSORS,
-                                        doc="true strain factors, V/strain at the bridge (None = nominal)")
+    true_c_s: list[float] | None = spec(None, check="positive", lo=1e-4, hi=1e4,
+                                        max_len=MAX_SENSORS,
+                                        doc="true strain factors, V/strain at the bridge "
+                                            "(None = nominal)")
     pot_null: float = spec(0.0, lo=-MAX_ANGLE, hi=MAX_ANGLE,
                            doc="angle where the pot bridge reads 0 V (the reference pot), rad")
-    offsets: list[float] = spec([0.0], min_len=1, max_len=MAX_SENSORS, doc="amplifier offsets, V at the ADC")
+    offsets: list[float] = spec([0.0], min_len=1, max_len=MAX_SENSORS,
+                                doc="amplifier offsets, V at the ADC")
     noise: list[float] = spec([0.0], check="nonneg", hi=10.0, min_len=1, max_len=MAX_SENSORS,
                               doc="white noise σ, V at the ADC")
     drift: list[float] = spec([0.0], check="nonneg", hi=10.0, min_len=1, max_len=MAX_SENSORS,
                               doc="σ of the slow offset drift (Gauss–Markov), V at the ADC")
-    drift_time: float = spec(100.0, check="positive", lo=1e-3, hi=1e6, doc="correlation time of the drift, s")
+    drift_time: float = spec(100.0, check="positive", lo=1e-3, hi=1e6,
+                             doc="correlation time of the drift, s")
     quantization: bool = spec(True, doc="quantize the ADC and the DAC (false: range clipping only)")
     dac_bits: int = spec(16, check="positive", lo=2, hi=32, doc="motor-command DAC resolution")
-    amp_rail: float = spec(9.9, check="positive", doc="conditioning amplifiers saturate at ±this, V")
+    amp_rail: float = spec(9.9, check="positive",
+                           doc="conditioning amplifiers saturate at ±this, V")
     faults: list[Fault] = spec([], max_len=MAX_FAULTS, doc="faults injected at given sim times")
 
     def validate(self, src: str, prefix: str) -> None:
@@ -170,7 +186,8 @@ class SimConfig:
             _check_fault_sizes(f, src, f"{prefix}.faults[{i}]")
 
 
-# A fault's times and counts (labrig.sim.faults checks what each kind uses): bounded like every size.
+# A fault's times and counts (labrig.sim.faults checks what each kind uses): bounded like every
+# size.
 # The simulator lives through each dropped sample (~50 µs of physics each): 10 000 is half a second.
 _FAULT_BOUNDS = {"at": 1e6, "duration": 1e6, "sigma": 100.0, "delay": 1e3, "count": 10_000}
 
@@ -239,34 +256,41 @@ def resolve(cfg: RigFile, sim: SimConfig, src: str | None = None) -> Resolved:
             raise ConfigError(src, f"sim.offsets[{i if len(sim.offsets) > 1 else 0}]",
                               f"must lie inside the amplifier rail ±{sim.amp_rail:g} V", v)
     if sim.true_c_s is not None and len(sim.true_c_s) != n_g:
-        raise ConfigError(src, "sim.true_c_s", f"must have one entry per gauge ({n_g})", sim.true_c_s)
+        raise ConfigError(src, "sim.true_c_s", f"must have one entry per gauge ({n_g})",
+                          sim.true_c_s)
     if sim.amp_rail > chain.adc_range:
-        raise ConfigError(src, "sim.amp_rail", f"must be <= signal_chain.adc_range ({chain.adc_range:g} V)",
+        raise ConfigError(src, "sim.amp_rail",
+                          f"must be <= signal_chain.adc_range ({chain.adc_range:g} V)",
                           sim.amp_rail)
     if sim.drag.enabled and sim.drag.points < 2:
         raise ConfigError(src, "sim.drag.points", "must be >= 2", sim.drag.points)
     if sim.drag.enabled:
-        # The stepper holds the drag force explicitly over a sample (labrig.sim.stepper: drag is weak).
-        # Its damping rate ρ_air·C_d·w·|v|/ρ at the tip's top speed (the motor's no-load speed at
-        # limits.motor_voltage) must stay below the sample rate, or the simulated beam blows up (a
-        # 3-g/m panel 0.64 m wide: NaN within 0.1 s). The shipped panel's is 55 times below.
+        # The stepper holds the drag force explicitly over a sample (labrig.sim.stepper: drag is
+        # weak). Its damping rate ρ_air·C_d·w·|v|/ρ at the tip's top speed (the motor's no-load
+        # speed at limits.motor_voltage) must stay below the sample rate, or the simulated beam
+        # blows up (a 3-g/m panel 0.64 m wide: NaN within 0.1 s). The shipped panel's is 55 times
+        # below.
         d, m = sim.drag, cfg.motor
         tip_speed = cfg.beam.length * cfg.limits.motor_voltage / (m.k_b * m.N_g)
         cd = max(d.Cd, d.Cd_max) if d.kc_coefficient is not None else d.Cd
         rate = d.rho_air * cd * d.width * tip_speed / cfg.beam.rho
         if not rate < sim.sample_rate:
-            raise ConfigError(src, "sim.drag", f"is too strong for this beam: its damping rate at the tip's top "
-                              f"speed ({tip_speed:.3g} m/s) must be below sim.sample_rate ({sim.sample_rate:g} Hz) "
-                              f"for the simulator (beam.rho {cfg.beam.rho:.3g} kg/m, width {d.width:g} m, C_d up "
-                              f"to {cd:g})", f"{rate:.3g} 1/s")
+            raise ConfigError(src, "sim.drag",
+                              f"is too strong for this beam: its damping rate at the tip's top "
+                              f"speed ({tip_speed:.3g} m/s) must be below sim.sample_rate "
+                              f"({sim.sample_rate:g} Hz) for the simulator (beam.rho "
+                              f"{cfg.beam.rho:.3g} kg/m, width {d.width:g} m, C_d up to {cd:g})",
+                              f"{rate:.3g} 1/s")
     w = cfg.wiring
     n_ai = 1 + max(w.pot_channel, *w.strain_channels)
     for i, f in enumerate(sim.faults):
         key = f"sim.faults[{i}].channel"
         if f.channel is not None and f.channel >= n_ai:
-            raise ConfigError(src, key, f"must be an analog input of the rig (0..{n_ai - 1})", f.channel)
+            raise ConfigError(src, key, f"must be an analog input of the rig (0..{n_ai - 1})",
+                              f.channel)
         if f.kind == "open_bridge" and f.channel not in w.strain_channels:
-            raise ConfigError(src, key, f"must be a strain-gauge channel ({w.strain_channels})", f.channel)
+            raise ConfigError(src, key, f"must be a strain-gauge channel ({w.strain_channels})",
+                              f.channel)
     return Resolved(
         sim=sim, modal_damping=tuple(zeta),
         true_c_p=float(chain.c_p if sim.true_c_p is None else sim.true_c_p),
@@ -292,12 +316,15 @@ def check_fault(cfg: RigFile, fault: Fault, src: str = "inject") -> Fault:
         raise ConfigError(src, "fault.count", "must be an integer >= 1", fault.count)
     w = cfg.wiring
     n_ai = 1 + max(w.pot_channel, *w.strain_channels)
-    if fault.channel is not None and (isinstance(fault.channel, bool) or not isinstance(fault.channel, int)
+    if fault.channel is not None and (isinstance(fault.channel, bool)
+                                      or not isinstance(fault.channel, int)
                                       or not 0 <= fault.channel < n_ai):
-        raise ConfigError(src, "fault.channel", f"must be an analog input of the rig (0..{n_ai - 1})",
+        raise ConfigError(src, "fault.channel",
+                          f"must be an analog input of the rig (0..{n_ai - 1})",
                           fault.channel)
     if fault.kind == "open_bridge" and fault.channel not in w.strain_channels:
-        raise ConfigError(src, "fault.channel", f"must be a strain-gauge channel ({w.strain_channels})",
+        raise ConfigError(src, "fault.channel",
+                          f"must be a strain-gauge channel ({w.strain_channels})",
                           fault.channel)
     if fault.switch is not None and fault.switch not in ("low", "high"):
         raise ConfigError(src, "fault.switch", "must be one of low, high", fault.switch)
@@ -305,8 +332,8 @@ def check_fault(cfg: RigFile, fault: Fault, src: str = "inject") -> Fault:
     return fault
 
 
-__all__ = ["Backlash", "Drag", "Friction", "MotorSim", "Resolved", "SimConfig", "check_fault", "resolve",
-           "sim_config"]
+__all__ = ["Backlash", "Drag", "Friction", "MotorSim", "Resolved", "RigFile", "SimConfig",
+           "check_fault", "resolve", "sim_config"]
 
 
 def nominal_sensors(section: dict | None, **extra: Any) -> dict:
