@@ -58,7 +58,6 @@ from labrig.live.viewer import (
     viewer_url,
     wait_listening,
 )
-from labrig.model.beam_filter import BeamFilter
 
 __all__ = [
     "APP_ID", "DEFAULT_CONNECT_URL", "DEFAULT_SERVE_PORT", "LOOPBACK", "SINKS", "VIEWER_PORT",
@@ -68,3 +67,13 @@ __all__ = [
     "parse_sink", "read_rrd", "rows_to_columns", "series_groups", "sink_kind", "spawn_viewer",
     "stream_keys", "viewer_command", "viewer_executable", "viewer_url", "wait_listening",
 ]
+
+
+def __getattr__(name: str):
+    # BeamFilter on first use: it imports the model (scipy), which a sink check or a refusal
+    # has no need of
+    if name == "BeamFilter":
+        from labrig.model.beam_filter import BeamFilter
+
+        return BeamFilter
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -9,7 +9,6 @@ import numpy as np
 
 from labrig.live.columns import ArrowColumns
 from labrig.live.entities import event_text, series_groups, stream_keys
-from labrig.model.beam_filter import BeamFilter
 
 _LEVELS = {"interlock": "ERROR", "internal_error": "ERROR", "warning": "WARN"}
 
@@ -23,6 +22,9 @@ class Logger:
     def __init__(self, rec, cfg, *, rate_hz: float = 1000.0, torque_shaping: bool = False,
                  beam_hz: float = 50.0) -> None:
         import rerun as rr
+
+        # here, not at the top: importing labrig.live (a sink check, a refusal) needs no model
+        from labrig.model.beam_filter import BeamFilter
 
         self.rr, self.rec, self.cfg = rr, rec, cfg
         self.n_g = int(cfg.n_gauges)
