@@ -15,20 +15,13 @@ import pyarrow as pa
 from labrig.errors import RecordingError, clip
 from labrig.record.bounded import read_bounded
 from labrig.record.flatbuf import (
-    BATCH_BUFFERS,
-    BATCH_COMPRESSION,
-    BATCH_LENGTH,
-    BATCH_NODES,
-    BUFFER_SIZE,
     CONTINUATION,
-    MESSAGE_BODY_LENGTH,
-    MESSAGE_HEADER,
-    MESSAGE_HEADER_TYPE,
     MSG_RECORD_BATCH,
     MSG_SCHEMA,
-    NODE_SIZE,
     PREFIX,
     Flat,
+    Message,
+    RecordBatch,
 )
 from labrig.record.layout import arrow_schema
 from labrig.record.messages import first_line, shown_path
@@ -56,27 +49,27 @@ def batch_problem(fb: Flat, message: int, body_len: int,
     and a data buffer of the batch's length, inside the body), so anything else is corruption,
     refused here before pyarrow reads the batch: a flipped row count or buffer offset cannot send
     a reader past the message."""
-    pos = fb.field(message, MESSAGE_HEADER)
+    pos = fb.field(message, Message.HEADER)
     if pos is None:
         return "no record batch header"
     rb = fb.table(pos)
-    n = fb.scalar(rb, BATCH_LENGTH, "<q")
+    n = fb.scalar(rb, RecordBatch.LENGTH, "<q")
     if n < 0:
         return f"a row count of {n}"
-    if fb.field(rb, BATCH_COMPRESSION) is not None:
+    if fb.field(rb, RecordBatch.COMPRESSION) is not None:
         return "compressed (the recorder never compresses)"
-    nodes, n_nodes = fb.vector(rb, BATCH_NODES, NODE_SIZE)
-    buffers, n_buffers = fb.vector(rb, BATCH_BUFFERS, BUFFER_SIZE)
+    nodes, n_nodes = fb.vector(rb, RecordBatch.NODES, RecordBatch.NODE_SIZE)
+    buffers, n_buffers = fb.vector(rb, RecordBatch.BUFFERS, RecordBatch.BUFFER_SIZE)
     if n_nodes != len(layout) or n_buffers != 2 * len(layout):
         return f"{n_nodes} field nodes and {n_buffers} buffers for {len(layout)} columns"
     for j, (is_bool, itemsize) in enumerate(layout):
-        node = nodes + NODE_SIZE * j
+        node = nodes + RecordBatch.NODE_SIZE * j
         length, nulls = fb.get("<q", node), fb.get("<q", node + 8)
         if length != n or nulls != 0:
             return f"column {j} has {length} values ({nulls} null) in a batch of {n} rows"
         bits = (n + 7) // 8
         for k, need in ((0, bits), (1, bits if is_bool else n * itemsize)):
-            at = buffers + BUFFER_SIZE * (2 * j + k)
+            at = buffers + RecordBatch.BUFFER_SIZE * (2 * j + k)
             off, size = fb.get("<q", at), fb.get("<q", at + 8)
             if off < 0 or size < 0 or off + size > body_len:
                 return f"column {j}: a buffer outside the message body"
@@ -126,8 +119,8 @@ def scan_stream(data: memoryview, path: Path, layout: list[tuple[bool, int]],
         fb = Flat(data[pos + PREFIX : pos + PREFIX + meta_len])
         try:
             message = fb.table(0)
-            header_type = fb.scalar(message, MESSAGE_HEADER_TYPE, "<B")
-            body_len = fb.scalar(message, MESSAGE_BODY_LENGTH, "<q")
+            header_type = fb.scalar(message, Message.HEADER_TYPE, "<B")
+            body_len = fb.scalar(message, Message.BODY_LENGTH, "<q")
         except (ValueError, struct.error):
             what = "not an Arrow IPC stream" if index == 0 else f"corrupt message at byte {pos}"
             raise RecordingError(f"{path}: {what}") from None

@@ -11,25 +11,13 @@ import sys
 import numpy as np
 import pyarrow as pa
 
-from labrig.record.flatbuf import (
-    BATCH_BUFFERS,
-    BATCH_COMPRESSION,
-    BATCH_LENGTH,
-    BATCH_NODES,
-    BUFFER_SIZE,
-    CONTINUATION,
-    MESSAGE_BODY_LENGTH,
-    MESSAGE_HEADER,
-    NODE_SIZE,
-    PREFIX,
-    Flat,
-)
+from labrig.record.flatbuf import CONTINUATION, PREFIX, Flat, Message, RecordBatch
 
 
 class BatchEncoder:
     """Arrow IPC record-batch messages made from the recorder's numpy buffers without pyarrow.
 
-    Serialising through pyarrow (``pa.array`` per column, ``RecordBatch.serialize``) is Python
+    Serialising through pyarrow (``pa.array`` per column, ``pa.RecordBatch.serialize``) is Python
     and C work with the GIL held per flush: done in a writer thread it keeps the control loop off
     the GIL at its deadlines, done in the loop it eats its slack. Here the message is assembled
     directly: for a batch of n rows the metadata flatbuffer differs from any other batch's of
@@ -37,7 +25,7 @@ class BatchEncoder:
     count) node and its (offset, length) buffers), so one message serialised by pyarrow at
     start-up is the template and its integer fields are patched per n (cached per n); the body
     is each column's bytes (bools bit-packed, LSB first), 8-byte aligned, which is what pyarrow
-    writes. The encoder checks itself against ``RecordBatch.serialize`` byte for byte at
+    writes. The encoder checks itself against ``pa.RecordBatch.serialize`` byte for byte at
     start-up, for a few row counts and random data; if anything differs (another pyarrow, a
     big-endian host) it stays off and pyarrow is used. A flush is then only copying, cheap
     enough to do in the loop thread right after its tick, so the writer thread only does
@@ -73,16 +61,16 @@ class BatchEncoder:
             raise ValueError("unexpected framing")
         fb = Flat(msg[PREFIX : PREFIX + meta_len])
         message = fb.table(0)
-        header = fb.field(message, MESSAGE_HEADER)
+        header = fb.field(message, Message.HEADER)
         if header is None:
             raise ValueError("no record batch header")
         rb = fb.table(header)
-        if fb.field(rb, BATCH_COMPRESSION) is not None:
+        if fb.field(rb, RecordBatch.COMPRESSION) is not None:
             raise ValueError("compressed batch")
-        nodes, n_nodes = fb.vector(rb, BATCH_NODES, NODE_SIZE)
-        buffers, n_buffers = fb.vector(rb, BATCH_BUFFERS, BUFFER_SIZE)
-        body_len_at = fb.field(message, MESSAGE_BODY_LENGTH)
-        length_at = fb.field(rb, BATCH_LENGTH)
+        nodes, n_nodes = fb.vector(rb, RecordBatch.NODES, RecordBatch.NODE_SIZE)
+        buffers, n_buffers = fb.vector(rb, RecordBatch.BUFFERS, RecordBatch.BUFFER_SIZE)
+        body_len_at = fb.field(message, Message.BODY_LENGTH)
+        length_at = fb.field(rb, RecordBatch.LENGTH)
         ncols = len(self._dtypes)
         if n_nodes != ncols or n_buffers != 2 * ncols or body_len_at is None or length_at is None:
             raise ValueError("unexpected layout")

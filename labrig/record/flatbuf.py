@@ -9,8 +9,9 @@ Why a walker of our own and not ``pyarrow.ipc.MessageReader`` on the read side: 
 tell a torn tail (a crash mid-write: the rows before it are kept) from corruption (one error),
 and MessageReader does not. It ends the same way at an end-of-stream marker, at the end of the
 bytes without one and at zero fill (a finalised run missing its marker or a crash's zeroed tail
-would pass as whole); it reports a body cut short only as an OSError's text, and it does not
-check a record batch's row count and buffers against the body before pyarrow reads them.
+would pass as whole); it reports a body cut short only in an OSError's text; and it leaves a
+record batch's row count, nodes and buffers unchecked against the recording's columns (pyarrow's
+decoder catches some of that later, in its own words, not the one-line errors ``load`` gives).
 """
 
 from __future__ import annotations
@@ -27,19 +28,25 @@ PREFIX = 8                     # the continuation marker and the metadata length
 MSG_SCHEMA = 1
 MSG_RECORD_BATCH = 3
 
-# Message table fields: 0 version, 1 header_type, 2 header, 3 bodyLength, 4 custom_metadata.
-MESSAGE_HEADER_TYPE = 1
-MESSAGE_HEADER = 2
-MESSAGE_BODY_LENGTH = 3
 
-# RecordBatch table fields, and the sizes of the structs in its vectors: a FieldNode is (length,
-# null_count), a Buffer (offset, length), each two int64.
-BATCH_LENGTH = 0
-BATCH_NODES = 1
-BATCH_BUFFERS = 2
-BATCH_COMPRESSION = 3
-NODE_SIZE = 16
-BUFFER_SIZE = 16
+class Message:
+    """Fields of the Message table (0 version, 4 custom_metadata: not read)."""
+
+    HEADER_TYPE = 1
+    HEADER = 2
+    BODY_LENGTH = 3
+
+
+class RecordBatch:
+    """Fields of the RecordBatch table, and the sizes of the structs in its vectors: a FieldNode
+    is (length, null_count), a Buffer (offset, length), each two int64."""
+
+    LENGTH = 0
+    NODES = 1
+    BUFFERS = 2
+    COMPRESSION = 3
+    NODE_SIZE = 16
+    BUFFER_SIZE = 16
 
 
 class Flat:
