@@ -25,7 +25,6 @@ import time
 
 import numpy as np
 import pytest
-from fake_daq import FakeDAQ
 
 from drivers.daq import (
     DAQ,
@@ -43,6 +42,8 @@ from drivers.serial import SerialDAQ
 from labrig import config
 from labrig.sim import Fault, RigSim
 from labrig.sim.emulator import DeviceEmulator, open_pty
+
+from fake_daq import FakeDAQ
 
 WATCHDOG_S = 0.25   # the sim's and the emulator's: long enough for a loaded machine's hiccups
 FAULT_TICKS = 500   # reads within which an arranged fault must show (a streaming device's

@@ -34,8 +34,8 @@ import tty
 
 from hypothesis import strategies as st
 
-from drivers.serial import frames as F
 from drivers.faults import DAQFault, Disconnected, LinkProtocol, ReadTimeout
+from drivers.serial import frames as F
 
 SYNC = b"\xa5\x5a"
 MAX_BUFFERED = 4 + 255 + 2            # an incomplete frame: header, the longest payload, CRC
@@ -165,7 +165,7 @@ def check_embedded(before: bytes, frame_bytes: bytes, after: bytes, cut_at) -> s
     # payload can leave the parser waiting over the frame for good.
     data = before + frame_bytes + after + bytes(MAX_BUFFERED)
     got, _, _ = parse(_chunks(data, cut_at))
-    lo, hi = len(before), len(before) + len(frame_bytes)
+    lo = len(before)
     kind, payload = frame_bytes[2], frame_bytes[4:-2]
     if (kind, payload) in got:
         return "found"

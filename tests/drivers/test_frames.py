@@ -17,7 +17,6 @@ import pytest
 from drivers.serial import frames as F
 from drivers.serial.frames import DeviceInfo, FrameError, FrameParser
 
-
 # ---- independent truth ---------------------------------------------------------------------
 
 def crc16_xmodem(data: bytes) -> int:

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import struct
 
-import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-import fuzz_wire as fw
 from drivers.serial import frames as F
+
+import fuzz_wire as fw
 
 SUITE = settings(max_examples=200, derandomize=True, database=None, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow])

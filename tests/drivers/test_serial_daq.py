@@ -17,12 +17,11 @@ import struct
 import threading
 import time
 import tty
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Callable
 
 import pytest
 
-from drivers.serial import frames as F
 from drivers.daq import DeviceStatus, SampleCheck
 from drivers.faults import (
     DAQFault,
@@ -35,6 +34,7 @@ from drivers.faults import (
     StaleSample,
 )
 from drivers.serial import SerialDAQ
+from drivers.serial import frames as F
 
 DEVICE_CLOCK_OFFSET = 5000.25          # device clock = host monotonic + this (a different timebase)
 RATE = 1000.0
@@ -934,7 +934,7 @@ def test_keep_safe_writes_zero_outputs_drops_samples_and_the_next_read_is_fresh(
 
 
 def test_keep_safe_raises_on_exit_what_the_link_did_meanwhile(rig):
-    dev = rig.start(period=1e-3)
+    rig.start(period=1e-3)
     daq = rig.daq()
     daq.open()
     with pytest.raises(Disconnected):

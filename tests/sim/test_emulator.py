@@ -18,14 +18,15 @@ import tty
 import numpy as np
 import pytest
 
-from drivers.serial import frames
 from drivers.daq import DeviceStatus
 from drivers.faults import DAQFault, DeviceFault, ReadTimeout
+from drivers.serial import frames
 from labrig import config
 from labrig.rig import build_rig
 from labrig.sim import emulator
 from labrig.sim.daq import RigSim
 from labrig.sim.emulator import placement
+
 from rig_helpers import loose_rig_file
 
 

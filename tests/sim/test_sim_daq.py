@@ -7,12 +7,13 @@ import time
 
 import numpy as np
 import pytest
-from sim_helpers import build_rig, clean, drive
 
 from drivers.chain import AnalogChannel
 from drivers.daq import DeviceStatus, Sample
 from drivers.faults import ReadTimeout
 from labrig.sim import RigSim
+
+from sim_helpers import build_rig, clean, drive
 
 
 def test_power_up_and_sample_stream(steel):

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sim_helpers import build_rig, clean
 
 from labrig.sim import stepper as stepper_mod
+
+from sim_helpers import build_rig, clean
 
 SCENARIOS = {
     # dead zone crossed both ways, impacts and separations
@@ -67,7 +68,7 @@ def test_event_is_taken_at_the_first_tick_out_of_the_piece(steel, name, monkeypa
             tick, r, z_event = entered[0]        # the first event of this sample period
             S = m.step_matrix(r, m.max_level)     # one tick, T/2^max_level
             z = z0
-            for j in range(1, st.ticks_per_sample + 1):
+            for j in range(1, st.ticks_per_sample + 1):  # noqa: B007 - j is read after the loop
                 z = S @ z
                 if _left(m, r, z):
                     break

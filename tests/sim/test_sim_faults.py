@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sim_helpers import build_rig, clean
 
 from drivers.daq import DeviceStatus
 from drivers.faults import (
@@ -17,6 +16,8 @@ from drivers.faults import (
 )
 from labrig.errors import ConfigError
 from labrig.sim import Fault
+
+from sim_helpers import build_rig, clean
 
 
 def _tick(rig, n=1, volts=0.0):

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sim_helpers import build_rig, clean, drive
 from scipy.integrate import solve_ivp
 
 from labrig.model.plant import build_plant
+
+from sim_helpers import build_rig, clean, drive
 
 
 def _reference(plant, volts: float, t: np.ndarray) -> np.ndarray:

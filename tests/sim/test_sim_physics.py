@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sim_helpers import build_rig, clean, drive, peaks
 
 from labrig.model.beam import CantileverModes
 from labrig.model.plant import build_plant
 from labrig.sim import RigSim
+
+from sim_helpers import build_rig, clean, drive, peaks
 
 FREE = {"connected": False, "gear_drag": False}     # motor disconnected: no drive, no back-EMF, no drag
 

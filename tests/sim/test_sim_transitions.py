@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sim_helpers import clean
 
 import labrig.sim.physics as physics
 import labrig.sim.signals as signals
 from labrig.sim import Fault, RigSim
+
+from sim_helpers import clean
 
 VARIANTS = {
     "rig file": None,                                                   # backlash, friction, drag, i_a
