@@ -22,6 +22,7 @@ from labrig.commands.options import parents
 from labrig.errors import BadInput, ExitCode, clip
 
 LOGGERS = ("labrig", "drivers", "calibration")     # the packages whose warnings the operator sees
+_NAMED = "design, slew, calibrate, view, emulate"   # as the line of a missing command names them
 
 
 class _Parser(argparse.ArgumentParser):
@@ -113,8 +114,7 @@ def _main(argv: list[str]) -> int:
     try:
         args = _parser().parse_args(argv)
         if not getattr(args, "command", None):
-            names = ", ".join(c.NAME for c in COMMANDS)
-            raise BadInput(f"labrig: a command is required ({names}); see labrig --help")
+            raise BadInput(f"labrig: a command is required ({_NAMED}); see labrig --help")
         return args.func(args)
     except BadInput as exc:
         _say(f"error: {exc}")

@@ -13,6 +13,6 @@ from __future__ import annotations
 
 from labrig.commands import calibrate, design, emulate, slew, view
 
-COMMANDS = (design, slew, calibrate, view, emulate)     # in the order of --help
+COMMANDS = (design, slew, emulate, calibrate, view)     # in the order of --help
 
 __all__ = ["COMMANDS"]
