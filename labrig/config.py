@@ -308,8 +308,8 @@ class Calibration:
     samples: int = spec(200, check="positive", hi=100_000, doc="samples averaged per point")
     settle_samples: int = spec(20, check="nonneg", hi=100_000,
                                doc="samples discarded after each point is set")
-    zero_samples: int = spec(1000, check="positive", hi=100_000,
-                             doc="samples of the zero/bias window")
+    zero_samples: int = spec(1000, check="positive",
+                             hi=100_000, doc="samples of the zero/bias window")
     max_residual_deg: float = spec(0.02, check="positive", hi=10.0,
                                    doc="largest pot-fit residual accepted, deg")
     max_nonlinearity_percent: float = spec(0.1, check="positive", hi=100.0,

@@ -187,8 +187,9 @@ class SimHarness(Harness):
             self.daq.read(1.0)       # virtual time: each read is one sample period, no write
 
 
-class SerialHarness(Harness):
-    """The emulator on a pty, served from a thread; ``SerialDAQ`` on the pty's slave."""
+class SerialHarness(SimHarness):
+    """The emulator on a pty, served from a thread; ``SerialDAQ`` on the pty's slave. The device is
+    a real-time RigSim: its outputs and its faults are arranged as the in-process sim's are."""
 
     name = "serial"
 
@@ -215,10 +216,6 @@ class SerialHarness(Harness):
         except BaseException as e:       # noqa: BLE001 - raised by cleanup, in the test
             self.error = e
 
-    def outputs(self):
-        out = self.sim.outputs
-        return out.ao, out.do
-
     def settled(self, want):
         deadline = time.monotonic() + 1.0
         got = self.outputs()
@@ -227,18 +224,8 @@ class SerialHarness(Harness):
             got = self.outputs()
         return got
 
-    def _inject(self, kind: str, **kw) -> None:
-        # From the test's thread into the device's sim: a schedule's add is safe beside its reads.
-        self.sim.inject(Fault(kind=kind, at=self.sim.time, **kw))
-
-    def status_fault(self):
-        self._inject("amp_fault")
-
-    def drop(self, n):
-        self._inject("drop", count=n)
-
-    def repeat(self):
-        self._inject("stale", count=1)
+    # _inject, from SimHarness, runs on the test's thread into the device's sim: a fault schedule's
+    # add is safe beside the reads of the thread that serves.
 
     def lose_link(self):
         self._stop.set()                 # the device goes away: its side of the pty closes
@@ -299,6 +286,18 @@ def live(daq: DAQ) -> tuple[list[float], int]:
     return [-4.25] + [0.5] * (daq.n_ao - 1), 0b1010_0101
 
 
+def powered(h: Harness) -> tuple[tuple[float, ...], int]:
+    """Open the backend's DAQ (unless open) and put a live command out, as the device shows it;
+    returns that command."""
+    if not h.daq.is_open:
+        h.daq.open()
+    ao, do = live(h.daq)
+    h.daq.write(ao, do)
+    want = (tuple(ao), do)
+    assert h.settled(want) == want
+    return want
+
+
 def tick(h: Harness) -> Sample:
     """One loop tick: the keep-alive write, then a read."""
     h.daq.write([0.0] * h.daq.n_ao, 0)
@@ -319,6 +318,25 @@ def until_fault(h: Harness, kind: type[BaseException]) -> BaseException:
     return ei.value
 
 
+def read_until_fault(h: Harness, kind: type[BaseException], timeout: float,
+                     feed: bool = True) -> BaseException:
+    """Read, without writing, until the fault arranged shows (what was already on its way comes
+    first); ``feed``: make a sample available before each read (see ``sample_ready``)."""
+    with pytest.raises(kind) as ei:
+        for _ in range(FAULT_TICKS):
+            if feed:
+                h.sample_ready()
+            h.daq.read(timeout)
+    return ei.value
+
+
+def streaming(h: Harness) -> DAQ:
+    """The backend's DAQ, opened, one tick read."""
+    h.daq.open()
+    tick(h)
+    return h.daq
+
+
 # ---- power-up and exit safety --------------------------------------------------------------
 
 def test_open_zeroes_outputs_before_returning(backend):
@@ -330,10 +348,7 @@ def test_open_zeroes_outputs_before_returning(backend):
 
 def test_close_zeroes_outputs_then_releases(backend):
     daq = backend.daq
-    daq.open()
-    ao, do = live(daq)
-    daq.write(ao, do)
-    assert backend.settled((tuple(ao), do)) == (tuple(ao), do)
+    powered(backend)
     daq.close()
     assert not daq.is_open
     assert backend.settled(zeros(daq)) == zeros(daq)
@@ -351,9 +366,7 @@ def test_context_manager_zeroes_outputs_when_body_raises(backend):
     with pytest.raises(RuntimeError, match="controller blew up"):
         with backend.daq as daq:
             assert daq is backend.daq and daq.is_open
-            ao, do = live(daq)
-            daq.write(ao, do)
-            assert backend.settled((tuple(ao), do)) == (tuple(ao), do)
+            powered(backend)
             raise RuntimeError("controller blew up")
     assert not backend.daq.is_open
     assert backend.settled(zeros(backend.daq)) == zeros(backend.daq)
@@ -378,9 +391,7 @@ def test_context_manager_zeroes_outputs_when_a_fault_is_raised(backend):
 
 
 def test_close_releases_the_device_even_if_zeroing_fails(backend):
-    daq = backend.daq
-    daq.open()
-    tick(backend)
+    daq = streaming(backend)
     backend.lose_link()
     with pytest.raises(Disconnected, match="close failed"):
         daq.close()
@@ -472,14 +483,10 @@ def test_read_returns_validated_consecutive_samples(backend):
 
 @only("fake", "serial", why="the sim in virtual time takes a sample whenever it is read")
 def test_read_timeout_is_a_stale_sample(backend):
-    daq = backend.daq
-    daq.open()
-    tick(backend)
+    streaming(backend)
     backend.silence()
-    with pytest.raises(ReadTimeout) as e:
-        for _ in range(FAULT_TICKS):     # what was already on its way comes first
-            daq.read(0.02)
-    assert isinstance(e.value, StaleSample) and e.value.timeout_s == 0.02
+    e = read_until_fault(backend, ReadTimeout, 0.02, feed=False)
+    assert isinstance(e, StaleSample) and e.timeout_s == 0.02
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])
@@ -490,24 +497,16 @@ def test_read_rejects_bad_timeout(backend, bad):
 
 
 def test_a_lost_link_is_disconnected(backend):
-    daq = backend.daq
-    daq.open()
-    tick(backend)
+    daq = streaming(backend)
     backend.lose_link()
-    with pytest.raises(Disconnected) as e:
-        for _ in range(FAULT_TICKS):     # what was already on its way comes first
-            backend.sample_ready()
-            daq.read(0.5)
-    assert type(e.value) is Disconnected and str(e.value).startswith(daq.name)
-    assert "\n" not in str(e.value)
+    e = read_until_fault(backend, Disconnected, 0.5)
+    assert type(e) is Disconnected and str(e).startswith(daq.name) and "\n" not in str(e)
 
 
 # ---- typed faults from read -----------------------------------------------------------------
 
 def test_device_status_bits_raise_device_fault(backend):
-    daq = backend.daq
-    daq.open()
-    tick(backend)
+    streaming(backend)
     backend.status_fault()
     e = until_fault(backend, DeviceFault)
     assert e.status & DeviceStatus.AMP_FAULT
@@ -516,9 +515,7 @@ def test_device_status_bits_raise_device_fault(backend):
 
 
 def test_seq_gap_raises_dropped_samples_with_count(backend):
-    daq = backend.daq
-    daq.open()
-    tick(backend)
+    streaming(backend)
     backend.drop(3)
     e = until_fault(backend, DroppedSamples)
     assert e.count == 3 and e.sample.seq == e.previous.seq + 4
@@ -528,9 +525,7 @@ def test_seq_gap_raises_dropped_samples_with_count(backend):
 
 
 def test_repeated_sample_is_stale(backend):
-    daq = backend.daq
-    daq.open()
-    tick(backend)
+    streaming(backend)
     backend.repeat()
     e = until_fault(backend, StaleSample)
     assert type(e) is StaleSample and "repeats the previous one" in str(e)
@@ -541,10 +536,7 @@ def test_repeated_sample_is_stale(backend):
 
 def test_without_writes_the_device_watchdog_zeroes_the_outputs(backend):
     daq = backend.daq
-    daq.open()
-    ao, do = live(daq)
-    daq.write(ao, do)
-    assert backend.settled((tuple(ao), do)) == (tuple(ao), do)
+    ao, do = powered(backend)
     with pytest.raises(DeviceFault, match="WATCHDOG_TRIPPED") as e:
         backend.starve()
     assert e.value.status & DeviceStatus.WATCHDOG_TRIPPED
@@ -663,36 +655,22 @@ def test_seq_gap_counts_from_the_last_good_sample(backend):
     assert fake.read(0.1).seq == 15
 
 
-@only("fake", why=ONLY_FAKE)
-def test_repeated_seq_is_stale(backend):
-    fake = backend.fake
-    fake.open()
-    fake.push(seq=3)
-    fake.push(seq=3)
-    fake.read(0.1)
-    with pytest.raises(StaleSample, match="seq 3 repeats the previous one"):
-        fake.read(0.1)
+STALE = [  # two samples pushed; the second is stale after the first
+    ("repeated seq", dict(seq=3), dict(seq=3), "seq 3 repeats the previous one"),
+    ("backwards seq", dict(seq=8), dict(seq=2), "went backwards 8 → 2"),
+    ("unmoving time", dict(t=5.0), dict(t=5.0), r"timestamp 5.0 s does not advance past 5.0 s"),
+]
 
 
 @only("fake", why=ONLY_FAKE)
-def test_backwards_seq_is_stale(backend):
+@pytest.mark.parametrize("what, first, second, match", STALE, ids=[s[0] for s in STALE])
+def test_a_sample_not_after_the_previous_is_stale(backend, what, first, second, match):
     fake = backend.fake
     fake.open()
-    fake.push(seq=8)
-    fake.push(seq=2)
+    fake.push(**first)
+    fake.push(**second)
     fake.read(0.1)
-    with pytest.raises(StaleSample, match="went backwards 8 → 2"):
-        fake.read(0.1)
-
-
-@only("fake", why=ONLY_FAKE)
-def test_timestamp_not_advancing_is_stale(backend):
-    fake = backend.fake
-    fake.open()
-    fake.push(t=5.0)
-    fake.push(t=5.0)
-    fake.read(0.1)
-    with pytest.raises(StaleSample, match=r"timestamp 5.0 s does not advance past 5.0 s"):
+    with pytest.raises(StaleSample, match=match):
         fake.read(0.1)
 
 

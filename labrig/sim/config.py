@@ -32,22 +32,14 @@ class RigFile(Protocol):
     the protocol, not the class, because ``labrig.config`` imports this module to validate the
     section at load."""
 
-    @property
-    def source(self) -> str: ...
-    @property
-    def sim(self) -> Any: ...
-    @property
-    def n_gauges(self) -> int: ...
-    @property
-    def beam(self) -> Any: ...
-    @property
-    def motor(self) -> Any: ...
-    @property
-    def signal_chain(self) -> Any: ...
-    @property
-    def limits(self) -> Any: ...
-    @property
-    def wiring(self) -> Any: ...
+    source: str
+    sim: Any
+    n_gauges: int
+    beam: Any
+    motor: Any
+    signal_chain: Any
+    limits: Any
+    wiring: Any
 
 
 # Bounds of the sim: section (each check states its bound). The simulator's cost per sample grows

@@ -11,17 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from drivers.daq import (
-    DAQ,
-    DAQFault,
-    DeviceFault,
-    DeviceStatus,
-    DroppedSamples,
-    Sample,
-    SampleCheck,
-    StaleSample,
-    describe_status,
-)
+from drivers.daq import DAQ, SampleCheck
+from drivers.faults import DAQFault, DeviceFault, DroppedSamples, StaleSample
+from drivers.sample import DeviceStatus, Sample, describe_status
 
 
 def test_base_class_is_abstract():
