@@ -244,6 +244,13 @@ class Rig:
         self.device = FakeDevice(self.master, info, **kw)
         return self.device
 
+    def opened(self, info: F.DeviceInfo = INFO, **kw) -> tuple[FakeDevice, SerialDAQ]:
+        """The fake device started (``kw`` as ``start`` takes them) and a DAQ opened on it."""
+        device = self.start(info, **kw)
+        daq = self.daq()
+        daq.open()
+        return device, daq
+
     def daq(self, **kw) -> SerialDAQ:
         args = dict(n_ai=2, n_ao=2, n_do=8, watchdog_s=0.1, sample_rate_hz=RATE, open_timeout=1.0)
         args.update(kw)
@@ -374,9 +381,7 @@ def test_read_returns_device_samples_bit_exact_on_host_clock(rig):
 
 
 def test_streamed_reads_are_consecutive_and_prompt(rig):
-    dev = rig.start(period=1e-3)
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened(period=1e-3)
     got = []
     for _ in range(30):
         s = daq.read(0.5)
@@ -391,9 +396,7 @@ def test_streamed_reads_are_consecutive_and_prompt(rig):
 
 
 def test_device_status_bit_is_a_device_fault(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.emit(1)
     dev.emit(1, status=int(DeviceStatus.WATCHDOG_TRIPPED))
     daq.read(1.0)
@@ -403,9 +406,7 @@ def test_device_status_bit_is_a_device_fault(rig):
 
 
 def test_seq_wraps_around_32_bits(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     for raw in (0xFFFFFFFE, 0xFFFFFFFF, 0, 1, 2):
         dev.emit(1, seq=raw)
     got = [daq.read(1.0) for _ in range(5)]     # SampleCheck raises on a backwards or skipped seq
@@ -415,9 +416,7 @@ def test_seq_wraps_around_32_bits(rig):
 
 def test_backwards_or_repeated_raw_seq_is_stale_not_a_wrap(rig):
     """Only a step back by more than half the 32-bit range is a wrap; a small one is stale."""
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     for raw in (0, 1, 2, 1, 2, 3):
         dev.emit(1, seq=raw)
     assert [daq.read(1.0).seq for _ in range(3)] == [0, 1, 2]
@@ -429,9 +428,7 @@ def test_backwards_or_repeated_raw_seq_is_stale_not_a_wrap(rig):
 
 
 def test_seq_restarts_after_reopen(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     for raw in (0xFFFFFFFF, 0):
         dev.emit(1, seq=raw)
     assert [daq.read(1.0).seq for _ in range(2)] == [0xFFFFFFFF, 1 << 32]
@@ -442,9 +439,7 @@ def test_seq_restarts_after_reopen(rig):
 
 
 def test_non_sample_frames_during_stream_are_ignored(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.send(F.info(INFO) + F.frame(F.STOP))
     dev.emit(1)
     assert daq.read(1.0).seq == 0
@@ -454,9 +449,7 @@ def test_non_sample_frames_during_stream_are_ignored(rig):
 # ---- write / close ---------------------------------------------------------------------------
 
 def test_write_sends_exactly_those_volts_and_word(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     cmds = [([1.25, -0.1], 0b101), ([-10.0, 1e-300], 0xFF), ([math.pi, -0.0], 0)]
     for ao, do in cmds:
         daq.write(ao, do)
@@ -472,9 +465,7 @@ def test_write_sends_exactly_those_volts_and_word(rig):
 
 
 def test_close_sends_zero_then_stop_and_releases_the_port(rig):
-    dev = rig.start(period=1e-3)
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened(period=1e-3)
     daq.write([2.0, -3.0], 0b11)
     daq.read(0.5)
     daq.close()
@@ -613,9 +604,7 @@ def test_bad_port_path_is_disconnected():
 # ---- faults while streaming -------------------------------------------------------------------
 
 def test_corrupt_frame_in_stream_is_link_protocol_then_resyncs(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.emit(5)
     assert [daq.read(1.0).seq for _ in range(5)] == [0, 1, 2, 3, 4]
     bad = bytearray(F.sample(5, FakeDevice.clock(), 0, 5, ai_of(5)))
@@ -635,9 +624,7 @@ def test_corrupt_frame_in_stream_is_link_protocol_then_resyncs(rig):
 
 
 def test_sample_with_wrong_channel_count_is_link_protocol(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.emit(1, ai=[1.0, 2.0, 3.0])
     with pytest.raises(LinkProtocol, match="SAMPLE with 3 analog inputs .* expected 2"):
         daq.read(1.0)
@@ -693,9 +680,7 @@ def _arrived(daq: SerialDAQ, n: int, timeout: float = 2.0) -> None:
 
 
 def test_discard_buffered_drops_what_arrived_and_the_next_read_is_the_next_sample(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.emit(4)
     _arrived(daq, 4)
     assert daq.discard_buffered() == 4
@@ -706,9 +691,7 @@ def test_discard_buffered_drops_what_arrived_and_the_next_read_is_the_next_sampl
 
 
 def test_skip_to_newest_keeps_only_the_newest_for_the_next_read(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.emit(1)
     assert daq.read(1.0).seq == 0
     dev.emit(5)
@@ -724,9 +707,7 @@ def test_skip_to_newest_keeps_only_the_newest_for_the_next_read(rig):
 
 
 def test_link_errors_count_across_reopens_and_a_failed_open_leaves_no_info(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.send(b"\x00\x01garbage")
     dev.emit(1)
     with pytest.raises(LinkProtocol):
@@ -748,9 +729,7 @@ def test_link_errors_count_across_reopens_and_a_failed_open_leaves_no_info(rig):
 
 
 def test_a_sample_stamped_in_the_future_or_with_nan_volts_is_link_protocol(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.emit(1)
     assert daq.read(1.0).seq == 0
     dev.send(F.sample(1, FakeDevice.clock() + 3000.0, 0, 0, ai_of(1)))
@@ -773,9 +752,7 @@ def test_an_info_with_a_clock_that_is_not_a_number_is_link_protocol(rig):
 
 
 def test_a_sample_with_status_bits_is_never_skipped_or_discarded_unseen(rig):
-    dev = rig.start()
-    daq = rig.daq()
-    daq.open()
+    dev, daq = rig.opened()
     dev.emit(1)
     daq.read(1.0)
     dev.emit(1)

@@ -17,8 +17,8 @@ from sim_helpers import build_rig, clean, drive
 
 
 def _reference(plant, volts: float, t: np.ndarray) -> np.ndarray:
-    sol = solve_ivp(lambda _t, x: plant.A @ x + plant.B[:, 0] * volts, (0.0, t[-1]), np.zeros(plant.nx),
-                    t_eval=t, method="DOP853", rtol=1e-12, atol=1e-16)
+    sol = solve_ivp(lambda _t, x: plant.A @ x + plant.B[:, 0] * volts, (0.0, t[-1]),
+                    np.zeros(plant.nx), t_eval=t, method="DOP853", rtol=1e-12, atol=1e-16)
     assert sol.success
     return sol.y.T
 
@@ -49,16 +49,23 @@ def test_step_response_matches_linear_model(rig_name, request):
     assert abs(theta[-1]) > 0.1 and np.max(np.abs(strains)) > 1e-5
 
 
-def test_armature_current_state_matches_linear_model(steel):
-    """sim.motor.armature_current keeps L_a di/dt (Eq. 14): same as build_plant(armature_current=True)."""
-    volts, n = -4.0, 600
-    rig = build_rig(steel, sim_options=clean(truth_modes=3, motor={"armature_current": True}))
+def _against_the_model(cfg, volts: float, n: int, sim: dict, **plant_kw):
+    """Step ``volts`` for ``n`` samples on a clean sim (``sim`` options), beside the linear model
+    built with ``plant_kw``: (readings, truths, the model's states at the samples' times)."""
+    rig = build_rig(cfg, sim_options=clean(truth_modes=3, **sim))
     with rig:
         rig.enable()
         _, readings, truths = drive(rig, volts, n)
     t = np.array([r.t for r in readings])
-    plant = build_plant(steel, coupling="coupled", armature_current=True)
-    x = _reference(plant, volts, t)
+    plant = build_plant(cfg, coupling="coupled", **plant_kw)
+    return readings, truths, _reference(plant, volts, t)
+
+
+def test_armature_current_state_matches_linear_model(steel):
+    """sim.motor.armature_current keeps L_a di/dt (Eq. 14): same as
+    build_plant(armature_current=True)."""
+    sim = {"motor": {"armature_current": True}}
+    readings, truths, x = _against_the_model(steel, -4.0, 600, sim, armature_current=True)
     assert _rel(np.array([r.theta for r in readings]), x[:, 0]) < 1e-6
     assert _rel(np.array([tr.armature_current for tr in truths]), x[:, -1]) < 1e-6
 
@@ -66,14 +73,8 @@ def test_armature_current_state_matches_linear_model(steel):
 def test_structural_damping_matches_linear_model(panel):
     """sim.modal_damping is ζ_i on the truth modes, as build_plant(modal_damping=...)."""
     zeta = [0.01, 0.02, 0.03]
-    volts, n = 3.0, 1500
-    rig = build_rig(panel, sim_options=clean(truth_modes=3, modal_damping=zeta))
-    with rig:
-        rig.enable()
-        _, readings, truths = drive(rig, volts, n)
-    t = np.array([r.t for r in readings])
-    plant = build_plant(panel, coupling="coupled", modal_damping=zeta)
-    x = _reference(plant, volts, t)
+    _, truths, x = _against_the_model(panel, 3.0, 1500, {"modal_damping": zeta},
+                                      modal_damping=zeta)
     assert _rel(np.array([tr.q for tr in truths]), x[:, 1:4]) < 1e-6
 
 
