@@ -24,6 +24,7 @@ exit, on any exception and on Ctrl-C. Enabling the amplifier is an explicit :met
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -261,6 +262,7 @@ def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChanne
 def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | None = None,
               realtime: bool = False, sim_options: Any = None, max_sample_age: float | None = None,
               sample_rate: float | None = None, port: str | None = None,
+              options: Mapping[str, Any] | None = None,
               device_cpus: set[int] | None = None, device_spin_s: float | None = None,
               device_fixture: bool = False) -> Rig:
     """The Rig of a rig file (a RigConfig, a shipped rig's name or a path).
@@ -275,7 +277,8 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
     sample_rate:    the device's sample clock, Hz (the loop's rate): set on a simulated rig,
                     required of a serial device's INFO; None = the rig file's ``sim.sample_rate``
                     (simulated) or whatever the device says (serial)
-    port:           the serial port ("serial")
+    port:           the serial port ("serial"); the same as ``options={"port": port}``
+    options:        the backend's options by dest (``labrig.backends.OPTIONS``: what it takes)
     device_cpus:    the CPUs the emulator's process may use ("emulator"; see
                     ``labrig.sim.emulator.placement``); None = any
     device_spin_s:  how long the emulator spins before each sample instant (None: its default)
@@ -287,7 +290,8 @@ def build_rig(cfg: RigConfig | str | Path, backend: str = "sim", *, seed: int | 
     request = backends.Request(SampleCheck(f"{backend} rig", max_age_s=max_sample_age), seed=seed,
                                realtime=realtime, sim_options=sim_options,
                                sample_rate=None if sample_rate is None else float(sample_rate),
-                               port=port, device_cpus=device_cpus, device_spin_s=device_spin_s,
+                               options={"port": port, **(options or {})},
+                               device_cpus=device_cpus, device_spin_s=device_spin_s,
                                device_fixture=device_fixture)
     parts = backends.load(entry.name).build(cfg, request)
     chain, w = cfg.signal_chain, cfg.wiring

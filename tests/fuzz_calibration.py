@@ -42,6 +42,7 @@ from typing import Any
 
 import yaml
 from hypothesis import strategies as st
+
 from fuzz_guard import hang_guard as _hang_guard
 
 HANG_S = 30.0        # a show takes milliseconds and a 0.2-s virtual slew well under a second: a hang only

@@ -23,8 +23,8 @@ import yaml
 import calibration as C
 from labrig import calibrations as cc
 from labrig import config
-from labrig.commands import calibrate as calibrate_cmd
 from labrig.cli import main
+from labrig.commands import calibrate as calibrate_cmd
 from labrig.rig import build_rig
 from labrig.sim import emulator
 from labrig.sim.daq import RigSim

@@ -59,7 +59,7 @@ def test_c_p_and_c_s_recovered(full):
         assert abs(got / true - 1) < 0.01
     assert r["sources"] == {"c_p": "this run", "c_s": "this run", "offsets_v": "this run"}
     # compared with the specification value as the paper does
-    for f, true in zip(full["strain"], TRUE_CS):
+    for f, _true in zip(full["strain"], TRUE_CS):
         assert f["spec_c_s"] == pytest.approx(2.115 * 5.0 / 4)
         assert f["spec_diff_percent"] == pytest.approx((f["c_s"] / f["spec_c_s"] - 1) * 100)
 

@@ -28,8 +28,8 @@ import yaml
 from calibration import results
 from labrig import calibrations as cc
 from labrig import config
-from labrig.commands import calibrate as calibrate_cmd
 from labrig.cli import main
+from labrig.commands import calibrate as calibrate_cmd
 from labrig.errors import BadInput
 from labrig.rig import Rig, build_rig
 from labrig.sim.setter import SimFixtureSetter

@@ -70,7 +70,7 @@ def test_slew_streams_to_an_rrd_file_and_view_replays_it(tmp_path, capsys):
 
 
 def test_spin_option_sets_the_pacing_and_bad_values_are_one_line_exit_2(capsys, tmp_path):
-    from rig_helpers import loose_rig_file          # a busy machine's stalls are not this test's matter
+    from rig_helpers import loose_rig_file  # a busy machine's stalls are not this test's matter
 
     code = main(["slew", "--rig", str(loose_rig_file(tmp_path)), "--spin", "full", "--duration", "0.2",
                  "--no-record", "--json"])

@@ -15,10 +15,10 @@ from labrig import config, jsonout
 from labrig.cli import main
 from labrig.control import design
 from labrig.loop import SlewLoop, SlewOptions
+from labrig.report.slew import slew_json
 from labrig.rig import build_rig
 from labrig.sim import Fault
 from labrig.sim.config import nominal_sensors
-from labrig.report.slew import slew_json
 
 
 def _refuse(token):

@@ -153,3 +153,28 @@ def test_layering(path):
             mods.update(a.name for a in node.names)
     bad = {m for m in mods if m.startswith(("labrig.control", "labrig.cli", "labrig.loop", "labrig.live"))}
     assert not bad
+
+
+# ---- the backend registry: a backend is one entry and a module with build(cfg, request)
+
+def build(cfg, request):
+    """This module as a backend's (the registry's test entry below): the simulated rig."""
+    from labrig.backends import Parts
+
+    sim = RigSim(cfg, sample_check=request.sample_check)
+    return Parts(daq=sim, sim=sim)
+
+
+def test_a_backend_is_one_registry_entry_and_its_module(steel, monkeypatch):
+    from labrig import backends
+
+    entry = backends.Backend("bench", __name__, "a test bench", simulated=True, in_process=True,
+                             takes=("port",))
+    monkeypatch.setitem(backends.REGISTRY, "bench", entry)
+    rig = build_rig(steel, backend="bench")
+    assert isinstance(rig.daq, RigSim) and rig.sim is rig.daq and rig.simulated
+    assert backends.is_simulated("bench") and backends.takes("bench", "port")
+    assert "bench (a test bench)" in backends.help_text()
+    assert not backends.is_simulated("can") and not backends.in_process("can")
+    with pytest.raises(BadInput, match="--port is for --backend serial or bench, not sim"):
+        backends.check_options("labrig slew", "sim", {"port": "/dev/ttyUSB0"})

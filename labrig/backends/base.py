@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,10 +21,14 @@ class Request:
     realtime: bool = False
     sim_options: Any = None
     sample_rate: float | None = None
-    port: str | None = None
+    options: Mapping[str, Any] | None = None    # the backend's options by dest ({"port": ...})
     device_cpus: set[int] | None = None
     device_spin_s: float | None = None
     device_fixture: bool = False
+
+    @property
+    def port(self) -> str | None:
+        return (self.options or {}).get("port")
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ class Backend:
     """One backend, as the application sees it before its module is imported."""
 
     name: str
-    module: str                  # labrig.backends.<module>: its build(cfg, request)
+    module: str                  # the module of its build(cfg, request), imported when built
     help: str                    # what it is, for --backend's help
     simulated: bool = False      # the simulated rig: may arm on the rig file's nominal constants,
     #                              and its calibrations are the simulation's (never hardware's)
@@ -25,11 +25,12 @@ class Backend:
 
 
 REGISTRY: dict[str, Backend] = {b.name: b for b in (
-    Backend("sim", "sim", "the simulated rig, in this process; the default",
+    Backend("sim", "labrig.backends.sim", "the simulated rig, in this process; the default",
             simulated=True, in_process=True),
-    Backend("emulator", "emulator", "the simulated rig as a serial device in its own process",
+    Backend("emulator", "labrig.backends.emulator",
+            "the simulated rig as a serial device in its own process",
             simulated=True, spawns_device=True),
-    Backend("serial", "serial", "a labrig I/O device, --port", takes=("port",)),
+    Backend("serial", "labrig.backends.serial", "a labrig I/O device, --port", takes=("port",)),
 )}
 
 
@@ -48,7 +49,7 @@ def get(name: str) -> Backend:
 def load(name: str) -> ModuleType:
     """The module that builds backend ``name``, imported now (a hardware rig never imports the
     sim)."""
-    return importlib.import_module(f"labrig.backends.{get(name).module}")
+    return importlib.import_module(get(name).module)
 
 
 def is_simulated(name: str) -> bool:

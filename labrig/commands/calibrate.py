@@ -101,13 +101,14 @@ def run(args: argparse.Namespace) -> int:
                        f"got {args.points}")
     if args.samples is not None and args.samples < 2:
         raise BadInput(f"labrig calibrate: --samples must be >= 2, got {args.samples}")
-    backends.check_port("labrig calibrate", args.backend, args.port)
+    options = backends.given(args)
+    backends.check_options("labrig calibrate", args.backend, options)
     if backends.is_simulated(args.backend) and not args.yes and not sys.stdin.isatty():
         raise BadInput("labrig calibrate: the simulated fixture sets every point; pass --yes to "
                        "run unattended")
     # Where the result goes, before a point is set (an operator may set every one).
     check_destination(cfg, _options(args))
-    rig = build_rig(cfg, args.backend, seed=args.seed, port=args.port,
+    rig = build_rig(cfg, args.backend, seed=args.seed, options=options,
                     realtime=not backends.in_process(args.backend), device_fixture=True)
     try:
         return _calibrate_on(rig, cfg, args)

@@ -118,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
                            f"({cfg.controller.terminal_freeze:g} s), got {args.time}")
         cfg = cfg.replace(controller={"slew_time": args.time})
     cfg = with_terminal(cfg, args.terminal)
-    backends.check_port("labrig slew", args.backend, args.port)
+    options = backends.given(args)
+    backends.check_options("labrig slew", args.backend, options)
     in_process = backends.in_process(args.backend)   # False for an unknown one (build_rig refuses)
     if args.virtual and not in_process:
         raise BadInput(f"labrig slew: --virtual needs the in-process simulated rig "
@@ -129,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     if entry is not None and entry.spawns_device:      # the loop and the device each on a CPU
         args.cpu, device_cpus = backends.load(entry.name).placement(args.cpu)
     rig = build_rig(cfg, args.backend, seed=args.seed, max_sample_age=None, realtime=not in_process,
-                    sample_rate=args.rate, port=args.port, device_cpus=device_cpus)
+                    sample_rate=args.rate, options=options, device_cpus=device_cpus)
     try:
         return _slew_on(rig, cfg, args)
     finally:
