@@ -482,7 +482,7 @@ def test_a_device_sampling_at_another_rate_than_the_loop_is_refused(monkeypatch,
 
 
 def test_rt_throttling_is_read_from_the_kernel_and_warned_about_with_the_whole_period_spin(tmp_path, monkeypatch):
-    from labrig import loop as loop_mod
+    from labrig.loop import realtime as loop_mod
     from labrig.ostime import rt_throttle
 
     (tmp_path / "sched_rt_runtime_us").write_text("950000\n")

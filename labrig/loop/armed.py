@@ -1,0 +1,301 @@
+"""The armed phase: one tick per sample period, from arming to the safe stop.
+
+A tick: wait (pacing) → read → engineering units → e (the angle from the target, as the paper's
+reference pot) → control law (labrig.control.law) → supervisor (labrig.safety) → write → record
+(and hand to the live stream without blocking). In real time, after each write the loop calls
+``DAQ.idle()`` before it waits: a hardware backend does nothing there; the simulated rig computes
+its next sample, so its work is done in the time a device would be living through it.
+
+Pacing (labrig.loop.grid). A device that streams on its own clock paces the loop by its samples'
+arrival: each tick drops all but the newest sample that has arrived (an overrun when it dropped
+some, counted as ``skipped_samples``) and reads the next, polling without sleeping under the
+whole-period spin (``DAQ.busy_wait``); the run's time is the device's (sequence numbers × the
+period), and the run ends when that time is up. Otherwise deadlines are kept on a fixed grid: a
+tick that starts a period late is an overrun and the grid is re-anchored (``_realign``).
+
+The loop watchdog bounds the time between two commands written to the device
+(``wiring.loop_watchdog``): before each write the loop compares the clock with the last write, so
+a stall anywhere — a wait, a read, the law, the OS — stops the run at 0 V in the tick it ends; a
+read blocks at most that long (``ReadTimeout``). While armed the garbage collector is off and the
+GIL's switch interval is 0.1 ms (the recorder's writer thread must not hold the loop past a
+deadline); the per-tick series live in preallocated columns (labrig.series). ``work_cpu`` is the
+loop thread's own CPU per tick (read → record → watchdog → the next ``idle()``), which leaves out
+the time it was runnable but not run: a tick over its period by that measure is the loop's own
+overrun, not the machine's stall.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from drivers.faults import DAQFault
+from labrig.loop.clocks import TIMER_SLACK_NS
+from labrig.loop.lifecycle import LoopState
+from labrig.loop.stops import TickInterlock
+from labrig.ostime import set_timer_slack
+from labrig.safety import Interlock
+
+__all__ = ["ArmedPhase"]
+
+# Interlocks a tick raises, as globals (read faster than an enum's attribute, on the rare path).
+_CONTROL_EXCEPTION, _LIMIT_CYCLE = Interlock.CONTROL_EXCEPTION, Interlock.LIMIT_CYCLE
+_SWITCH_INTERVAL_S = 1e-4   # armed: the longest the recorder's thread may hold the GIL's switch
+
+
+def _unrefreshed(gap: float, watchdog_s: float) -> TickInterlock:
+    return TickInterlock(Interlock.LOOP_WATCHDOG,
+                         f"the command went unrefreshed for {gap * 1e3:.1f} ms "
+                         f"(wiring.loop_watchdog {watchdog_s * 1e3:g} ms)")
+
+
+def _clock_disagrees(samples: int, t: float, stamped: float, rate_hz: float) -> TickInterlock:
+    return TickInterlock(Interlock.LINK_PROTOCOL,
+                         f"the device's sample clock disagrees with its declared rate: {samples} "
+                         f"samples are {t:.4f} s at {rate_hz:g} Hz, its stamps say "
+                         f"{stamped:.4f} s")
+
+
+class ArmedPhase:
+    """SlewLoop's armed phase (a mixin). Set by SlewLoop: ``rig``, ``supervisor``, ``law``,
+    ``opts``, ``cfg``, ``clock``, ``dt``, ``kappa``, ``n_g``, ``spin_s``, ``lifecycle``,
+    ``timing``, ``scale_e``, ``_scale_p``, ``_scale_s``, ``_paced``, ``_loop_watchdog_s``,
+    ``_read_timeout``, ``arrival_lag_s``, ``skipped_samples``, ``stop_request``,
+    ``_record_error``, ``armed_at``; the grid's, the rows' and the stops' methods."""
+
+    rig: Any
+    supervisor: Any
+    law: Any
+    opts: Any
+    cfg: Any
+    clock: Any
+    dt: float
+    kappa: float
+    n_g: int
+    n_ticks: int
+    spin_s: float
+    lifecycle: Any
+    timing: dict
+    scale_e: np.ndarray
+    _scale_p: float
+    _scale_s: list[float]
+    _paced: bool
+    _loop_watchdog_s: float
+    _read_timeout: float
+    arrival_lag_s: float
+    skipped_samples: int
+    stop_request: str | None
+    _record_error: BaseException | None
+    armed_at: float | None
+    event: Any
+    _trip: Any
+    _row: Any
+    _record: Any
+    _first_deadline: Any
+    _realign: Any
+    _stop_at: Any
+    _stop_on_fault: Any
+    _stop_before_arming: Any
+    _stop_requested: Any
+    _end_safe: Any
+
+    def _e(self, theta: float, strains: np.ndarray, target: float) -> list[float]:
+        # scale_e · (θ − target, strains) as a list of floats (what ControlLaw.step takes without
+        # a conversion): element by element the products numpy's array expression gives.
+        strains = strains.tolist()
+        if len(strains) != len(self._scale_s):     # numpy's broadcasting (and its error) decides
+            return (self.scale_e * np.concatenate([[theta - target], strains])).tolist()
+        e = [self._scale_p * (theta - target)]
+        e += map(operator.mul, self._scale_s, strains)
+        return e
+
+    def _run_armed(self, target: float, start: float) -> None:
+        """Arm, tick until the run's time is up or something stops it, end safe. A stop asked
+        for during preflight (Ctrl-C, SIGTERM…) never arms."""
+        if self.stop_request is not None:
+            self._stop_before_arming()
+            return
+        restore = self._arm(target, start)
+        self._ticks(target, restore)
+
+    def _arm(self, target: float, start: float) -> tuple[float, int | None]:
+        """``Rig.enable()`` (the motor is live from here), the armed phase's process settings,
+        and the law's rate filter primed on the start angle. Returns the settings to restore:
+        the GIL's switch interval and the timer slack before arming."""
+        self.rig.enable()
+        self.lifecycle.to(LoopState.ARMED)
+        self.armed_at = self.clock.now()
+        self.event("armed", 0.0, target_rad=target, start_rad=start)
+        # The recorder's writer thread shares the GIL; a short switch interval bounds how long
+        # it can hold the loop off a deadline (the default 5 ms is five periods at 1 kHz).
+        old_switch = sys.getswitchinterval()
+        old_slack = None
+        if self.clock.realtime:
+            sys.setswitchinterval(_SWITCH_INTERVAL_S)
+            # The kernel may end a normal thread's sleep up to its timer slack (50 µs) late;
+            # with the slack at 1 ns the sleep ends nearer the spin window's start (the spin
+            # then absorbs only the wake-up latency).
+            old_slack = set_timer_slack(TIMER_SLACK_NS)
+        # The collector was run and switched off before preflight (a full collection can take
+        # 100 ms); run() switches it back on.
+        self.law.reset(self._e(start, np.zeros(self.n_g), target))
+        return old_switch, old_slack
+
+    def _ticks(self, target: float, restore: tuple[float, int | None]) -> None:
+        """The ticks, then the safe stop in a ``finally`` (whatever ends them)."""
+        rig, sup, law, opts = self.rig, self.supervisor, self.law, self.opts
+        clock, dt, kappa = self.clock, self.dt, self.kappa
+        realtime, paced, daq = clock.realtime, self._paced, rig.daq
+        n_ticks = self.n_ticks
+        wd_s = self._loop_watchdog_s           # the longest two commands may be apart
+        last_write = self.armed_at
+        next_deadline = 0.0
+        tick, last_tick_start, e_a, reading, sample = 0, None, 0.0, None, None
+        t, seq0 = -dt, None                    # the tick's time from arming; paced: first seq
+        t_last_tick = (n_ticks - 0.5) * dt
+        t0_device, clock_tol = 0.0, 5 * dt     # paced: the first sample's stamp; the tolerance
+        # A live sink that can use it is told when the loop next wants the GIL (labrig.live).
+        wake_sink = opts.stream if realtime and hasattr(opts.stream, "next_wake") else None
+        spin = self.spin_s
+        cpu_mark, work_cpu = None, self.timing["work_cpu"]
+        lag = self.arrival_lag_s
+        read_timeout = self._read_timeout
+        # The tick's per-tick series, looked up once.
+        t_period_error, t_compute, t_overrun = (self.timing[k]
+                                                for k in ("period_error", "compute", "overrun"))
+        if paced and spin >= dt:
+            daq.busy_wait = True               # the whole-period spin: the read polls, never sleeps
+        check = daq.sample_check
+        old_age = check.max_age_s
+        try:
+            try:
+                next_deadline = self._first_deadline()      # drains the link: may meet a fault
+                # From here on the law acts on fresh data or the run stops (StaleSample): a
+                # sample older than wiring.max_sample_age when read (a device that lags, or one
+                # that streams faster than it said, whose backlog grows) is stale_sample.
+                if realtime:
+                    check.max_age_s = self.cfg.wiring.max_sample_age
+            except DAQFault as exc:
+                self._stop_on_fault(0.0, exc)
+                n_ticks = 0
+            for tick in range(n_ticks):
+                if self.stop_request is not None:      # a signal: stop here (soft: a ramp first)
+                    self._stop_requested(tick, e_a, t + dt)
+                    break
+                # Wait: the device-side work of the wait (DAQ.idle), then the deadline.
+                deadline = next_deadline
+                if realtime:
+                    rig.daq.idle()
+                    if cpu_mark is not None:
+                        work_cpu.append(time.thread_time() - cpu_mark)
+                if not paced:
+                    clock.wait_until(deadline)
+                elif spin < dt:                # sleep until the spin window before the sample
+                    clock.wait_until(deadline - spin)
+                t = tick * dt if seq0 is None else t + dt
+                try:
+                    # Read: paced, the newest sample that arrived; on the grid, the tick's.
+                    if paced:
+                        if opts.on_tick is not None:
+                            opts.on_tick(self, tick)
+                        skipped = daq.skip_to_newest()  # act on the newest: behind is an overrun
+                        sample = rig.read(read_timeout)
+                        t_start = clock.now()
+                        cpu_mark = time.thread_time()
+                        # The run's time is the device's: samples skipped are time that passed.
+                        if seq0 is None:
+                            seq0, t0_device = sample.seq, sample.t
+                        t = (sample.seq - seq0) * dt
+                        if t > t_last_tick:         # the run's time is over (samples skipped)
+                            break
+                        # Its sequence numbers and its clock must tell the same time at the rate
+                        # it declared: a device that streams faster (or slower) is refused.
+                        clock_gap = (sample.t - t0_device) - t
+                        if not -clock_tol - 1e-3 * t <= clock_gap <= clock_tol + 1e-3 * t:
+                            raise _clock_disagrees(sample.seq - seq0, t, sample.t - t0_device,
+                                                   opts.rate_hz)
+                        deadline = sample.t + lag       # when it was due in hand
+                        next_deadline = deadline + dt
+                        late = skipped > 0
+                        if late:
+                            self.skipped_samples += skipped
+                    else:
+                        t_start = clock.now()
+                        if realtime:
+                            cpu_mark = time.thread_time()
+                        next_deadline = deadline + dt
+                        late = realtime and t_start > next_deadline
+                        if opts.on_tick is not None:
+                            opts.on_tick(self, tick)
+                        if late:                        # reads the link: inside the fault handling
+                            next_deadline = self._realign(t_start)
+                        sample = rig.read(read_timeout)
+                    period = (t_start - last_tick_start) if last_tick_start is not None else dt
+                    period_err = t_start - deadline
+                    last_tick_start = t_start
+                    # The law and the supervisor.
+                    reading = rig.read_engineering(sample)
+                    bad = sup.check_angle(reading.theta)
+                    if bad is not None:
+                        raise TickInterlock(bad, f"angle {math.degrees(reading.theta):.3f}°")
+                    e = self._e(reading.theta, reading.strains, target)
+                    try:
+                        u = law.step(t, e)
+                        e_a = sup.limit_command(kappa * u)
+                    except Exception as exc:
+                        raise TickInterlock(_CONTROL_EXCEPTION,
+                                            f"{exc.__class__.__name__}: {exc}") from exc
+                    if sup.check_limit_cycle() is not None:
+                        raise TickInterlock(_LIMIT_CYCLE, sup.limit_cycle_detail())
+                    # Write, unless the loop watchdog has expired.
+                    if realtime:
+                        gap = clock.now() - last_write
+                        if gap > wd_s:
+                            raise _unrefreshed(gap, wd_s)
+                    out = rig.command(e_a)
+                except (DAQFault, TickInterlock) as exc:
+                    self._stop_on_fault(t, exc)         # 0 V and disabled in the tick it is seen
+                    break
+                # Timing. Paced by the device, an overrun is a tick that found samples skipped
+                # (the loop fell behind its device); on the host's grid, one that ended past its
+                # next deadline.
+                if realtime:
+                    last_write = clock.now()
+                    compute = last_write - t_start
+                    overrun = late or (not paced and last_write > next_deadline)
+                else:
+                    compute, overrun = 0.0, False
+                t_period_error.append(period_err if realtime else 0.0)
+                t_compute.append(compute)
+                t_overrun.append(1.0 if overrun else 0.0)
+                if wake_sink is not None:
+                    wake_sink.next_wake = next_deadline - spin
+                # Record, then the stops a tick's end can call for.
+                self._record(self._row(tick, t, sample, reading, u=u, out=out, period=period,
+                                       compute=compute, overrun=bool(overrun),
+                                       phase=law.phase_code))
+                if self._record_error is not None:   # the disk filled (or failed): stop, recorded
+                    self._stop_at(t, Interlock.RECORDING_FAILED,
+                                  f"{self._record_error}; the run was stopped")
+                    break
+                wd = sup.check_overrun(bool(overrun))
+                if wd is not None:
+                    self._stop_at(t, wd, f"{sup.consecutive_overruns} consecutive overruns")
+                    break
+            else:
+                tick = n_ticks
+        finally:
+            daq.busy_wait = False
+            check.max_age_s = old_age
+            if wake_sink is not None:
+                wake_sink.next_wake = math.inf
+            old_switch, old_slack = restore
+            sys.setswitchinterval(old_switch)
+            if old_slack is not None:
+                set_timer_slack(old_slack)
+            self._end_safe(tick + 1, sample, reading)
