@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.daq import Sample
+from drivers.sample import Sample
 from drivers.sensors import StrainBridge
 from labrig.errors import BadInput
 
@@ -50,8 +50,10 @@ class BiasMeasurement:
 
     def as_meta(self) -> dict:
         return {"enabled": True, "samples": self.samples, "gauges": list(self.names),
-                "offsets_v": list(self.offsets_v), "previous_offsets_v": list(self.previous_offsets_v),
-                "removed_strain": list(self.removed_strain), "noise_strain": list(self.noise_strain),
+                "offsets_v": list(self.offsets_v),
+                "previous_offsets_v": list(self.previous_offsets_v),
+                "removed_strain": list(self.removed_strain),
+                "noise_strain": list(self.noise_strain),
                 "drift_strain": list(self.drift_strain)}
 
 
@@ -60,7 +62,8 @@ class BiasWindow:
 
     def __init__(self, gauges: list[StrainBridge], n: int, blocks: int = 5) -> None:
         if blocks < 2 or n < 2 * blocks:
-            raise ValueError(f"bias removal needs at least 2 blocks of 2 samples, got {n} samples in {blocks}")
+            raise ValueError(f"bias removal needs at least 2 blocks of 2 samples, got {n} samples "
+                             f"in {blocks}")
         self.gauges = list(gauges)
         self.n, self.blocks = int(n), int(blocks)
         self._idx = [g.channel.index for g in self.gauges]
@@ -82,25 +85,29 @@ class BiasWindow:
         if not self.full:
             raise ValueError(f"bias window holds {self._count} of {self.n} samples")
         v = self._rows
-        scale = np.array([g.c_s_adc for g in self.gauges])            # V per strain at the converter
-        mean = np.array([np.mean(v[:, k]) for k in range(v.shape[1])])    # as zeroed() takes it, bit for bit
+        scale = np.array([g.c_s_adc for g in self.gauges])      # V per strain at the converter
+        # Column by column, as zeroed() takes it: the same means, bit for bit.
+        mean = np.array([np.mean(v[:, k]) for k in range(v.shape[1])])
         previous = np.array([g.offset_v for g in self.gauges])
         blocks = np.array([b.mean(axis=0) for b in np.array_split(v, self.blocks)])
         return BiasMeasurement(
-            names=[g.name for g in self.gauges], offsets_v=mean.tolist(), previous_offsets_v=previous.tolist(),
+            names=[g.name for g in self.gauges], offsets_v=mean.tolist(),
+            previous_offsets_v=previous.tolist(),
             removed_strain=((mean - previous) / scale).tolist(),
             noise_strain=(v.std(axis=0, ddof=1) / np.abs(scale)).tolist(),
             drift_strain=((blocks.max(axis=0) - blocks.min(axis=0)) / np.abs(scale)).tolist(),
             samples=self.n)
 
     def zeroed(self) -> list[StrainBridge]:
-        """The gauges with their zeros at the window's means (OpenBridge if a reading sat at a rail)."""
+        """The gauges with their zeros at the window's means (OpenBridge if a reading sat at a
+        rail)."""
         return [g.zeroed(self._rows[:, k]) for k, g in enumerate(self.gauges)]
 
 
-def remove_bias(rig, window: BiasWindow, bounds, *, source: str, period_s: float, note=None) -> BiasMeasurement:
-    """Measure the window, check the beam was at rest (``bounds``: the rig file's bias_removal), and
-    put the zeros into ``rig.gauges``. ``note(meta)`` is called with the measurement's metadata
+def remove_bias(rig, window: BiasWindow, bounds, *, source: str, period_s: float,
+                note=None) -> BiasMeasurement:
+    """Measure the window, check the beam was at rest (``bounds``: the rig file's bias_removal),
+    and put the zeros into ``rig.gauges``. ``note(meta)`` is called with the measurement's metadata
     before the check, so a refused run records what refused it."""
     m = window.measure()
     if note is not None:
@@ -110,12 +117,14 @@ def remove_bias(rig, window: BiasWindow, bounds, *, source: str, period_s: float
     return m
 
 
-def check_at_rest(m: BiasMeasurement, max_noise: float, max_drift: float, *, source: str, period_s: float) -> None:
+def check_at_rest(m: BiasMeasurement, max_noise: float, max_drift: float, *, source: str,
+                  period_s: float) -> None:
     """Refuse (BadInput, one line) when a gauge's noise or drift says the beam was not at rest."""
     for k, name in enumerate(m.names):
         for what, value, bound, key in (("noise (σ)", m.noise_strain[k], max_noise, "max_noise"),
                                         ("drift", m.drift_strain[k], max_drift, "max_drift")):
             if not value <= bound:           # NaN refuses too
-                raise BadInput(f"bias removal: {name} is not at rest: {what} {value * 1e6:.3g} µε over "
-                               f"{m.samples * period_s:g} s > bias_removal.{key} {bound * 1e6:g} µε of {source}; "
+                raise BadInput(f"bias removal: {name} is not at rest: {what} {value * 1e6:.3g} µε "
+                               f"over {m.samples * period_s:g} s > bias_removal.{key} "
+                               f"{bound * 1e6:g} µε of {source}; "
                                "let the beam settle, or run with --no-bias-removal")

@@ -43,8 +43,8 @@ def decimate(y: np.ndarray, dt: float, rate_hz: float) -> tuple[np.ndarray, floa
     return y[:n].reshape(n // k, k, y.shape[1]).mean(axis=1), dt * k
 
 
-def era(y: np.ndarray, dt: float, *, order: int = 12, rate_hz: float = 50.0, rows: int | None = None,
-        min_mac: float = 0.8) -> list[IdentifiedMode]:
+def era(y: np.ndarray, dt: float, *, order: int = 12, rate_hz: float = 50.0,
+        rows: int | None = None, min_mac: float = 0.8) -> list[IdentifiedMode]:
     """Identified oscillatory modes of a free response ``y`` (samples × channels, sample step dt).
 
     ``order`` is the realization order (2 per mode plus room for noise modes). Returns the modes
@@ -81,8 +81,9 @@ def era(y: np.ndarray, dt: float, *, order: int = 12, rate_hz: float = 50.0, row
     Winv = np.linalg.inv(W)
     q0 = Winv @ x0                               # modal initial amplitudes
     phi = Cm @ W                                 # modal output shapes
-    # Modal time histories predicted by the realization vs those the data support (MAC, Juang–Pappa):
-    # project the data's controllability rows onto each mode and compare with z^k q0.
+    # Modal time histories predicted by the realization vs those the data support (MAC,
+    # Juang–Pappa): project the data's controllability rows onto each mode and compare with
+    # z^k q0.
     Q = Winv @ (sq[:, None] * Vn.T)              # (n, s): identified modal histories
     k = np.arange(s)
     out = []
@@ -98,7 +99,8 @@ def era(y: np.ndarray, dt: float, *, order: int = 12, rate_hz: float = 50.0, row
             continue
         ideal = q0[i] * z[i] ** k
         qi = Q[i]
-        mac = float(abs(np.vdot(qi, ideal)) / (np.linalg.norm(qi) * np.linalg.norm(ideal) + 1e-300))
+        norms = np.linalg.norm(qi) * np.linalg.norm(ideal)
+        mac = float(abs(np.vdot(qi, ideal)) / (norms + 1e-300))
         if mac < min_mac:
             continue
         # Energy of the mode's (pair's) contribution to the outputs over the record.
@@ -109,7 +111,8 @@ def era(y: np.ndarray, dt: float, *, order: int = 12, rate_hz: float = 50.0, row
     return out
 
 
-def dominant(modes: list[IdentifiedMode], k: int = 3, min_energy: float = 1e-3) -> list[IdentifiedMode]:
+def dominant(modes: list[IdentifiedMode], k: int = 3,
+             min_energy: float = 1e-3) -> list[IdentifiedMode]:
     """The ``k`` modes carrying the most energy (at least ``min_energy``), sorted by frequency."""
     top = sorted((md for md in modes if md.energy >= min_energy), key=lambda md: -md.energy)[:k]
     return sorted(top, key=lambda md: md.frequency_hz)

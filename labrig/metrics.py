@@ -1,4 +1,5 @@
-"""Figures of merit of one slew (the `labrig slew` screen): angle error, overshoot, settling, strain."""
+"""Figures of merit of one slew (the `labrig slew` screen): angle error, overshoot, settling,
+strain."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import numpy as np
 
 
 def slew_metrics(t: np.ndarray, angle: np.ndarray, target: float, root_strain: np.ndarray,
-                 command: np.ndarray, dt: float, *, residual_window: float = 1.0, band: float = 0.02) -> dict:
+                 command: np.ndarray, dt: float, *, residual_window: float = 1.0,
+                 band: float = 0.02) -> dict:
     """Metrics from the recorded series (SI in, degrees out where the key says so).
 
     final angle: mean over the last 0.1 s of valid samples · overshoot: the largest excursion past
@@ -19,8 +21,9 @@ def slew_metrics(t: np.ndarray, angle: np.ndarray, target: float, root_strain: n
     ok = np.isfinite(angle)
     t, angle, root_strain, command = t[ok], angle[ok], root_strain[ok], command[ok]
     if t.size == 0:
-        return {"final_angle_deg": math.nan, "final_error_deg": math.nan, "overshoot_deg": math.nan,
-                "settling_time_s": math.nan, "peak_root_strain": math.nan, "residual_rms_root_strain": math.nan,
+        return {"final_angle_deg": math.nan, "final_error_deg": math.nan,
+                "overshoot_deg": math.nan, "settling_time_s": math.nan,
+                "peak_root_strain": math.nan, "residual_rms_root_strain": math.nan,
                 "peak_command_v": 0.0, "peak_command_rate_v_per_s": 0.0, "duration_s": 0.0}
     start = angle[0]
     span = target - start

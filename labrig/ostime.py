@@ -26,7 +26,8 @@ def set_timer_slack(ns: int) -> int | None:
         return None
 
 
-RT_PRIORITY = 50            # SCHED_FIFO priority asked for by --rt (mid-range: above normal work, below the kernel's)
+# SCHED_FIFO priority asked for by --rt (mid-range: above normal work, below the kernel's).
+RT_PRIORITY = 50
 
 
 def set_rt_priority(priority: int = RT_PRIORITY) -> None:
@@ -43,15 +44,16 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
     try:
         import ctypes
 
-        return ctypes.CDLL(None, use_errno=True).prctl(1, int(sig), 0, 0, 0) == 0   # PR_SET_PDEATHSIG
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(1, int(sig), 0, 0, 0) == 0   # PR_SET_PDEATHSIG
     except (OSError, AttributeError, ValueError):
         return False
 
 
 def rt_throttle(root: str = "/proc/sys/kernel") -> tuple[int, int] | None:
     """(sched_rt_runtime_us, sched_rt_period_us) when the kernel throttles real-time tasks — a
-    SCHED_FIFO thread that never sleeps is then taken off its CPU for the difference every period
-    (measured here: ~1 overrun a second with --rt and the whole-period spin) — else None."""
+    SCHED_FIFO thread that never sleeps is then taken off its CPU for the difference every
+    period, an overrun each time under the whole-period spin — else None."""
     try:
         with open(f"{root}/sched_rt_runtime_us") as f:
             runtime = int(f.read())

@@ -38,7 +38,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from drivers.daq import DeviceStatus
 from drivers.faults import (
     DAQFault,
     DeviceFault,
@@ -51,6 +50,7 @@ from drivers.faults import (
     SensorRail,
     StaleSample,
 )
+from drivers.sample import DeviceStatus
 from labrig.errors import ExitCode
 from labrig.strenum import StrEnum
 

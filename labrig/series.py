@@ -1,9 +1,9 @@
 """A growable column of floats, preallocated: the loop's per-tick series (angle, strains, timing).
 
 While armed the loop keeps the garbage collector off. A Python list of floats grows the heap by a
-float object per value, and fresh heap pages each cost a page fault inside some tick (about 2× a
-tick's CPU for the ~3 % of ticks that take one, measured on the simulated rig). A column written
-into a numpy array touched up front allocates nothing per tick.
+float object per value, and each fresh heap page costs a page fault inside some tick, which then
+takes several times its usual CPU (docs/benchmarks.md). A column written into a numpy array
+touched up front allocates nothing per tick.
 """
 
 from __future__ import annotations
