@@ -17,13 +17,18 @@ Used by tests/test_calibration_fuzz.py (a small deterministic budget) and benchm
 large one, with counts per outcome). A mutation is a plain tuple, so a failure prints what was
 done to the file:
 
-* ``("set", path, value)`` / ``("scale", path, factor)`` / ``("drop", path)`` / ``("swap", path, kind)``
-  — a value at ``path`` (a tuple of keys and indices) replaced, scaled, removed, or its type changed;
+* ``("set", path, value)`` / ``("scale", path, factor)`` / ``("drop", path)`` /
+  ``("swap", path, kind)``
+    — a value at ``path`` (a tuple of keys and indices) replaced, scaled, removed, or its type
+  changed;
 * ``("backend", value)`` / ``("rig", value)`` (None: the key removed), ``("dates", days, shift)`` —
-  ``created`` moved ``days`` from now and ``date`` ``shift`` days from its day, ``("device", value)``;
-* ``("duplicate", line, same)`` — a line ``key: value`` given twice (with the same value or another);
+    ``created`` moved ``days`` from now and ``date`` ``shift`` days from its day,
+  ``("device", value)``;
+* ``("duplicate", line, same)`` — a line ``key: value`` given twice (with the same value or
+  another);
 * ``("bomb", levels)`` — a billion-laughs alias tree in ``software:``; ``("nest", depth)`` — a list
-  nested ``depth`` deep in ``software:``; ``("bigint", digits)`` — c_p written with ``digits`` digits;
+    nested ``depth`` deep in ``software:``; ``("bigint", digits)`` — c_p written with ``digits``
+  digits;
 * ``("truncate", at)`` / ``("flip", [(offset, xor), ...])`` — the text cut or its bytes flipped.
 """
 
@@ -45,12 +50,15 @@ from hypothesis import strategies as st
 
 from fuzz_guard import hang_guard as _hang_guard
 
-HANG_S = 30.0        # a show takes milliseconds and a 0.2-s virtual slew well under a second: a hang only
+# a show takes milliseconds and a 0.2-s virtual slew well under a second: a hang only
+HANG_S = 30.0
 RIG = "steel-beam"
-SLEW = ["slew", "--rig", RIG, "--virtual", "--duration", "0.2", "--no-record", "--rerun", "off", "--json",
+SLEW = ["slew", "--rig", RIG, "--virtual", "--duration", "0.2", "--no-record", "--rerun", "off",
+        "--json",
         "--no-bias-removal"]
 SHOW = ["calibrate", "--rig", RIG, "--show", "--json"]
-MAX_LINE = 1200      # one error line, bounded (labrig's own bound is lower; this one says "bounded")
+# one error line, bounded (labrig's own bound is lower; this one says "bounded")
+MAX_LINE = 1200
 
 
 def hang_guard(seconds: float = HANG_S):
@@ -58,7 +66,7 @@ def hang_guard(seconds: float = HANG_S):
     return _hang_guard(seconds)
 
 
-# ---- the file mutated -----------------------------------------------------------------------------
+# ---- the file mutated --------------------------------------------------------------------------
 
 def make_base() -> dict:
     """A calibration of the simulated steel beam as ``labrig calibrate --yes`` makes it (fewest
@@ -82,19 +90,24 @@ def truth() -> dict:
     from labrig import config
 
     cfg = config.load(RIG)
-    return {"c_p": cfg.sim["true_c_p"], "c_s": list(cfg.sim["true_c_s"]), "range_v": cfg.signal_chain.adc_range,
+    return {"c_p": cfg.sim["true_c_p"], "c_s": list(cfg.sim["true_c_s"]),
+            "range_v": cfg.signal_chain.adc_range,
             "n_gauges": cfg.n_gauges}
 
 
 NUMERIC_PATHS = ([("result", k) for k in ("c_p", "c_p_se", "pot_e0_v")]
                  + [("result", k, i) for k in ("c_s", "c_s_se") for i in range(3)]
-                 + [("result", k, i) for k in ("offsets_v", "offsets_se_v", "noise_v") for i in range(4)]
+                 + [("result", k, i) for k in ("offsets_v", "offsets_se_v", "noise_v")
+                    for i in range(4)]
                  + [("format",), ("angle", "hysteresis_rad"), ("angle", "nonlinearity_percent"),
                     ("strain", 0, "spec_diff_percent")])
 STRUCT_PATHS = [("result",), ("result", "c_s"), ("result", "offsets_v"), ("result", "sources"),
-                ("result", "sources", "c_p"), ("angle",), ("strain",), ("zero",), ("software",), ("method",),
-                ("date",), ("created",), ("rig",), ("backend",), ("result", "noise_v"), ("angle", "points")]
-EXTREMES = (0, -0.0, 1, -1, 1e-300, -1e-300, 1e300, 1e308, -1e308, math.nan, math.inf, -math.inf, 2**63, 10**30,
+                ("result", "sources", "c_p"), ("angle",), ("strain",), ("zero",), ("software",),
+                ("method",),
+                ("date",), ("created",), ("rig",), ("backend",), ("result", "noise_v"), ("angle",
+                                                                                         "points")]
+EXTREMES = (0, -0.0, 1, -1, 1e-300, -1e-300, 1e300, 1e308, -1e308, math.nan, math.inf, -math.inf,
+            2**63, 10**30,
             "", "x", "nan", "1:30", "yes", True, False, None, [], {}, [1.0, 2.0])
 FACTORS = (1e-6, 0.3, 0.5, 0.79, 0.9, 1.1, 1.26, 2.0, 3.0, 100.0, -1.0)
 BACKENDS = ("sim", "emulator", "serial", "can", "", "SIM", None)
@@ -103,8 +116,10 @@ RIGS = (RIG, "solar-panel", "", "steel-beam ", "/etc/passwd", "STEEL-BEAM", None
 
 @st.composite
 def mutation(draw):
-    kind = draw(st.sampled_from(("set", "set", "scale", "scale", "drop", "swap", "backend", "rig", "dates",
-                                 "dates", "device", "duplicate", "bomb", "nest", "bigint", "truncate", "flip")))
+    kind = draw(st.sampled_from(("set", "set", "scale", "scale", "drop", "swap", "backend", "rig",
+                                 "dates",
+                                 "dates", "device", "duplicate", "bomb", "nest", "bigint",
+                                 "truncate", "flip")))
     if kind == "set":
         return ("set", draw(st.sampled_from(NUMERIC_PATHS)), draw(st.sampled_from(EXTREMES)))
     if kind == "scale":
@@ -119,12 +134,14 @@ def mutation(draw):
     if kind == "rig":
         return ("rig", draw(st.sampled_from(RIGS)))
     if kind == "dates":
-        return ("dates", draw(st.sampled_from((-400, -31, -29, -1, -0.01, 0.1, 2, 400))), draw(st.sampled_from(
+        return ("dates", draw(st.sampled_from((-400, -31, -29, -1, -0.01, 0.1, 2, 400))),
+                draw(st.sampled_from(
             (0, 0, 1, -1, 365))))
     if kind == "device":
         return ("device", draw(st.sampled_from((
             None, {"name": "labrig emulator", "rig": RIG, "emulated": True, "protocol": 2},
-            {"name": "µC", "rig": RIG, "emulated": False}, {"name": "x", "rig": "solar-panel", "emulated": True},
+            {"name": "µC", "rig": RIG, "emulated": False}, {"name": "x", "rig": "solar-panel",
+                                                            "emulated": True},
             {"name": "x", "rig": RIG, "emulated": "yes"}, {"rig": RIG}, "hardware"))))
     if kind == "duplicate":
         return ("duplicate", draw(st.integers(0, 400)), draw(st.booleans()))
@@ -136,7 +153,8 @@ def mutation(draw):
         return ("bigint", draw(st.sampled_from((40, 400, 4301, 20_000))))
     if kind == "truncate":
         return ("truncate", draw(st.integers(0, 1 << 16)))
-    return ("flip", draw(st.lists(st.tuples(st.integers(0, 1 << 16), st.integers(1, 255)), min_size=1, max_size=4)))
+    return ("flip", draw(st.lists(st.tuples(st.integers(0, 1 << 16), st.integers(1, 255)),
+                                  min_size=1, max_size=4)))
 
 
 def mutations():
@@ -163,12 +181,14 @@ def _walk(doc: Any, path: tuple) -> tuple[Any, Any] | None:
 
 
 def _swap(value: Any, kind: str) -> Any:
-    return {"str": str(value), "list": [value], "map": {"v": value}, "null": None, "bool": True}[kind]
+    return {"str": str(value), "list": [value], "map": {"v": value}, "null": None,
+            "bool": True}[kind]
 
 
 def apply(muts: list[tuple], base: dict) -> tuple[str, dict | None, set[str]]:
     """The mutated file's text, its document as this harness built it (None once the text itself
-    was cut or flipped), and the text-level flags that make it unusable ("duplicate", "bomb", ...)."""
+    was cut or flipped), and the text-level flags that make it unusable ("duplicate", "bomb",
+    ...)."""
     doc = copy.deepcopy(base)
     for m in (m for m in muts if m[0] not in _TEXT_KINDS):
         kind = m[0]
@@ -224,7 +244,8 @@ def _text_mutation(text: str, m: tuple) -> tuple[str, set[str]]:
         tree[0] = "  " + tree[0]
         return _replace_section(text, "software", "software:\n" + "\n".join(tree)), {"bomb"}
     if kind == "nest":
-        return _replace_section(text, "software", "software: {deep: " + "[" * m[1] + "]" * m[1] + "}"), {"nest"}
+        return _replace_section(text, "software",
+                                "software: {deep: " + "[" * m[1] + "]" * m[1] + "}"), {"nest"}
     if kind == "bigint":
         out = [f"  c_p: {'1' * m[1]}" if ln.startswith("  c_p:") else ln for ln in lines]
         return "\n".join(out) + "\n", {"bigint"}
@@ -244,7 +265,8 @@ def _whole_key_lines(lines: list[str]) -> list[int]:
     for i, ln in enumerate(lines):
         opens = ln.count("[") + ln.count("{") - ln.count("]") - ln.count("}")
         whole = (depth == 0 and opens == 0 and ": " in ln and not ln.lstrip().startswith("-")
-                 and not ln.rstrip().endswith((":", "\\")) and ln.count('"') % 2 == 0 and ln.count("'") % 2 == 0)
+                 and not ln.rstrip().endswith((":", "\\")) and ln.count('"') % 2 == 0
+                 and ln.count("'") % 2 == 0)
         if whole and (i + 1 == len(lines) or len(lines[i + 1]) - len(lines[i + 1].lstrip())
                       <= len(ln) - len(ln.lstrip()) or lines[i + 1].lstrip().startswith("- ")):
             out.append(i)
@@ -253,7 +275,8 @@ def _whole_key_lines(lines: list[str]) -> list[int]:
 
 
 def _replace_section(text: str, key: str, block: str) -> str:
-    """``text`` with the top-level section ``key`` (its line and the indented lines under it) replaced."""
+    """``text`` with the top-level section ``key`` (its line and the indented lines under it)
+    replaced."""
     out, skipping, done = [], False, False
     for ln in text.splitlines():
         if ln.startswith(f"{key}:"):
@@ -269,7 +292,7 @@ def _replace_section(text: str, key: str, block: str) -> str:
     return "\n".join(out) + "\n"
 
 
-# ---- the oracle ---------------------------------------------------------------------------------------
+# ---- the oracle --------------------------------------------------------------------------------
 
 def _real(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
@@ -311,7 +334,8 @@ def must_refuse(doc: dict | None, flags: set[str], t: dict, now: dt.datetime) ->
     if not (isinstance(c_s, list) and len(c_s) == t["n_gauges"] and all(_real(c) for c in c_s)
             and all(tc / 2 <= c <= 2 * tc for c, tc in zip(c_s, t["c_s"]))):
         return "c_s"
-    if not (isinstance(offs, list) and len(offs) == 1 + t["n_gauges"] and all(_real(o) for o in offs)
+    if not (isinstance(offs, list) and len(offs) == 1 + t["n_gauges"]
+            and all(_real(o) for o in offs)
             and all(abs(o) <= t["range_v"] / 2 for o in offs)):
         return "offsets"
     if "pot_e0_v" in r and not (_real(r["pot_e0_v"]) and abs(r["pot_e0_v"]) <= t["range_v"] / 2):
@@ -325,7 +349,8 @@ def must_refuse(doc: dict | None, flags: set[str], t: dict, now: dt.datetime) ->
     return None
 
 
-def must_not_arm(doc: dict | None, flags: set[str], t: dict, now: dt.datetime, max_age_days: float) -> str | None:
+def must_not_arm(doc: dict | None, flags: set[str], t: dict, now: dt.datetime,
+                 max_age_days: float) -> str | None:
     """Why the simulated slew must refuse the file (None: it may arm with it)."""
     why = must_refuse(doc, flags, t, now)
     if why is not None or doc is None:
@@ -343,16 +368,20 @@ def _sane(shown: dict, t: dict, now: dt.datetime, muts: list) -> None:
     """What a calibration that was shown (or used) must be, read from ``--show --json``."""
     assert shown["rig"] == RIG, muts
     assert len(shown["c_s"]) == t["n_gauges"] and len(shown["offsets_v"]) == 1 + t["n_gauges"], muts
-    assert _real(shown["c_p"]) and t["c_p"] / 2 <= shown["c_p"] <= 2 * t["c_p"], (muts, shown["c_p"])
-    assert all(_real(c) and tc / 2 <= c <= 2 * tc for c, tc in zip(shown["c_s"], t["c_s"])), (muts, shown["c_s"])
-    volts = [*shown["offsets_v"]] + ([shown["pot_e0_v"]] if shown.get("pot_e0_v") is not None else [])
+    assert _real(shown["c_p"]) and t["c_p"] / 2 <= shown["c_p"] <= 2 * t["c_p"], (muts,
+                                                                                  shown["c_p"])
+    assert all(_real(c) and tc / 2 <= c <= 2 * tc
+               for c, tc in zip(shown["c_s"], t["c_s"])), (muts, shown["c_s"])
+    e0 = shown.get("pot_e0_v")
+    volts = [*shown["offsets_v"]] + ([e0] if e0 is not None else [])
     assert all(_real(v) and abs(v) <= t["range_v"] / 2 for v in volts), (muts, volts)
     created = dt.datetime.fromisoformat(shown["created"])
     created = created if created.tzinfo else created.replace(tzinfo=dt.timezone.utc)
-    assert created <= now + dt.timedelta(days=1) and created.date().isoformat() == shown["date"], muts
+    assert created <= now + dt.timedelta(days=1), muts
+    assert created.date().isoformat() == shown["date"], muts
 
 
-# ---- the promise ---------------------------------------------------------------------------------------
+# ---- the promise -------------------------------------------------------------------------------
 
 def _call(argv: list[str]) -> tuple[int, str, str, float]:
     from labrig.cli import main
@@ -483,7 +512,8 @@ def check_example(muts: list[tuple]) -> str:
     if not _state:
         import tempfile
 
-        _state.update(base=make_base(), truth=truth(), work=Path(tempfile.mkdtemp(prefix="labrig-calfuzz-")))
+        _state.update(base=make_base(), truth=truth(),
+                      work=Path(tempfile.mkdtemp(prefix="labrig-calfuzz-")))
     return check(muts, _state["base"], _state["truth"], _state["work"])
 
 

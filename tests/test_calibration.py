@@ -42,7 +42,8 @@ def cfg():
 def _calibrate(cfg, sim, setter_kw=None, **opts):
     rig = build_rig(cfg, sim_options=sim)
     with rig:
-        return cc.calibrate(rig, SimFixtureSetter(rig, **(setter_kw or {})), cc.CalOptions(**opts)), rig
+        setter = SimFixtureSetter(rig, **(setter_kw or {}))
+        return cc.calibrate(rig, setter, cc.CalOptions(**opts)), rig
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +66,8 @@ def test_c_p_and_c_s_recovered(full):
 
 
 def test_offsets_within_two_sigma_of_the_noise(cfg):
-    sim = _sim(cfg, drift=[0.0])        # the slow drift moves the true offset itself; here it stands still
+    # the slow drift moves the true offset itself; here it stands still
+    sim = _sim(cfg, drift=[0.0])
     doc, _ = _calibrate(cfg, sim, sensors="zero")
     r = doc["result"]
     for got, true, sigma, noise in zip(r["offsets_v"], sim["offsets"], r["noise_v"], sim["noise"]):
@@ -92,7 +94,8 @@ def test_no_hysteresis_without_backlash(cfg):
 
 def test_a_wrongly_set_angle_is_caught_by_the_residual_check(cfg):
     with pytest.raises(C.CalibrationRejected, match=r"residual .* at the point 'hub at 12\.750°"):
-        _calibrate(cfg, _sim(cfg), setter_kw={"wrong": {2: math.radians(0.25)}}, sensors="angle", samples=50)
+        _calibrate(cfg, _sim(cfg), setter_kw={"wrong": {2: math.radians(0.25)}}, sensors="angle",
+                   samples=50)
 
 
 def test_a_wrongly_set_load_is_caught(cfg):
@@ -120,7 +123,7 @@ def test_too_few_angles_refused():
         C.angle_points(0.0, 1.0, 4)
 
 
-# ---- files -----------------------------------------------------------------------------------------
+# ---- files -------------------------------------------------------------------------------------
 
 def test_file_round_trip_and_newest_valid(full, cfg, tmp_path):
     path = cc.write(cfg, full, cc.CalOptions(directory=tmp_path))
@@ -140,13 +143,16 @@ def test_stale_or_missing_calibration(full, cfg, tmp_path):
     assert got is None and "no valid calibration" in warn and "nominal" in warn
     got, warn = cc.newest_valid(cfg, "can", tmp_path)
     assert got is None and "before arming hardware" in warn
-    cc.write(cfg, dict(full, backend="serial"), cc.CalOptions(directory=tmp_path))   # made on hardware
-    later = dt.datetime.fromisoformat(full["created"]) + dt.timedelta(days=cfg.calibration.max_age_days + 1)
+    # made on hardware
+    cc.write(cfg, dict(full, backend="serial"), cc.CalOptions(directory=tmp_path))
+    later = (dt.datetime.fromisoformat(full["created"])
+             + dt.timedelta(days=cfg.calibration.max_age_days + 1))
     got, warn = cc.newest_valid(cfg, "can", tmp_path, now=later)
     assert got is None and "stale" in warn
 
 
-def test_a_calibration_of_the_simulated_rig_never_arms_hardware_nor_the_reverse(full, cfg, tmp_path):
+def test_a_calibration_of_the_simulated_rig_never_arms_hardware_nor_the_reverse(full, cfg,
+                                                                                 tmp_path):
     path = cc.write(cfg, full, cc.CalOptions(directory=tmp_path))      # backend "sim"
     for backend in ("sim", "emulator"):
         got, warn = cc.newest_valid(cfg, backend, tmp_path)
@@ -231,10 +237,11 @@ def test_failed_write_leaves_the_previous_file_untouched(full, cfg, tmp_path, mo
     assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]
 
 
-# ---- the command -------------------------------------------------------------------------------------
+# ---- the command -------------------------------------------------------------------------------
 
 def test_cli_json_then_show(tmp_path, capsys):
-    code = main(["calibrate", "--rig", "steel-beam", "--yes", "--dir", str(tmp_path), "--json", "--samples", "50"])
+    code = main(["calibrate", "--rig", "steel-beam", "--yes", "--dir", str(tmp_path), "--json",
+                 "--samples", "50"])
     out, err = capsys.readouterr()
     assert code == 0, err
     obj = json.loads(out)
@@ -253,11 +260,14 @@ def test_cli_json_then_show(tmp_path, capsys):
 
 
 def test_cli_refusals(tmp_path, capsys):
-    assert main(["calibrate", "--rig", "steel-beam", "--yes", "--points", "4", "--dir", str(tmp_path)]) == 2
+    assert main(["calibrate", "--rig", "steel-beam", "--yes", "--points", "4", "--dir",
+                 str(tmp_path)]) == 2
     assert "--points must be >= 5" in capsys.readouterr().err
-    assert main(["calibrate", "--rig", "steel-beam", "--dir", str(tmp_path)]) == 2     # stdin is not a tty
+    # stdin is not a tty
+    assert main(["calibrate", "--rig", "steel-beam", "--dir", str(tmp_path)]) == 2
     assert "--yes" in capsys.readouterr().err
-    assert main(["calibrate", "--rig", "steel-beam", "--yes", "--sensor", "angle", "--points", "5", "--samples", "100",
+    assert main(["calibrate", "--rig", "steel-beam", "--yes", "--sensor", "angle", "--points", "5",
+                 "--samples", "100",
                     "--dir", str(tmp_path), "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
     assert obj["sources"]["c_s"] == "nominal"       # a partial run keeps what it did not measure
@@ -267,11 +277,12 @@ def test_cli_refusals(tmp_path, capsys):
 def test_calibration_package_imports_only_drivers():
     code = ("import sys, calibration, calibration.results, calibration.sampling; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('labrig',)))")
-    out = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True,
+                         check=True)
     assert out.stdout.strip() == "[]"
 
 
-# ---- the slew uses it -----------------------------------------------------------------------------
+# ---- the slew uses it --------------------------------------------------------------------------
 
 def _slew(cfg, sim, cal):
     from labrig.control import design
@@ -287,20 +298,23 @@ def _slew(cfg, sim, cal):
         if tr.t > duration - 1.0:
             last.append(tr.theta)
 
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, duration=duration, record_root=None,
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, duration=duration,
+                       record_root=None,
                        install_signals=False, calibration=cal, on_tick=hook,
                        law=LawOptions(gains="paper", feedback="angle"))
     result = SlewLoop(rig, design(cfg), opts).run()
     assert result.exit_code == 0, result.exit_status
     assert not any("no calibration" in w for w in result.warnings)
-    # the hub rattles inside the gear backlash (±0.1°) while the beam rings: judge the mean over the last second
+    # the hub rattles inside the gear backlash (±0.1°) while the beam rings: judge the mean over
+    # the last second
     return math.degrees(float(np.mean(last)) - cfg.controller.slew_angle)
 
 
 def test_slew_with_stale_calibration_misses_then_lands_after_calibrate(full, cfg):
     sim = _sim(cfg)
     stale = copy.deepcopy(full)
-    stale["result"].update(c_p=cfg.signal_chain.c_p, c_s=list(cfg.signal_chain.c_s))   # an old, wrong c_p
+    # an old, wrong c_p
+    stale["result"].update(c_p=cfg.signal_chain.c_p, c_s=list(cfg.signal_chain.c_s))
     miss = _slew(cfg, sim, stale)
     assert abs(miss) > 1.0
     landed = _slew(cfg, sim, full)

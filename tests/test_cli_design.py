@@ -7,7 +7,8 @@ import pytest
 
 from labrig.cli import main
 
-KEYS = {"rig", "A", "B", "C", "Q", "R", "P_ss", "K", "g_ss", "open_loop_modes", "closed_loop_modes", "paper"}
+KEYS = {"rig", "A", "B", "C", "Q", "R", "P_ss", "K", "g_ss", "open_loop_modes", "closed_loop_modes",
+        "paper"}
 
 
 @pytest.mark.parametrize("rig", ["steel-beam", "solar-panel"])
@@ -28,14 +29,17 @@ def test_design_json_has_the_documented_keys_and_consistent_numbers(rig, capsys)
 def test_design_screen_and_options(capsys):
     assert main(["design", "--rig", "solar-panel", "--feedback", "angle", "--torque-shaping"]) == 0
     screen = capsys.readouterr().out
-    assert "g_ss1" in screen and "-43.48" in screen and "Torque shaping" in screen and "-6.500" in screen
-    assert main(["design", "--rig", "solar-panel", "--feedback", "angle", "--no-velocity-gains", "--json"]) == 0
+    assert "g_ss1" in screen and "-43.48" in screen and "Torque shaping" in screen
+    assert "-6.500" in screen
+    assert main(["design", "--rig", "solar-panel", "--feedback", "angle", "--no-velocity-gains",
+                 "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["feedback"] == "angle" and out["g_retained"][1:] == [0.0] * 7
     # The panel's rig file keeps the rate gains: angle feedback is then the angle and its rate.
     assert main(["design", "--rig", "solar-panel", "--feedback", "angle", "--json"]) == 0
     g = json.loads(capsys.readouterr().out)["g_retained"]
-    assert g[0] == pytest.approx(-43.48, abs=0.01) and g[4] < 0 and g[1:4] == [0.0] * 3 and g[5:] == [0.0] * 3
+    assert (g[0] == pytest.approx(-43.48, abs=0.01) and g[4] < 0 and g[1:4] == [0.0] * 3
+            and g[5:] == [0.0] * 3)
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -62,10 +66,12 @@ def test_design_marks_the_unstable_mode_in_text_and_json(capsys):
     grow = [x for x in lam if x.real > 0 and x.imag > 0]
     assert len(grow) == 1
     f, z = abs(grow[0]) / (2 * np.pi), -100 * grow[0].real / abs(grow[0])
-    assert out["unstable"] == [{"feedback": "angle+root", "gains": "labrig", "frequency_hz": pytest.approx(f),
+    assert out["unstable"] == [{"feedback": "angle+root", "gains": "labrig",
+                                "frequency_hz": pytest.approx(f),
                                 "damping_percent": pytest.approx(z)}]
     modes = out["comparison"]["angle+root"]["labrig"]
-    assert [m.get("stable", True) for m in modes] == [m["damping_percent"] >= 0 for m in modes] == [True, True, False]
+    assert ([m.get("stable", True) for m in modes] == [m["damping_percent"] >= 0 for m in modes]
+            == [True, True, False])
     for fb in ("angle", "all"):                   # the stable loops keep exactly their old keys
         for m in out["comparison"][fb]["labrig"] + out["comparison"][fb]["paper_gains_on_model"]:
             assert set(m) == {"frequency_hz", "damping_percent"}
@@ -74,7 +80,8 @@ def test_design_marks_the_unstable_mode_in_text_and_json(capsys):
     marked = [line for line in screen if line.rstrip().endswith("UNSTABLE (labrig design)")]
     assert len(marked) == 1 and f"{f:6.3f} Hz {z:5.2f} %" in marked[0]
     assert any("UNSTABLE closed loops" in line for line in screen)
-    assert any(line.strip() == f"angle+root feedback with labrig's design gains: {f:.3f} Hz at {z:.2f} %"
+    assert any(line.strip() == f"angle+root feedback with labrig's design gains: {f:.3f} Hz at "
+                               f"{z:.2f} %"
                for line in screen)
 
 
@@ -86,7 +93,8 @@ def test_design_of_a_stable_rig_says_so_and_marks_nothing(capsys):
     assert "UNSTABLE" not in screen and "every closed loop above is stable" in screen
 
 
-def test_an_unstable_mode_beyond_the_matched_rows_gets_a_row_and_tiny_damping_is_not_printed_as_zero(capsys):
+def test_an_unstable_mode_beyond_the_matched_rows_gets_a_row_and_tiny_damping_is_not_printed_as_zero(  # noqa: E501
+        capsys):
     # On the undamped steel-beam model, torque shaping with angle + root feedback leaves the first
     # mode with a damping of about −0.001 % (growth over hours, but growth).
     assert main(["design", "--rig", "steel-beam", "--torque-shaping", "--json"]) == 0
@@ -96,4 +104,5 @@ def test_an_unstable_mode_beyond_the_matched_rows_gets_a_row_and_tiny_damping_is
     assert main(["design", "--rig", "steel-beam", "--torque-shaping"]) == 0
     screen = capsys.readouterr().out
     row = [line for line in screen.splitlines() if "UNSTABLE (labrig design)" in line]
-    assert len(row) == 1 and f"{bad[0]['damping_percent']:.2g} %" in row[0] and "-0.00 %" not in row[0]
+    assert (len(row) == 1 and f"{bad[0]['damping_percent']:.2g} %" in row[0]
+            and "-0.00 %" not in row[0])

@@ -1,4 +1,5 @@
-"""`labrig slew` on the command line: the JSON object, the screen, and bad input (exit 2, one line)."""
+"""`labrig slew` on the command line: the JSON object, the screen, and bad input (exit 2, one
+line)."""
 
 import json
 import sys
@@ -9,28 +10,34 @@ from labrig.cli import main
 from labrig.record import load
 
 KEYS = {"target_deg", "final_angle_deg", "overshoot_deg", "settling_time_s", "peak_root_strain",
-        "residual_rms_root_strain", "peak_command_v", "interlocks", "exit_status", "loop", "record_dir"}
+        "residual_rms_root_strain", "peak_command_v", "interlocks", "exit_status", "loop",
+        "record_dir"}
 
 
 def test_slew_json_and_recording(tmp_path, capsys):
-    code = main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "2", "--record", str(tmp_path), "--json"])
+    code = main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "2", "--record",
+                 str(tmp_path), "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and KEYS <= set(out)
     assert set(out["loop"]) >= {"ticks", "overruns", "period_error_us"}
     assert set(out["loop"]["period_error_us"]) == {"p50", "p99", "max"}
     assert out["loop"]["ticks"] == 2000 and out["target_deg"] == pytest.approx(45.0, abs=1e-4)
     run = load(out["record_dir"])
-    assert run.meta["exit_status"] == "ok" and run.n_rows == 2001      # every tick + the final 0 V row
+    # every tick + the final 0 V row
+    assert run.meta["exit_status"] == "ok" and run.n_rows == 2001
     assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
 
 
 def test_slew_screen(tmp_path, capsys):
-    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "1", "--no-record", "--deg", "20"]) == 0
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "1", "--no-record",
+                 "--deg", "20"]) == 0
     cap = capsys.readouterr()
-    for word in ("final angle", "overshoot", "settling", "peak root strain", "residual vibration", "peak |e_a|",
+    for word in ("final angle", "overshoot", "settling", "peak root strain", "residual vibration",
+                 "peak |e_a|",
                  "interlocks", "period error"):
         assert word in cap.out
-    assert "nominal constants" in cap.err            # the simulated rig runs uncalibrated, with a warning
+    # the simulated rig runs uncalibrated, with a warning
+    assert "nominal constants" in cap.err
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -41,11 +48,15 @@ def test_slew_screen(tmp_path, capsys):
     (["slew", "--deg", "nan"], "--deg must be a finite angle, got nan"),
     (["slew", "--time", "0"], "--time must be > 0, got 0.0"),
     (["slew", "--time", "0.1"], "--time must be longer than controller.terminal_freeze"),
-    (["slew", "--backend", "can"], "backend 'can' is not available (available: sim, emulator, serial)"),
+    (["slew", "--backend", "can"],
+     "backend 'can' is not available (available: sim, emulator, serial)"),
     (["slew", "--rig", "nope"], "no such rig"),
-    (["slew", "--rig", "steel-beam", "--deg", "80", "--virtual", "--no-record"], "outside the soft limits"),
-    (["slew", "--time-varying", "--torque-shaping", "--virtual", "--no-record"], "cannot be combined"),
-    (["slew", "--gains", "paper", "--time-varying", "--virtual", "--no-record"], "needs the design's gains"),
+    (["slew", "--rig", "steel-beam", "--deg", "80", "--virtual", "--no-record"],
+     "outside the soft limits"),
+    (["slew", "--time-varying", "--torque-shaping", "--virtual", "--no-record"],
+     "cannot be combined"),
+    (["slew", "--gains", "paper", "--time-varying", "--virtual", "--no-record"],
+     "needs the design's gains"),
     (["slew", "--overrun-limit", "0"], "--overrun-limit must be >= 1"),
 ])
 def test_bad_slew_arguments_exit_2_with_one_line(argv, needle, capsys):
@@ -57,7 +68,8 @@ def test_bad_slew_arguments_exit_2_with_one_line(argv, needle, capsys):
 
 def test_slew_streams_to_an_rrd_file_and_view_replays_it(tmp_path, capsys):
     rrd = tmp_path / "live.rrd"
-    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "1", "--record", str(tmp_path / "runs"),
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "1", "--record",
+                 str(tmp_path / "runs"),
                  "--rerun", f"save={rrd}", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["stream_drops"] == 0 and rrd.stat().st_size > 0
@@ -72,7 +84,8 @@ def test_slew_streams_to_an_rrd_file_and_view_replays_it(tmp_path, capsys):
 def test_spin_option_sets_the_pacing_and_bad_values_are_one_line_exit_2(capsys, tmp_path):
     from rig_helpers import loose_rig_file  # a busy machine's stalls are not this test's matter
 
-    code = main(["slew", "--rig", str(loose_rig_file(tmp_path)), "--spin", "full", "--duration", "0.2",
+    code = main(["slew", "--rig", str(loose_rig_file(tmp_path)), "--spin", "full", "--duration",
+                 "0.2",
                  "--no-record", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["loop"]["spin_s"] == pytest.approx(1e-3) and out["loop"]["realtime"]
@@ -124,7 +137,8 @@ def _one_line(err: str) -> str:
 
 @pytest.mark.parametrize("case", ["proc", "file", "under_file"])
 @pytest.mark.parametrize("as_json", [False, True])
-def test_a_bad_recording_root_is_one_line_exit_2_before_anything_is_built(tmp_path, monkeypatch, capsys, case,
+def test_a_bad_recording_root_is_one_line_exit_2_before_anything_is_built(tmp_path, monkeypatch,
+                                                                          capsys, case,
                                                                           as_json):
     afile = tmp_path / "afile"
     afile.write_text("")
@@ -134,10 +148,12 @@ def test_a_bad_recording_root_is_one_line_exit_2_before_anything_is_built(tmp_pa
     if case == "proc" and not sys.platform.startswith("linux"):
         pytest.skip("/proc is Linux's")
     _no_rig(monkeypatch)
-    argv = ["slew", "--virtual", "--record", root, "--rerun", "off"] + (["--json"] if as_json else [])
+    argv = (["slew", "--virtual", "--record", root, "--rerun", "off"]
+            + (["--json"] if as_json else []))
     assert main(argv) == 2
     cap = capsys.readouterr()
-    assert cap.out == ""                                  # nothing half-printed, with --json or without
+    # nothing half-printed, with --json or without
+    assert cap.out == ""
     line = _one_line(cap.err)
     assert f"--record {root}: " in line and why in line
 
@@ -151,7 +167,8 @@ def _busy_port():
     return s, s.getsockname()[1]
 
 
-def test_what_the_live_view_needs_is_checked_before_anything_is_built(tmp_path, monkeypatch, capsys):
+def test_what_the_live_view_needs_is_checked_before_anything_is_built(tmp_path, monkeypatch,
+                                                                      capsys):
     _no_rig(monkeypatch)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -159,10 +176,12 @@ def test_what_the_live_view_needs_is_checked_before_anything_is_built(tmp_path, 
     holder, port = _busy_port()
     with holder:
         cases = [
-            (["--rerun", "save=/nonexistent/x.rrd"], "--rerun save /nonexistent/x.rrd: the directory /nonexistent "
+            (["--rerun", "save=/nonexistent/x.rrd"],
+             "--rerun save /nonexistent/x.rrd: the directory /nonexistent "
                                                       "does not exist"),
             (["--rerun", f"save={tmp_path}"], "is a directory, not a file"),
-            (["--rerun", f"serve={port}"], f"--rerun serve={port}: cannot listen on 127.0.0.1:{port}: "
+            (["--rerun", f"serve={port}"],
+             f"--rerun serve={port}: cannot listen on 127.0.0.1:{port}: "
                                            "Address already in use"),
             (["--rerun", "serve=99999"], "needs a port number"),
         ]
@@ -175,7 +194,8 @@ def test_what_the_live_view_needs_is_checked_before_anything_is_built(tmp_path, 
     assert list(tmp_path.iterdir()) == []                  # the probes left nothing behind
 
 
-def test_a_virtual_run_never_waits_for_a_viewer_it_is_replayed_afterwards(tmp_path, monkeypatch, capsys):
+def test_a_virtual_run_never_waits_for_a_viewer_it_is_replayed_afterwards(tmp_path, monkeypatch,
+                                                                          capsys):
     # With a display (here only pretended), spawn is the default sink. A virtual run is sent to the
     # viewer from its recording by `labrig view` in a process of its own, started after the run:
     # no live stream (no viewer waited for), one detached command.
@@ -193,17 +213,20 @@ def test_a_virtual_run_never_waits_for_a_viewer_it_is_replayed_afterwards(tmp_pa
             started.append((argv, kw))
 
     def no_stream(*a, **k):
-        raise AssertionError("a virtual run with a recording streamed live (and would wait for the viewer)")
+        raise AssertionError("a virtual run with a recording streamed live (and would wait for the "
+                             "viewer)")
 
     monkeypatch.setattr(labrig.replay.subprocess, "Popen", FakePopen)
     monkeypatch.setattr(labrig.live, "build_stream", no_stream)
-    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.3", "--record", str(tmp_path / "runs"),
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.3", "--record",
+                 str(tmp_path / "runs"),
                  "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(started) == 1
     argv, kw = started[0]
     assert argv == [sys.executable, "-m", "labrig.cli", "view", out["record_dir"]]
-    assert kw["start_new_session"] and kw["stdin"] == kw["stdout"] == kw["stderr"] == subprocess.DEVNULL
+    assert kw["start_new_session"]
+    assert kw["stdin"] == kw["stdout"] == kw["stderr"] == subprocess.DEVNULL
     # the command is a working `labrig view` of that run (here into a file: there is no display)
     monkeypatch.undo()
     rrd = tmp_path / "replay.rrd"
@@ -221,15 +244,18 @@ def test_a_virtual_run_without_a_recording_streams_live(tmp_path, monkeypatch, c
     asked = []
     monkeypatch.setattr(labrig.live, "build_stream", lambda spec, *a, **k: asked.append(spec))
     monkeypatch.setattr(labrig.replay, "replay_detached", lambda d: asked.append(("replay", d)))
-    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.2", "--no-record", "--json"]) == 0
-    assert asked == [None]                                 # the default sink (spawn), streamed; no replay
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.2", "--no-record",
+                 "--json"]) == 0
+    # the default sink (spawn), streamed; no replay
+    assert asked == [None]
 
 
 def test_emulate_spin_is_milliseconds_like_slews(monkeypatch, capsys):
     from labrig.sim import emulator
 
     got = []
-    monkeypatch.setattr(emulator, "serve_on_new_pty", lambda rig, seed=None, spin_s=None: got.append(spin_s) or 0)
+    monkeypatch.setattr(emulator, "serve_on_new_pty", lambda rig, seed=None,
+                        spin_s=None: got.append(spin_s) or 0)
     assert main(["emulate", "--spin", "0.2"]) == 0
     assert main(["emulate"]) == 0
     assert got == [pytest.approx(2e-4), emulator.SPIN_S]
@@ -258,5 +284,6 @@ def test_feedback_is_explained_in_the_help(command, capsys):
     i = text.rindex("--feedback {angle,angle+root,all}")      # the options list, after the usage
     help_text = text[i:i + 400]
     for words in ("angle, the hub angle alone", "angle+root, the angle and the root strain gauge",
-                  "all, the angle and every strain gauge", "default: the rig file's controller.feedback"):
+                  "all, the angle and every strain gauge",
+                  "default: the rig file's controller.feedback"):
         assert words in help_text, words

@@ -46,7 +46,8 @@ def test_plain_json_would_have_written_nan_tokens():
 
 
 def test_slew_json_of_a_run_that_never_settles_is_strict(tmp_path, capsys):
-    code = main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.3", "--no-record", "--json"])
+    code = main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.3", "--no-record",
+                 "--json"])
     obj = strict_loads(capsys.readouterr().out)
     assert code == 0 and obj["settling_time_s"] is None        # 0.3 s: never inside the 2 % band
 
@@ -54,8 +55,10 @@ def test_slew_json_of_a_run_that_never_settles_is_strict(tmp_path, capsys):
 def test_slew_json_of_a_run_that_never_armed_is_strict():
     cfg = config.load("steel-beam")
     rig = build_rig(cfg, sim_options=nominal_sensors(cfg.sim))
-    rig.sim.inject(Fault(kind="open_bridge", at=0.0, channel=1))      # preflight sees it: never armed
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=None, record_root=None,
+    # preflight sees it: never armed
+    rig.sim.inject(Fault(kind="open_bridge", at=0.0, channel=1))
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=None,
+                       record_root=None,
                        install_signals=False, bias_removal=False)
     r = SlewLoop(rig, design(cfg), opts).run()
     assert r.exit_code == 3 and r.summary["loop"]["ticks"] == 0
@@ -76,11 +79,13 @@ def test_design_json_is_strict(capsys, rig):
 def test_calibrate_json_is_strict_and_its_result_and_show_agree(tmp_path, capsys):
     # A zero-only calibration leaves the fits' figures (hysteresis, nonlinearity) unset: strict
     # JSON all the same, and --show of the file written prints the same constants.
-    code = main(["calibrate", "--rig", "steel-beam", "--yes", "--sensor", "zero", "--dir", str(tmp_path), "--json"])
+    code = main(["calibrate", "--rig", "steel-beam", "--yes", "--sensor", "zero", "--dir",
+                 str(tmp_path), "--json"])
     out = capsys.readouterr().out
     assert code == 0
     made = strict_loads(out)
-    assert main(["calibrate", "--rig", "steel-beam", "--show", "--file", made["file"], "--json"]) == 0
+    assert main(["calibrate", "--rig", "steel-beam", "--show", "--file", made["file"],
+                 "--json"]) == 0
     shown = strict_loads(capsys.readouterr().out)
     assert shown["c_p"] == made["c_p"] and shown["offsets_v"] == made["offsets_v"]
     assert made["hysteresis_deg"] is None

@@ -28,16 +28,19 @@ def test_build_rig_wires_the_chain_from_the_rig_file(steel):
     rig = build_rig(steel)
     chain, w = steel.signal_chain, steel.wiring
     assert isinstance(rig, Rig) and isinstance(rig.daq, RigSim) and rig.sim is rig.daq
-    assert isinstance(rig.pot, PotBridge) and rig.pot.c_p == pytest.approx(0.17 * 10.0)   # 1.7 V/rad at the ADC
+    # 1.7 V/rad at the ADC
+    assert isinstance(rig.pot, PotBridge) and rig.pot.c_p == pytest.approx(0.17 * 10.0)
     assert rig.pot.channel.gain == chain.pot_gain and rig.pot.channel.index == w.pot_channel
     assert len(rig.gauges) == 3 and all(isinstance(g, StrainBridge) for g in rig.gauges)
     assert [g.channel.index for g in rig.gauges] == w.strain_channels
     assert rig.gauges[0].c_s_adc == pytest.approx(100 * 2.64) and "root" in rig.gauges[0].name
     assert isinstance(rig.amplifier, MotorAmplifier)
     assert rig.amplifier.config.stage_gain == 2.7 and rig.amplifier.config.limit_v == 27.0
-    assert (rig.amplifier.config.enable_bit, rig.amplifier.config.brake_bit) == (w.enable_bit, w.brake_bit)
+    assert (rig.amplifier.config.enable_bit, rig.amplifier.config.brake_bit) == (w.enable_bit,
+                                                                                 w.brake_bit)
     assert all(isinstance(s, LimitSwitch) for s in rig.limits)
-    assert rig.limit_low.config.bit == w.limit_low_bit and rig.limit_high.config.bit == w.limit_high_bit
+    assert rig.limit_low.config.bit == w.limit_low_bit
+    assert rig.limit_high.config.bit == w.limit_high_bit
     assert rig.limit_low.config.debounce == w.limit_debounce
     assert rig.limit_low.config.active_high is w.limit_active_high
 
@@ -50,7 +53,9 @@ def test_build_rig_by_name_and_path(steel):
 
 
 def test_unknown_backends_are_refused_naming_the_available_ones(steel):
-    with pytest.raises(BadInput, match=r"backend 'can' is not available \(available: sim, emulator, serial\)"):
+    with pytest.raises(BadInput,
+                       match=r"backend 'can' is not available "
+                             r"\(available: sim, emulator, serial\)"):
         build_rig(steel, backend="can")
     with pytest.raises(BadInput, match="the serial backend needs a port"):
         build_rig(steel, backend="serial")
@@ -138,7 +143,8 @@ def test_reset_limit_after_moving_off(steel):
         assert not rig.read_engineering(s).limit_high
 
 
-@pytest.mark.parametrize("path", [ROOT / "labrig" / "rig.py", *sorted((ROOT / "labrig" / "sim").glob("*.py")),
+@pytest.mark.parametrize("path", [ROOT / "labrig" / "rig.py",
+                                  *sorted((ROOT / "labrig" / "sim").glob("*.py")),
                                   *sorted((ROOT / "labrig" / "backends").glob("*.py"))],
                          ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_layering(path):
@@ -151,7 +157,8 @@ def test_layering(path):
             mods.add(node.module)
         elif isinstance(node, ast.Import):
             mods.update(a.name for a in node.names)
-    bad = {m for m in mods if m.startswith(("labrig.control", "labrig.cli", "labrig.loop", "labrig.live"))}
+    bad = {m for m in mods if m.startswith(("labrig.control", "labrig.cli", "labrig.loop",
+                                            "labrig.live"))}
     assert not bad
 
 
