@@ -8,24 +8,22 @@ from typing import Any
 import numpy as np
 
 from labrig import jsonout
-from labrig.commands.options import with_terminal
+from labrig.commands import options
 from labrig.errors import BadInput, ExitCode
 
 NAME = "design"
 
 
 def add_parser(subparsers: Any, parents: dict[str, argparse.ArgumentParser]) -> None:
-    d = subparsers.add_parser(NAME, parents=[parents["rig"], parents["feedback"], parents["json"]],
+    law = options.law(torque_shaping="design with the torque-shaping state",
+                      velocity_gains="keep the rate gains in the closed loop (default: the rig "
+                                     "file's controller.velocity_gains)",
+                      terminal="terminal constraint of the time-varying law: the angle only, or "
+                               "angle and every strain (the paper's rank-4 H) (default: the rig "
+                               "file's controller.H)")
+    d = subparsers.add_parser(NAME, parents=[parents["rig"], parents["feedback"], law,
+                                             parents["json"]],
                               help="controller gains and predicted closed-loop modes (Tables 3-5)")
-    d.add_argument("--torque-shaping", action="store_true",
-                   help="design with the torque-shaping state")
-    d.add_argument("--velocity-gains", action=argparse.BooleanOptionalAction, default=None,
-                   help="keep the rate gains in the closed loop (default: the rig file's "
-                        "controller.velocity_gains)")
-    d.add_argument("--terminal", choices=("angle", "all"), default=None,
-                   help="terminal constraint of the time-varying law: the angle only, or angle and "
-                        "every strain (the paper's rank-4 H) (default: the rig file's "
-                        "controller.H)")
     d.add_argument("--schedule-rate", type=float, default=1000.0, metavar="HZ",
                    help="rate of the time-varying gain schedule computed over t_f (default 1000)")
     d.set_defaults(func=run)
@@ -37,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.schedule_rate > 0 and np.isfinite(args.schedule_rate)):
         raise BadInput(f"labrig design: --schedule-rate must be > 0 Hz, got {args.schedule_rate}")
-    cfg = with_terminal(config.load(args.rig), args.terminal)
+    cfg = options.with_terminal(config.load(args.rig), args.terminal)
     rep = design_report(cfg, feedback=args.feedback, torque_shaping=args.torque_shaping,
                         velocity_gains=args.velocity_gains, schedule_dt=1.0 / args.schedule_rate)
     if args.json:

@@ -3,7 +3,8 @@ they mean (the spin, the terminal constraint).
 
 ``parents()`` builds them: ``rig`` (--rig), ``json`` (--json), ``seed`` (--seed), ``backend``
 (--backend and every option a backend of the registry takes: ``labrig.backends.OPTIONS``) and
-``feedback`` (--feedback). A command passes the ones it takes as ``parents=`` to its sub-parser.
+``feedback`` (--feedback). A command passes the ones it takes as ``parents=`` to its sub-parser;
+:func:`law` builds the law's options that ``design`` and ``slew`` share, with their help texts.
 """
 
 from __future__ import annotations
@@ -42,6 +43,17 @@ def parents() -> dict[str, argparse.ArgumentParser]:
     feedback.add_argument("--feedback", choices=("angle", "angle+root", "all"), default=None,
                           help=FEEDBACK_HELP)
     return {"rig": rig, "json": json, "seed": seed, "backend": backend, "feedback": feedback}
+
+
+def law(*, torque_shaping: str, velocity_gains: str, terminal: str) -> argparse.ArgumentParser:
+    """The law's options that ``design`` and ``slew`` share (--torque-shaping,
+    --[no-]velocity-gains, --terminal), each command saying in its own words what they do there."""
+    p = _parent()
+    p.add_argument("--torque-shaping", action="store_true", help=torque_shaping)
+    p.add_argument("--velocity-gains", action=argparse.BooleanOptionalAction, default=None,
+                   help=velocity_gains)
+    p.add_argument("--terminal", choices=("angle", "all"), default=None, help=terminal)
+    return p
 
 
 def spin_seconds(value: str | None, command: str = "slew") -> float | None:

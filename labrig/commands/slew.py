@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from labrig import backends, jsonout
+from labrig.commands.options import law as law_options
 from labrig.commands.options import spin_seconds, with_terminal
 from labrig.errors import BadInput
 
@@ -29,8 +30,14 @@ MAX_RUN_S, MAX_RATE_HZ = 3600.0, 10_000.0
 
 
 def add_parser(subparsers: Any, parents: dict[str, argparse.ArgumentParser]) -> None:
-    s = subparsers.add_parser(NAME, parents=[parents[k] for k in ("rig", "backend", "feedback",
-                                                                   "seed", "json")],
+    law = law_options(torque_shaping="run the command as a first-order state",
+                      velocity_gains="feed back the rate gains too (default: the rig file's "
+                                     "controller.velocity_gains)",
+                      terminal="what the time-varying law brings to rest at t_f: the angle only, "
+                               "or angle and every strain (the paper's rank-4 H) (default: the "
+                               "rig file's controller.H)")
+    shared = [parents[k] for k in ("rig", "backend", "feedback")] + [law]
+    s = subparsers.add_parser(NAME, parents=shared + [parents["seed"], parents["json"]],
                               help="a closed-loop slew with safety interlocks, recorded in full")
     s.add_argument("--deg", type=float, default=None,
                    help="target hub angle in degrees from the pot zero (default: the rig file's "
@@ -44,15 +51,6 @@ def add_parser(subparsers: Any, parents: dict[str, argparse.ArgumentParser]) -> 
                    help="labrig's Eq. 43 gains or the paper's Table 3 gains (default: design)")
     s.add_argument("--time-varying", action="store_true",
                    help="add the time-varying terms of Eqs. 40-41")
-    s.add_argument("--torque-shaping", action="store_true",
-                   help="run the command as a first-order state")
-    s.add_argument("--velocity-gains", action=argparse.BooleanOptionalAction, default=None,
-                   help="feed back the rate gains too (default: the rig file's "
-                        "controller.velocity_gains)")
-    s.add_argument("--terminal", choices=("angle", "all"), default=None,
-                   help="what the time-varying law brings to rest at t_f: the angle only, or angle "
-                        "and every strain (the paper's rank-4 H) (default: the rig file's "
-                        "controller.H)")
     s.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
                    help="loop rate (default 1000)")
     s.add_argument("--virtual", action="store_true",
