@@ -1,4 +1,5 @@
-"""Bias removal before arming: the gauges' zero offsets at rest, the at-rest check, the record, the figures."""
+"""Bias removal before arming: the gauges' zero offsets at rest, the at-rest check, the record,
+the figures."""
 
 import json
 import math
@@ -24,12 +25,14 @@ PANEL = config.load("solar-panel")
 
 
 def _gauges(n=2, c_s=2.64, gain=100.0):
-    return [StrainBridge(channel=AnalogChannel(name=f"g{k}", range_v=10.0, gain=gain, index=k + 1), c_s=c_s)
+    return [StrainBridge(channel=AnalogChannel(name=f"g{k}", range_v=10.0, gain=gain,
+                                               index=k + 1), c_s=c_s)
             for k in range(n)]
 
 
 def _samples(volts):                       # rows of gauge volts → Samples (channel 0 is the pot's)
-    return [Sample(t=i * 1e-3, seq=i, ai=np.concatenate([[0.0], row]), di=0) for i, row in enumerate(volts)]
+    return [Sample(t=i * 1e-3, seq=i, ai=np.concatenate([[0.0], row]), di=0)
+            for i, row in enumerate(volts)]
 
 
 # ---- the measurement ---------------------------------------------------------------------------
@@ -53,9 +56,11 @@ def test_window_mean_noise_and_drift_against_closed_forms():
     np.testing.assert_allclose(m.removed_strain, volts.mean(axis=0) / scale, rtol=1e-12)
     # σ: gauge 1 is white noise of σ; a ramp adds its own σ, slope·n/√12.
     assert m.noise_strain[0] == pytest.approx(sigma / scale, rel=0.1)
-    assert m.noise_strain[1] == pytest.approx(math.hypot(sigma, slope[1] * n / math.sqrt(12)) / scale, rel=0.1)
+    assert m.noise_strain[1] == pytest.approx(
+        math.hypot(sigma, slope[1] * n / math.sqrt(12)) / scale, rel=0.1)
     # drift: block means of a ramp are (blocks − 1)·(n / blocks) samples apart, end to end.
-    assert m.drift_strain[1] == pytest.approx(slope[1] * (blocks - 1) * (n / blocks) / scale, rel=0.02)
+    assert m.drift_strain[1] == pytest.approx(slope[1] * (blocks - 1) * (n / blocks) / scale,
+                                              rel=0.02)
     assert m.drift_strain[0] < 5 * sigma / math.sqrt(n / blocks) / scale
     zeroed = w.zeroed()
     assert [g.offset_v for g in zeroed] == m.offsets_v
@@ -73,13 +78,16 @@ def test_the_window_keeps_exactly_its_samples_and_refuses_too_few():
         BiasWindow(_gauges(1), 9, 5)
 
 
-@pytest.mark.parametrize("key,value", [("samples", 9), ("blocks", 1), ("max_noise", 0.0), ("max_drift", -1e-6)])
+@pytest.mark.parametrize("key,value", [("samples", 9), ("blocks", 1), ("max_noise", 0.0),
+                                       ("max_drift", -1e-6)])
 def test_rig_file_bias_settings_are_checked(key, value):
     text = config.resolve("solar-panel").read_text()
-    lines = [f"  {key}: {value}" if line.startswith(f"  {key}:") else line for line in text.splitlines()]
+    lines = [f"  {key}: {value}" if line.startswith(f"  {key}:") else line
+             for line in text.splitlines()]
     if not any(line.startswith(f"  {key}:") for line in text.splitlines()):
-        lines = [x for line in lines for x in ([line, f"  {key}: {value}"] if line == "bias_removal:" or
-                                                line.startswith("bias_removal:") else [line])]
+        lines = [x for line in lines
+                 for x in ([line, f"  {key}: {value}"] if line == "bias_removal:" or
+                           line.startswith("bias_removal:") else [line])]
     with pytest.raises(BadInput, match="bias_removal"):
         config.loads("\n".join(lines), "rig.yaml")
 
@@ -109,11 +117,14 @@ def test_bias_removal_finds_the_simulated_gauges_true_offsets_and_leaves_the_pot
     assert rig.pot == pot_before                                  # the pot is not re-zeroed
     meta = load(tmp_path / "run").meta["bias_removal"]
     assert meta["enabled"] is True and meta["samples"] == n and len(meta["gauges"]) == 3
-    assert meta["offsets_v"] == [g.offset_v for g in rig.gauges] and meta["previous_offsets_v"] == [0.0] * 3
+    assert meta["offsets_v"] == [g.offset_v for g in rig.gauges]
+    assert meta["previous_offsets_v"] == [0.0] * 3
     scale = [g.c_s_adc for g in rig.gauges]
-    np.testing.assert_allclose(meta["removed_strain"], np.array(truth) / scale, atol=5 * se / min(scale))
+    np.testing.assert_allclose(meta["removed_strain"], np.array(truth) / scale,
+                               atol=5 * se / min(scale))
     for noise, sigma, s in zip(meta["noise_strain"], PANEL.sim["noise"][1:], scale):
-        assert noise == pytest.approx(sigma / s, rel=0.25)        # the sim's white noise (and 16-bit steps)
+        # the sim's white noise (and 16-bit steps)
+        assert noise == pytest.approx(sigma / s, rel=0.25)
     assert all(d < PANEL.bias_removal.max_drift / 2 for d in meta["drift_strain"])
 
 
@@ -134,7 +145,8 @@ def test_a_ringing_beam_is_refused_naming_the_gauge_and_nothing_is_armed(tmp_pat
     with pytest.raises(BadInput) as exc:
         loop.run()
     msg = str(exc.value)
-    assert "\n" not in msg and len(msg) < 300 and "not at rest" in msg and "--no-bias-removal" in msg
+    assert "\n" not in msg and len(msg) < 300
+    assert "not at rest" in msg and "--no-bias-removal" in msg
     assert "strain gauge" in msg and ("drift" in msg or "noise" in msg) and "µε" in msg
     assert not enabled and not rig.amplifier.enabled
     run = load(tmp_path / "run")
@@ -143,18 +155,22 @@ def test_a_ringing_beam_is_refused_naming_the_gauge_and_nothing_is_armed(tmp_pat
     bad = [k for k, name in enumerate(b["gauges"]) if name in msg]
     assert len(bad) == 1
     k = bad[0]
-    assert (b["drift_strain"][k] > PANEL.bias_removal.max_drift or b["noise_strain"][k] > PANEL.bias_removal.max_noise)
+    bounds = PANEL.bias_removal
+    assert (b["drift_strain"][k] > bounds.max_drift or b["noise_strain"][k] > bounds.max_noise)
 
 
 def test_cli_flag_turns_it_off_and_a_refusal_is_one_line_exit_2(tmp_path, capsys):
-    code = main(["slew", "--virtual", "--duration", "0.5", "--no-bias-removal", "--record", str(tmp_path), "--json"])
+    code = main(["slew", "--virtual", "--duration", "0.5", "--no-bias-removal",
+                 "--record", str(tmp_path), "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and load(out["record_dir"]).meta["bias_removal"] == {"enabled": False}
-    bad = tmp_path / "noisy.yaml"                                  # a bound no gauge at rest can meet
-    bad.write_text(config.resolve("solar-panel").read_text().replace("max_noise: 1.0e-5", "max_noise: 1.0e-7"))
+    bad = tmp_path / "noisy.yaml"                      # a bound no gauge at rest can meet
+    bad.write_text(config.resolve("solar-panel").read_text().replace("max_noise: 1.0e-5",
+                                                                     "max_noise: 1.0e-7"))
     code = main(["slew", "--rig", str(bad), "--virtual", "--no-record"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and err[-1].startswith("error: bias removal: strain gauge 1 (root) is not at rest: noise")
+    assert code == 2 and err[-1].startswith(
+        "error: bias removal: strain gauge 1 (root) is not at rest: noise")
     assert sum(line.startswith("error:") for line in err) == 1
 
 
@@ -185,6 +201,7 @@ def test_with_bias_removal_the_uncalibrated_panel_residual_is_the_calibrated_one
     assert abs(uncal_removed - calibrated) <= 0.2 * calibrated
     # Without it the root gauge's amplifier offset (sim.offsets, V at the ADC) is the "residual".
     offset = PANEL.sim["offsets"][1] / (PANEL.signal_chain.strain_gain * PANEL.signal_chain.c_s[0])
-    assert uncal_raw > 3 * calibrated and uncal_raw == pytest.approx(math.hypot(offset, calibrated), rel=0.2)
+    assert uncal_raw > 3 * calibrated
+    assert uncal_raw == pytest.approx(math.hypot(offset, calibrated), rel=0.2)
     # And on a calibrated rig the zeros it finds are the calibration's, within the noise and drift.
     assert abs(_residual(calibration, bias=True) - calibrated) <= 0.2 * calibrated

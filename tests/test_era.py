@@ -51,14 +51,15 @@ def test_era_finds_nothing_in_noise_or_a_short_record():
     LawOptions(feedback="all", torque_shaping=True, rate_cutoff_hz=200.0),
 ], ids=["constant", "shaped-table3", "shaped-design"])
 def test_a_slew_on_the_linear_rig_identifies_the_predicted_closed_loop_modes(law):
-    """No backlash, friction, drag or noise, and the truth model is the design model (3 coupled modes):
-    what ERA finds after t_f is the design model closed with the gains the loop ran."""
+    """No backlash, friction, drag or noise, and the truth model is the design model (3 coupled
+    modes): what ERA finds after t_f is the design model closed with the gains the loop ran."""
     cfg = config.load("solar-panel")
-    sim = {"truth_modes": 3, "quantization": False, "motor": {"armature_current": False, "gear_drag": True,
-                                                               "brake_torque": 50.0}}
-    loop = SlewLoop(build_rig(cfg, sim_options=sim), design(cfg, torque_shaping=law.torque_shaping and law.gains == "design"),
-                    SlewOptions(target=math.radians(5.0), realtime=False, record_root=None, duration=12.0,
-                                install_signals=False, law=law))
+    sim = {"truth_modes": 3, "quantization": False,
+           "motor": {"armature_current": False, "gear_drag": True, "brake_torque": 50.0}}
+    shaped = law.torque_shaping and law.gains == "design"
+    loop = SlewLoop(build_rig(cfg, sim_options=sim), design(cfg, torque_shaping=shaped),
+                    SlewOptions(target=math.radians(5.0), realtime=False, record_root=None,
+                                duration=12.0, install_signals=False, law=law))
     res = loop.run()
     assert res.exit_code == 0
     modes = res.summary["modes"]

@@ -19,6 +19,7 @@ from labrig.record import load
 from labrig.rig import build_rig
 from labrig.sim import Fault
 from labrig.sim.config import nominal_sensors
+
 from rig_helpers import loose
 
 SIGNALS = [("SIGINT", 1, "interrupted"), ("SIGINT", 2, "interrupted"), ("SIGTERM", 1, "terminated"),
@@ -61,9 +62,11 @@ def test_every_ending_signal_goes_through_the_safe_stop(tmp_path, name, times, s
             timers.append(threading.Timer(0.3, send))
             timers[-1].start()
 
-    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=3.0, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=True, on_event=on_event)
-    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)}
+    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=3.0,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=True,
+                       on_event=on_event)
+    before = {s: signal.getsignal(s)
+              for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)}
     r = SlewLoop(rig, design(cfg), opts).run()
     for t in timers:
         t.join()
@@ -71,7 +74,8 @@ def test_every_ending_signal_goes_through_the_safe_stop(tmp_path, name, times, s
     _at_the_device_safe(rig)
     run = _recorded_safe(r)
     trip = [e for e in run.events if e["name"] == "interlock"][0]
-    assert trip["interlock"] == status and 0.0 < trip["t_s"] <= 0.35   # sent 0.3 s (wall) after arming
+    # sent 0.3 s (wall) after arming
+    assert trip["interlock"] == status and 0.0 < trip["t_s"] <= 0.35
     signame = {"SIGINT": "Ctrl-C"}.get(name, name)
     assert signame in trip["detail"]
     if name == "SIGINT" and times == 2:
@@ -100,8 +104,9 @@ def test_every_device_fault_stops_at_0v_at_the_device_and_is_recorded(tmp_path, 
     cfg = config.load("steel-beam")
     rig = _rig(cfg)
     rig.sim.inject(fault)
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=False, bias_removal=False)
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False,
+                       bias_removal=False)
     r = SlewLoop(rig, design(cfg), opts).run()
     assert r.exit_code == 3 and r.exit_status == interlock
     run = _recorded_safe(r)
@@ -112,9 +117,11 @@ def test_every_device_fault_stops_at_0v_at_the_device_and_is_recorded(tmp_path, 
         # The link is gone: the safe stop could not be written. It is still made on the host's
         # side, recorded at the trip's time with why, and the device's watchdog does the rest.
         unreached = [e for e in run.events if e["name"] == "safe_unreached"]
-        assert unreached and unreached[0]["t_s"] == pytest.approx(trip["t_s"]) and "watchdog" in unreached[0]["detail"]
+        assert unreached and unreached[0]["t_s"] == pytest.approx(trip["t_s"])
+        assert "watchdog" in unreached[0]["detail"]
         assert [e for e in run.events if e["name"] == "safe"][0].get("reached") is False
-        assert "armed" in [e["name"] for e in run.events]        # recorded as what it was: an armed run
+        # recorded as what it was: an armed run
+        assert "armed" in [e["name"] for e in run.events]
         assert not rig.amplifier.enabled
     else:
         _at_the_device_safe(rig)
@@ -126,15 +133,18 @@ def test_a_link_lost_mid_run_is_recorded_as_an_armed_stop_not_a_pre_arm_fault(tm
     cfg = config.load("steel-beam")
     rig = _rig(cfg)
     rig.sim.inject(Fault(kind="disconnect", at=1.5))
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=False, bias_removal=False)
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False,
+                       bias_removal=False)
     r = SlewLoop(rig, design(cfg), opts).run()
     assert r.exit_status == "disconnect" and r.exit_code == 3
     run = load(r.record_dir)
     trips = [e for e in run.events if e["name"] == "interlock"]
     # (1.5 s of sim time less the preflight's samples)
-    assert len(trips) == 1 and trips[0]["t_s"] == pytest.approx(1.48, abs=0.01) and "armed" not in trips[0]
-    assert run["t_s"][-1] == pytest.approx(trips[0]["t_s"], abs=1e-9)   # the safe row, in the tick of the trip
+    assert len(trips) == 1 and trips[0]["t_s"] == pytest.approx(1.48, abs=0.01)
+    assert "armed" not in trips[0]
+    # the safe row, in the tick of the trip
+    assert run["t_s"][-1] == pytest.approx(trips[0]["t_s"], abs=1e-9)
     assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
     assert r.summary["loop"]["ticks"] == pytest.approx(1480, abs=10)
 
@@ -176,8 +186,8 @@ def test_an_ending_signal_during_preflight_never_arms(tmp_path, name):
         return real_read(timeout)
 
     rig.read = read
-    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=1.0, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=True)
+    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=1.0,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=True)
     r = SlewLoop(rig, design(cfg), opts).run()
     assert sent and r.exit_code == 130 and r.exit_status == "terminated"
     run = load(r.record_dir)
@@ -195,7 +205,8 @@ def _streaming_sim(monkeypatch, cfg):
     return _rig(cfg)
 
 
-def test_a_device_that_streams_faster_than_it_declared_is_stopped_not_followed(tmp_path, monkeypatch):
+def test_a_device_that_streams_faster_than_it_declared_is_stopped_not_followed(tmp_path,
+                                                                              monkeypatch):
     # Its sequence numbers run twice as fast as its clock (two samples per declared period): the
     # loop would act on a time that is not the rig's. The two must agree at the declared rate.
     import dataclasses
@@ -210,8 +221,9 @@ def test_a_device_that_streams_faster_than_it_declared_is_stopped_not_followed(t
         return dataclasses.replace(s, seq=2 * s.seq) if armed else s
 
     rig.read = read
-    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=1.0, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=False, bias_removal=False,
+    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=1.0,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False,
+                       bias_removal=False,
                        on_event=lambda ev: armed.append(1) if ev["name"] == "armed" else None)
     r = SlewLoop(rig, design(cfg), opts).run()
     assert r.summary["loop"]["paced_by"] == "device"
@@ -237,9 +249,13 @@ def test_a_sample_older_than_the_bound_stops_the_run(tmp_path, monkeypatch):
         return t + 0.03 if t_arm and t - t_arm[0] > 0.3 else t
 
     monkeypatch.setattr(sim, "now", now)
-    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=1.0, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=False, bias_removal=False,
-                       on_event=lambda ev: t_arm.append(real_now()) if ev["name"] == "armed" else None)
+    def note_arming(ev):
+        if ev["name"] == "armed":
+            t_arm.append(real_now())
+
+    opts = SlewOptions(target=math.radians(30.0), realtime=True, duration=1.0,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False,
+                       bias_removal=False, on_event=note_arming)
     r = SlewLoop(rig, design(cfg), opts).run()
     assert cfg.wiring.max_sample_age == 0.02
     assert r.exit_status == "stale_sample" and r.exit_code == 3

@@ -21,13 +21,15 @@ from labrig.record import load
 from labrig.rig import build_rig
 from labrig.sim import Fault
 from labrig.sim.config import nominal_sensors
+
 from rig_helpers import loose, loose_rig_file
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _clean_sim(cfg, **extra):
-    """The rig file's sim with the true sensor constants and offsets equal to nominal (no calibration yet)."""
+    """The rig file's sim with the true sensor constants and offsets equal to nominal (no
+    calibration yet)."""
     return nominal_sensors(cfg.sim, **extra)
 
 
@@ -38,9 +40,9 @@ def _run(name="steel-beam", tmp_path=None, faults=(), law=None, on_tick=None, ta
         rig.sim.inject(f)
     law = law or LawOptions()
     d = design(cfg, torque_shaping=law.torque_shaping)
-    opts = SlewOptions(target=cfg.controller.slew_angle if target is None else target, realtime=False,
-                       record_dir=None if tmp_path is None else tmp_path / "run", record_root=None,
-                       law=law, on_tick=on_tick, install_signals=False, **kw)
+    opts = SlewOptions(target=cfg.controller.slew_angle if target is None else target,
+                       realtime=False, record_dir=None if tmp_path is None else tmp_path / "run",
+                       record_root=None, law=law, on_tick=on_tick, install_signals=False, **kw)
     loop = SlewLoop(rig, d, opts)
     return loop, loop.run(), rig
 
@@ -58,11 +60,13 @@ def test_time_varying_slew_lands_on_target_and_is_recorded(tmp_path):
     assert r.exit_code == 0 and r.exit_status == "ok"
     assert abs(r.summary["final_error_deg"]) < 0.2
     run = _ends_safe(r, rig)
-    for col in ("t_s", "angle_rad", "target_rad", "strain_0", "strain_1", "strain_2", "command_v", "amp_enabled"):
+    for col in ("t_s", "angle_rad", "target_rad", "strain_0", "strain_1", "strain_2", "command_v",
+                "amp_enabled"):
         assert col in run.columns
     assert np.all(np.diff(run["t_s"]) > 0)
     assert run.meta["gains"]["time_varying"] is True and run.meta["rig"]["name"] == "steel-beam"
-    # The recorded angle is what the pot reports; the simulated rig's truth agrees within the chain's noise.
+    # The recorded angle is what the pot reports; the simulated rig's truth agrees within the
+    # chain's noise.
     assert rig.sim.truth().theta == pytest.approx(run["angle_rad"][-1], abs=math.radians(0.05))
     names = [e["name"] for e in run.events]
     assert names.index("armed") < names.index("safe")
@@ -97,8 +101,9 @@ def test_limit_switch_at_its_angle_stops_a_slew_past_it(tmp_path):
     cfg2 = cfg.replace(limits={"limit_switch_angle": [low, math.radians(56.0)],
                                "soft_angle": [cfg.limits.soft_angle[0], math.radians(55.5)]})
     rig = build_rig(cfg2, sim_options=_clean_sim(cfg2))
-    opts = SlewOptions(target=math.radians(55.0), realtime=False, record_dir=tmp_path / "run", record_root=None,
-                       install_signals=False, law=LawOptions(gains="paper"), duration=4.0)
+    opts = SlewOptions(target=math.radians(55.0), realtime=False, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False, law=LawOptions(gains="paper"),
+                       duration=4.0)
     r = SlewLoop(rig, design(cfg2), opts).run()
     # Either the switch or the soft limit catches the overshoot; the rig ends safe either way.
     assert r.exit_code in (0, 3)
@@ -108,8 +113,8 @@ def test_limit_switch_at_its_angle_stops_a_slew_past_it(tmp_path):
 def test_target_outside_soft_limits_is_refused_before_arming(tmp_path):
     cfg = config.load("steel-beam")
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
-    opts = SlewOptions(target=math.radians(80), realtime=False, record_dir=tmp_path / "run", record_root=None,
-                       install_signals=False)
+    opts = SlewOptions(target=math.radians(80), realtime=False, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False)
     with pytest.raises(BadInput, match="outside the soft limits"):
         SlewLoop(rig, design(cfg), opts).run()
     assert not rig.amplifier.enabled and rig.sim.outputs.armature_v == 0.0
@@ -129,7 +134,8 @@ def test_an_exception_in_the_control_law_stops_at_0v(tmp_path):
 
 
 def test_a_stalled_loop_trips_the_device_watchdog(tmp_path):
-    # The loop stops writing for longer than wiring.watchdog: the device zeroes its outputs and says so.
+    # The loop stops writing for longer than wiring.watchdog: the device zeroes its outputs and
+    # says so.
     def hook(loop, tick):
         if tick == 300:
             real = loop.rig._write
@@ -148,8 +154,8 @@ def test_soft_limit_interlock(tmp_path):
     cfg2 = cfg.replace(limits={"soft_angle": [math.radians(-10), math.radians(50)]})
     rig = build_rig(cfg2, sim_options=_clean_sim(cfg2))
     rig.sim.fixture.set_state(theta=0.0)
-    opts = SlewOptions(target=math.radians(49.9), realtime=False, record_dir=tmp_path / "run", record_root=None,
-                       install_signals=False, law=LawOptions(gains="paper"))
+    opts = SlewOptions(target=math.radians(49.9), realtime=False, record_dir=tmp_path / "run",
+                       record_root=None, install_signals=False, law=LawOptions(gains="paper"))
     r = SlewLoop(rig, design(cfg2), opts).run()
     assert r.exit_status in ("soft_limit", "ok")
     _ends_safe(r, rig)
@@ -160,9 +166,10 @@ def _slew_process(tmp_path, *extra):
     # a loaded CI machine must not trip the loop watchdog before the signal (the rig's name and its
     # run directories' are steel-beam's)
     rig = loose_rig_file(tmp_path)
-    return subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", str(rig), "--duration", "8",
-                             "--record", str(tmp_path), "--json", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    return subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", str(rig),
+                             "--duration", "8", "--record", str(tmp_path), "--json", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            cwd=tmp_path)
 
 
 def _wait_armed(tmp_path, timeout=60.0, proc=None):
@@ -174,7 +181,8 @@ def _wait_armed(tmp_path, timeout=60.0, proc=None):
                 return d
         if proc is not None and proc.poll() is not None:
             out, err = proc.communicate()
-            raise AssertionError(f"the slew ended before arming (exit {proc.returncode}): {err.strip()[-500:]}")
+            raise AssertionError(f"the slew ended before arming (exit {proc.returncode}): "
+                                 f"{err.strip()[-500:]}")
         time.sleep(0.05)
     raise AssertionError("the slew never armed")
 
@@ -221,10 +229,11 @@ def test_loop_watchdog_trips_on_consecutive_overruns(tmp_path):
     def hook(loop, tick):
         if tick >= 200:
             time.sleep(0.003)                       # every tick now takes three periods
-    cfg = loose(config.load("steel-beam"))          # the rule on its own (no time bound to meet first)
+    cfg = loose(config.load("steel-beam"))    # the rule on its own (no time bound to meet first)
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
     opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=False, on_tick=hook, overrun_limit=5, duration=1.0)
+                       record_root=None, install_signals=False, on_tick=hook, overrun_limit=5,
+                       duration=1.0)
     r = SlewLoop(rig, design(cfg), opts).run()
     assert r.exit_status == "loop_watchdog" and r.exit_code == 3
     assert r.summary["loop"]["overruns"] >= 5
@@ -241,7 +250,8 @@ def _stall_run(tmp_path, **kw):
 
 
 @pytest.mark.parametrize("where", ["in the tick", "in the wait"])
-def test_a_stall_longer_than_the_loop_watchdog_stops_at_0v_whatever_the_ticks_counted(tmp_path, monkeypatch, where):
+def test_a_stall_longer_than_the_loop_watchdog_stops_at_0v_whatever_the_ticks_counted(
+        tmp_path, monkeypatch, where):
     # One stall of 0.15 s, longer than wiring.loop_watchdog (20 ms) and than the device's watchdog:
     # the consecutive-overrun rule is off (the default); in the tick, the stall comes after the
     # tick was found on time (it is not counted late); in the wait, the tick starts late.
@@ -281,8 +291,10 @@ def test_a_stall_longer_than_the_loop_watchdog_stops_at_0v_whatever_the_ticks_co
 def test_the_loop_watchdog_must_act_before_the_devices(tmp_path):
     from labrig.errors import ConfigError
 
-    text = (config.RIGS_DIR / "steel-beam.yaml").read_text() + "wiring:\n  watchdog: 0.05\n  loop_watchdog: 0.05\n"
-    with pytest.raises(ConfigError, match=r"wiring.loop_watchdog.*must be shorter than wiring.watchdog"):
+    text = ((config.RIGS_DIR / "steel-beam.yaml").read_text()
+            + "wiring:\n  watchdog: 0.05\n  loop_watchdog: 0.05\n")
+    with pytest.raises(ConfigError,
+                       match=r"wiring.loop_watchdog.*must be shorter than wiring.watchdog"):
         config.loads(text, "x.yaml")
 
 
@@ -315,8 +327,9 @@ def test_hardware_without_a_calibration_refuses_to_arm(tmp_path):
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
     sim = rig.sim
     rig.sim, rig.simulated = None, False
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=False, calibration=None)
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False,
+                       calibration=None)
     with pytest.raises(BadInput, match="no valid calibration"):
         SlewLoop(rig, design(cfg), opts).run()
     assert not rig.amplifier.enabled and sim.outputs.armature_v == 0.0
@@ -325,10 +338,10 @@ def test_hardware_without_a_calibration_refuses_to_arm(tmp_path):
 def test_a_signal_during_preflight_never_arms(tmp_path):
     cfg = config.load("steel-beam")
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_dir=tmp_path / "run",
-                       record_root=None, install_signals=False)
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False,
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False)
     loop = SlewLoop(rig, design(cfg), opts)
-    loop.stop_request = "term"                      # as if SIGTERM arrived while preflight was reading
+    loop.stop_request = "term"          # as if SIGTERM arrived while preflight was reading
     r = loop.run()
     assert r.exit_code == 130 and r.exit_status == "terminated"
     run = load(r.record_dir)
@@ -352,8 +365,9 @@ def test_a_realtime_loop_tells_the_live_sink_when_it_next_wakes(tmp_path):
     apart while no tick overruns), and back to +inf once the run is over."""
     cfg = loose(config.load("steel-beam"))
     sink = _WakeSink()
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None, install_signals=False,
-                       stream=sink, duration=0.3, overrun_limit=10**9, spin_s=2e-4)
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None,
+                       install_signals=False, stream=sink, duration=0.3, overrun_limit=10**9,
+                       spin_s=2e-4)
     r = SlewLoop(build_rig(cfg, sim_options=_clean_sim(cfg)), design(cfg), opts).run()
     assert r.exit_code == 0
     ticks = [(t, w, o) for t, w, o in sink.seen if t < 300]
@@ -375,8 +389,8 @@ def test_virtual_time_leaves_the_sink_ungated_and_spin_must_be_sane(tmp_path):
 
 
 def test_the_loop_thread_cpu_per_tick_counts_its_work_and_not_its_wait():
-    """work_cpu: the loop thread's CPU from a tick's start to the next wait (here an idle() that burns
-    0.3 ms of CPU), not the spin before the deadline (a full-period spin would count 1 ms)."""
+    """work_cpu: the loop thread's CPU from a tick's start to the next wait (here an idle() that
+    burns 0.3 ms of CPU), not the spin before the deadline (a full-period spin would count 1 ms)."""
     cfg = loose(config.load("steel-beam"))
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
     idle = rig.daq.idle
@@ -388,13 +402,13 @@ def test_the_loop_thread_cpu_per_tick_counts_its_work_and_not_its_wait():
             pass
 
     rig.daq.idle = burning_idle
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None, install_signals=False,
-                       duration=0.3, overrun_limit=10**9, spin_s=1e-3)
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None,
+                       install_signals=False, duration=0.3, overrun_limit=10**9, spin_s=1e-3)
     loop = SlewLoop(rig, design(cfg), opts)
     r = loop.run()
     assert r.exit_code == 0
     work = np.asarray(loop.timing["work_cpu"]) * 1e6
-    assert work.size == 299                              # every tick but the last, which has no next wait
+    assert work.size == 299             # every tick but the last, which has no next wait
     assert np.percentile(work, 50) >= 300.0
     assert np.percentile(work, 50) < 900.0
     lp = r.summary["loop"]
@@ -426,7 +440,8 @@ def _loop_with(monkeypatch, dev, **opts):
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
     for name in ("next_sample_time", "discard_buffered", "skip_to_newest"):
         monkeypatch.setattr(rig.daq, name, getattr(dev, name))
-    o = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None, install_signals=False, **opts)
+    o = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None,
+                    install_signals=False, **opts)
     return SlewLoop(rig, design(cfg), o)
 
 
@@ -449,14 +464,14 @@ def test_deadlines_go_onto_the_devices_sample_grid(monkeypatch):
 def test_a_device_whose_frames_come_late_gets_its_deadlines_that_late(monkeypatch):
     dev = _DeviceClock(due=10.0)
     loop = _loop_with(monkeypatch, dev, sample_margin_s=2.5e-4)
-    loop.arrival_lag_s = 6e-4                   # preflight: frames in hand 0.6 ms after their instants
+    loop.arrival_lag_s = 6e-4           # preflight: frames in hand 0.6 ms after their instants
     assert loop._on_device_grid(9.9995) == pytest.approx(10.0007, abs=1e-12)
-    loop.arrival_lag_s = 5e-3                   # later than the period: capped, the read waits anyway
+    loop.arrival_lag_s = 5e-3           # later than the period: capped, the read waits anyway
     assert loop._on_device_grid(9.9995) == pytest.approx(10.0008, abs=1e-12)
 
 
 def test_preflight_measures_when_samples_arrive(tmp_path):
-    _, r, _ = _run("steel-beam", tmp_path)       # the lock-step sim: a sample is there at its instant
+    _, r, _ = _run("steel-beam", tmp_path)   # the lock-step sim: a sample is there at its instant
     assert r.summary["loop"]["arrival_lag_us"] == 0.0
 
 
@@ -476,12 +491,14 @@ def test_a_device_sampling_at_another_rate_than_the_loop_is_refused(monkeypatch,
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))        # its sample clock: 1000 Hz
     opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, rate_hz=500.0,
                        record_dir=tmp_path / "run", record_root=None, install_signals=False)
-    with pytest.raises(BadInput, match="the device samples at 1000 Hz, the loop would run at 500 Hz"):
+    with pytest.raises(BadInput,
+                       match="the device samples at 1000 Hz, the loop would run at 500 Hz"):
         SlewLoop(rig, design(cfg), opts).run()
     assert not rig.amplifier.enabled and rig.sim.outputs.armature_v == 0.0
 
 
-def test_rt_throttling_is_read_from_the_kernel_and_warned_about_with_the_whole_period_spin(tmp_path, monkeypatch):
+def test_rt_throttling_is_read_from_the_kernel_and_warned_about_with_the_whole_period_spin(
+        tmp_path, monkeypatch):
     from labrig.loop import realtime as loop_mod
     from labrig.ostime import rt_throttle
 
@@ -496,8 +513,9 @@ def test_rt_throttling_is_read_from_the_kernel_and_warned_about_with_the_whole_p
     monkeypatch.setattr(loop_mod, "set_rt_priority", lambda: None)
     monkeypatch.setattr(loop_mod, "rt_throttle", lambda: (950000, 1000000))
     for spin, warned in ((None, True), (2e-4, False)):
-        opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None, install_signals=False,
-                           rt_priority=True, spin_s=spin)
+        opts = SlewOptions(target=cfg.controller.slew_angle, realtime=True, record_root=None,
+                           install_signals=False, rt_priority=True, spin_s=spin)
         lp = SlewLoop(build_rig(cfg, sim_options=_clean_sim(cfg)), design(cfg), opts)
         lp._realtime_setup()
-        assert any("RT throttling (sched_rt_runtime_us 950000 of 1000000)" in w for w in lp.warnings) == warned
+        throttled = "RT throttling (sched_rt_runtime_us 950000 of 1000000)"
+        assert any(throttled in w for w in lp.warnings) == warned

@@ -24,8 +24,9 @@ def _slew(name, *, duration, target=None, cfg=None, seed=None, **law):
     if seed is not None:
         sim["seed"] = seed
     rig = build_rig(cfg, sim_options=sim)
-    opts = SlewOptions(target=cfg.controller.slew_angle if target is None else target, realtime=False,
-                       record_root=None, duration=duration, install_signals=False, law=LawOptions(**law))
+    opts = SlewOptions(target=cfg.controller.slew_angle if target is None else target,
+                       realtime=False, record_root=None, duration=duration, install_signals=False,
+                       law=LawOptions(**law))
     loop = SlewLoop(rig, design(cfg, torque_shaping=law.get("torque_shaping", False)), opts)
     result = loop.run()
     assert result.exit_code == 0, result.exit_status
@@ -33,16 +34,19 @@ def _slew(name, *, duration, target=None, cfg=None, seed=None, **law):
 
 
 def test_fig4_steel_beam_strain_feedback_reduces_residual_vibration():
-    # 45° in 1.5 s with Table 3's gains: angle only vs angle + three strains (the paper's main result).
+    # 45° in 1.5 s with Table 3's gains: angle only vs angle + three strains (the paper's main
+    # result).
     _, angle, _ = _slew("steel-beam", duration=10.0, feedback="angle", gains="paper")
     _, full, rig = _slew("steel-beam", duration=10.0, feedback="all", gains="paper")
     for s in (angle, full):
         assert abs(s["final_error_deg"]) < 0.2
     assert full["residual_rms_root_strain"] < 0.5 * angle["residual_rms_root_strain"]
-    assert full["peak_root_strain"] < angle["peak_root_strain"]       # "the maximum peak strain is reduced"
+    # "the maximum peak strain is reduced"
+    assert full["peak_root_strain"] < angle["peak_root_strain"]
     assert full["overshoot_deg"] > angle["overshoot_deg"]             # "some overshoot is observed"
     # The pot's reading is the truth's, within the noise and the backlash gap.
-    assert math.degrees(rig.sim.truth().theta) == pytest.approx(45 + full["final_error_deg"], abs=0.25)
+    assert math.degrees(rig.sim.truth().theta) == pytest.approx(45 + full["final_error_deg"],
+                                                                abs=0.25)
 
 
 def test_fig5_solar_panel_strain_feedback_lands_and_reduces_residual_vibration():
@@ -54,7 +58,8 @@ def test_fig5_solar_panel_strain_feedback_lands_and_reduces_residual_vibration()
         assert abs(s["final_error_deg"]) < 0.2
     assert full["residual_rms_root_strain"] < 0.6 * angle["residual_rms_root_strain"]
     assert full["settling_time_s"] < angle["settling_time_s"]
-    assert math.degrees(rig.sim.truth().theta) == pytest.approx(30 + full["final_error_deg"], abs=0.25)
+    assert math.degrees(rig.sim.truth().theta) == pytest.approx(30 + full["final_error_deg"],
+                                                                abs=0.25)
 
 
 @pytest.mark.parametrize("feedback", ["angle", "all"])
@@ -73,7 +78,8 @@ def test_fig7_torque_shaping_lowers_the_command_rate_and_the_residual_vibration(
         assert shaped["residual_rms_root_strain"] < 0.4 * plain["residual_rms_root_strain"]
         assert shaped["peak_root_strain"] < 0.6 * plain["peak_root_strain"]
         assert abs(shaped["final_error_deg"]) < 0.2
-        assert math.degrees(rig.sim.truth().theta) == pytest.approx(30 + shaped["final_error_deg"], abs=0.25)
+        assert math.degrees(rig.sim.truth().theta) == pytest.approx(
+            30 + shaped["final_error_deg"], abs=0.25)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -84,7 +90,8 @@ def test_time_varying_law_reaches_the_target_at_tf_where_constant_gains_do_not(s
     target = math.radians(20.0)
     at_tf = {}
     for tv in (False, True):
-        loop, s, _ = _slew("steel-beam", cfg=cfg, duration=2.0, target=target, seed=seed, time_varying=tv)
+        loop, s, _ = _slew("steel-beam", cfg=cfg, duration=2.0, target=target, seed=seed,
+                           time_varying=tv)
         angle = np.asarray(loop._rows["angle_rad"])
         at_tf[tv] = math.degrees(angle[int(round(1.0 / loop.dt))] - target)
     assert abs(at_tf[True]) < 0.2

@@ -1,4 +1,5 @@
-"""No unstable law armed: the predicted closed loop checked before arming, and the limit_cycle interlock."""
+"""No unstable law armed: the predicted closed loop checked before arming, and the limit_cycle
+interlock."""
 
 import json
 import math
@@ -22,7 +23,8 @@ EXIT_INTERLOCK = ExitCode.INTERLOCK
 
 def _law(cfg, **law):
     lo = LawOptions(**{"feedback": cfg.controller.feedback, **law})
-    d = design(cfg, torque_shaping=lo.torque_shaping and lo.gains == "design", velocity_gains=lo.velocity_gains)
+    d = design(cfg, torque_shaping=lo.torque_shaping and lo.gains == "design",
+               velocity_gains=lo.velocity_gains)
     return d, ControlLaw(d, 1e-3, lo)
 
 
@@ -41,12 +43,15 @@ def test_panel_angle_plus_root_law_is_predicted_unstable_as_its_eigenvalues_say(
     growing = [lm for lm in lam if lm.real > 0 and lm.imag > 0]
     assert len(bad) == len(growing) == 1
     assert bad[0]["frequency_hz"] == pytest.approx(abs(growing[0]) / (2 * math.pi), rel=1e-9)
-    assert bad[0]["damping_percent"] == pytest.approx(-100 * growing[0].real / abs(growing[0]), rel=1e-9)
-    assert bad[0]["frequency_hz"] == pytest.approx(7.215, abs=1e-3) and bad[0]["damping_percent"] < -3.0
+    assert bad[0]["damping_percent"] == pytest.approx(-100 * growing[0].real / abs(growing[0]),
+                                                      rel=1e-9)
+    assert bad[0]["frequency_hz"] == pytest.approx(7.215, abs=1e-3)
+    assert bad[0]["damping_percent"] < -3.0
 
 
 @pytest.mark.parametrize("rig,law", [
-    ("solar-panel", {}), ("solar-panel", {"feedback": "angle"}), ("solar-panel", {"gains": "paper"}),
+    ("solar-panel", {}), ("solar-panel", {"feedback": "angle"}),
+    ("solar-panel", {"gains": "paper"}),
     ("solar-panel", {"gains": "paper", "feedback": "angle+root"}),
     ("solar-panel", {"time_varying": True}), ("solar-panel", {"torque_shaping": True}),
     ("solar-panel", {"gains": "paper", "torque_shaping": True, "feedback": "angle"}),
@@ -60,7 +65,8 @@ def test_the_shipped_laws_are_predicted_stable(rig, law):
     d, cl = _law(cfg, **law)
     assert predicted_unstable(d, cl.g, cl.torque) == []
     if cl.torque is None:
-        assert np.all(_independent_poles(d, cl.g).real <= 1e-9 * np.abs(_independent_poles(d, cl.g)).max())
+        poles = _independent_poles(d, cl.g)
+        assert np.all(poles.real <= 1e-9 * np.abs(poles).max())
 
 
 def test_the_time_varying_law_is_checked_on_the_constant_gains_it_ends_on():
@@ -68,14 +74,16 @@ def test_the_time_varying_law_is_checked_on_the_constant_gains_it_ends_on():
     d, tv = _law(cfg, feedback="angle+root", time_varying=True)
     _, const = _law(cfg, feedback="angle+root")
     np.testing.assert_array_equal(tv.g, const.g)
-    assert predicted_unstable(d, tv.g, tv.torque) == predicted_unstable(d, const.g, const.torque) != []
+    assert (predicted_unstable(d, tv.g, tv.torque)
+            == predicted_unstable(d, const.g, const.torque) != [])
 
 
 # ---- the supervisor's window --------------------------------------------------------------------
 
 def _sup(window_s=0.01, fraction=0.5, dt=1e-3):
-    return Supervisor(soft_angle=(-1.0, 1.0), sensor_angle=(-2.0, 2.0), v_max=27.0, slew_rate=math.inf, dt=dt,
-                      limit_cycle_window=window_s, limit_cycle_fraction=fraction)
+    return Supervisor(soft_angle=(-1.0, 1.0), sensor_angle=(-2.0, 2.0), v_max=27.0,
+                      slew_rate=math.inf, dt=dt, limit_cycle_window=window_s,
+                      limit_cycle_fraction=fraction)
 
 
 def test_limit_cycle_trips_when_the_clamped_ticks_in_the_window_reach_the_fraction():
@@ -85,11 +93,13 @@ def test_limit_cycle_trips_when_the_clamped_ticks_in_the_window_reach_the_fracti
         need = math.ceil(fraction * 50)
         flags = rng.random(5000) < fraction * 0.9             # clamped about 90 % as often as trips
         flags[3000:3100] = True                               # then a stretch held on the clamp
-        counts = np.convolve(flags, np.ones(50, dtype=int))[:flags.size]    # clamped among the last 50
+        # clamped among the last 50
+        counts = np.convolve(flags, np.ones(50, dtype=int))[:flags.size]
         expected = int(np.argmax(counts >= need))
         tripped_at = None
         for k, clamped in enumerate(flags):
-            e_a = sup.limit_command(np.float64(40.0) if clamped else 3.0)   # the law may give numpy floats
+            # the law may give numpy floats
+            e_a = sup.limit_command(np.float64(40.0) if clamped else 3.0)
             assert e_a == (27.0 if clamped else 3.0) and sup.clamped_now == clamped
             if sup.check_limit_cycle() == "limit_cycle":
                 tripped_at = k
@@ -98,7 +108,8 @@ def test_limit_cycle_trips_when_the_clamped_ticks_in_the_window_reach_the_fracti
 
 
 def test_limit_cycle_is_off_without_a_window_and_a_bad_window_is_refused():
-    sup = Supervisor(soft_angle=(-1.0, 1.0), sensor_angle=(-2.0, 2.0), v_max=27.0, slew_rate=math.inf, dt=1e-3)
+    sup = Supervisor(soft_angle=(-1.0, 1.0), sensor_angle=(-2.0, 2.0), v_max=27.0,
+                     slew_rate=math.inf, dt=1e-3)
     for _ in range(100):
         sup.limit_command(100.0)
         assert sup.check_limit_cycle() is None
@@ -136,10 +147,11 @@ def test_an_unstable_law_is_refused_before_anything_is_opened_or_armed(tmp_path)
     with pytest.raises(BadInput) as exc:
         loop.run()
     msg = str(exc.value)
-    assert "unstable" in msg and "7.215 Hz" in msg and "-3.20 %" in msg and "--allow-unstable" in msg
+    assert "unstable" in msg and "7.215 Hz" in msg and "-3.20 %" in msg
+    assert "--allow-unstable" in msg
     assert "\n" not in msg and len(msg) < 300
     assert not enabled and not rig.daq.is_open and not rig.amplifier.enabled
-    assert list(tmp_path.iterdir()) == []                      # refused before a recording was opened
+    assert list(tmp_path.iterdir()) == []          # refused before a recording was opened
 
 
 def test_cli_refuses_angle_plus_root_on_the_panel_with_one_line_exit_2(tmp_path, capsys):
@@ -147,22 +159,25 @@ def test_cli_refuses_angle_plus_root_on_the_panel_with_one_line_exit_2(tmp_path,
     err = capsys.readouterr().err
     assert code == 2
     line = [x for x in err.splitlines() if x.startswith("error:")]
-    assert len(line) == 1 and "7.215 Hz at -3.20 % damping" in line[0] and "--allow-unstable" in line[0]
+    assert len(line) == 1 and "7.215 Hz at -3.20 % damping" in line[0]
+    assert "--allow-unstable" in line[0]
     assert list(tmp_path.iterdir()) == []
 
 
 def test_with_the_override_the_limit_cycle_interlock_stops_it_at_0v_recorded(tmp_path, capsys):
-    code = main(["slew", "--virtual", "--feedback", "angle+root", "--allow-unstable", "--record", str(tmp_path),
-                 "--json"])
+    code = main(["slew", "--virtual", "--feedback", "angle+root", "--allow-unstable",
+                 "--record", str(tmp_path), "--json"])
     out = json.loads(capsys.readouterr().out)
-    assert code == 3 and out["exit_status"] == "limit_cycle" and out["interlocks"] == ["limit_cycle"]
+    assert code == 3 and out["exit_status"] == "limit_cycle"
+    assert out["interlocks"] == ["limit_cycle"]
     run = load(out["record_dir"])
     assert run.meta["exit_status"] == "limit_cycle" and run.meta["exit_code"] == 3
-    assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]          # ends at 0 V, disabled
+    assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]      # ends at 0 V, disabled
     # Before the trip the command sat on the clamp for at least half of the last 3 s of ticks.
     v_max = run.meta["rig"]["limits"]["motor_voltage"]
     on_clamp = np.abs(run["command_v"][:-1]) >= v_max
-    assert np.count_nonzero(on_clamp[-3000:]) >= 1500 - 1       # the tripping tick itself is not a row
+    # the tripping tick itself is not a row
+    assert np.count_nonzero(on_clamp[-3000:]) >= 1500 - 1
     trips = [e for e in run.events if e["name"] == "interlock"]
     assert trips and trips[0]["interlock"] == "limit_cycle" and "clamp" in trips[0]["detail"]
     # The override is recorded: in the meta and as a warning event.
@@ -175,11 +190,13 @@ def test_with_the_override_the_limit_cycle_interlock_stops_it_at_0v_recorded(tmp
 def _max_window_fraction(loop, window_ticks):
     clamped = np.abs(np.asarray(loop._rows["command_v"])) >= loop.cfg.limits.motor_voltage
     c = np.concatenate([[0], np.cumsum(clamped)])
-    return float(np.max(c[window_ticks:] - c[:-window_ticks]) / window_ticks) if c.size > window_ticks else 0.0
+    if c.size <= window_ticks:
+        return 0.0
+    return float(np.max(c[window_ticks:] - c[:-window_ticks]) / window_ticks)
 
 
 @pytest.mark.parametrize("rig,deg,law", [
-    ("solar-panel", 30.0, {"velocity_gains": False}),          # the longest clamp of the benchmark cases
+    ("solar-panel", 30.0, {"velocity_gains": False}),     # the longest clamp of the benchmark cases
     ("solar-panel", 36.0, {"gains": "paper", "feedback": "angle"}),
     ("steel-beam", 50.0, {"time_varying": True}),
 ])
@@ -187,10 +204,12 @@ def test_the_limit_cycle_interlock_leaves_the_largest_shipped_slews_alone(rig, d
     cfg = config.load(rig)
     d, _ = _law(cfg, **law)
     lo = LawOptions(**{"feedback": cfg.controller.feedback, **law})
-    loop = SlewLoop(build_rig(cfg), d, SlewOptions(target=math.radians(deg), realtime=False, record_root=None,
-                                                   install_signals=False, law=lo))
+    loop = SlewLoop(build_rig(cfg), d, SlewOptions(target=math.radians(deg), realtime=False,
+                                                   record_root=None, install_signals=False,
+                                                   law=lo))
     r = loop.run()
     assert r.exit_status == "ok", r.interlocks
     lim = cfg.limits
     frac = _max_window_fraction(loop, round(lim.limit_cycle_window * 1000))
-    assert 0.15 < frac < lim.limit_cycle_fraction - 0.05       # on the clamp at the start, well short of a trip
+    # on the clamp at the start, well short of a trip
+    assert 0.15 < frac < lim.limit_cycle_fraction - 0.05

@@ -16,6 +16,7 @@ from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
 from labrig.sim.config import nominal_sensors
 from labrig.status import CLEAR, StatusLine
+
 from rig_helpers import loose_rig_file
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def _loop(on_event=None, duration=1.0, **kw):
     cfg = config.load("steel-beam")
     rig = build_rig(cfg, sim_options=nominal_sensors(cfg.sim))
-    opts = SlewOptions(target=math.radians(30.0), realtime=False, record_root=None, install_signals=False,
-                       duration=duration, on_event=on_event, **kw)
+    opts = SlewOptions(target=math.radians(30.0), realtime=False, record_root=None,
+                       install_signals=False, duration=duration, on_event=on_event, **kw)
     return SlewLoop(rig, design(cfg), opts)
 
 
@@ -43,7 +44,8 @@ def test_the_status_line_shows_the_newest_tick_and_the_events_frame_the_run():
     assert f"t {t:6.2f}/1.00 s" in line and f"θ {math.degrees(theta):8.3f}° → 30.000°" in line
     assert f"e_a {loop._rows['command_v'].values[-1]:+6.2f} V" in line and "overruns 0" in line
     text = out.getvalue()
-    armed, safe = text.index("ARMED — motor live, slewing to 30.000°"), text.index("SAFE — 0 V, amplifier disabled")
+    armed = text.index("ARMED — motor live, slewing to 30.000°")
+    safe = text.index("SAFE — 0 V, amplifier disabled")
     assert armed < safe and text.endswith("\n")
     assert status._thread is None                   # the updater stopped at the safe event
 
@@ -70,7 +72,8 @@ def test_interlocks_are_shown_as_they_happen():
     out = io.StringIO()
     status = StatusLine(out, interval=3600.0)
     loop = _loop(on_event=status.event, duration=3.0)
-    loop.rig.sim.inject(Fault(kind="limit_trip", at=2.0, switch="high"))   # sim time: after preflight
+    # sim time: after preflight
+    loop.rig.sim.inject(Fault(kind="limit_trip", at=2.0, switch="high"))
     status.attach(loop)
     r = loop.run()
     assert r.exit_status == "limit_switch"
@@ -81,9 +84,10 @@ def test_interlocks_are_shown_as_they_happen():
 def _slew_on_pty(tmp_path, *extra):
     master, slave = pty.openpty()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    rig = loose_rig_file(tmp_path)                  # a busy test machine's stalls are not this test's matter
-    p = subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", str(rig), "--deg", "30", "--duration", "1.5",
-                          "--no-record", "--rerun", "off", *extra], stdout=slave, stderr=subprocess.PIPE,
+    rig = loose_rig_file(tmp_path)      # a busy test machine's stalls are not this test's matter
+    p = subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", str(rig),
+                          "--deg", "30", "--duration", "1.5", "--no-record", "--rerun", "off",
+                          *extra], stdout=slave, stderr=subprocess.PIPE,
                          stdin=subprocess.DEVNULL, env=env, cwd=ROOT)
     os.close(slave)
     chunks = []
@@ -110,7 +114,8 @@ def test_the_cli_shows_the_status_on_a_terminal_only(tmp_path):
     assert err.count("warning: no valid calibration") == 1
     code, screen, err = _slew_on_pty(tmp_path, "--json")
     assert code == 0 and "ARMED" not in screen and "\x1b[2K" not in screen
-    p = subprocess.run([sys.executable, "-m", "labrig.cli", "slew", "--rig", "steel-beam", "--duration", "0.5",
-                        "--no-record", "--rerun", "off", "--virtual"], capture_output=True, text=True,
+    p = subprocess.run([sys.executable, "-m", "labrig.cli", "slew", "--rig", "steel-beam",
+                        "--duration", "0.5", "--no-record", "--rerun", "off", "--virtual"],
+                       capture_output=True, text=True,
                        env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT, timeout=60)
     assert p.returncode == 0 and "ARMED" not in p.stdout and "\x1b" not in p.stdout
