@@ -1,6 +1,6 @@
 """Assembling the stack from a rig file: backend DAQ + signal chain + sensors + actuator + switches.
 
-:func:`build_rig` is the one way the CLI and the tests assemble a rig (DESIGN.md), so a test that
+:func:`build_rig` is the one way the CLI and the tests assemble a rig, so a test that
 needs the whole stack runs exactly what the CLI runs. The :class:`Rig` it returns owns:
 
 * ``daq``        the backend (``drivers.daq.DAQ``), built by its module of ``labrig.backends``

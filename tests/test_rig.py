@@ -149,7 +149,7 @@ def test_reset_limit_after_moving_off(steel):
                          ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_layering(path):
     """labrig.rig, labrig.backends and labrig.sim may use labrig.sim/model/config/schema/errors and
-    drivers; never labrig.control or labrig.cli (DESIGN.md)."""
+    drivers; never labrig.control or labrig.cli (docs/architecture.md)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     mods = set()
     for node in ast.walk(tree):

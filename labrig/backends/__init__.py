@@ -17,17 +17,17 @@ from __future__ import annotations
 from labrig.backends.base import Parts, Request
 from labrig.backends.options import check_options, check_port, given
 from labrig.backends.registry import (
-           OPTIONS,
-           REGISTRY,
-           Backend,
-           Option,
-           get,
-           help_text,
-           in_process,
-           is_simulated,
-           load,
-           names,
-           takes,
+    OPTIONS,
+    REGISTRY,
+    Backend,
+    Option,
+    get,
+    help_text,
+    in_process,
+    is_simulated,
+    load,
+    names,
+    takes,
 )
 
 __all__ = ["OPTIONS", "REGISTRY", "Backend", "Option", "Parts", "Request", "check_options",

@@ -17,23 +17,23 @@ from labrig.calibrations.lookup import fix_command, newest_valid, slew_calibrati
 from labrig.calibrations.options import CalOptions
 from labrig.calibrations.procedure import NotACalibration, calibrate, strain_values
 from labrig.calibrations.schema import (
-                                        FITTED,
-                                        CalDevice,
-                                        CalFile,
-                                        CalResult,
-                                        check,
-                                        device_record,
-                                        implausible,
+    FITTED,
+    CalDevice,
+    CalFile,
+    CalResult,
+    check,
+    device_record,
+    implausible,
 )
 from labrig.calibrations.store import (
-                                        calibration_dirs,
-                                        check_destination,
-                                        keep_elsewhere,
-                                        load_calibration,
-                                        out_path,
-                                        user_calibration_dir,
-                                        user_data_dir,
-                                        write,
+    calibration_dirs,
+    check_destination,
+    keep_elsewhere,
+    load_calibration,
+    out_path,
+    user_calibration_dir,
+    user_data_dir,
+    write,
 )
 
 __all__ = ["FITTED", "CalDevice", "CalFile", "CalOptions", "CalResult", "NotACalibration",
