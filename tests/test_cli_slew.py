@@ -287,3 +287,25 @@ def test_feedback_is_explained_in_the_help(command, capsys):
                   "all, the angle and every strain gauge",
                   "default: the rig file's controller.feedback"):
         assert words in help_text, words
+
+
+def test_warnings_of_every_package_are_one_line_each_while_a_command_runs(monkeypatch, capsys):
+    # Operator warnings are logging records (labrig.*, drivers.*, calibration.*): while a command
+    # runs, the CLI prints each on stderr as `warning: <text>`, and removes its handler after.
+    import logging
+
+    from labrig.commands import design
+
+    real = design.run
+
+    def run(args):
+        logging.getLogger("labrig.live.stream").warning("the live view's")
+        logging.getLogger("drivers.serial.daq").warning("a driver's: 100% %s")
+        logging.getLogger("calibration.points").info("not a warning")
+        return real(args)
+
+    monkeypatch.setattr(design, "run", run)
+    assert main(["design", "--rig", "steel-beam", "--json"]) == 0
+    assert capsys.readouterr().err == "warning: the live view's\nwarning: a driver's: 100% %s\n"
+    assert not any(logging.getLogger(name).handlers
+                   for name in ("labrig", "drivers", "calibration"))
