@@ -38,18 +38,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from drivers.faults import (
-    DAQFault,
-    DeviceFault,
-    Disconnected,
-    DroppedSamples,
-    LimitSwitchTripped,
-    LinkProtocol,
-    OpenBridge,
-    ReadTimeout,
-    SensorRail,
-    StaleSample,
-)
+from drivers import faults
 from drivers.sample import DeviceStatus
 from labrig.errors import ExitCode
 from labrig.strenum import StrEnum
@@ -89,12 +78,14 @@ _LOOP_WATCHDOG, _LIMIT_CYCLE = Interlock.LOOP_WATCHDOG, Interlock.LIMIT_CYCLE
 
 # Most specific class first: OpenBridge is a SensorRail, ReadTimeout and DroppedSamples are
 # StaleSamples.
-_FAULT_INTERLOCKS = ((LimitSwitchTripped, Interlock.LIMIT_SWITCH),
-                     (OpenBridge, Interlock.OPEN_BRIDGE), (SensorRail, Interlock.SENSOR_RAIL),
-                     (ReadTimeout, Interlock.LOOP_WATCHDOG),
-                     (DroppedSamples, Interlock.DROPPED_SAMPLES),
-                     (StaleSample, Interlock.STALE_SAMPLE), (Disconnected, Interlock.DISCONNECT),
-                     (LinkProtocol, Interlock.LINK_PROTOCOL))
+_FAULT_INTERLOCKS = ((faults.LimitSwitchTripped, Interlock.LIMIT_SWITCH),
+                     (faults.OpenBridge, Interlock.OPEN_BRIDGE),
+                     (faults.SensorRail, Interlock.SENSOR_RAIL),
+                     (faults.ReadTimeout, Interlock.LOOP_WATCHDOG),
+                     (faults.DroppedSamples, Interlock.DROPPED_SAMPLES),
+                     (faults.StaleSample, Interlock.STALE_SAMPLE),
+                     (faults.Disconnected, Interlock.DISCONNECT),
+                     (faults.LinkProtocol, Interlock.LINK_PROTOCOL))
 
 # What each interlock exits with when it ends a run (the others: ExitCode.INTERLOCK). A signal's
 # stop is the operator's; garbage on the link and a disk that failed are the input's or the
@@ -110,11 +101,11 @@ def interlock_for(exc: BaseException) -> Interlock:
     for cls, name in _FAULT_INTERLOCKS:
         if isinstance(exc, cls):
             return name
-    if isinstance(exc, DeviceFault):
+    if isinstance(exc, faults.DeviceFault):
         if int(exc.status) & int(DeviceStatus.WATCHDOG_TRIPPED):
             return Interlock.DEVICE_WATCHDOG
         return Interlock.DEVICE_FAULT
-    if isinstance(exc, DAQFault):
+    if isinstance(exc, faults.DAQFault):
         return Interlock.DEVICE_FAULT
     return Interlock.CONTROL_EXCEPTION
 

@@ -151,7 +151,7 @@ class ControlLaw:
         self.rates = RateFilter(n_e, dt, cutoff)
         self.u = 0.0
         self.mu = None
-        self.phase: str = _CONST      # a Phase, or the schedule's equal string ("tv", "ff")
+        self.phase: Phase = _CONST
 
     def reset(self, e0: np.ndarray) -> None:
         self.rates.reset(e0)

@@ -1,8 +1,8 @@
 """The phases of a slew's command: the law's own (``Phase``) and the codes a recording holds.
 
-``Phase`` is what ``ControlLaw`` is doing in a tick; its values are the strings the gain
-schedule returns (``GainSchedule.phase``: ``"tv"``, ``"ff"``, ``"const"``), so a member and the
-schedule's string compare equal. ``PhaseCode`` is the integer of the recording's ``phase``
+``Phase`` is what ``ControlLaw`` is doing in a tick, and what the gain schedule returns
+(``GainSchedule.phase``: TV, FF, CONST); a member is its string (``"tv"``…) wherever it is
+printed or serialised. ``PhaseCode`` is the integer of the recording's ``phase``
 column (int64) and of the status line: the four law phases, plus the loop's own two — the
 controlled stop's ramp and the final 0 V row. The values are the recorded ones and never change.
 """

@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from labrig.control.design import Design
+from labrig.control.phases import Phase
 
 
 @dataclass(frozen=True)
@@ -66,19 +67,19 @@ def slew_linear(d: Design, *, angle: float | None = None, t_f: float | None = No
     mu = None
     for k in range(n):
         t = k * dt
-        phase, j = sched.phase(t) if sched is not None else ("const", -1)
-        if phase == "ff" and mu is None:
+        phase, j = sched.phase(t) if sched is not None else (Phase.CONST, -1)
+        if phase == Phase.FF and mu is None:
             mu = sched.mu_x @ x[k] + sched.mu_psi @ psi    # freeze the terminal multiplier
-        if state_feedback or phase == "ff":
+        if state_feedback or phase == Phase.FF:
             u[k] = -d.K[0] @ x[k]
-            if phase == "tv":
+            if phase == Phase.TV:
                 u[k] -= sched.Kx[j, 0] @ x[k] + sched.Ks[j, 0] @ psi
-            elif phase == "ff":
+            elif phase == Phase.FF:
                 u[k] -= sched.Lff[j, 0] @ mu
         else:
             y = d.C @ x[k]
-            u[k] = (g_const + (sched.g[j, 0] if phase == "tv" else 0.0)) @ y
-            if phase == "tv":
+            u[k] = (g_const + (sched.g[j, 0] if phase == Phase.TV else 0.0)) @ y
+            if phase == Phase.TV:
                 u[k] += sched.gs[j, 0] @ psi
         x[k + 1] = Ad @ x[k] + Bd[:, 0] * u[k]
     nq = d.plant.nq

@@ -39,6 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from labrig.control.phases import Phase
+
 
 @dataclass(frozen=True)
 class TerminalTerms:
@@ -125,19 +127,19 @@ class GainSchedule:
     def t_freeze(self) -> float:
         return self.t0 + self.dt * len(self.Kx)
 
-    def phase(self, t: float) -> tuple[str, int]:
-        """('tv', k) before the freeze, ('ff', k) from it to t_f, ('const', -1) from t_f on."""
+    def phase(self, t: float) -> tuple[Phase, int]:
+        """(TV, k) before the freeze, (FF, k) from it to t_f, (CONST, -1) from t_f on."""
         k = int(np.floor((t - self.t0) / self.dt + 1e-9))
         if t >= self.t_f or k >= len(self.Kx) + len(self.Lff):
-            return "const", -1
+            return Phase.CONST, -1
         if k < len(self.Kx):
-            return "tv", max(k, 0)
-        return "ff", k - len(self.Kx)
+            return Phase.TV, max(k, 0)
+        return Phase.FF, k - len(self.Kx)
 
     def index(self, t: float) -> int | None:
         """Phase-1 grid index at time t, or None from the freeze on."""
         ph, k = self.phase(t)
-        return k if ph == "tv" else None
+        return k if ph == Phase.TV else None
 
 
 def schedule(terms: TerminalTerms, B: np.ndarray, R: np.ndarray, C: np.ndarray, *, t0: float,
