@@ -24,8 +24,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from labrig.commands import calibrate as cc  # noqa: E402
 from labrig import config  # noqa: E402
+from labrig.commands import calibrate as cc  # noqa: E402
 from labrig.rig import build_rig  # noqa: E402
 
 

@@ -27,17 +27,18 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.daq import Sample
+from drivers.serial import SerialDAQ
+from labrig import config
+from labrig.sim import emulator
+
 sys.path.append(str(Path(__file__).resolve().parent))
 from _machine import steal_percent, steal_s  # noqa: E402
 
-from drivers.daq import Sample  # noqa: E402
-from drivers.serial import SerialDAQ  # noqa: E402
-from labrig import config  # noqa: E402
-from labrig.sim import emulator  # noqa: E402
-
 
 class _Still:
-    """A device with no physics (the floor): the RigSim methods DeviceEmulator uses, each trivial."""
+    """A device with no physics (the floor): the RigSim methods DeviceEmulator uses, each
+    trivial."""
 
     realtime = True
 
@@ -46,7 +47,7 @@ class _Still:
         self.sample_clock_hz, self.watchdog_s = rate, watchdog
         self.is_open, self._k, self._t0 = False, 0, 0.0
         self.stepper = type("S", (), {"warm": staticmethod(lambda: None)})()
-        self.cfg = type("C", (), {"name": "floor"})()      # the rig the device says it serves (INFO)
+        self.cfg = type("C", (), {"name": "floor"})()  # the rig the device says it serves (INFO)
         self._ai = np.zeros(n_ai)
 
     def open(self) -> None:
@@ -88,10 +89,13 @@ def _spawn_floor(cfg, cpus, spin: float) -> emulator.EmulatorProcess:
 
     master, slave, port = emulator.open_pty()
     n_ai = 1 + max(cfg.wiring.pot_channel, *cfg.wiring.strain_channels)
-    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); import emulator as b; "
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); "
+            "import emulator as b; "
             f"b._floor_child({master}, {n_ai}, 1000.0, {cfg.wiring.watchdog!r}, {spin!r})")
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            pass_fds=(master,), preexec_fn=None if cpus is None else (lambda: os.sched_setaffinity(0, cpus)))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, pass_fds=(master,),
+                            preexec_fn=None if cpus is None
+                            else (lambda: os.sched_setaffinity(0, cpus)))
     os.close(master)
     if emulator._ready_line(proc) != emulator.READY:
         raise SystemExit(f"the floor device did not start: {proc.stderr.read().decode()[-300:]}")
@@ -112,8 +116,9 @@ def _on_grid(daq: SerialDAQ, now: float) -> float:
 
 def _measure(cfg, dev: emulator.EmulatorProcess, seconds: float) -> dict:
     w = cfg.wiring
-    daq = SerialDAQ(dev.port, n_ai=1 + max(w.pot_channel, *w.strain_channels), n_ao=1 + w.motor_channel,
-                    n_do=1 + max(w.enable_bit, w.brake_bit), watchdog_s=w.watchdog, sample_rate_hz=1000.0)
+    daq = SerialDAQ(dev.port, n_ai=1 + max(w.pot_channel, *w.strain_channels),
+                    n_ao=1 + w.motor_channel, n_do=1 + max(w.enable_bit, w.brake_bit),
+                    watchdog_s=w.watchdog, sample_rate_hz=1000.0)
     on = 1 << w.enable_bit | 1 << w.brake_bit
     n = int(seconds * 1000)
     age, wait, write = np.empty(n), np.empty(n), np.empty(n)
@@ -129,8 +134,8 @@ def _measure(cfg, dev: emulator.EmulatorProcess, seconds: float) -> dict:
                 pass
             t0 = time.monotonic()
             next_deadline = deadline + 1e-3
-            if t0 > next_deadline:                 # a period late: the newest sample, back onto the grid
-                daq.skip_to_newest()               # (as the loop's _realign, at the late tick's start)
+            if t0 > next_deadline:   # a period late: the newest sample, back onto the grid
+                daq.skip_to_newest()  # (as the loop's _realign, at the late tick's start)
                 next_deadline = _on_grid(daq, t0)
             s = daq.read(0.1)
             t1 = time.monotonic()
@@ -144,14 +149,16 @@ def _measure(cfg, dev: emulator.EmulatorProcess, seconds: float) -> dict:
     return {"age_us": {q: us(age, p) for q, p in (("p50", 50), ("p99", 99), ("max", 100))},
             "read_wait_us": {q: us(wait, p) for q, p in (("p50", 50), ("p99", 99))},
             "write_us": {q: us(write, p) for q, p in (("p50", 50), ("p99", 99))},
-            "late_frames": int(np.count_nonzero(age > 1e-3)), "device_cpu_percent": round(100 * cpu / wall, 1)}
+            "late_frames": int(np.count_nonzero(age > 1e-3)),
+            "device_cpu_percent": round(100 * cpu / wall, 1)}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--rig", default="steel-beam")
-    ap.add_argument("--spin", type=float, default=emulator.SPIN_S, help="the device's spin before each instant, s")
+    ap.add_argument("--spin", type=float, default=emulator.SPIN_S,
+                    help="the device's spin before each instant, s")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if not (args.seconds > 0) or not (args.spin >= 0):
@@ -168,19 +175,23 @@ def main() -> None:
     with emulator.spawn(cfg, cpus=dev_cpus, spin_s=args.spin) as dev:
         out["emulator"] = _measure(cfg, dev, args.seconds)
     out["steal_percent"] = round(steal_percent(st0, time.monotonic() - t0), 1)
-    out["age_p99_ratio"] = round(out["emulator"]["age_us"]["p99"] / max(out["floor"]["age_us"]["p99"], 1e-9), 2)
+    out["age_p99_ratio"] = round(out["emulator"]["age_us"]["p99"]
+                                 / max(out["floor"]["age_us"]["p99"], 1e-9), 2)
     if args.json:
         print(json.dumps(out))
         return
-    print(f"{'':<12}{'age p50':>9}{'p99':>9}{'max µs':>9}{'wait p50':>10}{'p99':>8}{'write p50':>11}{'p99':>8}"
-          f"{'late':>6}{'device CPU':>12}")
+    print(f"{'':<12}{'age p50':>9}{'p99':>9}{'max µs':>9}{'wait p50':>10}{'p99':>8}"
+          f"{'write p50':>11}{'p99':>8}{'late':>6}{'device CPU':>12}")
     for name in ("floor", "emulator"):
         r = out[name]
-        print(f"{name:<12}{r['age_us']['p50']:>9.0f}{r['age_us']['p99']:>9.0f}{r['age_us']['max']:>9.0f}"
-              f"{r['read_wait_us']['p50']:>10.0f}{r['read_wait_us']['p99']:>8.0f}{r['write_us']['p50']:>11.0f}"
-              f"{r['write_us']['p99']:>8.0f}{r['late_frames']:>6}{r['device_cpu_percent']:>11.1f}%")
-    print(f"age p99 ratio emulator/floor {out['age_p99_ratio']:.2f}; host on CPU {host_cpu}, device on "
-          f"{out['device_cpus']}; steal {out['steal_percent']:.1f} %; {args.seconds:g} s each at 1 kHz")
+        print(f"{name:<12}{r['age_us']['p50']:>9.0f}{r['age_us']['p99']:>9.0f}"
+              f"{r['age_us']['max']:>9.0f}{r['read_wait_us']['p50']:>10.0f}"
+              f"{r['read_wait_us']['p99']:>8.0f}{r['write_us']['p50']:>11.0f}"
+              f"{r['write_us']['p99']:>8.0f}{r['late_frames']:>6}"
+              f"{r['device_cpu_percent']:>11.1f}%")
+    print(f"age p99 ratio emulator/floor {out['age_p99_ratio']:.2f}; host on CPU {host_cpu}, "
+          f"device on {out['device_cpus']}; steal {out['steal_percent']:.1f} %; "
+          f"{args.seconds:g} s each at 1 kHz")
 
 
 if __name__ == "__main__":

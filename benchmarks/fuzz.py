@@ -6,16 +6,19 @@ The test suite runs each harness with a small deterministic budget; this runs th
 and promises with many more examples and prints how many ended in each outcome. ``HARNESSES`` maps a
 name to ``(strategies, check)``: hypothesis strategies for the keyword arguments of ``check``, which
 asserts the promise and returns the example's outcome (a short label). Harnesses of other files are
-merged in when those files are there (tests/fuzz_calibration.py's ``HARNESS``; benchmarks/fuzz_records.py's
-recordings, view, frames, serial); add a file's harnesses to ``HARNESSES`` the same way.
+merged in when those files are there (tests/fuzz_calibration.py's ``HARNESS``;
+benchmarks/fuzz_records.py's recordings, view, frames, serial); add a file's harnesses to
+``HARNESSES`` the same way.
 
-    rigfiles     labrig design and a 0.2-s virtual labrig slew of a mutated rig file (tests/fuzz_rigfiles.py):
-                 exit 0 with a valid result (the slew also 3, an interlock stop) or one line and exit 2
+    rigfiles     labrig design and a 0.2-s virtual labrig slew of a mutated rig file
+                 (tests/fuzz_rigfiles.py): exit 0 with a valid result (the slew also 3, an
+                 interlock stop) or one line and exit 2
     calibration  labrig calibrate --show and a virtual slew of a mutated calibration file
                  (tests/fuzz_calibration.py)
-    calibration  labrig calibrate --show --file and a 0.2-s virtual labrig slew --calibration of a mutated
-               calibration file (tests/fuzz_calibration.py): exit 0 with a valid result or one line and
-               exit 2, and a file that should not be used never arms; the lookup never chooses it
+    calibration  labrig calibrate --show --file and a 0.2-s virtual labrig slew --calibration of
+                 a mutated calibration file (tests/fuzz_calibration.py): exit 0 with a valid
+                 result or one line and exit 2, and a file that should not be used never arms;
+                 the lookup never chooses it
 
 A broken promise ends its harness with the example and the error, and the exit status is 1.
 """
@@ -80,8 +83,9 @@ def run(name: str, examples: int, seed_: int) -> dict:
     failing: list = []
 
     @seed(seed_)
-    @settings(max_examples=examples, database=None, deadline=None, derandomize=False, report_multiple_bugs=False,
-              phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck))
+    @settings(max_examples=examples, database=None, deadline=None, derandomize=False,
+              report_multiple_bugs=False, phases=[Phase.explicit, Phase.generate],
+              suppress_health_check=list(HealthCheck))
     @given(**strategies)
     def harness(**kw):
         try:
@@ -98,15 +102,18 @@ def run(name: str, examples: int, seed_: int) -> dict:
         kw, exc = failing or ({}, None)
         failure = {"example": {k: repr(v)[:600] for k, v in kw.items()},
                    "error": f"{type(exc).__name__}: {str(exc)[:600]}" if exc is not None else "?"}
-    return {"harness": name, "examples": sum(counts.values()), "seconds": round(time.perf_counter() - t0, 1),
+    return {"harness": name, "examples": sum(counts.values()),
+            "seconds": round(time.perf_counter() - t0, 1),
             "outcomes": dict(sorted(counts.items())), "failure": failure}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--examples", type=int, default=2000, help="examples per harness (default 2000)")
+    ap.add_argument("--examples", type=int, default=2000,
+                    help="examples per harness (default 2000)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--harness", action="append", choices=sorted(HARNESSES), help="only these (repeatable)")
+    ap.add_argument("--harness", action="append", choices=sorted(HARNESSES),
+                    help="only these (repeatable)")
     ap.add_argument("--json", action="store_true", help="one JSON object per harness")
     args = ap.parse_args(argv)
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)

@@ -5,7 +5,8 @@
 Harnesses (the strategies and promises live in tests/fuzz_recordings.py and
 tests/drivers/fuzz_wire.py; the test suite runs each with a small deterministic budget):
 
-    recordings       labrig.record.load of a mutated run directory: a valid run or one RecordingError
+    recordings       labrig.record.load of a mutated run directory: a valid run or one
+                     RecordingError
     view             labrig view --save of a mutated slew recording: exit 0, or 2 with one line
     frames           FrameParser on arbitrary bytes in any chunking
     frames_garbage   FrameParser on wire-like garbage (sync runs, cut and corrupted frames)
@@ -27,12 +28,13 @@ import sys
 import tempfile
 from pathlib import Path
 
+from hypothesis import strategies as st
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "tests" / "drivers")]
 
 import fuzz_recordings as fz  # noqa: E402
 import fuzz_wire as fw  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 _WORK = Path(tempfile.mkdtemp(prefix="labrig-fuzz-records-"))
 atexit.register(shutil.rmtree, _WORK, ignore_errors=True)
@@ -68,8 +70,8 @@ def _slew_run():
         old = sys.stdout
         sys.stdout = io.StringIO()
         try:
-            assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.2", "--record", str(root),
-                         "--json"]) == 0
+            assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.2",
+                         "--record", str(root), "--json"]) == 0
         finally:
             sys.stdout = old
         _state["slew"] = next(p for p in root.iterdir() if p.is_dir())
@@ -96,9 +98,10 @@ HARNESSES = {
     "view": ({"mutation": fz.mutations()}, _view),
     "frames": ({"data": st.binary(max_size=600), "cut_at": fw.cuts}, fw.check_parser),
     "frames_garbage": ({"data": fw.garbage(), "cut_at": fw.cuts}, fw.check_parser),
-    "frames_embedded": ({"before": fw.garbage(), "frame_bytes": fw.valid_frames(), "after": fw.garbage(),
-                         "cut_at": fw.cuts}, fw.check_embedded),
-    "serial": ({"garbage_": fw.garbage(max_parts=6), "when": fw.when_, "valid_before": fw.valid_before_},
+    "frames_embedded": ({"before": fw.garbage(), "frame_bytes": fw.valid_frames(),
+                         "after": fw.garbage(), "cut_at": fw.cuts}, fw.check_embedded),
+    "serial": ({"garbage_": fw.garbage(max_parts=6), "when": fw.when_,
+                "valid_before": fw.valid_before_},
                lambda **kw: fw.check_serial(kw["garbage_"], kw["when"], kw["valid_before"])),
 }
 

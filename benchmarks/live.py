@@ -28,24 +28,29 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-import sys
-from pathlib import Path as _Path
-
-# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is shadowed).
-sys.path.append(str(_Path(__file__).resolve().parent))
-from _machine import machine_busy_s, others_cpu_percent, own_cpu_s, steal_percent, steal_s  # noqa: E402
-
 from labrig import config
 from labrig.control import design
 from labrig.live import LiveStream
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
+
+# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is
+# shadowed).
+sys.path.append(str(Path(__file__).resolve().parent))
+from _machine import (  # noqa: E402
+    machine_busy_s,
+    others_cpu_percent,
+    own_cpu_s,
+    steal_percent,
+    steal_s,
+)
 
 
 class _Collect:
@@ -60,8 +65,8 @@ class _Collect:
 
 def _sample_rows(cfg) -> list[dict]:
     c = _Collect()
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_root=None, install_signals=False,
-                       stream=c)
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_root=None,
+                       install_signals=False, stream=c)
     SlewLoop(build_rig(cfg), design(cfg), opts).run()
     return c.rows
 
@@ -87,7 +92,8 @@ CALM_STEAL = 2.0      # % of a core: a slew with less hypervisor steal than this
 
 
 def _started(live: LiveStream) -> LiveStream:
-    """Wait until the sink is attached (importing rerun and attaching is a one-time cost, before arming)."""
+    """Wait until the sink is attached (importing rerun and attaching is a one-time cost, before
+    arming)."""
     t0 = time.monotonic()
     while not live._live and not live.warnings and time.monotonic() - t0 < 30:
         time.sleep(0.01)
@@ -97,8 +103,9 @@ def _started(live: LiveStream) -> LiveStream:
 
 
 def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
-    opts = SlewOptions(target=cfg.controller.slew_angle, duration=seconds, realtime=True, record_root=None,
-                       install_signals=False, stream=stream, overrun_limit=10**9, spin_s=spin_s)
+    opts = SlewOptions(target=cfg.controller.slew_angle, duration=seconds, realtime=True,
+                       record_root=None, install_signals=False, stream=stream,
+                       overrun_limit=10**9, spin_s=spin_s)
     loop = SlewLoop(build_rig(cfg), design(cfg), opts)
     if stream is not None:
         stream.watch_events(loop.events)
@@ -109,12 +116,14 @@ def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
     steal = steal_percent(steal0, wall)
     drops = stream.close() if stream is not None else 0
     lp = res.summary["loop"]
-    out = {"period_error_us": loop.timing_us()["period_error"], "p99_us": round(lp["period_error_us"]["p99"], 1),
+    out = {"period_error_us": loop.timing_us()["period_error"],
+           "p99_us": round(lp["period_error_us"]["p99"], 1),
            "p50_us": round(lp["period_error_us"]["p50"], 1),
            "overruns": lp["overruns"], "drops": drops, "exit": res.exit_status,
            "others_cpu_percent": round(others, 1), "steal_percent": round(steal, 1)}
     if stream is not None:
-        for key in ("pieces", "late_pieces", "gate_waits", "gate_timeouts"):   # labrig.live's diagnostics
+        # labrig.live's diagnostics
+        for key in ("pieces", "late_pieces", "gate_waits", "gate_timeouts"):
             if hasattr(stream, key):
                 out[key] = getattr(stream, key)
     return out
@@ -123,19 +132,24 @@ def _slew_p99(cfg, seconds: float, stream, spin_s: float | None = None) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="length of each real-time slew")
-    ap.add_argument("--cpu-seconds", type=float, default=10.0, help="length of each pass of the CPU measurement")
+    ap.add_argument("--cpu-seconds", type=float, default=10.0,
+                    help="length of each pass of the CPU measurement")
     ap.add_argument("--rig", default="steel-beam")
-    ap.add_argument("--repeat", type=int, default=20, help="pairs of real-time slews, streaming off and on")
-    ap.add_argument("--spin", type=float, default=None, help="the loop's spin window, s (default: labrig.loop's)")
+    ap.add_argument("--repeat", type=int, default=20,
+                    help="pairs of real-time slews, streaming off and on")
+    ap.add_argument("--spin", type=float, default=None,
+                    help="the loop's spin window, s (default: labrig.loop's)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if args.repeat < 1 or not (args.seconds > 0 and args.cpu_seconds > 0):
         ap.error("--repeat must be ≥ 1, --seconds and --cpu-seconds > 0")
     cfg = config.load(args.rig)
     rows = _sample_rows(cfg)
-    channels = len([k for k in rows[0] if k not in ("t_s", "wall_s", "tick", "seq") and not k.startswith("ai_")])
+    channels = len([k for k in rows[0]
+                    if k not in ("t_s", "wall_s", "tick", "seq") and not k.startswith("ai_")])
     with tempfile.TemporaryDirectory() as tmp:
-        _produce(rows, min(1.0, args.cpu_seconds), None)     # warm-up: the first pass pays one-time costs
+        # warm-up: the first pass pays one-time costs
+        _produce(rows, min(1.0, args.cpu_seconds), None)
         wall_off, cpu_off = _produce(rows, args.cpu_seconds, None)
         live = _started(LiveStream(cfg, f"save={Path(tmp) / 'cpu.rrd'}"))
         wall_on, cpu_on = _produce(rows, args.cpu_seconds, live)
@@ -155,7 +169,8 @@ def main() -> None:
     # Pairs (the k-th off and on slews, run back to back) in which the hypervisor stole under
     # CALM_STEAL % of a core in both: on a VM the stalls it causes dwarf the streaming's effect.
     calm = [b["p99_us"] / a["p99_us"] for a, b in zip(offs, ons)
-            if a["steal_percent"] < CALM_STEAL and b["steal_percent"] < CALM_STEAL and a["p99_us"] > 0]
+            if a["steal_percent"] < CALM_STEAL and b["steal_percent"] < CALM_STEAL
+            and a["p99_us"] > 0]
     calm_ratio = statistics.median(calm) if calm else float("nan")
     # Every tick of the on slews against every tick of the off slews: a window of the VM in which
     # every tick ends a few µs late (docs/benchmarks.md, benchmarks/loop.py) then weighs on the
@@ -169,7 +184,8 @@ def main() -> None:
            "p99_off_us": p99_off, "p99_on_us": p99_on, "p99_diff_us": round(p99_on - p99_off, 1),
            "channels": channels, "rate_hz": 1000.0, "seconds": args.seconds,
            "cpu_seconds": args.cpu_seconds, "repeat": args.repeat,
-           "cpu_s": {"off": round(cpu_off, 3), "on": round(cpu_on, 3), "wall_on": round(wall_on, 3)},
+           "cpu_s": {"off": round(cpu_off, 3), "on": round(cpu_on, 3),
+                     "wall_on": round(wall_on, 3)},
            "drops_cpu_run": live.drops,
            "streamer_cpu_percent": round(100.0 * live.stream_cpu_s / wall_on, 2),
            "streamer": "process" if live.process else "thread",
@@ -178,15 +194,19 @@ def main() -> None:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"streaming CPU at 1 kHz × {channels} channels: {cpu_pct:.2f} % of one core (goal ≤ 5 %)")
-        print(f"loop p99 period error (median of {args.repeat}): off {p99_off:.1f} µs, on {p99_on:.1f} µs, "
-              f"ratio {ratio:.2f} (goal ≤ 1.2); median of the {len(calm)} calm pairs' ratios "
-              f"(steal < {CALM_STEAL:g} % in both) {calm_ratio:.2f}; every tick pooled: off {pooled_off:.1f} µs, "
-              f"on {pooled_on:.1f} µs, ratio {pooled_on / pooled_off:.2f}")
+        print(f"streaming CPU at 1 kHz × {channels} channels: {cpu_pct:.2f} % of one core "
+              "(goal ≤ 5 %)")
+        print(f"loop p99 period error (median of {args.repeat}): off {p99_off:.1f} µs, "
+              f"on {p99_on:.1f} µs, ratio {ratio:.2f} (goal ≤ 1.2); "
+              f"median of the {len(calm)} calm pairs' ratios "
+              f"(steal < {CALM_STEAL:g} % in both) {calm_ratio:.2f}; "
+              f"every tick pooled: off {pooled_off:.1f} µs, on {pooled_on:.1f} µs, "
+              f"ratio {pooled_on / pooled_off:.2f}")
         for name, runs in (("off", offs), ("on", ons)):
-            print(f"  {name:>3}: " + "; ".join(f"p99 {r['p99_us']:.1f} µs, {r['overruns']} overruns, "
-                                              f"others {r['others_cpu_percent']:.0f} %, steal {r['steal_percent']:.0f} %"
-                                              for r in runs))
+            print(f"  {name:>3}: " + "; ".join(
+                f"p99 {r['p99_us']:.1f} µs, {r['overruns']} overruns, "
+                f"others {r['others_cpu_percent']:.0f} %, steal {r['steal_percent']:.0f} %"
+                for r in runs))
 
 
 if __name__ == "__main__":

@@ -29,8 +29,8 @@ exceeded the period — the overruns the loop would have on a machine that never
 backend (labrig.sim.emulator); the loop thread no longer computes the physics. ``skipped_samples``:
 samples a late tick skipped to use the newest (the device kept sampling through the stall).
 ``others_cpu_percent`` then includes the device process.
-Run: python -P benchmarks/loop.py [--seconds 10] [--repeat 1] [--rig steel-beam] [--backend sim|emulator]
-     [--json] [--no-record] [--spin S] [--rt]
+Run: python -P benchmarks/loop.py [--seconds 10] [--repeat 1] [--rig steel-beam]
+     [--backend sim|emulator] [--json] [--no-record] [--spin S] [--rt]
 """
 
 from __future__ import annotations
@@ -38,24 +38,29 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-import sys
-from pathlib import Path as _Path
-
-# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is shadowed).
-sys.path.append(str(_Path(__file__).resolve().parent))
-from _machine import (machine_busy_s, others_cpu_percent, own_cpu_s, set_rt, steal_percent,  # noqa: E402
-                      steal_s)
-
 from labrig import config
 from labrig.control import design
 from labrig.loop import SPIN_S, TIMER_SLACK_NS, SlewLoop, SlewOptions, WallClock, set_timer_slack
 from labrig.rig import build_rig
+
+# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is
+# shadowed).
+sys.path.append(str(Path(__file__).resolve().parent))
+from _machine import (  # noqa: E402
+    machine_busy_s,
+    others_cpu_percent,
+    own_cpu_s,
+    set_rt,
+    steal_percent,
+    steal_s,
+)
 
 
 def bare_loop(seconds: float, dt: float, spin_s: float | None = None) -> tuple[np.ndarray, int]:
@@ -96,11 +101,11 @@ def _pair(args, cfg, tmp: Path, k: int) -> dict:
     bare_wall = time.perf_counter() - tb0
     bare_steal = steal_s() - steal0
     opts = SlewOptions(target=cfg.controller.slew_angle, duration=args.seconds, realtime=True,
-                       record_root=None if args.no_record else tmp / f"run{k}", install_signals=False,
-                       overrun_limit=10**9, spin_s=args.spin)
+                       record_root=None if args.no_record else tmp / f"run{k}",
+                       install_signals=False, overrun_limit=10**9, spin_s=args.spin)
     if args.backend == "emulator":
-        rig = build_rig(cfg, "emulator", realtime=True, sample_rate=1.0 / dt, device_cpus=args.device_cpus,
-                        device_spin_s=args.device_spin)
+        rig = build_rig(cfg, "emulator", realtime=True, sample_rate=1.0 / dt,
+                        device_cpus=args.device_cpus, device_spin_s=args.device_spin)
     else:
         rig = build_rig(cfg)
     loop_ = SlewLoop(rig, design(cfg), opts)
@@ -119,15 +124,18 @@ def _pair(args, cfg, tmp: Path, k: int) -> dict:
     bare_steal += steal_s() - steal0
     bare = np.concatenate([bare1, bare2])
     lp = res.summary["loop"]
-    arrays = dict(loop_.timing_us(), bare=bare)      # the series the summary's percentiles come from
+    arrays = dict(loop_.timing_us(), bare=bare)  # the series the summary's percentiles come from
     run = {"p99_period_error_us": round(lp["period_error_us"]["p99"], 2),
            "bare_p99_period_error_us": round(float(np.percentile(bare, 99)), 2),
            "max_period_error_us": round(lp["period_error_us"]["max"], 1),
-           "overruns": lp["overruns"], "bare_overruns": over1 + over2, "skipped_samples": lp["skipped_samples"],
+           "overruns": lp["overruns"], "bare_overruns": over1 + over2,
+           "skipped_samples": lp["skipped_samples"],
            "exit_status": res.exit_status,
-           "steal_percent": round(steal, 1), "bare_steal_percent": round(100.0 * bare_steal / bare_wall, 1),
+           "steal_percent": round(steal, 1),
+           "bare_steal_percent": round(100.0 * bare_steal / bare_wall, 1),
            "others_cpu_percent": round(others, 1)}
-    run["p99_ratio_vs_bare"] = round(run["p99_period_error_us"] / max(run["bare_p99_period_error_us"], 1e-9), 2)
+    run["p99_ratio_vs_bare"] = round(run["p99_period_error_us"]
+                                     / max(run["bare_p99_period_error_us"], 1e-9), 2)
     return {"arrays": arrays, "run": run, "loop": lp, "wall": wall}
 
 
@@ -135,19 +143,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeat", type=int, default=1,
-                    help="measurements (bare half, control loop, bare half) in a row; figures pool every tick")
+                    help="measurements (bare half, control loop, bare half) in a row; "
+                         "figures pool every tick")
     ap.add_argument("--rig", default="steel-beam")
     ap.add_argument("--no-record", action="store_true")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--spin", type=float, default=None,
-                    help=f"spin window before each deadline, s (default: the whole period, as labrig.loop; "
-                         f"{SPIN_S} is the sleep-then-spin window labrig slew --spin {SPIN_S * 1e3:g} gives)")
-    ap.add_argument("--rt", action="store_true", help="SCHED_FIFO for the bare and the control loop")
+                    help="spin window before each deadline, s (default: the whole period, "
+                         f"as labrig.loop; {SPIN_S} is the sleep-then-spin window labrig slew "
+                         f"--spin {SPIN_S * 1e3:g} gives)")
+    ap.add_argument("--rt", action="store_true",
+                    help="SCHED_FIFO for the bare and the control loop")
     ap.add_argument("--backend", choices=("sim", "emulator"), default="sim",
-                    help="the simulated rig in this process (sim), or in its own behind a pty (emulator: "
-                         "the benchmark and the device each pinned to a CPU, as labrig slew does)")
+                    help="the simulated rig in this process (sim), or in its own behind a pty "
+                         "(emulator: the benchmark and the device each pinned to a CPU, as "
+                         "labrig slew does)")
     ap.add_argument("--device-spin", type=float, default=None, metavar="S",
-                    help="emulator: s it spins before each sample instant (default: labrig.sim.emulator.SPIN_S)")
+                    help="emulator: s it spins before each sample instant "
+                         "(default: labrig.sim.emulator.SPIN_S)")
     args = ap.parse_args()
     if args.repeat < 1 or not args.seconds > 0:
         ap.error("--repeat must be ≥ 1 and --seconds > 0")
@@ -174,39 +187,50 @@ def main() -> None:
            "work_cpu_us_p99": pct(work, 99), "work_cpu_us_max": pct(work, 100),
            "cpu_bound_ticks": int(np.count_nonzero(work > 1e3)),
            "bare_p50_period_error_us": pct(bare, 50), "bare_p99_period_error_us": pct(bare, 99),
-           "bare_max_period_error_us": pct(bare, 100), "bare_overruns": sum(r["bare_overruns"] for r in runs),
-           "recording": not args.no_record, "spin_s": last["spin_s"], "wall_s": wall, "repeat": args.repeat,
+           "bare_max_period_error_us": pct(bare, 100),
+           "bare_overruns": sum(r["bare_overruns"] for r in runs),
+           "recording": not args.no_record, "spin_s": last["spin_s"], "wall_s": wall,
+           "repeat": args.repeat,
            "backend": args.backend, "loop_cpu": loop_cpu, "device_spin_s": args.device_spin,
            "device_cpus": sorted(args.device_cpus) if args.device_cpus else None,
            "skipped_samples": sum(r["skipped_samples"] for r in runs),
            "others_cpu_percent": round(float(np.mean([r["others_cpu_percent"] for r in runs])), 1),
            "steal_percent": round(float(np.mean([r["steal_percent"] for r in runs])), 1),
-           "bare_steal_percent": round(float(np.mean([r["bare_steal_percent"] for r in runs])), 1), "rt": rt,
+           "bare_steal_percent": round(float(np.mean([r["bare_steal_percent"] for r in runs])), 1),
+           "rt": rt,
            "runs": runs}
-    out["p99_ratio_vs_bare"] = out["p99_period_error_us"] / max(out["bare_p99_period_error_us"], 1e-9)
+    out["p99_ratio_vs_bare"] = (out["p99_period_error_us"]
+                                / max(out["bare_p99_period_error_us"], 1e-9))
     if args.json:
         print(json.dumps(out))
         return
     every = f" (every tick of {args.repeat} runs)" if args.repeat > 1 else ""
     print(f"{'':<22}{'p50 µs':>10}{'p99 µs':>10}{'max µs':>10}{every}")
-    print(f"{'bare loop':<22}{out['bare_p50_period_error_us']:>10.1f}{out['bare_p99_period_error_us']:>10.1f}"
-          f"{out['bare_max_period_error_us']:>10.0f}")
-    print(f"{'control loop':<22}{out['p50_period_error_us']:>10.1f}{out['p99_period_error_us']:>10.1f}"
-          f"{out['max_period_error_us']:>10.0f}")
-    print(f"ticks {out['ticks']}, overruns {out['overruns']} (bare loop: {out['bare_overruns']}), compute p50/p99 "
-          f"{out['compute_us_p50']:.0f}/{out['compute_us_p99']:.0f} µs, p99 ratio vs bare "
-          f"{out['p99_ratio_vs_bare']:.2f} (goals: p99 ≤ 100 µs, 0 overruns, ratio ≤ 2); loop thread CPU per "
-          f"tick p99/max {out['work_cpu_us_p99']:.0f}/{out['work_cpu_us_max']:.0f} µs, "
+    print(f"{'bare loop':<22}{out['bare_p50_period_error_us']:>10.1f}"
+          f"{out['bare_p99_period_error_us']:>10.1f}{out['bare_max_period_error_us']:>10.0f}")
+    print(f"{'control loop':<22}{out['p50_period_error_us']:>10.1f}"
+          f"{out['p99_period_error_us']:>10.1f}{out['max_period_error_us']:>10.0f}")
+    print(f"ticks {out['ticks']}, overruns {out['overruns']} (bare loop: {out['bare_overruns']}), "
+          f"compute p50/p99 {out['compute_us_p50']:.0f}/{out['compute_us_p99']:.0f} µs, "
+          f"p99 ratio vs bare {out['p99_ratio_vs_bare']:.2f} "
+          "(goals: p99 ≤ 100 µs, 0 overruns, ratio ≤ 2); "
+          "loop thread CPU per tick p99/max "
+          f"{out['work_cpu_us_p99']:.0f}/{out['work_cpu_us_max']:.0f} µs, "
           f"{out['cpu_bound_ticks']} ticks over the period; "
-          f"other processes {out['others_cpu_percent']:.1f} % of a core, hypervisor steal {out['steal_percent']:.1f} % "
-          f"(bare loop: {out['bare_steal_percent']:.1f} %), real-time priority {rt}; backend {args.backend}"
-          + (f" (loop on CPU {loop_cpu}, device on {out['device_cpus']}), {out['skipped_samples']} samples skipped"
+          f"other processes {out['others_cpu_percent']:.1f} % of a core, "
+          f"hypervisor steal {out['steal_percent']:.1f} % "
+          f"(bare loop: {out['bare_steal_percent']:.1f} %), real-time priority {rt}; "
+          f"backend {args.backend}"
+          + (f" (loop on CPU {loop_cpu}, device on {out['device_cpus']}), "
+             f"{out['skipped_samples']} samples skipped"
              if args.backend == "emulator" else ""))
     if args.repeat > 1:
         for k, r in enumerate(runs):
-            print(f"  run {k + 1}: p99 {r['p99_period_error_us']:.1f} µs (bare {r['bare_p99_period_error_us']:.1f}, "
-                  f"ratio {r['p99_ratio_vs_bare']:.2f}), max {r['max_period_error_us']:.0f} µs, overruns "
-                  f"{r['overruns']} (bare {r['bare_overruns']}), steal {r['steal_percent']:.1f} %, {r['exit_status']}")
+            print(f"  run {k + 1}: p99 {r['p99_period_error_us']:.1f} µs "
+                  f"(bare {r['bare_p99_period_error_us']:.1f}, "
+                  f"ratio {r['p99_ratio_vs_bare']:.2f}), max {r['max_period_error_us']:.0f} µs, "
+                  f"overruns {r['overruns']} (bare {r['bare_overruns']}), "
+                  f"steal {r['steal_percent']:.1f} %, {r['exit_status']}")
 
 
 if __name__ == "__main__":

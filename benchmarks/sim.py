@@ -20,12 +20,12 @@ holds it (ZOH). python-control interpolates its input linearly between the given
 given each value twice (at t_k and t_{k+1} − 1 ns): a staircase, the same ZOH input.
 
 Equal accuracy: both are compared with an independent exact reference, scipy's
-``cont2discrete(method='zoh')`` + ``dlsim`` of the same plant; error = max |y − y_ref| / max |y_ref|
-over the four outputs. The sim's error is measured on a run with quantization off (otherwise the
-16-bit ADC is the error). python-control is run with atol = rtol·1e-6 at the loosest rtol (1e-3, 1e-4, ...)
-whose error is within ``--accuracy`` (default 1e-6, the tests' tolerance; searched on the first
-second, confirmed on the whole run); that run is the one timed — the sim is then at least as
-accurate (its linear part is exact to rounding).
+``cont2discrete(method='zoh')`` + ``dlsim`` of the same plant; error = max |y − y_ref| /
+max |y_ref| over the four outputs. The sim's error is measured on a run with quantization off
+(otherwise the 16-bit ADC is the error). python-control is run with atol = rtol·1e-6 at the
+loosest rtol (1e-3, 1e-4, ...) whose error is within ``--accuracy`` (default 1e-6, the tests'
+tolerance; searched on the first second, confirmed on the whole run); that run is the one timed —
+the sim is then at least as accurate (its linear part is exact to rounding).
 """
 
 from __future__ import annotations
@@ -157,8 +157,10 @@ def main(argv: list[str] | None = None) -> int:
 
     rows["physics only"], _ = _best(lambda: run_physics(cfg, n, {}), args.repeat)
     rows["sim via DAQ (default sim options)"], _ = _best(lambda: run_daq(cfg, u, {}), args.repeat)
-    rows["sim via DAQ (rig file sim: section)"], _ = _best(lambda: run_daq(cfg, u, None), args.repeat)
-    rows["full Rig stack (rig file sim: section)"], _ = _best(lambda: run_rig(cfg, u), max(1, args.repeat - 1))
+    rows["sim via DAQ (rig file sim: section)"], _ = _best(lambda: run_daq(cfg, u, None),
+                                                           args.repeat)
+    rows["full Rig stack (rig file sim: section)"], _ = _best(lambda: run_rig(cfg, u),
+                                                              max(1, args.repeat - 1))
 
     A, B, C = linear_system(cfg)
     ref = reference(A, B, C, u, dt)
@@ -169,11 +171,12 @@ def main(argv: list[str] | None = None) -> int:
     rtols = [10.0 ** -k for k in range(3, 13)]
     i = 0
     while (i < len(rtols) - 1
-           and rel_error(run_python_control(A, B, C, u[:m], dt, rtols[i]), ref[:m]) > args.accuracy / 5):
+           and rel_error(run_python_control(A, B, C, u[:m], dt, rtols[i]), ref[:m])
+           > args.accuracy / 5):
         i += 1
     while True:
         pc_rtol = rtols[i]
-        pc_time, y_pc = _best(lambda: run_python_control(A, B, C, u, dt, pc_rtol), 1)
+        pc_time, y_pc = _best(lambda rtol=pc_rtol: run_python_control(A, B, C, u, dt, rtol), 1)
         pc_err = rel_error(y_pc, ref)
         if pc_err <= args.accuracy or i == len(rtols) - 1:
             break
@@ -203,14 +206,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result))
         return 0
-    print(f"{args.seconds:g} s of {cfg.name} rig time, 1 kHz I/O, virtual time (best of {args.repeat})")
+    print(f"{args.seconds:g} s of {cfg.name} rig time, 1 kHz I/O, virtual time "
+          f"(best of {args.repeat})")
     print(f"{'':52s} {'wall s':>8s} {'x real time':>12s}")
     for k, v in rows.items():
         print(f"{k:52s} {v:8.3f} {args.seconds / v:12.1f}")
-    print(f"realtime_factor (default sim options, via DAQ)      {result['realtime_factor']:.1f}  (goal >= 20)")
-    print(f"speedup_vs_python_control (same plant and input)    {result['speedup_vs_python_control']:.1f}"
+    print("realtime_factor (default sim options, via DAQ)      "
+          f"{result['realtime_factor']:.1f}  (goal >= 20)")
+    print("speedup_vs_python_control (same plant and input)    "
+          f"{result['speedup_vs_python_control']:.1f}"
           f"  (physics only: {result['speedup_vs_python_control_physics']:.0f})")
-    print(f"error vs exact ZOH reference: sim {err_sim:.1e}, python-control {pc_err:.1e} at rtol {pc_rtol:g}")
+    print(f"error vs exact ZOH reference: sim {err_sim:.1e}, python-control {pc_err:.1e} "
+          f"at rtol {pc_rtol:g}")
     return 0
 
 

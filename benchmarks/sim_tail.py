@@ -23,7 +23,8 @@ from labrig.control import design
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
 
-# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is shadowed).
+# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is
+# shadowed).
 sys.path.append(str(_Path(__file__).resolve().parent))
 from _machine import thread_timed  # noqa: E402
 
@@ -34,8 +35,9 @@ def measure(rig_name: str, seconds: float) -> np.ndarray:
     rig = build_rig(cfg)
     costs: list[float] = []
     rig.read = thread_timed(rig.read, costs)
-    SlewLoop(rig, design(cfg), SlewOptions(target=cfg.controller.slew_angle, duration=seconds, realtime=False,
-                                           record_root=None, install_signals=False)).run()
+    SlewLoop(rig, design(cfg),
+             SlewOptions(target=cfg.controller.slew_angle, duration=seconds, realtime=False,
+                         record_root=None, install_signals=False)).run()
     return np.asarray(costs) * 1e6
 
 
@@ -52,7 +54,8 @@ def main() -> None:
     if args.json:
         print(json.dumps(out))
     else:
-        print(" ".join(f"{k}={v:.0f}" if isinstance(v, float) else f"{k}={v}" for k, v in out.items()))
+        print(" ".join(f"{k}={v:.0f}" if isinstance(v, float) else f"{k}={v}"
+                       for k, v in out.items()))
 
 
 if __name__ == "__main__":
