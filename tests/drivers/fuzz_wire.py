@@ -16,7 +16,8 @@ benchmarks/fuzz_records.py (a large one, with counts per outcome).
   that the garbage happens to hold), and 0 V with the outputs low is the last command the device
   receives, before STOP.
 
-The frame layout is written out here from docs/serial-protocol.md, not taken from drivers.serial.frames:
+The frame layout is written out here from docs/serial-protocol.md, not taken from
+drivers.serial.frames:
 A5 5A | type | len | payload | CRC-16/XMODEM (LE) over type, len and payload.
 """
 
@@ -57,8 +58,8 @@ def length_ok(kind: int, n: int) -> bool:
 
 
 def valid_frames_in(data: bytes) -> list[tuple[int, int, int, bytes]]:
-    """Every (start, end, kind, payload) in ``data`` that is a valid frame by the layout above, found
-    by trying every sync position (the oracle for accidental frames in garbage)."""
+    """Every (start, end, kind, payload) in ``data`` that is a valid frame by the layout above,
+    found by trying every sync position (the oracle for accidental frames in garbage)."""
     out = []
     i = data.find(SYNC)
     while i >= 0:
@@ -73,7 +74,7 @@ def valid_frames_in(data: bytes) -> list[tuple[int, int, int, bytes]]:
     return out
 
 
-# ---- strategies -------------------------------------------------------------------------------------
+# ---- strategies ------------------------------------------------------------------------------
 
 
 @st.composite
@@ -116,7 +117,7 @@ def _chunks(data: bytes, cut_at) -> list[bytes]:
     return [data[a:b] for a, b in zip(points, points[1:])] or [b""]
 
 
-# ---- the parser ---------------------------------------------------------------------------------------
+# ---- the parser ------------------------------------------------------------------------------
 
 
 def parse(chunks) -> tuple[list[tuple[int, bytes]], list[F.FrameError], F.FrameParser]:
@@ -177,10 +178,10 @@ def check_embedded(before: bytes, frame_bytes: bytes, after: bytes, cut_at) -> s
     return "overlapped"
 
 
-# ---- the serial backend against a device sending garbage -----------------------------------------------
+# ---- the serial backend against a device sending garbage -------------------------------------
 
-INFO = F.DeviceInfo(version=F.VERSION, n_ai=2, n_ao=2, n_do=8, sample_rate_hz=1000.0, watchdog_s=0.1,
-                    device_now=0.0, name="garbage device")
+INFO = F.DeviceInfo(version=F.VERSION, n_ai=2, n_ao=2, n_do=8, sample_rate_hz=1000.0,
+                    watchdog_s=0.1, device_now=0.0, name="garbage device")
 ARMED_V = (1.5, -2.0)
 ALLOWED = (LinkProtocol, ReadTimeout, Disconnected)
 
@@ -264,8 +265,8 @@ def check_serial(garbage_: bytes, when: str, valid_before: int) -> str:
     tty.setraw(slave)
     os.set_blocking(master, False)
     dev = GarbageDevice(master, garbage_, when, valid_before)
-    daq = SerialDAQ(os.ttyname(slave), n_ai=2, n_ao=2, n_do=8, watchdog_s=0.1, sample_rate_hz=1000.0,
-                    open_timeout=0.2)
+    daq = SerialDAQ(os.ttyname(slave), n_ai=2, n_ao=2, n_do=8, watchdog_s=0.1,
+                    sample_rate_hz=1000.0, open_timeout=0.2)
     accidental = {k for _, _, k, _ in valid_frames_in(garbage_)}
     try:
         try:
@@ -273,7 +274,8 @@ def check_serial(garbage_: bytes, when: str, valid_before: int) -> str:
         except DAQFault as e:
             assert isinstance(e, ALLOWED), repr(e)
             assert "\n" not in str(e)
-            assert not [c for c in dev.commands() if c[0] != [0.0, 0.0]]     # nothing but 0 V was sent
+            # nothing but 0 V was sent
+            assert not [c for c in dev.commands() if c[0] != [0.0, 0.0]]
             return f"open: {type(e).__name__}"
         daq.write(list(ARMED_V), 0b1)                     # as an armed loop would
         fault = None

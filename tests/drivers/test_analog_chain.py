@@ -172,7 +172,9 @@ def test_config_validation(kwargs, match):
 
 
 def test_config_error_names_the_channel():
-    with pytest.raises(ValueError, match=r"^AnalogChannel 'strain gauge 3 \(mid\)': gain must be > 0, got -1.0$"):
+    with pytest.raises(ValueError,
+                       match=r"^AnalogChannel 'strain gauge 3 \(mid\)': "
+                             r"gain must be > 0, got -1.0$"):
         AnalogChannel(name="strain gauge 3 (mid)", gain=-1.0)
     with pytest.raises(ValueError, match="name must be a non-empty"):
         AnalogChannel(name="")

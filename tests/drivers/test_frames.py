@@ -34,7 +34,8 @@ def bits(x: float) -> bytes:
     return struct.pack("<d", x)
 
 
-def drain(parser: FrameParser, limit: int = 10_000) -> tuple[list[tuple[int, bytes]], list[FrameError]]:
+def drain(parser: FrameParser,
+          limit: int = 10_000) -> tuple[list[tuple[int, bytes]], list[FrameError]]:
     """Call ``next()`` until it returns None; collect frames and FrameErrors in order."""
     got: list[tuple[int, bytes]] = []
     errs: list[FrameError] = []
@@ -59,8 +60,8 @@ def parse_one(data: bytes) -> tuple[int, bytes]:
     return got[0]
 
 
-AWKWARD = [0.0, -0.0, 0.1, -1.0 / 3.0, math.pi, 5e-324, -2.2250738585072014e-308, 1.7976931348623157e308,
-           math.nextafter(10.0, 0.0), 1e-300]
+AWKWARD = [0.0, -0.0, 0.1, -1.0 / 3.0, math.pi, 5e-324, -2.2250738585072014e-308,
+           1.7976931348623157e308, math.nextafter(10.0, 0.0), 1e-300]
 
 
 # ---- CRC -----------------------------------------------------------------------------------
@@ -118,7 +119,8 @@ def test_empty_frames_round_trip(kind):
 @pytest.mark.parametrize("emulated", [False, True])
 def test_info_round_trip(name, rig, emulated):
     d = DeviceInfo(version=0xBEEF, n_ai=255, n_ao=3, n_do=17, sample_rate_hz=1000.0 / 3.0,
-                   watchdog_s=0.1, device_now=123456.789012345, name=name, rig=rig, emulated=emulated)
+                   watchdog_s=0.1, device_now=123456.789012345, name=name, rig=rig,
+                   emulated=emulated)
     kind, payload = parse_one(F.info(d))
     assert kind == F.INFO
     got = F.parse_info(payload)
@@ -127,22 +129,25 @@ def test_info_round_trip(name, rig, emulated):
     assert bits(got.device_now) == bits(d.device_now)
     # The layout of version 2, packed by hand: 31 fixed bytes, the rig's name, the device's name.
     r = rig.encode("utf-8")
-    head = (struct.pack("<HBBBB", 0xBEEF, 255, 3, 17, 1 if emulated else 0) + bits(1000.0 / 3.0) + bits(0.1)
-            + bits(123456.789012345) + bytes((len(r),)))
+    head = (struct.pack("<HBBBB", 0xBEEF, 255, 3, 17, 1 if emulated else 0)
+            + bits(1000.0 / 3.0) + bits(0.1) + bits(123456.789012345) + bytes((len(r),)))
     assert payload == head + r + name.encode("utf-8")
 
 
 def test_a_version_1_info_parses_for_its_refusal():
     # The old layout (29 fixed bytes, no flags, no rig): what a host needs to name it and refuse it.
-    payload = struct.pack("<HBBB", 1, 2, 2, 8) + bits(1000.0) + bits(0.1) + bits(5.0) + "old µC".encode()
+    payload = (struct.pack("<HBBB", 1, 2, 2, 8) + bits(1000.0) + bits(0.1) + bits(5.0)
+               + "old µC".encode())
     got = F.parse_info(payload)
     assert (got.version, got.n_ai, got.name, got.rig, got.emulated) == (1, 2, "old µC", "", False)
     assert F.info(got)[4:-2] == payload
 
 
 @pytest.mark.parametrize("payload, why", [
-    (struct.pack("<HBBBB", 2, 2, 2, 8, 0) + bits(1e3) + bits(0.1) + bits(0.0), "payload"),        # no rig length
-    (struct.pack("<HBBBB", 2, 2, 2, 8, 0) + bits(1e3) + bits(0.1) + bits(0.0) + b"\x09abc", "rig name is 9"),
+    # no rig length
+    (struct.pack("<HBBBB", 2, 2, 2, 8, 0) + bits(1e3) + bits(0.1) + bits(0.0), "payload"),
+    (struct.pack("<HBBBB", 2, 2, 2, 8, 0) + bits(1e3) + bits(0.1) + bits(0.0) + b"\x09abc",
+     "rig name is 9"),
 ])
 def test_a_version_2_info_that_is_too_short_is_refused(payload, why):
     with pytest.raises(ValueError, match=why):
@@ -155,18 +160,22 @@ def test_info_long_names_are_cut_to_fit_one_frame():
     assert len(fr) == F.OVERHEAD + F.MAX_PAYLOAD
     got = F.parse_info(parse_one(fr)[1])
     assert got.rig == "r" * 20 and got.name == "n" * (F.MAX_PAYLOAD - 31 - 20)
-    # A rig name that alone would not fit is cut first to what the frame holds, at a character boundary.
-    got = F.parse_info(parse_one(F.info(DeviceInfo(2, 2, 2, 8, 1e3, 0.1, 0.0, "dev", rig="梁" * 100)))[1])
-    n = (F.MAX_PAYLOAD - 31) // 3                      # 74 three-byte characters, 2 bytes left for the name
+    # A rig name that alone would not fit is cut first to what the frame holds, at a character
+    # boundary.
+    got = F.parse_info(parse_one(F.info(DeviceInfo(2, 2, 2, 8, 1e3, 0.1, 0.0, "dev",
+                                                   rig="梁" * 100)))[1])
+    n = (F.MAX_PAYLOAD - 31) // 3          # 74 three-byte characters, 2 bytes left for the name
     assert got.rig == "梁" * n and got.name == "dev"[:F.MAX_PAYLOAD - 31 - 3 * n]
 
 
 @pytest.mark.parametrize("op", F.FIXTURE_OPS)
-@pytest.mark.parametrize("value, direction", [(0.0, 0), (-0.123456789, -1), (5e-324, 1), (1e300, 0)])
+@pytest.mark.parametrize("value, direction",
+                         [(0.0, 0), (-0.123456789, -1), (5e-324, 1), (1e300, 0)])
 def test_fixture_round_trip_and_layout(op, value, direction):
     fr = F.fixture(op, value, direction)
     kind, payload = parse_one(fr)
-    assert kind == F.FIXTURE and payload == struct.pack("<Bb", F.FIXTURE_OPS.index(op), direction) + bits(value)
+    assert kind == F.FIXTURE and payload == (struct.pack("<Bb", F.FIXTURE_OPS.index(op), direction)
+                                             + bits(value))
     got = F.parse_fixture(payload)
     assert got[0] == op and bits(got[1]) == bits(value) and got[2] == direction
     assert fr[2] == 0x05 and F.FIXTURE_OPS[:5] == ("release", "rest", "angle", "load", "deflection")
@@ -183,7 +192,8 @@ def test_fixture_with_an_unknown_op_or_length_is_refused():
         p.next()
 
 
-@pytest.mark.parametrize("result, why", [(0, ""), (1, "sim fixture: angle must be a finite number, got nan")])
+@pytest.mark.parametrize("result, why",
+                         [(0, ""), (1, "sim fixture: angle must be a finite number, got nan")])
 def test_ack_round_trip_and_layout(result, why):
     kind, payload = parse_one(F.ack(F.FIXTURE, result, 0x1_0000_0007, why))     # seq wraps at 2**32
     assert kind == F.ACK and payload == struct.pack("<BBI", 0x05, result, 7) + why.encode()
@@ -222,7 +232,8 @@ def test_sample_round_trip(ai):
 
 
 def test_sample_seq_is_masked_to_32_bits():
-    for seq, raw in ((2**32, 0), (2**32 + 5, 5), (2**33 - 1, 0xFFFFFFFF), (-1, 0xFFFFFFFF), (0xFFFFFFFF, 0xFFFFFFFF)):
+    for seq, raw in ((2**32, 0), (2**32 + 5, 5), (2**33 - 1, 0xFFFFFFFF), (-1, 0xFFFFFFFF),
+                     (0xFFFFFFFF, 0xFFFFFFFF)):
         assert F.parse_sample(parse_one(F.sample(seq, 1.0, 0, 0, [0.0]))[1])[0] == raw
 
 
@@ -284,9 +295,11 @@ def test_random_chunking_yields_every_frame_in_order():
     for k in range(300):
         kind = int(rng.integers(4))
         if kind == 0:
-            msgs.append(F.sample(k, k * 1e-3, k % 3, k * 7, rng.normal(size=int(rng.integers(0, 30))).tolist()))
+            msgs.append(F.sample(k, k * 1e-3, k % 3, k * 7,
+                                 rng.normal(size=int(rng.integers(0, 30))).tolist()))
         elif kind == 1:
-            msgs.append(F.command(rng.normal(size=int(rng.integers(0, 31))).tolist(), int(rng.integers(2**32))))
+            msgs.append(F.command(rng.normal(size=int(rng.integers(0, 31))).tolist(),
+                                  int(rng.integers(2**32))))
         elif kind == 2:
             msgs.append(F.info(DeviceInfo(1, k % 256, 2, 8, 1000.0, 0.1, float(k), f"dev {k}")))
         else:
@@ -387,7 +400,8 @@ GARBAGE = {
     "SAMPLE odd length": (b"\xa5\x5a\x82\x13" + bytes(19), "SAMPLE frame with a 19-byte payload"),
     "INFO too short": (b"\xa5\x5a\x81\x1c" + bytes(28), "INFO frame with a 28-byte payload"),
     "CMD odd length": (b"\xa5\x5a\x03\x05" + bytes(5), "CMD frame with a 5-byte payload"),
-    "bad CRC": (F.frame(F.START)[:-1] + bytes([F.frame(F.START)[-1] ^ 0x01]), "START frame with a bad CRC"),
+    "bad CRC": (F.frame(F.START)[:-1] + bytes([F.frame(F.START)[-1] ^ 0x01]),
+                "START frame with a bad CRC"),
     "truncated SAMPLE": (TRUNCATED, "SAMPLE frame with a bad CRC"),
 }
 

@@ -53,11 +53,13 @@ def test_a_valid_frame_embedded_in_garbage_is_found(before, frame, after, cut_at
 @given(garbage=fw.garbage(max_parts=6), when=fw.when_, valid_before=fw.valid_before_)
 @example(garbage=b"", when="info", valid_before=0)
 @example(garbage=b"\x00" * 40, when="stream", valid_before=2)
-def test_serial_daq_against_a_device_sending_garbage_faults_cleanly_with_0v_written(garbage, when, valid_before):
+def test_serial_daq_against_a_device_sending_garbage_faults_cleanly_with_0v_written(
+        garbage, when, valid_before):
     fw.check_serial(garbage, when, valid_before)
 
 
 def test_a_device_whose_name_holds_a_newline_is_still_refused_in_one_line():
     # Found by the serial fuzzer: the device's name from its INFO went into the message unescaped.
-    payload = struct.pack("<HBBBBdddB", 0, 2, 2, 8, 0, 1000.0, 0.1, 0.0, 0) + b"evil\ndevice"   # version 0
+    # version 0
+    payload = struct.pack("<HBBBBdddB", 0, 2, 2, 8, 0, 1000.0, 0.1, 0.0, 0) + b"evil\ndevice"
     fw.check_serial(F.frame(F.INFO, payload), "info", 0)

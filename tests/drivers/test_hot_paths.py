@@ -52,7 +52,7 @@ def _outcome(fn, *args):
 def test_all_finite_is_exact():
     assert _checks.all_finite(np.array([1.0, -2.0, 3.5]))
     assert _checks.all_finite(np.array([]))
-    assert _checks.all_finite(np.array([1.7e308, 1.7e308]))     # the sum overflows, the values don't
+    assert _checks.all_finite(np.array([1.7e308, 1.7e308]))  # the sum overflows, the values don't
     assert _checks.all_finite(np.array([-1.7e308, -1.7e308, 0.0]))
     for bad in (math.nan, math.inf, -math.inf):
         for n in (1, 4, 64, 65, 500):
@@ -127,7 +127,7 @@ def test_sample_ai_checks():
         Sample(t=1.0, seq=7, ai=["x"])
     with pytest.raises(ValueError, match="one-dimensional"):
         Sample(t=1.0, seq=7, ai=1.0)
-    big = Sample(t=1.0, seq=7, ai=[1.7e308, 1.7e308])                # finite, though their sum is not
+    big = Sample(t=1.0, seq=7, ai=[1.7e308, 1.7e308])  # finite, though their sum is not
     assert big.ai.tolist() == [1.7e308, 1.7e308]
 
 
@@ -152,7 +152,7 @@ def test_dataclass_subclass_of_sample_is_validated():
         Tagged(t=1.0, seq=-1, ai=[0.0])
 
 
-# ---- SampleCheck -----------------------------------------------------------------------------------
+# ---- SampleCheck -----------------------------------------------------------------------------
 
 def _stream(rng, n):
     """(seq, t, status) with repeats, gaps, backwards steps, stalled clocks and status bits."""
@@ -198,14 +198,14 @@ def test_sample_check_age_with_odd_now_types():
     assert chk.check(Sample(t=1.001, seq=1, ai=[0.0]), np.float64(1.005)).seq == 1
     with pytest.raises(StaleSample, match="is 0.998 s old"):
         chk.check(Sample(t=1.002, seq=2, ai=[0.0]), 2)
-    assert chk.last.seq == 2                     # the baseline moved, as before: only the age failed
+    assert chk.last.seq == 2  # the baseline moved, as before: only the age failed
     with pytest.raises(DroppedSamples):
         chk.check(Sample(t=1.010, seq=4, ai=[0.0]), None)
     with pytest.raises(DeviceFault):
         chk.check(Sample(t=1.011, seq=5, ai=[0.0], status=DeviceStatus.ESTOP), 1.011)
 
 
-# ---- DAQ.read / DAQ.write (the fake of conftest.py) ----------------------------------------------------
+# ---- DAQ.read / DAQ.write (the fake of conftest.py) ------------------------------------------
 
 def test_write_accepts_what_it_accepted_before(fake):
     fake.open()
@@ -213,7 +213,8 @@ def test_write_accepts_what_it_accepted_before(fake):
     fake.write(2.5, np.uint8(2))                      # a scalar and a numpy int
     fake.write([np.float32(0.5)], 0)
     fake.write(np.array([1e308]), 0)
-    assert [e[1:] for e in fake.writes()[-4:]] == [((1.5,), 1), ((2.5,), 2), ((0.5,), 0), ((1e308,), 0)]
+    assert [e[1:] for e in fake.writes()[-4:]] == [((1.5,), 1), ((2.5,), 2), ((0.5,), 0),
+                                                   ((1e308,), 0)]
     with pytest.raises(ValueError, match="must be an integer"):
         fake.write([0.0], True)
 
@@ -224,7 +225,7 @@ def test_read_accepts_an_int_timeout_and_a_sample_subclass(fake):
     assert type(fake.read(1)) is SlowSample
 
 
-# ---- bridges ---------------------------------------------------------------------------------------
+# ---- bridges ---------------------------------------------------------------------------------
 
 def _general_pot(b: PotBridge, s: Sample):
     return float(b.angle(b.channel.volts_in(s.ai)))
@@ -279,7 +280,8 @@ def test_bridge_read_errors_are_unchanged():
     with pytest.raises(ValueError, match="has no index into Sample.ai"):
         no_index.read(Sample(t=1.0, seq=0, ai=[0.0]))
     g = StrainBridge(channel=AnalogChannel(name="g1", gain=100.0, index=0), c_s=2.64)
-    with pytest.raises(OpenBridge, match=r"^g1: input -9.99 V at the -10.0 V rail — open bridge\?$"):
+    with pytest.raises(OpenBridge,
+                       match=r"^g1: input -9.99 V at the -10.0 V rail — open bridge\?$"):
         g.read(Sample(t=1.0, seq=0, ai=[-9.99]))
     with pytest.raises(SensorRail, match="at the \\+10.0 V rail"):
         pot.with_null(0.2).read(Sample(t=1.0, seq=0, ai=[0.0, 0.0, 0.0, 9.9]))
@@ -321,7 +323,8 @@ def test_cached_constants_are_not_fields():
 def test_amp_output_is_still_a_frozen_dataclass():
     out = AmpOutput(1.0, 2.7, 2.7, False, True)
     assert out == AmpOutput(dac_v=1.0, armature_v=2.7, requested_v=2.7, clamped=False, live=True)
-    assert repr(out) == "AmpOutput(dac_v=1.0, armature_v=2.7, requested_v=2.7, clamped=False, live=True)"
+    assert repr(out) == ("AmpOutput(dac_v=1.0, armature_v=2.7, requested_v=2.7, clamped=False, "
+                         "live=True)")
     assert hash(out) == hash(AmpOutput(1.0, 2.7, 2.7, False, True))
     with pytest.raises(dataclasses.FrozenInstanceError):
         out.live = False  # type: ignore[misc]
@@ -366,7 +369,8 @@ def test_limit_switch_inline_update_matches_is_active():
         assert fast._plain and not slow._plain
         for di in rng.integers(0, 1 << 8, 400).tolist():
             assert fast.update(di) == slow.update(di)
-            assert (fast.active, fast.count, fast.tripped) == (slow.active, slow.count, slow.tripped)
+            assert (fast.active, fast.count, fast.tripped) == (slow.active, slow.count,
+                                                               slow.tripped)
             if fast.tripped and not fast.active:
                 fast.reset()
                 slow.reset()

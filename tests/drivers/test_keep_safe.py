@@ -116,7 +116,8 @@ def test_a_wait_ten_watchdogs_long_inside_the_hold_keeps_the_device_safe_and_fed
     during = daq.writes[n_before:]
     assert len(during) >= 2 and all(w == ((0.0,), 0) for w in during)   # 0 V, every output low
     assert hold.dropped > 0                          # the device's samples of the wait were drained
-    after = _reads(daq, 20)                          # no DroppedSamples for the pause, no stale sample
+    # no DroppedSamples for the pause, no stale sample
+    after = _reads(daq, 20)
     assert after[0].t > t_end - 0.02 and not any(s.status for s in after)
     assert [s.seq for s in after] == list(range(after[0].seq, after[0].seq + 20))
 

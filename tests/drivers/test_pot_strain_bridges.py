@@ -125,7 +125,8 @@ def test_strain_by_hand(root_gauge):
 
 def test_strain_round_trip(root_gauge):
     eps = np.linspace(-3e-2, 3e-2, 101)   # |e_o| up to 7.9 V, below the rail
-    np.testing.assert_allclose(root_gauge.strain(root_gauge.volts(eps)), eps, rtol=1e-14, atol=1e-18)
+    np.testing.assert_allclose(root_gauge.strain(root_gauge.volts(eps)), eps, rtol=1e-14,
+                               atol=1e-18)
 
 
 def test_zeroed_removes_the_bias(root_gauge):

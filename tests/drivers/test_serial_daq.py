@@ -1,9 +1,9 @@
 """SerialDAQ against a fake labrig I/O device on a pseudo-terminal (no hardware, no network).
 
 The fake device owns the pty master: a thread reads it with ``select`` and a deadline, parses the
-host's frames with :mod:`drivers.serial.frames`, answers HELLO with INFO, and after START streams SAMPLE
-frames (every 1 ms, or one by one on the test's demand); it records every frame it received. The
-host (``SerialDAQ``) opens the pty slave's path through pyserial like a real port.
+host's frames with :mod:`drivers.serial.frames`, answers HELLO with INFO, and after START streams
+SAMPLE frames (every 1 ms, or one by one on the test's demand); it records every frame it
+received. The host (``SerialDAQ``) opens the pty slave's path through pyserial like a real port.
 """
 
 from __future__ import annotations
@@ -99,7 +99,8 @@ class FakeDevice:
             t = math.nextafter(self._last_t, math.inf)
         self._last_t = t
         self.emitted[seq & 0xFFFFFFFF] = t - DEVICE_CLOCK_OFFSET
-        return F.sample(seq, t, status, seq & 0xFF if di is None else di, ai_of(seq) if ai is None else ai)
+        return F.sample(seq, t, status, seq & 0xFF if di is None else di,
+                        ai_of(seq) if ai is None else ai)
 
     # ---- what the test does -----------------------------------------------------------------
 
@@ -140,11 +141,13 @@ class FakeDevice:
             while not pred():
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise AssertionError(f"fake device: condition not met; received {self._names()}")
+                    raise AssertionError(
+                        f"fake device: condition not met; received {self._names()}")
                 self._cond.wait(left)
 
     def wait_kinds(self, *kinds: int, timeout: float = 2.0) -> None:
-        """Wait until the frames received so far are exactly ``kinds`` (then a bit more: none extra)."""
+        """Wait until the frames received so far are exactly ``kinds`` (then a bit more: none
+        extra)."""
         self.wait_for(lambda: len(self.received) >= len(kinds), timeout)
         assert self.kinds() == list(kinds), self._names()
 
@@ -273,7 +276,7 @@ class Rig:
                 try:
                     d.close()
                 except DAQFault:
-                    pass                  # the link may be gone on purpose; the port is released anyway
+                    pass  # the link may be gone on purpose; the port is released anyway
         finally:
             if self.device is not None:
                 self.device.stop()
@@ -520,15 +523,18 @@ MISMATCHES = {
     # name: (device INFO, rig kwargs, text the message must contain)
     "n_ai": (replace(INFO, n_ai=3), {}, "has 3 analog inputs, the rig file's wiring needs 2"),
     "n_ao": (replace(INFO, n_ao=1), {}, "has 1 analog outputs, the rig file's wiring needs 2"),
-    "n_do too small": (replace(INFO, n_do=4), {}, "has 4 digital outputs, the rig file's wiring needs 8"),
+    "n_do too small": (replace(INFO, n_do=4), {},
+                       "has 4 digital outputs, the rig file's wiring needs 8"),
     "watchdog": (replace(INFO, watchdog_s=0.25), {}, "has a 0.25-s watchdog, the rig file says "
                                                     "wiring.watchdog = 0.1 s"),
-    "sample rate": (replace(INFO, sample_rate_hz=500.0), {}, "samples at 500 Hz, the host needs 1000 Hz (one sample per loop tick)"),
+    "sample rate": (replace(INFO, sample_rate_hz=500.0), {},
+                    "samples at 500 Hz, the host needs 1000 Hz (one sample per loop tick)"),
     "old version": (replace(INFO, version=1), {}, "speaks protocol version 1, labrig speaks 2"),
     "new version": (replace(INFO, version=3), {}, "speaks protocol version 3, labrig speaks 2"),
     "another rig": (replace(INFO, rig="steel-beam"), {"rig": "solar-panel"},
                     "serves rig 'steel-beam', the rig file is 'solar-panel'"),
-    "no rig": (INFO, {"rig": "solar-panel"}, "does not say which rig it serves, the rig file is 'solar-panel'"),
+    "no rig": (INFO, {"rig": "solar-panel"},
+               "does not say which rig it serves, the rig file is 'solar-panel'"),
 }
 
 
@@ -657,7 +663,7 @@ def test_device_hang_up_is_disconnected(rig):
             daq.read(0.5)
     assert type(ei.value) is Disconnected
     assert f"{rig.path} closed" in str(ei.value)
-    with pytest.raises(Disconnected):            # the zero write fails: re-raised, port still released
+    with pytest.raises(Disconnected):  # the zero write fails: re-raised, port still released
         daq.close()
     assert not daq.is_open
     assert port_is_free(rig)
@@ -723,7 +729,8 @@ def test_link_errors_count_across_reopens_and_a_failed_open_leaves_no_info(rig):
         bad = rig2.daq()
         with pytest.raises(LinkProtocol):
             bad.open()
-        assert bad.info is None and bad.sample_clock_hz == 1000.0   # the rig file's, not the device's
+        # the rig file's, not the device's
+        assert bad.info is None and bad.sample_clock_hz == 1000.0
     finally:
         rig2.close()
 
@@ -736,7 +743,8 @@ def test_a_sample_stamped_in_the_future_or_with_nan_volts_is_link_protocol(rig):
     with pytest.raises(LinkProtocol, match=r"SAMPLE seq 1 .* s ahead of the host clock"):
         daq.read(1.0)
     dev.send(F.sample(2, FakeDevice.clock(), 0, 0, [float("nan"), 1.0]))
-    with pytest.raises(LinkProtocol, match=r"SAMPLE seq 2 .* volts that are not numbers: \[nan, 1.0\]"):
+    with pytest.raises(LinkProtocol,
+                       match=r"SAMPLE seq 2 .* volts that are not numbers: \[nan, 1.0\]"):
         daq.read(1.0)
     dev.send(F.sample(3, float("inf"), 0, 0, ai_of(3)))
     with pytest.raises(LinkProtocol, match="SAMPLE seq 3 .* stamped inf s"):
@@ -777,13 +785,14 @@ def test_a_port_without_a_file_descriptor_is_disconnected_in_one_line():
     assert "cannot use loop://" in str(ei.value) and "\n" not in str(ei.value) and not daq.is_open
 
 
-# ---- identify, fixture, keep_safe ------------------------------------------------------------------
+# ---- identify, fixture, keep_safe ------------------------------------------------------------
 
 def test_identify_says_who_is_there_without_starting_the_stream(rig):
     dev = rig.start(replace(INFO, rig="solar-panel", emulated=True))
     daq = rig.daq(rig="solar-panel")
     info = daq.identify()
-    assert (info.rig, info.emulated, info.name, info.version) == ("solar-panel", True, "fake labrig µC", F.VERSION)
+    assert (info.rig, info.emulated, info.name, info.version) == ("solar-panel", True,
+                                                                  "fake labrig µC", F.VERSION)
     dev.wait_kinds(F.STOP, F.HELLO)
     time.sleep(0.02)
     assert dev.kinds() == [F.STOP, F.HELLO]           # no START, no CMD: left stopped at 0 V
@@ -794,7 +803,8 @@ def test_identify_says_who_is_there_without_starting_the_stream(rig):
 
 def test_identify_refuses_what_open_refuses(rig):
     rig.start(replace(INFO, rig="steel-beam"))
-    with pytest.raises(LinkProtocol, match="serves rig 'steel-beam', the rig file is 'solar-panel'"):
+    with pytest.raises(LinkProtocol,
+                       match="serves rig 'steel-beam', the rig file is 'solar-panel'"):
         rig.daq(rig="solar-panel").identify()
     assert port_is_free(rig)
     with pytest.raises(Disconnected, match="no labrig device answered"):
@@ -838,7 +848,8 @@ def test_fixture_drops_the_samples_before_the_ack_and_the_next_read_is_fresh(rig
     assert dev.fixtures == [("angle", -0.25, -1)]
     assert first == 8                                 # 5 emitted + 3 before the ACK
     dev.emit(2)
-    s = daq.read(0.5)                                 # no DroppedSamples for the gap: it was the fixture's
+    # no DroppedSamples for the gap: it was the fixture's
+    s = daq.read(0.5)
     assert s.seq == first and daq.read(0.5).seq == first + 1
 
 
@@ -876,16 +887,19 @@ def test_a_fixture_ignored_or_refused_is_link_protocol_and_the_link_stays_fed(ri
     daq.open()
     with pytest.raises(LinkProtocol, match="no ACK of the fixture rest 0 .* within 0.3 s"):
         daq.fixture("rest", timeout=0.3)
-    zeros = [c for c in dev.commands()[1:]]           # after open's own zero CMD: the waits' keep-alives
+    # after open's own zero CMD: the waits' keep-alives
+    zeros = [c for c in dev.commands()[1:]]
     assert zeros and all(c == ([0.0, 0.0], 0) for c in zeros)
     rig2 = Rig()
     try:
         ref: list = []
-        dev2 = rig2.start(EMULATED, on_fixture=_acking(ref, extra=0, result=1, why="sim fixture: no"))
+        dev2 = rig2.start(EMULATED,
+                          on_fixture=_acking(ref, extra=0, result=1, why="sim fixture: no"))
         ref.append(dev2)
         d2 = rig2.daq()
         d2.open()
-        with pytest.raises(LinkProtocol, match="refused the fixture deflection 0.01 .*sim fixture: no"):
+        with pytest.raises(LinkProtocol,
+                           match="refused the fixture deflection 0.01 .*sim fixture: no"):
             d2.fixture("deflection", 0.01)
     finally:
         rig2.close()
