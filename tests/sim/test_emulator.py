@@ -289,12 +289,14 @@ def test_a_closed_loop_slew_through_the_emulator_reaches_the_target(emulated, tm
     cfg = rig.cfg
     loop_cpu, _ = placement(None)
     opts = SlewOptions(target=cfg.controller.slew_angle, duration=3.0, realtime=True,
-                       record_dir=tmp_path / "run", record_root=None, install_signals=False, cpu=loop_cpu)
+                       record_dir=tmp_path / "run", record_root=None, install_signals=False,
+                       cpu=loop_cpu)
     r = SlewLoop(rig, design(cfg), opts).run()
     # On a loaded machine the device can fall behind (its samples too old: stale_sample; a gap
     # between commands: the loop watchdog) or the host can stall past the device's watchdog:
     # safety stops, which must still end at 0 V; anything else is a failure.
-    assert r.exit_status in ("ok", "loop_watchdog", "device_watchdog", "stale_sample"), r.exit_status
+    assert r.exit_status in ("ok", "loop_watchdog", "device_watchdog",
+                             "stale_sample"), r.exit_status
     run = load(r.record_dir)
     assert run.meta["backend"] == "emulator"
     assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
@@ -320,8 +322,9 @@ def test_sigterm_mid_slew_on_the_emulator_exits_130_with_0_v_recorded(tmp_path):
     # A loaded machine's stalls must not end the run first: the watchdogs loosened (the test is the
     # signal's), in a copy of the rig file that keeps its name.
     rig = loose_rig_file(tmp_path / "rig")
-    proc = subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", str(rig), "--backend",
-                             "emulator", "--duration", "20", "--record", str(tmp_path), "--json", "--rerun", "off"],
+    proc = subprocess.Popen([sys.executable, "-m", "labrig.cli", "slew", "--rig", str(rig),
+                             "--backend", "emulator", "--duration", "20", "--record", str(tmp_path),
+                             "--json", "--rerun", "off"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 30
 
@@ -332,7 +335,8 @@ def test_sigterm_mid_slew_on_the_emulator_exits_130_with_0_v_recorded(tmp_path):
         time.sleep(0.05)
     time.sleep(0.3)
     assert proc.poll() is None, proc.communicate()
-    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
+                              text=True).stdout.split()
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
@@ -346,9 +350,11 @@ def test_sigterm_mid_slew_on_the_emulator_exits_130_with_0_v_recorded(tmp_path):
 @pytest.mark.parametrize("argv, needle", [
     (["--backend", "emulator", "--virtual"], "--virtual needs the in-process simulated rig"),
     (["--backend", "serial"], "the serial backend needs a port"),
-    (["--backend", "serial", "--port", "/dev/no-such-tty"], "--port /dev/no-such-tty: no such device"),
+    (["--backend", "serial", "--port", "/dev/no-such-tty"],
+     "--port /dev/no-such-tty: no such device"),
     (["--port", "/dev/ttyS0"], "--port is for --backend serial"),
-    (["--backend", "serial", "--port", "/dev/null"], "--port /dev/null: not a serial port (not a terminal device)"),
+    (["--backend", "serial", "--port", "/dev/null"],
+     "--port /dev/null: not a serial port (not a terminal device)"),
 ])
 def test_backend_arguments_are_checked_one_line_exit_2(argv, needle, capsys):
     from labrig.cli import main
@@ -359,7 +365,8 @@ def test_backend_arguments_are_checked_one_line_exit_2(argv, needle, capsys):
 
 
 def test_labrig_emulate_serves_a_pty_for_the_serial_backend_and_ctrl_c_ends_it():
-    proc = subprocess.Popen([sys.executable, "-m", "labrig.cli", "emulate", "--rig", "steel-beam", "--seed", "3"],
+    proc = subprocess.Popen([sys.executable, "-m", "labrig.cli", "emulate", "--rig", "steel-beam",
+                             "--seed", "3"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()
@@ -384,12 +391,13 @@ def test_labrig_emulate_serves_a_pty_for_the_serial_backend_and_ctrl_c_ends_it()
     (["--spin", "-1"], "--spin must be milliseconds >= 0, got '-1'"),
 ])
 def test_labrig_emulate_bad_input_is_one_line_exit_2(argv, needle):
-    out = subprocess.run([sys.executable, "-m", "labrig.cli", "emulate", *argv], capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 2 and needle in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    out = subprocess.run([sys.executable, "-m", "labrig.cli", "emulate", *argv],
+                         capture_output=True, text=True, timeout=60)
+    assert (out.returncode == 2 and needle in out.stderr
+            and len(out.stderr.strip().splitlines()) == 1)
 
 
-# ---- the device's identity and its fixture (FIXTURE frames) ------------------------------------------
+# ---- the device's identity and its fixture (FIXTURE frames) ----------------------------------
 
 def test_the_device_names_the_rig_it_serves_and_says_it_is_an_emulator(emulated):
     rig = emulated("steel-beam")
@@ -419,7 +427,7 @@ def test_a_point_set_over_the_link_is_the_in_process_fixtures_point(emulated):
             first = rig.daq.fixture(op, value, direction)
             rig.command(0.0)
             s = rig.read(0.05)
-            assert s.seq == first                    # the first sample under the point, nothing older
+            assert s.seq == first  # the first sample under the point, nothing older
             got.append(s.ai)
         rig.daq.fixture("release")
         rig.command(0.0)
@@ -438,8 +446,10 @@ def test_a_point_set_over_the_link_is_the_in_process_fixtures_point(emulated):
     # h F ℓ / EI, a tip deflection δ 3 h δ / ℓ² (6 truth modes: within a few per mille).
     b, chain = cfg.beam, cfg.signal_chain
     per_strain = chain.strain_gain * cfg.sim["true_c_s"][0]
-    assert got[3, 1] - got[2, 1] == pytest.approx(per_strain * b.h * -0.6 * b.length / b.EI, rel=0.01)
-    assert got[4, 1] - got[2, 1] == pytest.approx(per_strain * 3 * b.h * 0.012 / b.length**2, rel=0.01)
+    assert got[3, 1] - got[2, 1] == pytest.approx(per_strain * b.h * -0.6 * b.length / b.EI,
+                                                  rel=0.01)
+    assert got[4, 1] - got[2, 1] == pytest.approx(per_strain * 3 * b.h * 0.012 / b.length**2,
+                                                  rel=0.01)
 
 
 def test_a_point_the_fixture_cannot_set_is_refused_in_the_ack(emulated):
@@ -447,7 +457,8 @@ def test_a_point_the_fixture_cannot_set_is_refused_in_the_ack(emulated):
 
     rig = emulated("steel-beam", device_fixture=True)
     with rig:
-        with pytest.raises(LinkProtocol, match="refused the fixture angle nan .*must be a finite number"):
+        with pytest.raises(LinkProtocol,
+                           match="refused the fixture angle nan .*must be a finite number"):
             rig.daq.fixture("angle", float("nan"), 1)
         rig.command(0.0)
         assert rig.read(0.05).status == 0            # the stream goes on

@@ -1,5 +1,5 @@
-"""The rig file's sim: section is validated like the rest of the rig file: one clean ConfigError line
-naming sim.<key>, for unknown keys, wrong types, NaN and values that do not fit the rig."""
+"""The rig file's sim: section is validated like the rest of the rig file: one clean ConfigError
+line naming sim.<key>, for unknown keys, wrong types, NaN and values that do not fit the rig."""
 
 from __future__ import annotations
 
@@ -43,13 +43,16 @@ def test_defaults_are_a_clean_rig(steel):
     ({"truth_modes": "six"}, "bad.yaml: sim.truth_modes must be an integer, got 'six'"),
     ({"truth_modes": 0}, "bad.yaml: sim.truth_modes must be > 0, got 0"),
     ({"noise": [float("nan")]}, "bad.yaml: sim.noise[0] must be finite, got nan"),
-    ({"noise": [0.001, 0.001]}, "bad.yaml: sim.noise must have 1 or 4 entries (pot then one per gauge)"),
+    ({"noise": [0.001, 0.001]},
+     "bad.yaml: sim.noise must have 1 or 4 entries (pot then one per gauge)"),
     ({"modal_damping": [0.01, 0.01]}, "bad.yaml: sim.modal_damping must have 1 or 6 entries"),
     ({"backlash": {"gap": -0.1}}, "bad.yaml: sim.backlash.gap must be > 0, got -0.1"),
     ({"backlash": {"restitution": 1.0}}, "bad.yaml: sim.backlash.restitution must be < 1"),
-    ({"backlash": {"enabled": "yes"}}, "bad.yaml: sim.backlash.enabled must be true or false, got 'yes'"),
+    ({"backlash": {"enabled": "yes"}},
+     "bad.yaml: sim.backlash.enabled must be true or false, got 'yes'"),
     ({"backlash": {"gapp": 0.1}}, "bad.yaml: sim.backlash.gapp is not a known key"),
-    ({"friction": {"torque": float("inf")}}, "bad.yaml: sim.friction.torque must be finite, got inf"),
+    ({"friction": {"torque": float("inf")}},
+     "bad.yaml: sim.friction.torque must be finite, got inf"),
     ({"drag": {"enabled": True}}, "bad.yaml: sim.drag.width is required when drag is enabled"),
     ({"true_c_s": [2.6, 2.6]}, "bad.yaml: sim.true_c_s must have one entry per gauge (3)"),
     ({"true_c_p": -0.17}, "bad.yaml: sim.true_c_p must be > 0, got -0.17"),
@@ -57,15 +60,18 @@ def test_defaults_are_a_clean_rig(steel):
     ({"amp_rail": 11.0}, "bad.yaml: sim.amp_rail must be <= signal_chain.adc_range"),
     ({"substeps": 3}, "bad.yaml: sim.substeps must be a power of 2"),
     ({"motor": {"brake_torque": -1}}, "bad.yaml: sim.motor.brake_torque must be >= 0, got -1"),
-    ({"faults": [{"kind": "gremlin"}]}, "bad.yaml: sim.faults[0].kind must be one of stuck, open_bridge"),
-    ({"faults": [{"kind": "stuck"}]}, "bad.yaml: sim.faults[0].channel is required for a 'stuck' fault"),
+    ({"faults": [{"kind": "gremlin"}]},
+     "bad.yaml: sim.faults[0].kind must be one of stuck, open_bridge"),
+    ({"faults": [{"kind": "stuck"}]},
+     "bad.yaml: sim.faults[0].channel is required for a 'stuck' fault"),
     ({"faults": [{"kind": "drop", "duration": 1.0}]},
      "bad.yaml: sim.faults[0].duration is not used by a 'drop' fault"),
     ({"faults": [{"kind": "open_bridge", "channel": 0}]},
      "bad.yaml: sim.faults[0].channel must be a strain-gauge channel"),
     ({"faults": [{"kind": "stuck", "channel": 9}]},
      "bad.yaml: sim.faults[0].channel must be an analog input of the rig (0..3)"),
-    ({"faults": [{"kind": "amp_fault", "at": -1}]}, "bad.yaml: sim.faults[0].at must be >= 0, got -1"),
+    ({"faults": [{"kind": "amp_fault", "at": -1}]},
+     "bad.yaml: sim.faults[0].at must be >= 0, got -1"),
     ({"faults": {"kind": "amp_fault"}}, "bad.yaml: sim.faults must be a list"),
 ])
 def test_bad_sim_section(section, message):
@@ -101,11 +107,14 @@ def test_drag_too_strong_for_the_stepper_is_refused_with_its_rate():
     cfg = config.loads(yaml.safe_dump(panel), "panel.yaml")
     tip = cfg.beam.length * cfg.limits.motor_voltage / (cfg.motor.k_b * cfg.motor.N_g)
     d = cfg.sim["drag"]
-    rate = 1.204 * 20.0 * d["width"] * tip / cfg.beam.rho      # kc_coefficient set: C_d up to Cd_max = 20
+    # kc_coefficient set: C_d up to Cd_max = 20
+    rate = 1.204 * 20.0 * d["width"] * tip / cfg.beam.rho
     assert 10 < rate < 30
     panel["beam"]["rho"] *= 1e-3
-    with pytest.raises(ConfigError, match=r"panel\.yaml: sim\.drag is too strong for this beam: .* must be below "
-                                          r"sim\.sample_rate \(1000 Hz\).*, got '1\.8e\+04 1/s'"):
+    with pytest.raises(ConfigError,
+                       match=r"panel\.yaml: sim\.drag is too strong for this beam: .* "
+                             r"must be below sim\.sample_rate \(1000 Hz\).*, "
+                             r"got '1\.8e\+04 1/s'"):
         config.loads(yaml.safe_dump(panel), "panel.yaml")
-    panel["beam"]["rho"] *= 100.0                          # 10 times lighter than shipped: ~180 1/s, simulated
+    panel["beam"]["rho"] *= 100.0  # 10 times lighter than shipped: ~180 1/s, simulated
     assert config.loads(yaml.safe_dump(panel), "panel.yaml").beam.rho == pytest.approx(0.30897)

@@ -18,7 +18,8 @@ from sim_helpers import build_rig, clean, drive
 
 def test_power_up_and_sample_stream(steel):
     sim = RigSim(steel)
-    assert (sim.n_ai, sim.n_ao, sim.sample_clock_hz, sim.watchdog_s) == (4, 1, 1000.0, steel.wiring.watchdog)
+    assert (sim.n_ai, sim.n_ao, sim.sample_clock_hz, sim.watchdog_s) == (4, 1, 1000.0,
+                                                                         steel.wiring.watchdog)
     with sim:
         out = sim.outputs
         assert out.ao == (0.0,) and out.do == 0 and not out.amplifier_live and out.brake_engaged
@@ -46,7 +47,8 @@ def test_deterministic_for_a_seed(steel):
         rig = build_rig(steel, seed=seed)
         with rig:
             rig.enable()
-            samples, _, _ = drive(rig, lambda k: 4.0 * np.sin(2 * np.pi * k / 700), 1500, engineering=False)
+            samples, _, _ = drive(rig, lambda k: 4.0 * np.sin(2 * np.pi * k / 700), 1500,
+                                  engineering=False)
         return samples
 
     a, b, c = run(7), run(7), run(8)
@@ -60,7 +62,8 @@ def test_converters_match_analog_channel(steel):
     sim = RigSim(steel)
     rng = np.random.default_rng(0)
     volts = np.r_[rng.uniform(-12, 12, 3000), np.arange(-40, 40) * sim.instruments.adc.lsb_v / 2]
-    adc = AnalogChannel(name="ref", range_v=steel.signal_chain.adc_range, bits=steel.signal_chain.adc_bits)
+    adc = AnalogChannel(name="ref", range_v=steel.signal_chain.adc_range,
+                        bits=steel.signal_chain.adc_bits)
     got, _ = sim.instruments.convert(list(volts))
     rail = sim.config.amp_rail
     assert np.array_equal(np.array(got), adc.quantize(np.clip(volts, -rail, rail)))
@@ -81,12 +84,15 @@ def test_signal_chain_uses_the_true_constants(steel):
         s = sim.read(0.1)
     tr = sim.truth()
     w, chain = steel.wiring, steel.signal_chain
-    assert s.ai[w.pot_channel] == pytest.approx(0.1734 * chain.machine_unit * (0.4 - 0.1) + 0.012, abs=1e-12)
-    for k, (ch, cs, off) in enumerate(zip(w.strain_channels, [2.70, 2.58, 2.66], [0.031, -0.022, 0.017])):
+    assert s.ai[w.pot_channel] == pytest.approx(0.1734 * chain.machine_unit * (0.4 - 0.1) + 0.012,
+                                                abs=1e-12)
+    for k, (ch, cs, off) in enumerate(zip(w.strain_channels, [2.70, 2.58, 2.66],
+                                          [0.031, -0.022, 0.017])):
         assert s.ai[ch] == pytest.approx(chain.strain_gain * cs * tr.strain[k] + off, abs=1e-12)
     # and the nominal Rig sensors therefore read slightly wrong: the pot by c_p_true/c_p
     rig = build_rig(steel, sim_options=opts)
-    assert rig.pot.read(s) == pytest.approx((0.4 - 0.1) * 0.1734 / 0.17 + 0.012 / rig.pot.c_p, rel=1e-12)
+    assert rig.pot.read(s) == pytest.approx((0.4 - 0.1) * 0.1734 / 0.17 + 0.012 / rig.pot.c_p,
+                                            rel=1e-12)
 
 
 def test_noise_and_drift_levels(steel):
@@ -109,12 +115,12 @@ def test_amplifier_clamps_and_gates(steel):
         sim.write([2.0], live)
         assert sim.truth().armature_v == pytest.approx(2.0 * 2.7, rel=1e-15)
         sim.write([9.0], live)
-        assert sim.truth().armature_v == 20.0                               # ±motor_voltage clamp
+        assert sim.truth().armature_v == 20.0  # ±motor_voltage clamp
         sim.write([-12.0], live)
         assert sim.truth().armature_v == -20.0
-        sim.write([2.0], 1 << w.brake_bit)                                   # brake off, amp disabled
+        sim.write([2.0], 1 << w.brake_bit)     # brake off, amp disabled
         assert sim.truth().armature_v == 0.0 and not sim.outputs.amplifier_live
-        sim.write([2.0], 1 << w.enable_bit)                                  # enabled but braked
+        sim.write([2.0], 1 << w.enable_bit)    # enabled but braked
         assert sim.outputs.amplifier_live and sim.outputs.brake_engaged
 
 
@@ -159,7 +165,8 @@ def test_truth_reports_state_without_the_daq(panel):
 
 def _drive_with_idle(rig, volts, n, *, idle, faults=(), errors=None):
     """``drive`` with ``DAQ.idle()`` after every write, as the real-time loop calls it; a fault
-    raised by a read is appended to ``errors`` (as its type and the read's index) and the run goes on."""
+    raised by a read is appended to ``errors`` (as its type and the read's index) and the run goes
+    on."""
     for f in faults:
         rig.sim.inject(f)
     samples = []
@@ -187,8 +194,8 @@ def test_idle_computes_the_same_samples_ahead(steel):
         errors = []
         with rig:
             rig.enable()
-            samples = _drive_with_idle(rig, lambda k: 4.0 * np.sin(2 * np.pi * k / 700), 1200, idle=idle,
-                                       faults=faults, errors=errors)
+            samples = _drive_with_idle(rig, lambda k: 4.0 * np.sin(2 * np.pi * k / 700), 1200,
+                                       idle=idle, faults=faults, errors=errors)
         return samples, errors
 
     assert run(True) == run(False)

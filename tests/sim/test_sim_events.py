@@ -1,6 +1,7 @@
 """Switching events (tooth impacts and separations, stick and slip) are taken at the first tick of
 T/2^(event_bisections) at which the motion leaves its piece: against a tick-by-tick scan of the
-same step with the model's finest transition and the pieces' own switching rules, written out here."""
+same step with the model's finest transition and the pieces' own switching rules, written out
+here."""
 
 from __future__ import annotations
 

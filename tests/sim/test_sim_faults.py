@@ -1,4 +1,5 @@
-"""Injected faults surface through the driver API (the Rig's read / sensors) as their typed fault."""
+"""Injected faults surface through the driver API (the Rig's read / sensors) as their typed
+fault."""
 
 from __future__ import annotations
 
@@ -42,7 +43,8 @@ def test_limit_switch_at_its_angle(steel):
         assert rig.sim.truth().theta >= hi
         # the debounce: the raw input must have been active for limit_debounce samples
         assert rig.limit_high.count == steel.wiring.limit_debounce
-    assert not rig.sim.outputs.amplifier_live and rig.sim.outputs.brake_engaged   # exit went through safe
+    # exit went through safe
+    assert not rig.sim.outputs.amplifier_live and rig.sim.outputs.brake_engaged
 
 
 def test_injected_limit_trip(steel):
@@ -58,15 +60,16 @@ def test_injected_limit_trip(steel):
 
 def test_open_bridge(steel):
     ch = steel.wiring.strain_channels[1]
-    rig = build_rig(steel, sim_options=clean(faults=[{"kind": "open_bridge", "channel": ch, "at": 0.005}]))
+    rig = build_rig(steel, sim_options=clean(faults=[{"kind": "open_bridge", "channel": ch,
+                                                      "at": 0.005}]))
     with rig:
         _tick(rig, 4)
         s = rig.read()
         with pytest.raises(OpenBridge) as e:
             rig.read_engineering(s)
     assert e.value.sensor == rig.gauges[1].name
-    assert s.ai[ch] == pytest.approx(9.9, abs=1e-3)        # the amplifier's rail, inside the ADC range
-    assert s.status == DeviceStatus.OK                      # not an overrange: the amp rails first
+    assert s.ai[ch] == pytest.approx(9.9, abs=1e-3)  # the amplifier's rail, inside the ADC range
+    assert s.status == DeviceStatus.OK               # not an overrange: the amp rails first
 
 
 def test_stale_sample_then_gap(steel):
@@ -196,16 +199,17 @@ def test_stuck_sensor_and_noise_burst(steel):
         before = _tick(rig, 10, volts=5.0)
         t = rig.sim.time
         rig.sim.inject(Fault(kind="stuck", channel=pot, at=t + 0.0005, duration=0.005))
-        rig.sim.inject(Fault(kind="noise_burst", channel=g0, sigma=0.5, at=t + 0.0005, duration=0.005))
+        rig.sim.inject(Fault(kind="noise_burst", channel=g0, sigma=0.5, at=t + 0.0005,
+                             duration=0.005))
         stuck = []
         for _ in range(5):
             rig.command(5.0)
             stuck.append(rig.read())
         after = [_tick(rig, volts=5.0) for _ in range(3)]
-    assert all(s.ai[pot] == before.ai[pot] for s in stuck)           # frozen at its last reading
-    assert after[-1].ai[pot] != before.ai[pot]                       # and moving again after
+    assert all(s.ai[pot] == before.ai[pot] for s in stuck)  # frozen at its last reading
+    assert after[-1].ai[pot] != before.ai[pot]              # and moving again after
     burst = np.array([s.ai[g0] for s in stuck])
-    assert np.std(burst) > 0.1                                       # σ = 0.5 V on that channel only
+    assert np.std(burst) > 0.1                              # σ = 0.5 V on that channel only
     assert all(abs(s.ai[g0]) < 0.05 for s in after)
 
 

@@ -1,5 +1,5 @@
-"""Physics of the simulated rig against independent truth: conservation laws, the backlash dead zone,
-air drag against its closed-form energy loss, friction and the brake."""
+"""Physics of the simulated rig against independent truth: conservation laws, the backlash dead
+zone, air drag against its closed-form energy loss, friction and the brake."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ from labrig.sim import RigSim
 
 from sim_helpers import build_rig, clean, drive, peaks
 
-FREE = {"connected": False, "gear_drag": False}     # motor disconnected: no drive, no back-EMF, no drag
+# motor disconnected: no drive, no back-EMF, no drag
+FREE = {"connected": False, "gear_drag": False}
 
 
 def test_free_vibration_conserves_energy_and_momentum(panel):
@@ -39,7 +40,7 @@ def test_free_vibration_conserves_energy_and_momentum(panel):
     assert truths[-1].t == pytest.approx(10.0)
     assert np.max(np.abs(e - e0)) / e0 < 1e-4
     assert np.max(np.abs(p - p0)) < 1e-9 * np.sqrt(e0)
-    assert np.ptp(theta) > 0.01             # the hub really swings: energy moves between hub and beam
+    assert np.ptp(theta) > 0.01  # the hub really swings: energy moves between hub and beam
 
 
 def _backlash_run(cfg, gap):
@@ -50,8 +51,8 @@ def _backlash_run(cfg, gap):
 
 
 def test_backlash_dead_zone_on_command_reversal(steel):
-    """Hub angle (pot, through the Rig) against motor-side angle (truth): a hysteresis of exactly the
-    gap — the hub lags the motor by gap/2 while driven forward and leads it by gap/2 after the
+    """Hub angle (pot, through the Rig) against motor-side angle (truth): a hysteresis of exactly
+    the gap — the hub lags the motor by gap/2 while driven forward and leads it by gap/2 after the
     reversal, with a free flight in between during which the hub side conserves its momentum."""
     gap = 0.01
     _, readings, truths = _backlash_run(steel, gap)
@@ -83,13 +84,15 @@ def test_backlash_off_has_no_dead_zone(steel):
     with rig:
         rig.enable()
         _, readings, truths = drive(rig, lambda k: 3.0 if k < 200 else -3.0, 400)
-    assert all(r.theta == pytest.approx(tr.theta_motor, abs=1e-12) for r, tr in zip(readings, truths))
+    assert all(r.theta == pytest.approx(tr.theta_motor, abs=1e-12)
+               for r, tr in zip(readings, truths))
 
 
 def _decrements(cfg, drag: bool, zeta: float, amplitude: float, **drag_extra):
     """Hub clamped, first cantilever mode alone at ``amplitude`` (m, modal); log decrements of the
     root gauge's converter volts (no offsets: volts ∝ strain ∝ q1) and the modal peak amplitudes."""
-    opts = clean(modal_damping=[zeta], drag={"enabled": drag, "width": 0.0762, "Cd": 1.98, **drag_extra})
+    opts = clean(modal_damping=[zeta],
+                 drag={"enabled": drag, "width": 0.0762, "Cd": 1.98, **drag_extra})
     rig = build_rig(cfg, sim_options=opts)
     with rig:
         rig.sim.fixture.set_angle(0.0)
@@ -120,8 +123,8 @@ def test_air_drag_raises_first_mode_decay(steel):
 
 
 def test_coulomb_friction_holds_below_and_slides_above(steel):
-    """Friction on the motor side: a torque below the Coulomb level does not turn the shaft; above it,
-    the steady speed is (τ − T_c)/(back-EMF + gear drag)."""
+    """Friction on the motor side: a torque below the Coulomb level does not turn the shaft; above
+    it, the steady speed is (τ − T_c)/(back-EMF + gear drag)."""
     tc = 1.0
     opts = clean(truth_modes=3, friction={"enabled": True, "torque": tc})
     per_volt = steel.motor.N_g * steel.motor.k_t / steel.motor.R_a
@@ -156,8 +159,9 @@ def test_engaged_brake_stops_the_hub(steel):
 
 
 def test_clamp_and_tip_deflection_fixture(steel):
-    """fixture.tip_deflection puts the clamped beam at rest in its static shape: the tip is where asked
-    and the root strain is the beam-theory value h·F·ℓ/EI to the modal truncation (6 modes)."""
+    """fixture.tip_deflection puts the clamped beam at rest in its static shape: the tip is where
+    asked and the root strain is the beam-theory value h·F·ℓ/EI to the modal truncation (6
+    modes)."""
     sim = RigSim(steel, options=clean())
     sim.fixture.set_angle(0.3)
     force = sim.fixture.tip_deflection(0.05)
@@ -165,7 +169,8 @@ def test_clamp_and_tip_deflection_fixture(steel):
     assert tr.clamped and tr.theta == 0.3 and tr.tip_deflection == pytest.approx(0.05, rel=1e-12)
     # static cantilever: δ = Fℓ³/3EI, root moment Fℓ
     assert force == pytest.approx(0.05 * 3 * steel.beam.EI / steel.beam.length**3, rel=2e-3)
-    assert tr.strain[0] == pytest.approx(steel.beam.h * force * steel.beam.length / steel.beam.EI, rel=0.1)
+    assert tr.strain[0] == pytest.approx(steel.beam.h * force * steel.beam.length / steel.beam.EI,
+                                         rel=0.1)
     with sim:
         for _ in range(50):
             sim.write([0.0], 0)
@@ -177,7 +182,8 @@ def test_clamp_and_tip_deflection_fixture(steel):
 def test_oscillatory_flow_drag_follows_the_keulegan_carpenter_law(steel):
     """With ``kc_coefficient`` a, each point's C_d is a·KC^(−1/3) (clipped to [Cd, Cd_max]) with
     KC = 2πA/w from its last half-cycle amplitude A = a_q|φ₁(x)|. The log decrement's excess is then
-    the closed form above with C_d inside the integral: (4/3) ρ_air w a_q ∫ C_d(x)|φ₁|³ dx / (ρℓ)."""
+    the closed form above with C_d inside the integral:
+    (4/3) ρ_air w a_q ∫ C_d(x)|φ₁|³ dx / (ρℓ)."""
     zeta, a0, kc_a, w = 0.002, 0.025, 8.0, 0.0762
     d_off, _ = _decrements(steel, False, zeta, a0)
     d_const, _ = _decrements(steel, True, zeta, a0)
@@ -186,12 +192,15 @@ def test_oscillatory_flow_drag_follows_the_keulegan_carpenter_law(steel):
     assert n >= 4
     x = np.linspace(0.0, steel.beam.length, 40_001)
     phi = np.abs(CantileverModes(steel.beam.length, 1).phi(x)[:, 0])
-    # The first decrement starts from rest (no half cycle yet: steady C_d), the rest are oscillatory.
+    # The first decrement starts from rest (no half cycle yet: steady C_d), the rest are
+    # oscillatory.
     for k in range(2, n):
-        a_prev = amps[k]               # amplitude of the half cycle before this cycle (≈ the cycle's)
-        cd = np.clip(kc_a * (2 * np.pi * a_prev * np.maximum(phi, 1e-12) / w) ** (-1 / 3), 1.98, 20.0)
+        a_prev = amps[k]  # amplitude of the half cycle before this cycle (≈ the cycle's)
+        cd = np.clip(kc_a * (2 * np.pi * a_prev * np.maximum(phi, 1e-12) / w) ** (-1 / 3),
+                     1.98, 20.0)
         i3 = np.trapezoid(cd * phi**3, x)
-        expected = (4 / 3) * 1.204 * w * i3 / (steel.beam.rho * steel.beam.length) * np.sqrt(amps[k] * amps[k + 1])
+        expected = ((4 / 3) * 1.204 * w * i3 / (steel.beam.rho * steel.beam.length)
+                    * np.sqrt(amps[k] * amps[k + 1]))
         assert d_kc[k] - d_off[k] == pytest.approx(expected, rel=0.01)
     # Short strokes drag much harder than the steady coefficient says (KC ~ 0.5–2 here).
     assert np.all(d_kc[2:n] - d_off[2:n] > 2.0 * (d_const[2:n] - d_off[2:n]))

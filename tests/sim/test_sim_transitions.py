@@ -14,8 +14,8 @@ from labrig.sim import Fault, RigSim
 from sim_helpers import clean
 
 VARIANTS = {
-    "rig file": None,                                                   # backlash, friction, drag, i_a
-    "defaults": {},                                                     # linear pieces + the brake
+    "rig file": None,  # backlash, friction, drag, i_a
+    "defaults": {},    # linear pieces + the brake
     "substeps": {"substeps": 4, "event_bisections": 3, "backlash": {"enabled": True},
                  "friction": {"enabled": True}, "truth_modes": 3},
     "disconnected": clean(motor={"connected": False}, friction={"enabled": True}, truth_modes=2),
@@ -50,7 +50,8 @@ def test_open_warms_every_piece_of_the_clamp_state(steel):
     assert not sim.model._steps
     with sim:
         m = sim.model
-        assert set(m._steps) == {(r, level) for r in m.regions(clamp=False) for level in _levels(m, r)}
+        assert set(m._steps) == {(r, level) for r in m.regions(clamp=False)
+                                 for level in _levels(m, r)}
         assert len(m.regions(clamp=False)) == 2 * 2 * 3 * 3    # driven, brake, contact, slip
 
 
@@ -86,8 +87,8 @@ def test_no_matrix_exponential_inside_a_sample(steel, monkeypatch):
     with sim:
         n_open = len(calls)
         run(5, 0.0, off)
-        run(400, lambda k: 4.0 if (k // 50) % 2 else -4.0, live)      # reversals: contact, stick–slip
-        run(50, 4.0, braked)                                          # brake on while driven
+        run(400, lambda k: 4.0 if (k // 50) % 2 else -4.0, live)  # reversals: contact, stick–slip
+        run(50, 4.0, braked)                                      # brake on while driven
         run(50, 0.0, off)
         sim.inject(Fault(kind="amp_fault", at=sim.time + 0.002, duration=0.02))
         run(40, 4.0, live)
@@ -96,7 +97,7 @@ def test_no_matrix_exponential_inside_a_sample(steel, monkeypatch):
         sim.open()
         run(20, 3.0, live)
         st = sim.stepper
-        for ticks in (3, 517, st.ticks_per_sample + 5, 1):            # real-time writes: off-grid steps
+        for ticks in (3, 517, st.ticks_per_sample + 5, 1):        # real-time writes: off-grid steps
             sim._write(np.array([-3.0 / gain]), live)
             st.advance(ticks)
         run(20, -3.0, live)
@@ -109,7 +110,8 @@ def test_no_matrix_exponential_inside_a_sample(steel, monkeypatch):
         assert len(calls) == n_clamp
     assert {c for _, _, c, _ in seen} == {-1, 0, 1}
     assert {s for _, _, _, s in seen} == {-1, 0, 1}
-    assert {(d, b) for d, b, _, _ in seen} == {(True, False), (True, True), (False, False), (False, True)}
+    assert {(d, b) for d, b, _, _ in seen} == {(True, False), (True, True), (False, False),
+                                               (False, True)}
 
 
 def test_a_cached_run_is_bit_identical_to_an_uncached_one(steel):
@@ -160,8 +162,9 @@ def test_no_switching_function_is_built_inside_a_sample(steel):
     live = (1 << w.enable_bit) | (1 << w.brake_bit)
 
     def sizes():
-        return len(st._form_cache), sum(S is not None for row in st._ramped.values() for S in row), \
-            len(st._row_cache)
+        return (len(st._form_cache),
+                sum(S is not None for row in st._ramped.values() for S in row),
+                len(st._row_cache))
 
     def run(n, volts):
         contacts = set()
@@ -174,7 +177,8 @@ def test_no_switching_function_is_built_inside_a_sample(steel):
     with sim:
         built = sizes()
         assert built[0] > 0
-        assert run(400, lambda k: 4.0 if (k // 50) % 2 else -4.0) == {-1, 0, 1}   # impacts, partings
+        # impacts, partings
+        assert run(400, lambda k: 4.0 if (k // 50) % 2 else -4.0) == {-1, 0, 1}
         assert sizes() == built
         sim.fixture.set_angle(0.1)
         clamped = sizes()
