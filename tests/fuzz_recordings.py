@@ -28,10 +28,11 @@ import struct
 from pathlib import Path
 
 import numpy as np
-from fuzz_guard import hang_guard as _hang_guard
 from hypothesis import strategies as st
 
 from labrig.record import Recorder, RecordingError, Run, load
+
+from fuzz_guard import hang_guard as _hang_guard
 
 HANG_S = 10.0    # a load of these few-KB recordings takes milliseconds: this catches a hang only
 FILES = ("samples.arrows", "meta.json", "events.jsonl")

@@ -44,8 +44,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from fuzz_guard import hang_guard as _hang_guard
 from hypothesis import strategies as st
+
+from fuzz_guard import hang_guard as _hang_guard
 
 HANG_S = 30.0        # a design and a 0.2-s virtual slew take a fraction of a second: only a hang
                      # gets near this

@@ -1,4 +1,5 @@
-"""labrig.live (rerun streaming) and labrig view (replay): no viewer, .rrd files read back with rerun's reader."""
+"""labrig.live (rerun streaming) and labrig view (replay): no viewer, .rrd files read back with
+rerun's reader."""
 
 import json
 import os
@@ -8,16 +9,18 @@ import time
 import numpy as np
 import pytest
 
-rr = pytest.importorskip("rerun")
-
-from labrig import config  # noqa: E402
-from labrig.control import design  # noqa: E402
-from labrig.errors import BadInput  # noqa: E402
-from labrig.live import LiveStream, default_sink, entity_paths, parse_sink, read_rrd  # noqa: E402
-from labrig.loop import SlewLoop, SlewOptions  # noqa: E402
+from labrig import config
+from labrig.control import design
+from labrig.errors import BadInput
+from labrig.live import LiveStream, default_sink, entity_paths, parse_sink, read_rrd
+from labrig.loop import SlewLoop, SlewOptions
+from labrig.replay import replay
 from labrig.rig import build_rig
-from labrig.sim.config import nominal_sensors  # noqa: E402
-from labrig.replay import replay  # noqa: E402
+from labrig.sim.config import nominal_sensors
+
+# labrig.live imports rerun only when it streams, so the imports above need no rerun; without it
+# the whole module is skipped.
+rr = pytest.importorskip("rerun")
 
 
 @pytest.fixture(autouse=True)
@@ -35,8 +38,9 @@ def _clean_sim(cfg):
 def _slew(stream=None, *, clean=False, on_tick=None, record_dir=None, duration=None):
     cfg = config.load("steel-beam")
     rig = build_rig(cfg, sim_options=_clean_sim(cfg)) if clean else build_rig(cfg)
-    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_root=None, record_dir=record_dir,
-                       install_signals=False, stream=stream, on_tick=on_tick, duration=duration)
+    opts = SlewOptions(target=cfg.controller.slew_angle, realtime=False, record_root=None,
+                       record_dir=record_dir, install_signals=False, stream=stream,
+                       on_tick=on_tick, duration=duration)
     loop = SlewLoop(rig, design(cfg), opts)
     if stream is not None:
         stream.watch_events(loop.events)
@@ -53,7 +57,8 @@ def test_parse_sink_and_default():
     assert parse_sink("off") == ("off", None)
     assert parse_sink("save=a.rrd") == ("save", "a.rrd")
     assert parse_sink("connect") == ("connect", None)
-    assert parse_sink("connect=rerun+http://127.0.0.1:9/proxy") == ("connect", "rerun+http://127.0.0.1:9/proxy")
+    assert parse_sink("connect=rerun+http://127.0.0.1:9/proxy") == (
+        "connect", "rerun+http://127.0.0.1:9/proxy")
     assert parse_sink("serve=9999") == ("serve", "9999")
     for bad in ("nope", "save", "serve=x", "connect=http://x", "spawn=1"):
         with pytest.raises(BadInput):
@@ -67,14 +72,16 @@ def test_streamed_slew_has_every_entity_one_row_per_sample_and_replays_the_same(
     live = LiveStream(cfg, f"save={tmp_path / 'live.rrd'}")
     loop, res = _slew(live, record_dir=tmp_path / "run")
     drops = live.close()
-    assert res.exit_code == 0 and drops == 0 and res.summary["stream_drops"] == 0 and not live.warnings
+    assert (res.exit_code == 0 and drops == 0 and res.summary["stream_drops"] == 0
+            and not live.warnings)
     from labrig.record import load
 
     run = load(tmp_path / "run")
     n = run.n_rows
     got = read_rrd(tmp_path / "live.rrd")
     assert set(entity_paths(cfg.n_gauges)) <= set(got)
-    width = {"/angle": 2, "/strain": cfg.n_gauges, "/command": 2, "/limits": 2, "/status": 3, "/timing": 2}
+    width = {"/angle": 2, "/strain": cfg.n_gauges, "/command": 2, "/limits": 2, "/status": 3,
+             "/timing": 2}
     for path, m in width.items():
         s = got[path]
         assert s["values"].shape == (n, m), path                  # one row per sample, none dropped
@@ -84,10 +91,12 @@ def test_streamed_slew_has_every_entity_one_row_per_sample_and_replays_the_same(
     np.testing.assert_array_equal(got["/angle"]["values"][:, 1], run["target_rad"])
     np.testing.assert_array_equal(got["/strain"]["values"][:, 2], run["strain_2"])
     np.testing.assert_array_equal(got["/command"]["values"][:, 0], run["command_v"])
-    np.testing.assert_array_equal(got["/limits"]["values"], np.stack([run["limit_low"], run["limit_high"]], 1))
+    np.testing.assert_array_equal(got["/limits"]["values"],
+                                  np.stack([run["limit_low"], run["limit_high"]], 1))
     np.testing.assert_allclose(got["/timing"]["values"][:, 1], run["compute_s"] * 1e6)
     beam_ticks = got["/beam/shape"]["tick"]
-    assert np.all(beam_ticks % 20 == 0) and len(beam_ticks) == np.sum(run["tick"] % 20 == 0)   # 50 Hz
+    # 50 Hz
+    assert np.all(beam_ticks % 20 == 0) and len(beam_ticks) == np.sum(run["tick"] % 20 == 0)
     assert got["/beam/shape"]["values"].shape[1:] == (41, 2)
     assert any(t.startswith("armed") for t in got["/events"]["values"])
     assert any(t.startswith("safe") for t in got["/events"]["values"])
@@ -110,7 +119,8 @@ def test_reconstructed_tip_deflection_matches_the_truth(tmp_path):
     cfg = config.load("steel-beam")
     truth = []
     live = LiveStream(cfg, f"save={tmp_path / 'live.rrd'}")
-    _, res = _slew(live, clean=True, on_tick=lambda loop, tick: truth.append(loop.rig.sim.truth().tip_deflection))
+    _, res = _slew(live, clean=True,
+                   on_tick=lambda loop, tick: truth.append(loop.rig.sim.truth().tip_deflection))
     assert live.close() == 0 and res.exit_code == 0
     tip = read_rrd(tmp_path / "live.rrd")["/beam/tip_deflection"]
     true = np.asarray(truth)
@@ -174,7 +184,8 @@ def test_unreachable_viewer_never_changes_the_run(tmp_path):
     live.close()
     _, without = _slew(None, duration=2.0)
     assert with_viewer.exit_code == without.exit_code == 0
-    assert json.dumps(with_viewer.summary, sort_keys=True) == json.dumps(without.summary, sort_keys=True)
+    assert (json.dumps(with_viewer.summary, sort_keys=True)
+            == json.dumps(without.summary, sort_keys=True))
     assert len(said) == 1 and "not reachable" in said[0]              # warned once
     assert took < 30
 
@@ -243,8 +254,8 @@ def test_the_streaming_process_exits_with_the_loops_process(tmp_path):
         "print(live._child.pid, flush=True)\n"
         "time.sleep(60)\n"
     )
-    p = subprocess.Popen([sys.executable, "-c", code, f"save={tmp_path / 'k.rrd'}"], stdout=subprocess.PIPE,
-                         text=True)
+    p = subprocess.Popen([sys.executable, "-c", code, f"save={tmp_path / 'k.rrd'}"],
+                         stdout=subprocess.PIPE, text=True)
     try:
         child = int(p.stdout.readline())
         p.kill()
@@ -353,7 +364,8 @@ def test_the_spawned_viewer_is_reruns_own_bound_to_loopback():
     cmd = viewer_command(9876)
     assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and cmd[cmd.index("--port") + 1] == "9876"
     assert not {"0.0.0.0", "::", "--serve-web", "--web-viewer"} & set(cmd)
-    version = subprocess.run([cmd[0], "--version"], capture_output=True, text=True, timeout=30).stdout
+    version = subprocess.run([cmd[0], "--version"], capture_output=True, text=True,
+                             timeout=30).stdout
     assert version.startswith(f"rerun-cli {rr.__version__} ")
 
 
@@ -389,7 +401,7 @@ def test_a_spawned_viewer_listens_on_loopback_only_and_gets_the_live_stream(tmp_
     cfg = config.load("steel-beam")
     live = LiveStream(cfg, "spawn")
     try:
-        (viewer,) = spawned()                              # started before the run, by labrig itself
+        (viewer,) = spawned()          # started before the run, by labrig itself
         _, res = _slew(live, duration=0.4, record_dir=tmp_path / "run")
         assert live.close() == 0 and res.exit_code == 0 and not live.warnings
         _assert_loopback_only(port, "the spawned viewer")
@@ -421,7 +433,8 @@ def test_view_spawns_a_loopback_viewer_where_there_is_a_display(tmp_path, monkey
                                   load(tmp_path / "run")["angle_rad"])
 
 
-def test_view_without_a_display_or_with_a_bad_file_is_one_line_before_the_replay(tmp_path, monkeypatch, capsys):
+def test_view_without_a_display_or_with_a_bad_file_is_one_line_before_the_replay(
+        tmp_path, monkeypatch, capsys):
     import labrig.commands.view
     import labrig.live.viewer
     from labrig.cli import main
@@ -441,13 +454,13 @@ def test_view_without_a_display_or_with_a_bad_file_is_one_line_before_the_replay
     holder.listen()
     busy = holder.getsockname()[1]
     cases = [
-        ([run], "labrig view: no display to open a viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
-                "use --save FILE.rrd, or --serve[=PORT]"),
-        ([run, "--save", "/nonexistent/x.rrd"], "labrig view: --save /nonexistent/x.rrd: the directory /nonexistent "
-                                                "does not exist"),
+        ([run], "labrig view: no display to open a viewer on (DISPLAY and WAYLAND_DISPLAY are "
+                "unset); use --save FILE.rrd, or --serve[=PORT]"),
+        ([run, "--save", "/nonexistent/x.rrd"],
+         "labrig view: --save /nonexistent/x.rrd: the directory /nonexistent does not exist"),
         ([run, "--save", str(tmp_path)], "is a directory, not a file"),
-        ([run, f"--serve={busy}"], f"labrig view: --serve={busy}: cannot listen on 127.0.0.1:{busy}: "
-                                   "Address already in use"),
+        ([run, f"--serve={busy}"],
+         f"labrig view: --serve={busy}: cannot listen on 127.0.0.1:{busy}: Address already in use"),
         ([run, "--serve=0"], "needs a port number 1-65535, got '0'"),
         ([run, "--serve", "--save", "x.rrd"], "--save and --serve cannot be combined"),
     ]
@@ -473,14 +486,15 @@ def test_view_serve_holds_the_replay_on_loopback_for_a_viewer_until_ctrl_c(tmp_p
     run = load(tmp_path / "run")
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    view = subprocess.Popen([sys.executable, "-m", "labrig.cli", "view", str(tmp_path / "run"), f"--serve={port}"],
+    view = subprocess.Popen([sys.executable, "-m", "labrig.cli", "view", str(tmp_path / "run"),
+                             f"--serve={port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
     client = None
     try:
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         line = view.stderr.readline()
-        assert line.strip() == (f"serving {run.n_rows} rows of {tmp_path / 'run'} at {url}: open it with  "
-                                f"rerun {url}  (Ctrl-C ends)")
+        assert line.strip() == (f"serving {run.n_rows} rows of {tmp_path / 'run'} at {url}: "
+                                f"open it with  rerun {url}  (Ctrl-C ends)")
         _assert_loopback_only(port, "labrig view --serve")
         saved = tmp_path / "client.rrd"
         cmd = viewer_command(_free_port())
@@ -493,7 +507,7 @@ def test_view_serve_holds_the_replay_on_loopback_for_a_viewer_until_ctrl_c(tmp_p
                 got = _read_viewer_file(saved)
                 if len(got.get("/angle", {}).get("values", [])) == run.n_rows:
                     break
-            except Exception:                              # noqa: BLE001 - not written yet, or mid-write
+            except Exception:  # noqa: BLE001 - not written yet, or mid-write
                 pass
             time.sleep(0.2)
         np.testing.assert_array_equal(got["/angle"]["values"][:, 0], run["angle_rad"])

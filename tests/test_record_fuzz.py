@@ -12,11 +12,12 @@ import json
 import os
 import threading
 
-import fuzz_recordings as fz
 import pytest
 from hypothesis import HealthCheck, given, settings
 
 from labrig.record import RecordingError, arrow_reader, load
+
+import fuzz_recordings as fz
 
 SUITE = settings(max_examples=60, derandomize=True, database=None, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])

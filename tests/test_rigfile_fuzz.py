@@ -11,10 +11,11 @@ from __future__ import annotations
 
 from collections import Counter
 
-import fuzz_rigfiles as fz
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+import fuzz_rigfiles as fz
 
 SUITE = settings(max_examples=60, derandomize=True, database=None, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
