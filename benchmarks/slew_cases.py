@@ -13,11 +13,11 @@ import math
 import numpy as np
 
 from labrig import config
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.control.law import LawOptions
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
-from labrig.sim.config import nominal_sensors
 
 CASES = [
     ("Fig. 4 steel 45° in 1.5 s", "steel-beam", 10.0, {}, dict(feedback="angle", gains="paper")),

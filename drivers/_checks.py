@@ -1,9 +1,10 @@
 """Validation helpers for the drivers' config dataclasses: one line naming what, where and the
 value.
 
-Kept private to ``drivers`` on purpose: the layer must not import ``labrig`` (DESIGN.md), so it
-cannot share ``labrig.schema``. A rig file is validated there first; these checks catch the
-programmatic constructions (tests, calibration, the sim) with the same one-line style.
+Kept private to ``drivers`` on purpose: the layer must not import ``labrig``
+(docs/architecture.md), so it cannot share ``labrig.config.schema``. A rig file is validated
+there first; these checks catch the programmatic constructions (tests, calibration, the sim)
+with the same one-line style.
 """
 
 from __future__ import annotations

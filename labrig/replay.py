@@ -61,7 +61,8 @@ def replay_settings(run):
     """(rig config, loop rate in Hz, torque shaping) of a loaded run, from its meta.json: the rig
     snapshot validated as a rig file, the rate a finite positive number, the flag a boolean.
     Anything else is a RecordingError naming meta.json and the bad value (one line, exit 2)."""
-    from labrig import config, safe_yaml
+    from labrig import config
+    from labrig.formats import safe_yaml
     from labrig.record import META_FILE, shown_path
 
     where = shown_path(run.path / META_FILE)

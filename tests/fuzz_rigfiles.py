@@ -78,7 +78,7 @@ def _schema_paths() -> list[tuple]:
     """Every leaf key the schema knows (the rig file's and the sim: section's), with its Python type
     name: also the keys a shipped file leaves at their defaults."""
     from labrig import config
-    from labrig.sim.config import SimConfig
+    from labrig.config.sim import SimConfig
 
     out: list[tuple] = []
 

@@ -11,13 +11,13 @@ from drivers.chain import AnalogChannel
 from drivers.daq import Sample
 from drivers.sensors import StrainBridge
 from labrig import config
-from labrig.bias import BiasWindow
 from labrig.calibrations import apply_calibration, load_calibration
 from labrig.cli import main
 from labrig.control import design
 from labrig.control.law import LawOptions
 from labrig.errors import BadInput
 from labrig.loop import SlewLoop, SlewOptions
+from labrig.loop.bias import BiasWindow
 from labrig.record import load
 from labrig.rig import build_rig
 

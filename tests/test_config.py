@@ -5,7 +5,6 @@ import math
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import yaml
@@ -14,7 +13,7 @@ from labrig import config
 from labrig.cli import main
 from labrig.errors import ConfigError
 
-SHIPPED = Path(config.__file__).parent / "rigs"
+SHIPPED = config.RIGS_DIR
 
 
 def _write(tmp_path, mutate, name="steel-beam"):

@@ -28,11 +28,11 @@ import numpy as np
 import pytest
 
 from labrig import config
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.record import Recorder, RecordingError, durable, load, recorder
 from labrig.rig import build_rig
-from labrig.sim.config import nominal_sensors
 
 RUN_FILES = {"meta.json", "events.jsonl", "samples.arrows"}
 WRITERS = (recorder, durable)         # the modules of labrig.record that write to the disk

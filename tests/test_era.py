@@ -1,4 +1,5 @@
-"""Modal identification (labrig.era, labrig.run_modes) against closed forms and the linear model."""
+"""Modal identification (labrig.analysis.era, labrig.analysis.run_modes) against closed forms
+and the linear model."""
 
 import math
 
@@ -6,9 +7,9 @@ import numpy as np
 import pytest
 
 from labrig import config
+from labrig.analysis.era import era
 from labrig.control import design
 from labrig.control.law import LawOptions
-from labrig.era import era
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
 

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from labrig import config
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.record import load
 from labrig.rig import build_rig
 from labrig.sim import Fault
-from labrig.sim.config import nominal_sensors
 
 from rig_helpers import loose
 

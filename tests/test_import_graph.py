@@ -192,3 +192,31 @@ def test_no_command_imports_another(graph):
            if t in commands and not t.rpartition(".")[2].startswith("_")
            and t != "labrig.commands.options"]
     assert not bad, f"a command imports another command: {bad}"
+
+
+def package_of(module: str) -> str:
+    """The layer a module belongs to: ``labrig.<x>`` (a package or a top-level module), or
+    ``drivers``, or ``calibration``."""
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] == "labrig" else parts[0]
+
+
+def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    packages: dict[str, set[str]] = {}
+    for module, targets in graph.items():
+        edges = packages.setdefault(package_of(module), set())
+        edges.update(package_of(t) for t in targets if package_of(t) != package_of(module))
+    return packages
+
+
+def test_the_package_graph_groups_modules_by_layer():
+    graph = {"labrig.loop.armed": {"labrig.loop.rows", "labrig.safety", "drivers.daq"},
+             "labrig.safety": {"drivers.faults"}, "drivers.daq": {"drivers.faults"},
+             "labrig.loop.rows": set(), "drivers.faults": set()}
+    assert package_graph(graph) == {"labrig.loop": {"labrig.safety", "drivers"},
+                                    "labrig.safety": {"drivers"}, "drivers": set()}
+
+
+def test_no_package_imports_itself_back(graph):
+    found = cycles(package_graph(graph))
+    assert not found, f"import cycles between packages: {describe(found)}"

@@ -11,14 +11,15 @@ import math
 import numpy as np
 import pytest
 
-from labrig import config, jsonout
+from labrig import config
 from labrig.cli import main
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
+from labrig.formats import jsonout
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.report.slew import slew_json
 from labrig.rig import build_rig
 from labrig.sim import Fault
-from labrig.sim.config import nominal_sensors
 
 
 def _refuse(token):

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from labrig import config
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.errors import BadInput
 from labrig.live import LiveStream, default_sink, entity_paths, parse_sink, read_rrd
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.replay import replay
 from labrig.rig import build_rig
-from labrig.sim.config import nominal_sensors
 
 # labrig.live imports rerun only when it streams, so the imports above need no rerun; without it
 # the whole module is skipped.

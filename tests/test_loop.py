@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from labrig import config
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.control.law import LawOptions
 from labrig.errors import BadInput
@@ -20,7 +21,6 @@ from labrig.loop import SlewLoop, SlewOptions
 from labrig.record import load
 from labrig.rig import build_rig
 from labrig.sim import Fault
-from labrig.sim.config import nominal_sensors
 
 from rig_helpers import loose, loose_rig_file
 

@@ -7,6 +7,7 @@ import pickle
 import pytest
 
 from labrig import config
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.control.phases import PHASE_CODES, Phase, PhaseCode
 from labrig.errors import ExitCode
@@ -21,7 +22,6 @@ from labrig.loop import (
 )
 from labrig.rig import build_rig
 from labrig.safety import STOPPING, Interlock, exit_code_for
-from labrig.sim.config import nominal_sensors
 from labrig.strenum import StrEnum
 
 # The names as they were strings, before the enums.

@@ -1,6 +1,6 @@
 import numpy as np
 
-from labrig.series import Column
+from labrig.loop.series import Column
 
 
 def test_a_column_holds_what_was_appended_past_its_capacity():

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from labrig import config
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.control.law import LawOptions
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
-from labrig.sim.config import nominal_sensors
 
 
 def _slew(name, *, duration, target=None, cfg=None, seed=None, **law):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from labrig import config
+from labrig.analysis.run_modes import predicted_unstable
 from labrig.cli import main
 from labrig.control import design
 from labrig.control.law import ControlLaw, LawOptions
@@ -15,7 +16,6 @@ from labrig.errors import BadInput, ExitCode
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.record import load
 from labrig.rig import build_rig
-from labrig.run_modes import predicted_unstable
 from labrig.safety import STOPPING, Supervisor, exit_code_for
 
 EXIT_INTERLOCK = ExitCode.INTERLOCK

@@ -1,4 +1,4 @@
-"""The live status of a slew on a terminal (labrig.status) and when the CLI shows it."""
+"""The live status of a slew on a terminal (labrig.report.status) and when the CLI shows it."""
 
 import io
 import math
@@ -11,11 +11,11 @@ import time
 from pathlib import Path
 
 from labrig import config
+from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.loop import SlewLoop, SlewOptions
+from labrig.report.status import CLEAR, StatusLine
 from labrig.rig import build_rig
-from labrig.sim.config import nominal_sensors
-from labrig.status import CLEAR, StatusLine
 
 from rig_helpers import loose_rig_file
 

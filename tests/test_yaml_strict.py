@@ -1,23 +1,23 @@
-"""labrig.safe_yaml: safe_load's plain data, YAML 1.2 core numbers, and one clear line (ConfigError,
-exit 2) for what a hostile or unlucky file can do: duplicate keys, alias bombs, recursive aliases,
-deep nesting, giant integers, foreign tags, special or huge files."""
+"""labrig.formats.safe_yaml: safe_load's plain data, YAML 1.2 core numbers, and one clear line
+(ConfigError, exit 2) for what a hostile or unlucky file can do: duplicate keys, alias bombs,
+recursive aliases, deep nesting, giant integers, foreign tags, special or huge files."""
 
 from __future__ import annotations
 
 import os
 import re
-from pathlib import Path
 
 import pytest
 import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labrig import config, safe_yaml
+from labrig import config
 from labrig.cli import main
 from labrig.errors import KEY_CHARS, SOURCE_CHARS, VALUE_CHARS, ConfigError
+from labrig.formats import safe_yaml
 
-SHIPPED = Path(config.__file__).parent / "rigs"
+SHIPPED = config.RIGS_DIR
 # One error line at most: the file, the key and the value bounded, plus the problem text.
 LINE_MAX = SOURCE_CHARS + KEY_CHARS + VALUE_CHARS + 200
 
@@ -256,7 +256,8 @@ def test_a_rig_named_like_a_number_survives_every_round_trip_through_yaml(tmp_pa
     # (its rig:) each write a rig's data as YAML and read it back strictly: a name such as 1e3 must
     # come back the string it was (PyYAML's safe_dump leaves it bare, a number to the core schema).
     from calibration import results
-    from labrig import config, safe_yaml
+    from labrig import config
+    from labrig.formats import safe_yaml
     from labrig.sim.emulator import _build_sim
 
     text = (config.RIGS_DIR / "steel-beam.yaml").read_text()

@@ -1,6 +1,6 @@
 """What a valid calibration file holds: its schema and the bounds of a calibration of a rig.
 
-* :func:`check` validates a file's mapping against the rig (labrig.schema, then every field
+* :func:`check` validates a file's mapping against the rig (labrig.config.schema, then every field
   against what a calibration of this rig can be): BadInput, one line naming the file, the key and
   the value. The mapping it returns is what everything else reads — the lookup, ``unusable``,
   ``apply_calibration``, the display — so a key a file leaves out means the same everywhere
@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from labrig.backends.registry import is_simulated, names
+from labrig.config.schema import build, spec
 from labrig.errors import BadInput, ConfigError, clip, show
-from labrig.schema import build, spec
 
 FORMAT = 1                   # the calibration-file format this software writes and reads
 FITTED = ("c_p", "c_s")      # what a hardware calibration must have fitted (not nominal) to arm

@@ -1,8 +1,8 @@
 """Where calibration files live, and reading and writing them.
 
 * Read (:func:`load_calibration`) by ``calibration.results.read`` through the strict YAML parser
-  (``labrig.safe_yaml``: duplicate keys, alias bombs, deep nesting refused), then checked against
-  the rig (``labrig.calibrations.schema.check``).
+  (``labrig.formats.safe_yaml``: duplicate keys, alias bombs, deep nesting refused), then checked
+  against the rig (``labrig.calibrations.schema.check``).
 * Where: ``labrig calibrate`` writes to the per-user data directory (:func:`user_calibration_dir`:
   ``$LABRIG_DATA_DIR``, else ``$XDG_DATA_HOME/labrig``, else ``~/.local/share/labrig``, then
   ``calibrations/``) unless ``--dir``/``--out`` say otherwise, under a file name built from the
@@ -20,10 +20,10 @@ import os
 from pathlib import Path
 from typing import Any
 
-from labrig import safe_yaml
 from labrig.calibrations.options import CalOptions
 from labrig.calibrations.schema import check, one_line
 from labrig.errors import BadInput, clip
+from labrig.formats import safe_yaml
 
 
 def parse(text: str, src: str) -> Any:

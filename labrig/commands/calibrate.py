@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from drivers.faults import DAQFault, LinkProtocol
-from labrig import backends, jsonout
+from labrig import backends
 from labrig.calibrations import (
     CalOptions,
     NotACalibration,
@@ -30,6 +30,7 @@ from labrig.calibrations import (
     write,
 )
 from labrig.errors import BadInput, ExitCode, clip
+from labrig.formats import jsonout
 from labrig.report.calibration import format_table, summary_json
 from labrig.sim.setter import LinkFixtureSetter, SimFixtureSetter
 

@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from labrig import jsonout
 from labrig.commands import options
 from labrig.errors import BadInput, ExitCode
+from labrig.formats import jsonout
 
 NAME = "design"
 

@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from labrig import backends, jsonout
+from labrig import backends
 from labrig.commands.options import law as law_options
 from labrig.commands.options import spin_seconds, with_terminal
 from labrig.errors import BadInput
+from labrig.formats import jsonout
 
 NAME = "slew"
 log = logging.getLogger(__name__)
@@ -184,11 +185,11 @@ def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace) -> int:
                                                     torque_shaping=args.torque_shaping)
     opts.stream = stream
     # Warnings are logged as they arise (before arming for those of the checks), once; on a
-    # terminal, a live status line besides (labrig.status).
+    # terminal, a live status line besides (labrig.report.status).
     shown: list[str] = []
     status = None
     if not args.json and _isatty(sys.stdout):
-        from labrig.status import StatusLine
+        from labrig.report.status import StatusLine
 
         status = StatusLine(sys.stdout)
 

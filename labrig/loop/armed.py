@@ -18,10 +18,10 @@ The loop watchdog bounds the time between two commands written to the device
 a stall anywhere — a wait, a read, the law, the OS — stops the run at 0 V in the tick it ends; a
 read blocks at most that long (``ReadTimeout``). While armed the garbage collector is off and the
 GIL's switch interval is 0.1 ms (the recorder's writer thread must not hold the loop past a
-deadline); the per-tick series live in preallocated columns (labrig.series). ``work_cpu`` is the
-loop thread's own CPU per tick (read → record → watchdog → the next ``idle()``), which leaves out
-the time it was runnable but not run: a tick over its period by that measure is the loop's own
-overrun, not the machine's stall.
+deadline); the per-tick series live in preallocated columns (labrig.loop.series). ``work_cpu`` is
+the loop thread's own CPU per tick (read → record → watchdog → the next ``idle()``), which
+leaves out the time it was runnable but not run: a tick over its period by that measure is the
+loop's own overrun, not the machine's stall.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ device watchdog's keep-alive). Any failure refuses to arm: BadInput, one line, e
 * preflight: the device's sample rate is the loop's; ``preflight_samples`` samples, sensors alive
   and in range, the hub inside the soft limits; with bias removal (the default) the last
   ``bias_removal.samples`` of them give the gauges' zero offsets at rest, removed before arming
-  (labrig.bias; a moving beam refuses); the samples' arrival lag, for the device grid.
+  (labrig.loop.bias; a moving beam refuses); the samples' arrival lag, for the device grid.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from labrig.bias import BiasWindow, remove_bias
 from labrig.errors import BadInput
+from labrig.loop.bias import BiasWindow, remove_bias
 from labrig.safety import Interlock
 
 __all__ = ["Preflight"]
@@ -79,7 +79,7 @@ class Preflight:
     def _check_stability(self) -> None:
         """The design model closed with the gains that will run (for the time-varying law, the
         constant gains it ends on): an unstable loop is refused unless asked for."""
-        from labrig.run_modes import describe_unstable, predicted_unstable
+        from labrig.analysis.run_modes import describe_unstable, predicted_unstable
 
         law = self.law
         self.unstable = predicted_unstable(self.design, law.g, law.torque)
@@ -111,7 +111,7 @@ class Preflight:
             raise BadInput(f"the device samples at {rate:g} Hz, the loop would run at "
                            f"{opts.rate_hz:g} Hz (one sample per tick); refusing to arm")
         thetas, lags = [], []
-        # Bias removal takes the preflight's last bias_removal.samples samples (labrig.bias).
+        # Bias removal takes the preflight's last bias_removal.samples samples (labrig.loop.bias).
         b = self.cfg.bias_removal
         bias = BiasWindow(rig.gauges, b.samples, b.blocks) if opts.bias_removal else None
         n_pre = max(opts.preflight_samples, bias.n if bias is not None else 0)

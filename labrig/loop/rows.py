@@ -1,7 +1,7 @@
 """The rows of a slew: the recording's columns, one row per tick, and where each row goes.
 
 A row goes to the per-tick columns the summary and the status line read (``SlewLoop._rows``,
-preallocated: labrig.series), to the recorder, and to the live stream without blocking. Every
+preallocated: labrig.loop.series), to the recorder, and to the live stream without blocking. Every
 tick makes a fresh dict: the stream may still hold the previous one.
 """
 

@@ -28,12 +28,12 @@ from labrig.loop.options import SlewOptions, SlewResult
 from labrig.loop.preflight import Preflight
 from labrig.loop.realtime import RealtimeSetup
 from labrig.loop.rows import Rows
+from labrig.loop.series import Column
 from labrig.loop.signals import SignalHandlers
 from labrig.loop.stops import Stops
 from labrig.loop.summary import Summary
 from labrig.rig import Rig
 from labrig.safety import Interlock, Supervisor, exit_code_for, interlock_for
-from labrig.series import Column
 
 __all__ = ["SlewLoop"]
 
@@ -95,7 +95,7 @@ class SlewLoop(Preflight, ArmedPhase, Stops, DeviceGrid, Rows, Summary, SignalHa
         self.arrival_lag_s = 0.0       # median time from a sample's instant to its arrival
         self.stop_request: str | None = None   # a StopRequest (labrig.loop.signals)
         self._sigints = 0
-        # Per-tick series in preallocated columns (labrig.series: no heap growth while armed);
+        # Per-tick series in preallocated columns (labrig.loop.series: no heap growth while armed);
         # work_cpu is the loop thread's own CPU per tick (labrig.loop.armed).
         self.timing = {k: Column() for k in ("period_error", "compute", "overrun", "work_cpu")}
         self.stream_drops = 0

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from labrig.metrics import slew_metrics
+from labrig.analysis.metrics import slew_metrics
 
 __all__ = ["REALTIME_SLACK_FRACTION", "REALTIME_SLACK_PERIODS", "Summary"]
 
@@ -109,7 +109,7 @@ class Summary:
         law = getattr(self, "law", None)
         if law is None or r["t_s"].size == 0:
             return None
-        from labrig.run_modes import predicted_modes, run_modes
+        from labrig.analysis.run_modes import predicted_modes, run_modes
 
         predicted = predicted_modes(self.design, law.g, law.torque)
         strains = [r[f"strain_{i}"] for i in range(self.n_g)]

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from labrig import jsonout
 from labrig.errors import RecordingError
+from labrig.formats import jsonout
 from labrig.record.arrow_writer import BatchEncoder
 from labrig.record.durable import atomic_write_text, cut_back, fsync_dir, make_reserve, write_all
 from labrig.record.flatbuf import EOS

@@ -8,7 +8,8 @@ angle + root strain, all): with labrig's design gains, and with the paper's own 
 Stability. A closed-loop mode with negative damping carries ``"stable": false`` in the JSON and
 the mark UNSTABLE on its row; the top-level ``unstable`` lists every such mode (and any real pole
 in the right half-plane) with its feedback choice and gains, and the screen says which closed
-loops those are. ``labrig slew`` refuses to arm such a loop (labrig.run_modes.predicted_unstable).
+loops those are. ``labrig slew`` refuses to arm such a loop
+(labrig.analysis.run_modes.predicted_unstable).
 """
 
 from __future__ import annotations

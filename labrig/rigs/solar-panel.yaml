@@ -65,14 +65,14 @@ paper:
   analysis_all:     {frequency_hz: [0.30, 2.05, 6.00], damping_percent: [1.32, 2.90, 1.76]}
   experiment_angle: {frequency_hz: [0.32, 2.75], damping_percent: [4.44, 5.25]}
   experiment_all:   {frequency_hz: [0.25, 2.19], damping_percent: [15.57, 1.97]}
-sim:                    # the simulated rig (labrig.sim; keys and units in labrig/sim/config.py)
+sim:                    # the simulated rig (labrig.sim; keys and units in labrig/config/sim.py)
   seed: 2
   truth_modes: 6
   modal_damping: [0.005]
   motor: {armature_current: true, gear_drag: true, brake_torque: 50.0}
   backlash: {enabled: true, gap: 0.0035}     # "backlash in the gear train ... allows the panel to oscillate"
   friction: {enabled: true, torque: 2.0}
-  drag: {enabled: true, Cd: 1.98, width: 0.640, kc_coefficient: 8.0}   # 2.1-ft-wide panel: drag matters (Table 5: ~15x damping); oscillatory-flow C_d (labrig/sim/config.py Drag)
+  drag: {enabled: true, Cd: 1.98, width: 0.640, kc_coefficient: 8.0}   # 2.1-ft-wide panel: drag matters (Table 5: ~15x damping); oscillatory-flow C_d (labrig/config/sim.py Drag)
   true_c_p: 0.1672
   true_c_s: [2.61, 2.69, 2.57]
   offsets: [-0.008, 0.024, 0.015, -0.027]

@@ -61,7 +61,7 @@ paper:                  # the paper's numbers, for comparison only
   analysis_all:     {frequency_hz: [0.59, 4.14, 11.8], damping_percent: [6.40, 5.89, 2.27]}
   experiment_angle: {frequency_hz: [0.61, 4.18], damping_percent: [2.61, 1.05]}
   experiment_all:   {frequency_hz: [0.55, 3.93], damping_percent: [17.5, 2.98]}
-sim:                    # the simulated rig (labrig.sim; keys and units in labrig/sim/config.py)
+sim:                    # the simulated rig (labrig.sim; keys and units in labrig/config/sim.py)
   seed: 1
   truth_modes: 6        # more modes than the 3-mode design model: spillover is real
   modal_damping: [0.003]     # structural ζ of every truth mode

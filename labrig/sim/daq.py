@@ -42,15 +42,15 @@ import numpy as np
 
 from drivers.daq import DAQ, DeviceStatus, Sample, SampleCheck
 from drivers.faults import ReadTimeout
+from labrig.config.sim import SimConfig, check_fault, resolve, sim_config
 from labrig.errors import ConfigError
-from labrig.sim.config import SimConfig, check_fault, resolve, sim_config
 from labrig.sim.faults import Fault, FaultSchedule
 from labrig.sim.fixture import Fixture
 from labrig.sim.physics import Truth, TruthModel
 from labrig.sim.signals import Instruments
 from labrig.sim.stepper import Stepper
 
-if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
+if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.sim
     from labrig.config import RigConfig
 
 FIFO_DEPTH = 1000   # samples a real-time sim buffers for a late host before it overruns

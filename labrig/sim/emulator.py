@@ -445,7 +445,8 @@ def _ready_line(proc: subprocess.Popen) -> bytes:
 
 
 def _build_sim(doc: dict) -> RigSim:
-    from labrig import config, safe_yaml
+    from labrig import config
+    from labrig.formats import safe_yaml
     from labrig.sim.daq import RigSim
 
     # safe_yaml.dump: what parse reads back unchanged (a rig named 1e3 stays a string)

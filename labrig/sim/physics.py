@@ -50,11 +50,11 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import scipy.linalg as sla
 
+from labrig.config.sim import Resolved
 from labrig.model.beam import CantileverModes
 from labrig.model.plant import mass_matrix
-from labrig.sim.config import Resolved
 
-if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
+if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.sim
     from labrig.config import RigConfig
 
 

@@ -31,10 +31,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drivers.chain import AnalogChannel
-from labrig.sim.config import Resolved
+from labrig.config.sim import Resolved
 from labrig.sim.physics import TruthModel
 
-if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.sim.config
+if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.sim
     from labrig.config import RigConfig
 
 # The converters' product uses the ndarray.dot method: the very routine np.dot calls (the same

@@ -1,4 +1,5 @@
-"""DESIGN.md's layering: drivers import only the standard library, numpy and themselves."""
+"""The layering of docs/architecture.md: drivers import only the standard library, numpy and
+themselves."""
 
 from __future__ import annotations
 

@@ -78,7 +78,7 @@ def test_bad_sim_section(section, message):
     cfg = None
     with pytest.raises(ConfigError) as e:
         # RigConfig.sim is a raw mapping today, validated by labrig.sim; should config.load start
-        # validating it (labrig.sim.config is import-cycle free for that), the error comes earlier.
+        # validating it (labrig.config.sim is import-cycle free for that), the error comes earlier.
         cfg = _with_sim(section)
         sim_config(cfg)
     text = str(e.value)

@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from labrig import safe_yaml
+from labrig.config.schema import build, spec, to_dict
 from labrig.errors import ConfigError
-from labrig.schema import build, spec, to_dict
+from labrig.formats import safe_yaml
 
-RIGS_DIR = Path(__file__).parent / "rigs"
+RIGS_DIR = Path(__file__).parent.parent / "rigs"     # labrig/rigs, the shipped rig files
 
 # Bounds of a rig file's values (each check states its bound in its message). They are far from any
 # lab rig's values and keep what the numbers drive bounded and well-posed: array sizes and loop
@@ -509,8 +509,8 @@ def loads(text: str, src: str = "<string>") -> RigConfig:
         raise ConfigError(src, "", "is empty", show_value=False)
     cfg = dataclasses.replace(build(RigConfig, data, "", src), source=src)
     # The sim: section is validated now too, so a bad one fails at load like any other key
-    # (labrig.sim.config imports only the schema, not the simulator).
-    from labrig.sim.config import sim_config
+    # (labrig.config.sim imports only the schema, not the simulator).
+    from labrig.config.sim import sim_config
 
     sim_config(cfg)
     return cfg

@@ -3,11 +3,11 @@
 The section describes the *simulated* rig only: the truth model (more modes than the design,
 always coupled), the nonlinearities the paper leaves out (each switchable), the "true" sensor
 constants that calibration has to find, noise, and injected faults. The design model never reads
-it. Validation uses :func:`labrig.schema.build`, so a bad key reads like every other rig-file
+it. Validation uses :func:`labrig.config.schema.build`, so a bad key reads like every other rig-file
 error: ``steel-beam.yaml: sim.backlash.gap must be > 0, got -0.1`` (ConfigError, exit 2).
 
-This module imports only :mod:`labrig.schema`, :mod:`labrig.errors` and the fault schema
-(:mod:`labrig.sim.faults`) — never ``labrig.config``: it checks a section against a rig typed as
+This module imports only :mod:`labrig.config.schema`, :mod:`labrig.errors` and the fault schema
+(:mod:`labrig.config.faults`) — never ``labrig.config``: it checks a section against a rig typed as
 the :class:`RigFile` protocol, so ``labrig.config`` may import it to validate ``sim:`` at load
 without an import cycle.
 
@@ -22,9 +22,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from labrig.config.faults import KINDS, Fault
+from labrig.config.schema import build, spec
 from labrig.errors import ConfigError
-from labrig.schema import build, spec
-from labrig.sim.faults import KINDS, Fault
 
 
 class RigFile(Protocol):

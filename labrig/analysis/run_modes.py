@@ -2,10 +2,11 @@
 prediction.
 
 This is the paper's Tables 4–5 for every slew: after t_f the reference no longer moves, so the
-response is a free decay of the closed loop, and ERA (labrig.era) on the angle and the strains
-gives its modes. The prediction is the design model (3 modes, no backlash, no drag) closed with the
-constant gains the loop ran (Table 3's or labrig's, with the rate gains if they were fed back):
-``modal_table(A + B g C)``. The identified modes are matched to the predicted ones by frequency.
+response is a free decay of the closed loop, and ERA (labrig.analysis.era) on the angle and the
+strains gives its modes. The prediction is the design model (3 modes, no backlash, no drag)
+closed with the constant gains the loop ran (Table 3's or labrig's, with the rate gains if they
+were fed back): ``modal_table(A + B g C)``. The identified modes are matched to the predicted
+ones by frequency.
 
 The same prediction, made before a run, is what ``labrig slew`` refuses to arm when it is unstable
 (``predicted_unstable``; labrig.loop.preflight's ``check_request``).
@@ -15,9 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from labrig.analysis.era import dominant, era
 from labrig.control.design import Design, closed_loop_matrix
 from labrig.control.modes import damping_text, modal_table, nearest_unique, unstable_poles
-from labrig.era import dominant, era
 
 MIN_WINDOW_S = 2.0      # shorter free decays do not hold a 0.3 Hz mode's period twice
 MATCH_RATIO = 1.3       # an identified mode is the predicted one within 30 % in frequency
