@@ -17,7 +17,7 @@ tests do them through ``rig_sim.fixture``. The mechanics change at the current s
 * ``set_state(...)``: any initial condition (tests).
 * ``set_point(kind, value, direction)``: a known calibration point (``calibration.points.Point``)
   set as an operator sets it on the real rig. The one implementation of the in-process setter
-  (``labrig.calib_cmd.SimFixtureSetter``) and of the emulated device's FIXTURE frames.
+  (``labrig.sim.setter.SimFixtureSetter``) and of the emulated device's FIXTURE frames.
 """
 
 from __future__ import annotations
