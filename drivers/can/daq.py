@@ -1,0 +1,455 @@
+"""``CanOpenDAQ``: the DAQ contract over a CiA 401 I/O node on a CAN bus (python-can + canopen).
+
+Open (CiA 301 set-up over SDO, canopen's client with its Notifier running): the bus is opened
+with python-can; 0x1000 device type and 0x1018 identity are read and checked against
+:class:`~drivers.can.settings.CanSettings`; NMT pre-operational; the four PDOs of
+:data:`drivers.can.objects.PDO_SET` written as CiA 301 §7.5.2.35–38 has it (COB-ID invalid,
+transmission type, mapping count 0, entries, count, COB-ID valid); the outputs 0x6411:01 and
+0x6200:01 zeroed; 0x1017 producer heartbeat, 0x1016:01 consumer heartbeat on the host's own,
+0x1029:01 error behaviour (pre-operational), the fail-safe values 0x6443/0x6444 (command to 0) and
+0x6206/0x6207 (every digital output low); NMT operational, awaited in the node's heartbeat.
+
+Cyclic phase: canopen's Notifier is stopped and the thread that reads owns the bus (a Notifier
+hand-off costs the tick path 2-4x its CPU and adds jitter). Each ``read`` sends SYNC (the node
+samples its inputs at SYNC and answers with TPDO1, the digital inputs, and TPDO2, the four analog
+inputs) and receives until both arrived; each ``write`` sends RPDO1 (digital outputs) and RPDO2
+(the command) and, when due, the host's heartbeat, so a host that stops writing also stops its
+heartbeat and the node's consumer heartbeat puts its outputs at the fail-safe values: that is
+the contract's device watchdog. Every other frame goes to ``network.notify``, where canopen's
+heartbeat and EMCY consumers see it.
+
+Faults: an EMCY, a node that leaves operational, or no node heartbeat for
+``settings.node_lost_s`` raise ``DeviceFault`` at the next read (WATCHDOG_TRIPPED for the lost
+heartbeat); a cyclic PDO of the wrong length raises ``LinkProtocol``; no TPDOs within the read's
+timeout raise ``ReadTimeout``. At open a node that does not answer is ``Disconnected``, one that
+is not the one the settings describe (device type, identity, an SDO abort) ``LinkProtocol``.
+
+Close: zero outputs (``DAQ.close``), NMT pre-operational, the network and bus released.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+import drivers.can.objects as obj
+from drivers.can.settings import CanSettings
+from drivers.daq import DAQ, SampleCheck
+from drivers.faults import DeviceFault, Disconnected, LinkProtocol, ReadTimeout
+from drivers.sample import DeviceStatus, Sample
+
+if TYPE_CHECKING:  # python-can and canopen are imported at open: drivers import without them
+    import can
+    import canopen
+
+_monotonic = time.monotonic
+_U8, _U16, _U32, _I32 = (struct.Struct(f) for f in ("<B", "<H", "<I", "<i"))
+_TPDO1, _TPDO2 = obj.TPDO1_LAYOUT, obj.TPDO2_LAYOUT
+_RPDO1, _RPDO2 = obj.RPDO1_LAYOUT, obj.RPDO2_LAYOUT
+NOTIFIER_CYCLE_S = 0.005
+_HOST_STATE = bytes((obj.STATE_OPERATIONAL,))  # a host heartbeat reports the host's NMT state
+
+
+class _NoError(Exception):
+    """Stands for ``can.CanError`` before python-can is imported (nothing raises it)."""
+
+
+class CanOpenDAQ(DAQ):
+    """A labrig I/O node (CiA 401) on a CAN bus (see the module docstring).
+
+    settings:     the bus, the node and its scaling (:class:`CanSettings`)
+    bus_factory:  builds the ``can.BusABC`` instead of ``can.Bus(**settings)`` (a test's bus, an
+                  adapter python-can does not know by name); called at each open
+    """
+
+    def __init__(self, settings: CanSettings, *, name: str = "can rig",
+                 sample_check: SampleCheck | None = None,
+                 bus_factory: Any = None) -> None:
+        if not isinstance(settings, CanSettings):
+            raise TypeError(f"CanOpenDAQ: settings must be a CanSettings, got "
+                            f"{type(settings).__name__}")
+        super().__init__(name=name, sample_check=sample_check, n_ai=obj.N_AI, n_ao=obj.N_AO,
+                         n_do=obj.N_DO, watchdog_s=settings.watchdog_s)
+        self.settings = settings
+        self._bus_factory = bus_factory
+        n = settings.node_id
+        self._tpdo1, self._tpdo2 = obj.tpdo1(n), obj.tpdo2(n)
+        self._rpdo1, self._rpdo2 = obj.rpdo1(n), obj.rpdo2(n)
+        self._hb_node, self._emcy = obj.heartbeat(n), obj.emcy(n)
+        self._ai_scale = np.array(settings.ai_scale, dtype=np.float64)
+        self._ai_offset = np.array(settings.ai_offset, dtype=np.float64)
+        self._ao_scale, self._ao_offset = float(settings.ao_scale), float(settings.ao_offset)
+        self._bus: can.BusABC | None = None
+        self._network: canopen.Network | None = None
+        self._node: canopen.RemoteNode | None = None
+        self._msgs: tuple[Any, ...] = ()
+        self._seq = -1
+        self._last_t = -math.inf
+        self._next_hb = 0.0
+        self._node_hb_at = -math.inf
+        self._node_state: int | None = None
+        self._fault: DeviceFault | None = None
+        # python-can's error base, known once it is imported (at open); until then nothing matches
+        self._can_error: type[BaseException] = _NoError
+        self.other_frames = 0        # frames forwarded to canopen during the cyclic phase
+        self.error_frames = 0        # error frames the interface reported (not all report them)
+
+    # ---- the contract's properties -----------------------------------------------------------
+
+    @property
+    def node_state(self) -> int | None:
+        """The NMT state in the node's last heartbeat (``objects.STATE_*``), None before one."""
+        return self._node_state
+
+    # ---- open: set-up over SDO -----------------------------------------------------------------
+
+    def _open(self) -> None:
+        self._fault = None
+        self._node_state = None
+        self._node_hb_at = -math.inf
+        bus = self._connect()
+        try:
+            self._setup(bus)
+        except BaseException:
+            self._release(pre_operational=True)
+            raise
+        self._seq, self._last_t = -1, -math.inf
+
+    def _connect(self) -> can.BusABC:
+        import can
+
+        self._can_error = can.CanError
+        s = self.settings
+        try:
+            if self._bus_factory is not None:
+                bus = self._bus_factory()
+            else:
+                kw: dict[str, Any] = dict(s.bus_options)
+                if s.interface is not None:
+                    kw["interface"] = s.interface
+                if s.channel is not None:
+                    kw["channel"] = s.channel
+                bus = can.Bus(bitrate=s.bitrate, **kw)
+        except (can.CanError, ValueError, OSError, ImportError, TypeError) as e:
+            raise Disconnected(f"{self.name}: cannot open CAN interface "
+                               f"{s.interface or '(python-can default)'!r} channel "
+                               f"{s.channel!r}: {type(e).__name__}: {e}") from None
+        self._bus = bus
+        return bus
+
+    def _setup(self, bus: can.BusABC) -> None:
+        import canopen
+
+        s = self.settings
+        net = canopen.Network(bus)
+        self._network = net
+        # Its recv timeout bounds how long stopping it takes at the end of set-up, when no host
+        # heartbeat goes out (canopen's default, 1 s, is 20 consumer-heartbeat times).
+        net.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
+        net.connect()                 # a bus given: only the Notifier is started
+        node = canopen.RemoteNode(s.node_id, canopen.import_od(str(obj.EDS_PATH), s.node_id))
+        node.sdo.RESPONSE_TIMEOUT = s.sdo_timeout_s
+        node.sdo.MAX_RETRIES = 0
+        net.add_node(node)
+        self._node = node
+        net.subscribe(self._hb_node, self._on_heartbeat)
+        node.emcy.add_callback(self._on_emcy)
+
+        got = self._upload(obj.DEVICE_TYPE, 0, "device type 0x1000", first=True)
+        if got != s.device_type:
+            raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where}: device type 0x1000 is "
+                               f"{got:#010x}, the settings expect {s.device_type:#010x}")
+        for what, sub in obj.IDENTITY_SUBS.items():
+            want = getattr(s, what.replace(" id", "_id").replace(" ", "_"))
+            if want is None:
+                continue
+            got = self._upload(obj.IDENTITY, sub, f"identity 0x1018:{sub:02X} ({what})")
+            if got != want:
+                raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where}: identity "
+                                   f"0x1018:{sub:02X} ({what}) is {got:#010x}, the settings "
+                                   f"expect {want:#010x}")
+        self._nmt(obj.NMT_PRE_OPERATIONAL)
+        for label, comm, mapping, base, trans, entries in obj.PDO_SET:
+            cob = base + s.node_id
+            self._download(comm, 1, _U32.pack(cob | obj.COB_ID_INVALID), f"{label} COB-ID")
+            self._download(comm, 2, _U8.pack(trans), f"{label} transmission type")
+            self._download(mapping, 0, _U8.pack(0), f"{label} mapping count")
+            for k, entry in enumerate(entries, 1):
+                self._download(mapping, k, _U32.pack(entry), f"{label} mapping entry {k}")
+            self._download(mapping, 0, _U8.pack(len(entries)), f"{label} mapping count")
+            self._download(comm, 1, _U32.pack(cob), f"{label} COB-ID")
+        # Safe outputs before anything can apply a PDO; then the fail-safe the node itself keeps.
+        self._download(obj.AO_16, 1, _RPDO2.pack(0), "analog output 0x6411:01")
+        self._download(obj.DO_8, 1, _U8.pack(0), "digital outputs 0x6200:01")
+        self._download(obj.AO_ERROR_MODE, 1, _U8.pack(1), "AO error mode 0x6443:01")
+        self._download(obj.AO_ERROR_VALUE, 1, _I32.pack(0), "AO error value 0x6444:01")
+        self._download(obj.DO_ERROR_MODE, 1, _U8.pack(0xFF), "DO error mode 0x6206:01")
+        self._download(obj.DO_ERROR_VALUE, 1, _U8.pack(0), "DO error value 0x6207:01")
+        self._download(obj.ERROR_BEHAVIOUR, 1, _U8.pack(obj.ERROR_BEHAVIOUR_PRE_OPERATIONAL),
+                       "error behaviour 0x1029:01")
+        self._download(obj.PRODUCER_HEARTBEAT, 0, _U16.pack(s.producer_heartbeat_ms),
+                       "producer heartbeat 0x1017")
+        self._download(obj.CONSUMER_HEARTBEAT, 1, _U32.pack(s.consumer_heartbeat),
+                       "consumer heartbeat 0x1016:01")
+
+        # The cyclic phase's messages, built once.
+        import can
+
+        self._msgs = (can.Message(arbitration_id=obj.SYNC, data=b"", is_extended_id=False),
+                      can.Message(arbitration_id=obj.heartbeat(s.host_id), data=_HOST_STATE,
+                                  is_extended_id=False))
+        self._send_heartbeat()         # the node's consumer starts at the first one it sees
+        self._nmt(obj.NMT_START)
+        self._await_operational()
+        # From here the thread that reads owns the bus; canopen is fed by _other.
+        notifier, net.notifier = net.notifier, None
+        if notifier is not None:
+            notifier.stop(1.0)
+
+    def _await_operational(self) -> None:
+        s = self.settings
+        deadline = _monotonic() + s.node_lost_s + s.sdo_timeout_s
+        while self._node_state != obj.STATE_OPERATIONAL:
+            left = deadline - _monotonic()
+            if left <= 0:
+                st = self._node_state
+                seen = ("no heartbeat" if st is None
+                        else f"its heartbeat says {obj.STATE_NAMES.get(st, hex(st))}")
+                raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where} did not go "
+                                   f"operational after NMT start: {seen}")
+            self._send_heartbeat_if_due()
+            time.sleep(min(left, 0.002))
+        self._fault = None             # nothing that happened during set-up is a run's fault
+
+    def _upload(self, index: int, sub: int, what: str, *, first: bool = False) -> int:
+        import canopen
+
+        assert self._node is not None
+        s = self.settings
+        try:
+            data = self._node.sdo.upload(index, sub)
+        except canopen.SdoAbortedError as e:
+            raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where} aborted reading "
+                               f"{what}: SDO abort {e}") from None
+        except canopen.SdoCommunicationError as e:
+            if first:
+                raise Disconnected(f"{self.name}: no CANopen node {s.node_id} answered on "
+                                   f"{s.where} within {s.sdo_timeout_s:g} s ({e})") from None
+            raise Disconnected(f"{self.name}: node {s.node_id} on {s.where} stopped answering "
+                               f"reading {what}: {e}") from None
+        if len(data) != 4:
+            raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where} sent {len(data)} "
+                               f"bytes for {what}, expected 4 (UNSIGNED32)")
+        return int(_U32.unpack(data)[0])
+
+    def _download(self, index: int, sub: int, data: bytes, what: str) -> None:
+        import canopen
+
+        assert self._node is not None
+        s = self.settings
+        try:
+            self._node.sdo.download(index, sub, data)
+        except canopen.SdoAbortedError as e:
+            raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where} aborted writing "
+                               f"{what} = 0x{data[::-1].hex()}: SDO abort {e}") from None
+        except canopen.SdoCommunicationError as e:
+            raise Disconnected(f"{self.name}: node {s.node_id} on {s.where} did not answer "
+                               f"writing {what}: {e}") from None
+
+    def _nmt(self, command: int) -> None:
+        assert self._bus is not None
+        import can
+
+        self._bus.send(can.Message(arbitration_id=obj.NMT, is_extended_id=False,
+                                   data=bytes((command, self.settings.node_id))))
+
+    # ---- canopen's consumers (the Notifier's thread at open, the reading thread after) ---------
+
+    def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if len(data) != 1:
+            return                    # not a heartbeat (a boot-up carries one byte, 0)
+        state = data[0] & 0x7F        # bit 7 is the node-guarding toggle (CiA 301 §7.2.8.3.2)
+        self._node_hb_at = _monotonic()
+        prev, self._node_state = self._node_state, state
+        if (prev == obj.STATE_OPERATIONAL and state != obj.STATE_OPERATIONAL
+                and self._fault is None):
+            self._fault = DeviceFault(
+                f"{self.name}: node {self.settings.node_id} on {self.settings.where} left "
+                f"operational: its heartbeat says "
+                f"{obj.STATE_NAMES.get(state, hex(state))}", status=DeviceStatus.COMM_ERROR)
+
+    def _on_emcy(self, err: Any) -> None:
+        if err.code == obj.EMCY_NO_ERROR or self._fault is not None:
+            return                    # an error reset, or a fault already waiting to be raised
+        status = (DeviceStatus.AMP_FAULT if err.code & 0xFF00 == obj.EMCY_OUTPUT_OVERLOAD
+                  else DeviceStatus.COMM_ERROR if err.code & 0xFF00 == 0x8100
+                  else DeviceStatus(0x100))
+        self._fault = DeviceFault(
+            f"{self.name}: node {self.settings.node_id} on {self.settings.where} sent EMCY "
+            f"0x{err.code:04X} ({err.get_desc() or 'no standard meaning'}), error register "
+            f"0x{err.register:02X}", status=status)
+
+    # ---- the cyclic phase ----------------------------------------------------------------------
+
+    def _read(self, timeout: float) -> Sample:
+        try:
+            return self._read_pdos(timeout)
+        except self._can_error as e:   # the interface's own failure: the link is not usable
+            raise Disconnected(f"{self.name}: CAN {self.settings.where}: {e}") from None
+
+    def _read_pdos(self, timeout: float) -> Sample:
+        bus = self._live_bus()
+        bus.send(self._msgs[0])        # SYNC: the node samples its inputs now
+        t = _monotonic()
+        if not t > self._last_t:
+            t = math.nextafter(self._last_t, math.inf)
+        deadline = t + timeout
+        ai: tuple[int, ...] | None = None
+        di: int | None = None
+        recv = bus.recv
+        while ai is None or di is None:
+            if self._fault is not None:
+                self._raise_fault()
+            now = _monotonic()
+            if now >= deadline:
+                missing = " and ".join(n for n, v in (("TPDO1", di), ("TPDO2", ai)) if v is None)
+                raise ReadTimeout(f"{self.name}: no {missing} from node {self.settings.node_id} "
+                                  f"on {self.settings.where} within {timeout:g} s of SYNC",
+                                  timeout_s=timeout)
+            msg = recv(0.0 if self.busy_wait else deadline - now)
+            if msg is None:
+                continue
+            cob = msg.arbitration_id
+            if cob == self._tpdo2 and not msg.is_remote_frame:
+                data = msg.data
+                if len(data) != 8:
+                    self._wrong_length("TPDO2", cob, data, 8)
+                ai = _TPDO2.unpack(data)
+            elif cob == self._tpdo1 and not msg.is_remote_frame:
+                data = msg.data
+                if len(data) != 1:
+                    self._wrong_length("TPDO1", cob, data, 1)
+                di = data[0]
+            else:
+                self._other(msg)
+        self._check_node_alive(_monotonic())
+        self._seq += 1
+        self._last_t = t
+        volts = np.multiply(ai, self._ai_scale)
+        volts += self._ai_offset
+        return Sample(t, self._seq, volts, di)
+
+    def _wrong_length(self, label: str, cob: int, data: bytearray, want: int) -> None:
+        raise LinkProtocol(f"{self.name}: {label} (COB-ID 0x{cob:03X}) from node "
+                           f"{self.settings.node_id} on {self.settings.where} has {len(data)} "
+                           f"bytes ({bytes(data[:8]).hex() or 'none'}), the object map has {want}")
+
+    def _other(self, msg: can.Message) -> None:
+        if msg.is_error_frame:
+            self.error_frames += 1
+            return
+        net = self._network
+        if net is not None:
+            self.other_frames += 1
+            net.notify(msg.arbitration_id, msg.data, msg.timestamp)
+
+    def _check_node_alive(self, now: float) -> None:
+        if now - self._node_hb_at > self.settings.node_lost_s and self._fault is None:
+            self._fault = DeviceFault(
+                f"{self.name}: node {self.settings.node_id} on {self.settings.where}: no heartbeat "
+                f"for {now - self._node_hb_at:.3g} s (it produces one every "
+                f"{self.settings.node_heartbeat_s:g} s)", status=DeviceStatus.WATCHDOG_TRIPPED)
+        if self._fault is not None:
+            self._raise_fault()
+
+    def _raise_fault(self) -> None:
+        fault, self._fault = self._fault, None
+        assert fault is not None
+        raise fault
+
+    def discard_buffered(self) -> int:
+        """Receive what has arrived: TPDOs are dropped (returns how many TPDO2s, one per sample),
+        every other frame goes to canopen as in a read."""
+        if self._bus is None or self._network is None or self._network.notifier is not None:
+            return 0
+        dropped = 0
+        while True:
+            msg = self._bus.recv(0.0)
+            if msg is None:
+                return dropped
+            cob = msg.arbitration_id
+            if cob == self._tpdo2:
+                dropped += 1
+            elif cob != self._tpdo1:
+                self._other(msg)
+
+    def _write(self, ao_volts: np.ndarray, do: int) -> None:
+        try:
+            self._write_pdos(ao_volts, do)
+        except self._can_error as e:
+            raise Disconnected(f"{self.name}: CAN {self.settings.where}: {e}") from None
+
+    def _write_pdos(self, ao_volts: np.ndarray, do: int) -> None:
+        bus = self._live_bus()
+        counts = round((float(ao_volts[0]) - self._ao_offset) / self._ao_scale)
+        msgs = self._msgs
+        if len(msgs) < 4:
+            import can
+            msgs = self._msgs = msgs[:2] + (
+                can.Message(arbitration_id=self._rpdo1, data=b"\0", is_extended_id=False),
+                can.Message(arbitration_id=self._rpdo2, data=b"\0\0", is_extended_id=False))
+        rp1, rp2 = msgs[2], msgs[3]
+        rp1.data = bytearray(_RPDO1.pack(do & 0xFF))
+        rp2.data = bytearray(_RPDO2.pack(obj.clamp16(counts)))
+        bus.send(rp1)
+        bus.send(rp2)
+        self._send_heartbeat_if_due()
+
+    def _send_heartbeat_if_due(self) -> None:
+        if _monotonic() >= self._next_hb:
+            self._send_heartbeat()
+
+    def _send_heartbeat(self) -> None:
+        assert self._bus is not None
+        self._bus.send(self._msgs[1])
+        self._next_hb = _monotonic() + self.settings.host_heartbeat_s
+
+    def _live_bus(self) -> can.BusABC:
+        bus = self._bus
+        if bus is None:
+            raise Disconnected(f"{self.name}: the CAN bus {self.settings.where} is not open")
+        return bus
+
+    # ---- close ---------------------------------------------------------------------------------
+
+    def _close(self) -> None:
+        self._release(pre_operational=True)
+
+    def _release(self, *, pre_operational: bool) -> None:
+        """NMT pre-operational (the node stops its PDOs), then the network and bus released; the
+        bus is shut down whatever failed before."""
+        bus, net = self._bus, self._network
+        self._bus = self._network = self._node = None
+        self._msgs = ()
+        try:
+            if pre_operational and bus is not None:
+                import can
+
+                try:
+                    bus.send(can.Message(arbitration_id=obj.NMT, is_extended_id=False,
+                                         data=bytes((obj.NMT_PRE_OPERATIONAL,
+                                                     self.settings.node_id))))
+                except (can.CanError, OSError):
+                    pass               # the link is gone: the node's consumer heartbeat acts
+        finally:
+            try:
+                if net is not None and net.notifier is not None:
+                    net.notifier.stop(1.0)
+                    net.notifier = None
+            finally:
+                if bus is not None:
+                    bus.shutdown()
