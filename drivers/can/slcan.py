@@ -1,0 +1,255 @@
+"""SLCAN (the Lawicel serial-line CAN protocol) read in bulk: :class:`FastSlcanBus`.
+
+python-can 4.6.1's :class:`can.interfaces.slcan.slcanBus` reads its serial port one byte per
+``read(1)`` call (python-can issue #2027; fixed by PR #2028, not in 4.6.1). At a 1 kHz CANopen
+cycle the host receives about four SLCAN lines per tick (TPDO1, TPDO2 and the adapter's ``z``
+acknowledgements of SYNC and the RPDO, ~34 bytes), and byte-wise reading costs ~190 µs of CPU per
+received frame. This subclass reads whatever the port holds in one call (``read(max(1,
+in_waiting))``), splits the lines itself and waits for the first byte with ``select`` on the port's
+descriptor, so a ``recv`` deadline is kept exactly (the stock driver may overrun it by the port's
+1 ms read timeout, a whole tick).
+
+Only the receive path is replaced (``_read``, ``_recv_internal``, ``flush``); opening, the bitrate
+commands, ``send`` and the ``V``/``N`` queries are python-can's. Two behaviours differ on purpose:
+
+* a line that is not a well-formed SLCAN frame or reply (a short line, a non-hex digit, a DLC above
+  8, an identifier beyond 11/29 bits, data longer or shorter than the DLC, bytes that are not
+  ASCII, a line longer than any frame) is counted in :attr:`FastSlcanBus.garbage` and skipped; the
+  first one is logged as one warning line. The stock driver raises ``ValueError``/
+  ``UnicodeDecodeError`` from ``recv`` on most of these, or silently takes extra digits;
+* ``shutdown`` always releases the port: when the adapter is gone (the pty's other end closed, the
+  USB device unplugged), writing the close command ``C`` fails; that is logged and the port is
+  closed all the same. A second ``shutdown`` does nothing (the stock one writes ``C`` to the
+  closed port and raises). An ``__init__`` that fails after the port was opened closes it.
+
+A read error (the adapter gone) is a :class:`can.CanOperationError` naming the channel.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import re
+import select
+import time
+from contextlib import suppress
+from typing import Any
+
+import serial
+from can import CanOperationError, Message, typechecking
+from can.interfaces.slcan import slcanBus
+from can.util import CAN_FD_DLC
+
+logger = logging.getLogger(__name__)
+
+# No SLCAN line is longer: 'D' + 8 id digits + DLC digit + 64 data bytes as hex + '\r' = 139. A
+# longer run of bytes without a terminator is noise, dropped up to the next terminator.
+MAX_LINE = 160
+# Bytes of a skipped line kept for the warning and for :attr:`FastSlcanBus.last_garbage`.
+SHOW_BYTES = 40
+
+_OK, _BELL = 0x0D, 0x07
+# Frames as the Lawicel protocol writes them: a type letter, the identifier in hex (3 digits
+# standard, at most 0x7FF; 8 extended, at most 0x1FFFFFFF), one DLC digit, the data in hex.
+# Upper or lower case hex (adapters differ); nothing else on the line.
+_STD = re.compile(rb"([trdb])([0-7][0-9A-Fa-f]{2})([0-9A-Fa-f])([0-9A-Fa-f]*)")
+_EXT = re.compile(rb"([TxRDB])([01][0-9A-Fa-f]{7})([0-9A-Fa-f])([0-9A-Fa-f]*)")
+# Replies that carry no frame: 'z'/'Z' (a frame taken for transmission), 'V'/'v'/'N' (version,
+# serial number: ``get_version``/``get_serial_number`` read those through ``_read``), 'F' (status
+# flags). The rest of a reply is printable ASCII without spaces.
+_REPLY = re.compile(rb"[zZ]|[VvN][\x21-\x7e]{1,40}|F[0-9A-Fa-f]{2}")
+
+
+class FastSlcanBus(slcanBus):
+    """python-can's ``slcan`` interface with a bulk-reading receive path (see the module doc).
+
+    Takes every argument of :class:`can.interfaces.slcan.slcanBus`; pass ``sleep_after_open=0``
+    for an emulated adapter on a pty (python-can waits 2 s after opening for a USB adapter).
+
+    Counters: :attr:`garbage` (lines skipped), :attr:`nacks` (BELL replies: the adapter refused a
+    command, e.g. a frame sent while its channel is closed or its transmit FIFO is full)."""
+
+    def __init__(self, channel: typechecking.ChannelStr, *args: Any, **kwargs: Any) -> None:
+        self._lines: collections.deque[bytes] = collections.deque()
+        self._skipping = False            # inside an overlong line: drop to the next terminator
+        self._stamp = 0.0                 # time.time() of the read that completed self._lines
+        self._fd: int | None = None
+        self.garbage = 0
+        self.nacks = 0
+        self.last_garbage = b""
+        self._channel = channel
+        self._where = f"slcan {channel}"
+        try:
+            super().__init__(channel, *args, **kwargs)
+        except BaseException:
+            port = getattr(self, "serialPortOrig", None)
+            if port is not None:          # opened, then the bitrate or open command failed
+                with suppress(Exception):
+                    port.close()
+            raise
+        try:
+            self._fd = int(self.serialPortOrig.fileno())
+        except Exception:                 # a URL handler without a descriptor (socket://, ...)
+            self._fd = None
+
+    # -- reading ----------------------------------------------------------------------------------
+
+    def _fill(self, deadline: float | None) -> bool:
+        """Read what the port holds (at least one byte, waiting until ``deadline``, monotonic s;
+        None: no limit) and split it into lines. False: the deadline passed with nothing read."""
+        port, fd = self.serialPortOrig, self._fd
+        try:
+            while True:
+                n = port.in_waiting
+                if not n:
+                    left = None if deadline is None else deadline - time.monotonic()
+                    if left is not None and left <= 0.0:
+                        return False
+                    if fd is not None:
+                        if not select.select((fd,), (), (), left)[0]:
+                            return False
+                        # 0 after readiness: a hang-up; read(1) below raises for it
+                        n = port.in_waiting
+                data = port.read(max(1, n))   # bounded by the port's own timeout when n == 0
+                if data:
+                    break
+        except (OSError, serial.SerialException) as e:
+            raise CanOperationError(f"{self._where}: read failed: {e}") from e
+        self._stamp = time.time()
+        self._split(data)
+        return True
+
+    def _split(self, data: bytes) -> None:
+        if self._skipping:                # the tail of an overlong line, counted already
+            ends = [i for i in (data.find(b"\r"), data.find(b"\a")) if i >= 0]
+            if not ends:
+                return
+            data = data[min(ends) + 1:]
+            self._skipping = False
+        buf = self._buffer
+        buf += data
+        start, end = 0, len(buf)
+        lines, find = self._lines, buf.find
+        while start < end:
+            i = find(b"\r", start)
+            stop = end if i < 0 else i
+            j = find(b"\a", start, stop)
+            if j >= 0:
+                i = j
+            elif i < 0:
+                break
+            lines.append(bytes(buf[start:i + 1]))
+            start = i + 1
+        del buf[:start]
+        if len(buf) > MAX_LINE:
+            self._skip(bytes(buf), "a line longer than any SLCAN frame")
+            buf.clear()
+            self._skipping = True
+
+    def _next_line(self, deadline: float | None) -> bytes | None:
+        lines = self._lines
+        while not lines:
+            if not self._fill(deadline):
+                return None
+        return lines.popleft()
+
+    def _read(self, timeout: float | None) -> str | None:
+        """The next line, terminator included, as python-can's ``_read`` returns it (for
+        ``get_version``/``get_serial_number``); latin-1, so no byte can fail to decode."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        line = self._next_line(deadline)
+        return None if line is None else line.decode("latin-1")
+
+    def flush(self) -> None:
+        self._lines.clear()
+        self._skipping = False
+        super().flush()
+
+    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if self._queue.qsize():        # lines put back by get_version/get_serial_number
+                line = self._queue.get_nowait().encode("latin-1")
+                stamp = time.time()
+            else:
+                got = self._next_line(deadline)
+                if got is None:
+                    return None, False
+                line, stamp = got, self._stamp
+            msg = self._parse(line, stamp)
+            if msg is not None:
+                return msg, False
+
+    # -- parsing ----------------------------------------------------------------------------------
+
+    def _parse(self, line: bytes, stamp: float) -> Message | None:
+        """A frame line (``t``/``T``/``x``/``r``/``R``, FD ``d``/``D``/``b``/``B``) → a Message;
+        a reply (OK, BELL, ``z``…) → None; anything else is counted as garbage → None."""
+        if line[-1] == _BELL:
+            if len(line) == 1:
+                self.nacks += 1
+                if self.nacks == 1:
+                    logger.warning("%s: the adapter refused a command (BELL reply; further "
+                                   "ones are counted)", self._where)
+                return None
+            self._skip(line, "a line ended by BELL")
+            return None
+        body = line[:-1]
+        if not body:
+            return None                    # OK: the reply to an accepted command
+        kind = body[0]
+        m = (_STD if kind in b"trdb" else _EXT).fullmatch(body)
+        if m is None:
+            if _REPLY.fullmatch(body):
+                return None
+            self._skip(line, "a line that is not an SLCAN frame")
+            return None
+        letter, ident, code, hexdata = m.groups()
+        c = int(code, 16)
+        fd = letter in b"dDbB"
+        if fd:
+            size = CAN_FD_DLC[c]
+        elif c > 8:
+            self._skip(line, f"a frame with DLC {c} (classic CAN: 0-8)")
+            return None
+        else:
+            size = c
+        remote = letter in b"rR"
+        if len(hexdata) != (0 if remote else 2 * size):
+            self._skip(line, f"a frame whose data is not the {size} bytes of its DLC")
+            return None
+        return Message(
+            timestamp=stamp,
+            arbitration_id=int(ident, 16),
+            is_extended_id=len(ident) == 8,
+            is_remote_frame=remote,
+            is_fd=fd,
+            bitrate_switch=letter in b"bB",
+            dlc=size,
+            data=None if remote else bytes.fromhex(hexdata.decode("ascii")),
+            channel=self._channel,
+            is_rx=True,
+        )
+
+    def _skip(self, line: bytes, what: str) -> None:
+        self.garbage += 1
+        self.last_garbage = line[:SHOW_BYTES]
+        if self.garbage == 1:
+            more = "..." if len(line) > SHOW_BYTES else ""
+            logger.warning("%s: skipped %s: %r%s (further ones are counted)", self._where, what,
+                           line[:SHOW_BYTES], more)
+
+    # -- closing ----------------------------------------------------------------------------------
+
+    def shutdown(self) -> None:
+        """Close the adapter's channel (``C``) and the port; the port is released even when the
+        adapter cannot take ``C`` any more (logged: one line)."""
+        if self._is_shutdown:
+            return
+        try:
+            super().shutdown()
+        except CanOperationError as e:
+            logger.warning("%s: the adapter did not take the close command (%s); port closed",
+                           self._where, e.__cause__ or e)
+            with suppress(Exception):
+                self.serialPortOrig.close()

@@ -1,0 +1,429 @@
+"""SLCAN over a real pseudo-terminal: the host's bus (python-can's stock ``slcanBus`` and the
+bulk-reading :class:`drivers.can.slcan.FastSlcanBus`) against the adapter's side,
+:class:`labrig.sim.slcan_device.SlcanDeviceBus`, in this process.
+
+The truth is the Lawicel protocol's bytes, written out by hand here (the wire tests read and write
+the pty's slave directly, without python-can), and the frames one side was handed to send. Where
+the device must answer while the host waits (``V``/``N``), a thread plays the node and is stopped
+by the test. Speed is ``benchmarks/slcan.py``'s, not a test's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import random
+import select
+import struct
+import threading
+
+import can
+import pytest
+from can.interfaces.slcan import slcanBus
+
+from drivers.can.slcan import FastSlcanBus
+from labrig.sim.emulator import open_pty
+from labrig.sim.slcan_device import SlcanDeviceBus, decode, encode
+
+HOSTS = {"stock": slcanBus, "fast": FastSlcanBus}
+RECV_S = 2.0          # a guard against a hang, never a figure: every frame is on its way already
+
+
+def open_host(cls, port: str, bitrate: int = 1_000_000):
+    return cls(port, bitrate=bitrate, sleep_after_open=0)
+
+
+@contextlib.contextmanager
+def link(cls=FastSlcanBus, **device_kw):
+    """A device on a new pty and a host of ``cls`` open on it; both shut down after."""
+    dev = SlcanDeviceBus.on_new_pty(**device_kw)
+    try:
+        host = open_host(cls, dev.port)
+        try:
+            dev.recv(0.05)           # the device takes the open sequence
+            host.recv(0.05)          # the host takes the five OK replies
+            yield host, dev
+        finally:
+            if not host._is_shutdown:    # the stock driver's shutdown is not idempotent
+                host.shutdown()
+    finally:
+        dev.shutdown()
+
+
+@contextlib.contextmanager
+def node_thread(dev: SlcanDeviceBus):
+    """The device's reader, as the emulated node's loop runs it: answers every command; frames it
+    receives are kept in ``got``."""
+    got: list[can.Message] = []
+    stop = threading.Event()
+
+    def run():
+        while not stop.is_set():
+            m = dev.recv(0.01)
+            if m is not None:
+                got.append(m)
+
+    t = threading.Thread(target=run, name="slcan device", daemon=True)
+    t.start()
+    try:
+        yield got
+    finally:
+        stop.set()
+        t.join(5.0)
+        assert not t.is_alive()
+
+
+def frames_to_check() -> list[can.Message]:
+    """Standard and extended identifiers at both ends of their range, DLC 0–8 with random data,
+    remote frames of every DLC."""
+    rng = random.Random(16)
+    out = []
+    for ext, ids in ((False, (0x000, 0x080, 0x123, 0x7FF)),
+                     (True, (0x0, 0x7FF, 0x800, 0x12345678, 0x1FFFFFFF))):
+        for ident in ids:
+            for dlc in range(9):
+                data = bytes(rng.randrange(256) for _ in range(dlc))
+                out.append(can.Message(arbitration_id=ident, is_extended_id=ext, data=data))
+                out.append(can.Message(arbitration_id=ident, is_extended_id=ext,
+                                       is_remote_frame=True, dlc=dlc))
+    return out
+
+
+def same_frame(got: can.Message | None, sent: can.Message) -> tuple:
+    assert got is not None, f"{sent} did not arrive"
+    return ((got.arbitration_id, got.is_extended_id, got.is_remote_frame, got.dlc,
+             bytes(got.data)),
+            (sent.arbitration_id, sent.is_extended_id, sent.is_remote_frame, sent.dlc,
+             bytes(sent.data)))
+
+
+# -- the open sequence and the Lawicel bytes -------------------------------------------------------
+
+@pytest.mark.parametrize("host_cls", HOSTS.values(), ids=HOSTS.keys())
+@pytest.mark.parametrize("bitrate, code", [(1_000_000, b"S8"), (500_000, b"S6")])
+def test_python_cans_open_sequence_is_accepted(host_cls, bitrate, code):
+    dev = SlcanDeviceBus.on_new_pty()
+    try:
+        assert not dev.is_open
+        host = open_host(host_cls, dev.port, bitrate)
+        try:
+            assert dev.recv(0.05) is None
+            # python-can 4.6.1: close, bitrate, empty data bitrate, open (set_bitrate), open
+            assert list(dev.commands) == [b"C", code, b"", b"O", b"O"]
+            assert dev.is_open and not dev.listen_only
+            assert dev.bitrate == bitrate
+            assert dev.garbage == dev.refused == 0
+            assert host.recv(0.05) is None          # five OK replies, no frame
+            if isinstance(host, FastSlcanBus):
+                assert host.garbage == host.nacks == 0
+        finally:
+            host.shutdown()
+    finally:
+        dev.shutdown()
+
+
+def _raw_slave(port: str) -> int:
+    fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    return fd
+
+
+def _read_answer(fd: int, dev: SlcanDeviceBus, n: int, frames: list | None = None) -> bytes:
+    """Let the device handle what was written, then read ``n`` answer bytes from the slave. The
+    first frame the host sent, if any, is put in ``frames`` (the rest wait in ``dev.recv``)."""
+    m = dev.recv(0.02)
+    if frames is None:
+        assert m is None
+    elif m is not None:
+        frames.append(m)
+    out = b""
+    while len(out) < n and select.select((fd,), (), (), RECV_S)[0]:
+        out += os.read(fd, 4096)
+    return out
+
+
+def test_device_speaks_lawicel_bytes():
+    dev = SlcanDeviceBus.on_new_pty()
+    fd = _raw_slave(dev.port)
+    try:
+        os.write(fd, b"t1232AABB\r")                 # a frame before the channel is open
+        assert _read_answer(fd, dev, 1) == b"\a"
+        os.write(fd, b"C\rS8\r\rO\rO\r")
+        assert _read_answer(fd, dev, 5) == b"\r" * 5
+        os.write(fd, b"S6\r")                         # a bitrate change while open: refused
+        assert _read_answer(fd, dev, 1) == b"\a"
+        os.write(fd, b"V\rN\rF\r")
+        assert _read_answer(fd, dev, 13) == b"V1013\rNLR01\rF00\r"
+
+        os.write(fd, b"t1232AABB\rT1FFFFFFF80102030405060708\rr7FF8\rR000000000\rt0800\r")
+        got: list[can.Message] = []
+        assert _read_answer(fd, dev, 10, got) == b"z\rZ\rz\rZ\rz\r"
+        got += [dev.recv(0.0) for _ in range(3)]
+        expect = [(0x123, False, False, 2, b"\xaa\xbb"),
+                  (0x1FFFFFFF, True, False, 8, bytes(range(1, 9))),
+                  (0x7FF, False, True, 8, b""),
+                  (0x0, True, True, 0, b"")]
+        for m, e in zip(got, expect):
+            assert (m.arbitration_id, m.is_extended_id, m.is_remote_frame, m.dlc,
+                    bytes(m.data)) == e
+        sync = dev.recv(0.0)                         # CANopen SYNC: COB-ID 0x080, DLC 0
+        assert (sync.arbitration_id, sync.dlc, sync.is_extended_id) == (0x080, 0, False)
+
+        dev.send(can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x03"))
+        dev.send(can.Message(arbitration_id=0x285, is_extended_id=False,
+                             data=struct.pack("<4h", 32767, -32768, 1, -1)))
+        dev.send(can.Message(arbitration_id=0x1ABCDEF0, is_extended_id=True, data=b""))
+        dev.send(can.Message(arbitration_id=0x705, is_extended_id=False, is_remote_frame=True,
+                             dlc=1))
+        want = b"t185103\rt2858FF7F00800100FFFF\rT1ABCDEF00\rr7051\r"
+        assert _read_answer(fd, dev, len(want)) == want
+
+        os.write(fd, b"C\r")
+        assert _read_answer(fd, dev, 1) == b"\r"
+        assert not dev.is_open
+        dev.send(can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x03"))
+        assert dev.tx_closed == 1
+        assert not select.select((fd,), (), (), 0.05)[0]   # nobody hears a closed channel
+    finally:
+        os.close(fd)
+        dev.shutdown()
+
+
+def test_encode_decode_refuse_what_slcan_cannot_carry():
+    with pytest.raises(ValueError, match="11 bits"):
+        encode(can.Message(arbitration_id=0x800, is_extended_id=False))
+    with pytest.raises(ValueError, match="29 bits"):
+        encode(can.Message(arbitration_id=0x20000000, is_extended_id=True))
+    with pytest.raises(can.CanOperationError):
+        encode(can.Message(arbitration_id=1, is_fd=True, data=bytes(12)))
+    for bad in (b"t12", b"t1231", b"t1231AABB", b"t8001AA", b"t12G1AA", b"t1239" + b"00" * 9,
+                b"T200000001AA", b"T1234567", b"t 231AA", b"r1231AA", b"x1"):
+        assert decode(bad) is None, bad
+
+
+# -- frames both ways ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("host_cls", HOSTS.values(), ids=HOSTS.keys())
+def test_frames_host_to_device_bit_exact(host_cls):
+    frames = frames_to_check()
+    with link(host_cls) as (host, dev):
+        for m in frames:
+            host.send(m)
+        for m in frames:
+            got, want = same_frame(dev.recv(RECV_S), m)
+            assert got == want
+        assert dev.recv(0.02) is None
+        assert dev.received == len(frames) and dev.garbage == dev.refused == 0
+
+
+@pytest.mark.parametrize("host_cls", HOSTS.values(), ids=HOSTS.keys())
+def test_frames_device_to_host_bit_exact(host_cls):
+    frames = frames_to_check()
+    with link(host_cls) as (host, dev):
+        for m in frames:
+            dev.send(m)
+        for m in frames:
+            got, want = same_frame(host.recv(RECV_S), m)
+            assert got == want
+        assert host.recv(0.02) is None
+        assert dev.tx_dropped == 0
+
+
+def burst_frame(i: int) -> can.Message:
+    """Frame ``i`` of a burst: standard and extended mixed, DLC 2–8, its index in the data."""
+    ext = i % 3 == 0
+    ident = (i * 7919) & (0x1FFFFFFF if ext else 0x7FF)
+    return can.Message(arbitration_id=ident, is_extended_id=ext,
+                       data=struct.pack("<H", i) + bytes(range(i % 7)))
+
+
+@pytest.mark.parametrize("host_cls", HOSTS.values(), ids=HOSTS.keys())
+def test_burst_of_2000_frames_device_to_host_complete_and_in_order(host_cls):
+    n = 2000
+    frames = [burst_frame(i) for i in range(n)]
+    with link(host_cls) as (host, dev):
+        errors: list[BaseException] = []
+
+        def device():
+            try:
+                for m in frames:
+                    dev.send(m, timeout=RECV_S)   # wait for room: the burst is the host's to read
+            except BaseException as e:           # noqa: BLE001 — reported by the test below
+                errors.append(e)
+
+        # The node's reader runs meanwhile, as in the device process: it writes out what the
+        # FIFO holds as the host makes room.
+        with node_thread(dev):
+            t = threading.Thread(target=device, name="slcan burst", daemon=True)
+            t.start()
+            try:
+                got = []
+                while len(got) < n:
+                    m = host.recv(RECV_S)
+                    if m is None:
+                        break
+                    got.append(m)
+            finally:
+                t.join(5.0)
+        assert not t.is_alive() and not errors
+        assert len(got) == n
+        for g, m in zip(got, frames):
+            a, b = same_frame(g, m)
+            assert a == b
+        assert dev.tx_dropped == 0 and dev.sent == n
+        if isinstance(host, FastSlcanBus):
+            assert host.garbage == 0
+
+
+def test_a_host_that_stops_reading_loses_whole_frames_never_a_torn_one():
+    n = 5000                         # ~80 KB: more than the pty's buffer and the device's FIFO
+    frames = [burst_frame(i) for i in range(n)]
+    with link() as (host, dev):
+        for m in frames:
+            dev.send(m)              # no timeout: a device does not wait for its host
+        assert dev.tx_dropped > 0
+        with pytest.raises(can.CanOperationError, match="not reading"):
+            dev.send(frames[0], timeout=0.01)
+        got = []
+        with node_thread(dev):       # the FIFO drains as the host reads again
+            while (m := host.recv(0.1)) is not None:
+                got.append(struct.unpack_from("<H", m.data)[0])
+        assert host.garbage == 0                     # every line arrived whole
+        assert got == sorted(got) and len(set(got)) == len(got)
+        assert len(got) + dev.tx_dropped == n
+        assert got[0] == 0                           # the oldest frames begun go out first
+
+
+# -- garbage on the line ---------------------------------------------------------------------------
+
+GARBAGE = [b"hello\r", b"t12\r", b"t12G1AA\r", b"t8001AA\r", b"T200000001AA\r",
+           b"t1239" + b"00" * 9 + b"\r", b"t1232AA\r", b"t1231AABB\r", b"\x80\xff\xfe\r",
+           b"t 231AA\r", b"t12\a", b"Z1\r", b"y" * 300 + b"\r"]
+
+
+def test_garbage_from_the_device_is_counted_and_skipped(caplog):
+    caplog.set_level(logging.WARNING, logger="drivers.can.slcan")
+    valid = [can.Message(arbitration_id=0x180 + k, is_extended_id=False, data=bytes([k]))
+             for k in range(len(GARBAGE) + 1)]
+    with link() as (host, dev):
+        for k, junk in enumerate(GARBAGE):
+            dev.send(valid[k])
+            dev.inject(junk)
+        dev.send(valid[-1])
+        dev.inject(b"z\rZ\r\r\a")                    # replies, and one BELL: no garbage
+        for m in valid:
+            a, b = same_frame(host.recv(RECV_S), m)
+            assert a == b
+        assert host.recv(0.05) is None
+        assert host.garbage == len(GARBAGE)
+        assert host.nacks == 1
+        assert host.last_garbage == GARBAGE[-1][:40]
+
+        # A run longer than any line, with no terminator yet: skipped, counted once, and the
+        # stream resumes after its end.
+        dev.inject(b"q" * 1000)
+        assert host.recv(0.05) is None
+        dev.inject(b"more noise\r")
+        dev.send(valid[0])
+        a, b = same_frame(host.recv(RECV_S), valid[0])
+        assert a == b
+        assert host.garbage == len(GARBAGE) + 1
+    warnings = [r for r in caplog.records if r.name == "drivers.can.slcan"]
+    # one line for the first garbage, one for the first BELL, nothing per later line
+    assert len(warnings) == 2
+    assert all(dev.port in r.getMessage() and "\n" not in r.getMessage() for r in warnings)
+
+
+def test_garbage_from_the_host_is_refused_and_counted():
+    junk = b"hello\rt12G1AA\rt8001AA\rt1239" + b"00" * 9 + b"\r\x80\xff\rw" + b"x" * 300 + b"\r"
+    n_junk = 6
+    not_emulated = b"Z1\rY2\rM00000000\rd1231AA\r"
+    with link() as (host, dev):
+        host.serialPortOrig.write(junk + not_emulated)
+        m = can.Message(arbitration_id=0x205, is_extended_id=False, data=b"\x01")
+        host.send(m)
+        a, b = same_frame(dev.recv(RECV_S), m)
+        assert a == b
+        assert dev.garbage == n_junk
+        assert dev.refused == n_junk + 4
+        assert host.recv(0.05) is None               # the BELLs and the z
+        assert host.nacks == n_junk + 4 and host.garbage == 0
+        assert dev.is_open                           # the link goes on
+
+
+# -- version, serial number, close -----------------------------------------------------------------
+
+@pytest.mark.parametrize("host_cls", HOSTS.values(), ids=HOSTS.keys())
+def test_version_and_serial_number_with_a_frame_in_between(host_cls):
+    with link(host_cls) as (host, dev):
+        m = can.Message(arbitration_id=0x705, is_extended_id=False, data=b"\x05")
+        dev.send(m)                  # arrives before the reply: put back for recv
+        with node_thread(dev):
+            assert host.get_version(RECV_S) == (10, 13)
+            assert host.get_serial_number(RECV_S) == "LR01"
+        a, b = same_frame(host.recv(RECV_S), m)
+        assert a == b
+
+
+@pytest.mark.parametrize("host_cls", HOSTS.values(), ids=HOSTS.keys())
+def test_close_is_taken_and_nothing_is_sent_after_it(host_cls):
+    with link(host_cls) as (host, dev):
+        host.shutdown()
+        if isinstance(host, FastSlcanBus):
+            host.shutdown()          # twice: harmless (the stock driver writes C to a closed port)
+        assert dev.recv(0.05) is None
+        assert not dev.is_open and dev.commands[-1] == b"C"
+        fd = _raw_slave(dev.port)
+        try:
+            dev.send(can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x01"))
+            assert dev.tx_closed == 1
+            assert _read_answer(fd, dev, 1) == b"\r"       # the answer to C, and no frame
+            assert not select.select((fd,), (), (), 0.05)[0]
+        finally:
+            os.close(fd)
+
+
+def test_host_shutdown_releases_the_port_when_the_device_is_gone(caplog):
+    caplog.set_level(logging.WARNING, logger="drivers.can.slcan")
+    dev = SlcanDeviceBus.on_new_pty()
+    host = open_host(FastSlcanBus, dev.port)
+    try:
+        dev.shutdown()               # the adapter unplugged: the pty's master closed
+        with pytest.raises(can.CanOperationError, match=f"slcan {dev.port}: read failed"):
+            host.recv(0.5)
+    finally:
+        host.shutdown()              # C cannot be written: logged, the port closed all the same
+        dev.shutdown()
+    assert not host.serialPortOrig.is_open
+    msgs = [r.getMessage() for r in caplog.records if r.name == "drivers.can.slcan"]
+    assert len(msgs) == 1 and "close command" in msgs[0] and dev.port in msgs[0]
+
+
+def test_device_sees_the_host_go_and_a_new_one_come():
+    master, slave, port = open_pty()
+    dev = SlcanDeviceBus(master, port=port)          # the slave is held by no one but hosts
+    try:
+        host = open_host(FastSlcanBus, port)
+        os.close(slave)
+        try:
+            dev.recv(0.05)
+            assert dev.is_open
+        finally:
+            host.shutdown()          # the last holder of the slave: the pty hangs up
+        assert dev.recv(0.1) is None
+        assert dev.hung_up and not dev.is_open
+        dev.send(can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x01"))
+        assert dev.tx_closed == 1
+
+        host = open_host(FastSlcanBus, port)         # a new host on the same pty
+        try:
+            dev.recv(0.2)
+            assert not dev.hung_up and dev.is_open
+            m = can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x02")
+            dev.send(m)
+            a, b = same_frame(host.recv(RECV_S), m)
+            assert a == b
+        finally:
+            host.shutdown()
+    finally:
+        dev.shutdown()
