@@ -48,12 +48,24 @@ MAX_LINE = 160
 # Bytes of a skipped line kept for the warning and for :attr:`FastSlcanBus.last_garbage`.
 SHOW_BYTES = 40
 
-_OK, _BELL = 0x0D, 0x07
+_BELL = 0x07
 # Frames as the Lawicel protocol writes them: a type letter, the identifier in hex (3 digits
 # standard, at most 0x7FF; 8 extended, at most 0x1FFFFFFF), one DLC digit, the data in hex.
-# Upper or lower case hex (adapters differ); nothing else on the line.
-_STD = re.compile(rb"([trdb])([0-7][0-9A-Fa-f]{2})([0-9A-Fa-f])([0-9A-Fa-f]*)")
-_EXT = re.compile(rb"([TxRDB])([01][0-9A-Fa-f]{7})([0-9A-Fa-f])([0-9A-Fa-f]*)")
+# Upper or lower case hex (adapters differ); nothing else on the line. Matched after the letter.
+_STD = re.compile(rb"([0-7][0-9A-Fa-f]{2})([0-9A-Fa-f])([0-9A-Fa-f]*)")
+_EXT = re.compile(rb"([01][0-9A-Fa-f]{7})([0-9A-Fa-f])([0-9A-Fa-f]*)")
+# The letter → (pattern, extended, remote, FD, bit-rate switch); 'x' is CANDapter's 'T'.
+_KINDS = {
+    ord("t"): (_STD, False, False, False, False),
+    ord("T"): (_EXT, True, False, False, False),
+    ord("x"): (_EXT, True, False, False, False),
+    ord("r"): (_STD, False, True, False, False),
+    ord("R"): (_EXT, True, True, False, False),
+    ord("d"): (_STD, False, False, True, False),
+    ord("D"): (_EXT, True, False, True, False),
+    ord("b"): (_STD, False, False, True, True),
+    ord("B"): (_EXT, True, False, True, True),
+}
 # Replies that carry no frame: 'z'/'Z' (a frame taken for transmission), 'V'/'v'/'N' (version,
 # serial number: ``get_version``/``get_serial_number`` read those through ``_read``), 'F' (status
 # flags). The rest of a reply is printable ASCII without spaces.
@@ -120,6 +132,8 @@ class FastSlcanBus(slcanBus):
         return True
 
     def _split(self, data: bytes) -> None:
+        """Complete lines into ``self._lines``, without their '\\r' (a line ended by BELL keeps
+        its '\\a'); the incomplete rest stays in ``self._buffer``."""
         if self._skipping:                # the tail of an overlong line, counted already
             ends = [i for i in (data.find(b"\r"), data.find(b"\a")) if i >= 0]
             if not ends:
@@ -128,19 +142,26 @@ class FastSlcanBus(slcanBus):
             self._skipping = False
         buf = self._buffer
         buf += data
-        start, end = 0, len(buf)
-        lines, find = self._lines, buf.find
-        while start < end:
-            i = find(b"\r", start)
-            stop = end if i < 0 else i
-            j = find(b"\a", start, stop)
-            if j >= 0:
-                i = j
-            elif i < 0:
-                break
-            lines.append(bytes(buf[start:i + 1]))
-            start = i + 1
-        del buf[:start]
+        if b"\a" not in buf:              # the usual chunk: split in C
+            parts = bytes(buf).split(b"\r")
+            rest = parts.pop()
+            self._lines.extend(parts)
+            buf[:] = rest
+        else:                             # a BELL reply (or noise) somewhere: line by line
+            start, end = 0, len(buf)
+            lines, find = self._lines, buf.find
+            while start < end:
+                i = find(b"\r", start)
+                j = find(b"\a", start, end if i < 0 else i)
+                if j >= 0:
+                    lines.append(bytes(buf[start:j + 1]))
+                    start = j + 1
+                elif i >= 0:
+                    lines.append(bytes(buf[start:i]))
+                    start = i + 1
+                else:
+                    break
+            del buf[:start]
         if len(buf) > MAX_LINE:
             self._skip(bytes(buf), "a line longer than any SLCAN frame")
             buf.clear()
@@ -158,7 +179,9 @@ class FastSlcanBus(slcanBus):
         ``get_version``/``get_serial_number``); latin-1, so no byte can fail to decode."""
         deadline = None if timeout is None else time.monotonic() + timeout
         line = self._next_line(deadline)
-        return None if line is None else line.decode("latin-1")
+        if line is None:
+            return None
+        return line.decode("latin-1") + ("" if line[-1:] == b"\a" else "\r")
 
     def flush(self) -> None:
         self._lines.clear()
@@ -170,6 +193,8 @@ class FastSlcanBus(slcanBus):
         while True:
             if self._queue.qsize():        # lines put back by get_version/get_serial_number
                 line = self._queue.get_nowait().encode("latin-1")
+                if line[-1:] == b"\r":
+                    line = line[:-1]
                 stamp = time.time()
             else:
                 got = self._next_line(deadline)
@@ -183,48 +208,43 @@ class FastSlcanBus(slcanBus):
     # -- parsing ----------------------------------------------------------------------------------
 
     def _parse(self, line: bytes, stamp: float) -> Message | None:
-        """A frame line (``t``/``T``/``x``/``r``/``R``, FD ``d``/``D``/``b``/``B``) → a Message;
-        a reply (OK, BELL, ``z``…) → None; anything else is counted as garbage → None."""
-        if line[-1] == _BELL:
-            if len(line) == 1:
-                self.nacks += 1
-                if self.nacks == 1:
-                    logger.warning("%s: the adapter refused a command (BELL reply; further "
-                                   "ones are counted)", self._where)
-                return None
-            self._skip(line, "a line ended by BELL")
-            return None
-        body = line[:-1]
-        if not body:
+        """A frame line without its '\\r' (``t``/``T``/``x``/``r``/``R``, FD ``d``/``D``/``b``/
+        ``B``) → a Message; a reply (OK, BELL, ``z``…) → None; anything else is counted as
+        garbage → None."""
+        if not line:
             return None                    # OK: the reply to an accepted command
-        kind = body[0]
-        m = (_STD if kind in b"trdb" else _EXT).fullmatch(body)
-        if m is None:
-            if _REPLY.fullmatch(body):
-                return None
-            self._skip(line, "a line that is not an SLCAN frame")
+        spec = _KINDS.get(line[0])
+        m = None if spec is None else spec[0].fullmatch(line, 1)
+        if spec is None or m is None:
+            if line[-1] == _BELL:
+                if len(line) == 1:
+                    self.nacks += 1
+                    if self.nacks == 1:
+                        logger.warning("%s: the adapter refused a command (BELL reply; further "
+                                       "ones are counted)", self._where)
+                    return None
+                self._skip(line, "a line ended by BELL")
+            elif _REPLY.fullmatch(line) is None:
+                self._skip(line, "a line that is not an SLCAN frame")
             return None
-        letter, ident, code, hexdata = m.groups()
-        c = int(code, 16)
-        fd = letter in b"dDbB"
+        _, extended, remote, fd, brs = spec
+        ident, code, hexdata = m.groups()
+        size = int(code, 16)
         if fd:
-            size = CAN_FD_DLC[c]
-        elif c > 8:
-            self._skip(line, f"a frame with DLC {c} (classic CAN: 0-8)")
+            size = CAN_FD_DLC[size]
+        elif size > 8:
+            self._skip(line, f"a frame with DLC {size} (classic CAN: 0-8)")
             return None
-        else:
-            size = c
-        remote = letter in b"rR"
         if len(hexdata) != (0 if remote else 2 * size):
             self._skip(line, f"a frame whose data is not the {size} bytes of its DLC")
             return None
         return Message(
             timestamp=stamp,
             arbitration_id=int(ident, 16),
-            is_extended_id=len(ident) == 8,
+            is_extended_id=extended,
             is_remote_frame=remote,
             is_fd=fd,
-            bitrate_switch=letter in b"bB",
+            bitrate_switch=brs,
             dlc=size,
             data=None if remote else bytes.fromhex(hexdata.decode("ascii")),
             channel=self._channel,

@@ -1,0 +1,150 @@
+"""Device→host SLCAN throughput over a pty: python-can 4.6.1's ``slcanBus`` against
+``drivers.can.slcan.FastSlcanBus``, in the same run.
+
+For each host driver, a child process serves a fresh pty as the adapter
+(``labrig.sim.slcan_device.SlcanDeviceBus``); once the host has opened the channel, the child sends
+``--frames`` classic frames (standard and extended mixed, DLC 2–8, the index in the first two data
+bytes) as fast as the host takes them, in one of two ways:
+
+* ``blob``: the frames' SLCAN lines pre-encoded and written in 4 KB blocks with blocking writes —
+  the host is the only limit (what the host driver can take);
+* ``send``: one ``SlcanDeviceBus.send`` per frame, waiting for room — as the emulated node sends.
+
+The host times from the first frame received to the last: frames/s, and its own CPU (user +
+system) per frame over that span. ``complete``: every frame arrived, in order. The rows alternate
+stock/fast ``--rounds`` times; the best figure of each is kept (this machine is shared and noisy).
+
+Run: python -P benchmarks/slcan.py [--frames 10000] [--rounds 2] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+from can.interfaces.slcan import slcanBus
+
+from drivers.can.slcan import FastSlcanBus
+from labrig.sim.emulator import open_pty
+from labrig.sim.slcan_device import SlcanDeviceBus, encode
+
+sys.path.append(str(Path(__file__).resolve().parent))
+from _machine import own_cpu_s  # noqa: E402
+
+HOSTS = {"stock": slcanBus, "fast": FastSlcanBus}
+MODES = ("blob", "send")
+WAIT_S = 30.0        # a guard against a hang: the stock driver takes ~0.2 ms a frame
+
+
+def frame(i: int) -> can.Message:
+    ext = i % 3 == 0
+    return can.Message(arbitration_id=(i * 7919) & (0x1FFFFFFF if ext else 0x7FF),
+                       is_extended_id=ext, data=struct.pack("<H", i & 0xFFFF) + bytes(i % 7))
+
+
+def device(fd: int, n: int, mode: str) -> None:
+    """The child: wait for the host's open, send ``n`` frames, serve until the host's close."""
+    dev = SlcanDeviceBus(fd)
+    try:
+        deadline = time.monotonic() + WAIT_S
+        while not dev.is_open and time.monotonic() < deadline:
+            dev.recv(0.05)
+        frames = [frame(i) for i in range(n)]
+        if mode == "blob":
+            blob = memoryview(b"".join(encode(m) for m in frames))
+            os.set_blocking(fd, True)
+            for k in range(0, len(blob), 4096):
+                os.write(fd, blob[k:k + 4096])
+            os.set_blocking(fd, False)
+        else:
+            for m in frames:
+                dev.send(m, timeout=WAIT_S)
+        while dev.is_open and not dev.hung_up and time.monotonic() < deadline + WAIT_S:
+            dev.recv(0.05)           # writes out what the FIFO holds; ends at the host's C
+    finally:
+        dev.shutdown()
+
+
+def run_one(cls: type, n: int, mode: str) -> dict:
+    master, slave, port = open_pty()
+    try:
+        proc = subprocess.Popen([sys.executable, "-P", __file__, "--device-fd", str(master),
+                                 "--frames", str(n), "--mode", mode], pass_fds=(master,))
+    finally:
+        os.close(master)
+    try:
+        host = cls(port, bitrate=1_000_000, sleep_after_open=0)
+        try:
+            got = []
+            m = host.recv(WAIT_S)
+            t0, c0 = time.perf_counter(), own_cpu_s()
+            while m is not None:
+                got.append(struct.unpack_from("<H", m.data)[0])
+                if len(got) == n:
+                    break
+                m = host.recv(WAIT_S)
+            t1, c1 = time.perf_counter(), own_cpu_s()
+        finally:
+            host.shutdown()
+        proc.wait(WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        os.close(slave)
+    span = max(len(got) - 1, 1)
+    return {"frames": len(got),
+            "complete": got == [i & 0xFFFF for i in range(n)],
+            "frames_per_s": round(span / max(t1 - t0, 1e-9)),
+            "host_cpu_us_per_frame": round((c1 - c0) / span * 1e6, 2),
+            "garbage": getattr(host, "garbage", None)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=10000)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--device-fd", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--mode", choices=MODES, default="blob", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.device_fd is not None:
+        device(args.device_fd, args.frames, args.mode)
+        return
+    if args.frames < 2 or args.rounds < 1:
+        ap.error("--frames must be >= 2 and --rounds >= 1")
+    best: dict[str, dict[str, dict]] = {mode: {} for mode in MODES}
+    for _ in range(args.rounds):
+        for mode in MODES:
+            for name, cls in HOSTS.items():
+                r = run_one(cls, args.frames, mode)
+                old = best[mode].get(name)
+                if old is None or r["frames_per_s"] > old["frames_per_s"]:
+                    best[mode][name] = r
+    out = {"frames": args.frames, "rounds": args.rounds, "python_can": can.__version__,
+           "device_to_host": best,
+           "speedup": {mode: round(best[mode]["fast"]["frames_per_s"]
+                                   / max(best[mode]["stock"]["frames_per_s"], 1), 1)
+                       for mode in MODES}}
+    if args.json:
+        print(json.dumps(out))
+        return
+    print(f"{'device':<8}{'host':<7}{'frames/s':>10}{'CPU µs/frame':>14}{'complete':>10}")
+    for mode in MODES:
+        for name in HOSTS:
+            r = best[mode][name]
+            print(f"{mode:<8}{name:<7}{r['frames_per_s']:>10}{r['host_cpu_us_per_frame']:>14.2f}"
+                  f"{'yes' if r['complete'] else 'NO':>10}")
+    print(f"fast/stock: {out['speedup']['blob']}x (blob), {out['speedup']['send']}x (send); "
+          f"{args.frames} frames, best of {args.rounds}; python-can {can.__version__}")
+
+
+if __name__ == "__main__":
+    main()
