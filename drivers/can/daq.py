@@ -153,7 +153,7 @@ class CanOpenDAQ(DAQ):
         net.connect()                 # a bus given: only the Notifier is started
         node = canopen.RemoteNode(s.node_id, canopen.import_od(str(obj.EDS_PATH), s.node_id))
         node.sdo.RESPONSE_TIMEOUT = s.sdo_timeout_s
-        node.sdo.MAX_RETRIES = 0
+        node.sdo.MAX_RETRIES = 1       # attempts in all: one (0 would retry forever in 2.4.1)
         net.add_node(node)
         self._node = node
         net.subscribe(self._hb_node, self._on_heartbeat)

@@ -1,0 +1,244 @@
+"""CanOpenDAQ against the emulated CiA 401 node (labrig.sim.can_node) on python-can's virtual bus.
+
+Independent truth: the node's object dictionary (what the host wrote at open, read on the node's
+side), the sim's own sample behind each TPDO and its outputs (what the node applied), and the
+CiA 301 behaviour the node implements (fail-safe on a lost consumer heartbeat). The node runs in
+a thread of its own, stopped by the fixture; the sim is in virtual time (one sample per SYNC).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+import time
+import uuid
+
+import can
+import pytest
+
+import drivers.can.objects as obj
+from drivers.can import CanOpenDAQ, CanSettings
+from drivers.faults import DeviceFault, Disconnected, LinkProtocol
+from labrig import config
+from labrig.sim import RigSim
+from labrig.sim.can_node import DEFAULT_SCALE, CanOpenNode
+
+NODE = 5
+IDENTITY = (0x0000ABCD, 0x00004010, 0x00010002, 0x12345678)
+# Generous against a loaded machine's stalls; the fail-safe test waits for it, never times it.
+TIMING = {"host_heartbeat_s": 0.02, "node_heartbeat_s": 0.05, "consumer_timeout_s": 0.25}
+ENABLE, BRAKE = 1 << 0, 1 << 1      # steel-beam's wiring: enable_bit 0, brake_bit 1
+
+
+def _rig() -> config.RigConfig:
+    cfg = config.load("steel-beam")
+    return dataclasses.replace(cfg, wiring=dataclasses.replace(cfg.wiring, watchdog=2.0))
+
+
+class Rig:
+    """A node on a fresh virtual channel and the host's settings for it."""
+
+    def __init__(self, **node_kw) -> None:
+        self.channel = f"labrig-test-{uuid.uuid4().hex}"
+        self.sim = RigSim(_rig(), seed=3)
+        self.node = CanOpenNode(self.sim, can.Bus(interface="virtual", channel=self.channel),
+                                node_id=NODE, identity=IDENTITY, **node_kw)
+        self.node.start()
+        self.settings = CanSettings(interface="virtual", channel=self.channel, node_id=NODE,
+                                    vendor_id=IDENTITY[0], product_code=IDENTITY[1],
+                                    revision=IDENTITY[2], serial_number=IDENTITY[3], **TIMING)
+        self.daq = CanOpenDAQ(self.settings)
+
+    def od(self, index: int, sub: int) -> bytes:
+        return self.node.local.get_data(index, sub)
+
+    def stop(self) -> None:
+        try:
+            self.daq.close()
+        finally:
+            self.node.stop()
+        if self.node.error is not None:
+            raise AssertionError(f"the node's thread failed: {self.node.error!r}")
+
+
+@pytest.fixture
+def rig():
+    r = Rig()
+    try:
+        yield r
+    finally:
+        r.stop()
+
+
+def eventually(what, timeout: float = 5.0):
+    """Poll ``what()`` until truthy (a frame crosses threads); a bound, not a timing claim."""
+    deadline = time.monotonic() + timeout
+    while True:
+        got = what()
+        if got or time.monotonic() > deadline:
+            return got
+        time.sleep(0.002)
+
+
+def one_line(e: BaseException) -> str:
+    text = str(e)
+    assert "\n" not in text and "Traceback" not in text
+    return text
+
+
+# ---- set-up -------------------------------------------------------------------------------------
+
+def test_open_writes_the_object_map_and_starts_the_node(rig):
+    rig.daq.open()
+    assert rig.node.state == obj.STATE_OPERATIONAL
+    u8 = lambda i, s: rig.od(i, s)[0]                           # noqa: E731
+    u32 = lambda i, s: struct.unpack("<I", rig.od(i, s))[0]     # noqa: E731
+    for label, comm, mapping, base, trans, entries in obj.PDO_SET:
+        assert u32(comm, 1) == base + NODE, label               # valid (bit 31 clear)
+        assert u8(comm, 2) == trans, label
+        assert u8(mapping, 0) == len(entries), label
+        assert [u32(mapping, k) for k in range(1, len(entries) + 1)] == list(entries)
+    assert struct.unpack("<H", rig.od(obj.PRODUCER_HEARTBEAT, 0))[0] == 50
+    assert u32(obj.CONSUMER_HEARTBEAT, 1) == (127 << 16) | 250
+    assert u8(obj.ERROR_BEHAVIOUR, 1) == 0
+    assert (u8(obj.AO_ERROR_MODE, 1), rig.od(obj.AO_ERROR_VALUE, 1)) == (1, b"\0\0\0\0")
+    assert (u8(obj.DO_ERROR_MODE, 1), u8(obj.DO_ERROR_VALUE, 1)) == (0xFF, 0)
+    # 0 V and the amplifier disabled once open returns
+    assert eventually(lambda: rig.node.rpdos >= 2)
+    out = rig.sim.outputs
+    assert (out.ao, out.do, out.amplifier_live) == ((0.0,), 0, False)
+
+
+@pytest.mark.parametrize("field, value, expect", [
+    ("product_code", 0x4011, "0x1018:02 (product code) is 0x00004010, the settings expect "
+                             "0x00004011"),
+    ("serial_number", 1, "0x1018:04 (serial number) is 0x12345678"),
+    ("device_type", 0x00030191, "device type 0x1000 is 0x000f0191, the settings expect "
+                                "0x00030191"),
+])
+def test_a_node_that_is_not_the_one_configured_is_one_line_and_nothing_armed(
+        rig, field, value, expect):
+    daq = CanOpenDAQ(dataclasses.replace(rig.settings, **{field: value}))
+    with pytest.raises(LinkProtocol) as ei:
+        daq.open()
+    text = one_line(ei.value)
+    assert expect in text and f"node {NODE}" in text
+    assert not daq.is_open
+    assert rig.node.state == obj.STATE_PRE_OPERATIONAL      # never started
+    assert rig.sim.outputs.do == 0 and rig.node.rpdos == 0
+    rig.daq.open()                                          # the bus was released: usable again
+    assert rig.node.state == obj.STATE_OPERATIONAL
+
+
+def test_no_node_at_that_id_is_disconnected_in_one_line(rig):
+    daq = CanOpenDAQ(dataclasses.replace(rig.settings, node_id=9, sdo_timeout_s=0.05))
+    with pytest.raises(Disconnected) as ei:
+        daq.open()
+    text = one_line(ei.value)
+    assert "no CANopen node 9 answered" in text and rig.channel in text
+
+
+def test_an_unknown_interface_is_disconnected_in_one_line():
+    daq = CanOpenDAQ(CanSettings(interface="no-such-interface", channel="x"))
+    with pytest.raises(Disconnected) as ei:
+        daq.open()
+    assert "cannot open CAN interface 'no-such-interface' channel 'x'" in one_line(ei.value)
+
+
+def test_an_sdo_abort_while_configuring_is_one_line(rig):
+    # A node whose 0x1017 is read-only (a module without a producer heartbeat would abort so).
+    rig.node.local.object_dictionary[obj.PRODUCER_HEARTBEAT].access_type = "ro"
+    with pytest.raises(LinkProtocol) as ei:
+        rig.daq.open()
+    text = one_line(ei.value)
+    assert "aborted writing producer heartbeat 0x1017" in text and "0x06010002" in text
+    assert rig.node.state == obj.STATE_PRE_OPERATIONAL and not rig.daq.is_open
+
+
+# ---- the cyclic phase ---------------------------------------------------------------------------
+
+def test_samples_carry_the_sims_volts_and_inputs(rig):
+    rig.daq.open()
+    seqs = []
+    for _ in range(50):
+        rig.daq.write([0.0], 0)
+        s = rig.daq.read(1.0)
+        truth = rig.node.last_sample        # what the sim's converters read at that SYNC
+        assert truth is not None
+        assert s.ai.tolist() == pytest.approx(truth.ai.tolist(), abs=DEFAULT_SCALE / 2 + 1e-12)
+        assert s.di == truth.di & 0xFF
+        seqs.append(s.seq)
+    assert seqs == list(range(50))
+    assert rig.node.syncs == 50
+
+
+def test_commands_reach_the_sims_amplifier_and_move_the_hub(rig):
+    rig.daq.open()
+    theta0 = rig.sim.truth().theta
+    for _ in range(200):
+        rig.daq.write([1.5], ENABLE | BRAKE)
+        rig.daq.read(1.0)
+    out = rig.sim.outputs
+    assert out.ao[0] == pytest.approx(1.5, abs=DEFAULT_SCALE)
+    assert out.do == ENABLE | BRAKE and out.amplifier_live and not out.brake_engaged
+    assert abs(rig.sim.truth().theta - theta0) > 1e-3      # the motor turned the hub
+
+
+def test_close_zeroes_the_outputs_and_leaves_the_node_pre_operational(rig):
+    rig.daq.open()
+    rig.daq.write([2.0], ENABLE | BRAKE)
+    assert eventually(lambda: rig.sim.outputs.amplifier_live)
+    rig.daq.close()
+    assert eventually(lambda: rig.node.state == obj.STATE_PRE_OPERATIONAL)
+    out = rig.sim.outputs
+    assert (out.ao, out.do, out.amplifier_live, out.brake_engaged) == ((0.0,), 0, False, True)
+
+
+def test_keep_safe_keeps_the_node_fed_while_the_host_waits(rig):
+    rig.daq.open()
+    with rig.daq.keep_safe():
+        time.sleep(3 * TIMING["consumer_timeout_s"])
+    assert rig.node.heartbeat_events == 0 and rig.node.state == obj.STATE_OPERATIONAL
+    rig.daq.write([0.0], 0)
+    rig.daq.read(1.0)
+
+
+def test_a_host_that_stops_is_made_safe_by_the_nodes_consumer_heartbeat(rig):
+    rig.daq.open()
+    rig.daq.write([3.0], ENABLE | BRAKE)
+    assert eventually(lambda: rig.sim.outputs.amplifier_live)
+    # The host stops: no more writes, so no more heartbeats (as a killed process).
+    assert eventually(lambda: rig.node.heartbeat_events >= 1)
+    out = rig.sim.outputs
+    assert (out.ao, out.do, out.amplifier_live, out.brake_engaged) == ((0.0,), 0, False, True)
+    assert rig.node.state == obj.STATE_PRE_OPERATIONAL     # 0x1029:01 = 0
+    assert obj.EMCY_HEARTBEAT in rig.node.emcys
+    with pytest.raises(DeviceFault) as ei:                  # the host learns it at its next read
+        rig.daq.read(0.5)
+    assert "EMCY 0x8130" in one_line(ei.value) or "left operational" in str(ei.value)
+
+
+def test_an_emcy_is_a_device_fault_naming_its_code_and_meaning(rig):
+    rig.daq.open()
+    rig.daq.write([0.0], 0)
+    rig.daq.read(1.0)
+    rig.node.emcy(0x3210)                                   # CiA 301: DC link over-voltage
+    with pytest.raises(DeviceFault) as ei:
+        for _ in range(100):
+            rig.daq.write([0.0], 0)
+            rig.daq.read(1.0)
+    text = one_line(ei.value)
+    assert "EMCY 0x3210" in text and "oltage" in text
+
+
+def test_a_tpdo_of_the_wrong_length_is_a_link_protocol_fault(rig):
+    rig.daq.open()
+    rig.daq.write([0.0], 0)
+    rig.daq.read(1.0)
+    with can.Bus(interface="virtual", channel=rig.channel) as rogue:
+        rogue.send(can.Message(arbitration_id=obj.tpdo2(NODE), data=b"\1\2\3",
+                               is_extended_id=False))
+        with pytest.raises(LinkProtocol) as ei:
+            rig.daq.read(1.0)
+    text = one_line(ei.value)
+    assert "TPDO2 (COB-ID 0x285)" in text and "3 bytes (010203)" in text
