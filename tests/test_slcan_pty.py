@@ -17,6 +17,7 @@ import random
 import select
 import struct
 import threading
+import time
 
 import can
 import pytest
@@ -34,6 +35,16 @@ def open_host(cls, port: str, bitrate: int = 1_000_000):
     return cls(port, bitrate=bitrate, sleep_after_open=0)
 
 
+def until(cond, step) -> bool:
+    """Run ``step`` (a short recv that makes progress) until ``cond()`` holds, or RECV_S passed;
+    whether it holds. A guard for a loaded machine, not a figure: bytes on a pty arrive soon, not
+    at once."""
+    deadline = time.monotonic() + RECV_S
+    while not cond() and time.monotonic() < deadline:
+        step()
+    return cond()
+
+
 @contextlib.contextmanager
 def link(cls=FastSlcanBus, **device_kw):
     """A device on a new pty and a host of ``cls`` open on it; both shut down after."""
@@ -41,8 +52,8 @@ def link(cls=FastSlcanBus, **device_kw):
     try:
         host = open_host(cls, dev.port)
         try:
-            dev.recv(0.05)           # the device takes the open sequence
-            host.recv(0.05)          # the host takes the five OK replies
+            assert until(lambda: len(dev.commands) == 5, lambda: dev.recv(0.01))   # the open
+            host.recv(0.05)          # the host takes the five OK replies (or later ones do)
             yield host, dev
         finally:
             if not host._is_shutdown:    # the stock driver's shutdown is not idempotent
@@ -108,13 +119,13 @@ def test_python_cans_open_sequence_is_accepted(host_cls, bitrate, code):
         assert not dev.is_open
         host = open_host(host_cls, dev.port, bitrate)
         try:
-            assert dev.recv(0.05) is None
+            assert until(lambda: len(dev.commands) == 5, lambda: dev.recv(0.01))
             # python-can 4.6.1: close, bitrate, empty data bitrate, open (set_bitrate), open
             assert list(dev.commands) == [b"C", code, b"", b"O", b"O"]
             assert dev.is_open and not dev.listen_only
             assert dev.bitrate == bitrate
             assert dev.garbage == dev.refused == 0
-            assert host.recv(0.05) is None          # five OK replies, no frame
+            assert host.recv(0.05) is None          # OK replies, no frame
             if isinstance(host, FastSlcanBus):
                 assert host.garbage == host.nacks == 0
         finally:
@@ -131,14 +142,16 @@ def _raw_slave(port: str) -> int:
 def _read_answer(fd: int, dev: SlcanDeviceBus, n: int, frames: list | None = None) -> bytes:
     """Let the device handle what was written, then read ``n`` answer bytes from the slave. The
     first frame the host sent, if any, is put in ``frames`` (the rest wait in ``dev.recv``)."""
-    m = dev.recv(0.02)
-    if frames is None:
-        assert m is None
-    elif m is not None:
-        frames.append(m)
     out = b""
-    while len(out) < n and select.select((fd,), (), (), RECV_S)[0]:
-        out += os.read(fd, 4096)
+    deadline = time.monotonic() + RECV_S
+    while len(out) < n and time.monotonic() < deadline:
+        m = dev.recv(0.01)
+        if frames is None:
+            assert m is None
+        elif m is not None:
+            frames.append(m)
+        if select.select((fd,), (), (), 0.01)[0]:
+            out += os.read(fd, 4096)
     return out
 
 
@@ -286,7 +299,7 @@ def test_a_host_that_stops_reading_loses_whole_frames_never_a_torn_one():
             dev.send(frames[0], timeout=0.01)
         got = []
         with node_thread(dev):       # the FIFO drains as the host reads again
-            while (m := host.recv(0.1)) is not None:
+            while len(got) + dev.tx_dropped < n and (m := host.recv(RECV_S)) is not None:
                 got.append(struct.unpack_from("<H", m.data)[0])
         assert host.garbage == 0                     # every line arrived whole
         assert got == sorted(got) and len(set(got)) == len(got)
@@ -314,9 +327,8 @@ def test_garbage_from_the_device_is_counted_and_skipped(caplog):
         for m in valid:
             a, b = same_frame(host.recv(RECV_S), m)
             assert a == b
-        assert host.recv(0.05) is None
+        assert until(lambda: host.nacks == 1, lambda: host.recv(0.01))
         assert host.garbage == len(GARBAGE)
-        assert host.nacks == 1
         assert host.last_garbage == GARBAGE[-1][:40]
 
         # A run longer than any line, with no terminator yet: skipped, counted once, and the
@@ -346,8 +358,8 @@ def test_garbage_from_the_host_is_refused_and_counted():
         assert a == b
         assert dev.garbage == n_junk
         assert dev.refused == n_junk + 4
-        assert host.recv(0.05) is None               # the BELLs and the z
-        assert host.nacks == n_junk + 4 and host.garbage == 0
+        assert until(lambda: host.nacks == n_junk + 4, lambda: host.recv(0.01))   # BELLs, z
+        assert host.garbage == 0
         assert dev.is_open                           # the link goes on
 
 
@@ -371,8 +383,8 @@ def test_close_is_taken_and_nothing_is_sent_after_it(host_cls):
         host.shutdown()
         if isinstance(host, FastSlcanBus):
             host.shutdown()          # twice: harmless (the stock driver writes C to a closed port)
-        assert dev.recv(0.05) is None
-        assert not dev.is_open and dev.commands[-1] == b"C"
+        assert until(lambda: not dev.is_open, lambda: dev.recv(0.01))
+        assert dev.commands[-1] == b"C"
         fd = _raw_slave(dev.port)
         try:
             dev.send(can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x01"))
@@ -389,7 +401,9 @@ def test_host_shutdown_releases_the_port_when_the_device_is_gone(caplog):
     host = open_host(FastSlcanBus, dev.port)
     try:
         dev.shutdown()               # the adapter unplugged: the pty's master closed
-        with pytest.raises(can.CanOperationError, match=f"slcan {dev.port}: read failed"):
+        # the end of the pty: an empty read after readiness (Linux), or EIO
+        with pytest.raises(can.CanOperationError,
+                           match=f"slcan {dev.port}: (the port hung up|read failed)"):
             host.recv(0.5)
     finally:
         host.shutdown()              # C cannot be written: logged, the port closed all the same
@@ -406,19 +420,18 @@ def test_device_sees_the_host_go_and_a_new_one_come():
         host = open_host(FastSlcanBus, port)
         os.close(slave)
         try:
-            dev.recv(0.05)
-            assert dev.is_open
+            assert until(lambda: dev.is_open, lambda: dev.recv(0.01))
         finally:
             host.shutdown()          # the last holder of the slave: the pty hangs up
-        assert dev.recv(0.1) is None
-        assert dev.hung_up and not dev.is_open
+        assert until(lambda: dev.hung_up, lambda: dev.recv(0.01))
+        assert not dev.is_open and dev.recv(0.0) is None
         dev.send(can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x01"))
         assert dev.tx_closed == 1
 
         host = open_host(FastSlcanBus, port)         # a new host on the same pty
         try:
-            dev.recv(0.2)
-            assert not dev.hung_up and dev.is_open
+            assert until(lambda: dev.is_open, lambda: dev.recv(0.01))
+            assert not dev.hung_up
             m = can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x02")
             dev.send(m)
             a, b = same_frame(host.recv(RECV_S), m)
@@ -427,3 +440,18 @@ def test_device_sees_the_host_go_and_a_new_one_come():
             host.shutdown()
     finally:
         dev.shutdown()
+
+
+def test_a_port_without_a_descriptor_reads_through_pyserial():
+    """pyserial's ``loop://`` (no file descriptor, as ``socket://``): what is written comes back;
+    the open commands that come back are no frames (counted), the frame is one."""
+    host = FastSlcanBus("loop://", bitrate=1_000_000, sleep_after_open=0)
+    try:
+        m = can.Message(arbitration_id=0x1ABCDEF, is_extended_id=True, data=b"\x01\x02\x03")
+        host.send(m)
+        a, b = same_frame(host.recv(RECV_S), m)
+        assert a == b
+        assert host.garbage == 4                     # C, S8, O, O (the empty line is an OK)
+        assert host.recv(0.0) is None
+    finally:
+        host.shutdown()

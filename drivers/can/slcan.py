@@ -1,16 +1,18 @@
 """SLCAN (the Lawicel serial-line CAN protocol) read in bulk: :class:`FastSlcanBus`.
 
 python-can 4.6.1's :class:`can.interfaces.slcan.slcanBus` reads its serial port one byte per
-``read(1)`` call (python-can issue #2027; fixed by PR #2028, not in 4.6.1). At a 1 kHz CANopen
-cycle the host receives about four SLCAN lines per tick (TPDO1, TPDO2 and the adapter's ``z``
-acknowledgements of SYNC and the RPDO, ~34 bytes), and byte-wise reading costs ~190 µs of CPU per
-received frame. This subclass reads whatever the port holds in one call (``read(max(1,
-in_waiting))``), splits the lines itself and waits for the first byte with ``select`` on the port's
-descriptor, so a ``recv`` deadline is kept exactly (the stock driver may overrun it by the port's
-1 ms read timeout, a whole tick).
+``read(1)`` call (python-can issue #2027; fixed by PR #2028, not in 4.6.1): two system calls per
+byte (select and read) and the Python around them. At a 1 kHz CANopen cycle the host receives four
+SLCAN lines a tick (TPDO1, TPDO2 and the adapter's ``z`` acknowledgements of SYNC and the RPDO,
+~34 bytes). This subclass waits with ``select`` on the port's descriptor and reads whatever the
+port holds in one call, then splits the lines itself; a ``recv`` deadline is kept to the
+microsecond (the stock driver may overrun it by the port's 1 ms read timeout: a whole tick).
 
-Only the receive path is replaced (``_read``, ``_recv_internal``, ``flush``); opening, the bitrate
-commands, ``send`` and the ``V``/``N`` queries are python-can's. Two behaviours differ on purpose:
+Replaced: the receive path (``_read``, ``_recv_internal``, ``flush``), and ``_write``, which every
+command and frame goes through: one ``os.write``, without python-can's ``flush`` (tcdrain) after
+each line — on a USB adapter that waits for the transfer to complete, three times a tick (SYNC and
+two RPDOs). Opening, the bitrate commands, ``send``'s formatting and the ``V``/``N`` queries are
+python-can's. Behaviours that differ on purpose:
 
 * a line that is not a well-formed SLCAN frame or reply (a short line, a non-hex digit, a DLC above
   8, an identifier beyond 11/29 bits, data longer or shorter than the DLC, bytes that are not
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import os
 import re
 import select
 import time
@@ -107,24 +110,36 @@ class FastSlcanBus(slcanBus):
     # -- reading ----------------------------------------------------------------------------------
 
     def _fill(self, deadline: float | None) -> bool:
-        """Read what the port holds (at least one byte, waiting until ``deadline``, monotonic s;
-        None: no limit) and split it into lines. False: the deadline passed with nothing read."""
-        port, fd = self.serialPortOrig, self._fd
+        """Read what the port holds (waiting until ``deadline``, monotonic s; None: no limit) and
+        split it into lines. False: the deadline passed with nothing read.
+
+        On a port with a descriptor: ``select`` (µs deadlines) and one ``os.read`` of everything
+        waiting — two system calls, where pyserial's ``read(max(1, in_waiting))`` makes five
+        (ioctl, select, ioctl, select, read). Elsewhere (``socket://`` and other URL handlers)
+        pyserial's ``read(max(1, in_waiting))``, bounded by the port's own read timeout."""
+        fd = self._fd
         try:
-            while True:
-                n = port.in_waiting
-                if not n:
-                    left = None if deadline is None else deadline - time.monotonic()
-                    if left is not None and left <= 0.0:
+            if fd is not None:
+                while True:
+                    left = None if deadline is None else max(0.0, deadline - time.monotonic())
+                    if not select.select((fd,), (), (), left)[0]:
                         return False
-                    if fd is not None:
-                        if not select.select((fd,), (), (), left)[0]:
-                            return False
-                        # 0 after readiness: a hang-up; read(1) below raises for it
-                        n = port.in_waiting
-                data = port.read(max(1, n))   # bounded by the port's own timeout when n == 0
-                if data:
+                    try:
+                        data = os.read(fd, 65536)
+                    except BlockingIOError:   # readable, then taken: wait on
+                        continue
+                    if not data:              # readable with nothing to read: the end
+                        raise CanOperationError(f"{self._where}: the port hung up")
                     break
+            else:
+                port = self.serialPortOrig
+                while True:
+                    n = port.in_waiting
+                    if not n and deadline is not None and time.monotonic() >= deadline:
+                        return False
+                    data = port.read(max(1, n))
+                    if data:
+                        break
         except (OSError, serial.SerialException) as e:
             raise CanOperationError(f"{self._where}: read failed: {e}") from e
         self._stamp = time.time()
@@ -205,6 +220,28 @@ class FastSlcanBus(slcanBus):
             if msg is not None:
                 return msg, False
 
+    # -- writing ----------------------------------------------------------------------------------
+
+    def _write(self, string: str) -> None:
+        """One command or frame line to the adapter: one ``os.write`` on the port's descriptor
+        when it takes the whole line (the usual case), else pyserial's ``write`` for the rest
+        (which waits, within the port's write timeout). No ``tcdrain``: the stock driver's
+        ``flush`` after every line waits for a USB adapter's transfer to complete."""
+        data = string.encode() + self.LINE_TERMINATOR
+        fd = self._fd
+        try:
+            if fd is not None:
+                try:
+                    n = os.write(fd, data)
+                except BlockingIOError:
+                    n = 0
+                if n == len(data):
+                    return
+                data = data[n:]
+            self.serialPortOrig.write(data)
+        except (OSError, serial.SerialException) as e:
+            raise CanOperationError(f"{self._where}: write failed: {e}") from e
+
     # -- parsing ----------------------------------------------------------------------------------
 
     def _parse(self, line: bytes, stamp: float) -> Message | None:
@@ -273,3 +310,5 @@ class FastSlcanBus(slcanBus):
                            self._where, e.__cause__ or e)
             with suppress(Exception):
                 self.serialPortOrig.close()
+        finally:
+            self._fd = None               # closed: its number may be another file's next

@@ -83,9 +83,8 @@ class SlcanDeviceBus(can.BusABC):
         self._rx: collections.deque[can.Message] = collections.deque()
         self._buf = bytearray()
         self._skipping = False                # inside an overlong line: drop to the next '\r'
-        self._poll = select.poll()
-        self._poll.register(fd, select.POLLIN)
-        self._polling_out = False
+        self._hup = select.poll()             # sees the end of a hang-up (a new host)
+        self._hup.register(fd, 0)
         self.is_open = False                  # the host's channel: 'O'/'L' … 'C'
         self.listen_only = False
         self.bitrate: int | None = None
@@ -161,41 +160,39 @@ class SlcanDeviceBus(can.BusABC):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         deadline = None if timeout is None else time.monotonic() + timeout
-        rx = self._rx
+        rx, fd = self._rx, self.fd
         while not rx:
             with self._tx_lock:
                 queued = self._tx.queued
                 if queued:
                     self._tx.flush()
                     queued = self._tx.queued
-            if bool(queued) != self._polling_out:     # woken when the host makes room
-                self._polling_out = bool(queued)
-                self._poll.modify(self.fd, select.POLLIN | (select.POLLOUT if queued else 0))
-            left = None if deadline is None else deadline - time.monotonic()
-            if left is not None and left <= 0.0:
-                return None, False
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
             if self.hung_up:
+                if left == 0.0:
+                    return None, False
                 self._wait_host(left)
                 continue
-            events = self._poll.poll(None if left is None else left * 1e3)
-            if not events:
+            # select, not poll: microsecond timeouts. Writable matters only while the FIFO holds
+            # bytes (woken when the host makes room); a hang-up shows as readable.
+            r, w, _ = select.select((fd,), (fd,) if queued else (), (), left)
+            if r:
+                self._read()
+            elif not w:
                 return None, False
-            ev = events[0][1]
-            if ev & (select.POLLIN | select.POLLHUP | select.POLLERR):
-                self._read(ev)
+            if left == 0.0 and not rx:
+                return None, False
         return rx.popleft(), False
 
-    def _read(self, ev: int) -> None:
+    def _read(self) -> None:
         try:
             data = os.read(self.fd, 65536)
         except BlockingIOError:
             return
         except OSError:                  # EIO: no process holds the slave any more
-            self._host_gone()
-            return
+            data = b""
         if not data:
-            if ev & (select.POLLHUP | select.POLLERR):
-                self._host_gone()
+            self._host_gone()
             return
         self._feed(data, time.time())
 
@@ -211,7 +208,7 @@ class SlcanDeviceBus(can.BusABC):
     def _wait_host(self, left: float | None) -> None:
         """Hung up: POLLHUP holds until a host opens the slave again, so look now and then."""
         time.sleep(HUNG_UP_POLL_S if left is None else min(left, HUNG_UP_POLL_S))
-        ev = self._poll.poll(0)
+        ev = self._hup.poll(0)
         if not (ev and ev[0][1] & select.POLLHUP):
             self.hung_up = False
 
