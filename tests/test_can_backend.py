@@ -18,7 +18,7 @@ import pytest
 
 import drivers.can.objects as obj
 from drivers.can import CanOpenDAQ, CanSettings
-from drivers.faults import DeviceFault, Disconnected, LinkProtocol
+from drivers.faults import DeviceFault, Disconnected, DroppedSamples, LinkProtocol
 from labrig import config
 from labrig.sim import RigSim
 from labrig.sim.can_node import DEFAULT_SCALE, CanOpenNode
@@ -26,7 +26,8 @@ from labrig.sim.can_node import DEFAULT_SCALE, CanOpenNode
 NODE = 5
 IDENTITY = (0x0000ABCD, 0x00004010, 0x00010002, 0x12345678)
 # Generous against a loaded machine's stalls; the fail-safe test waits for it, never times it.
-TIMING = {"host_heartbeat_s": 0.02, "node_heartbeat_s": 0.05, "consumer_timeout_s": 0.25}
+TIMING = {"host_heartbeat_s": 0.02, "node_heartbeat_s": 0.05, "consumer_timeout_s": 0.25,
+          "sync_window_s": 0.2}
 ENABLE, BRAKE = 1 << 0, 1 << 1      # steel-beam's wiring: enable_bit 0, brake_bit 1
 
 
@@ -235,10 +236,31 @@ def test_a_tpdo_of_the_wrong_length_is_a_link_protocol_fault(rig):
     rig.daq.open()
     rig.daq.write([0.0], 0)
     rig.daq.read(1.0)
-    with can.Bus(interface="virtual", channel=rig.channel) as rogue:
-        rogue.send(can.Message(arbitration_id=obj.tpdo2(NODE), data=b"\1\2\3",
-                               is_extended_id=False))
-        with pytest.raises(LinkProtocol) as ei:
-            rig.daq.read(1.0)
+    rig.node.replace_tpdo2(b"\1\2\3")
+    with pytest.raises(LinkProtocol) as ei:
+        rig.daq.read(1.0)
     text = one_line(ei.value)
     assert "TPDO2 (COB-ID 0x285)" in text and "3 bytes (010203)" in text
+
+
+def test_a_tpdo_that_answers_an_earlier_sync_is_not_taken_for_the_next(rig):
+    rig.daq.open()
+    rig.daq.read(1.0)
+    with can.Bus(interface="virtual", channel=rig.channel) as rogue:   # a late, stale TPDO2
+        rogue.send(can.Message(arbitration_id=obj.tpdo2(NODE), data=bytes(8),
+                               is_extended_id=False))
+        s = rig.daq.read(1.0)         # the virtual bus queued it at send, before this SYNC
+    assert s.ai.tolist() == pytest.approx(rig.node.last_sample.ai.tolist(),
+                                          abs=DEFAULT_SCALE / 2 + 1e-12)
+    assert rig.daq.late_tpdos == 1
+
+
+def test_a_sync_the_node_misses_is_a_gap_in_seq(rig):
+    # Two windows pass inside one read, without writes: short enough for the node's consumer.
+    rig.daq = CanOpenDAQ(dataclasses.replace(rig.settings, sync_window_s=0.05))
+    rig.daq.open()
+    first = rig.daq.read(1.0)
+    rig.node.skip_syncs(2)
+    with pytest.raises(DroppedSamples) as ei:
+        rig.daq.read(1.0)
+    assert ei.value.count == 2 and ei.value.sample.seq == first.seq + 3

@@ -40,7 +40,7 @@ import drivers.can.objects as obj
 from drivers.can.settings import CanSettings
 from drivers.daq import DAQ, SampleCheck
 from drivers.faults import DeviceFault, Disconnected, LinkProtocol, ReadTimeout
-from drivers.sample import DeviceStatus, Sample
+from drivers.sample import DeviceStatus, Sample, describe_status
 
 if TYPE_CHECKING:  # python-can and canopen are imported at open: drivers import without them
     import can
@@ -95,6 +95,7 @@ class CanOpenDAQ(DAQ):
         self._fault: DeviceFault | None = None
         # python-can's error base, known once it is imported (at open); until then nothing matches
         self._can_error: type[BaseException] = _NoError
+        self.late_tpdos = 0          # TPDOs that came after their SYNC's window, dropped
         self.other_frames = 0        # frames forwarded to canopen during the cyclic phase
         self.error_frames = 0        # error frames the interface reported (not all report them)
 
@@ -275,23 +276,32 @@ class CanOpenDAQ(DAQ):
         state = data[0] & 0x7F        # bit 7 is the node-guarding toggle (CiA 301 §7.2.8.3.2)
         self._node_hb_at = _monotonic()
         prev, self._node_state = self._node_state, state
-        if (prev == obj.STATE_OPERATIONAL and state != obj.STATE_OPERATIONAL
-                and self._fault is None):
-            self._fault = DeviceFault(
-                f"{self.name}: node {self.settings.node_id} on {self.settings.where} left "
-                f"operational: its heartbeat says "
-                f"{obj.STATE_NAMES.get(state, hex(state))}", status=DeviceStatus.COMM_ERROR)
+        if prev == obj.STATE_OPERATIONAL and state != obj.STATE_OPERATIONAL:
+            self._note(DeviceStatus.COMM_ERROR,
+                       f"left operational: its heartbeat says "
+                       f"{obj.STATE_NAMES.get(state, hex(state))}")
 
     def _on_emcy(self, err: Any) -> None:
-        if err.code == obj.EMCY_NO_ERROR or self._fault is not None:
-            return                    # an error reset, or a fault already waiting to be raised
-        status = (DeviceStatus.AMP_FAULT if err.code & 0xFF00 == obj.EMCY_OUTPUT_OVERLOAD
-                  else DeviceStatus.COMM_ERROR if err.code & 0xFF00 == 0x8100
-                  else DeviceStatus(0x100))
-        self._fault = DeviceFault(
-            f"{self.name}: node {self.settings.node_id} on {self.settings.where} sent EMCY "
-            f"0x{err.code:04X} ({err.get_desc() or 'no standard meaning'}), error register "
-            f"0x{err.register:02X}", status=status)
+        if err.code == obj.EMCY_NO_ERROR:
+            return                    # an error reset: what it cleared was already raised
+        cls = err.code & 0xFF00
+        status = (DeviceStatus.AMP_FAULT if cls in (0x2300, 0x2200) else
+                  DeviceStatus.WATCHDOG_TRIPPED if err.code == obj.EMCY_HEARTBEAT else
+                  DeviceStatus.COMM_ERROR if cls in (0x8100, 0x8200) else
+                  DeviceStatus.SUPPLY_FAULT if err.code & 0xF000 == 0x3000 else
+                  DeviceStatus(0x100))
+        self._note(status, f"sent EMCY 0x{err.code:04X} "
+                           f"({err.get_desc() or 'no standard meaning'}), error register "
+                           f"0x{err.register:02X}")
+
+    def _note(self, status: DeviceStatus, why: str) -> None:
+        """A fault the node reported: its status bits go on the next sample (the first reported
+        is the one named)."""
+        if self._fault is None:
+            self._fault = DeviceFault(f"node {self.settings.node_id} on {self.settings.where} "
+                                      f"{why}", status=status)
+        else:
+            self._fault.status = DeviceStatus(int(self._fault.status) | int(status))
 
     # ---- the cyclic phase ----------------------------------------------------------------------
 
@@ -302,46 +312,75 @@ class CanOpenDAQ(DAQ):
             raise Disconnected(f"{self.name}: CAN {self.settings.where}: {e}") from None
 
     def _read_pdos(self, timeout: float) -> Sample:
+        """SYNC, then TPDO1 and TPDO2 within the SYNC window; a SYNC they miss is a lost sample
+        (its seq is skipped, so the check reports the gap) and the next SYNC follows, until
+        ``timeout``."""
         bus = self._live_bus()
-        bus.send(self._msgs[0])        # SYNC: the node samples its inputs now
-        t = _monotonic()
-        if not t > self._last_t:
-            t = math.nextafter(self._last_t, math.inf)
-        deadline = t + timeout
-        ai: tuple[int, ...] | None = None
-        di: int | None = None
+        self._drain_late()
         recv = bus.recv
-        while ai is None or di is None:
+        deadline = _monotonic() + timeout
+        window = self.settings.sync_window_s
+        while True:
+            bus.send(self._msgs[0])    # SYNC: the node samples its inputs now
+            t = _monotonic()
+            if not t > self._last_t:
+                t = math.nextafter(self._last_t, math.inf)
+            self._seq += 1
+            end = min(t + window, deadline)
+            ai: tuple[int, ...] | None = None
+            di: int | None = None
+            while ai is None or di is None:
+                now = _monotonic()
+                if now >= end:
+                    break
+                msg = recv(0.0 if self.busy_wait else end - now)
+                if msg is None:
+                    continue
+                cob = msg.arbitration_id
+                if cob == self._tpdo2 and not msg.is_remote_frame:
+                    data = msg.data
+                    if len(data) != 8:
+                        self._wrong_length("TPDO2", cob, data, 8)
+                    ai = _TPDO2.unpack(data)
+                elif cob == self._tpdo1 and not msg.is_remote_frame:
+                    data = msg.data
+                    if len(data) != 1:
+                        self._wrong_length("TPDO1", cob, data, 1)
+                    di = data[0]
+                else:
+                    self._other(msg)
+            else:
+                break
+            # The node missed this SYNC: a lost sample, or a node that stopped.
+            self._check_node_alive(_monotonic())
             if self._fault is not None:
-                self._raise_fault()
-            now = _monotonic()
-            if now >= deadline:
+                self._raise_fault(None)
+            if _monotonic() >= deadline:
                 missing = " and ".join(n for n, v in (("TPDO1", di), ("TPDO2", ai)) if v is None)
                 raise ReadTimeout(f"{self.name}: no {missing} from node {self.settings.node_id} "
                                   f"on {self.settings.where} within {timeout:g} s of SYNC",
                                   timeout_s=timeout)
-            msg = recv(0.0 if self.busy_wait else deadline - now)
-            if msg is None:
-                continue
-            cob = msg.arbitration_id
-            if cob == self._tpdo2 and not msg.is_remote_frame:
-                data = msg.data
-                if len(data) != 8:
-                    self._wrong_length("TPDO2", cob, data, 8)
-                ai = _TPDO2.unpack(data)
-            elif cob == self._tpdo1 and not msg.is_remote_frame:
-                data = msg.data
-                if len(data) != 1:
-                    self._wrong_length("TPDO1", cob, data, 1)
-                di = data[0]
-            else:
-                self._other(msg)
-        self._check_node_alive(_monotonic())
-        self._seq += 1
         self._last_t = t
         volts = np.multiply(ai, self._ai_scale)
         volts += self._ai_offset
-        return Sample(t, self._seq, volts, di)
+        self._check_node_alive(_monotonic())
+        if self._fault is None:
+            return Sample(t, self._seq, volts, di)
+        return self._raise_fault(Sample(t, self._seq, volts, di, self._fault.status))
+
+    def _drain_late(self) -> None:
+        """Before a SYNC: a TPDO still waiting answered an earlier SYNC after its window (or
+        twice); it must not pass for the next one's. Other frames go to canopen."""
+        recv = self._live_bus().recv
+        while True:
+            msg = recv(0.0)
+            if msg is None:
+                return
+            cob = msg.arbitration_id
+            if cob == self._tpdo2 or cob == self._tpdo1:
+                self.late_tpdos += 1
+            else:
+                self._other(msg)
 
     def _wrong_length(self, label: str, cob: int, data: bytearray, want: int) -> None:
         raise LinkProtocol(f"{self.name}: {label} (COB-ID 0x{cob:03X}) from node "
@@ -358,18 +397,28 @@ class CanOpenDAQ(DAQ):
             net.notify(msg.arbitration_id, msg.data, msg.timestamp)
 
     def _check_node_alive(self, now: float) -> None:
-        if now - self._node_hb_at > self.settings.node_lost_s and self._fault is None:
-            self._fault = DeviceFault(
-                f"{self.name}: node {self.settings.node_id} on {self.settings.where}: no heartbeat "
-                f"for {now - self._node_hb_at:.3g} s (it produces one every "
-                f"{self.settings.node_heartbeat_s:g} s)", status=DeviceStatus.WATCHDOG_TRIPPED)
-        if self._fault is not None:
-            self._raise_fault()
+        quiet = now - self._node_hb_at
+        if quiet > self.settings.node_lost_s and (
+                self._fault is None
+                or not self._fault.status & DeviceStatus.WATCHDOG_TRIPPED):
+            self._note(DeviceStatus.WATCHDOG_TRIPPED,
+                       f"sent no heartbeat for {quiet:.3g} s (it produces one every "
+                       f"{self.settings.node_heartbeat_s:g} s)")
 
-    def _raise_fault(self) -> None:
+    def _raise_fault(self, sample: Sample | None) -> Sample:
+        """Raise the fault the node reported, with the sample that carries its status bits; the
+        line names the status as the contract's sample check does, then what the node said."""
         fault, self._fault = self._fault, None
         assert fault is not None
-        raise fault
+        status = DeviceStatus(int(fault.status))
+        if sample is None:
+            raise DeviceFault(f"{self.name}: device status {describe_status(status)}: {fault}",
+                              status=status)
+        try:
+            self.sample_check.check(sample, self.now())
+        except DeviceFault as e:
+            raise DeviceFault(f"{e}: {fault}", status=e.status, sample=sample) from None
+        return sample                  # not reached: the sample carries status bits
 
     def discard_buffered(self) -> int:
         """Receive what has arrived: TPDOs are dropped (returns how many TPDO2s, one per sample),

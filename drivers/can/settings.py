@@ -47,6 +47,8 @@ class CanSettings:
                      DAQ contract's device watchdog)
     heartbeat_loss:  the host flags the node lost after this many of its heartbeat periods
     sdo_timeout_s:   how long each SDO request at open waits for the node
+    sync_window_s:   how long after a SYNC its TPDOs may come (CiA 301's synchronous window,
+                     0x1007, as the host enforces it): a SYNC they miss is a lost sample
     device_type:     expected 0x1000 (CiA 401 with DI, DO, AI, AO by default)
     vendor_id, product_code, revision, serial_number:  expected 0x1018:01..04 (None: not checked)
     ai_scale, ai_offset: per analog input 0x6401:01..04, V per count and V
@@ -66,6 +68,7 @@ class CanSettings:
     consumer_timeout_s: float = 0.05
     heartbeat_loss: float = 3.0
     sdo_timeout_s: float = 0.3
+    sync_window_s: float = 0.005
     device_type: int = obj.DEVICE_TYPE_401
     vendor_id: int | None = None
     product_code: int | None = None
@@ -95,7 +98,8 @@ class CanSettings:
         for what, s, hi in (("host_heartbeat_s", self.host_heartbeat_s, 65.535),
                             ("node_heartbeat_s", self.node_heartbeat_s, 65.535),
                             ("consumer_timeout_s", self.consumer_timeout_s, 65.535),
-                            ("sdo_timeout_s", self.sdo_timeout_s, 60.0)):
+                            ("sdo_timeout_s", self.sdo_timeout_s, 60.0),
+                            ("sync_window_s", self.sync_window_s, 1.0)):
             _positive(what, s, hi)
         for what, s in (("node_heartbeat_s", self.node_heartbeat_s),
                         ("consumer_timeout_s", self.consumer_timeout_s)):

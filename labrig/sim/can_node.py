@@ -129,6 +129,8 @@ class CanOpenNode:
         self.ignored = 0           # frames the node could not use
         self.emcys: list[int] = []  # error codes sent, oldest first
         self.heartbeat_events = 0  # consumer heartbeat timeouts
+        self._skip = 0
+        self._tpdo2_data: bytes | None = None
         self.last_sample: Sample | None = None   # the sim's sample behind the last TPDOs
 
     # ---- running -------------------------------------------------------------------------------
@@ -242,8 +244,19 @@ class CanOpenNode:
         if self._hb_period:       # a state change is reported at once (CiA 301 allows it)
             self._next_hb = self._clock()
 
+    def skip_syncs(self, n: int) -> None:
+        """Fault injection: the next ``n`` SYNCs get no TPDOs (a node that misses them)."""
+        self._skip += int(n)
+
+    def replace_tpdo2(self, data: bytes) -> None:
+        """Fault injection: the next SYNC's TPDO2 carries ``data`` instead (a wrong length)."""
+        self._tpdo2_data = bytes(data)
+
     def _sync(self) -> None:
         if self.state != obj.STATE_OPERATIONAL:
+            return
+        if self._skip:
+            self._skip -= 1
             return
         try:
             s = self.sim._read(1.0)   # the device's own sample: no host-side checks here
@@ -255,7 +268,8 @@ class CanOpenNode:
         if c1 is not None:
             self._send(c1, obj.TPDO1_LAYOUT.pack(s.di & 0xFF))
         if c2 is not None:
-            self._send(c2, obj.TPDO2_LAYOUT.pack(*ai))
+            bad, self._tpdo2_data = self._tpdo2_data, None
+            self._send(c2, obj.TPDO2_LAYOUT.pack(*ai) if bad is None else bad)
         self.syncs += 1
         self.last_sample = s
         self._report_status(int(s.status))
