@@ -455,3 +455,63 @@ def test_a_port_without_a_descriptor_reads_through_pyserial():
         assert host.recv(0.0) is None
     finally:
         host.shutdown()
+
+
+# -- the CAN backend across the pty ----------------------------------------------------------------
+
+def test_the_can_daq_reaches_the_emulated_node_across_the_pty():
+    """CanOpenDAQ on FastSlcanBus ↔ the emulated CiA 401 node (labrig.sim.can_node) on
+    SlcanDeviceBus, its thread in this process: the SDO set-up, SYNC/TPDOs carrying the sim's
+    volts, RPDOs reaching its outputs, and a close that leaves them at 0 V, disabled."""
+    import dataclasses
+
+    import drivers.can.objects as obj
+    from drivers.can import CanOpenDAQ, CanSettings
+    from labrig import config
+    from labrig.sim.can_node import DEFAULT_SCALE, CanOpenNode
+    from labrig.sim.daq import RigSim
+
+    cfg = config.load("steel-beam")
+    cfg = dataclasses.replace(cfg, wiring=dataclasses.replace(cfg.wiring, watchdog=2.0))
+    identity = (0x0000ABCD, 0x00004010, 0x00010002, 0x12345678)
+    enable, brake = 1 << 0, 1 << 1                   # steel-beam's wiring bits
+    dev = SlcanDeviceBus.on_new_pty()
+    sim = RigSim(cfg, seed=3)
+    node = CanOpenNode(sim, dev, node_id=5, identity=identity).start()   # owns dev: shuts it
+    hosts: list[FastSlcanBus] = []
+
+    def bus():
+        hosts.append(FastSlcanBus(dev.port, bitrate=1_000_000, sleep_after_open=0))
+        return hosts[-1]
+
+    settings = CanSettings(interface="slcan", channel=dev.port, node_id=5,
+                           vendor_id=identity[0], product_code=identity[1],
+                           revision=identity[2], serial_number=identity[3],
+                           host_heartbeat_s=0.05, node_heartbeat_s=0.2, consumer_timeout_s=1.0,
+                           # no SYNC missed on a loaded machine: what is checked is the data
+                           sync_window_s=1.0)
+    daq = CanOpenDAQ(settings, bus_factory=bus)
+    try:
+        daq.open()
+        assert node.state == obj.STATE_OPERATIONAL
+        for k in range(50):
+            daq.write([1.5], enable | brake)
+            before = node.last_sample
+            s = daq.read(2 * RECV_S)
+            # the node's thread notes the sample just after sending its TPDOs
+            assert until(lambda b=before: node.last_sample is not b, lambda: time.sleep(0.0005))
+            truth = node.last_sample
+            assert truth is not None and s.seq == k
+            assert s.ai.tolist() == pytest.approx(truth.ai.tolist(), abs=DEFAULT_SCALE / 2 + 1e-12)
+            assert s.di == truth.di & 0xFF
+        out = sim.outputs
+        assert out.ao[0] == pytest.approx(1.5, abs=DEFAULT_SCALE) and out.amplifier_live
+        daq.close()
+        assert until(lambda: node.state == obj.STATE_PRE_OPERATIONAL, lambda: time.sleep(0.005))
+        out = sim.outputs
+        assert (out.ao, out.do, out.amplifier_live) == ((0.0,), 0, False)
+        assert hosts[-1].garbage == 0 and dev.garbage == 0
+    finally:
+        daq.close()
+        node.stop()
+    assert node.error is None
