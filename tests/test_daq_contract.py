@@ -7,7 +7,9 @@ Backends (the ``backend`` fixture, one harness each):
 * ``sim``     the in-process simulated rig (``labrig.sim.RigSim``, virtual time);
 * ``serial``  ``drivers.serial.SerialDAQ`` on a pty, the device being the emulator
               (``labrig.sim.emulator.DeviceEmulator``, a real-time RigSim) served from a thread,
-              so that the test sees what the device puts out.
+              so that the test sees what the device puts out;
+* ``can``     ``drivers.can.CanOpenDAQ`` on python-can's virtual bus, the device being the emulated
+              CiA 401 node (``labrig.sim.can_node.CanOpenNode``) served from a thread.
 
 A harness arranges a situation (a sample with status bits, a gap, a repeat, a lost link, silence,
 no keep-alive) the way its backend can; the tests assert the contract's answer, the same for all.
@@ -22,10 +24,13 @@ import math
 import os
 import threading
 import time
+import uuid
 
+import can
 import numpy as np
 import pytest
 
+from drivers.can import CanOpenDAQ, CanSettings
 from drivers.daq import (
     DAQ,
     DeviceFault,
@@ -41,6 +46,7 @@ from drivers.daq import (
 from drivers.serial import SerialDAQ
 from labrig import config
 from labrig.sim import Fault, RigSim
+from labrig.sim.can_node import CanOpenNode
 from labrig.sim.emulator import DeviceEmulator, open_pty
 
 from fake_daq import FakeDAQ
@@ -258,7 +264,62 @@ class SerialHarness(SimHarness):
             raise AssertionError(f"the emulator thread failed: {self.error!r}") from self.error
 
 
-HARNESSES = {h.name: h for h in (FakeHarness, SimHarness, SerialHarness)}
+class CanHarness(SimHarness):
+    """``drivers.can.CanOpenDAQ`` on python-can's virtual bus, the device being the emulated CiA 401
+    node (``labrig.sim.can_node.CanOpenNode``, a virtual-time RigSim: one sample per SYNC) served
+    from its thread. The converters' scale is 2⁻¹² V per count on both sides, so the contract's
+    volts are whole counts and come back exact. The device watchdog is the node's consumer
+    heartbeat (WATCHDOG_S)."""
+
+    name = "can"
+    SCALE = 2.0 ** -12
+
+    def __init__(self) -> None:
+        self.channel = f"labrig-contract-{uuid.uuid4().hex}"
+        self.sim = RigSim(_rig(), name="CAN node rig")
+        self.node = CanOpenNode(self.sim, can.Bus(interface="virtual", channel=self.channel),
+                                node_id=5, ai_scale=(self.SCALE,) * 4, ao_scale=self.SCALE)
+        self.node.start()
+        self.daq = CanOpenDAQ(CanSettings(
+            interface="virtual", channel=self.channel, node_id=5, host_heartbeat_s=0.02,
+            node_heartbeat_s=0.05, consumer_timeout_s=WATCHDOG_S, sync_window_s=0.05,
+            ai_scale=(self.SCALE,) * 4, ao_scale=self.SCALE), name="can rig")
+
+    settled = SerialHarness.settled
+
+    def drop(self, n):
+        self.node.skip_syncs(n)          # a SYNC the node does not answer is a lost sample
+
+    def repeat(self):
+        pytest.skip("the host numbers samples by its own SYNCs: a TPDO that comes twice is a late "
+                    "one, dropped before the next SYNC (tests/test_can_backend.py)")
+
+    def lose_link(self):
+        self.daq._bus.shutdown()         # the host's interface goes (python-can: CanOperationError)
+
+    def silence(self):
+        self.node.skip_syncs(1 << 30)
+
+    def starve(self):
+        deadline = time.monotonic() + 10 * WATCHDOG_S
+        while time.monotonic() < deadline:
+            self.daq.read(0.5)           # reads send no heartbeat: only writes feed the node
+        raise AssertionError("the node's consumer heartbeat did not trip")
+
+    def hold(self):
+        time.sleep(3 * WATCHDOG_S)
+
+    def cleanup(self):
+        try:
+            super().cleanup()
+        finally:
+            self.node.stop()
+        if self.node.error is not None:
+            raise AssertionError(f"the node's thread failed: {self.node.error!r}") from \
+                self.node.error
+
+
+HARNESSES = {h.name: h for h in (FakeHarness, SimHarness, SerialHarness, CanHarness)}
 
 
 @pytest.fixture(params=list(HARNESSES))

@@ -309,7 +309,8 @@ class CanOpenDAQ(DAQ):
         try:
             return self._read_pdos(timeout)
         except self._can_error as e:   # the interface's own failure: the link is not usable
-            raise Disconnected(f"{self.name}: CAN {self.settings.where}: {e}") from None
+            # An OSError, which DAQ.read/close type as Disconnected ("read failed: ...").
+            raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
 
     def _read_pdos(self, timeout: float) -> Sample:
         """SYNC, then TPDO1 and TPDO2 within the SYNC window; a SYNC they miss is a lost sample
@@ -440,7 +441,7 @@ class CanOpenDAQ(DAQ):
         try:
             self._write_pdos(ao_volts, do)
         except self._can_error as e:
-            raise Disconnected(f"{self.name}: CAN {self.settings.where}: {e}") from None
+            raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
 
     def _write_pdos(self, ao_volts: np.ndarray, do: int) -> None:
         bus = self._live_bus()
