@@ -401,6 +401,10 @@ def test_host_shutdown_releases_the_port_when_the_device_is_gone(caplog):
     host = open_host(FastSlcanBus, dev.port)
     try:
         dev.shutdown()               # the adapter unplugged: the pty's master closed
+        with pytest.raises(can.CanOperationError, match="shut down"):
+            dev.send(can.Message(arbitration_id=0x185, is_extended_id=False, data=b"\x01"))
+        with pytest.raises(can.CanOperationError, match="shut down"):
+            dev.recv(0.0)
         # the end of the pty: an empty read after readiness (Linux), or EIO
         with pytest.raises(can.CanOperationError,
                            match=f"slcan {dev.port}: (the port hung up|read failed)"):

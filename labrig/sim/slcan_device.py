@@ -123,21 +123,29 @@ class SlcanDeviceBus(can.BusABC):
         and raise :class:`can.CanOperationError` if there is none."""
         line = encode(msg)
         if not self.is_open:
+            self._check_live()
             self.tx_closed += 1
             return
         with self._tx_lock:
+            self._check_live()
             tx = self._tx
-            if tx.queued:
-                tx.flush()
-            if timeout is not None and tx.queued + len(line) > tx.limit:
-                self._wait_room(len(line), time.monotonic() + timeout)
-            tx.send(line)
+            try:
+                if tx.queued:
+                    tx.flush()
+                if timeout is not None and tx.queued + len(line) > tx.limit:
+                    self._wait_room(len(line), time.monotonic() + timeout)
+                tx.send(line)
+            except OSError as e:
+                raise can.CanOperationError(f"{self.channel_info}: write failed: {e}") from e
             self.sent += 1
 
     def inject(self, raw: bytes) -> None:
         """Bytes to the host as they are (a fault: noise on the line), after what is queued."""
-        with self._tx_lock:
-            self._tx.send(bytes(raw))
+        self._answer(bytes(raw))
+
+    def _check_live(self) -> None:
+        if self._is_shutdown:    # its descriptor is closed: the number may be another file's now
+            raise can.CanOperationError(f"{self.channel_info}: the bus is shut down")
 
     def _wait_room(self, size: int, deadline: float) -> None:
         tx = self._tx
@@ -154,33 +162,42 @@ class SlcanDeviceBus(can.BusABC):
 
     def _answer(self, data: bytes) -> None:
         with self._tx_lock:
-            self._tx.send(data)
+            self._check_live()
+            try:
+                self._tx.send(data)
+            except OSError as e:
+                raise can.CanOperationError(f"{self.channel_info}: write failed: {e}") from e
 
     # -- from the host ----------------------------------------------------------------------------
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         deadline = None if timeout is None else time.monotonic() + timeout
         rx, fd = self._rx, self.fd
+        if not rx:
+            self._check_live()
         while not rx:
-            with self._tx_lock:
-                queued = self._tx.queued
-                if queued:
-                    self._tx.flush()
-                    queued = self._tx.queued
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
-            if self.hung_up:
-                if left == 0.0:
+            try:
+                with self._tx_lock:
+                    queued = self._tx.queued
+                    if queued:
+                        self._tx.flush()
+                        queued = self._tx.queued
+                if self.hung_up:
+                    if left == 0.0:
+                        return None, False
+                    self._wait_host(left)
+                    continue
+                # select, not poll: microsecond timeouts. Writable matters only while the FIFO
+                # holds bytes (woken when the host makes room); a hang-up shows as readable.
+                r, w, _ = select.select((fd,), (fd,) if queued else (), (), left)
+                if r:
+                    self._read()
+            except OSError as e:
+                if self._is_shutdown:     # shut down by another thread meanwhile
                     return None, False
-                self._wait_host(left)
-                continue
-            # select, not poll: microsecond timeouts. Writable matters only while the FIFO holds
-            # bytes (woken when the host makes room); a hang-up shows as readable.
-            r, w, _ = select.select((fd,), (fd,) if queued else (), (), left)
-            if r:
-                self._read()
-            elif not w:
-                return None, False
-            if left == 0.0 and not rx:
+                raise can.CanOperationError(f"{self.channel_info}: {e}") from e
+            if not (r or w) or (left == 0.0 and not rx):
                 return None, False
         return rx.popleft(), False
 
