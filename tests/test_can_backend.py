@@ -264,3 +264,45 @@ def test_a_sync_the_node_misses_is_a_gap_in_seq(rig):
     with pytest.raises(DroppedSamples) as ei:
         rig.daq.read(1.0)
     assert ei.value.count == 2 and ei.value.sample.seq == first.seq + 3
+
+
+# ---- bad input ---------------------------------------------------------------------------------
+
+def test_frames_not_for_the_host_are_ignored_and_reads_go_on(rig):
+    rig.daq.open()
+    with can.Bus(interface="virtual", channel=rig.channel) as other:
+        for m in (can.Message(arbitration_id=0x123, data=b"\xff" * 8, is_extended_id=False),
+                  can.Message(arbitration_id=obj.emcy(NODE), is_remote_frame=True,
+                              is_extended_id=False),
+                  can.Message(arbitration_id=0x1ABCDEF, data=b"\1", is_extended_id=True),
+                  can.Message(arbitration_id=obj.heartbeat(9), data=b"", is_extended_id=False)):
+            other.send(m)
+        for _ in range(5):
+            rig.daq.write([0.0], 0)
+            rig.daq.read(1.0)
+
+
+@pytest.mark.parametrize("cob, data, expect", [
+    (obj.emcy(NODE), b"\x10\x32\x01", "EMCY (COB-ID 0x085) from node 5"),
+    (obj.heartbeat(NODE), b"\x05\x05", "heartbeat (COB-ID 0x705) from node 5"),
+])
+def test_a_malformed_frame_at_the_nodes_id_is_one_line(rig, cob, data, expect):
+    rig.daq.open()
+    with can.Bus(interface="virtual", channel=rig.channel) as rogue:
+        rogue.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
+        with pytest.raises(LinkProtocol) as ei:
+            rig.daq.read(1.0)
+    text = one_line(ei.value)
+    assert expect in text and data.hex() in text
+
+
+def test_the_node_ignores_garbage_and_keeps_serving(rig):
+    with can.Bus(interface="virtual", channel=rig.channel) as rogue:
+        for cob, data in ((obj.SDO_RX_BASE + NODE, b""), (obj.SDO_RX_BASE + NODE, b"\x40"),
+                          (obj.NMT, b""), (obj.NMT, b"\x01"), (obj.rpdo2(NODE), b"\1\2\3"),
+                          (obj.SYNC, b"\0" * 8)):
+            rogue.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
+        rig.daq.open()                         # the node still answers SDO and NMT
+    rig.daq.write([0.0], 0)
+    rig.daq.read(1.0)
+    assert rig.node.error is None and rig.node.ignored >= 2

@@ -389,13 +389,30 @@ class CanOpenDAQ(DAQ):
                            f"bytes ({bytes(data[:8]).hex() or 'none'}), the object map has {want}")
 
     def _other(self, msg: can.Message) -> None:
+        """A frame that is not a cyclic PDO: to canopen's consumers (heartbeat, EMCY), as its
+        MessageListener would pass it (error and remote frames are not theirs)."""
         if msg.is_error_frame:
             self.error_frames += 1
             return
         net = self._network
-        if net is not None:
-            self.other_frames += 1
-            net.notify(msg.arbitration_id, msg.data, msg.timestamp)
+        if msg.is_remote_frame or net is None:
+            return
+        cob, data = msg.arbitration_id, msg.data
+        if (cob == self._emcy and len(data) != obj.EMCY_LAYOUT.size) or (
+                cob == self._hb_node and len(data) != 1):
+            what = "EMCY" if cob == self._emcy else "heartbeat"
+            raise LinkProtocol(f"{self.name}: {what} (COB-ID 0x{cob:03X}) from node "
+                               f"{self.settings.node_id} on {self.settings.where} has "
+                               f"{len(data)} bytes ({bytes(data[:8]).hex() or 'none'}), CiA 301 "
+                               f"says {obj.EMCY_LAYOUT.size if what == 'EMCY' else 1}")
+        self.other_frames += 1
+        try:
+            net.notify(cob, data, msg.timestamp)
+        except Exception as e:  # noqa: BLE001 - a consumer's refusal is the frame's fault
+            raise LinkProtocol(f"{self.name}: frame COB-ID 0x{cob:03X} "
+                               f"({bytes(data[:8]).hex() or 'no data'}) on "
+                               f"{self.settings.where} is not what canopen expects: "
+                               f"{type(e).__name__}: {e}") from None
 
     def _check_node_alive(self, now: float) -> None:
         quiet = now - self._node_hb_at

@@ -211,7 +211,10 @@ class CanOpenNode:
         elif cob == obj.rpdo2(n) or cob == obj.rpdo1(n):
             self._rpdo(cob, data)
         elif cob == obj.SDO_RX_BASE + n:
-            self.local.sdo.on_request(cob, data, 0.0)
+            if len(data) == 8:        # CiA 301: every SDO frame has 8 bytes; others ignored
+                self.local.sdo.on_request(cob, data, 0.0)
+            else:
+                self.ignored += 1
         elif cob == obj.NMT:
             self._nmt(data)
         elif self._consumer is not None and cob == self._consumer[0]:
