@@ -3,11 +3,12 @@
 Open (CiA 301 set-up over SDO, canopen's client with its Notifier running): the bus is opened
 with python-can; 0x1000 device type and 0x1018 identity are read and checked against
 :class:`~drivers.can.settings.CanSettings`; NMT pre-operational; the four PDOs of
-:data:`drivers.can.objects.PDO_SET` written as CiA 301 §7.5.2.35–38 has it (COB-ID invalid,
-transmission type, mapping count 0, entries, count, COB-ID valid); the outputs 0x6411:01 and
-0x6200:01 zeroed; 0x1017 producer heartbeat, 0x1016:01 consumer heartbeat on the host's own,
-0x1029:01 error behaviour (pre-operational), the fail-safe values 0x6443/0x6444 (command to 0) and
-0x6206/0x6207 (every digital output low); NMT operational, awaited in the node's heartbeat.
+:data:`drivers.can.objects.PDO_SET` written the CiA 301 way (0x14xx/0x16xx/0x18xx/0x1Axx:
+COB-ID invalid, transmission type, mapping count 0, entries, count, COB-ID valid); the outputs
+0x6411:01 and 0x6200:01 zeroed; 0x1017 producer heartbeat, 0x1016:01 consumer heartbeat on the
+host's own, 0x1029:01 error behaviour (pre-operational), the fail-safe values 0x6443/0x6444
+(command to 0) and 0x6206/0x6207 (every digital output low); NMT operational, awaited in the
+node's heartbeat.
 
 Cyclic phase: canopen's Notifier is stopped and the thread that reads owns the bus (a Notifier
 hand-off costs the tick path 2-4x its CPU and adds jitter). Each ``read`` sends SYNC (the node
@@ -19,10 +20,22 @@ the contract's device watchdog. Every other frame goes to ``network.notify``, wh
 heartbeat and EMCY consumers see it.
 
 Faults: an EMCY, a node that leaves operational, or no node heartbeat for
-``settings.node_lost_s`` raise ``DeviceFault`` at the next read (WATCHDOG_TRIPPED for the lost
-heartbeat); a cyclic PDO of the wrong length raises ``LinkProtocol``; no TPDOs within the read's
-timeout raise ``ReadTimeout``. At open a node that does not answer is ``Disconnected``, one that
-is not the one the settings describe (device type, identity, an SDO abort) ``LinkProtocol``.
+``settings.node_lost_s`` put their status bits on the next sample (EMCY 0x23xx AMP_FAULT, 0x8130
+and a lost heartbeat WATCHDOG_TRIPPED — the node's consumer heartbeat is the device watchdog —,
+0x81xx/0x82xx and leaving operational COMM_ERROR, 0x3xxx SUPPLY_FAULT, others an unnamed bit),
+raised as ``DeviceFault`` whose line names the code and its meaning; with no TPDOs coming the fault
+is raised when the SYNC window closes. A SYNC whose TPDOs miss ``settings.sync_window_s`` is a lost
+sample (its seq is skipped: ``DroppedSamples``), and a TPDO still waiting at the next SYNC is a
+late one, dropped (``late_tpdos``): with no counter in SYNC, it must not pass for the next
+sample. A cyclic PDO, EMCY or heartbeat of the wrong length is ``LinkProtocol``; no TPDOs within
+the read's timeout ``ReadTimeout``; the interface failing (python-can's ``CanError``) an
+``OSError``, which the contract types as ``Disconnected``. At open a node that does not answer is
+``Disconnected``, one that is not the one the settings describe (device type, identity, an SDO
+abort) ``LinkProtocol``; each one line, nothing armed.
+
+Pacing: software-paced, lock step (``streams`` False, as the in-process sim): the loop keeps its
+own grid and the sample is taken at the SYNC its read sends; ``busy_wait`` polls the bus instead
+of blocking in ``recv``.
 
 Close: zero outputs (``DAQ.close``), NMT pre-operational, the network and bus released.
 """
@@ -273,7 +286,7 @@ class CanOpenDAQ(DAQ):
     def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if len(data) != 1:
             return                    # not a heartbeat (a boot-up carries one byte, 0)
-        state = data[0] & 0x7F        # bit 7 is the node-guarding toggle (CiA 301 §7.2.8.3.2)
+        state = data[0] & 0x7F        # bit 7 is the node-guarding toggle (CiA 301 node guarding)
         self._node_hb_at = _monotonic()
         prev, self._node_state = self._node_state, state
         if prev == obj.STATE_OPERATIONAL and state != obj.STATE_OPERATIONAL:

@@ -5,7 +5,8 @@ at open and decodes these PDOs each tick; the emulated node serves the same map 
 (``labrig_io401.eds``, :data:`EDS_PATH`), and ``tests/drivers/test_can_objects.py`` checks the
 two agree.
 
-Mapping entries are coded as CiA 301 §7.4.8.2 has them: ``index << 16 | subindex << 8 | bits``.
+Mapping entries (0x16xx/0x1Axx) are coded as CiA 301 has them:
+``index << 16 | subindex << 8 | bits``.
 """
 
 from __future__ import annotations
@@ -58,14 +59,14 @@ SDO_TX_BASE, SDO_RX_BASE = 0x580, 0x600
 HEARTBEAT_BASE = 0x700
 COB_ID_INVALID = 0x80000000     # bit 31 of a PDO's COB-ID: the PDO does not exist (disabled)
 
-# NMT commands (CiA 301 §7.2.8.3.1) and the states a heartbeat reports (§7.2.8.3.2.1)
+# NMT commands (CiA 301, COB-ID 0) and the states a heartbeat reports (COB-ID 0x700 + id)
 NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL = 0x01, 0x02, 0x80
 NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 0x81, 0x82
 STATE_BOOTUP, STATE_STOPPED, STATE_OPERATIONAL, STATE_PRE_OPERATIONAL = 0x00, 0x04, 0x05, 0x7F
 STATE_NAMES = {STATE_BOOTUP: "boot-up", STATE_STOPPED: "stopped",
                STATE_OPERATIONAL: "operational", STATE_PRE_OPERATIONAL: "pre-operational"}
 
-# Transmission types (CiA 301 §7.5.2.35): 1 = on every SYNC, 255 = on reception / event
+# Transmission types (CiA 301, 0x14xx/0x18xx:02): 1 = on every SYNC, 255 = on reception / event
 TRANS_SYNC_EVERY = 1
 TRANS_EVENT = 255
 ERROR_BEHAVIOUR_PRE_OPERATIONAL = 0
@@ -108,14 +109,15 @@ def heartbeat(node_id: int) -> int:
 
 
 def consumer_heartbeat(producer_id: int, time_ms: int) -> int:
-    """0x1016 entry (CiA 301 §7.5.2.19): the producer's node id in bits 16-23, ms in 0-15."""
+    """0x1016 entry (CiA 301 consumer heartbeat time): the producer's node id in bits 16-23,
+    the time in ms in bits 0-15."""
     if type(time_ms) is not int or not 1 <= time_ms <= 0xFFFF:
         raise ValueError(f"consumer heartbeat time must be 1..65535 ms, got {time_ms!r}")
     return (_check_node(producer_id) << 16) | time_ms
 
 
 def map_entry(index: int, subindex: int, bits: int) -> int:
-    """A PDO mapping entry (CiA 301 §7.4.8.2): ``index << 16 | subindex << 8 | bits``."""
+    """A PDO mapping entry (CiA 301, 0x16xx/0x1Axx): ``index << 16 | subindex << 8 | bits``."""
     return (index << 16) | (subindex << 8) | bits
 
 
@@ -132,7 +134,7 @@ PDO_SET = (
     ("RPDO2", RPDO_COMM + 1, RPDO_MAP + 1, RPDO2_BASE, TRANS_EVENT, RPDO2_MAP),
 )
 
-# The cyclic PDOs' payloads (little-endian, CiA 301 §7.1), compiled once for the tick path.
+# The cyclic PDOs' payloads (CiA 301: little-endian), compiled once for the tick path.
 TPDO1_LAYOUT = struct.Struct("<B")          # 0x6000:01
 TPDO2_LAYOUT = struct.Struct("<4h")         # 0x6401:01..04
 RPDO1_LAYOUT = struct.Struct("<B")          # 0x6200:01
@@ -141,7 +143,7 @@ EMCY_LAYOUT = struct.Struct("<HB5s")        # error code, error register (0x1001
 HEARTBEAT_LAYOUT = struct.Struct("<B")      # NMT state
 INT16_MIN, INT16_MAX = -0x8000, 0x7FFF
 
-# EMCY error codes the node sends (CiA 301 Table 21, CiA 401 §5).
+# EMCY error codes the node sends (CiA 301's error code classes; canopen's EmcyError names them).
 EMCY_NO_ERROR = 0x0000
 EMCY_HEARTBEAT = 0x8130         # life guard / heartbeat error
 EMCY_GENERIC = 0x1000

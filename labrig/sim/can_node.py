@@ -5,7 +5,7 @@ dictionary of ``drivers/can/labrig_io401.eds`` behind canopen's SDO server (a ``
 NMT and heartbeat are this node's own, as canopen's LocalNode has no SYNC consumer and produces
 its heartbeat from a periodic-send thread), and one thread that owns the bus:
 
-* NMT (CiA 301 §7.2.8.3.1): start, stop, enter pre-operational, reset node (the dictionary back
+* NMT (CiA 301, COB-ID 0): start, stop, enter pre-operational, reset node (the dictionary back
   to its defaults), reset communication (0x1000-0x1FFF back); a boot-up message after each reset;
 * SYNC: when operational, the inputs sampled (one ``RigSim`` sample: a virtual-time sim advances
   one sample period per SYNC, in lock step with its host) and sent as TPDO1 (0x6000:01) and TPDO2
@@ -330,8 +330,8 @@ class CanOpenNode:
         self.local.data_store.setdefault(obj.ERROR_REGISTER, {})[0] = bytes((value,))
 
     def _heartbeat_event(self) -> None:
-        """The host's heartbeat is overdue (CiA 301 §7.2.8.2.2.3): EMCY, error behaviour, the
-        fail-safe outputs; monitoring waits for the host's next heartbeat."""
+        """The host's heartbeat is overdue (CiA 301 heartbeat consumer, 0x1016): EMCY, error
+        behaviour, the fail-safe outputs; monitoring waits for the host's next heartbeat."""
         self.heartbeat_events += 1
         self._host_seen = None
         self._emcy(obj.EMCY_HEARTBEAT)
@@ -366,7 +366,7 @@ class CanOpenNode:
 
     def _boot(self) -> None:
         self.state = obj.STATE_BOOTUP
-        self._send(obj.heartbeat(self.node_id), b"\0")      # boot-up (CiA 301 §7.2.8.3.2.2)
+        self._send(obj.heartbeat(self.node_id), b"\0")      # boot-up (CiA 301: state 0)
         self.state = obj.STATE_PRE_OPERATIONAL
         self._host_seen = None
         self._configure()
