@@ -267,6 +267,7 @@ class CanOpenNode:
             return
         counts = np.rint((s.ai - self._ai_offset[:self._n_ai]) / self._ai_scale[:self._n_ai])
         ai = [obj.clamp16(int(c)) for c in counts.tolist()] + [0] * (obj.N_AI - self._n_ai)
+        self.last_sample = s          # before the TPDOs leave: a host that has them sees it
         c1, c2 = self._tpdo_cobs
         if c1 is not None:
             self._send(c1, obj.TPDO1_LAYOUT.pack(s.di & 0xFF))
@@ -274,7 +275,6 @@ class CanOpenNode:
             bad, self._tpdo2_data = self._tpdo2_data, None
             self._send(c2, obj.TPDO2_LAYOUT.pack(*ai) if bad is None else bad)
         self.syncs += 1
-        self.last_sample = s
         self._report_status(int(s.status))
 
     def _rpdo(self, cob: int, data: bytearray) -> None:
