@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 DRIVERS = Path(__file__).resolve().parents[2] / "drivers"
-ALLOWED = {"numpy", "drivers", "can", "serial"}  # python-can / pyserial for the backends, later
+ALLOWED = {"numpy", "drivers", "can", "canopen", "serial"}  # python-can, canopen, pyserial
 
 
 def _top_level_imports(path: Path) -> set[str]:
