@@ -27,6 +27,7 @@ Run: python -P benchmarks/slcan.py [--frames 10000] [--cycles 3000] [--rounds 2]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import struct
@@ -94,25 +95,20 @@ def device(fd: int, n: int, mode: str) -> None:
         dev.shutdown()
 
 
-def run_one(cls: type, n: int, mode: str) -> dict:
+@contextlib.contextmanager
+def host_on_child_device(cls: type, frames: int, mode: str):
+    """A host bus of ``cls`` on a new pty whose device side is a child process in ``mode``; the
+    host shut down, the child waited for (killed if it hangs) and the pty closed on the way out."""
     master, slave, port = open_pty()
     try:
         proc = subprocess.Popen([sys.executable, "-P", __file__, "--device-fd", str(master),
-                                 "--frames", str(n), "--mode", mode], pass_fds=(master,))
+                                 "--frames", str(frames), "--mode", mode], pass_fds=(master,))
     finally:
         os.close(master)
     try:
         host = cls(port, bitrate=1_000_000, sleep_after_open=0)
         try:
-            got = []
-            m = host.recv(WAIT_S)
-            t0, c0 = time.perf_counter(), own_cpu_s()
-            while m is not None:
-                got.append(struct.unpack_from("<H", m.data)[0])
-                if len(got) == n:
-                    break
-                m = host.recv(WAIT_S)
-            t1, c1 = time.perf_counter(), own_cpu_s()
+            yield host
         finally:
             host.shutdown()
         proc.wait(WAIT_S)
@@ -121,6 +117,19 @@ def run_one(cls: type, n: int, mode: str) -> dict:
             proc.kill()
             proc.wait()
         os.close(slave)
+
+
+def run_one(cls: type, n: int, mode: str) -> dict:
+    got = []
+    with host_on_child_device(cls, n, mode) as host:
+        m = host.recv(WAIT_S)
+        t0, c0 = time.perf_counter(), own_cpu_s()
+        while m is not None:
+            got.append(struct.unpack_from("<H", m.data)[0])
+            if len(got) == n:
+                break
+            m = host.recv(WAIT_S)
+        t1, c1 = time.perf_counter(), own_cpu_s()
     span = max(len(got) - 1, 1)
     return {"frames": len(got),
             "complete": got == [i & 0xFFFF for i in range(n)],
@@ -130,43 +139,27 @@ def run_one(cls: type, n: int, mode: str) -> dict:
 
 
 def run_cycles(cls: type, n: int) -> dict:
-    master, slave, port = open_pty()
-    try:
-        proc = subprocess.Popen([sys.executable, "-P", __file__, "--device-fd", str(master),
-                                 "--frames", "2", "--mode", "cycle"], pass_fds=(master,))
-    finally:
-        os.close(master)
-    try:
-        host = cls(port, bitrate=1_000_000, sleep_after_open=0)
-        try:
-            lat = []
-            clock = time.perf_counter
-            t0 = c0 = 0.0
-            for k in range(WARM_CYCLES + n):
-                if k == WARM_CYCLES:
-                    t0, c0 = clock(), own_cpu_s()
-                ts = clock()
-                host.send(SYNC)
-                seen = 0
-                while seen != 3:
-                    m = host.recv(WAIT_S)
-                    if m is None:
-                        raise SystemExit(f"{cls.__name__}: no TPDO within {WAIT_S:g} s")
-                    if m.arbitration_id == TPDO1.arbitration_id:
-                        seen |= 1
-                    elif m.arbitration_id == TPDO2.arbitration_id:
-                        seen |= 2
-                        lat.append(clock() - ts)
-                host.send(RPDO2)
-            t1, c1 = clock(), own_cpu_s()
-        finally:
-            host.shutdown()
-        proc.wait(WAIT_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        os.close(slave)
+    lat = []
+    clock = time.perf_counter
+    t0 = c0 = 0.0
+    with host_on_child_device(cls, 2, "cycle") as host:
+        for k in range(WARM_CYCLES + n):
+            if k == WARM_CYCLES:
+                t0, c0 = clock(), own_cpu_s()
+            ts = clock()
+            host.send(SYNC)
+            seen = 0
+            while seen != 3:
+                m = host.recv(WAIT_S)
+                if m is None:
+                    raise SystemExit(f"{cls.__name__}: no TPDO within {WAIT_S:g} s")
+                if m.arbitration_id == TPDO1.arbitration_id:
+                    seen |= 1
+                elif m.arbitration_id == TPDO2.arbitration_id:
+                    seen |= 2
+                    lat.append(clock() - ts)
+            host.send(RPDO2)
+        t1, c1 = clock(), own_cpu_s()
     lat_us = sorted(x * 1e6 for x in lat[WARM_CYCLES:])
     return {"cycles_per_s": round(n / (t1 - t0)),
             "host_cpu_us_per_cycle": round((c1 - c0) / n * 1e6, 1),

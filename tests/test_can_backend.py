@@ -65,10 +65,8 @@ class Rig:
 @pytest.fixture
 def rig():
     r = Rig()
-    try:
-        yield r
-    finally:
-        r.stop()
+    yield r
+    r.stop()            # pytest runs a fixture's teardown whether or not the test passed
 
 
 def eventually(what, timeout: float = 5.0):

@@ -216,29 +216,29 @@ def test_encode_decode_refuse_what_slcan_cannot_carry():
 
 # -- frames both ways ------------------------------------------------------------------------------
 
+def _sent_arrive_bit_exact(sender, receiver) -> None:
+    """Every frame of ``frames_to_check`` sent by ``sender`` arrives at ``receiver``, bit for
+    bit and in order, and nothing else."""
+    frames = frames_to_check()
+    for m in frames:
+        sender.send(m)
+    for m in frames:
+        got, want = same_frame(receiver.recv(RECV_S), m)
+        assert got == want
+    assert receiver.recv(0.02) is None
+
+
 @pytest.mark.parametrize("host_cls", HOSTS.values(), ids=HOSTS.keys())
 def test_frames_host_to_device_bit_exact(host_cls):
-    frames = frames_to_check()
     with link(host_cls) as (host, dev):
-        for m in frames:
-            host.send(m)
-        for m in frames:
-            got, want = same_frame(dev.recv(RECV_S), m)
-            assert got == want
-        assert dev.recv(0.02) is None
-        assert dev.received == len(frames) and dev.garbage == dev.refused == 0
+        _sent_arrive_bit_exact(host, dev)
+        assert dev.received == len(frames_to_check()) and dev.garbage == dev.refused == 0
 
 
 @pytest.mark.parametrize("host_cls", HOSTS.values(), ids=HOSTS.keys())
 def test_frames_device_to_host_bit_exact(host_cls):
-    frames = frames_to_check()
     with link(host_cls) as (host, dev):
-        for m in frames:
-            dev.send(m)
-        for m in frames:
-            got, want = same_frame(host.recv(RECV_S), m)
-            assert got == want
-        assert host.recv(0.02) is None
+        _sent_arrive_bit_exact(dev, host)
         assert dev.tx_dropped == 0
 
 

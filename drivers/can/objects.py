@@ -12,6 +12,7 @@ Mapping entries (0x16xx/0x1Axx) are coded as CiA 301 has them:
 from __future__ import annotations
 
 import struct
+from functools import partial
 from pathlib import Path
 
 EDS_PATH = Path(__file__).with_name("labrig_io401.eds")
@@ -78,34 +79,21 @@ def _check_node(node_id: int) -> int:
     return node_id
 
 
-def tpdo1(node_id: int) -> int:
-    """COB-ID of TPDO1 (digital inputs) of node ``node_id``."""
-    return TPDO1_BASE + _check_node(node_id)
+def cob_id(base: int, node_id: int) -> int:
+    """The COB-ID of one of node ``node_id``'s objects: its function code's ``base`` + the id
+    (CiA 301's pre-defined connection set)."""
+    return base + _check_node(node_id)
 
 
-def tpdo2(node_id: int) -> int:
-    """COB-ID of TPDO2 (analog inputs)."""
-    return TPDO2_BASE + _check_node(node_id)
-
-
-def rpdo1(node_id: int) -> int:
-    """COB-ID of RPDO1 (digital outputs)."""
-    return RPDO1_BASE + _check_node(node_id)
-
-
-def rpdo2(node_id: int) -> int:
-    """COB-ID of RPDO2 (analog output)."""
-    return RPDO2_BASE + _check_node(node_id)
-
-
-def emcy(node_id: int) -> int:
-    """COB-ID of the node's EMCY (0x1014 default)."""
-    return EMCY_BASE + _check_node(node_id)
-
-
-def heartbeat(node_id: int) -> int:
-    """COB-ID of a heartbeat produced by ``node_id`` (also the host's own, by its id)."""
-    return HEARTBEAT_BASE + _check_node(node_id)
+# The node's COB-IDs by object: TPDO1 (digital inputs), TPDO2 (analog inputs), RPDO1 (digital
+# outputs), RPDO2 (analog output), EMCY (0x1014's default), and a heartbeat produced by an id
+# (the node's, or the host's own).
+tpdo1 = partial(cob_id, TPDO1_BASE)
+tpdo2 = partial(cob_id, TPDO2_BASE)
+rpdo1 = partial(cob_id, RPDO1_BASE)
+rpdo2 = partial(cob_id, RPDO2_BASE)
+emcy = partial(cob_id, EMCY_BASE)
+heartbeat = partial(cob_id, HEARTBEAT_BASE)
 
 
 def consumer_heartbeat(producer_id: int, time_ms: int) -> int:
