@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"labrig slew: --overrun-limit must be >= 1, got {args.overrun_limit}")
     if args.deg is not None and not np.isfinite(args.deg):
         raise BadInput(f"labrig slew: --deg must be a finite angle, got {args.deg}")
-    spin_seconds(args.spin)              # checked before anything is built
+    spin_s = spin_seconds(args.spin)     # checked before anything is built
     cfg = config.load(args.rig)
     if args.time is not None:
         if args.time <= cfg.controller.terminal_freeze:
@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     rig = build_rig(cfg, args.backend, seed=args.seed, max_sample_age=None, realtime=not in_process,
                     sample_rate=args.rate, options=options, device_cpus=device_cpus)
     try:
-        return _slew_on(rig, cfg, args)
+        return _slew_on(rig, cfg, args, spin_s)
     finally:
         rig.release()
 
@@ -148,7 +148,7 @@ def _check_environment(args: argparse.Namespace) -> None:
     check_sink(args.rerun, who="labrig slew: --rerun")
 
 
-def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace) -> int:
+def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace, spin_s: float | None) -> int:
     from pathlib import Path
 
     from labrig.calibrations import apply_calibration, slew_calibration
@@ -157,8 +157,6 @@ def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace) -> int:
     from labrig.live import build_stream, sink_kind
     from labrig.loop import SlewLoop, SlewOptions
     from labrig.report.slew import format_slew, slew_json
-
-    spin_s = spin_seconds(args.spin)
 
     # --calibration FILE, or the newest valid one (a device asked first which rig it serves).
     cal, cal_warning = slew_calibration(rig, args.calibration, args.port)
