@@ -17,26 +17,23 @@ def given(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def check_options(command: str, backend: str, values: dict[str, Any]) -> None:
-    """Each option given (not None) must be one ``backend`` takes; ``--port`` must be a terminal
+    """Each option given (not None) must be one ``backend`` takes, and ``--port`` a terminal
     device (:func:`check_port`). BadInput, one line, before anything is built."""
     for dest, value in values.items():
-        if dest == "port":
-            check_port(command, backend, value)
-        elif value is not None and not takes(backend, dest):
+        if value is not None and not takes(backend, dest):
             raise BadInput(f"{command}: {OPTIONS[dest].flag} is for --backend {_takers(dest)}, "
                            f"not {backend}")
+    check_port(command, values.get("port"))
 
 
 def _takers(dest: str) -> str:
     return " or ".join(b.name for b in REGISTRY.values() if dest in b.takes)
 
 
-def check_port(command: str, backend: str, port: str | None) -> None:
-    """``--port`` as bad input (one line, exit 2) before anything is built: given for a backend
-    that takes none, missing, or not a terminal device. pyserial URLs (``socket://``,
-    ``rfc2217://``) pass; no port for a backend that needs one is its module's to refuse."""
-    if port is not None and not takes(backend, "port"):
-        raise BadInput(f"{command}: --port is for --backend {_takers('port')}, not {backend}")
+def check_port(command: str, port: str | None) -> None:
+    """A given ``--port`` that is missing or not a terminal device, as bad input (one line,
+    exit 2) before anything is built. pyserial URLs (``socket://``, ``rfc2217://``) pass; no port
+    for a backend that needs one is its module's to refuse."""
     if not port or "://" in port:
         return
     if not os.path.exists(port):
