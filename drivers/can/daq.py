@@ -385,21 +385,31 @@ class CanOpenDAQ(DAQ):
     def _drain_late(self) -> None:
         """Before a SYNC: a TPDO still waiting answered an earlier SYNC after its window (or
         twice); it must not pass for the next one's. Other frames go to canopen."""
-        recv = self._live_bus().recv
+        tpdo1s, tpdo2s = self._drain(self._live_bus())
+        self.late_tpdos += tpdo1s + tpdo2s
+
+    def _drain(self, bus: can.BusABC) -> tuple[int, int]:
+        """Receive what has arrived without waiting: the TPDO1s and TPDO2s counted and dropped,
+        every other frame to canopen (:meth:`_other`)."""
+        recv = bus.recv
+        tpdo1s = tpdo2s = 0
         while True:
             msg = recv(0.0)
             if msg is None:
-                return
+                return tpdo1s, tpdo2s
             cob = msg.arbitration_id
-            if cob == self._tpdo2 or cob == self._tpdo1:
-                self.late_tpdos += 1
+            if cob == self._tpdo2:
+                tpdo2s += 1
+            elif cob == self._tpdo1:
+                tpdo1s += 1
             else:
                 self._other(msg)
 
-    def _wrong_length(self, label: str, cob: int, data: bytearray, want: int) -> None:
+    def _wrong_length(self, label: str, cob: int, data: bytearray, want: int,
+                      rule: str = "the object map has") -> None:
         raise LinkProtocol(f"{self.name}: {label} (COB-ID 0x{cob:03X}) from node "
                            f"{self.settings.node_id} on {self.settings.where} has {len(data)} "
-                           f"bytes ({bytes(data[:8]).hex() or 'none'}), the object map has {want}")
+                           f"bytes ({bytes(data[:8]).hex() or 'none'}), {rule} {want}")
 
     def _other(self, msg: can.Message) -> None:
         """A frame that is not a cyclic PDO: to canopen's consumers (heartbeat, EMCY), as its
@@ -413,11 +423,9 @@ class CanOpenDAQ(DAQ):
         cob, data = msg.arbitration_id, msg.data
         if (cob == self._emcy and len(data) != obj.EMCY_LAYOUT.size) or (
                 cob == self._hb_node and len(data) != 1):
-            what = "EMCY" if cob == self._emcy else "heartbeat"
-            raise LinkProtocol(f"{self.name}: {what} (COB-ID 0x{cob:03X}) from node "
-                               f"{self.settings.node_id} on {self.settings.where} has "
-                               f"{len(data)} bytes ({bytes(data[:8]).hex() or 'none'}), CiA 301 "
-                               f"says {obj.EMCY_LAYOUT.size if what == 'EMCY' else 1}")
+            emcy = cob == self._emcy
+            self._wrong_length("EMCY" if emcy else "heartbeat", cob, data,
+                               obj.EMCY_LAYOUT.size if emcy else 1, rule="CiA 301 says")
         self.other_frames += 1
         try:
             net.notify(cob, data, msg.timestamp)
@@ -456,16 +464,7 @@ class CanOpenDAQ(DAQ):
         every other frame goes to canopen as in a read."""
         if self._bus is None or self._network is None or self._network.notifier is not None:
             return 0
-        dropped = 0
-        while True:
-            msg = self._bus.recv(0.0)
-            if msg is None:
-                return dropped
-            cob = msg.arbitration_id
-            if cob == self._tpdo2:
-                dropped += 1
-            elif cob != self._tpdo1:
-                self._other(msg)
+        return self._drain(self._bus)[1]
 
     def _write(self, ao_volts: np.ndarray, do: int) -> None:
         try:
