@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from labrig.config.can import Can
 from labrig.config.schema import build, spec, to_dict
 from labrig.errors import ConfigError
 from labrig.formats import safe_yaml
@@ -362,6 +363,7 @@ class RigConfig:
     paper: Paper = field(default_factory=Paper)
     calibration: Calibration = field(default_factory=Calibration)
     bias_removal: BiasRemoval = field(default_factory=BiasRemoval)
+    can: Can = field(default_factory=Can)
     sim: dict = spec({}, doc="simulated-rig options (validated by labrig.sim)")
     source: str = field(default="<memory>", metadata={"doc": "file path"})
 
@@ -429,6 +431,11 @@ class RigConfig:
             raise ConfigError(src, "controller.terminal_freeze",
                               "must be shorter than controller.slew_time "
                               f"({self.controller.slew_time:g} s)", self.controller.terminal_freeze)
+        if not self.can.host_heartbeat < self.wiring.watchdog:
+            raise ConfigError(src, "can.host_heartbeat",
+                              f"must be shorter than wiring.watchdog ({self.wiring.watchdog:g} s, "
+                              "the node's consumer heartbeat time): the node would trip on a live "
+                              "host", self.can.host_heartbeat)
         lim = self.limits
         target = self.controller.slew_angle
         if not lim.soft_angle[0] <= target <= lim.soft_angle[1]:
