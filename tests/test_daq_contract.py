@@ -9,7 +9,10 @@ Backends (the ``backend`` fixture, one harness each):
               (``labrig.sim.emulator.DeviceEmulator``, a real-time RigSim) served from a thread,
               so that the test sees what the device puts out;
 * ``can``     ``drivers.can.CanOpenDAQ`` on python-can's virtual bus, the device being the emulated
-              CiA 401 node (``labrig.sim.can_node.CanOpenNode``) served from a thread.
+              CiA 401 node (``labrig.sim.can_node.CanOpenNode``) served from a thread;
+* ``can-slcan`` the same DAQ on ``drivers.can.slcan.FastSlcanBus`` over a pty, the node on the
+              adapter's side (``labrig.sim.slcan_device.SlcanDeviceBus``) in a thread: the path of
+              a USB SLCAN adapter (the frames as Lawicel lines through the kernel's tty layer).
 
 A harness arranges a situation (a sample with status bits, a gap, a repeat, a lost link, silence,
 no keep-alive) the way its backend can; the tests assert the contract's answer, the same for all.
@@ -31,6 +34,7 @@ import numpy as np
 import pytest
 
 from drivers.can import CanOpenDAQ, CanSettings
+from drivers.can.slcan import FastSlcanBus
 from drivers.daq import (
     DAQ,
     DeviceFault,
@@ -48,6 +52,7 @@ from labrig import config
 from labrig.sim import Fault, RigSim
 from labrig.sim.can_node import CanOpenNode
 from labrig.sim.emulator import DeviceEmulator, open_pty
+from labrig.sim.slcan_device import SlcanDeviceBus
 
 from fake_daq import FakeDAQ
 
@@ -276,14 +281,18 @@ class CanHarness(SimHarness):
 
     def __init__(self) -> None:
         self.channel = f"labrig-contract-{uuid.uuid4().hex}"
+        self._start(can.Bus(interface="virtual", channel=self.channel), "virtual", None)
+
+    def _start(self, node_bus: can.BusABC, interface: str, bus_factory) -> None:
         self.sim = RigSim(_rig(), name="CAN node rig")
-        self.node = CanOpenNode(self.sim, can.Bus(interface="virtual", channel=self.channel),
-                                node_id=5, ai_scale=(self.SCALE,) * 4, ao_scale=self.SCALE)
+        self.node = CanOpenNode(self.sim, node_bus, node_id=5, ai_scale=(self.SCALE,) * 4,
+                                ao_scale=self.SCALE)
         self.node.start()
         self.daq = CanOpenDAQ(CanSettings(
-            interface="virtual", channel=self.channel, node_id=5, host_heartbeat_s=0.02,
+            interface=interface, channel=self.channel, node_id=5, host_heartbeat_s=0.02,
             node_heartbeat_s=0.05, consumer_timeout_s=WATCHDOG_S, sync_window_s=0.05,
-            ai_scale=(self.SCALE,) * 4, ao_scale=self.SCALE), name="can rig")
+            ai_scale=(self.SCALE,) * 4, ao_scale=self.SCALE), name="can rig",
+            bus_factory=bus_factory)
 
     settled = SerialHarness.settled
 
@@ -319,7 +328,29 @@ class CanHarness(SimHarness):
                 self.node.error
 
 
-HARNESSES = {h.name: h for h in (FakeHarness, SimHarness, SerialHarness, CanHarness)}
+class CanSlcanHarness(CanHarness):
+    """``CanOpenDAQ`` on ``FastSlcanBus`` across a pty, as on a USB SLCAN adapter; the node (as in
+    ``can``) on ``SlcanDeviceBus``, the pty's master, from its thread. Each open is a new host bus
+    on the same pty (python-can's open sequence; the device answers it). The link is lost as on
+    the serial backend: the device goes, its side of the pty closed (the host's read sees EIO)."""
+
+    name = "can-slcan"
+
+    def __init__(self) -> None:
+        dev = SlcanDeviceBus.on_new_pty()    # the node owns it: node.stop() shuts it down
+        self.channel = dev.port
+        try:
+            self._start(dev, "slcan",
+                        lambda: FastSlcanBus(dev.port, bitrate=1_000_000, sleep_after_open=0))
+        except BaseException:
+            dev.shutdown()
+            raise
+
+    def lose_link(self):
+        self.node.stop()                     # the adapter's end of the pty closed
+
+HARNESSES = {h.name: h for h in (FakeHarness, SimHarness, SerialHarness, CanHarness,
+                                   CanSlcanHarness)}
 
 
 @pytest.fixture(params=list(HARNESSES))
@@ -542,7 +573,8 @@ def test_read_returns_validated_consecutive_samples(backend):
     assert got[-1].t <= daq.now() + 0.05         # on the DAQ's own timebase
 
 
-@only("fake", "serial", why="the sim in virtual time takes a sample whenever it is read")
+@only("fake", "serial", "can", "can-slcan",
+      why="the sim in virtual time takes a sample whenever it is read")
 def test_read_timeout_is_a_stale_sample(backend):
     streaming(backend)
     backend.silence()
