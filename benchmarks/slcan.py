@@ -96,27 +96,42 @@ def device(fd: int, n: int, mode: str) -> None:
 
 
 @contextlib.contextmanager
-def host_on_child_device(cls: type, frames: int, mode: str):
-    """A host bus of ``cls`` on a new pty whose device side is a child process in ``mode``; the
-    host shut down, the child waited for (killed if it hangs) and the pty closed on the way out."""
+def child_on_pty(script: str, args: list[str], *, cpus: set[int] | None = None, **popen_kw):
+    """A child ``python -P script --device-fd FD *args`` serving the master of a new pty; yields
+    (the slave's path, the child). The parent holds the slave for as long as the child runs (a pty
+    whose slave has no holder hangs up); on the way out the child is waited for (killed if it
+    hangs) and the slave closed. ``cpus``: the CPUs the child may run on (None: any)."""
     master, slave, port = open_pty()
     try:
-        proc = subprocess.Popen([sys.executable, "-P", __file__, "--device-fd", str(master),
-                                 "--frames", str(frames), "--mode", mode], pass_fds=(master,))
+        proc = subprocess.Popen([sys.executable, "-P", script, "--device-fd", str(master), *args],
+                                pass_fds=(master,),
+                                preexec_fn=None if cpus is None
+                                else (lambda: os.sched_setaffinity(0, cpus)), **popen_kw)
+    except BaseException:
+        os.close(slave)
+        raise
     finally:
         os.close(master)
     try:
-        host = cls(port, bitrate=1_000_000, sleep_after_open=0)
-        try:
-            yield host
-        finally:
-            host.shutdown()
+        yield port, proc
         proc.wait(WAIT_S)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
         os.close(slave)
+
+
+@contextlib.contextmanager
+def host_on_child_device(cls: type, frames: int, mode: str):
+    """A host bus of ``cls`` on a new pty whose device side is a child process in ``mode``; the
+    host shut down, the child waited for (killed if it hangs) and the pty closed on the way out."""
+    with child_on_pty(__file__, ["--frames", str(frames), "--mode", mode]) as (port, _):
+        host = cls(port, bitrate=1_000_000, sleep_after_open=0)
+        try:
+            yield host
+        finally:
+            host.shutdown()
 
 
 def run_one(cls: type, n: int, mode: str) -> dict:
