@@ -38,13 +38,19 @@ own grid and the sample is taken at the SYNC its read sends; ``busy_wait`` polls
 of blocking in ``recv``.
 
 Close: zero outputs (``DAQ.close``), NMT pre-operational, the network and bus released.
+
+Identity (``info``, read at open): the node's name from 0x1018, and whether it is labrig's emulator
+(0x2F00:01 holds ``objects.EMULATOR_MAGIC``; a real module answers abort 0x06020000: no such
+object) and which rig it serves (0x2F00:02). Only an emulator takes :meth:`CanOpenDAQ.fixture`.
 """
 
 from __future__ import annotations
 
 import math
+import queue
 import struct
 import time
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -69,6 +75,32 @@ _HOST_STATE = bytes((obj.STATE_OPERATIONAL,))  # a host heartbeat reports the ho
 
 class _NoError(Exception):
     """Stands for ``can.CanError`` before python-can is imported (nothing raises it)."""
+
+
+class _NoAnswer(Exception):
+    """No SDO response by the fixture's deadline (not canopen's SdoCommunicationError: that one
+    makes its client send an abort and log it at error level)."""
+
+
+RIG_NAME_MAX = 200              # characters of 0x2F00:02 kept (a node's string is unbounded)
+
+
+@dataclass(frozen=True)
+class NodeInfo:
+    """Who the node is, read over SDO at open (what ``calibrations.schema.device_record`` reads).
+
+    name:       ``CANopen node N vendor 0x... product 0x...`` (0x1018:01/:02)
+    rig:        the rig an emulator serves (0x2F00:02); "" on a real node
+    emulated:   labrig's emulated node (0x2F00:01 holds its mark)
+    version:    the object map the host configured it with (``objects.OBJECT_MAP_VERSION``)
+    """
+
+    name: str
+    rig: str
+    emulated: bool
+    version: int
+    vendor_id: int
+    product_code: int | None
 
 
 class CanOpenDAQ(DAQ):
@@ -111,8 +143,14 @@ class CanOpenDAQ(DAQ):
         self.late_tpdos = 0          # TPDOs that came after their SYNC's window, dropped
         self.other_frames = 0        # frames forwarded to canopen during the cyclic phase
         self.error_frames = 0        # error frames the interface reported (not all report them)
+        self.info: NodeInfo | None = None
 
     # ---- the contract's properties -----------------------------------------------------------
+
+    @property
+    def port_name(self) -> str:
+        """The bus and node, for messages (``settings.where``)."""
+        return self.settings.where
 
     @property
     def node_state(self) -> int | None:
@@ -122,6 +160,7 @@ class CanOpenDAQ(DAQ):
     # ---- open: set-up over SDO -----------------------------------------------------------------
 
     def _open(self) -> None:
+        self.info = None
         self._fault = None
         self._node_state = None
         self._node_hb_at = -math.inf
@@ -186,6 +225,7 @@ class CanOpenDAQ(DAQ):
                 raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where}: identity "
                                    f"0x1018:{sub:02X} ({what}) is {got:#010x}, the settings "
                                    f"expect {want:#010x}")
+        self.info = self._identify()
         self._nmt(obj.NMT_PRE_OPERATIONAL)
         for label, comm, mapping, base, trans, entries in obj.PDO_SET:
             cob = base + s.node_id
@@ -223,6 +263,126 @@ class CanOpenDAQ(DAQ):
         notifier, net.notifier = net.notifier, None
         if notifier is not None:
             notifier.stop(1.0)
+
+    def _identify(self) -> NodeInfo:
+        """:class:`NodeInfo` over SDO: 0x1018:01 (mandatory in CiA 301) and :02 (optional: an
+        abort leaves it unknown), then 0x2F00, which only labrig's emulator has."""
+        import canopen
+
+        assert self._node is not None
+        s = self.settings
+        vendor = self._upload(obj.IDENTITY, 1, "identity 0x1018:01 (vendor id)")
+        try:
+            product: int | None = self._upload(obj.IDENTITY, 2, "identity 0x1018:02 (product code)")
+        except LinkProtocol:
+            product = None
+        name = (f"CANopen node {s.node_id} vendor 0x{vendor:08x} "
+                + ("no product code" if product is None else f"product 0x{product:08x}"))
+        what = "the emulator's mark 0x2F00:01"
+        try:
+            mark = self._node.sdo.upload(obj.EMULATOR, obj.EMULATOR_FLAG)
+        except canopen.SdoAbortedError as e:
+            if e.code in (obj.ABORT_NOT_IN_OD, obj.ABORT_NO_SUBINDEX):
+                # A real module: it has no such object (or a vendor object there without :01).
+                return NodeInfo(name, "", False, obj.OBJECT_MAP_VERSION, vendor, product)
+            raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where} aborted reading "
+                               f"{what}: SDO abort {e}") from None
+        except canopen.SdoCommunicationError as e:
+            raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where} did not answer "
+                               f"reading {what}: {e}") from None
+        if mark != _U32.pack(obj.EMULATOR_MAGIC):
+            # A vendor's own object at 0x2F00: hardware, whose 0x2F01 must never be written.
+            return NodeInfo(name, "", False, obj.OBJECT_MAP_VERSION, vendor, product)
+        try:
+            raw = self._node.sdo.upload(obj.EMULATOR, obj.EMULATOR_RIG)
+        except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as e:
+            raise LinkProtocol(f"{self.name}: emulated node {s.node_id} on {s.where}: reading "
+                               f"the rig it serves (0x2F00:02) failed: {e}") from None
+        rig = raw.decode("utf-8", errors="replace")[:RIG_NAME_MAX]
+        return NodeInfo(name, rig, True, obj.OBJECT_MAP_VERSION, vendor, product)
+
+    # ---- the emulator's calibration fixture ----------------------------------------------------
+
+    def fixture(self, op: str, value: float = 0.0, direction: int = 0,
+                timeout: float = 1.0) -> int:
+        """Put an emulated node's rig at a known calibration point (0x2F01 over SDO: op, value,
+        direction, then the go, which the node applies before it confirms) and return the seq of
+        the first sample taken under the new state (the next read's).
+
+        No SYNC is sent meanwhile, so no sample older than the point can follow it. The cyclic
+        phase owns the bus (canopen's Notifier is stopped), so the SDO exchange pumps it itself:
+        the node is kept fed (zero RPDOs: 0 V, outputs low; the host heartbeat), frames that are
+        not SDO go to canopen as in a read (a fault it reports stays for the next read), TPDOs
+        are dropped. Only for a node that says it is labrig's emulator (RuntimeError otherwise:
+        0x2F01 is never written to a real module); LinkProtocol if the node refuses the point (its
+        reason, 0x2F01:05, in the line), aborts, or does not answer within ``timeout`` s."""
+        import canopen
+
+        self._require_open("set a fixture")
+        info = self.info
+        if info is None or not info.emulated:
+            raise RuntimeError(f"{self.name}: the node on {self.port_name} is not an emulator: "
+                               "it has no fixture")
+        code = obj.FIXTURE_OPS.index(op)     # ValueError: not a fixture op
+        node = self._node
+        assert node is not None
+        what = f"the fixture {op} {value:g}"
+        with self._io_lock:
+            deadline = _monotonic() + timeout
+            node.sdo.read_response = lambda: self._pumped_response(deadline)
+            try:
+                for sub, data in ((obj.FIXTURE_OP, _U8.pack(code)),
+                                  (obj.FIXTURE_VALUE, struct.pack("<d", float(value))),
+                                  (obj.FIXTURE_DIRECTION, struct.pack("<b", int(direction))),
+                                  (obj.FIXTURE_GO, _U8.pack(1))):
+                    node.sdo.download(obj.FIXTURE, sub, data)
+            except canopen.SdoAbortedError as e:
+                why = ""
+                if e.code == obj.ABORT_NOT_STORED:
+                    try:
+                        why = ": " + node.sdo.upload(obj.FIXTURE, obj.FIXTURE_WHY).decode(
+                            "utf-8", errors="replace")[:80]
+                    except (canopen.SdoAbortedError, _NoAnswer):
+                        pass
+                raise LinkProtocol(f"{self.name}: the node on {self.port_name} refused {what} "
+                                   f"(SDO abort {e}{why})") from None
+            except _NoAnswer:
+                raise LinkProtocol(f"{self.name}: no SDO answer to {what} from "
+                                   f"{self.port_name} within {timeout:g} s") from None
+            except (OSError, self._can_error) as e:   # the interface failed: the link is lost
+                raise Disconnected(f"{self.name}: set {what} failed: {e}") from None
+            finally:
+                del node.sdo.read_response        # canopen's own again (a queue it waits on)
+        return self._seq + 1
+
+    def _pumped_response(self, deadline: float) -> bytes:
+        """canopen's ``SdoClient.read_response`` while this thread owns the bus: receive, feed the
+        node, until the SDO response canopen's subscription queues (via :meth:`_other`)."""
+        import canopen
+
+        assert self._node is not None
+        responses = self._node.sdo.responses
+        bus = self._live_bus()
+        feed_every = min(self.watchdog_s / 5.0, self.settings.host_heartbeat_s)
+        next_feed = _monotonic()
+        while True:
+            try:
+                response = responses.get_nowait()
+                break
+            except queue.Empty:
+                pass
+            now = _monotonic()
+            if now >= deadline:
+                raise _NoAnswer
+            if now >= next_feed:
+                self._write_zero()
+                next_feed = now + feed_every
+            msg = bus.recv(min(deadline, next_feed) - now)
+            if msg is not None and msg.arbitration_id not in (self._tpdo1, self._tpdo2):
+                self._other(msg)
+        if response[0] == 0x80:                # CiA 301: abort transfer (the server's)
+            raise canopen.SdoAbortedError(_U32.unpack_from(response, 4)[0])
+        return response
 
     def _await_operational(self) -> None:
         s = self.settings

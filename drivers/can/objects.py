@@ -44,6 +44,34 @@ AO_ERROR_VALUE = 0x6444         # I32 per channel: the command on a communicatio
 
 DEVICE_TYPE_401 = 0x000F0191    # profile 401 with DI (bit 16), DO (17), AI (18), AO (19)
 IDENTITY_SUBS = {"vendor id": 1, "product code": 2, "revision": 3, "serial number": 4}
+# labrig's own node (the EDS's 0x1018 defaults; labrig has no CiA-assigned vendor id): what the
+# emulated node reports where the rig file's can: section names no identity.
+LABRIG_VENDOR_ID = 0x00000000
+LABRIG_PRODUCT_CODE = 0x00004010
+LABRIG_REVISION = 0x00010000
+LABRIG_SERIAL_NUMBER = 0x00000001
+OBJECT_MAP_VERSION = 1          # this map's version (the EDS's FileVersion): a device's protocol
+
+# ---- manufacturer-specific objects of the EMULATED node only (not in the EDS) -----------------
+# A real module has none of these and answers an upload of EMULATOR:01 with SDO abort
+# ABORT_NOT_IN_OD: that is how the host tells an emulator from hardware.
+EMULATOR = 0x2F00               # RECORD: :01 the emulator's mark (U32 EMULATOR_MAGIC), :02 the rig
+EMULATOR_FLAG, EMULATOR_RIG = 1, 2  # served (VISIBLE_STRING), :03 the command V and :04 the digital
+EMULATOR_AO, EMULATOR_DO = 3, 4     # outputs the simulated rig is driven with now (REAL64, U8; ro)
+# Not a bare 1: a real module may have a vendor object at 0x2F00 of its own, which must not pass
+# for the emulator (its 0x2F01 could be anything).
+EMULATOR_MAGIC = int.from_bytes(b"lrig", "little")
+FIXTURE = 0x2F01                # RECORD: a calibration point set on the simulated mechanics
+FIXTURE_OP = 1                  # U8: an index into FIXTURE_OPS
+FIXTURE_VALUE = 2               # REAL64: rad, N or m (the point's value)
+FIXTURE_DIRECTION = 3           # INTEGER8: an angle's approach, +1 from below, -1 from above, 0
+FIXTURE_GO = 4                  # U8, write 1: apply op/value/direction now (confirmed once applied)
+FIXTURE_WHY = 5                 # VISIBLE_STRING, ro: why the last point was refused
+FIXTURE_OPS = ("release", "rest", "angle", "load", "deflection")
+ABORT_NOT_IN_OD = 0x06020000    # CiA 301 SDO abort: object does not exist in the dictionary
+ABORT_NO_SUBINDEX = 0x06090011  # CiA 301 SDO abort: sub-index does not exist
+ABORT_VALUE_RANGE = 0x06090030  # CiA 301 SDO abort: value range of parameter exceeded
+ABORT_NOT_STORED = 0x08000020   # CiA 301 SDO abort: data cannot be transferred or stored to the app
 
 N_AI = 4                        # 0x6401:01..04: pot and three strain bridges
 N_AO = 1                        # 0x6411:01: the amplifier command

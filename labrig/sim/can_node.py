@@ -22,6 +22,15 @@ its heartbeat from a periodic-send thread), and one thread that owns the bus:
   0xFF01, the sim's own watchdog 0x8130, anything else 0x1000), error reset 0x0000 once clear;
   0x1001 follows.
 
+An emulated node (``emulated=True``: ``labrig.sim.can_emulator``'s) adds manufacturer-specific
+objects that no EDS lists and no real module has: 0x2F00 (:01 the emulator's mark, :02 the rig's
+name, :03/:04 the sim's outputs) and 0x2F01, the calibration fixture (:01 op, :02 value REAL64,
+:03 direction, then a write of 1 to :04 applies them with ``Fixture.set_point``, as the serial
+emulator's FIXTURE frame is; a refusal is SDO abort 0x08000020 with the reason in :05). The go is
+applied in the node's thread before its SDO confirmation leaves, and SYNCs are served in order
+after it, so every sample taken after the confirmation is under the new state. A real module
+answers 0x2F00:01 with abort 0x06020000.
+
 Counts are left-adjusted INTEGER16 (CiA 401): volts = counts × scale + offset per channel, the
 node's "data sheet" (``ai_scale``... as the host's :class:`drivers.can.CanSettings` should say).
 """
@@ -36,11 +45,13 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import canopen
+import canopen.objectdictionary as od_types
 import numpy as np
 
 import drivers.can.objects as obj
 from drivers.faults import DAQFault
 from drivers.sample import DeviceStatus, Sample
+from labrig.errors import BadInput
 
 if TYPE_CHECKING:
     import can
@@ -55,6 +66,8 @@ _EMCY_OF_STATUS = ((DeviceStatus.AMP_FAULT, EMCY_AMP_FAULT),
                    (DeviceStatus.OVERRANGE, obj.EMCY_INPUT_OVERRANGE),
                    (DeviceStatus.WATCHDOG_TRIPPED, obj.EMCY_HEARTBEAT))
 _POLL_S = 0.01                      # the longest the loop blocks in recv (stop is seen within it)
+_F64, _I8 = struct.Struct("<d"), struct.Struct("<b")
+WHY_MAX = 200                       # bytes of a fixture refusal's reason kept in 0x2F01:05
 
 
 class _Dictionary(canopen.LocalNode):
@@ -76,6 +89,8 @@ class CanOpenNode:
     identity:     0x1018:01..04 (vendor id, product code, revision, serial number)
     ai_scale, ai_offset, ao_scale, ao_offset:  the converters, V per count and V
     clock:        monotonic seconds for the heartbeats
+    emulated:     add 0x2F00 (the emulator's flag and the rig's name) and 0x2F01 (the calibration
+                  fixture): only an emulator has them (see the module docstring)
     """
 
     def __init__(self, sim: RigSim, bus: can.BusABC, *, node_id: int = 1,
@@ -85,7 +100,7 @@ class CanOpenNode:
                  ai_offset: Sequence[float] = (0.0,) * obj.N_AI,
                  ao_scale: float = DEFAULT_SCALE, ao_offset: float = 0.0,
                  own_bus: bool = True, clock: Callable[[], float] = time.monotonic,
-                 name: str = "labrig CAN node") -> None:
+                 name: str = "labrig CAN node", emulated: bool = False) -> None:
         if sim.n_ai > obj.N_AI or sim.n_ao != obj.N_AO:
             raise ValueError(f"{name}: the rig has {sim.n_ai} analog inputs and {sim.n_ao} "
                              f"outputs; the node has {obj.N_AI} (0x6401) and {obj.N_AO} (0x6411)")
@@ -109,6 +124,9 @@ class CanOpenNode:
                                  f"serial number), got {identity!r}")
             for sub, v in enumerate(identity, 1):
                 self._fixed[(obj.IDENTITY, sub)] = struct.pack("<I", v)
+        self.emulated = bool(emulated)
+        if self.emulated:
+            self._add_emulator_objects(sim.cfg.name)
         self._restore(0x0000)
         self.local.add_write_callback(self._on_write)
         self.state = obj.STATE_BOOTUP
@@ -129,6 +147,11 @@ class CanOpenNode:
         self.ignored = 0           # frames the node could not use
         self.emcys: list[int] = []  # error codes sent, oldest first
         self.heartbeat_events = 0  # consumer heartbeat timeouts
+        self.fixtures = 0          # fixture points applied (0x2F01:04)
+        # The node's own record of the host's heartbeat and of the fail-safe (clock seconds): the
+        # last host heartbeat it saw, and when its consumer heartbeat last put the outputs safe.
+        self.last_host_heartbeat: float | None = None
+        self.fail_safe_at: float | None = None
         self._skip = 0
         self._tpdo2_data: bytes | None = None
         self.last_sample: Sample | None = None   # the sim's sample behind the last TPDOs
@@ -167,6 +190,15 @@ class CanOpenNode:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait up to ``timeout`` s for the node's thread to end (it ends by :meth:`stop` or by a
+        failure, kept in ``error``); True if it is not running."""
+        thread = self._thread
+        if thread is not None:
+            thread.join(timeout)
+            return not thread.is_alive()
+        return True
 
     @property
     def outputs(self) -> tuple[float, int]:
@@ -218,7 +250,7 @@ class CanOpenNode:
         elif cob == obj.NMT:
             self._nmt(data)
         elif self._consumer is not None and cob == self._consumer[0]:
-            self._host_seen = self._clock()
+            self._host_seen = self.last_host_heartbeat = self._clock()
         # anything else (other nodes' traffic) is not for this node
 
     def _nmt(self, data: bytearray) -> None:
@@ -341,6 +373,7 @@ class CanOpenNode:
         elif behaviour == 2:
             self._set_state(obj.STATE_STOPPED)
         self._fail_safe()
+        self.fail_safe_at = self._clock()
 
     def _fail_safe(self) -> None:
         """CiA 401 error values: 0x6443/0x6444 for the command, 0x6206/0x6207 for the outputs."""
@@ -372,7 +405,75 @@ class CanOpenNode:
         self._configure()
 
     def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        if index == obj.FIXTURE and subindex == obj.FIXTURE_GO:
+            self._fixture_go(bytes(data))
+            return
         self._config_dirty = True     # applied after the store (canopen calls this before it)
+
+    def _add_emulator_objects(self, rig: str) -> None:
+        """0x2F00 and 0x2F01 into this node's dictionary (not the EDS's: a real module has none)."""
+        def var(index: int, sub: int, name: str, kind: int, access: str,
+                default: object = None) -> od_types.ODVariable:
+            v = od_types.ODVariable(name, index, sub)
+            v.data_type, v.access_type = kind, access
+            if default is not None:
+                v.default = default
+            return v
+
+        for index, name, members in (
+                (obj.EMULATOR, "labrig emulator", (
+                    (obj.EMULATOR_FLAG, "emulated", od_types.UNSIGNED32, "ro",
+                     obj.EMULATOR_MAGIC),
+                    (obj.EMULATOR_RIG, "rig", od_types.VISIBLE_STRING, "ro", None),
+                    (obj.EMULATOR_AO, "command at the sim", od_types.REAL64, "ro", None),
+                    (obj.EMULATOR_DO, "outputs at the sim", od_types.UNSIGNED8, "ro", None))),
+                (obj.FIXTURE, "labrig fixture", (
+                    (obj.FIXTURE_OP, "op", od_types.UNSIGNED8, "rw", 0),
+                    (obj.FIXTURE_VALUE, "value", od_types.REAL64, "rw", 0.0),
+                    (obj.FIXTURE_DIRECTION, "direction", od_types.INTEGER8, "rw", 0),
+                    (obj.FIXTURE_GO, "go", od_types.UNSIGNED8, "wo", None),
+                    (obj.FIXTURE_WHY, "refusal", od_types.VISIBLE_STRING, "ro", None)))):
+            record = od_types.ODRecord(name, index)
+            record.add_member(var(index, 0, "highest sub-index", od_types.UNSIGNED8, "ro",
+                                  len(members)))
+            for sub, *rest in members:
+                record.add_member(var(index, sub, *rest))
+            self._od.add_object(record)
+        # Raw bytes, restored at each reset: the name as UTF-8 (canopen encodes strings as ASCII).
+        self._fixed[(obj.EMULATOR, obj.EMULATOR_RIG)] = rig.encode()
+        self._fixed[(obj.FIXTURE, obj.FIXTURE_WHY)] = b"none"
+        self.local.add_read_callback(self._on_read)
+
+    def _on_read(self, index: int, subindex: int, od: Any) -> object:
+        """0x2F00:03/:04: what the simulated rig is driven with now (its DAC and output lines),
+        for a test or an operator across the process boundary; None: the stored value."""
+        if index != obj.EMULATOR:
+            return None
+        out = self.sim.outputs
+        if subindex == obj.EMULATOR_AO:
+            return float(out.ao[0])
+        if subindex == obj.EMULATOR_DO:
+            return int(out.do) & 0xFF
+        return None
+
+    def _fixture_go(self, data: bytes) -> None:
+        """0x2F01:04 written: set the staged point on the mechanics now, in this thread, before the
+        confirmation is sent (an abort, 0x08000020 with the reason in :05, if it cannot be set)."""
+        if data != b"\1":
+            raise canopen.SdoAbortedError(obj.ABORT_VALUE_RANGE)
+        code = self._u8(obj.FIXTURE, obj.FIXTURE_OP)
+        (value,) = _F64.unpack(self.local.get_data(obj.FIXTURE, obj.FIXTURE_VALUE))
+        (direction,) = _I8.unpack(self.local.get_data(obj.FIXTURE, obj.FIXTURE_DIRECTION))
+        try:
+            if code >= len(obj.FIXTURE_OPS):
+                raise ValueError(f"unknown fixture op {code}")
+            self.sim.fixture.set_point(obj.FIXTURE_OPS[code], value, direction)
+        except (ValueError, BadInput) as e:
+            self.ignored += 1
+            why = str(e).encode()[:WHY_MAX] or b"refused"
+            self.local.data_store.setdefault(obj.FIXTURE, {})[obj.FIXTURE_WHY] = why
+            raise canopen.SdoAbortedError(obj.ABORT_NOT_STORED) from None
+        self.fixtures += 1
 
     def _u8(self, index: int, sub: int) -> int:
         return self.local.get_data(index, sub)[0]

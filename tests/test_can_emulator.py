@@ -1,0 +1,205 @@
+"""The simulated rig as a CANopen node in its own process (``labrig.sim.can_emulator``), driven by
+CanOpenDAQ on FastSlcanBus across the pty exactly as a USB SLCAN adapter is; its calibration
+fixture over SDO; the node's fail-safe when its host is killed.
+
+Independent truth: the rig file's simulated rig (``sim:``: its true offsets, true c_p, backlash
+gap), the sim's own outputs (0x2F00:03/:04, read over SDO from the child), the child process's
+existence, and the node's own record of its host's last heartbeat. The sim in the child runs in
+virtual time (one sample per SYNC), so nothing here depends on the machine's speed; waits are
+bounded polls, never timing claims.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import struct
+import subprocess
+import sys
+import time
+
+import pytest
+
+import drivers.can.objects as obj
+from drivers.can import CanOpenDAQ, CanSettings
+from drivers.can.slcan import FastSlcanBus
+from labrig import config
+from labrig.config.sim import resolve, sim_config
+from labrig.errors import BadInput
+from labrig.sim import can_emulator
+
+RIG = "solar-panel"
+WATCHDOG = 0.5          # the node's consumer heartbeat time (wiring.watchdog): loose, for a loaded
+ENABLE = 1 << 0         # machine. solar-panel's wiring: enable_bit 0, brake_bit 1
+BRAKE = 1 << 1
+
+
+def _cfg(watchdog: float = WATCHDOG) -> config.RigConfig:
+    cfg = config.load(RIG)
+    return dataclasses.replace(cfg, wiring=dataclasses.replace(cfg.wiring, watchdog=watchdog))
+
+
+def _quiet(cfg: config.RigConfig) -> dict:
+    """The rig file's sim without noise, drift or quantization: each pot reading a function of the
+    mechanics alone (the node's INTEGER16 counts still quantize it, by ai_scale)."""
+    return {**cfg.sim, "noise": [0.0], "drift": [0.0], "quantization": False}
+
+
+def settings(cfg: config.RigConfig, channel: str) -> CanSettings:
+    c = cfg.can
+    return CanSettings(interface="slcan", channel=channel, node_id=c.node_id, host_id=c.host_id,
+                       host_heartbeat_s=c.host_heartbeat, node_heartbeat_s=0.1,
+                       consumer_timeout_s=cfg.wiring.watchdog, heartbeat_loss=10.0,
+                       # no SYNC missed on a loaded machine: what is checked is the data
+                       sync_window_s=1.0, sdo_timeout_s=1.0, device_type=c.device_type,
+                       vendor_id=obj.LABRIG_VENDOR_ID, product_code=obj.LABRIG_PRODUCT_CODE,
+                       ai_scale=tuple(c.ai_scale), ai_offset=tuple(c.ai_offset),
+                       ao_scale=c.ao_scale, ao_offset=c.ao_offset)
+
+
+def host_bus(channel: str) -> FastSlcanBus:
+    return FastSlcanBus(channel, bitrate=1_000_000, sleep_after_open=0)
+
+
+def daq_on(cfg: config.RigConfig, channel: str) -> CanOpenDAQ:
+    return CanOpenDAQ(settings(cfg, channel), bus_factory=lambda: host_bus(channel))
+
+
+def sim_outputs(channel: str, node_id: int) -> tuple[float, int]:
+    """The command volts and output byte the child's simulated rig is driven with (0x2F00:03/:04
+    over SDO, on a host bus of its own: the DAQ must be closed)."""
+    import canopen
+
+    net = canopen.Network(host_bus(channel))
+    try:
+        net.connect()
+        node = net.add_node(node_id, str(obj.EDS_PATH))
+        node.sdo.RESPONSE_TIMEOUT, node.sdo.MAX_RETRIES = 1.0, 1
+        (ao,) = struct.unpack("<d", node.sdo.upload(obj.EMULATOR, obj.EMULATOR_AO))
+        do = node.sdo.upload(obj.EMULATOR, obj.EMULATOR_DO)[0]
+        return ao, do
+    finally:
+        net.disconnect()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:                         # a zombie answers kill(0) but has exited
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def eventually(what, timeout: float = 10.0, step: float = 0.01):
+    """Poll ``what()`` until truthy; a bound, not a timing claim."""
+    deadline = time.monotonic() + timeout
+    while True:
+        got = what()
+        if got or time.monotonic() > deadline:
+            return got
+        time.sleep(step)
+
+
+def one_line(e: BaseException) -> str:
+    text = str(e)
+    assert "\n" not in text and "Traceback" not in text
+    return text
+
+
+@pytest.fixture(scope="module")
+def emulated():
+    """One CAN emulator child (noisy sim, as the rig file has it) shared by the module's tests."""
+    cfg = _cfg()
+    with can_emulator.spawn(cfg, seed=4) as dev:
+        yield cfg, dev
+
+
+# ---- the child: spawn, samples, commands, close ------------------------------------------------
+
+def test_samples_carry_the_rigs_volts_and_a_command_moves_the_hub(emulated):
+    cfg, dev = emulated
+    res = resolve(cfg, sim_config(cfg))
+    w = cfg.wiring
+    daq = daq_on(cfg, dev.channel)
+    with daq:
+        rest = []
+        for _ in range(100):
+            daq.write([0.0], BRAKE)
+            rest.append(daq.read(2.0).ai)
+        # At rest (the hub at 0, pot_null 0): each channel reads its true offset, within the
+        # drift's spread (a slow Gauss-Markov, ~constant over 0.1 s) and the noise of a mean of 100.
+        for s, ch in enumerate([w.pot_channel, *w.strain_channels]):
+            mean = sum(a[ch] for a in rest) / len(rest)
+            tol = 4 * res.drift[s] + 4 * res.noise[s] / 10 + cfg.can.ai_scale[ch]
+            assert mean == pytest.approx(res.offsets[s], abs=tol), (s, mean)
+        pot0 = rest[-1][w.pot_channel]
+        for _ in range(300):                # 0.3 s of sim time at 3 V, the amplifier enabled
+            daq.write([3.0], ENABLE | BRAKE)
+            s = daq.read(2.0)
+        moved = (s.ai[w.pot_channel] - pot0) / (res.true_c_p * cfg.signal_chain.machine_unit)
+        assert abs(moved) > 0.01            # rad: the motor turned the hub
+        assert s.seq == 399
+    # close: 0 V and the amplifier disabled, at the simulated rig itself
+    assert sim_outputs(dev.channel, cfg.can.node_id) == (0.0, 0)
+
+
+def test_the_device_says_it_is_an_emulator_and_names_the_rig(emulated):
+    cfg, dev = emulated
+    daq = daq_on(cfg, dev.channel)
+    with daq:
+        info = daq.info
+    assert (info.emulated, info.rig, info.version) == (True, RIG, obj.OBJECT_MAP_VERSION)
+    assert info.name == (f"CANopen node {cfg.can.node_id} vendor 0x{obj.LABRIG_VENDOR_ID:08x} "
+                         f"product 0x{obj.LABRIG_PRODUCT_CODE:08x}")
+    assert daq.port_name == f"slcan:{dev.channel} node {cfg.can.node_id}"
+
+
+def test_close_ends_the_child_and_is_idempotent():
+    dev = can_emulator.spawn(_cfg(), seed=1)
+    assert dev.proc.poll() is None
+    dev.close()
+    assert dev.proc.poll() is not None
+    dev.close()
+    assert "labrig CAN emulator: 0 SYNCs served" in dev.stderr_tail
+
+
+def test_the_child_dies_with_its_parent():
+    code = ("import sys, time; from labrig import config; from labrig.sim import can_emulator; "
+            "dev = can_emulator.spawn(config.load('solar-panel')); "
+            "print(dev.proc.pid, flush=True); time.sleep(60)")
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        pid = int(parent.stdout.readline())
+        assert _alive(pid)
+        parent.kill()                       # no clean-up of its own: the child must see it
+        parent.wait()
+        assert eventually(lambda: not _alive(pid), timeout=5.0, step=0.05)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        parent.stdout.close()
+
+
+@pytest.mark.parametrize("options, needle", [
+    ({"offsets": [99.0]}, "sim.offsets"),
+    ({"noise": "loud"}, "sim.noise"),
+])
+def test_a_bad_rig_document_is_bad_input_in_one_line(options, needle):
+    cfg = _cfg()
+    with pytest.raises(BadInput) as ei:
+        can_emulator.spawn(cfg, sim_options={**cfg.sim, **options})
+    text = one_line(ei.value)
+    assert text.startswith("the simulated rig's CAN emulator did not start: ") and needle in text
+
+
+def test_a_rig_whose_wiring_does_not_fit_the_node_is_bad_input():
+    cfg = _cfg()
+    cfg = dataclasses.replace(cfg, wiring=dataclasses.replace(cfg.wiring, motor_channel=1))
+    with pytest.raises(BadInput) as ei:
+        can_emulator.spawn(cfg)
+    assert "wiring.motor_channel" in one_line(ei.value)
