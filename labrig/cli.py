@@ -3,7 +3,8 @@ command mapped to its exit code (``labrig.errors.ExitCode``): 0 ok · 1 internal
 input · 3 interlock · 130 interrupted.
 
 Operator warnings are ``logging`` records of the ``labrig``, ``drivers`` and ``calibration``
-loggers; while a command runs, one handler prints each on stderr as ``warning: <text>``.
+loggers (and of python-can's and canopen's); while a command runs, one handler prints each on stderr
+as ``warning: <text>``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ from labrig.commands import COMMANDS
 from labrig.commands.options import parents
 from labrig.errors import BadInput, ExitCode, clip
 
-LOGGERS = ("labrig", "drivers", "calibration")     # the packages whose warnings the operator sees
+# The packages whose warnings the operator sees: labrig's own, and the CAN libraries' (python-can,
+# canopen), which would otherwise print through logging's bare last-resort handler.
+LOGGERS = ("labrig", "drivers", "calibration", "can", "canopen")
 _NAMED = "design, slew, calibrate, view, emulate"   # as the line of a missing command names them
 
 
@@ -64,6 +67,12 @@ class _Warnings(logging.Handler):
 
     def __init__(self) -> None:
         super().__init__(logging.WARNING)
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        # canopen's SDO client logs each abort it sends (a timeout, say) at error level; the CAN
+        # DAQ raises the same failure as its own one line, which is what the operator reads.
+        return not (record.name.startswith("canopen.sdo")
+                    and record.getMessage().startswith("Transfer aborted by client"))
 
     def emit(self, record: logging.LogRecord) -> None:
         try:

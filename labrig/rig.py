@@ -35,7 +35,7 @@ import numpy as np
 from drivers.amplifier import AmplifierConfig, AmpOutput, MotorAmplifier
 from drivers.chain import AnalogChannel
 from drivers.daq import DAQ, Sample, SampleCheck
-from drivers.faults import DAQFault, Disconnected
+from drivers.faults import DAQFault, Disconnected, LinkProtocol
 from drivers.sensors import PotBridge, StrainBridge
 from drivers.switches import LimitSwitch, LimitSwitchConfig
 from labrig import backends
@@ -119,9 +119,15 @@ class Rig:
         try:
             self.daq.open()
         except Disconnected as exc:
-            if not backends.takes(self.backend, "port"):
+            if not backends.connects(self.backend):
                 raise
             raise _no_device(exc) from None
+        except LinkProtocol as exc:
+            # A node that is not what the rig file says (its device type, identity), or refuses
+            # its set-up: the environment, found before anything could arm.
+            if not backends.connects(self.backend):
+                raise
+            raise _no_device(exc, "link_protocol: ", " (never armed)") from None
         return self
 
     def identify(self) -> Any:
@@ -136,7 +142,7 @@ class Rig:
         try:
             return ask()
         except Disconnected as exc:
-            if not backends.takes(self.backend, "port"):
+            if not backends.connects(self.backend):
                 raise
             raise _no_device(exc) from None
 
@@ -246,11 +252,12 @@ class Rig:
         self._write(0.0)
 
 
-def _no_device(exc: Disconnected) -> BadInput:
-    """A serial port that cannot be opened or where nothing answers, as bad environment (one
-    line)."""
+def _no_device(exc: DAQFault, prefix: str = "", suffix: str = "") -> BadInput:
+    """A link that cannot be opened, where nothing answers or where the device is not the rig
+    file's, as bad environment (one line)."""
     text = " ".join(str(exc).split())
-    return BadInput(text if len(text) <= 300 else text[:297] + "...")
+    text = text if len(text) <= 300 else text[:297] + "..."
+    return BadInput(f"{prefix}{text}{suffix}")
 
 
 def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChannel:

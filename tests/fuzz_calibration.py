@@ -110,7 +110,7 @@ EXTREMES = (0, -0.0, 1, -1, 1e-300, -1e-300, 1e300, 1e308, -1e308, math.nan, mat
             2**63, 10**30,
             "", "x", "nan", "1:30", "yes", True, False, None, [], {}, [1.0, 2.0])
 FACTORS = (1e-6, 0.3, 0.5, 0.79, 0.9, 1.1, 1.26, 2.0, 3.0, 100.0, -1.0)
-BACKENDS = ("sim", "emulator", "serial", "can", "", "SIM", None)
+BACKENDS = ("sim", "emulator", "serial", "can", "can-emulator", "usb", "", "SIM", None)
 RIGS = (RIG, "solar-panel", "", "steel-beam ", "/etc/passwd", "STEEL-BEAM", None)
 
 
@@ -308,7 +308,7 @@ def must_refuse(doc: dict | None, flags: set[str], t: dict, now: dt.datetime) ->
         return "not a mapping"
     if doc.get("rig") != RIG:
         return "another rig"
-    if doc.get("backend") not in ("sim", "emulator", "serial"):
+    if doc.get("backend") not in ("sim", "emulator", "serial", "can", "can-emulator"):
         return "no known backend"
     if doc.get("format") != 1 or isinstance(doc.get("format"), bool):
         return "format"

@@ -228,8 +228,9 @@ FIELD_CASES = {                   # a newer file that must not win, and what its
                                                  "emulated": False}},
                                      "device.emulated must be true for a calibration made on "
                                      "'sim'"),
-    "unknown backend": ({"backend": "can"},
-                        "backend must be one of sim, emulator, serial, got 'can'"),
+    "unknown backend": ({"backend": "usb"},
+                        "backend must be one of sim, emulator, serial, can, can-emulator, "
+                        "got 'usb'"),
     "created not a time": ({"created": "yesterday"},
                            "created must be an ISO date and time, got 'yesterday'"),
     "a source that is not text": ({"result": ["this run"]},

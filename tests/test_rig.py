@@ -54,9 +54,9 @@ def test_build_rig_by_name_and_path(steel):
 
 def test_unknown_backends_are_refused_naming_the_available_ones(steel):
     with pytest.raises(BadInput,
-                       match=r"backend 'can' is not available "
-                             r"\(available: sim, emulator, serial\)"):
-        build_rig(steel, backend="can")
+                       match=r"backend 'usb' is not available "
+                             r"\(available: sim, emulator, serial, can, can-emulator\)"):
+        build_rig(steel, backend="usb")
     with pytest.raises(BadInput, match="the serial backend needs a port"):
         build_rig(steel, backend="serial")
     with pytest.raises(BadInput, match="real time only"):

@@ -165,4 +165,6 @@ class CanSettings:
     @property
     def where(self) -> str:
         """The bus and node, for messages: ``virtual:rig node 5``."""
-        return f"{self.interface or 'python-can default'}:{self.channel} node {self.node_id}"
+        bus = self.interface or "python-can default"
+        return f"{bus}:{self.channel} node {self.node_id}" if self.channel is not None else \
+            f"{bus} node {self.node_id}"

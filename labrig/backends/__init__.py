@@ -9,7 +9,9 @@ calibrations may arm which backend (``labrig.calibrations``).
 A new backend is one :class:`Backend` entry in :data:`REGISTRY` (and its options in
 :data:`OPTIONS`) and a module ``labrig/backends/<name>.py`` with ``build(cfg, request) -> Parts``
 (``base``): ``sim`` (the simulated rig in this process), ``emulator`` (the simulated rig as a
-device in a child process, through the serial backend), ``serial`` (a labrig I/O device).
+device in a child process, through the serial backend), ``serial`` (a labrig I/O device),
+``can`` (a CANopen CiA 401 node through python-can) and ``can-emulator`` (the simulated rig as
+such a node in a child process, behind SLCAN on a pty).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from labrig.backends.registry import (
     REGISTRY,
     Backend,
     Option,
+    connects,
     get,
     help_text,
     in_process,
@@ -31,5 +34,5 @@ from labrig.backends.registry import (
 )
 
 __all__ = ["OPTIONS", "REGISTRY", "Backend", "Option", "Parts", "Request", "check_options",
-           "check_port", "get", "given",
+           "check_port", "connects", "get", "given",
            "help_text", "in_process", "is_simulated", "load", "names", "takes"]

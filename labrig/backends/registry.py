@@ -22,6 +22,8 @@ class Backend:
     spawns_device: bool = False  # starts a device process of its own (Rig.release ends it); its
     #                              module's placement(loop_cpu) gives the loop and it a CPU each
     takes: tuple[str, ...] = ()  # the CLI options it takes, by dest ("port")
+    connects: bool = False       # reaches a device the user names (--port, --can-channel): a link
+    #                              that cannot be opened, or where nothing answers, is bad input
 
 
 REGISTRY: dict[str, Backend] = {b.name: b for b in (
@@ -30,7 +32,14 @@ REGISTRY: dict[str, Backend] = {b.name: b for b in (
     Backend("emulator", "labrig.backends.emulator",
             "the simulated rig as a serial device in its own process",
             simulated=True, spawns_device=True),
-    Backend("serial", "labrig.backends.serial", "a labrig I/O device, --port", takes=("port",)),
+    Backend("serial", "labrig.backends.serial", "a labrig I/O device, --port", takes=("port",),
+            connects=True),
+    Backend("can", "labrig.backends.can",
+            "a CANopen CiA 401 I/O node through python-can, --can-interface/--can-channel",
+            takes=("can_interface", "can_channel", "can_bitrate", "node"), connects=True),
+    Backend("can-emulator", "labrig.backends.can_emulator",
+            "the simulated rig as a CANopen node in its own process, behind SLCAN",
+            simulated=True, spawns_device=True),
 )}
 
 
@@ -66,6 +75,12 @@ def in_process(name: str) -> bool:
     return backend is not None and backend.in_process
 
 
+def connects(name: str) -> bool:
+    """Whether backend ``name`` reaches a device the user names (``Backend.connects``)."""
+    backend = REGISTRY.get(name)
+    return backend is not None and backend.connects
+
+
 def takes(name: str, option: str) -> bool:
     """Whether backend ``name`` takes the CLI option ``option`` (by dest, e.g. ``"port"``)."""
     backend = REGISTRY.get(name)
@@ -89,4 +104,14 @@ class Option:
 # Every option a backend may take; --backend's commands offer each (the CAN backend adds its own).
 OPTIONS: dict[str, Option] = {
     "port": Option("--port", "PATH", "serial port of the serial backend"),
+    "can_interface": Option("--can-interface", "NAME",
+                            "python-can interface of the can backend (socketcan, slcan, pcan, "
+                            "kvaser, ...; default: the rig file's can.interface, else python-can's "
+                            "configuration)"),
+    "can_channel": Option("--can-channel", "CH",
+                          "python-can channel of the can backend (can0, /dev/ttyACM0, ...)"),
+    "can_bitrate": Option("--can-bitrate", "B", "CAN bit rate of the can backend, bit/s "
+                          "(default: the rig file's can.bitrate)"),
+    "node": Option("--node", "N", "CANopen node id of the can backend's I/O node, 1..127 "
+                   "(default: the rig file's can.node_id)"),
 }

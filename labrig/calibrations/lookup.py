@@ -65,17 +65,20 @@ def unusable(cal: dict, backend: str, *, device: dict | None = None,
     may).
 
     A calibration of the simulated rig (made on ``sim`` or ``emulator``) never arms hardware, nor
-    the reverse: its constants are the simulation's, whatever the rig's name. One made over the
-    serial link serves ``serial`` only, on the same kind of device (``device``: the INFO of the
-    device the slew will drive; None: not known, not checked; a file without a device was made on
-    hardware). On hardware (``fitted``) c_p and c_s must have been fitted, not left at the rig
-    file's nominal values (a ``--sensor zero`` run)."""
+    the reverse: its constants are the simulation's, whatever the rig's name. One made on hardware
+    serves its backend only (``serial``, ``can``: another DAQ measures other offsets), on the same
+    kind of device (``device``: the INFO of the device the slew will drive; None: not known, not
+    checked; a file without a device was made on hardware). On hardware (``fitted``) c_p and c_s
+    must have been fitted, not left at the rig file's nominal values (a ``--sensor zero`` run)."""
     p, made_on = cal.get("file", "<calibration>"), cal["backend"]
     if is_simulated(made_on) != is_simulated(backend):
         return (f"{p} was made on {'the simulated rig' if is_simulated(made_on) else 'hardware'} "
                 f"(backend {made_on!r}), not {backend!r}")
     if is_simulated(backend):
         return None
+    if made_on != backend:
+        # Another DAQ's converters: the offsets, and the volts c_p and c_s were fitted to, are its.
+        return f"{p} was made through backend {made_on!r}, not {backend!r}"
     if device is not None:
         made = bool((cal.get("device") or {}).get("emulated", False))
         if made != bool(device.get("emulated")):
