@@ -304,3 +304,94 @@ def test_the_node_ignores_garbage_and_keeps_serving(rig):
     rig.daq.write([0.0], 0)
     rig.daq.read(1.0)
     assert rig.node.error is None and rig.node.ignored >= 2
+
+
+# ---- who the node is, and the emulator's fixture ------------------------------------------------
+
+def test_a_node_without_the_emulators_objects_is_hardware_and_has_no_fixture(rig, caplog):
+    with caplog.at_level("INFO", logger="canopen"):
+        rig.daq.open()
+    info = rig.daq.info
+    assert (info.emulated, info.rig) == (False, "")
+    assert info.name == f"CANopen node {NODE} vendor 0x0000abcd product 0x00004010"
+    # its abort "object does not exist" is the answer, not a failure worth a line on the screen
+    assert not [r for r in caplog.records if r.levelname in ("WARNING", "ERROR")]
+    with pytest.raises(RuntimeError,
+                       match=f"the node on virtual:{rig.channel} node {NODE} is not an emulator"):
+        rig.daq.fixture("rest")
+    assert rig.node.fixtures == 0
+    rig.daq.write([0.0], 0)
+    rig.daq.read(1.0)
+
+
+@pytest.fixture
+def emulated_rig():
+    r = Rig(emulated=True)
+    yield r
+    r.stop()
+
+
+def test_an_emulated_nodes_fixture_sets_the_point_before_the_next_sample(emulated_rig):
+    rig = emulated_rig
+    rig.daq.open()
+    assert rig.daq.info.emulated and rig.daq.info.rig == "steel-beam"
+    rig.daq.write([0.0], 0)
+    before = rig.daq.read(1.0)
+    half_gap = 0.5 * rig.sim.config.backlash.gap
+    first = rig.daq.fixture("angle", 0.25, -1)
+    # applied at the confirmation: the sim's hub is there before the host's next SYNC
+    assert rig.sim.truth().theta == pytest.approx(0.25 + half_gap, abs=1e-12)
+    assert rig.node.syncs == before.seq + 1                 # no SYNC while it was set
+    rig.daq.write([0.0], 0)
+    s = rig.daq.read(1.0)
+    assert s.seq == first == before.seq + 1
+    assert s.ai.tolist() == pytest.approx(rig.node.last_sample.ai.tolist(),
+                                          abs=DEFAULT_SCALE / 2 + 1e-12)
+    rig.daq.fixture("load", -0.5)
+    assert rig.sim.fixture.load == -0.5 and rig.sim.fixture.clamped
+    rig.daq.fixture("release")
+    assert not rig.sim.fixture.clamped and rig.sim.fixture.load == 0.0
+    assert rig.node.fixtures == 3
+
+
+def test_a_fixture_that_takes_long_keeps_the_node_fed(emulated_rig):
+    rig = emulated_rig
+    rig.daq.open()
+    slow = rig.sim.fixture.set_point
+
+    def set_point(*args):               # the node's thread busy for 3 consumer times
+        time.sleep(3 * TIMING["consumer_timeout_s"])
+        slow(*args)
+
+    rig.sim.fixture.set_point = set_point
+    rig.daq.fixture("rest", timeout=5.0)
+    # the heartbeats the host sent meanwhile were queued for the node: judged on arrival
+    assert rig.node.fixtures == 1 and rig.node.rpdos > 2
+    rig.daq.write([0.0], 0)
+    rig.daq.read(1.0)
+
+
+def test_a_refused_or_unanswered_fixture_is_one_line(emulated_rig):
+    rig = emulated_rig
+    rig.daq.open()
+    with pytest.raises(LinkProtocol) as ei:
+        rig.daq.fixture("deflection", float("inf"))
+    text = one_line(ei.value)
+    assert "refused the fixture deflection inf" in text and "0x08000020" in text
+    assert "tip deflection must be a finite number" in text
+    with pytest.raises(ValueError):
+        rig.daq.fixture("twist", 1.0)
+    rig.node.stop()                      # the node gone: nothing answers
+    with pytest.raises(LinkProtocol) as ei:
+        rig.daq.fixture("rest", timeout=0.2)
+    assert "no SDO answer to the fixture rest 0 from" in one_line(ei.value)
+
+
+def test_the_nodes_own_identity_is_the_eds_and_the_emulators_objects_are_not_in_it():
+    import canopen
+
+    od = canopen.import_od(str(obj.EDS_PATH), NODE)
+    assert [od[obj.IDENTITY][k].default for k in range(1, 5)] == [
+        obj.LABRIG_VENDOR_ID, obj.LABRIG_PRODUCT_CODE, obj.LABRIG_REVISION,
+        obj.LABRIG_SERIAL_NUMBER]
+    assert not [i for i in od.indices if 0x2000 <= i <= 0x5FFF]   # manufacturer-specific: none

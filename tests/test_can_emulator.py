@@ -23,6 +23,7 @@ import pytest
 import drivers.can.objects as obj
 from drivers.can import CanOpenDAQ, CanSettings
 from drivers.can.slcan import FastSlcanBus
+from drivers.faults import LinkProtocol
 from labrig import config
 from labrig.config.sim import resolve, sim_config
 from labrig.errors import BadInput
@@ -203,3 +204,98 @@ def test_a_rig_whose_wiring_does_not_fit_the_node_is_bad_input():
     with pytest.raises(BadInput) as ei:
         can_emulator.spawn(cfg)
     assert "wiring.motor_channel" in one_line(ei.value)
+
+
+# ---- the calibration fixture over SDO ----------------------------------------------------------
+
+def test_fixture_points_over_sdo_read_the_rigs_true_c_p_and_offsets():
+    cfg = _cfg()
+    quiet = _quiet(cfg)
+    res = resolve(cfg, sim_config(cfg, quiet))
+    pot = cfg.wiring.pot_channel
+    volts_per_rad = res.true_c_p * cfg.signal_chain.machine_unit     # Eq. 21 at the ADC
+    half_gap = 0.5 * quiet["backlash"]["gap"]       # an angle's mark is on the drive side
+    lsb = cfg.can.ai_scale[pot]                     # the node's INTEGER16 counts
+    # (op, value, approach, the hub's true angle): from below the hub rests half a gap behind
+    points = [("angle", 0.3, 1, 0.3 - half_gap), ("angle", 0.3, -1, 0.3 + half_gap),
+              ("rest", 0.0, 0, 0.0), ("angle", -0.2, 1, -0.2 - half_gap)]
+    with can_emulator.spawn(cfg, seed=2, sim_options=quiet, fixture=True) as dev:
+        daq = daq_on(cfg, dev.channel)
+        with daq:
+            assert daq.info.emulated
+            for op, value, direction, hub in points:
+                first = daq.fixture(op, value, direction)
+                for k in range(3):          # clamped: every sample after the point reads it
+                    daq.write([0.0], BRAKE)
+                    s = daq.read(2.0)
+                    assert s.seq == first + k
+                    assert s.ai[pot] == pytest.approx(volts_per_rad * hub + res.offsets[0],
+                                                      abs=lsb / 2 + 1e-9), (op, value, direction)
+            with pytest.raises(LinkProtocol) as ei:
+                daq.fixture("angle", float("nan"), 1)
+            text = one_line(ei.value)
+            assert "refused the fixture angle nan" in text and "must be a finite number" in text
+            daq.fixture("release")
+            daq.write([0.0], BRAKE)
+            assert daq.read(2.0).status == 0        # the stream goes on
+    assert "4 fixture points" not in dev.stderr_tail and "5 fixture points" in dev.stderr_tail
+
+
+# ---- the host killed: the node's consumer heartbeat --------------------------------------------
+
+HOST = """
+import sys
+from drivers.can import CanOpenDAQ, CanSettings
+from drivers.can.slcan import FastSlcanBus
+from drivers.faults import LinkProtocol
+ch, timeout = sys.argv[1], float(sys.argv[2])
+s = CanSettings(interface="slcan", channel=ch, node_id=1, host_heartbeat_s=0.02,
+                node_heartbeat_s=0.1, consumer_timeout_s=timeout, heartbeat_loss=10.0,
+                sync_window_s=1.0, sdo_timeout_s=1.0)
+daq = CanOpenDAQ(s, bus_factory=lambda: FastSlcanBus(ch, bitrate=1000000, sleep_after_open=0))
+daq.open()
+daq.write([2.0], 3)
+daq.read(2.0)
+print("armed", flush=True)
+while True:
+    daq.write([2.0], 3)
+    daq.read(2.0)
+"""
+CONSUMER_S = 0.2        # the node's consumer heartbeat time the host writes to 0x1016
+# How late after its deadline the node's thread may apply the fail-safe: it sleeps until the
+# deadline (its recv timeout is cut to it), so this is only the wake-up of a thread on a loaded
+# 2-core machine, taken generously.
+MARGIN_S = 0.25
+
+
+def test_a_killed_host_leaves_the_node_at_0_v_disabled_within_its_heartbeat_time():
+    from labrig.sim.can_node import CanOpenNode
+    from labrig.sim.daq import RigSim
+    from labrig.sim.slcan_device import SlcanDeviceBus
+
+    cfg = _cfg()
+    sim = RigSim(cfg, seed=5)
+    node = CanOpenNode(sim, SlcanDeviceBus.on_new_pty(), node_id=1).start()
+    host = subprocess.Popen([sys.executable, "-c", HOST, node.bus.port, repr(CONSUMER_S)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert host.stdout.readline() == "armed\n", host.stderr.read()
+        assert eventually(lambda: node.outputs[1] == ENABLE | BRAKE and node.outputs[0] > 1.9)
+        assert sim.outputs.amplifier_live and node.heartbeat_events == 0
+        host.kill()                                     # kill -9: no close, no NMT, nothing
+        host.wait()
+        assert eventually(lambda: node.heartbeat_events >= 1)
+        assert node.outputs == (0.0, 0)
+        out = sim.outputs
+        assert (out.ao, out.do, out.amplifier_live, out.brake_engaged) == ((0.0,), 0, False, True)
+        late = node.fail_safe_at - node.last_host_heartbeat
+        assert CONSUMER_S <= late <= CONSUMER_S + MARGIN_S, late
+        assert node.state == obj.STATE_PRE_OPERATIONAL      # 0x1029:01 = 0, as the host set it
+    finally:
+        if host.poll() is None:
+            host.kill()
+            host.wait()
+        host.stdout.close()
+        host.stderr.close()
+        node.stop()
+    assert node.error is None

@@ -228,7 +228,10 @@ class CanOpenNode:
         if now >= self._next_hb:
             self._send(obj.heartbeat(self.node_id), bytes((self.state,)))
             self._next_hb = now + self._hb_period if self._hb_period else math.inf
-        if (self._consumer is not None and self._host_seen is not None
+        # Judged with nothing waiting: a heartbeat queued while this thread was busy (a fixture
+        # point, a stall of the machine) arrived in time, as a module's controller would have
+        # received it in its FIFO meanwhile; a host that is gone sends nothing, so it is still seen.
+        if (msg is None and self._consumer is not None and self._host_seen is not None
                 and now - self._host_seen > self._consumer[1]):
             self._heartbeat_event()
 
