@@ -436,6 +436,11 @@ class RigConfig:
                               f"must be shorter than wiring.watchdog ({self.wiring.watchdog:g} s, "
                               "the node's consumer heartbeat time): the node would trip on a live "
                               "host", self.can.host_heartbeat)
+        if not self.can.sync_window < self.wiring.loop_watchdog:
+            raise ConfigError(src, "can.sync_window",
+                              f"must be shorter than wiring.loop_watchdog "
+                              f"({self.wiring.loop_watchdog:g} s): a read must end before the "
+                              "loop's watchdog", self.can.sync_window)
         lim = self.limits
         target = self.controller.slew_angle
         if not lim.soft_angle[0] <= target <= lim.soft_angle[1]:

@@ -49,9 +49,11 @@ class Can:
                                  doc="the node is lost after this many of its heartbeat periods")
     sdo_timeout: float = spec(0.3, check="positive", lo=0.001, hi=60.0,
                               doc="how long each SDO request of the set-up waits, s")
-    sync_window: float = spec(0.005, check="positive", lo=1e-4, hi=1.0,
+    # Long enough that a stall of the host or the bus is a late tick (an overrun, which the loop
+    # watchdog bounds), not a lost sample that ends the run; shorter than wiring.loop_watchdog.
+    sync_window: float = spec(0.015, check="positive", lo=1e-4, hi=1.0,
                               doc="how long after a SYNC its TPDOs may come, s (later: the sample "
-                                  "is lost)")
+                                  "is lost); shorter than wiring.loop_watchdog")
     device_type: int = spec(DEVICE_TYPE_401, check="nonneg", hi=U32,
                             doc="0x1000 the node must report (CiA 401 with DI, DO, AI, AO)")
     vendor_id: int | None = spec(None, check="nonneg", hi=U32,
