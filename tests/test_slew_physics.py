@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from labrig import config
+from labrig.analysis.metrics import slew_metrics
 from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.control.law import LawOptions
@@ -18,7 +19,7 @@ from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
 
 
-def _slew(name, *, duration, target=None, cfg=None, seed=None, **law):
+def _slew(name, *, duration, target=None, cfg=None, seed=None, on_tick=None, **law):
     cfg = cfg or config.load(name)
     sim = nominal_sensors(cfg.sim)
     if seed is not None:
@@ -26,7 +27,7 @@ def _slew(name, *, duration, target=None, cfg=None, seed=None, **law):
     rig = build_rig(cfg, sim_options=sim)
     opts = SlewOptions(target=cfg.controller.slew_angle if target is None else target,
                        realtime=False, record_root=None, duration=duration, install_signals=False,
-                       law=LawOptions(**law))
+                       law=LawOptions(**law), on_tick=on_tick)
     loop = SlewLoop(rig, design(cfg, torque_shaping=law.get("torque_shaping", False)), opts)
     result = loop.run()
     assert result.exit_code == 0, result.exit_status
@@ -62,24 +63,67 @@ def test_fig5_solar_panel_strain_feedback_lands_and_reduces_residual_vibration()
                                                                 abs=0.25)
 
 
+def _slew_and_its_prefix(name, *, duration, prefix, **law):
+    """One slew of ``duration`` s, and what a slew of ``prefix`` s would have given: its summary's
+    figures of merit and the sim's true angle at its end.
+
+    A virtual slew's run length only sets how many ticks it runs (labrig.loop.grid ``n_ticks``):
+    the law, the sim's per-sample noise draws and the summary's rows (the final safe row is not
+    among them) up to the prefix's last tick are the longer run's own, so the prefix's figures
+    are ``slew_metrics`` of the longer run's first ticks, and its end state the truth as the tick
+    after them begins (test_a_shorter_virtual_slew_is_the_first_ticks_of_a_longer_one checks
+    it; when this was written every Fig. 7 figure and true angle equalled, to the bit, those of
+    separate 8-s runs, for both feedbacks, shaped and not)."""
+    at_prefix = {}
+
+    def hook(loop, tick):         # on_tick runs before a tick's read: the sim as n ticks end
+        if tick == int(round(prefix / loop.dt)):
+            at_prefix["theta"] = loop.rig.sim.truth().theta
+
+    loop, summary, rig = _slew(name, duration=duration, on_tick=hook, **law)
+    n = int(round(prefix / loop.dt))
+    assert "theta" in at_prefix and len(loop._rows["t_s"]) > n
+    r = {k: np.asarray(v, dtype=float)[:n] for k, v in loop._rows.items()}
+    short = slew_metrics(r["t_s"], r["angle_rad"], loop.opts.target, r["strain_0"],
+                         r["command_v"], loop.dt)
+    return {prefix: (short, at_prefix["theta"]),
+            duration: (summary, rig.sim.truth().theta)}
+
+
+def test_a_shorter_virtual_slew_is_the_first_ticks_of_a_longer_one():
+    # What the Fig. 7 test's 8-s figures rest on, on a short run of the same shaped law: the
+    # prefix's figures and end state are exactly (not approximately) a separate short run's.
+    got = _slew_and_its_prefix("solar-panel", duration=1.5, prefix=1.0, feedback="all",
+                               gains="paper", torque_shaping=True)
+    short, summary, rig = _slew("solar-panel", duration=1.0, feedback="all", gains="paper",
+                                torque_shaping=True)
+    figures, theta = got[1.0]
+    assert figures and figures == {k: summary[k] for k in figures}
+    assert theta == rig.sim.truth().theta
+    assert len(short._rows["t_s"]) == int(round(1.0 / short.dt))
+
+
 @pytest.mark.parametrize("feedback", ["angle", "all"])
 def test_fig7_torque_shaping_lowers_the_command_rate_and_the_residual_vibration(feedback):
     # Fig. 7: case 2 (the panel with Table 3's gains, Fig. 5) again, with the torque-shaping
     # constant added: u̇ = −6.5·u + g·e. Without it the command chatters across the backlash at the
     # slew-rate limit and the panel rings in the gear play ("a square signal"); with it "very small
     # residual vibration is observed" and "the inclusion of strain information produced a slight
-    # reduction in the peak strain". Both run lengths, because a residual read at one instant of a
-    # 0.34 Hz swing can flatter either side.
+    # reduction in the peak strain". Both run lengths, 8 s and 10 s, because a residual read at one
+    # instant of a 0.34 Hz swing can flatter either side: the 8-s run is the 10-s run's first 8 s
+    # (see _slew_and_its_prefix), so each law is run once.
+    plain = _slew_and_its_prefix("solar-panel", duration=10.0, prefix=8.0, feedback=feedback,
+                                 gains="paper")
+    shaped = _slew_and_its_prefix("solar-panel", duration=10.0, prefix=8.0, feedback=feedback,
+                                  gains="paper", torque_shaping=True)
     for duration in (8.0, 10.0):
-        _, plain, _ = _slew("solar-panel", duration=duration, feedback=feedback, gains="paper")
-        _, shaped, rig = _slew("solar-panel", duration=duration, feedback=feedback, gains="paper",
-                               torque_shaping=True)
-        assert shaped["peak_command_rate_v_per_s"] < 0.1 * plain["peak_command_rate_v_per_s"]
-        assert shaped["residual_rms_root_strain"] < 0.4 * plain["residual_rms_root_strain"]
-        assert shaped["peak_root_strain"] < 0.6 * plain["peak_root_strain"]
-        assert abs(shaped["final_error_deg"]) < 0.2
-        assert math.degrees(rig.sim.truth().theta) == pytest.approx(
-            30 + shaped["final_error_deg"], abs=0.25)
+        p, _ = plain[duration]
+        s, theta = shaped[duration]
+        assert s["peak_command_rate_v_per_s"] < 0.1 * p["peak_command_rate_v_per_s"]
+        assert s["residual_rms_root_strain"] < 0.4 * p["residual_rms_root_strain"]
+        assert s["peak_root_strain"] < 0.6 * p["peak_root_strain"]
+        assert abs(s["final_error_deg"]) < 0.2
+        assert math.degrees(theta) == pytest.approx(30 + s["final_error_deg"], abs=0.25)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
