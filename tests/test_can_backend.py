@@ -395,3 +395,27 @@ def test_the_nodes_own_identity_is_the_eds_and_the_emulators_objects_are_not_in_
         obj.LABRIG_VENDOR_ID, obj.LABRIG_PRODUCT_CODE, obj.LABRIG_REVISION,
         obj.LABRIG_SERIAL_NUMBER]
     assert not [i for i in od.indices if 0x2000 <= i <= 0x5FFF]   # manufacturer-specific: none
+
+
+def test_the_link_fixture_setter_sets_points_through_can_and_refuses_hardware(rig):
+    from types import SimpleNamespace
+
+    from calibration.points import Point
+    from labrig.errors import BadInput
+    from labrig.sim.setter import LinkFixtureSetter
+
+    rig.daq.open()
+    with pytest.raises(BadInput, match=f"the device on virtual:{rig.channel} node {NODE} is not "
+                                       "an emulator"):
+        LinkFixtureSetter(SimpleNamespace(daq=rig.daq, backend="can"))
+    emu = Rig(emulated=True)
+    try:
+        emu.daq.open()
+        setter = LinkFixtureSetter(SimpleNamespace(daq=emu.daq, backend="can"))
+        setter.set(Point("angle", -0.15, 1))
+        half_gap = 0.5 * emu.sim.config.backlash.gap
+        assert emu.sim.truth().theta == pytest.approx(-0.15 - half_gap, abs=1e-12)
+        setter.finish()                              # the release
+        assert not emu.sim.fixture.clamped and setter.release_error is None
+    finally:
+        emu.stop()

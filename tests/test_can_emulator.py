@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import struct
 import subprocess
 import sys
@@ -299,3 +300,39 @@ def test_a_killed_host_leaves_the_node_at_0_v_disabled_within_its_heartbeat_time
         host.stderr.close()
         node.stop()
     assert node.error is None
+
+
+# ---- labrig emulate --can: by hand ---------------------------------------------------------------
+
+def test_serving_on_a_new_pty_prints_the_channel_and_ctrl_c_ends_it():
+    proc = subprocess.Popen([sys.executable, "-m", "labrig.sim.can_emulator", "--rig", RIG],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith(f"serving {RIG} as CANopen node 1 on /dev/pts/"), line
+        channel = line.split(" on ", 1)[1].split(":", 1)[0]
+        assert (f"labrig slew --backend can --can-interface slcan --can-channel {channel} "
+                f"--rig {RIG}") in line
+        daq = daq_on(_cfg(), channel)           # the host writes the consumer time (loose)
+        with daq:
+            assert daq.info.emulated and daq.info.rig == RIG
+            daq.write([0.0], BRAKE)
+            assert daq.read(2.0).seq == 0
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 130
+        assert "labrig CAN emulator: 1 SYNCs served" in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+def test_serving_a_bad_rig_by_hand_is_bad_input():
+    with pytest.raises(BadInput):
+        can_emulator.serve_on_new_pty("no-such-rig")
+    out = subprocess.run([sys.executable, "-m", "labrig.sim.can_emulator", "--rig", "no-such-rig"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and out.stderr.startswith("error: ")
+    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr

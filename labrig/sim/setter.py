@@ -1,8 +1,9 @@
 """Who sets each calibration point on the simulated rig, unattended (``labrig calibrate --yes``):
 :class:`SimFixtureSetter` on the rig in this process, :class:`LinkFixtureSetter` on an emulated
-device over its link. Both are ``calibration.PointSetter``s, and both end in the one
-implementation of a point, ``labrig.sim.fixture.Fixture.set_point`` (the emulator applies the
-FIXTURE frame with it). Hardware's points are set by the operator (``calibration.OperatorSetter``).
+device over its link (serial or CAN). Both are ``calibration.PointSetter``s, and both end in the
+one implementation of a point, ``labrig.sim.fixture.Fixture.set_point`` (the serial emulator
+applies the FIXTURE frame with it, the CAN emulator's node the 0x2F01 write). Hardware's points
+are set by the operator (``calibration.OperatorSetter``).
 """
 
 from __future__ import annotations
@@ -41,10 +42,13 @@ class SimFixtureSetter:
 
 
 class LinkFixtureSetter:
-    """Sets each known point on an emulated device over its link (``SerialDAQ.fixture``: a FIXTURE
-    frame, applied by the emulator with the same ``Fixture.set_point``), unattended: ``--backend
-    emulator``, or ``--backend serial`` on a device whose INFO says it is emulated. Only such a
-    device accepts FIXTURE; a real one has no fixture (the operator sets its points)."""
+    """Sets each known point on an emulated device over its link, unattended: ``SerialDAQ.fixture``
+    (a FIXTURE frame; ``--backend emulator``, or ``--backend serial`` on a device whose INFO says
+    it is emulated) or ``CanOpenDAQ.fixture`` (0x2F01 over SDO; ``--backend can-emulator``, or
+    ``--backend can`` on a node whose 0x2F00 says it is labrig's emulator), each applied with
+    the same ``Fixture.set_point``. Only such a device has the fixture; a real one has none (the
+    operator sets its points). It needs of the DAQ: ``info.emulated``, ``port_name``, ``is_open``
+    and ``fixture(kind, value, direction)``."""
 
     def __init__(self, rig: Any) -> None:
         info = getattr(rig.daq, "info", None)
