@@ -59,6 +59,13 @@ def test_settings_come_from_the_section_and_the_wiring():
         w.enable_bit, w.brake_bit, w.limit_low_bit, w.limit_high_bit)
 
 
+def test_an_slcan_adapters_serial_baud_rate_reaches_its_bus():
+    cfg = config.load(RIG).replace(can={"interface": "slcan", "channel": "/dev/ttyUSB0",
+                                        "tty_baudrate": 921600})
+    s = can_backend.settings(cfg, {})
+    assert dict(s.bus_options) == {"tty_baudrate": 921600}
+
+
 def test_the_command_line_overrides_the_rig_file():
     cfg = config.load(RIG).replace(can={"interface": "socketcan", "channel": "can0"})
     s = can_backend.settings(cfg, {"can_interface": "virtual", "can_channel": "vc",
@@ -126,6 +133,8 @@ def test_wiring_that_does_not_fit_the_node_is_refused_when_the_can_backend_is_ch
     (["--node", "127"], "--node 127 is the host's heartbeat id"),
     (["--can-bitrate", "12"], "--can-bitrate must be one of CiA 301's bit rates"),
     (["--can-interface", "nope"], "--can-interface: unknown python-can interface 'nope' (known:"),
+    (["--can-interface", "slcan", "--can-bitrate", "800000"],
+     "SLCAN has no code for 800000 bit/s"),
     ([], "no CAN interface named: give --can-interface NAME, the rig file's can.interface"),
     (["--can-interface", "slcan", "--can-channel", "/nonexistent/tty"],
      "cannot open CAN interface 'slcan' channel '/nonexistent/tty'"),

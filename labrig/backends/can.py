@@ -18,6 +18,9 @@ from labrig.config.can import BITRATES, check_wiring
 from labrig.errors import BadInput
 
 WHO = "--backend can"
+# The CiA 301 rates an SLCAN adapter can be set to (Lawicel's S0-S8 codes, as python-can sends
+# them); 800 kbit/s has none.
+SLCAN_BITRATES = tuple(b for b in BITRATES if b != 800_000)
 
 
 def _int(flag: str, value: Any, lo: int, hi: int, what: str) -> int:
@@ -81,8 +84,15 @@ def bus_choice(cfg: Any, options: dict[str, Any]) -> dict[str, Any]:
                   else f"{cfg.source}: can.interface")
         raise BadInput(f"{WHO}: {source}: unknown python-can interface {interface!r} (known: "
                        f"{', '.join(sorted(can.VALID_INTERFACES))})")
+    rate = section.bitrate if bitrate is None else bitrate
+    if interface == "slcan":
+        if rate not in SLCAN_BITRATES:
+            raise BadInput(f"{WHO}: SLCAN has no code for {rate} bit/s (it has "
+                           + ", ".join(str(b) for b in SLCAN_BITRATES) + ")")
+        if section.tty_baudrate is not None:
+            extra.setdefault("tty_baudrate", section.tty_baudrate)
     return {"interface": interface, "channel": channel,
-            "bitrate": section.bitrate if bitrate is None else bitrate,
+            "bitrate": rate,
             "bus_options": tuple(sorted(extra.items())), "node_id": node_id}
 
 

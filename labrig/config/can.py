@@ -37,6 +37,10 @@ class Can:
                                    "unset: python-can's configuration")
     bitrate: int = spec(1_000_000, check="positive",
                         doc="bit/s, one of CiA 301's rates (the node must be set to the same)")
+    tty_baudrate: int | None = spec(None, check="positive", hi=10_000_000,
+                                    doc="slcan only: the baud rate of an adapter's serial line "
+                                        "(a UART adapter; unset: python-can's 115200; a USB CDC "
+                                        "adapter ignores it)")
     node_id: int = spec(1, lo=1, hi=127, doc="the node's CANopen id, 1..127")
     host_id: int = spec(127, lo=1, hi=127,
                         doc="the id of the host's heartbeat (0x700 + id), which the node consumes")
