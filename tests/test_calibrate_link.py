@@ -132,7 +132,7 @@ class Person:
     a person turns the hub, hangs the weight), takes ``pause`` s (``long`` s at prompt ``long_at``),
     answers Enter."""
 
-    def __init__(self, rig, pause: float = 0.75, long: float = 10.0, long_at: int = -1) -> None:
+    def __init__(self, rig, pause: float = 0.6, long: float = 10.0, long_at: int = -1) -> None:
         self.rig, self.pause, self.long, self.long_at = rig, pause, long, long_at
         self.hands: Hands | None = None
         self.prompts = 0
@@ -161,7 +161,7 @@ def test_a_person_pausing_at_every_prompt_calibrates_over_the_link_and_only_the_
         tmp_path, device, capsys):
     # The device's watchdog at 0.5 s, not 50 ms: on this VM the emulated device itself stalls now
     # and then, and computes its backlog of samples faster than the host's keep-alives can answer
-    # them, which a 50-ms watchdog counts against the host. The pauses tested (0.75 s at every
+    # them, which a 50-ms watchdog counts against the host. The pauses tested (0.6 s at every
     # prompt, 10 s at one) are longer than 0.5 s: without the hold, each would trip it.
     cfg, rig_file = _quick_rig(tmp_path, wiring={"watchdog": 0.5, "loop_watchdog": 0.2,
                                                  "max_sample_age": 0.2})
@@ -179,7 +179,7 @@ def test_a_person_pausing_at_every_prompt_calibrates_over_the_link_and_only_the_
     assert "did not fit c_p and c_s" in err and len(err.strip().splitlines()) == 1, err
     assert f"`labrig calibrate --rig {rig_file} --backend serial --port {port}`" in err
 
-    # The whole calibration, 0.75 s at every prompt and 10 s at one amid the angle sweep.
+    # The whole calibration, 0.6 s at every prompt and 10 s at one amid the angle sweep.
     person = Person(rig, long_at=9)
     full = _by_hand(rig, person, "all")
     # set + review of the rest, 10 angles, 5 strain points
