@@ -58,9 +58,14 @@ def test_a_slew_on_the_linear_rig_identifies_the_predicted_closed_loop_modes(law
     sim = {"truth_modes": 3, "quantization": False,
            "motor": {"armature_current": False, "gear_drag": True, "brake_torque": 50.0}}
     shaped = law.torque_shaping and law.gains == "design"
+    # 8 s: 4.5 s of free decay after t_f (more than a period of the slowest closed-loop mode,
+    # 0.26 Hz). On this noise-free linear rig ERA's modes do not depend on the record's length:
+    # when this was written, 7-, 8- and 12-s runs of each law gave the same frequency and damping
+    # to 1e-10 relative (and the same errors against the prediction), so the 12 s this ran for
+    # before bought nothing the assertions see.
     loop = SlewLoop(build_rig(cfg, sim_options=sim), design(cfg, torque_shaping=shaped),
                     SlewOptions(target=math.radians(5.0), realtime=False, record_root=None,
-                                duration=12.0, install_signals=False, law=law))
+                                duration=8.0, install_signals=False, law=law))
     res = loop.run()
     assert res.exit_code == 0
     modes = res.summary["modes"]
