@@ -471,7 +471,9 @@ def test_a_device_whose_frames_come_late_gets_its_deadlines_that_late(monkeypatc
 
 
 def test_preflight_measures_when_samples_arrive(tmp_path):
-    _, r, _ = _run("steel-beam", tmp_path)   # the lock-step sim: a sample is there at its instant
+    # The lock-step sim: a sample is there at its instant. The lag is preflight's measurement,
+    # before arming, so a 50-ms armed run shows it as well as the whole default slew did.
+    _, r, _ = _run("steel-beam", tmp_path, duration=0.05)
     assert r.summary["loop"]["arrival_lag_us"] == 0.0
 
 
