@@ -461,6 +461,57 @@ def test_a_port_without_a_descriptor_reads_through_pyserial():
         host.shutdown()
 
 
+def fd_frames() -> list[can.Message]:
+    """CAN FD frames, with and without bit-rate switch, at every FD length."""
+    rng = random.Random(401)
+    return [can.Message(arbitration_id=ident, is_extended_id=ext, is_fd=True,
+                        bitrate_switch=brs, data=bytes(rng.randrange(256) for _ in range(n)))
+            for ext, ident in ((False, 0x7FF), (True, 0x1ABCDEF)) for brs in (False, True)
+            for n in (0, 1, 8, 12, 16, 20, 24, 32, 48, 64)]
+
+
+def _wire(cls, frames: list[can.Message], together: bool) -> list[bytes]:
+    """The writes a host of ``cls`` makes to its port for ``frames`` (``send`` each, or one
+    ``send_frames``), after the open sequence: pyserial's ``loop://`` port (no descriptor: every
+    write goes through the port's ``write``), its ``write`` recording them."""
+    host = cls("loop://", bitrate=1_000_000, sleep_after_open=0)
+    writes: list[bytes] = []
+    try:
+        host.serialPortOrig.write = lambda data: writes.append(bytes(data)) or len(data)
+        if together:
+            host.send_frames(frames)
+        else:
+            for m in frames:
+                host.send(m)
+        return writes
+    finally:
+        del host.serialPortOrig.write
+        host.shutdown()
+
+
+def test_fast_send_writes_the_stock_drivers_bytes():
+    """FastSlcanBus formats frames itself: the same bytes as python-can's slcanBus, classic,
+    remote and FD; ``send_frames`` writes exactly what one ``send`` each would."""
+    frames = frames_to_check() + fd_frames()
+    stock = _wire(slcanBus, frames, False)
+    assert len(stock) == len(frames) and all(w.count(b"\r") == 1 for w in stock)
+    assert _wire(FastSlcanBus, frames, False) == stock
+    assert _wire(FastSlcanBus, frames, True) == [b"".join(stock)]
+
+
+def test_send_frames_reach_the_device_in_order_each_acknowledged():
+    with link() as (host, dev):
+        frames = frames_to_check()
+        host.send_frames(frames)
+        for m in frames:
+            got, want = same_frame(dev.recv(RECV_S), m)
+            assert got == want
+        assert dev.recv(0.02) is None and dev.received == len(frames)
+        assert dev.garbage == dev.refused == 0
+        # the device's z / Z replies, one a frame, are no frames for the host and no garbage
+        assert host.recv(0.05) is None and host.garbage == host.nacks == 0
+
+
 # -- the CAN backend across the pty ----------------------------------------------------------------
 
 def test_the_can_daq_reaches_the_emulated_node_across_the_pty():

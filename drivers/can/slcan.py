@@ -11,8 +11,11 @@ microsecond (the stock driver may overrun it by the port's 1 ms read timeout: a 
 Replaced: the receive path (``_read``, ``_recv_internal``, ``flush``), and ``_write``, which every
 command and frame goes through: one ``os.write``, without python-can's ``flush`` (tcdrain) after
 each line — on a USB adapter that waits for the transfer to complete, three times a tick (SYNC and
-two RPDOs). Opening, the bitrate commands, ``send``'s formatting and the ``V``/``N`` queries are
-python-can's. Behaviours that differ on purpose:
+two RPDOs). ``send`` writes python-can's line for the frame (the same bytes, formatted once as
+bytes), and :meth:`FastSlcanBus.send_frames` writes several frames' lines in one ``os.write`` (a
+tick's RPDOs and heartbeat: on a pty each write is a system call and a wake-up of the adapter's
+reader). Opening, the bitrate commands and the ``V``/``N`` queries are python-can's. Behaviours
+that differ on purpose:
 
 * a line that is not a well-formed SLCAN frame or reply (a short line, a non-hex digit, a DLC above
   8, an identifier beyond 11/29 bits, data longer or shorter than the DLC, bytes that are not
@@ -35,13 +38,14 @@ import os
 import re
 import select
 import time
+from collections.abc import Iterable
 from contextlib import suppress
 from typing import Any
 
 import serial
 from can import CanOperationError, Message, typechecking
 from can.interfaces.slcan import slcanBus
-from can.util import CAN_FD_DLC
+from can.util import CAN_FD_DLC, len2dlc
 
 logger = logging.getLogger(__name__)
 
@@ -222,12 +226,29 @@ class FastSlcanBus(slcanBus):
 
     # -- writing ----------------------------------------------------------------------------------
 
+    def send(self, msg: Message, timeout: float | None = None) -> None:
+        """``msg`` to the adapter, as python-can's ``send`` writes it (``timeout``: the port's
+        write timeout for what the descriptor does not take at once, None: wait)."""
+        if timeout != self.serialPortOrig.write_timeout:
+            self.serialPortOrig.write_timeout = timeout
+        self._write_bytes(_line(msg) + b"\r")
+
+    def send_frames(self, msgs: Iterable[Message], timeout: float | None = None) -> None:
+        """Several frames, in order, in one write (see :meth:`send`); the adapter answers each
+        as if it had come alone."""
+        if timeout != self.serialPortOrig.write_timeout:
+            self.serialPortOrig.write_timeout = timeout
+        self._write_bytes(b"".join([_line(m) + b"\r" for m in msgs]))
+
     def _write(self, string: str) -> None:
-        """One command or frame line to the adapter: one ``os.write`` on the port's descriptor
-        when it takes the whole line (the usual case), else pyserial's ``write`` for the rest
-        (which waits, within the port's write timeout). No ``tcdrain``: the stock driver's
-        ``flush`` after every line waits for a USB adapter's transfer to complete."""
-        data = string.encode() + self.LINE_TERMINATOR
+        """One command line (python-can's open, close, bitrate and queries) to the adapter."""
+        self._write_bytes(string.encode() + self.LINE_TERMINATOR)
+
+    def _write_bytes(self, data: bytes) -> None:
+        """Lines to the adapter: one ``os.write`` on the port's descriptor when it takes them all
+        (the usual case), else pyserial's ``write`` for the rest (which waits, within the port's
+        write timeout). No ``tcdrain``: the stock driver's ``flush`` after every line waits for a
+        USB adapter's transfer to complete."""
         fd = self._fd
         try:
             if fd is not None:
@@ -248,8 +269,8 @@ class FastSlcanBus(slcanBus):
         """A frame line without its '\\r' (``t``/``T``/``x``/``r``/``R``, FD ``d``/``D``/``b``/
         ``B``) → a Message; a reply (OK, BELL, ``z``…) → None; anything else is counted as
         garbage → None."""
-        if not line:
-            return None                    # OK: the reply to an accepted command
+        if not line or line == b"z":
+            return None                    # OK, or a frame taken: what a cycle mostly reads
         spec = _KINDS.get(line[0])
         m = None if spec is None else spec[0].fullmatch(line, 1)
         if spec is None or m is None:
@@ -312,3 +333,19 @@ class FastSlcanBus(slcanBus):
                 self.serialPortOrig.close()
         finally:
             self._fd = None               # closed: its number may be another file's next
+
+
+def _line(msg: Message) -> bytes:
+    """The SLCAN line of ``msg`` without its terminator, byte for byte what python-can 4.6.1's
+    ``slcanBus.send`` writes (upper-case hex; FD lengths as their DLC code)."""
+    ident = msg.arbitration_id
+    if msg.is_remote_frame:
+        return (b"R%08X%d" if msg.is_extended_id else b"r%03X%d") % (ident, msg.dlc)
+    if msg.is_fd:
+        if msg.bitrate_switch:
+            head = b"B%08X%X" if msg.is_extended_id else b"b%03X%X"
+        else:
+            head = b"D%08X%X" if msg.is_extended_id else b"d%03X%X"
+        return head % (ident, len2dlc(msg.dlc)) + msg.data.hex().upper().encode()
+    head = b"T%08X%d" if msg.is_extended_id else b"t%03X%d"
+    return head % (ident, msg.dlc) + msg.data.hex().upper().encode()
