@@ -1,0 +1,356 @@
+"""The CAN backend's host cost and latency at 1 kHz, beside the in-process sim's and the serial
+emulator's, in the same run (issue 16's Speed part).
+
+Three backends, ``--seconds`` each after ``WARM_TICKS`` unmeasured ticks, the host pinned to one
+CPU and each device process to another (``labrig.sim.emulator.placement``):
+
+* ``sim``: ``RigSim`` in virtual time in this process (``--backend sim``): each tick reads the
+  sample computed ahead, writes the command, and ``idle()`` computes the next sample under it;
+* ``serial``: ``SerialDAQ`` against the emulator child of ``labrig.sim.emulator.spawn`` (a
+  real-time RigSim streaming on its own clock over a pty);
+* ``can``: ``CanOpenDAQ`` on ``FastSlcanBus`` against the emulated CiA 401 node
+  (``labrig.sim.can_node.CanOpenNode`` on ``SlcanDeviceBus``, a virtual-time RigSim sampled at
+  each SYNC) in a child process behind SLCAN on a pty, as with a USB SLCAN adapter. The node
+  stamps (``time.monotonic``, one clock for both processes on Linux) each SYNC it takes and each
+  command (RPDO2) it applies, and reports them when the host is done.
+
+Pacing, as the loop paces each backend: ``sim`` and ``can`` are lock step (``DAQ.streams`` False),
+ticks on a fixed 1-ms grid; ``serial`` streams, so a tick waits for 0.25 ms after the device's next
+sample instant (the loop's ``sample_margin_s``; ``benchmarks/emulator.py``'s rule) and a tick a
+period late first skips to the newest sample. The wait is a sleep (timer slack 1 ns) and the
+reads block (``busy_wait`` False): the loop's default whole-period spin would make the host 100 %
+busy whatever the backend costs, so this is the backend's own cost. A tick: read, write the next
+command (0.5 V sine at 2 Hz: a new value nearly every tick, so that the node's applied commands
+are matched to the host's writes one for one), the sim's ``idle``.
+
+Figures:
+
+* ``host_cpu_us_per_tick``: this process's CPU (``time.process_time``: every thread, user +
+  system) over the measured ticks, divided by their number; ``work_cpu_us``: the loop thread's
+  CPU (``time.thread_time``) from the start of a tick's read to the end of its work, p50/p99;
+* ``overruns_per_10s``: ticks whose work ended after the next period began (scaled to 10 s);
+* latency, p50/p99: ``serial`` sample instant (the device's stamp) → the host's command written;
+  ``can`` SYNC (the host's stamp, taken as its write returns: ``Sample.t``) → the host's command
+  written, → the node taking the SYNC, and → the node applying that tick's command (the figure
+  issue 16 asks for: what the rig's amplifier would see);
+* ``can_over_serial_cpu``: the CAN host's CPU per tick ÷ the serial host's; goal (issue 16): CAN
+  <= 150 µs a tick;
+* the machine's noise over the run: ``steal_percent`` (the hypervisor's, VM only) and
+  ``others_cpu_percent`` (every other process, % of a core).
+
+Run: python -P benchmarks/can.py [--seconds 10] [--rig steel-beam] [--json]
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+# This file has python-can's name: run as ``python benchmarks/can.py`` (without -P), its directory
+# comes first on sys.path and ``import can`` would find it. Moved last, python-can is found first.
+sys.path.sort(key=lambda p: os.path.realpath(p or ".") == os.path.dirname(
+    os.path.realpath(__file__)))
+
+import argparse
+import json
+import math
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+import drivers.can.objects as obj
+from drivers.can import CanOpenDAQ, CanSettings
+from drivers.can.slcan import FastSlcanBus
+from drivers.faults import DroppedSamples
+from drivers.serial import SerialDAQ
+from labrig import config
+from labrig.ostime import set_timer_slack
+from labrig.sim import emulator
+from labrig.sim.daq import RigSim
+
+sys.path.append(str(Path(__file__).resolve().parent))
+from slcan import WAIT_S, child_on_pty  # noqa: E402
+
+from _machine import machine_busy_s, others_cpu_percent, own_cpu_s, steal_percent, steal_s  # noqa: E402
+
+PERIOD_S = 1e-3
+WARM_TICKS = 300             # unmeasured: caches, the first transition matrices, the pty's pace
+NODE_ID = 5
+MARGIN_S = 2.5e-4            # a streaming tick starts this long after the device's instant
+READY = b"node ready\n"
+BACKENDS = ("sim", "serial", "can")
+
+
+def command(k: int) -> float:
+    """The command of tick ``k``, V."""
+    return 0.5 * math.sin(2 * math.pi * 2.0 * k * PERIOD_S)
+
+
+# ---- the node's child process --------------------------------------------------------------------
+
+def node_child(fd: int, rig: str, seed: int) -> None:
+    """The emulated CiA 401 node on the pty master ``fd``: serve until a line (or EOF) on stdin,
+    then print its stamps as one JSON object."""
+    from labrig.ostime import die_with_parent
+    from labrig.sim.can_node import CanOpenNode
+    from labrig.sim.slcan_device import SlcanDeviceBus
+
+    die_with_parent()
+    set_timer_slack(1)
+    clock = time.monotonic
+    rpdo2 = obj.rpdo2(NODE_ID)
+
+    class StampingNode(CanOpenNode):
+        """Stamps each SYNC as it is taken and each command once applied (the node's thread)."""
+
+        def _sync(self) -> None:
+            stamps["sync"].append(clock())
+            super()._sync()
+
+        def _rpdo(self, cob: int, data: bytearray) -> None:
+            super()._rpdo(cob, data)
+            if cob == rpdo2 and self.state == obj.STATE_OPERATIONAL and len(data) == 2:
+                stamps["applied"].append(clock())
+                stamps["counts"].append(obj.RPDO2_LAYOUT.unpack(data)[0])
+
+    stamps: dict[str, list] = {"sync": [], "applied": [], "counts": []}
+    node = StampingNode(RigSim(config.load(rig), seed=seed, name="CAN node rig"),
+                        SlcanDeviceBus(fd), node_id=NODE_ID)
+    node.start()
+    try:
+        sys.stdout.buffer.write(READY)
+        sys.stdout.flush()
+        sys.stdin.readline()
+    finally:
+        node.stop()
+    json.dump({**stamps, "error": None if node.error is None else repr(node.error),
+               "cpu_s": time.process_time()}, sys.stdout)
+    sys.stdout.flush()
+
+
+# ---- the host's ticks ----------------------------------------------------------------------------
+
+class Ticks:
+    """Per-tick columns of one backend's measured run."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.work_cpu = np.empty(n)      # s of the loop thread's CPU
+        self.sample_t = np.empty(n)      # the sample's instant (serial) or its SYNC (can), s
+        self.seq = np.empty(n, dtype=np.int64)
+        self.written = np.empty(n)       # when the command's write returned, monotonic s
+        self.counts = np.empty(n, dtype=np.int64)   # the command as CAN counts (can)
+        self.overruns = 0
+        self.dropped = 0                 # samples lost (DroppedSamples), measured ticks only
+        self.cpu_s = 0.0
+        self.wall_s = 0.0
+
+
+def _sleep_until(t: float) -> None:
+    left = t - time.monotonic()
+    if left > 0:
+        time.sleep(left)
+
+
+def run_ticks(daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
+              counts_of=None) -> Ticks:
+    """``n_warm`` + ``n`` ticks at 1 kHz (see the module docstring); the last ``n`` measured."""
+    out = Ticks(n)
+    mono, tt = time.monotonic, time.thread_time
+    next_t = (daq.next_sample_time() + MARGIN_S) if streaming else mono() + PERIOD_S
+    t_wall = cpu0 = 0.0
+    for k in range(n_warm + n):
+        i = k - n_warm
+        if i == 0:
+            t_wall, cpu0 = mono(), time.process_time()
+        _sleep_until(next_t)
+        start = mono()
+        following = next_t + PERIOD_S
+        if streaming and start > following:     # a period late: the newest sample, back onto
+            daq.skip_to_newest()                # the device's grid (the loop's realign)
+            following = daq.next_sample_time() + MARGIN_S
+        c0 = tt()
+        try:
+            s = daq.read(0.1)
+        except DroppedSamples as e:      # a SYNC whose TPDOs missed the window (or the frames
+            s = e.sample                 # a device lost): counted; the loop would stop on it
+            if i >= 0:
+                out.dropped += e.count
+        v = command(k)
+        daq.write([v], on)
+        written = mono()
+        if idle:
+            daq.idle()
+        end = mono()
+        c1 = tt()
+        if i >= 0:
+            out.work_cpu[i] = c1 - c0
+            out.sample_t[i], out.seq[i], out.written[i] = s.t, s.seq, written
+            if counts_of is not None:
+                out.counts[i] = counts_of(v)
+            if end > following:
+                out.overruns += 1
+        if streaming:
+            next_t = following
+        else:
+            # Lock step: the grid, or a period after a late end (the loop re-anchors after a
+            # late tick rather than running the missed ones back to back).
+            next_t = following if end <= following else end + PERIOD_S
+    if n:
+        out.cpu_s = time.process_time() - cpu0
+        out.wall_s = mono() - t_wall
+    return out
+
+
+def _us(a: np.ndarray) -> dict:
+    return {"p50": round(float(np.percentile(a, 50)) * 1e6, 1),
+            "p99": round(float(np.percentile(a, 99)) * 1e6, 1)}
+
+
+def summary(t: Ticks) -> dict:
+    return {"ticks": t.n,
+            "host_cpu_us_per_tick": round(t.cpu_s / t.n * 1e6, 1),
+            "host_cpu_percent": round(100 * t.cpu_s / t.wall_s, 1),
+            "work_cpu_us": _us(t.work_cpu),
+            "overruns": t.overruns,
+            "dropped_samples": t.dropped,
+            "overruns_per_10s": round(t.overruns * 10.0 / (t.n * PERIOD_S), 1)}
+
+
+def _enable(cfg) -> int:
+    return 1 << cfg.wiring.enable_bit | 1 << cfg.wiring.brake_bit
+
+
+# ---- the three backends --------------------------------------------------------------------------
+
+def bench_sim(cfg, n: int, seed: int) -> dict:
+    sim = RigSim(cfg, seed=seed, name="sim rig")
+    with sim:
+        t = run_ticks(sim, WARM_TICKS, n, _enable(cfg), streaming=False, idle=True)
+    return summary(t)
+
+
+def bench_serial(cfg, n: int, seed: int, cpus) -> dict:
+    w = cfg.wiring
+    with emulator.spawn(cfg, seed=seed, cpus=cpus) as dev:
+        daq = SerialDAQ(dev.port, n_ai=1 + max(w.pot_channel, *w.strain_channels),
+                        n_ao=1 + w.motor_channel, n_do=1 + max(w.enable_bit, w.brake_bit),
+                        watchdog_s=w.watchdog, sample_rate_hz=1000.0, rig=cfg.name)
+        with daq:
+            daq.write([0.0], 0)
+            daq.read(0.1)                # the device's clock known: its next instant
+            daq.discard_buffered()
+            t = run_ticks(daq, WARM_TICKS, n, _enable(cfg), streaming=True, idle=False)
+    out = summary(t)
+    out["sample_to_command_written_us"] = _us(t.written - t.sample_t)
+    return out
+
+
+def bench_can(cfg, rig: str, n: int, seed: int, cpus) -> dict:
+    with child_on_pty(__file__, ["--rig", rig, "--seed", str(seed)], cpus=cpus,
+                      stdin=subprocess.PIPE, stdout=subprocess.PIPE) as (port, proc):
+        assert proc.stdin is not None and proc.stdout is not None
+        line = proc.stdout.readline()
+        if line != READY:
+            raise SystemExit(f"the CAN node did not start (it said {line!r})")
+        settings = CanSettings(interface="slcan", channel=port, node_id=NODE_ID,
+                               enable_bit=cfg.wiring.enable_bit, brake_bit=cfg.wiring.brake_bit)
+        scale, offset = settings.ao_scale, settings.ao_offset
+        daq = CanOpenDAQ(settings, bus_factory=lambda: FastSlcanBus(
+            port, bitrate=settings.bitrate, sleep_after_open=0))
+        try:
+            with daq:
+                t = run_ticks(daq, WARM_TICKS, n, _enable(cfg), streaming=False, idle=False,
+                              counts_of=lambda v: obj.clamp16(round((v - offset) / scale)))
+                late, other = daq.late_tpdos, daq.other_frames
+        finally:
+            proc.stdin.write(b"stop\n")
+            proc.stdin.flush()
+        node = json.loads(proc.stdout.read() or b"{}")
+        proc.wait(WAIT_S)
+    if node.get("error"):
+        raise SystemExit(f"the CAN node failed: {node['error']}")
+    out = summary(t)
+    out.update(late_tpdos=late, other_frames=other, node_cpu_s=round(node["cpu_s"], 2))
+    sync = np.array(node["sync"])
+    applied, counts = np.array(node["applied"]), np.array(node["counts"], dtype=np.int64)
+    # The node's n-th applied command after the open's zero write (and the warm-up's) is the
+    # host's n-th write; the counts must agree one for one, or the pairing is not known.
+    first = 1 + WARM_TICKS
+    mine = applied[first:first + n]
+    paired = len(mine) == n and bool(np.array_equal(counts[first:first + n], t.counts))
+    out["commands_paired"] = paired
+    out["sync_to_command_written_us"] = _us(t.written - t.sample_t)
+    if t.seq[-1] < len(sync):
+        out["sync_to_node_sync_us"] = _us(sync[t.seq] - t.sample_t)
+    if paired:
+        out["sync_to_command_applied_us"] = _us(mine - t.sample_t)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--rig", default="steel-beam")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--device-fd", type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.device_fd is not None:
+        node_child(args.device_fd, args.rig, args.seed)
+        return
+    if not (args.seconds >= 1.0):
+        ap.error("--seconds must be >= 1")
+    cfg = config.load(args.rig)
+    n = int(round(args.seconds / PERIOD_S))
+    host_cpu, dev_cpus = emulator.placement(None)
+    if host_cpu is not None and dev_cpus:
+        os.sched_setaffinity(0, {host_cpu})
+    set_timer_slack(1)
+    out: dict = {"seconds": args.seconds, "rig": args.rig, "rate_hz": 1 / PERIOD_S,
+                 "host_cpu": host_cpu, "device_cpus": sorted(dev_cpus) if dev_cpus else None}
+    st0, busy0, own0, t0 = steal_s(), machine_busy_s(), own_cpu_s(), time.monotonic()
+    out["sim"] = bench_sim(cfg, n, args.seed)
+    out["serial"] = bench_serial(cfg, n, args.seed, dev_cpus)
+    out["can"] = bench_can(cfg, args.rig, n, args.seed, dev_cpus)
+    wall = time.monotonic() - t0
+    out["steal_percent"] = round(steal_percent(st0, wall), 1)
+    out["others_cpu_percent"] = round(others_cpu_percent(busy0, own0, wall), 1)
+    out["can_over_serial_cpu"] = round(out["can"]["host_cpu_us_per_tick"]
+                                       / max(out["serial"]["host_cpu_us_per_tick"], 1e-9), 2)
+    out["can_goal_us"] = 150.0
+    out["can_meets_goal"] = out["can"]["host_cpu_us_per_tick"] <= 150.0
+    if args.json:
+        print(json.dumps(out))
+        return
+    print(f"{'backend':<8}{'CPU µs/tick':>12}{'CPU %':>7}{'work p50':>10}{'p99 µs':>8}"
+          f"{'overruns/10 s':>15}")
+    for name in BACKENDS:
+        r = out[name]
+        print(f"{name:<8}{r['host_cpu_us_per_tick']:>12.1f}{r['host_cpu_percent']:>7.1f}"
+              f"{r['work_cpu_us']['p50']:>10.1f}{r['work_cpu_us']['p99']:>8.1f}"
+              f"{r['overruns_per_10s']:>15.1f}")
+    print(f"\nlatency, µs{'p50':>26}{'p99':>9}")
+    rows = [("serial", "sample instant → command written", "sample_to_command_written_us"),
+            ("can", "SYNC → command written", "sync_to_command_written_us"),
+            ("can", "SYNC → node takes the SYNC", "sync_to_node_sync_us"),
+            ("can", "SYNC → node applies command", "sync_to_command_applied_us")]
+    for name, what, key in rows:
+        r = out[name].get(key)
+        if r is None:
+            print(f"{name:<7}{what:<30}  (not measured: the stamps did not pair)")
+        else:
+            print(f"{name:<7}{what:<30}{r['p50']:>7.0f}{r['p99']:>9.0f}")
+    c = out["can"]
+    print(f"\nCAN host CPU {c['host_cpu_us_per_tick']:.1f} µs/tick "
+          f"({'meets' if out['can_meets_goal'] else 'misses'} the 150 µs goal), "
+          f"{out['can_over_serial_cpu']:.2f}x the serial emulator's; late TPDOs {c['late_tpdos']}")
+    print(f"{args.seconds:g} s each at 1 kHz after {WARM_TICKS} warm-up ticks; host on CPU "
+          f"{host_cpu}, devices on {out['device_cpus']}; steal {out['steal_percent']:.1f} %, "
+          f"other processes {out['others_cpu_percent']:.0f} % of a core")
+
+
+if __name__ == "__main__":
+    main()
