@@ -35,7 +35,7 @@ import numpy as np
 from drivers.amplifier import AmplifierConfig, AmpOutput, MotorAmplifier
 from drivers.chain import AnalogChannel
 from drivers.daq import DAQ, Sample, SampleCheck
-from drivers.faults import DAQFault, Disconnected, LinkProtocol
+from drivers.faults import DAQFault, Disconnected
 from drivers.sensors import PotBridge, StrainBridge
 from drivers.switches import LimitSwitch, LimitSwitchConfig
 from labrig import backends
@@ -122,12 +122,6 @@ class Rig:
             if not backends.connects(self.backend):
                 raise
             raise _no_device(exc) from None
-        except LinkProtocol as exc:
-            # A node that is not what the rig file says (its device type, identity), or refuses
-            # its set-up: the environment, found before anything could arm.
-            if not backends.connects(self.backend):
-                raise
-            raise _no_device(exc, "link_protocol: ", " (never armed)") from None
         return self
 
     def identify(self) -> Any:
@@ -252,12 +246,11 @@ class Rig:
         self._write(0.0)
 
 
-def _no_device(exc: DAQFault, prefix: str = "", suffix: str = "") -> BadInput:
-    """A link that cannot be opened, where nothing answers or where the device is not the rig
-    file's, as bad environment (one line)."""
+def _no_device(exc: Disconnected) -> BadInput:
+    """A link that cannot be opened, or where nothing answers, as bad environment (one line). (A
+    device that is not the rig file's is ``LinkProtocol``: exit 2 as well, by its interlock.)"""
     text = " ".join(str(exc).split())
-    text = text if len(text) <= 300 else text[:297] + "..."
-    return BadInput(f"{prefix}{text}{suffix}")
+    return BadInput(text if len(text) <= 300 else text[:297] + "...")
 
 
 def _channel(name: str, cfg: RigConfig, gain: float, index: int) -> AnalogChannel:

@@ -181,8 +181,8 @@ def node():
 
 @pytest.mark.parametrize("section, needle", [
     ("can: {vendor_id: 0x4321}",
-     "link_protocol: can rig: node 1 on virtual:{ch} node 1: identity 0x1018:01 (vendor id) is "
-     "0x00001234, the settings expect 0x00004321 (never armed)"),
+     "labrig calibrate: link_protocol: can rig: node 1 on virtual:{ch} node 1: identity "
+     "0x1018:01 (vendor id) is 0x00001234, the settings expect 0x00004321; nothing written"),
     ("can: {device_type: 0x30191}",
      "device type 0x1000 is 0x000f0191, the settings expect 0x00030191"),
 ])

@@ -161,3 +161,24 @@ def test_an_emcy_names_its_code_and_meaning(node, calibration, tmp_path, capsys)
                                lambda n: n.node.emcy(0x4210))
     first = assert_stopped_safe(node, code, out, run, "device_fault")
     assert "EMCY 0x4210" in first["detail"] and "temperature" in first["detail"].lower(), first
+
+
+def test_a_slew_on_a_node_that_is_not_the_rig_files_is_link_protocol_never_armed(
+        calibration, tmp_path, capsys):
+    n = Node()                                   # labrig's own identity (objects.LABRIG_*)
+    try:
+        text = (config.RIGS_DIR / f"{RIG}.yaml").read_text() + "\ncan: {product_code: 0x7777}\n"
+        rig = tmp_path / f"{RIG}.yaml"
+        rig.write_text(text)
+        argv = ["slew", *n.argv(), "--calibration", str(calibration), "--record",
+                str(tmp_path / "runs")]
+        argv[argv.index("--rig") + 1] = str(rig)
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: link_protocol: can rig: node 1 on ") and "\n" not in err
+        assert "(product code) is" in err and "the settings expect 0x00007777" in err
+        assert "never armed" in err
+        assert n.node.state == obj.STATE_PRE_OPERATIONAL and n.node.rpdos == 0
+        assert n.node.outputs == (0.0, 0)
+    finally:
+        n.stop()
