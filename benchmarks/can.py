@@ -29,6 +29,9 @@ Figures:
   system) over the measured ticks, divided by their number; ``work_cpu_us``: the loop thread's
   CPU (``time.thread_time``) from the start of a tick's read to the end of its work, p50/p99;
 * ``overruns_per_10s``: ticks whose work ended after the next period began (scaled to 10 s);
+  ``dropped_samples``: samples lost (on CAN a SYNC whose TPDOs missed ``sync_window_s``), counted
+  and carried on past, where the loop would stop; a run that raises another fault (a stall past
+  the device's watchdog) is reported as failed, with the fault's line;
 * latency, p50/p99: ``serial`` sample instant (the device's stamp) → the host's command written;
   ``can`` SYNC (the host's stamp, taken as its write returns: ``Sample.t``) → the host's command
   written, → the node taking the SYNC, and → the node applying that tick's command (the figure
@@ -63,7 +66,7 @@ import numpy as np
 import drivers.can.objects as obj
 from drivers.can import CanOpenDAQ, CanSettings
 from drivers.can.slcan import FastSlcanBus
-from drivers.faults import DroppedSamples
+from drivers.faults import DAQFault, DroppedSamples
 from drivers.serial import SerialDAQ
 from labrig import config
 from labrig.ostime import set_timer_slack
@@ -312,16 +315,23 @@ def main() -> None:
     out: dict = {"seconds": args.seconds, "rig": args.rig, "rate_hz": 1 / PERIOD_S,
                  "host_cpu": host_cpu, "device_cpus": sorted(dev_cpus) if dev_cpus else None}
     st0, busy0, own0, t0 = steal_s(), machine_busy_s(), own_cpu_s(), time.monotonic()
-    out["sim"] = bench_sim(cfg, n, args.seed)
-    out["serial"] = bench_serial(cfg, n, args.seed, dev_cpus)
-    out["can"] = bench_can(cfg, args.rig, n, args.seed, dev_cpus)
+    runs = {"sim": lambda: bench_sim(cfg, n, args.seed),
+            "serial": lambda: bench_serial(cfg, n, args.seed, dev_cpus),
+            "can": lambda: bench_can(cfg, args.rig, n, args.seed, dev_cpus)}
+    for name in BACKENDS:
+        try:
+            out[name] = runs[name]()
+        except DAQFault as e:        # a stall beyond the device's watchdog, say: that run ends
+            out[name] = {"error": str(e)}
     wall = time.monotonic() - t0
     out["steal_percent"] = round(steal_percent(st0, wall), 1)
     out["others_cpu_percent"] = round(others_cpu_percent(busy0, own0, wall), 1)
-    out["can_over_serial_cpu"] = round(out["can"]["host_cpu_us_per_tick"]
-                                       / max(out["serial"]["host_cpu_us_per_tick"], 1e-9), 2)
+    can_cpu = out["can"].get("host_cpu_us_per_tick")
+    serial_cpu = out["serial"].get("host_cpu_us_per_tick")
+    out["can_over_serial_cpu"] = (None if can_cpu is None or serial_cpu is None
+                                  else round(can_cpu / max(serial_cpu, 1e-9), 2))
     out["can_goal_us"] = 150.0
-    out["can_meets_goal"] = out["can"]["host_cpu_us_per_tick"] <= 150.0
+    out["can_meets_goal"] = None if can_cpu is None else can_cpu <= 150.0
     if args.json:
         print(json.dumps(out))
         return
@@ -329,6 +339,9 @@ def main() -> None:
           f"{'overruns/10 s':>15}")
     for name in BACKENDS:
         r = out[name]
+        if "error" in r:
+            print(f"{name:<8}failed: {r['error']}")
+            continue
         print(f"{name:<8}{r['host_cpu_us_per_tick']:>12.1f}{r['host_cpu_percent']:>7.1f}"
               f"{r['work_cpu_us']['p50']:>10.1f}{r['work_cpu_us']['p99']:>8.1f}"
               f"{r['overruns_per_10s']:>15.1f}")
@@ -340,13 +353,17 @@ def main() -> None:
     for name, what, key in rows:
         r = out[name].get(key)
         if r is None:
-            print(f"{name:<7}{what:<30}  (not measured: the stamps did not pair)")
+            print(f"{name:<7}{what:<30}  (not measured: "
+                  f"{'the run failed' if 'error' in out[name] else 'the stamps did not pair'})")
         else:
             print(f"{name:<7}{what:<30}{r['p50']:>7.0f}{r['p99']:>9.0f}")
     c = out["can"]
-    print(f"\nCAN host CPU {c['host_cpu_us_per_tick']:.1f} µs/tick "
-          f"({'meets' if out['can_meets_goal'] else 'misses'} the 150 µs goal), "
-          f"{out['can_over_serial_cpu']:.2f}x the serial emulator's; late TPDOs {c['late_tpdos']}")
+    if can_cpu is not None:
+        ratio = out["can_over_serial_cpu"]
+        print(f"\nCAN host CPU {can_cpu:.1f} µs/tick "
+              f"({'meets' if out['can_meets_goal'] else 'misses'} the 150 µs goal), "
+              + (f"{ratio:.2f}x the serial emulator's" if ratio is not None else "")
+              + f"; late TPDOs {c['late_tpdos']}, dropped samples {c['dropped_samples']}")
     print(f"{args.seconds:g} s each at 1 kHz after {WARM_TICKS} warm-up ticks; host on CPU "
           f"{host_cpu}, devices on {out['device_cpus']}; steal {out['steal_percent']:.1f} %, "
           f"other processes {out['others_cpu_percent']:.0f} % of a core")
