@@ -19,6 +19,7 @@ import pytest
 import drivers.can.objects as obj
 from drivers.can import CanOpenDAQ, CanSettings
 from drivers.faults import DeviceFault, Disconnected, DroppedSamples, LinkProtocol
+from drivers.sample import DeviceStatus
 from labrig import config
 from labrig.sim import RigSim
 from labrig.sim.can_node import DEFAULT_SCALE, CanOpenNode
@@ -419,3 +420,52 @@ def test_the_link_fixture_setter_sets_points_through_can_and_refuses_hardware(ri
         assert not emu.sim.fixture.clamped and setter.release_error is None
     finally:
         emu.stop()
+
+
+# ---- identify, a converter's offset, overrange -----------------------------------------------
+
+def test_identify_checks_the_node_and_writes_nothing(rig):
+    before = {k: rig.od(*k) for k in ((obj.PRODUCER_HEARTBEAT, 0), (obj.CONSUMER_HEARTBEAT, 1),
+                                      (obj.AO_ERROR_MODE, 1))}
+    info = rig.daq.identify()
+    assert info.name == f"CANopen node {NODE} vendor 0x0000abcd product 0x00004010"
+    assert not info.emulated and not rig.daq.is_open
+    # Nothing configured, nothing started: the node as it booted.
+    assert {k: rig.od(*k) for k in before} == before
+    assert rig.node.state == obj.STATE_PRE_OPERATIONAL and rig.node.rpdos == 0
+    wrong = CanOpenDAQ(dataclasses.replace(rig.settings, revision=7))
+    with pytest.raises(LinkProtocol, match=r"0x1018:03 \(revision\) is 0x00010002"):
+        wrong.identify()
+    rig.daq.open()                      # the bus was released both times
+    assert rig.daq.identify() is rig.daq.info
+
+
+def test_a_converters_offset_makes_0_v_a_count_other_than_0(rig):
+    # A 0-10 V output module read as ±5 V around mid-scale: count 0 is 5 V, 0 V is count -16384.
+    s = dataclasses.replace(rig.settings, ao_scale=DEFAULT_SCALE / 2, ao_offset=2.5)
+    daq = CanOpenDAQ(s)
+    daq.open()
+    try:
+        zero = struct.unpack("<h", rig.od(obj.AO_16, 1))[0]
+        fail_safe = struct.unpack("<i", rig.od(obj.AO_ERROR_VALUE, 1))[0]
+        want = round(-2.5 / (DEFAULT_SCALE / 2))
+        assert zero == fail_safe == want == -16384
+        daq.write([0.0], 0)
+        assert eventually(lambda: rig.node.rpdos >= 2)
+        # the node's DAC (its own data sheet: DEFAULT_SCALE, no offset) holds the count written
+        assert rig.node.outputs[0] == pytest.approx(want * DEFAULT_SCALE)
+    finally:
+        daq.close()
+
+
+def test_an_overrange_emcy_is_the_overrange_status(rig):
+    rig.daq.open()
+    rig.daq.write([0.0], 0)
+    rig.daq.read(1.0)
+    rig.node.emcy(obj.EMCY_INPUT_OVERRANGE)
+    with pytest.raises(DeviceFault) as ei:
+        for _ in range(100):
+            rig.daq.write([0.0], 0)
+            rig.daq.read(1.0)
+    assert ei.value.status & DeviceStatus.OVERRANGE
+    assert f"EMCY 0x{obj.EMCY_INPUT_OVERRANGE:04X}" in one_line(ei.value)

@@ -143,12 +143,11 @@ def test_wiring_that_does_not_fit_the_node_is_refused_when_the_can_backend_is_ch
 ])
 @pytest.mark.parametrize("command", ["calibrate", "slew"])
 def test_bad_can_options_and_links_are_one_line_exit_2(capsys, tmp_path, command, argv, needle):
+    # slew asks the node who it is (Rig.identify) before it reads its calibration
     extra = ["--yes"] if command == "calibrate" else ["--no-record", "--calibration",
                                                       str(tmp_path / "none.yaml")]
     code = main([command, "--rig", RIG, "--backend", "can", *argv, *extra])
     err = capsys.readouterr().err
-    if command == "slew" and ("answered" in needle or "cannot open" in needle):
-        needle = "none.yaml"    # slew reads its calibration before it connects: that comes first
     assert code == 2, err
     assert needle in err and err.count("\n") == 1 and "Traceback" not in err
 
@@ -181,7 +180,7 @@ def node():
 
 @pytest.mark.parametrize("section, needle", [
     ("can: {vendor_id: 0x4321}",
-     "labrig calibrate: link_protocol: can rig: node 1 on virtual:{ch} node 1: identity "
+     "labrig calibrate: link_protocol: can rig: node 1 on virtual:{ch}: identity "
      "0x1018:01 (vendor id) is 0x00001234, the settings expect 0x00004321; nothing written"),
     ("can: {device_type: 0x30191}",
      "device type 0x1000 is 0x000f0191, the settings expect 0x00030191"),
@@ -207,7 +206,7 @@ def test_an_sdo_abort_while_configuring_is_one_line_exit_2(node, capsys):
 def test_no_node_at_the_configured_id_is_one_line(node, capsys):
     assert main(["calibrate", "--rig", RIG, *node.argv(), "--node", "9", "--yes"]) == 2
     err = capsys.readouterr().err
-    assert f"no CANopen node 9 answered on virtual:{node.channel} node 9" in err
+    assert f"no CANopen node 9 answered on virtual:{node.channel} within" in err
     assert err.count("\n") == 1 and node.node.state == obj.STATE_PRE_OPERATIONAL
 
 

@@ -41,12 +41,12 @@ def no_python_can_config(monkeypatch, tmp_path):
 
 
 class Node:
-    def __init__(self) -> None:
+    def __init__(self, emulated: bool = True) -> None:
         self.channel = f"labrig-fault-{uuid.uuid4().hex}"
         self.sim = RigSim(config.load(RIG), seed=SEED)
         self.node = CanOpenNode(self.sim, can.Bus(interface="virtual", channel=self.channel,
                                                   ignore_config=True),
-                                node_id=1, emulated=True).start()
+                                node_id=1, emulated=emulated).start()
 
     def argv(self) -> list[str]:
         return ["--rig", RIG, "--backend", "can", "--can-interface", "virtual", "--can-channel",
@@ -182,3 +182,16 @@ def test_a_slew_on_a_node_that_is_not_the_rig_files_is_link_protocol_never_armed
         assert n.node.outputs == (0.0, 0)
     finally:
         n.stop()
+
+
+def test_an_emulated_nodes_calibration_never_arms_a_real_module(calibration, capsys):
+    """The node is asked who it is before the slew reads its calibration (``Rig.identify``): a
+    module without the emulator's 0x2F00 is hardware, and the emulator's calibration is refused."""
+    hw = Node(emulated=False)
+    try:
+        assert main(["slew", *hw.argv(), "--calibration", str(calibration), "--no-record"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "was made on an emulated device, the device now attached is hardware" in err
+        assert "\n" not in err and hw.node.rpdos == 0 and hw.node.outputs == (0.0, 0)
+    finally:
+        hw.stop()

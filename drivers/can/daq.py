@@ -128,6 +128,8 @@ class CanOpenDAQ(DAQ):
         self._ai_scale = np.array(settings.ai_scale, dtype=np.float64)
         self._ai_offset = np.array(settings.ai_offset, dtype=np.float64)
         self._ao_scale, self._ao_offset = float(settings.ao_scale), float(settings.ao_offset)
+        # The command's count for 0 V (with a data sheet's offset it is not count 0).
+        self._zero_counts = obj.clamp16(round(-self._ao_offset / self._ao_scale))
         self._bus: can.BusABC | None = None
         self._network: canopen.Network | None = None
         self._node: canopen.RemoteNode | None = None
@@ -149,8 +151,8 @@ class CanOpenDAQ(DAQ):
 
     @property
     def port_name(self) -> str:
-        """The bus and node, for messages (``settings.where``)."""
-        return self.settings.where
+        """The bus and the node, for messages: ``virtual:rig node 5``."""
+        return f"{self.settings.where} node {self.settings.node_id}"
 
     @property
     def node_state(self) -> int | None:
@@ -194,7 +196,33 @@ class CanOpenDAQ(DAQ):
         self._bus = bus
         return bus
 
+    def identify(self) -> NodeInfo:
+        """Who the node is, without opening the DAQ: its device type and identity checked against
+        the settings and its :class:`NodeInfo` read over SDO (0x1018, the emulator's 0x2F00);
+        nothing is written to it and no NMT is sent, and the bus is released after. While open,
+        the ``info`` read at open. ``Disconnected`` if nothing answers (or the interface cannot be
+        opened), ``LinkProtocol`` if the node is not the settings' (both one line)."""
+        if self.is_open:
+            assert self.info is not None
+            return self.info
+        bus = self._connect()
+        try:
+            self._check_node(bus)
+            assert self.info is not None
+            return self.info
+        finally:
+            self._release(pre_operational=False)
+
     def _setup(self, bus: can.BusABC) -> None:
+        self._check_node(bus)
+        net, node = self._network, self._node
+        assert net is not None and node is not None
+        self._configure_node()
+        self._start_cyclic(net)
+
+    def _check_node(self, bus: can.BusABC) -> None:
+        """canopen's network (its Notifier running) and client on ``bus``; 0x1000 and 0x1018
+        checked against the settings; ``info`` read."""
         import canopen
 
         s = self.settings
@@ -226,6 +254,12 @@ class CanOpenDAQ(DAQ):
                                    f"0x1018:{sub:02X} ({what}) is {got:#010x}, the settings "
                                    f"expect {want:#010x}")
         self.info = self._identify()
+
+    def _configure_node(self) -> None:
+        """Pre-operational, then the PDOs, 0 V out, the fail-safe outputs, the error behaviour
+        and the heartbeats written over SDO (see the module docstring)."""
+        s = self.settings
+        zero = _RPDO2.pack(self._zero_counts)
         self._nmt(obj.NMT_PRE_OPERATIONAL)
         for label, comm, mapping, base, trans, entries in obj.PDO_SET:
             cob = base + s.node_id
@@ -237,10 +271,13 @@ class CanOpenDAQ(DAQ):
             self._download(mapping, 0, _U8.pack(len(entries)), f"{label} mapping count")
             self._download(comm, 1, _U32.pack(cob), f"{label} COB-ID")
         # Safe outputs before anything can apply a PDO; then the fail-safe the node itself keeps.
-        self._download(obj.AO_16, 1, _RPDO2.pack(0), "analog output 0x6411:01")
+        self._download(obj.AO_16, 1, zero, "analog output 0x6411:01")
         self._download(obj.DO_8, 1, _U8.pack(0), "digital outputs 0x6200:01")
         self._download(obj.AO_ERROR_MODE, 1, _U8.pack(1), "AO error mode 0x6443:01")
-        self._download(obj.AO_ERROR_VALUE, 1, _I32.pack(0), "AO error value 0x6444:01")
+        # 0x6444 holds the output's own value (INTEGER32, the count left-adjusted as 0x6411's):
+        # 0 V is the count that the data sheet's offset makes 0 V, not count 0.
+        self._download(obj.AO_ERROR_VALUE, 1, _I32.pack(self._zero_counts),
+                       "AO error value 0x6444:01")
         self._download(obj.DO_ERROR_MODE, 1, _U8.pack(0xFF), "DO error mode 0x6206:01")
         self._download(obj.DO_ERROR_VALUE, 1, _U8.pack(0), "DO error value 0x6207:01")
         self._download(obj.ERROR_BEHAVIOUR, 1, _U8.pack(obj.ERROR_BEHAVIOUR_PRE_OPERATIONAL),
@@ -250,6 +287,11 @@ class CanOpenDAQ(DAQ):
         self._download(obj.CONSUMER_HEARTBEAT, 1, _U32.pack(s.consumer_heartbeat),
                        "consumer heartbeat 0x1016:01")
 
+
+    def _start_cyclic(self, net: canopen.Network) -> None:
+        """The host heartbeat going, NMT start, operational awaited; then the reading thread owns
+        the bus (canopen's Notifier stopped)."""
+        s = self.settings
         # The cyclic phase's messages, built once.
         import can
 
@@ -462,6 +504,7 @@ class CanOpenDAQ(DAQ):
                   DeviceStatus.WATCHDOG_TRIPPED if err.code == obj.EMCY_HEARTBEAT else
                   DeviceStatus.COMM_ERROR if cls in (0x8100, 0x8200) else
                   DeviceStatus.SUPPLY_FAULT if err.code & 0xF000 == 0x3000 else
+                  DeviceStatus.OVERRANGE if err.code == obj.EMCY_INPUT_OVERRANGE else
                   DeviceStatus(0x100))
         self._note(status, f"sent EMCY 0x{err.code:04X} "
                            f"({err.get_desc() or 'no standard meaning'}), error register "

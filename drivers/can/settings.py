@@ -164,7 +164,6 @@ class CanSettings:
 
     @property
     def where(self) -> str:
-        """The bus and node, for messages: ``virtual:rig node 5``."""
+        """The bus, for messages: ``virtual:rig`` (messages name the node themselves)."""
         bus = self.interface or "python-can default"
-        return f"{bus}:{self.channel} node {self.node_id}" if self.channel is not None else \
-            f"{bus} node {self.node_id}"
+        return bus if self.channel is None else f"{bus}:{self.channel}"
