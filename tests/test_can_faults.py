@@ -195,3 +195,17 @@ def test_an_emulated_nodes_calibration_never_arms_a_real_module(calibration, cap
         assert "\n" not in err and hw.node.rpdos == 0 and hw.node.outputs == (0.0, 0)
     finally:
         hw.stop()
+
+
+def test_an_emulated_node_serving_another_rig_is_link_protocol(calibration, capsys):
+    n = Node()                                  # serves steel-beam
+    try:
+        argv = n.argv()
+        argv[argv.index("--rig") + 1] = "solar-panel"
+        assert main(["calibrate", *argv, "--yes"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.endswith("the emulated node 1 on virtual:" + n.channel + " serves rig "
+                            "'steel-beam', the rig file is 'solar-panel'; nothing written"), err
+        assert n.node.state == obj.STATE_PRE_OPERATIONAL and n.node.rpdos == 0
+    finally:
+        n.stop()

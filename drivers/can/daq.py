@@ -109,11 +109,13 @@ class CanOpenDAQ(DAQ):
     settings:     the bus, the node and its scaling (:class:`CanSettings`)
     bus_factory:  builds the ``can.BusABC`` instead of ``can.Bus(**settings)`` (a test's bus, an
                   adapter python-can does not know by name); called at each open
+    rig:          the rig file's name: an emulated node (``info.emulated``) serving another rig is
+                  ``LinkProtocol`` at open and in :meth:`identify` (a real node says none)
     """
 
     def __init__(self, settings: CanSettings, *, name: str = "can rig",
                  sample_check: SampleCheck | None = None,
-                 bus_factory: Any = None) -> None:
+                 bus_factory: Any = None, rig: str | None = None) -> None:
         if not isinstance(settings, CanSettings):
             raise TypeError(f"CanOpenDAQ: settings must be a CanSettings, got "
                             f"{type(settings).__name__}")
@@ -121,6 +123,7 @@ class CanOpenDAQ(DAQ):
                          n_do=obj.N_DO, watchdog_s=settings.watchdog_s)
         self.settings = settings
         self._bus_factory = bus_factory
+        self.rig = rig               # the rig an emulated node must serve (None: not checked)
         n = settings.node_id
         self._tpdo1, self._tpdo2 = obj.tpdo1(n), obj.tpdo2(n)
         self._rpdo1, self._rpdo2 = obj.rpdo1(n), obj.rpdo2(n)
@@ -254,6 +257,10 @@ class CanOpenDAQ(DAQ):
                                    f"0x1018:{sub:02X} ({what}) is {got:#010x}, the settings "
                                    f"expect {want:#010x}")
         self.info = self._identify()
+        if self.info.emulated and self.rig is not None and self.info.rig != self.rig:
+            # An emulator serves one rig file's physics: another's would run the wrong beam.
+            raise LinkProtocol(f"{self.name}: the emulated node {s.node_id} on {s.where} serves "
+                               f"rig {self.info.rig!r}, the rig file is {self.rig!r}")
 
     def _configure_node(self) -> None:
         """Pre-operational, then the PDOs, 0 V out, the fail-safe outputs, the error behaviour

@@ -125,7 +125,7 @@ def can_daq(cfg: Any, request: Request, name: str, **override: Any) -> Any:
 
     s = settings(cfg, dict(request.options or {}), **override)
     return CanOpenDAQ(s, name=name, sample_check=request.sample_check,
-                      bus_factory=_slcan_factory(s))
+                      bus_factory=_slcan_factory(s), rig=cfg.name)
 
 
 def _slcan_factory(s: Any) -> Any:
