@@ -41,7 +41,9 @@ Figures:
 * the machine's noise over the run: ``steal_percent`` (the hypervisor's, VM only) and
   ``others_cpu_percent`` (every other process, % of a core).
 
-Run: python -P benchmarks/can.py [--seconds 10] [--rig steel-beam] [--json]
+``--split``: where the CAN host's CPU goes, per tick (:class:`Split`).
+
+Run: python -P benchmarks/can.py [--seconds 10] [--rig steel-beam] [--split] [--json]
 """
 
 from __future__ import annotations
@@ -158,8 +160,9 @@ def _sleep_until(t: float) -> None:
 
 
 def run_ticks(daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
-              counts_of=None) -> Ticks:
-    """``n_warm`` + ``n`` ticks at 1 kHz (see the module docstring); the last ``n`` measured."""
+              counts_of=None, on_start=None) -> Ticks:
+    """``n_warm`` + ``n`` ticks at 1 kHz (see the module docstring); the last ``n`` measured
+    (``on_start`` called as they start)."""
     out = Ticks(n)
     mono, tt = time.monotonic, time.thread_time
     next_t = (daq.next_sample_time() + MARGIN_S) if streaming else mono() + PERIOD_S
@@ -167,6 +170,8 @@ def run_ticks(daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
     for k in range(n_warm + n):
         i = k - n_warm
         if i == 0:
+            if on_start is not None:
+                on_start()
             t_wall, cpu0 = mono(), time.process_time()
         _sleep_until(next_t)
         start = mono()
@@ -251,7 +256,55 @@ def bench_serial(cfg, n: int, seed: int, cpus) -> dict:
     return out
 
 
-def bench_can(cfg, rig: str, n: int, seed: int, cpus) -> dict:
+class Split:
+    """``--split``: where the CAN host's CPU goes. Wrapped calls (instance attributes over the
+    methods) add up the loop thread's CPU inside them (``time.thread_time``; a stamp pair's own
+    cost subtracted) and count themselves; each wrapped call still costs ~1 µs more, so the run's
+    figures are a little higher than without ``--split``."""
+
+    def __init__(self) -> None:
+        self.cpu: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        tt = time.thread_time
+        c0 = tt()
+        for _ in range(1000):
+            tt()
+        self._stamp = (tt() - c0) / 1000
+
+    def wrap(self, obj_, name: str, label: str) -> None:
+        fn, tt, stamp = getattr(obj_, name), time.thread_time, self._stamp
+        self.cpu[label], self.calls[label] = 0.0, 0
+        cpu, calls = self.cpu, self.calls
+
+        def timed(*a, **k):
+            c0 = tt()
+            try:
+                return fn(*a, **k)
+            finally:
+                cpu[label] += tt() - c0 - stamp
+                calls[label] += 1
+
+        setattr(obj_, name, timed)
+
+    def reset(self) -> None:
+        for k in self.cpu:
+            self.cpu[k], self.calls[k] = 0.0, 0
+
+    def per_tick(self, n: int) -> dict:
+        return {k: {"cpu_us": round(self.cpu[k] / n * 1e6, 1),
+                    "calls": round(self.calls[k] / n, 2)} for k in self.cpu}
+
+
+SPLIT_PIECES = (("read", "DAQ.read, all of it"),
+                ("drain", "  the late-TPDO drain before SYNC (CanOpenDAQ._drain_late)"),
+                ("port reads", "  FastSlcanBus._fill: select + read (+ split), each a wake-up "
+                               "or a look"),
+                ("write", "DAQ.write, all of it"),
+                ("port writes", "FastSlcanBus._write_bytes: one os.write each (SYNC, RPDOs, "
+                                "heartbeat)"))
+
+
+def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None) -> dict:
     with child_on_pty(__file__, ["--rig", rig, "--seed", str(seed)], cpus=cpus,
                       stdin=subprocess.PIPE, stdout=subprocess.PIPE) as (port, proc):
         assert proc.stdin is not None and proc.stdout is not None
@@ -261,12 +314,23 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus) -> dict:
         settings = CanSettings(interface="slcan", channel=port, node_id=NODE_ID,
                                enable_bit=cfg.wiring.enable_bit, brake_bit=cfg.wiring.brake_bit)
         scale, offset = settings.ao_scale, settings.ao_offset
-        daq = CanOpenDAQ(settings, bus_factory=lambda: FastSlcanBus(
-            port, bitrate=settings.bitrate, sleep_after_open=0))
+
+        def bus() -> FastSlcanBus:
+            b = FastSlcanBus(port, bitrate=settings.bitrate, sleep_after_open=0)
+            if split is not None:
+                split.wrap(b, "_fill", "port reads")
+                split.wrap(b, "_write_bytes", "port writes")
+            return b
+
+        daq = CanOpenDAQ(settings, bus_factory=bus)
+        if split is not None:
+            for name, label in (("read", "read"), ("_drain_late", "drain"), ("write", "write")):
+                split.wrap(daq, name, label)
         try:
             with daq:
                 t = run_ticks(daq, WARM_TICKS, n, _enable(cfg), streaming=False, idle=False,
-                              counts_of=lambda v: obj.clamp16(round((v - offset) / scale)))
+                              counts_of=lambda v: obj.clamp16(round((v - offset) / scale)),
+                              on_start=None if split is None else split.reset)
                 late, other = daq.late_tpdos, daq.other_frames
         finally:
             proc.stdin.write(b"stop\n")
@@ -290,6 +354,8 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus) -> dict:
         out["sync_to_node_sync_us"] = _us(sync[t.seq] - t.sample_t)
     if paired:
         out["sync_to_command_applied_us"] = _us(mine - t.sample_t)
+    if split is not None:
+        out["split"] = split.per_tick(n)
     return out
 
 
@@ -299,6 +365,8 @@ def main() -> None:
     ap.add_argument("--rig", default="steel-beam")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--split", action="store_true",
+                    help="also where the CAN host's CPU goes, per tick (adds ~1 µs a wrapped call)")
     ap.add_argument("--device-fd", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.device_fd is not None:
@@ -317,7 +385,8 @@ def main() -> None:
     st0, busy0, own0, t0 = steal_s(), machine_busy_s(), own_cpu_s(), time.monotonic()
     runs = {"sim": lambda: bench_sim(cfg, n, args.seed),
             "serial": lambda: bench_serial(cfg, n, args.seed, dev_cpus),
-            "can": lambda: bench_can(cfg, args.rig, n, args.seed, dev_cpus)}
+            "can": lambda: bench_can(cfg, args.rig, n, args.seed, dev_cpus,
+                                     Split() if args.split else None)}
     for name in BACKENDS:
         try:
             out[name] = runs[name]()
@@ -364,6 +433,11 @@ def main() -> None:
               f"({'meets' if out['can_meets_goal'] else 'misses'} the 150 µs goal), "
               + (f"{ratio:.2f}x the serial emulator's" if ratio is not None else "")
               + f"; late TPDOs {c['late_tpdos']}, dropped samples {c['dropped_samples']}")
+    if "split" in c:
+        print(f"\n{'CAN host, per tick':<76}{'CPU µs':>6}{'calls':>8}")
+        for key, what in SPLIT_PIECES:
+            r = c["split"][key]
+            print(f"{what:<76}{r['cpu_us']:>6.1f}{r['calls']:>8.2f}")
     print(f"{args.seconds:g} s each at 1 kHz after {WARM_TICKS} warm-up ticks; host on CPU "
           f"{host_cpu}, devices on {out['device_cpus']}; steal {out['steal_percent']:.1f} %, "
           f"other processes {out['others_cpu_percent']:.0f} % of a core")
