@@ -21,11 +21,9 @@ emulator's (:mod:`labrig.sim.emulator`): its pty, its child's session, its READY
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
 from collections.abc import Mapping
@@ -34,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import drivers.can.objects as obj
 from labrig.errors import BadInput
 from labrig.ostime import die_with_parent
-from labrig.sim.emulator import EmulatorProcess, _ready_line, _sim_document, _terminate, open_pty
+from labrig.sim.emulator import EmulatorProcess, _terminate, child_parser, spawn_child
 
 if TYPE_CHECKING:
     import can
@@ -45,7 +43,6 @@ if TYPE_CHECKING:
 
 READY = b"labrig-can-emulator ready\n"   # the child's one line on stdout once it serves
 PARENT_CHECK_S = 0.25                    # how often the child looks for its parent's death
-END_WAIT_S = 2.0                         # for a child whose stdout ended before READY to exit
 
 
 class CanEmulatorProcess(EmulatorProcess):
@@ -85,46 +82,9 @@ def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | Non
     """Start the CAN emulator of ``cfg`` in a child process on a new pty (see the module
     docstring). ``cpus``: the CPUs it may run on (None: any); ``fixture``: the clamped mechanics
     built first (a calibration). BadInput if it does not start (its ``error:`` line)."""
-    doc = json.dumps(_sim_document(cfg, seed, sim_options))
-    master, slave, port = open_pty()
-    try:
-        argv = [sys.executable, "-m", "labrig.sim.can_emulator", "--fd", str(master),
-                *(["--fixture"] if fixture else [])]
-        # Its own session (a terminal's Ctrl-C reaches the host only, whose stop still needs the
-        # node); it dies with the host all the same (PR_SET_PDEATHSIG).
-        proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, pass_fds=(master,), close_fds=True,
-                                start_new_session=True,
-                                preexec_fn=None if cpus is None
-                                else (lambda: os.sched_setaffinity(0, cpus)))
-    except BaseException:
-        os.close(slave)
-        os.close(master)
-        raise
-    os.close(master)             # the child has its own copy; the parent holds the slave open
-    dev = CanEmulatorProcess(proc, port, slave)
-    try:
-        try:
-            proc.stdin.write(doc.encode())
-            proc.stdin.close()
-        except BrokenPipeError:
-            pass                 # the child ended already: its stderr says why, below
-        line = _ready_line(proc)
-    except BaseException:        # Ctrl-C during the start-up, say
-        dev.close()
-        raise
-    if line != READY:
-        if not line:             # its stdout ended: so is the child, about now (its line below)
-            try:
-                proc.wait(END_WAIT_S)
-            except subprocess.TimeoutExpired:
-                pass
-        ended = proc.poll() is not None
-        dev.close()
-        err = dev.stderr_tail.splitlines() if ended else []
-        raise BadInput("the simulated rig's CAN emulator did not start: "
-                       f"{err[-1] if err else line!r}")
-    return dev
+    return spawn_child("labrig.sim.can_emulator", cfg, seed=seed, sim_options=sim_options,
+                       cpus=cpus, extra=["--fixture"] if fixture else [], ready=READY,
+                       what="the simulated rig's CAN emulator", cls=CanEmulatorProcess)
 
 
 def _build_sim(doc: dict, *, fixture: bool) -> RigSim:
@@ -204,16 +164,8 @@ def serve_on_new_pty(rig: str, *, seed: int | None = None, out: Any = None) -> i
 def main(argv: list[str] | None = None) -> int:
     """The child of :func:`spawn` (``--fd``, the rig on stdin), or :func:`serve_on_new_pty`."""
     parent = os.getppid()        # first: the parent may die during the start-up (imports, the sim)
-    p = argparse.ArgumentParser(prog="python -m labrig.sim.can_emulator",
-                                description="the simulated rig as a CANopen CiA 401 node on SLCAN")
-    p.add_argument("--fd", type=int, default=None,
-                   help="serve on this inherited pty master (spawn() uses it)")
-    p.add_argument("--rig", default="solar-panel",
-                   help="serve this rig on a new pty and print its path")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--fixture", action="store_true",
-                   help="build the fixture's clamped mechanics first (calibrations)")
-    args = p.parse_args(argv)
+    args = child_parser("labrig.sim.can_emulator",
+                        "the simulated rig as a CANopen CiA 401 node on SLCAN").parse_args(argv)
     try:
         if args.fd is None:
             return serve_on_new_pty(args.rig, seed=args.seed)

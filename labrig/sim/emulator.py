@@ -70,6 +70,7 @@ START_TIMEOUT_S = 30.0       # building the sim and importing numpy/scipy take s
 TX_LIMIT = 32768             # bytes the device's transmit FIFO holds beyond the pty's own buffer
 PARENT_CHECK_PERIODS = 1000  # while streaming, the parent-pid check every this many periods
 STDERR_TAIL_LINES = 10       # of the child's stderr kept by EmulatorProcess.close (a traceback)
+END_WAIT_S = 2.0             # for a child whose stdout ended before its ready line to exit
 
 
 class _TxFifo:
@@ -396,11 +397,22 @@ def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | Non
           fixture: bool = False) -> EmulatorProcess:
     """Start the emulator of ``cfg`` in a child process on a new pty (see the module docstring).
     ``cpus``: the CPUs it may run on (None: any); ``fixture``: ready for FIXTURE (a calibration)."""
+    return spawn_child("labrig.sim.emulator", cfg, seed=seed, sim_options=sim_options, cpus=cpus,
+                       extra=["--spin", repr(float(spin_s)), *(["--fixture"] if fixture else [])],
+                       ready=READY, what="the simulated rig's emulator", cls=EmulatorProcess)
+
+
+def spawn_child(module: str, cfg: RigConfig, *, seed: int | None, sim_options: Mapping | None,
+                cpus: set[int] | None, extra: list[str], ready: bytes, what: str,
+                cls: type[EmulatorProcess]) -> Any:
+    """``python -m module --fd N *extra`` on a new pty's master, in a session of its own, the rig
+    document on its stdin; an instance of ``cls`` once it printed ``ready``. BadInput with the
+    child's last stderr line (its ``error:``) if it does not start. The serial emulator's and the
+    CAN emulator's start-up (``labrig.sim.can_emulator``)."""
     doc = json.dumps(_sim_document(cfg, seed, sim_options))
     master, slave, port = open_pty()
     try:
-        argv = [sys.executable, "-m", "labrig.sim.emulator", "--fd", str(master),
-                "--spin", repr(float(spin_s)), *(["--fixture"] if fixture else [])]
+        argv = [sys.executable, "-m", module, "--fd", str(master), *extra]
         proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, pass_fds=(master,), close_fds=True,
                                 # Its own session: a terminal's Ctrl-C (SIGINT to the foreground
@@ -414,7 +426,7 @@ def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | Non
         os.close(master)
         raise
     os.close(master)             # the child has its own copy; the parent keeps the slave open
-    dev = EmulatorProcess(proc, port, slave)
+    dev = cls(proc, port, slave)
     try:
         try:
             proc.stdin.write(doc.encode())
@@ -425,11 +437,16 @@ def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | Non
     except BaseException:        # Ctrl-C during the second or two of start-up, say
         dev.close()
         raise
-    if line != READY:
+    if line != ready:
+        if not line:             # its stdout ended: so is the child, about now (its line below)
+            try:
+                proc.wait(END_WAIT_S)
+            except subprocess.TimeoutExpired:
+                pass
         ended = proc.poll() is not None
         dev.close()
         err = dev.stderr_tail.splitlines() if ended else []
-        raise BadInput(f"the simulated rig's emulator did not start: {err[-1] if err else line!r}")
+        raise BadInput(f"{what} did not start: {err[-1] if err else line!r}")
     return dev
 
 
@@ -496,18 +513,24 @@ def serve_on_new_pty(rig: str, *, seed: int | None = None, spin_s: float = SPIN_
         os.close(slave)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The child of :func:`spawn` (``--fd``, the rig on stdin), or :func:`serve_on_new_pty`."""
-    parent = os.getppid()        # first: the parent may die during the start-up (imports, the sim)
-    p = argparse.ArgumentParser(prog="python -m labrig.sim.emulator",
-                                description="the simulated rig as a serial I/O device")
+def child_parser(module: str, description: str) -> argparse.ArgumentParser:
+    """The options of an emulator's ``python -m module``: the child of :func:`spawn_child`
+    (``--fd``, ``--fixture``), or by hand (``--rig``, ``--seed``)."""
+    p = argparse.ArgumentParser(prog=f"python -m {module}", description=description)
     p.add_argument("--fd", type=int, default=None,
-                   help="serve on this inherited fd (spawn() uses it)")
+                   help="serve on this inherited pty master (spawn() uses it)")
     p.add_argument("--rig", default="solar-panel",
                    help="serve this rig on a new pty and print its path")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--fixture", action="store_true",
                    help="build the fixture's clamped mechanics first (calibrations)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The child of :func:`spawn` (``--fd``, the rig on stdin), or :func:`serve_on_new_pty`."""
+    parent = os.getppid()        # first: the parent may die during the start-up (imports, the sim)
+    p = child_parser("labrig.sim.emulator", "the simulated rig as a serial I/O device")
     p.add_argument("--spin", type=float, default=SPIN_S,
                    help=f"s the device spins before each sample instant (default {SPIN_S:g}; "
                         "0: select alone)")
