@@ -122,7 +122,7 @@ def node_child(fd: int, rig: str, seed: int) -> None:
 
     stamps: dict[str, list] = {"sync": [], "applied": [], "counts": []}
     node = StampingNode(RigSim(config.load(rig), seed=seed, name="CAN node rig"),
-                        SlcanDeviceBus(fd), node_id=NODE_ID)
+                        SlcanDeviceBus(fd, coalesce=True), node_id=NODE_ID)
     node.start()
     try:
         sys.stdout.buffer.write(READY)

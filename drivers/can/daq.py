@@ -601,12 +601,10 @@ class CanOpenDAQ(DAQ):
     def _drain(self, bus: can.BusABC) -> tuple[int, int]:
         """Receive what has arrived without waiting: the TPDO1s and TPDO2s counted and dropped,
         every other frame to canopen (:meth:`_other`)."""
-        recv = bus.recv
         tpdo1s = tpdo2s = 0
-        while True:
-            msg = recv(0.0)
-            if msg is None:
-                return tpdo1s, tpdo2s
+        arrived = getattr(bus, "recv_arrived", None)     # FastSlcanBus: one look at the port
+        msgs = iter(arrived()) if arrived is not None else iter(lambda: bus.recv(0.0), None)
+        for msg in msgs:
             cob = msg.arbitration_id
             if cob == self._tpdo2:
                 tpdo2s += 1
@@ -614,6 +612,7 @@ class CanOpenDAQ(DAQ):
                 tpdo1s += 1
             else:
                 self._other(msg)
+        return tpdo1s, tpdo2s
 
     def _wrong_length(self, label: str, cob: int, data: bytearray, want: int,
                       rule: str = "the object map has") -> None:
@@ -694,9 +693,18 @@ class CanOpenDAQ(DAQ):
         rp1, rp2 = msgs[2], msgs[3]
         rp1.data = bytearray(_RPDO1.pack(do & 0xFF))
         rp2.data = bytearray(_RPDO2.pack(obj.clamp16(counts)))
-        bus.send(rp1)
-        bus.send(rp2)
-        self._send_heartbeat_if_due()
+        send_frames = getattr(bus, "send_frames", None)
+        if send_frames is None:
+            bus.send(rp1)
+            bus.send(rp2)
+            self._send_heartbeat_if_due()
+        elif _monotonic() >= self._next_hb:
+            # One write for the tick's frames (FastSlcanBus): on a pty or a USB serial adapter
+            # each write is a system call and a wake-up of the adapter's reader.
+            send_frames((rp1, rp2, msgs[1]))
+            self._next_hb = _monotonic() + self.settings.host_heartbeat_s
+        else:
+            send_frames((rp1, rp2))
 
     def _send_heartbeat_if_due(self) -> None:
         if _monotonic() >= self._next_hb:

@@ -68,7 +68,7 @@ class CanSettings:
     consumer_timeout_s: float = 0.05
     heartbeat_loss: float = 3.0
     sdo_timeout_s: float = 0.3
-    sync_window_s: float = 0.005
+    sync_window_s: float = 0.015
     device_type: int = obj.DEVICE_TYPE_401
     vendor_id: int | None = None
     product_code: int | None = None

@@ -37,6 +37,7 @@ import logging
 import os
 import re
 import select
+import termios
 import time
 from collections.abc import Iterable
 from contextlib import suppress
@@ -79,6 +80,19 @@ _KINDS = {
 _REPLY = re.compile(rb"[zZ]|[VvN][\x21-\x7e]{1,40}|F[0-9A-Fa-f]{2}")
 
 
+def _min_one(fd: int) -> bool:
+    """VMIN 1 on the port (pyserial sets 0: a non-blocking read of nothing then returns b"", as a
+    hang-up does); with 1 it raises EAGAIN, so a look at the port is one read. pyserial itself
+    reads only after select, which VMIN does not change. False if it cannot be set (not a tty)."""
+    try:
+        attrs = termios.tcgetattr(fd)
+        attrs[6][termios.VMIN], attrs[6][termios.VTIME] = 1, 0
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        return not os.get_blocking(fd)
+    except (termios.error, OSError):
+        return False
+
+
 class FastSlcanBus(slcanBus):
     """python-can's ``slcan`` interface with a bulk-reading receive path (see the module doc).
 
@@ -110,6 +124,9 @@ class FastSlcanBus(slcanBus):
             self._fd = int(self.serialPortOrig.fileno())
         except Exception:                 # a URL handler without a descriptor (socket://, ...)
             self._fd = None
+        self._look = False                # a read of nothing is EAGAIN, not b"" (see _min_one)
+        if self._fd is not None:
+            self._look = _min_one(self._fd)
 
     # -- reading ----------------------------------------------------------------------------------
 
@@ -123,7 +140,16 @@ class FastSlcanBus(slcanBus):
         pyserial's ``read(max(1, in_waiting))``, bounded by the port's own read timeout."""
         fd = self._fd
         try:
-            if fd is not None:
+            if fd is not None and self._look and deadline is not None \
+                    and deadline <= time.monotonic():
+                # A look, not a wait (a drain before SYNC): one read, no select.
+                try:
+                    data = os.read(fd, 65536)
+                except BlockingIOError:
+                    return False
+                if not data:
+                    raise CanOperationError(f"{self._where}: the port hung up")
+            elif fd is not None:
                 while True:
                     left = None if deadline is None else max(0.0, deadline - time.monotonic())
                     if not select.select((fd,), (), (), left)[0]:
@@ -223,6 +249,24 @@ class FastSlcanBus(slcanBus):
             msg = self._parse(line, stamp)
             if msg is not None:
                 return msg, False
+
+    def recv_arrived(self) -> list[Message]:
+        """Every frame that has arrived, without waiting: what is buffered, and one look at the
+        port (one read where ``recv(0.0)`` until None makes two: the second finds nothing).
+        Replies are consumed as ``recv`` does; python-can's receive filters are not applied (its
+        ``recv`` applies them: a caller with filters uses that)."""
+        if self._queue.qsize():            # lines put back by get_version: recv's own path
+            out = []
+            while (msg := self.recv(0.0)) is not None:
+                out.append(msg)
+            return out
+        lines = self._lines
+        if not lines or self._look:
+            self._fill(0.0 if self._look else time.monotonic())
+        stamp, parse = self._stamp, self._parse
+        out = [m for m in map(lambda line: parse(line, stamp), lines) if m is not None]
+        lines.clear()
+        return out
 
     # -- writing ----------------------------------------------------------------------------------
 

@@ -73,8 +73,16 @@ class SlcanDeviceBus(can.BusABC):
     end does not hang the pty up; ``port``: the slave's path, what the host opens."""
 
     def __init__(self, fd: int, *, hold_fd: int | None = None, port: str | None = None,
-                 tx_limit: int = TX_LIMIT, serial_number: bytes = SERIAL, **kwargs: Any) -> None:
+                 tx_limit: int = TX_LIMIT, serial_number: bytes = SERIAL,
+                 coalesce: bool = False, **kwargs: Any) -> None:
         os.set_blocking(fd, False)
+        # A USB adapter hands the host what it has once per USB frame, not one write per CAN
+        # frame: with ``coalesce`` the frames and replies made while the node works (a SYNC's
+        # 'z' and its TPDOs) leave in one write when its thread next waits in recv. Only for a
+        # node that sends from the thread that reads (CanOpenNode): another thread's frame would
+        # wait for that thread's next wait.
+        self._coalesce = bool(coalesce)
+        self._pending = bytearray()
         self.fd, self.port = fd, port
         self._hold = hold_fd
         self._serial = bytes(serial_number)
@@ -130,6 +138,11 @@ class SlcanDeviceBus(can.BusABC):
             self._check_live()
             tx = self._tx
             try:
+                if self._coalesce and timeout is None:
+                    self._pending += line
+                    self.sent += 1
+                    return
+                self._send_pending()
                 if tx.queued:
                     tx.flush()
                 if timeout is not None and tx.queued + len(line) > tx.limit:
@@ -163,10 +176,21 @@ class SlcanDeviceBus(can.BusABC):
     def _answer(self, data: bytes) -> None:
         with self._tx_lock:
             self._check_live()
+            if self._coalesce:
+                self._pending += data
+                return
             try:
                 self._tx.send(data)
             except OSError as e:
                 raise can.CanOperationError(f"{self.channel_info}: write failed: {e}") from e
+
+    def _send_pending(self) -> None:
+        """What ``coalesce`` held, to the FIFO as one write (its frames stay whole: an overflow
+        drops the group, never part of a line). Under ``_tx_lock``."""
+        if self._pending:
+            data = bytes(self._pending)
+            self._pending.clear()
+            self._tx.send(data)
 
     # -- from the host ----------------------------------------------------------------------------
 
@@ -179,6 +203,7 @@ class SlcanDeviceBus(can.BusABC):
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
             try:
                 with self._tx_lock:
+                    self._send_pending()
                     queued = self._tx.queued
                     if queued:
                         self._tx.flush()
@@ -313,6 +338,7 @@ class SlcanDeviceBus(can.BusABC):
         super().shutdown()
         with self._tx_lock:
             try:
+                self._send_pending()
                 self._tx.flush()
             except OSError:
                 pass
