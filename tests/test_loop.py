@@ -521,3 +521,13 @@ def test_rt_throttling_is_read_from_the_kernel_and_warned_about_with_the_whole_p
         lp._realtime_setup()
         throttled = "RT throttling (sched_rt_runtime_us 950000 of 1000000)"
         assert any(throttled in w for w in lp.warnings) == warned
+
+
+def test_a_run_pinned_to_a_cpu_leaves_the_process_as_it_found_it():
+    """--cpu pins the loop for the run only: a process that runs more than one slew (a test
+    session, a sweep's worker) and the children it starts after must not stay on one CPU."""
+    before = os.sched_getaffinity(0)
+    cpu = min(before)
+    loop, result, _ = _run(duration=0.05, cpu=cpu)
+    assert any(e["name"] == "cpu_affinity" for e in loop.events)
+    assert os.sched_getaffinity(0) == before

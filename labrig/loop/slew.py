@@ -190,6 +190,7 @@ class SlewLoop(Preflight, ArmedPhase, Stops, DeviceGrid, Rows, Summary, SignalHa
         finally:
             if gc_was_enabled:
                 gc.enable()
+            self._realtime_restore()
         trip = self.supervisor.trip
         if trip is not None and code == ExitCode.OK:
             code = exit_code_for(trip.name)

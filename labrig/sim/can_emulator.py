@@ -147,7 +147,7 @@ def serve_on_new_pty(rig: str, *, seed: int | None = None, out: Any = None) -> i
     check_wiring(cfg, cfg.source)
     sim = RigSim(cfg, seed=seed, name="emulated CAN rig")
     _warm(sim, fixture=True)             # by hand: slews and calibrations
-    bus = SlcanDeviceBus.on_new_pty(coalesce=True)    # it holds the slave: a host closing it hangs nothing up
+    bus = SlcanDeviceBus.on_new_pty(coalesce=True)   # it holds the slave (a host may close its end)
     node = make_node(sim, bus)
     print(f"serving {sim.cfg.name} as CANopen node {node.node_id} on {bus.port}: labrig slew "
           f"--backend can --can-interface slcan --can-channel {bus.port} --rig {rig}  "
