@@ -345,9 +345,14 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
     applied, counts = np.array(node["applied"]), np.array(node["counts"], dtype=np.int64)
     # The node's n-th applied command after the open's zero write (and the warm-up's) is the
     # host's n-th write; the counts must agree one for one, or the pairing is not known.
-    first = 1 + WARM_TICKS
-    mine = applied[first:first + n]
-    paired = len(mine) == n and bool(np.array_equal(counts[first:first + n], t.counts))
+    # (The open's zeroing write reaches a node that is not yet operational or just is: it is
+    # applied or not, so the offset is found, not assumed.)
+    paired, mine = False, applied[:0]
+    for first in (WARM_TICKS, WARM_TICKS + 1, WARM_TICKS + 2):
+        mine = applied[first:first + n]
+        if len(mine) == n and np.array_equal(counts[first:first + n], t.counts):
+            paired = True
+            break
     out["commands_paired"] = paired
     out["sync_to_command_written_us"] = _us(t.written - t.sample_t)
     if t.seq[-1] < len(sync):
@@ -357,6 +362,54 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
     if split is not None:
         out["split"] = split.per_tick(n)
     return out
+
+
+class _InstantBus:
+    """A bus that answers each SYNC with TPDO1 and TPDO2 at once, with no system call: what
+    CanOpenDAQ's own Python costs a tick (the floor under the transport)."""
+
+    def __init__(self) -> None:
+        import can
+
+        self._q: list = []
+        self._answer = [can.Message(arbitration_id=obj.tpdo1(NODE_ID), data=b"\x03",
+                                    is_extended_id=False),
+                        can.Message(arbitration_id=obj.tpdo2(NODE_ID), data=bytes(8),
+                                    is_extended_id=False)]
+
+    def send(self, msg, timeout=None) -> None:
+        if msg.arbitration_id == obj.SYNC:
+            self._q += self._answer
+
+    def send_frames(self, msgs, timeout=None) -> None:
+        for m in msgs:
+            self.send(m)
+
+    def recv(self, timeout=None):
+        return self._q.pop(0) if self._q else None
+
+    def recv_arrived(self) -> list:
+        out, self._q = self._q, []
+        return out
+
+
+def python_floor(n: int) -> float:
+    """µs of CPU per CanOpenDAQ read + write on :class:`_InstantBus` (warm: back to back)."""
+    import can
+
+    daq = CanOpenDAQ(CanSettings(interface="virtual", channel="floor", node_id=NODE_ID))
+    # The state open leaves, without a node to set up: the bus, the cyclic messages, a node alive.
+    daq._bus, daq._is_open = _InstantBus(), True
+    daq._msgs = (can.Message(arbitration_id=obj.SYNC, data=b"", is_extended_id=False),
+                 can.Message(arbitration_id=obj.heartbeat(127), data=b"\x05",
+                             is_extended_id=False))
+    daq._node_hb_at, daq._next_hb = math.inf, math.inf
+    zero = np.zeros(1)
+    t0 = time.process_time()
+    for _ in range(n):
+        daq.read(0.1)
+        daq.write(zero, 0)
+    return (time.process_time() - t0) / n * 1e6
 
 
 def main() -> None:
@@ -393,6 +446,7 @@ def main() -> None:
         except DAQFault as e:        # a stall beyond the device's watchdog, say: that run ends
             out[name] = {"error": str(e)}
     wall = time.monotonic() - t0
+    out["can_python_floor_us"] = round(python_floor(20_000), 1)
     out["steal_percent"] = round(steal_percent(st0, wall), 1)
     out["others_cpu_percent"] = round(others_cpu_percent(busy0, own0, wall), 1)
     can_cpu = out["can"].get("host_cpu_us_per_tick")
@@ -433,6 +487,8 @@ def main() -> None:
               f"({'meets' if out['can_meets_goal'] else 'misses'} the 150 µs goal), "
               + (f"{ratio:.2f}x the serial emulator's" if ratio is not None else "")
               + f"; late TPDOs {c['late_tpdos']}, dropped samples {c['dropped_samples']}")
+    print(f"CanOpenDAQ read + write on a bus that answers at once, no system call: "
+          f"{out['can_python_floor_us']:.1f} µs a tick (the floor under the transport)")
     if "split" in c:
         print(f"\n{'CAN host, per tick':<76}{'CPU µs':>6}{'calls':>8}")
         for key, what in SPLIT_PIECES:
