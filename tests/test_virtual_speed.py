@@ -1,0 +1,109 @@
+"""The whole-stack virtual slew's physics is unchanged by its speed work (issue 18): every recorded
+column of ``labrig slew --virtual`` runs is bit for bit what the code before that work recorded.
+
+The golden digests in ``tests/data/virtual_slew_golden.json`` were produced by this very module
+run on the pre-change code (commit d5500b4), in a worktree of its own::
+
+    git worktree add /tmp/golden d5500b4
+    cd /tmp/golden && PYTHONPATH=/tmp/golden python -P \\
+        /work/main/tests/test_virtual_speed.py > /work/main/tests/data/virtual_slew_golden.json
+    git worktree remove /tmp/golden
+
+(the script prints ``labrig.__file__``'s directory in the file's ``source`` key, so the file says
+which code made it). Each case is the real command line, in process (``labrig.cli.main``): the
+sim backend, the rig file's ``sim:`` section (noise, drift, backlash, friction, drag all on),
+a fixed seed, no calibration (``LABRIG_DATA_DIR`` an empty directory: the nominal constants), the
+recording read back with ``labrig.record.load``. A column's digest is the SHA-256 of its values as
+little-endian bytes of its recorded dtype: any change in any sample of any column changes it.
+``wall_s`` is the one column left out: it is the host's wall clock at each tick, not physics.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+GOLDEN = Path(__file__).resolve().parent / "data" / "virtual_slew_golden.json"
+
+# name → the slew's options. Both shipped rigs with their default law, and the law's other paths
+# (the paper's gains with torque shaping; the time-varying schedule) on one rig each.
+CASES = {
+    "steel-beam": ["--rig", "steel-beam", "--duration", "10", "--seed", "0"],
+    "solar-panel": ["--rig", "solar-panel", "--duration", "10", "--seed", "0"],
+    "solar-panel-paper-shaping": ["--rig", "solar-panel", "--duration", "6", "--seed", "3",
+                                  "--gains", "paper", "--torque-shaping"],
+    "steel-beam-time-varying": ["--rig", "steel-beam", "--duration", "6", "--seed", "5",
+                                "--time-varying"],
+}
+NOT_PHYSICS = {"wall_s"}
+
+
+def column_digest(values: np.ndarray) -> str:
+    a = np.ascontiguousarray(values)
+    return hashlib.sha256(a.astype(a.dtype.newbyteorder("<"), copy=False).tobytes()).hexdigest()
+
+
+def run_case(argv: list[str], root: Path) -> dict:
+    """One virtual slew on the command line; its recording's digests, row count and ending."""
+    from labrig.cli import main
+    from labrig.record import load
+
+    data = root / "data"
+    data.mkdir(parents=True, exist_ok=True)
+    old = os.environ.get("LABRIG_DATA_DIR")
+    os.environ["LABRIG_DATA_DIR"] = str(data)
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):
+            code = main(["slew", "--virtual", "--json", "--rerun", "off",
+                         "--record", str(root / "runs"), *argv])
+    finally:
+        if old is None:
+            del os.environ["LABRIG_DATA_DIR"]
+        else:
+            os.environ["LABRIG_DATA_DIR"] = old
+    result = json.loads(out.getvalue())
+    run = load(result["record_dir"])
+    columns = {k: column_digest(v) for k, v in run.columns.items() if k not in NOT_PHYSICS}
+    return {"exit_code": code, "exit_status": run.meta["exit_status"], "rows": run.n_rows,
+            "columns": columns}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_virtual_slew_samples_are_the_golden_ones(name, tmp_path):
+    golden = json.loads(GOLDEN.read_text())["cases"][name]
+    got = run_case(CASES[name], tmp_path)
+    assert got["rows"] == golden["rows"] and got["exit_status"] == golden["exit_status"]
+    assert got["exit_code"] == golden["exit_code"]
+    assert set(got["columns"]) == set(golden["columns"])
+    changed = sorted(k for k in golden["columns"] if got["columns"][k] != golden["columns"][k])
+    assert changed == [], f"{name}: columns no longer bit for bit the golden run's: {changed}"
+
+
+def test_a_changed_sample_changes_the_digest():
+    # The comparison can fail: one sample moved by one unit in the last place is another digest.
+    a = np.linspace(0.0, 1.0, 1001)
+    b = a.copy()
+    b[500] = np.nextafter(b[500], 2.0)
+    assert column_digest(a) != column_digest(b)
+    assert column_digest(a) == column_digest(a.copy())
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    import labrig
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cases = {name: run_case(argv, Path(tmp) / name) for name, argv in CASES.items()}
+    json.dump({"source": str(Path(labrig.__file__).resolve().parent.parent),
+               "cases": cases}, sys.stdout, indent=1, sort_keys=True)
+    print()
