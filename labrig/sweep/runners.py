@@ -1,0 +1,104 @@
+"""The runners: every (sample, law) not yet finished, run serially or on Dask, each row stored the
+moment it is back (``labrig.sweep.store``).
+
+Dask (``dask.distributed``): by default a ``LocalCluster`` of ``workers`` processes of one thread
+each on this machine, bound to 127.0.0.1, its dashboard off, started and stopped here; with an
+``address`` (``tcp://HOST:PORT``), the cluster of that scheduler. One task per run
+(``run.run_one``: the sweep travels with it, so a worker needs labrig installed but none of the
+user's files). A worker that dies has its tasks rerun on the others by the scheduler; a task that
+fails for good (its exception, or ``KilledWorker`` after the scheduler's allowed failures) is a
+row with that error. Each run's key is stored once: the runner writes what ``as_completed``
+yields, once per future.
+
+An interruption (Ctrl-C, SIGTERM as ``KeyboardInterrupt``) cancels the outstanding tasks, stops a
+local cluster and propagates; the finished rows are on disk.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from labrig.errors import BadInput, ExitCode, clip
+from labrig.sweep.draw import draw
+from labrig.sweep.run import ERROR_CHARS, FIGURES, run_one
+from labrig.sweep.spec import Sweep
+
+__all__ = ["failed_row", "run_dask", "run_serial"]
+
+OnRow = Callable[[dict], None]
+CONNECT_TIMEOUT_S = 10.0
+
+
+def failed_row(sweep: Sweep, sample: int, law: str, error: str) -> dict:
+    """The row of a run whose task failed outside ``run_one`` (a worker lost for good)."""
+    d = draw(sweep, sample)
+    return {"sample": sample, "law": law, **d.columns, **{f: math.nan for f in FIGURES},
+            "rig_seed": d.rig_seed, "ticks": 0, "overruns": 0, "voltage_clamp_ticks": 0,
+            "interlock": "", "interlocks": "", "exit_status": "internal error",
+            "exit_code": int(ExitCode.INTERNAL), "error": clip(error, ERROR_CHARS),
+            "warnings": "", "wall_s": math.nan}
+
+
+def run_serial(sweep: Sweep, keys: Iterable[tuple[int, str]], on_row: OnRow) -> None:
+    """Each run in this process, in order."""
+    for sample, law in keys:
+        on_row(run_one(sweep, sample, law))
+
+
+def _client(address: str | None, workers: int) -> tuple[Any, Any]:
+    """A Client, and the LocalCluster it owns (None for a scheduler given by address)."""
+    from distributed import Client, LocalCluster
+
+    if address is not None:
+        try:
+            return Client(address, timeout=CONNECT_TIMEOUT_S), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise BadInput(f"labrig sweep: --scheduler {clip(address, 80)}: no Dask scheduler "
+                           f"answers ({exc.__class__.__name__}: {clip(str(exc), 120)})") from None
+    # dashboard_address=None turns the dashboard off, but the scheduler still serves its small
+    # HTTP routes (health, info) on its host, by default at port 8787 (a warning when taken):
+    # any free port of 127.0.0.1 instead.
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=None,
+                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                           silence_logs=logging.ERROR)
+    try:
+        return Client(cluster), cluster
+    except BaseException:
+        cluster.close()
+        raise
+
+
+def run_dask(sweep: Sweep, keys: Iterable[tuple[int, str]], on_row: OnRow, *,
+             address: str | None = None, workers: int = 2) -> None:
+    """Each run a Dask task; rows handed to ``on_row`` as they complete."""
+    from distributed import as_completed
+
+    keys = list(keys)
+    client, cluster = _client(address, workers)
+    futures: dict[Any, tuple[int, str]] = {}
+    try:
+        for sample, law in keys:
+            fut = client.submit(run_one, sweep, sample, law, pure=False)
+            futures[fut] = (sample, law)
+        for fut in as_completed(list(futures)):
+            sample, law = futures[fut]
+            if fut.status == "finished":
+                row = fut.result()
+            else:                              # raised past run_one, or a worker lost for good
+                exc = fut.exception()
+                row = failed_row(sweep, sample, law, f"{exc.__class__.__name__}: {exc}")
+            on_row(row)
+            fut.release()
+    finally:
+        outstanding = [f for f in futures if f.status == "pending"]
+        try:
+            if outstanding:
+                client.cancel(outstanding)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
