@@ -148,6 +148,7 @@ class SlewLoop(Preflight, ArmedPhase, Stops, DeviceGrid, Rows, Summary, SignalHa
         exit_status, code = "ok", ExitCode.OK
         run_dir = None
         gc_was_enabled = gc.isenabled()
+        warm_on_open = getattr(self.rig.daq, "warm_on_open", None)   # put back at the end
         try:
             self.law = ControlLaw(self.design, self.dt, opts.law)
         except ValueError as exc:
@@ -161,8 +162,16 @@ class SlewLoop(Preflight, ArmedPhase, Stops, DeviceGrid, Rows, Summary, SignalHa
             run_dir = self._open_recording(target, None)
             for col in (*self.timing.values(), *self._rows.values()):
                 col.reserve(self.n_ticks + 2)
-            gc.collect()
+            if opts.realtime:
+                # A full collection can take 100 ms: done now, not inside some armed tick. In
+                # virtual time no tick has a deadline, and a sweep's worker would pay it every slew.
+                gc.collect()
             gc.disable()              # then off while armed (re-enabled below)
+            if warm_on_open is not None and not opts.realtime:
+                # Virtual time has no deadline a matrix exponential could miss: the simulated
+                # rig builds its transitions as the run first needs them (the same bits), not
+                # all ~400 at open (labrig.sim.daq.RigSim.warm_on_open).
+                self.rig.daq.warm_on_open = False
             with self.rig:
                 self.lifecycle.to(LoopState.CONNECTED)
                 start = self.preflight(target)
@@ -190,6 +199,8 @@ class SlewLoop(Preflight, ArmedPhase, Stops, DeviceGrid, Rows, Summary, SignalHa
         finally:
             if gc_was_enabled:
                 gc.enable()
+            if warm_on_open is not None:
+                self.rig.daq.warm_on_open = warm_on_open
             self._realtime_restore()
         trip = self.supervisor.trip
         if trip is not None and code == ExitCode.OK:

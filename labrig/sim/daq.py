@@ -122,6 +122,13 @@ class RigSim(DAQ):
         self._mono_open = 0.0
         self._last: Sample | None = None
         self._stuck: dict[int, float] = {}
+        # open() builds every transition the mechanics can need (Stepper.warm), so that a sample
+        # never computes a matrix exponential inside a real-time period. A caller that runs in
+        # virtual time, where a sample's wall time is no deadline (SlewLoop with realtime=False),
+        # may switch it off: each transition is then built when first used — the same matrix
+        # exponential of the same matrix, the same bits — and only the few a run meets (about 100
+        # of the ~400 pieces × step sizes on a shipped rig's slew) are built at all.
+        self.warm_on_open = True
 
     # ---- the contract's properties --------------------------------------------------------
 
@@ -251,7 +258,8 @@ class RigSim(DAQ):
         # Every transition the mechanics can need, built first (before the real-time clock starts):
         # a regime switch or an event bisection inside a sample is then a few cached matrix
         # products, never a matrix exponential.
-        self.stepper.warm()
+        if self.warm_on_open:
+            self.stepper.warm()
         self._feed_tick = None
         self._tripped = False
         self._accepted = None

@@ -1,0 +1,247 @@
+"""The whole-stack virtual slew (``labrig slew --virtual``) in x real time, beside two baselines.
+
+    python -P benchmarks/virtual_slew.py [--rig solar-panel --rig steel-beam] [--seconds 10]
+                                         [--repeat 3] [--parts] [--json]
+
+Per shipped rig (issue 18's goal: >= 40x real time, 10 s of a 1 kHz slew in <= 0.25 s):
+
+* ``slew_s``      ``SlewLoop.run()`` as ``labrig slew --virtual`` builds it (the sim backend with
+                  the rig file's ``sim:`` section, seed 0, the design's gains, recording on into a
+                  temporary directory, the live stream off): the checks, the recording's start,
+                  preflight and bias removal, the armed ticks, the safe stop, the summary (figures
+                  of merit and the ERA modes) and the recording's close. Best of ``--repeat``.
+* ``slew_cpu_s``  the process's CPU time over the same run (every thread: the recorder's writer,
+                  BLAS's): on a machine others load, the work itself, less their share of it.
+* ``armed_s``     of which the armed ticks (``ArmedPhase._ticks``), and ``summary_s`` the summary.
+* ``design_s``    the design (``labrig.control.design``, the LQR and the gain schedule), which the
+                  command computes before the loop: shown apart, not in ``slew_s``.
+* ``sim_only_s``  baseline 1: a bare RigSim (same rig, same seed) stepped the same seconds through
+                  the DAQ contract (``write`` + ``read`` each tick) with the *same commands* — the
+                  DAC volts the slew recorded — and nothing else: what the physics alone costs.
+* ``machine_s``   baseline 2: a fixed workload independent of labrig (10 000 rounds of a 36×36
+                  matrix–vector product, ``tolist`` and a 36-float Python loop: the sim's own kind
+                  of work), so figures from two runs, or two machines, compare through the ratio.
+* ``x_real_time`` = seconds / slew_s; ``slew_over_sim`` = slew_s / sim_only_s;
+  ``slew_over_machine`` = slew_s / machine_s.
+
+``--parts``: one more run with ``time.perf_counter`` around each part of the tick, summed over the
+run, in µs per tick: the sim (``RigSim._read``: the physics and the converters), the DAQ
+contract's own checks around it (``rig.read`` less the sim), ``read_engineering``, the law, the
+supervisor, ``rig.command`` (amplifier, DAQ.write, the sim's write), the row, the record
+(columns + Recorder.append), the rest of the tick (the loop's own lines), and the summary. The
+wrappers cost ~0.2 µs each call, so that run is slower than the timed ones.
+
+BLAS threads: numpy's OpenBLAS runs the sim's matrix exponentials (its transitions, built as the
+run first meets them) and the ERA's 2000×400 SVD on as many threads as there are cores; on this
+shared 2-core machine two threads contend with the other load (the SVD takes 0.12 s on one thread,
+0.18–2 s on two). Run it under ``OPENBLAS_NUM_THREADS=1`` too, as a Dask worker runs (its nanny
+sets the BLAS thread counts to 1), and compare.
+
+The machine is shared (2 cores, other engineers' tests): every figure is the best of
+``--repeat``, and the baselines are measured in the same run, interleaved with the slews.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+RIGS = ("solar-panel", "steel-beam")
+RATE_HZ = 1000.0
+
+
+def _slew(cfg, d, seconds: float, parts: dict | None = None):
+    """One virtual slew as the CLI runs it; (wall s of run(), the loop, its recording's dac_v)."""
+    from labrig.loop import SlewLoop, SlewOptions
+    from labrig.record import load
+    from labrig.rig import build_rig
+    from labrig.sim import physics
+
+    # Cold: a sweep's every sample is a rig of its own physics, whose transitions no earlier run
+    # of the process has built (the process-wide cache of labrig.sim.physics is emptied).
+    physics._SHARED_STEPS.clear()
+    rig = build_rig(cfg, "sim", seed=0, max_sample_age=None, realtime=False,
+                    sample_rate=RATE_HZ)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            opts = SlewOptions(target=cfg.controller.slew_angle, duration=seconds,
+                               rate_hz=RATE_HZ, realtime=False, record_root=Path(tmp),
+                               install_signals=False)
+            loop = SlewLoop(rig, d, opts)
+            acc: dict[str, float] = {}
+            _wrap(loop, "_ticks", acc, "armed")
+            _wrap(loop, "summary", acc, "summary")
+            undo = _instrument(loop, rig, acc) if parts is not None else None
+            t0, c0 = time.perf_counter(), time.process_time()
+            result = loop.run()
+            wall = time.perf_counter() - t0
+            acc["cpu"] = time.process_time() - c0
+            if undo is not None:
+                undo()
+            dac = load(result.record_dir)["dac_v"]
+    finally:
+        rig.release()
+    if result.exit_code != 0:
+        raise SystemExit(f"virtual_slew: the {cfg.name} slew ended {result.exit_status}")
+    if parts is not None:
+        parts.update(acc)
+    return wall, acc, dac
+
+
+def _wrap(obj, name: str, acc: dict, key: str) -> None:
+    fn = getattr(obj, name)
+    pc = time.perf_counter
+
+    def timed(*a, **k):
+        t0 = pc()
+        try:
+            return fn(*a, **k)
+        finally:
+            acc[key] = acc.get(key, 0.0) + (pc() - t0)
+
+    setattr(obj, name, timed)
+
+
+def _instrument(loop, rig, acc: dict):
+    """perf_counter around each part of the tick (instance attributes; the law's step at class
+    level, as the loop builds the law in run()). Returns the undo of the class-level wrapper."""
+    from labrig.control.law import ControlLaw
+
+    _wrap(rig.daq, "_read", acc, "sim")
+    _wrap(rig, "read", acc, "read")
+    _wrap(rig, "read_engineering", acc, "read_engineering")
+    _wrap(rig, "command", acc, "command")
+    _wrap(loop, "_e", acc, "e")
+    _wrap(loop, "_row", acc, "row")
+    _wrap(loop, "_record", acc, "record")
+    for m in ("check_angle", "limit_command", "check_limit_cycle", "check_overrun"):
+        _wrap(loop.supervisor, m, acc, "supervisor")
+    step = ControlLaw.step
+    _wrap(ControlLaw, "step", acc, "law")
+
+    def undo() -> None:
+        ControlLaw.step = step
+
+    return undo
+
+
+def _sim_only(cfg, dac: np.ndarray) -> float:
+    """The same commands through a bare RigSim's DAQ contract, one write and one read a tick."""
+    from labrig.rig import build_rig
+
+    rig = build_rig(cfg, "sim", seed=0, max_sample_age=None, realtime=False,
+                    sample_rate=RATE_HZ)
+    daq = rig.daq
+    w = cfg.wiring
+    live = (1 << w.enable_bit) | (1 << w.brake_bit)
+    ao = np.zeros(daq.n_ao)
+    ch = cfg.wiring.motor_channel
+    try:
+        with daq:
+            write, read = daq.write, daq.read
+            t0 = time.perf_counter()
+            for v in dac.tolist():
+                ao[ch] = v
+                write(ao, live)
+                read(0.1)
+            return time.perf_counter() - t0
+    finally:
+        rig.release()
+
+
+def _machine(n: int) -> float:
+    """A fixed workload of the sim's kind (a small matrix–vector product and a Python loop over its
+    floats per round), independent of labrig."""
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((36, 36)) * 0.1
+    z = rng.standard_normal(36)
+    t0 = time.perf_counter()
+    acc = 0.0
+    for _ in range(n):
+        z = A.dot(z)
+        for v in z.tolist():
+            acc += v if v > 0.0 else -v
+        z *= 1.0 / (1.0 + acc * 1e-12)
+    return time.perf_counter() - t0
+
+
+def measure(rig_name: str, seconds: float, repeat: int, parts: bool) -> dict:
+    from labrig import config
+    from labrig.control import design
+
+    cfg = config.load(rig_name)
+    t0 = time.perf_counter()
+    d = design(cfg)
+    design_s = time.perf_counter() - t0
+    n = int(round(seconds * RATE_HZ))
+    best = {"slew": np.inf, "slew_cpu": np.inf, "armed": np.inf, "summary": np.inf,
+            "sim_only": np.inf, "machine": np.inf}
+    dac = None
+    for _ in range(repeat):                  # interleaved: the machine's load weighs on all alike
+        wall, acc, dac = _slew(cfg, d, seconds)
+        best["slew"] = min(best["slew"], wall)
+        best["slew_cpu"] = min(best["slew_cpu"], acc["cpu"])
+        best["armed"] = min(best["armed"], acc["armed"])
+        best["summary"] = min(best["summary"], acc["summary"])
+        best["sim_only"] = min(best["sim_only"], _sim_only(cfg, dac[:n]))
+        best["machine"] = min(best["machine"], _machine(n))
+    out = {"rig": rig_name, "seconds": seconds, "rate_hz": RATE_HZ, "repeat": repeat,
+           "design_s": round(design_s, 4),
+           **{f"{k}_s": round(float(v), 4) for k, v in best.items()},
+           "x_real_time": round(seconds / best["slew"], 2),
+           "armed_x_real_time": round(seconds / best["armed"], 2),
+           "slew_over_sim": round(best["slew"] / best["sim_only"], 3),
+           "slew_over_machine": round(best["slew"] / best["machine"], 3),
+           "goal_x_real_time": 40.0}
+    if parts:
+        got: dict[str, float] = {}
+        _slew(cfg, d, seconds, parts=got)
+        us = {k: v / n * 1e6 for k, v in got.items()}
+        us["read"] = us.get("read", 0.0) - us.get("sim", 0.0)       # the contract's own share
+        inner = ("sim", "read", "read_engineering", "e", "law", "supervisor", "command", "row",
+                 "record")
+        us["loop_rest"] = us["armed"] - sum(us.get(k, 0.0) for k in inner)
+        out["parts_us_per_tick"] = {k: round(us[k], 2)
+                                    for k in (*inner, "loop_rest", "armed", "summary")}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rig", action="append", default=None, help="a rig (repeatable; default both)")
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--parts", action="store_true", help="also time each part of the tick")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    if not (args.seconds > 0 and args.repeat >= 1):
+        print(f"virtual_slew: --seconds must be > 0 and --repeat >= 1, got {args.seconds}, "
+              f"{args.repeat}", file=sys.stderr)
+        return 2
+    results = [measure(r, args.seconds, args.repeat, args.parts) for r in (args.rig or RIGS)]
+    if args.json:
+        print(json.dumps({"python": sys.version.split()[0], "rigs": results}))
+        return 0
+    for r in results:
+        print(f"{r['rig']}: {r['seconds']:g} s at {r['rate_hz']:g} Hz in {r['slew_s']:.3f} s = "
+              f"{r['x_real_time']:.1f}x real time (goal {r['goal_x_real_time']:g}x; CPU "
+              f"{r['slew_cpu_s']:.3f} s); armed "
+              f"{r['armed_s']:.3f} s ({r['armed_x_real_time']:.1f}x), summary "
+              f"{r['summary_s']:.3f} s; design {r['design_s']:.3f} s (apart)")
+        print(f"    baselines: sim only {r['sim_only_s']:.3f} s (slew/sim "
+              f"{r['slew_over_sim']:.2f}), machine {r['machine_s']:.3f} s (slew/machine "
+              f"{r['slew_over_machine']:.2f})")
+        if "parts_us_per_tick" in r:
+            print("    µs/tick: " + "  ".join(f"{k} {v:.1f}"
+                                              for k, v in r["parts_us_per_tick"].items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
