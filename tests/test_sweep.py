@@ -298,6 +298,33 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resume_finishes_it(labrig, refe
     assert all((out / "rows" / name).stat().st_mtime_ns == t for name, t in files.items())
 
 
+def test_ctrl_c_at_a_terminal_stops_a_local_cluster_sweep_quietly(reference, tmp_path):
+    """A terminal's Ctrl-C is SIGINT to the whole process group, the local cluster's worker
+    processes included: the sweep cancels its tasks and exits 130 with the finished rows, and
+    the screen holds its two lines, no worker's traceback."""
+    main = tmp_path / "main.py"
+    main.write_text(MAIN)
+    out = tmp_path / "out"
+    proc = _start([main, "sweep", TINY, "--workers", "2", "--out", out], tmp_path,
+                  start_new_session=True)
+    try:
+        have = _wait_for_rows(out, 1, proc)
+        assert proc.poll() is None and have < 8, "the sweep ended before it was interrupted"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    lines = err.splitlines()
+    assert len(lines) == 2 and lines[0].startswith("interrupted: ") and lines[1] == "interrupted"
+    kept = _rows(out)
+    assert 1 <= len(kept) < 8
+    by_key = {(r["sample"], r["law"]): r for r in reference}
+    assert _same(kept, [by_key[k] for k in _keys(kept)])
+
+
 def test_a_scheduler_and_workers_of_their_own_one_killed_mid_sweep(reference, tmp_path):
     """A Dask cluster of separate processes on 127.0.0.1 (no dashboard); one of its two workers
     killed once the first row is in: the scheduler reruns its tasks on the other, every row

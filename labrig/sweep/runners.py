@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
+import threading
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -58,13 +60,28 @@ def _client(address: str | None, workers: int) -> tuple[Any, Any]:
         except (OSError, TimeoutError, ValueError) as exc:
             raise BadInput(f"labrig sweep: --scheduler {clip(address, 80)}: no Dask scheduler "
                            f"answers ({exc.__class__.__name__}: {clip(str(exc), 120)})") from None
-    # dashboard_address=None turns the dashboard off, but the scheduler still serves its small
-    # HTTP routes (health, info) on its host, by default at port 8787 (a warning when taken):
-    # any free port of 127.0.0.1 instead.
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None,
-                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                           silence_logs=logging.ERROR)
+    # A terminal's Ctrl-C reaches the whole process group: the workers would each die of it with
+    # a traceback while the command cancels their tasks. While the cluster starts, SIGINT is
+    # ignored (a disposition the worker processes inherit across exec, so Python and asyncio in
+    # them leave it ignored) and blocked (so the cluster's own thread never takes it). A Ctrl-C
+    # in those seconds of start-up is lost: the next one stops the sweep.
+    block = threading.current_thread() is threading.main_thread()
+    previous = None
+    if block:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        # dashboard_address=None turns the dashboard off, but the scheduler still serves its
+        # small HTTP routes (health, info) on its host, by default at port 8787 (a warning when
+        # taken): any free port of 127.0.0.1 instead.
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                               silence_logs=logging.ERROR)
+    finally:
+        if block:
+            signal.signal(signal.SIGINT, previous)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
         return Client(cluster), cluster
     except BaseException:
