@@ -88,6 +88,55 @@ def test_virtual_slew_samples_are_the_golden_ones(name, tmp_path):
     assert changed == [], f"{name}: columns no longer bit for bit the golden run's: {changed}"
 
 
+def _loop(realtime: bool, duration: float):
+    from labrig import config
+    from labrig.control import design
+    from labrig.loop import SlewLoop, SlewOptions
+    from labrig.rig import build_rig
+
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, "sim", seed=0, max_sample_age=None, realtime=False)
+    opts = SlewOptions(target=cfg.controller.slew_angle, duration=duration, realtime=realtime,
+                       record_root=None, install_signals=False)
+    return SlewLoop(rig, design(cfg), opts), rig
+
+
+def test_a_virtual_slew_builds_only_the_transitions_it_meets(monkeypatch):
+    from labrig.sim import physics
+
+    monkeypatch.setattr(physics, "_SHARED_STEPS", {})      # nothing built by earlier tests
+    loop, rig = _loop(realtime=False, duration=3.0)
+    model = rig.daq.model
+    every = {(r, level) for r in model.regions(clamp=False)
+             for level in range(model.base(r), model.max_level + 1)}
+    assert rig.daq.warm_on_open
+    assert loop.run().exit_status == "ok"
+    built = set(model._steps)
+    assert built and built < every                       # some, on demand, not all of them
+    assert rig.daq.warm_on_open                          # put back: a later open warms again
+    rig.release()
+
+
+def test_only_a_real_time_slew_warms_the_sim_and_collects_first(monkeypatch):
+    import gc
+
+    from labrig.sim import physics
+
+    calls = []
+    real_collect = gc.collect
+    monkeypatch.setattr(gc, "collect", lambda *a: calls.append(1) or real_collect(*a))
+    for realtime, collects in ((False, 0), (True, 1)):
+        monkeypatch.setattr(physics, "_SHARED_STEPS", {})
+        calls.clear()
+        loop, rig = _loop(realtime=realtime, duration=0.2)
+        assert loop.run().exit_status == "ok"
+        model = rig.daq.model
+        every = sum(model.max_level + 1 - model.base(r) for r in model.regions(clamp=False))
+        assert (len(model._steps) == every) == realtime
+        assert len(calls) == collects
+        rig.release()
+
+
 def test_a_changed_sample_changes_the_digest():
     # The comparison can fail: one sample moved by one unit in the last place is another digest.
     a = np.linspace(0.0, 1.0, 1001)
