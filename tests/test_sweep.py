@@ -59,7 +59,8 @@ def reference(tmp_path_factory):
     saved = cli.COMMANDS
     cli.COMMANDS = (*saved, sweep_command) if sweep_command not in saved else saved
     try:
-        assert cli.main(["sweep", str(TINY), "--workers", "0", "--out", str(out), "--json"]) == 0
+        assert cli.main(["sweep", str(TINY), "--workers", "0", "--out", str(out), "--json",
+                         "--no-plots"]) == 0
     finally:
         cli.COMMANDS = saved
     return _rows(out)
@@ -248,8 +249,11 @@ def test_two_local_workers_give_the_serial_rows(labrig, reference, tmp_path, cap
     screen = capsys.readouterr().out
     assert "sweep: 8 of 8 runs" in screen and "design: 4 runs" in screen
     assert _same(_rows(out), reference)
+    for name in ("hist-design.png", "hist-paper.png", "figures-vs-parameters.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"picture  {out / name}" in screen
     # Resuming a finished sweep runs nothing and keeps the rows; a fresh start over it is refused.
-    assert labrig("sweep", TINY, "--workers", "0", "--out", out, "--resume") == 0
+    assert labrig("sweep", TINY, "--workers", "0", "--out", out, "--resume", "--no-plots") == 0
     assert _same(_rows(out), reference)
     assert labrig("sweep", TINY, "--workers", "0", "--out", out) == 2
     assert "holds 8 rows of this sweep" in capsys.readouterr().err
@@ -291,7 +295,7 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resume_finishes_it(labrig, refe
     assert 2 <= len(kept) < 8 and _same(kept, reference[:len(kept)])
     files = {p.name: p.stat().st_mtime_ns for p in (out / "rows").glob("*.parquet")}
     assert len(files) == len(kept)       # no torn or temporary row among them
-    assert labrig("sweep", TINY, "--workers", "0", "--out", out, "--resume") == 0
+    assert labrig("sweep", TINY, "--workers", "0", "--out", out, "--resume", "--no-plots") == 0
     rows = _rows(out)
     assert _keys(rows) == _keys(reference) and _same(rows, reference)   # none missing, none twice
     # The finished runs were skipped, not run again.
@@ -352,8 +356,8 @@ def test_a_scheduler_and_workers_of_their_own_one_killed_mid_sweep(reference, tm
         main = tmp_path / "main.py"
         main.write_text(MAIN)
         out = tmp_path / "out"
-        sweep = _start([main, "sweep", TINY, "--scheduler", address, "--out", out, "--json"],
-                       tmp_path)
+        sweep = _start([main, "sweep", TINY, "--scheduler", address, "--out", out, "--json",
+                        "--no-plots"], tmp_path)
         procs.append(sweep)
         have = _wait_for_rows(out, 1, sweep)
         assert sweep.poll() is None and have < 8

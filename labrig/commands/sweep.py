@@ -9,6 +9,7 @@ or Dask: a local cluster by default, any cluster with ``--scheduler``) and the r
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 from pathlib import Path
@@ -18,6 +19,7 @@ from labrig.errors import BadInput
 from labrig.formats import jsonout
 
 NAME = "sweep"
+log = logging.getLogger(__name__)
 MAX_WORKERS = 256
 
 
@@ -37,6 +39,10 @@ def add_parser(subparsers: Any, parents: dict[str, argparse.ArgumentParser]) -> 
                         "at the end; default: runs/sweep-<file name>)")
     s.add_argument("--resume", action="store_true",
                    help="finish the sweep in DIR: the runs whose rows are there are skipped")
+    s.add_argument("--no-plots", action="store_true",
+                   help="make no pictures (default: per law, histograms of residual vibration and "
+                        "final error, and each figure against each parameter, as PNG in DIR; "
+                        "they need matplotlib)")
     s.set_defaults(func=run)
 
 
@@ -85,14 +91,27 @@ def run(args: argparse.Namespace) -> int:
     progress.close()
     store.combine()
     rows = store.rows()
-    summary = summarise(rows, [law.name for law in sweep.laws])
+    laws = [law.name for law in sweep.laws]
+    summary = summarise(rows, laws)
+    pictures = [] if args.no_plots else _pictures(rows, laws, [c.name for c in sweep.columns], out)
     if args.json:
         print(jsonout.dumps({"sweep": str(args.file), "out": str(out), "runs": total,
                              "finished": len(rows), "rows": str(out / "rows.parquet"),
-                             "laws": summary}))
+                             "pictures": [str(p) for p in pictures], "laws": summary}))
     else:
         print(format_summary(summary, total=total, done=len(rows), out=str(out)))
+        for p in pictures:
+            print(f"  picture  {p}")
     return 0
+
+
+def _pictures(rows: list[dict], laws: list[str], parameters: list[str], out: Path) -> list[Path]:
+    from labrig.sweep import plots
+
+    if not plots.available():
+        log.warning("no pictures: matplotlib is not installed (pip install matplotlib)")
+        return []
+    return plots.plot(rows, laws, parameters, out)
 
 
 class _Progress:

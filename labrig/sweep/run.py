@@ -39,6 +39,9 @@ ROW_FIELDS = {"rig_seed": "int64", "ticks": "int64", "overruns": "int64",
               "exit_status": "string", "exit_code": "int64", "error": "string",
               "warnings": "string", "wall_s": "float64"}
 ERROR_CHARS = 400
+# The designs of this process, by (sweep fingerprint, law): the oldest dropped past MAX_DESIGNS.
+_DESIGNS: dict[tuple[str, Law], Any] = {}
+MAX_DESIGNS = 32
 
 
 def row_schema(sweep: Sweep) -> dict[str, str]:
@@ -83,8 +86,16 @@ def _slew(sweep: Sweep, law: Law, nominal: Any, drawn: Any, rig_seed: int) -> An
     rig = build_rig(drawn, "sim", seed=rig_seed, max_sample_age=None, realtime=False,
                     sample_rate=f.rate_hz)
     try:
-        d = design(nominal, torque_shaping=law.torque_shaping and law.gains == "design",
-                   velocity_gains=law.velocity_gains)
+        # Every run of a law designs the same nominal rig: one design per law and process (a
+        # frozen Design; the torque-shaped one costs seconds, more than a 10-s virtual slew).
+        key = (sweep.fingerprint(), law)
+        d = _DESIGNS.get(key)
+        if d is None:
+            d = design(nominal, torque_shaping=law.torque_shaping and law.gains == "design",
+                       velocity_gains=law.velocity_gains)
+            if len(_DESIGNS) >= MAX_DESIGNS:
+                _DESIGNS.pop(next(iter(_DESIGNS)))
+            _DESIGNS[key] = d
         target = (math.radians(f.target_deg) if f.target_deg is not None
                   else nominal.controller.slew_angle)
         options = LawOptions(feedback=law.feedback or nominal.controller.feedback,
