@@ -388,6 +388,27 @@ def test_a_scheduler_and_workers_of_their_own_one_killed_mid_sweep(reference, tm
                     stream.close()
 
 
+def test_the_store_keeps_whole_rows_and_refuses_another_sweeps_directory(tmp_path):
+    from labrig.errors import BadInput
+    from labrig.sweep.run import row_schema
+    from labrig.sweep.runners import failed_row
+    from labrig.sweep.store import Store
+
+    s = loads(SWEEP, "t.yaml")
+    store = Store(tmp_path, row_schema(s), s.fingerprint(), "t.yaml")
+    assert store.open(resume=False) == set()
+    store.write(failed_row(s, 2, "design", "KilledWorker: lost"))
+    (tmp_path / "rows" / ".s000001-design.parquet.tmp").write_bytes(b"PAR1 torn")  # a crash's
+    assert store.open(resume=True) == {(2, "design")}
+    (row,) = store.rows()
+    assert row["error"] == "KilledWorker: lost" and row["beam.EI"] == draw(s, 2).columns["beam.EI"]
+    with pytest.raises(BadInput, match="holds 1 rows of this sweep: --resume"):
+        store.open(resume=False)
+    other = loads(SWEEP + "seed: 9\n", "t.yaml")
+    with pytest.raises(BadInput, match="holds the rows of another sweep"):
+        Store(tmp_path, row_schema(other), other.fingerprint(), "t.yaml").open(resume=True)
+
+
 def test_a_scheduler_that_does_not_answer_is_one_line(labrig, tmp_path, capsys, monkeypatch):
     monkeypatch.setattr("labrig.sweep.runners.CONNECT_TIMEOUT_S", 1.0)
     assert labrig("sweep", TINY, "--scheduler", "tcp://127.0.0.1:9", "--out", tmp_path / "o") == 2
