@@ -16,6 +16,11 @@ a fixed seed, no calibration (``LABRIG_DATA_DIR`` an empty directory: the nomina
 recording read back with ``labrig.record.load``. A column's digest is the SHA-256 of its values as
 little-endian bytes of its recorded dtype: any change in any sample of any column changes it.
 ``wall_s`` is the one column left out: it is the host's wall clock at each tick, not physics.
+
+The digests are this machine's: numpy's OpenBLAS picks its matrix kernels by CPU (DYNAMIC_ARCH;
+Haswell here), and a CPU with other kernels may round a product differently. They hold with one
+BLAS thread or two (checked). On another CPU, make them anew there with the commands above (from
+the pre-change commit, never from the code under test).
 """
 
 from __future__ import annotations
