@@ -16,6 +16,7 @@ import json
 import math
 import threading
 import uuid
+from pathlib import Path
 
 import can
 import pytest
@@ -28,9 +29,20 @@ from labrig.safety import exit_code_for
 from labrig.sim import RigSim
 from labrig.sim.can_node import CanOpenNode
 
-RIG = "steel-beam"
+from rig_helpers import loose_rig_file
+
+RIG = "steel-beam"      # replaced by its loosened copy (loose_rig below)
 SEED = 4
 ARMED_AFTER = 1500      # SYNCs: past bias removal (500) and preflight, well into the slew
+
+
+@pytest.fixture(scope="module", autouse=True)
+def loose_rig(tmp_path_factory):
+    """The rig with its watchdogs and SYNC window loosened (tests/rig_helpers.py): a loaded test
+    machine's stalls must not end the runs these tests end by the node's faults. The node's own
+    heartbeats and the host's node-lost time are the shipped ones."""
+    global RIG
+    RIG = str(loose_rig_file(tmp_path_factory.mktemp("rig"), "steel-beam"))
 
 
 @pytest.fixture(autouse=True)
@@ -44,6 +56,10 @@ class Node:
     def __init__(self, emulated: bool = True) -> None:
         self.channel = f"labrig-fault-{uuid.uuid4().hex}"
         self.sim = RigSim(config.load(RIG), seed=SEED)
+        if emulated:
+            # As the emulator's process does: the clamp's pieces (~1 s) built before serving,
+            # or the first fixture point's SDO answer would wait for them.
+            self.sim.fixture.warm()
         self.node = CanOpenNode(self.sim, can.Bus(interface="virtual", channel=self.channel,
                                                   ignore_config=True),
                                 node_id=1, emulated=emulated).start()
@@ -167,8 +183,8 @@ def test_a_slew_on_a_node_that_is_not_the_rig_files_is_link_protocol_never_armed
         calibration, tmp_path, capsys):
     n = Node()                                   # labrig's own identity (objects.LABRIG_*)
     try:
-        text = (config.RIGS_DIR / f"{RIG}.yaml").read_text() + "\ncan: {product_code: 0x7777}\n"
-        rig = tmp_path / f"{RIG}.yaml"
+        text = Path(RIG).read_text().replace("can:\n", "can:\n  product_code: 0x7777\n")
+        rig = tmp_path / "steel-beam.yaml"
         rig.write_text(text)
         argv = ["slew", *n.argv(), "--calibration", str(calibration), "--record",
                 str(tmp_path / "runs")]

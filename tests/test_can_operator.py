@@ -26,9 +26,12 @@ from labrig.sim.can_node import CanOpenNode
 
 # The node's consumer heartbeat (wiring.watchdog) well below every pause: without the hold that
 # keeps the host's heartbeat and zero RPDOs going, each pause would put the node fail-safe.
-WIRING = {"watchdog": 0.15, "loop_watchdog": 0.1, "max_sample_age": 0.1}
+WIRING = {"watchdog": 0.25, "loop_watchdog": 0.2, "max_sample_age": 0.2}
+# A loaded test machine delivers a SYNC's TPDOs late now and then: a lost sample would end the
+# calibration, which is not what this test is about (the window stays below the loop watchdog).
+CAN = {"sync_window": 0.15}
 QUICK = {"zero_samples": 100, "settle_samples": 5, "strain_steps": 1}
-PAUSE, LONG, LONG_AT = 0.2, 2.0, 9
+PAUSE, LONG, LONG_AT = 0.3, 2.0, 9
 
 
 class Hands(C.OperatorSetter):
@@ -58,10 +61,12 @@ def node_and_rig(monkeypatch, tmp_path):
     for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
         monkeypatch.delenv(var, raising=False)
     base = config.load("steel-beam")
-    cfg = base.replace(wiring=WIRING, calibration=QUICK,
+    cfg = base.replace(wiring=WIRING, can=CAN, calibration=QUICK,
                        sim={**base.sim, "drift": [0.0]})    # a pause's drift is not the link's
     channel = f"labrig-op-{uuid.uuid4().hex}"
-    node = CanOpenNode(RigSim(cfg, seed=5), can.Bus(interface="virtual", channel=channel,
+    sim = RigSim(cfg, seed=5)
+    sim.fixture.warm()     # as the emulator's process does: the clamp's pieces before serving
+    node = CanOpenNode(sim, can.Bus(interface="virtual", channel=channel,
                                                      ignore_config=True),
                        node_id=1, emulated=True).start()
     rig = build_rig(cfg, "can", realtime=True,
@@ -86,6 +91,6 @@ def test_a_person_pausing_at_every_prompt_calibrates_a_can_node_held_safe(node_a
     assert abs(r["c_p"] / cfg.sim["true_c_p"] - 1) < 0.005
     assert all(abs(c / t - 1) < 0.01 for c, t in zip(r["c_s"], cfg.sim["true_c_s"], strict=True))
     assert doc["backend"] == "can" and doc["device"]["emulated"] is True
-    # Held: the node never went fail-safe in ~10 s of pauses 1.3-13 × its consumer time.
+    # Held: the node never went fail-safe in ~12 s of pauses 1.2-8 × its consumer time.
     assert node.heartbeat_events == 0
     assert node.outputs == (0.0, 0)

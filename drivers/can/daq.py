@@ -398,6 +398,9 @@ class CanOpenDAQ(DAQ):
             except _NoAnswer:
                 raise LinkProtocol(f"{self.name}: no SDO answer to {what} from "
                                    f"{self.port_name} within {timeout:g} s") from None
+            except canopen.SdoCommunicationError as e:  # an answer out of turn (a late one)
+                raise LinkProtocol(f"{self.name}: the SDO exchange of {what} with "
+                                   f"{self.port_name} failed: {e}") from None
             except (OSError, self._can_error) as e:   # the interface failed: the link is lost
                 raise Disconnected(f"{self.name}: set {what} failed: {e}") from None
             finally:

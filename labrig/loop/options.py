@@ -27,7 +27,8 @@ class SlewOptions:
     overrun_limit: int | None = None
     spin_s: float | None = None            # real time: spin this last stretch before a deadline
                                            # (None: the whole period)
-    read_timeout: float = 0.05             # s; a read that blocks longer trips loop_watchdog
+    read_timeout: float = 0.05             # s; preflight's reads, and virtual time's (armed in
+                                           # real time, a read blocks up to wiring.loop_watchdog)
     sample_margin_s: float = 2.5e-4        # real time: deadlines this long after the device's
                                            # sample instants (its frame's transfer), if it has them
     preflight_samples: int = 20

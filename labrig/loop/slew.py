@@ -72,10 +72,10 @@ class SlewLoop(Preflight, ArmedPhase, Stops, DeviceGrid, Rows, Summary, SignalHa
         # A device that streams on its own clock paces the armed loop by its samples' arrival.
         self._paced = bool(opts.realtime and rig.daq.streams)
         self._loop_watchdog_s = float(cfg.wiring.loop_watchdog)
-        # A read that blocks past the loop watchdog is that watchdog's trip (ReadTimeout).
-        self._read_timeout = opts.read_timeout
-        if opts.realtime:
-            self._read_timeout = min(opts.read_timeout, self._loop_watchdog_s)
+        # A read that blocks past the loop watchdog is that watchdog's trip (ReadTimeout): in real
+        # time an armed read may block as long as the watchdog, and no longer (a read_timeout
+        # shorter than the rig's own watchdog would trip "loop_watchdog" before it is due).
+        self._read_timeout = self._loop_watchdog_s if opts.realtime else opts.read_timeout
         self.armed_at: float | None = None     # clock time of arming and of the safe stop (the
         self.safe_at: float | None = None      # armed phase's wall time, in real time)
         self.run_time_s = 0.0                  # the time the armed rows covered (tick or device)
