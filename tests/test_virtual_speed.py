@@ -19,8 +19,9 @@ little-endian bytes of its recorded dtype: any change in any sample of any colum
 
 The digests are this machine's: numpy's OpenBLAS picks its matrix kernels by CPU (DYNAMIC_ARCH;
 Haswell here), and a CPU with other kernels may round a product differently. They hold with one
-BLAS thread or two (checked). On another CPU, make them anew there with the commands above (from
-the pre-change commit, never from the code under test).
+BLAS thread or two (checked). The file names its CPU (``cpu``); on another the golden test skips
+and the lazy-vs-eager test, which needs no file, is the proof there. To make them on another CPU,
+use the commands above (from the pre-change commit, never from the code under test).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import hashlib
 import io
 import json
 import os
+import platform
 import sys
 from pathlib import Path
 
@@ -82,9 +84,52 @@ def run_case(argv: list[str], root: Path) -> dict:
             "columns": columns}
 
 
+def this_cpu() -> str:
+    """The CPU the digests depend on (OpenBLAS chooses its kernels by it): its model name and the
+    instruction sets numpy finds (a VM's model name alone may hide which kernels it gets)."""
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:
+        return name
+    return name + " " + ",".join(sorted(k for k, on in features.items() if on))
+
+
+@pytest.mark.parametrize("name", ["steel-beam", "solar-panel-paper-shaping"])
+def test_a_virtual_slew_building_its_transitions_lazily_records_the_eager_ones_bits(
+        name, tmp_path, monkeypatch):
+    """On any CPU: the lazy build (a virtual SlewLoop's) records every column bit for bit as the
+    eager one (every transition built at open, what a real-time run and the pre-change code did),
+    each from an empty transition cache."""
+    from labrig.sim import physics
+    from labrig.sim.daq import RigSim
+
+    monkeypatch.setattr(physics, "_SHARED_STEPS", {})
+    lazy = run_case(CASES[name], tmp_path / "lazy")
+    monkeypatch.setattr(physics, "_SHARED_STEPS", {})
+    # The pre-change behaviour: warm_on_open stays True whatever the loop asks.
+    monkeypatch.setattr(RigSim, "warm_on_open", property(lambda self: True,
+                                                         lambda self, value: None), raising=False)
+    eager = run_case(CASES[name], tmp_path / "eager")
+    assert lazy["rows"] == eager["rows"] and lazy["exit_status"] == eager["exit_status"]
+    changed = sorted(k for k in eager["columns"] if lazy["columns"][k] != eager["columns"][k])
+    assert changed == [], f"{name}: lazy transitions changed columns {changed}"
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_virtual_slew_samples_are_the_golden_ones(name, tmp_path):
-    golden = json.loads(GOLDEN.read_text())["cases"][name]
+    doc = json.loads(GOLDEN.read_text())
+    if doc.get("cpu") != this_cpu():
+        pytest.skip(f"the golden digests are of {doc.get('cpu')!r}'s BLAS kernels, this CPU is "
+                    f"{this_cpu()!r} (the lazy-vs-eager test above holds on any CPU)")
+    golden = doc["cases"][name]
     got = run_case(CASES[name], tmp_path)
     assert got["rows"] == golden["rows"] and got["exit_status"] == golden["exit_status"]
     assert got["exit_code"] == golden["exit_code"]
@@ -158,6 +203,6 @@ if __name__ == "__main__":
 
     with tempfile.TemporaryDirectory() as tmp:
         cases = {name: run_case(argv, Path(tmp) / name) for name, argv in CASES.items()}
-    json.dump({"source": str(Path(labrig.__file__).resolve().parent.parent),
+    json.dump({"source": str(Path(labrig.__file__).resolve().parent.parent), "cpu": this_cpu(),
                "cases": cases}, sys.stdout, indent=1, sort_keys=True)
     print()
