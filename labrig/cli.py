@@ -25,7 +25,8 @@ from labrig.errors import BadInput, ExitCode, clip
 # The packages whose warnings the operator sees: labrig's own, and the CAN libraries' (python-can,
 # canopen), which would otherwise print through logging's bare last-resort handler.
 LOGGERS = ("labrig", "drivers", "calibration", "can", "canopen")
-_NAMED = "design, slew, calibrate, view, emulate, sweep"   # as the line of a missing command names them
+# as the line of a missing command names them
+_NAMED = "design, slew, calibrate, view, emulate, sweep"
 
 
 class _Parser(argparse.ArgumentParser):
