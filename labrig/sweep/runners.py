@@ -28,7 +28,7 @@ from labrig.sweep.draw import draw
 from labrig.sweep.run import ERROR_CHARS, FIGURES, run_one
 from labrig.sweep.spec import Sweep
 
-__all__ = ["failed_row", "run_dask", "run_serial"]
+__all__ = ["failed_row", "run_dask", "run_on", "run_serial"]
 
 OnRow = Callable[[dict], None]
 CONNECT_TIMEOUT_S = 10.0
@@ -92,10 +92,22 @@ def _client(address: str | None, workers: int) -> tuple[Any, Any]:
 def run_dask(sweep: Sweep, keys: Iterable[tuple[int, str]], on_row: OnRow, *,
              address: str | None = None, workers: int = 2) -> None:
     """Each run a Dask task; rows handed to ``on_row`` as they complete."""
-    from distributed import as_completed
-
     keys = list(keys)
     client, cluster = _client(address, workers)
+    try:
+        run_on(client, sweep, keys, on_row)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_on(client: Any, sweep: Sweep, keys: Iterable[tuple[int, str]], on_row: OnRow) -> None:
+    """Each run a task of ``client``'s cluster (which the caller owns: benchmarks/sweep.py times
+    the runs apart from the cluster's start); rows handed to ``on_row`` as they complete, the
+    outstanding tasks cancelled on the way out."""
+    from distributed import as_completed
+
     futures: dict[Any, tuple[int, str]] = {}
     try:
         for sample, law in keys:
@@ -112,10 +124,5 @@ def run_dask(sweep: Sweep, keys: Iterable[tuple[int, str]], on_row: OnRow, *,
             fut.release()
     finally:
         outstanding = [f for f in futures if f.status == "pending"]
-        try:
-            if outstanding:
-                client.cancel(outstanding)
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        if outstanding:
+            client.cancel(outstanding)
