@@ -30,7 +30,9 @@ Figures, per way:
                   imports of labrig.sweep), ``gaps_s`` (Σ of each worker's idle time between a
                   compute's end and its next one's start: scheduling), ``wrap_s`` (Σ compute span
                   − Σ run_s: Dask's execution around ``run_one``), ``tail_s`` (the last compute's
-                  end → its row here: result transfer), ``transfer_s`` (Σ of any dependency
+                  end → its row here: result transfer), ``idle_end_s`` (Σ over workers of the
+                  wait from its last compute's end to the last row: on 2 workers, the idle tail
+                  of the runs' imbalance, not the scheduler's), ``transfer_s`` (Σ of any dependency
                   transfer the stream records).
 * ``ratio``       dask-2's slews/s over dask-1's (the goal: >= 1.7 on this 2-core machine).
 * ``rows_identical`` every column of every row equal to the serial run's (NaN = NaN), bar
@@ -173,7 +175,11 @@ def _stream(data: list[dict], submitted: float, last_row: float, run_s: float) -
         v.sort()
         gaps += sum(max(0.0, b[0] - a[1]) for a, b in zip(v, v[1:]))
     compute = sum(b - a for a, b in spans)
+    # Each worker's wait from its last compute's end to the sweep's last row: the 2-worker
+    # sweep's idle tail (one worker done, the other on its last run), the runs' imbalance.
+    idle_end = sum(last_row - max(b for _, b in v) for v in computes.values())
     return {"tasks": len(spans), "first_start_s": round(spans[0][0] - submitted, 4),
+            "idle_end_s": round(idle_end, 4),
             "gaps_s": round(gaps, 4), "wrap_s": round(compute - run_s, 4),
             "tail_s": round(last_row - max(b for _, b in spans), 4),
             "transfer_s": round(transfer, 4)}
@@ -302,7 +308,8 @@ def _print(r: dict) -> None:
             t = w["stream"]
             print(f"          task stream: first start {t['first_start_s'] * 1e3:.0f} ms, gaps "
                   f"{t['gaps_s'] * 1e3:.0f} ms, Dask's wrap {t['wrap_s'] * 1e3:.0f} ms, last "
-                  f"result {t['tail_s'] * 1e3:.0f} ms, transfers {t['transfer_s'] * 1e3:.0f} ms;"
+                  f"result {t['tail_s'] * 1e3:.0f} ms, workers idle at the end "
+                  f"{t['idle_end_s'] * 1e3:.0f} ms, transfers {t['transfer_s'] * 1e3:.0f} ms;"
                   f" rows identical to serial: {'yes' if w['rows_identical'] else 'NO'}")
             for d in w["row_differences"]:
                 print(f"            {d}")
