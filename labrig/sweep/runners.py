@@ -32,6 +32,21 @@ __all__ = ["failed_row", "run_dask", "run_on", "run_serial"]
 
 OnRow = Callable[[dict], None]
 CONNECT_TIMEOUT_S = 10.0
+# The local workers' Dask configuration, over this process's (each nanny hands it to its worker
+# at every start, a restarted one included). No statistical profiler: it samples the stack of the
+# thread running a slew every 10 ms for the dashboard's profile page (off here), and made that
+# thread's own CPU time for 8 of benchmarks/sweep.py's runs 7.9 s with it against 5.1 s without
+# (5.5 s in this process without Dask), in one run on this machine, one BLAS thread each.
+WORKER_CONFIG = {"worker": {"profile": {"enabled": False}}}
+
+
+def _worker_config() -> dict:
+    """The Dask configuration for a nanny's ``config``: the nanny merges it into this process's
+    one level deep only (a key of its replaces that whole section), so the whole ``distributed``
+    section, deep-merged with ``WORKER_CONFIG``."""
+    import dask.config
+
+    return {"distributed": dask.config.merge(dask.config.get("distributed"), WORKER_CONFIG)}
 
 
 def failed_row(sweep: Sweep, sample: int, law: str, error: str) -> dict:
@@ -77,7 +92,7 @@ def _client(address: str | None, workers: int) -> tuple[Any, Any]:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None,
                                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                               silence_logs=logging.ERROR)
+                               silence_logs=logging.ERROR, config=_worker_config())
     finally:
         if block:
             signal.signal(signal.SIGINT, previous)
