@@ -12,8 +12,10 @@ sweeps/solar-panel-robustness.yaml. Each way of running it is ``labrig.sweep.run
 * ``serial``     ``run_serial`` in this process (``labrig sweep --workers 0``);
 * ``dask-1``     ``run_on`` a ``LocalCluster`` of 1 worker process, ``dask-2`` of 2 (as
                  ``run_dask`` starts it: 127.0.0.1, no dashboard, one thread per worker). The
-                 cluster's start (``startup_s``) is timed apart; every worker is cold as the
-                 command's are: its first run of each law imports the stack and designs the law.
+                 cluster's start (``startup_s``) is timed apart; ``profiler``: whether its
+                 workers run Dask's statistical profiler (the runner turns it off). Every
+                 worker is cold as the command's are: its first run of each law imports the
+                 stack and designs the law.
 
 Figures, per way:
 
@@ -101,6 +103,13 @@ def blas_threads() -> int | None:
             if fn is not None:
                 return int(fn())
     return None
+
+
+def _profiler() -> bool:
+    """Whether this Dask worker samples its tasks' stacks (distributed.worker.profile)."""
+    import dask.config
+
+    return bool(dask.config.get("distributed.worker.profile.enabled"))
 
 
 def _cpu_of(pids: list[int]) -> float:
@@ -204,6 +213,7 @@ def run_dask_way(sweep: Any, workers: int) -> tuple[dict, list[dict]]:
         pids = list(client.run(os.getpid).values()) + list(client.run(os.getpid,
                                                                        nanny=True).values())
         threads = sorted(client.run(blas_threads).values(), key=lambda x: (x is None, x))
+        profiler = sorted(set(client.run(_profiler).values()))
         load = Load(pids)
         with get_task_stream(client) as ts:
             submitted, t1 = time.time(), time.perf_counter()
@@ -211,7 +221,8 @@ def run_dask_way(sweep: Any, workers: int) -> tuple[dict, list[dict]]:
             wall = time.perf_counter() - t1
         machine = load.done()
         out = _figures(f"dask-{workers}", workers, rows, wall)
-        out.update(startup_s=round(startup, 3), blas_threads=threads, **machine,
+        out.update(startup_s=round(startup, 3), blas_threads=threads, profiler=profiler,
+                   **machine,
                    stream=_stream(ts.data, submitted, arrived[0],
                                   sum(float(r["wall_s"]) for r in rows)))
     finally:
@@ -306,7 +317,8 @@ def _print(r: dict) -> None:
               f"others {w['others_cpu_percent']:.0f} %  steal {w['steal_percent']:.0f} %")
         if "stream" in w:
             t = w["stream"]
-            print(f"          task stream: first start {t['first_start_s'] * 1e3:.0f} ms, gaps "
+            print(f"          workers' profiler {w['profiler']}; task stream: first start "
+                  f"{t['first_start_s'] * 1e3:.0f} ms, gaps "
                   f"{t['gaps_s'] * 1e3:.0f} ms, Dask's wrap {t['wrap_s'] * 1e3:.0f} ms, last "
                   f"result {t['tail_s'] * 1e3:.0f} ms, workers idle at the end "
                   f"{t['idle_end_s'] * 1e3:.0f} ms, transfers {t['transfer_s'] * 1e3:.0f} ms;"
