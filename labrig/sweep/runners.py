@@ -34,9 +34,9 @@ OnRow = Callable[[dict], None]
 CONNECT_TIMEOUT_S = 10.0
 # The local workers' Dask configuration, over this process's (each nanny hands it to its worker
 # at every start, a restarted one included). No statistical profiler: it samples the stack of the
-# thread running a slew every 10 ms for the dashboard's profile page (off here), and made that
-# thread's own CPU time for 8 of benchmarks/sweep.py's runs 7.9 s with it against 5.1 s without
-# (5.5 s in this process without Dask), in one run on this machine, one BLAS thread each.
+# thread running a slew every 10 ms for the dashboard's profile page (off here); on 1 worker, 8 of
+# benchmarks/sweep.py's runs took 8.8 s of wall (8.0 s of that thread's CPU) with it against
+# 7.8 s (7.5 s) without, the mean of 3 interleaved pairs on this machine, one BLAS thread each.
 WORKER_CONFIG = {"worker": {"profile": {"enabled": False}}}
 
 
