@@ -422,3 +422,38 @@ def test_the_shipped_sweeps_load():
         assert s.keys() and s.laws
     with pytest.raises(ConfigError):
         loads("rig: solar-panel\nlaws: []\nsamples: 1\n", "t.yaml")
+
+
+# ---- the dashboard, when asked for --------------------------------------------------
+
+def test_dashboard_options_are_checked_in_one_line(labrig, tmp_path, capsys):
+    assert labrig("sweep", TINY, "--dashboard", "--scheduler", "tcp://127.0.0.1:1") == 2
+    assert labrig("sweep", TINY, "--dashboard", "--workers", "0") == 2
+    assert labrig("sweep", TINY, "--dashboard", "70000") == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 3, lines
+    assert "a cluster given by --scheduler serves its own" in lines[0]
+    assert "--workers 0 runs without one" in lines[1]
+    assert "--dashboard must be a port 0..65535, got 70000" in lines[2]
+
+
+def test_the_dashboard_asked_for_listens_on_127_0_0_1_only():
+    import urllib.request
+
+    import psutil
+
+    from labrig.sweep import runners
+
+    client, cluster = runners._client(None, 1, dashboard=0)
+    try:
+        link = str(client.dashboard_link)
+        assert link.startswith("http://127.0.0.1:"), link
+        port = int(link.split(":")[2].split("/")[0])
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=10) as r:
+            assert r.status == 200
+        listening = {c.laddr.ip for c in psutil.net_connections(kind="tcp")
+                     if c.status == psutil.CONN_LISTEN and c.laddr.port == port}
+        assert listening == {"127.0.0.1"}, listening
+    finally:
+        client.close()
+        cluster.close()

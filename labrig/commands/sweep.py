@@ -39,6 +39,10 @@ def add_parser(subparsers: Any, parents: dict[str, argparse.ArgumentParser]) -> 
                         "at the end; default: runs/sweep-<file name>)")
     s.add_argument("--resume", action="store_true",
                    help="finish the sweep in DIR: the runs whose rows are there are skipped")
+    s.add_argument("--dashboard", nargs="?", type=int, const=8787, default=None,
+                   metavar="PORT",
+                   help="the local cluster's Dask dashboard on 127.0.0.1:PORT (default 8787; 0: "
+                        "a free port; the link is printed); needs bokeh. Default: off")
     s.add_argument("--no-plots", action="store_true",
                    help="make no pictures (default: per law, histograms of residual vibration and "
                         "final error, and each figure against each parameter, as PNG in DIR; "
@@ -57,6 +61,21 @@ def _workers(args: argparse.Namespace) -> int:
     return args.workers
 
 
+def _dashboard(args: argparse.Namespace, workers: int) -> int | None:
+    port = args.dashboard
+    if port is None:
+        return None
+    if args.scheduler is not None:
+        raise BadInput("labrig sweep: --dashboard is the local cluster's; a cluster given by "
+                       "--scheduler serves its own (its scheduler's --dashboard-address)")
+    if workers == 0:
+        raise BadInput("labrig sweep: --dashboard is the local cluster's; --workers 0 runs "
+                       "without one")
+    if not 0 <= port <= 65535:
+        raise BadInput(f"labrig sweep: --dashboard must be a port 0..65535, got {port}")
+    return port
+
+
 def run(args: argparse.Namespace) -> int:
     from labrig.sweep.run import row_schema
     from labrig.sweep.runners import run_dask, run_serial
@@ -65,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     from labrig.sweep.summary import format_summary, summarise
 
     workers = _workers(args)
+    dashboard = _dashboard(args, workers)
     sweep = load(args.file)
     out = Path(args.out) if args.out is not None else Path("runs") / f"sweep-{Path(args.file).stem}"
     store = Store(out, row_schema(sweep), sweep.fingerprint(), str(args.file))
@@ -81,7 +101,10 @@ def run(args: argparse.Namespace) -> int:
         if workers == 0:
             run_serial(sweep, keys, on_row)
         else:
-            run_dask(sweep, keys, on_row, address=args.scheduler, workers=workers)
+            run_dask(sweep, keys, on_row, address=args.scheduler, workers=workers,
+                     dashboard=dashboard,
+                     on_dashboard=lambda link: print(f"dashboard: {link} (127.0.0.1 only)",
+                                                     file=sys.stderr, flush=True))
     except KeyboardInterrupt:
         progress.close()
         store.combine()

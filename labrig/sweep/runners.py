@@ -65,9 +65,17 @@ def run_serial(sweep: Sweep, keys: Iterable[tuple[int, str]], on_row: OnRow) -> 
         on_row(run_one(sweep, sample, law))
 
 
-def _client(address: str | None, workers: int) -> tuple[Any, Any]:
-    """A Client, and the LocalCluster it owns (None for a scheduler given by address)."""
+def _client(address: str | None, workers: int,
+            dashboard: int | None = None) -> tuple[Any, Any]:
+    """A Client, and the LocalCluster it owns (None for a scheduler given by address);
+    ``dashboard``: the local cluster's dashboard on this port of 127.0.0.1 (0: a free one)."""
     from distributed import Client, LocalCluster
+
+    if dashboard is not None:
+        try:
+            import bokeh  # noqa: F401 - distributed serves its dashboard with it
+        except ImportError:
+            raise BadInput("labrig sweep: --dashboard needs bokeh (pip install bokeh)") from None
 
     if address is not None:
         try:
@@ -89,10 +97,12 @@ def _client(address: str | None, workers: int) -> tuple[Any, Any]:
         # dashboard_address=None turns the dashboard off, but the scheduler still serves its
         # small HTTP routes (health, info) on its host, by default at port 8787 (a warning when
         # taken): any free port of 127.0.0.1 instead.
+        web = ({"dashboard_address": None,
+                "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}} if dashboard is None
+               else {"dashboard_address": f"127.0.0.1:{dashboard}"})
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                               silence_logs=logging.ERROR, config=_worker_config())
+                               host="127.0.0.1", silence_logs=logging.ERROR,
+                               config=_worker_config(), **web)
     finally:
         if block:
             signal.signal(signal.SIGINT, previous)
@@ -105,10 +115,14 @@ def _client(address: str | None, workers: int) -> tuple[Any, Any]:
 
 
 def run_dask(sweep: Sweep, keys: Iterable[tuple[int, str]], on_row: OnRow, *,
-             address: str | None = None, workers: int = 2) -> None:
-    """Each run a Dask task; rows handed to ``on_row`` as they complete."""
+             address: str | None = None, workers: int = 2, dashboard: int | None = None,
+             on_dashboard: Callable[[str], None] | None = None) -> None:
+    """Each run a Dask task; rows handed to ``on_row`` as they complete. ``dashboard``: the local
+    cluster's dashboard port on 127.0.0.1, its link handed to ``on_dashboard``."""
     keys = list(keys)
-    client, cluster = _client(address, workers)
+    client, cluster = _client(address, workers, dashboard)
+    if dashboard is not None and on_dashboard is not None:
+        on_dashboard(str(client.dashboard_link))
     try:
         run_on(client, sweep, keys, on_row)
     finally:
