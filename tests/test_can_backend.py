@@ -469,3 +469,29 @@ def test_an_overrange_emcy_is_the_overrange_status(rig):
             rig.daq.read(1.0)
     assert ei.value.status & DeviceStatus.OVERRANGE
     assert f"EMCY 0x{obj.EMCY_INPUT_OVERRANGE:04X}" in one_line(ei.value)
+
+
+@pytest.mark.parametrize("interface, stops", [("socketcan", True), ("virtual", False)])
+def test_a_bus_off_error_frame_on_socketcan_is_a_disconnect(rig, interface, stops):
+    # socketcan reports the controller's state in error frames (linux/can/error.h): bus-off is
+    # class 0x40. Another interface's error frame has no such meaning: counted only.
+    chan = rig.channel
+    daq = CanOpenDAQ(dataclasses.replace(rig.settings, interface=interface),
+                     bus_factory=lambda: can.Bus(interface="virtual", channel=chan))
+    daq.open()
+    try:
+        daq.write([0.0], 0)
+        daq.read(1.0)
+        with can.Bus(interface="virtual", channel=chan) as other:
+            other.send(can.Message(arbitration_id=0x40, data=bytes(8), is_error_frame=True,
+                                   is_extended_id=False))
+        daq.write([0.0], 0)
+        if stops:
+            with pytest.raises(Disconnected) as ei:
+                daq.read(1.0)
+            assert "is bus-off (error frame 0x40)" in one_line(ei.value)
+        else:
+            daq.read(1.0)
+            assert daq.error_frames == 1
+    finally:
+        daq.close()

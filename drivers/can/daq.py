@@ -70,6 +70,7 @@ _U8, _U16, _U32, _I32 = (struct.Struct(f) for f in ("<B", "<H", "<I", "<i"))
 _TPDO1, _TPDO2 = obj.TPDO1_LAYOUT, obj.TPDO2_LAYOUT
 _RPDO1, _RPDO2 = obj.RPDO1_LAYOUT, obj.RPDO2_LAYOUT
 NOTIFIER_CYCLE_S = 0.005
+_CAN_ERR_BUSOFF = 0x40          # socketcan's error class bit (linux/can/error.h CAN_ERR_BUSOFF)
 _HOST_STATE = bytes((obj.STATE_OPERATIONAL,))  # a host heartbeat reports the host's NMT state
 
 
@@ -628,6 +629,13 @@ class CanOpenDAQ(DAQ):
         MessageListener would pass it (error and remote frames are not theirs)."""
         if msg.is_error_frame:
             self.error_frames += 1
+            if self.settings.interface == "socketcan" and msg.arbitration_id & _CAN_ERR_BUSOFF:
+                # Linux's error class (linux/can/error.h): the host's controller left the bus.
+                # Nothing it sends arrives; the node's consumer heartbeat makes it safe.
+                raise Disconnected(f"{self.name}: the CAN controller on {self.settings.where} "
+                                   f"is bus-off (error frame 0x{msg.arbitration_id:X}): it sends "
+                                   "nothing until restarted; the node's consumer heartbeat puts "
+                                   "its outputs at the fail-safe values")
             return
         net = self._network
         if msg.is_remote_frame or net is None:
