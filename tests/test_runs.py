@@ -1,0 +1,195 @@
+"""labrig runs: a finished virtual slew and a torn recording listed newest first by their own
+start times, each field against the run's own meta.json; --json strict; bad DIR one line, exit 2;
+garbage directories listed as unreadable, never a traceback."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from labrig import cli
+from labrig.commands import runs as runs_command
+from labrig.record import Recorder
+
+# Listed with a torn run's interlock: what the loop's interlock event names (labrig.loop.slew).
+TORN_INTERLOCK = "soft_limit"
+
+
+@pytest.fixture(autouse=True)
+def registered(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Until labrig.commands registers runs, the tests add it themselves (as tests/test_sweep.py).
+    if runs_command not in cli.COMMANDS:
+        monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, runs_command))
+
+
+def only_dir(root: Path) -> Path:
+    (d,) = [p for p in root.iterdir() if p.is_dir()]
+    return d
+
+
+def torn_run(run_dir: Path, snapshot: Path) -> None:
+    """A recording whose process died mid-run: the recorder's files as they stood before close
+    (start meta, an interlock event fsynced, samples flushed), copied away, as
+    tests/test_record.py's test_events_survive_without_close makes one."""
+    meta = {"rig": {"name": "steel-beam"}, "slew": {"target_rad": math.radians(45.0)},
+            "gains": {"source": "paper", "feedback": "angle", "time_varying": True}}
+    rec = Recorder(run_dir, {"t_s": "float64", "angle_rad": "float64"}, meta,
+                   flush_every_rows=1000, flush_every_s=10.0)
+    for i in range(50):
+        rec.append({"t_s": i / 1000.0, "angle_rad": 0.01 * i})
+    rec.event("interlock", 0.049, interlock=TORN_INTERLOCK, detail="test")
+    rec.flush()
+    shutil.copytree(run_dir, snapshot)
+    rec.close()
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """runs/: a finished virtual slew with ERA modes (t_f 0.5 s, 2.3 s of free decay), and a torn
+    run started after it; named so that name order is the reverse of start order."""
+    base = tmp_path_factory.mktemp("runs")
+    root = base / "runs"
+    out = base / "slew"
+    rc = cli.main(["slew", "--virtual", "--time", "0.5", "--duration", "2.8", "--record",
+                   str(out)])
+    assert rc == 0
+    finished = root / "a-finished"          # older start, first by name
+    root.mkdir()
+    shutil.move(only_dir(out), finished)
+    torn = root / "z-torn"                  # newer start, last by name
+    torn_run(base / "live", torn)
+    # The older run's files touched last: an mtime order would put it first.
+    os.utime(finished, None)
+    os.utime(finished / "meta.json", None)
+    return {"root": root, "finished": finished, "torn": torn}
+
+
+def meta_of(run_dir: Path) -> dict:
+    return json.loads((run_dir / "meta.json").read_text())
+
+
+def listing(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    rc = cli.main(["runs", *argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_json_lists_torn_and_finished_newest_first_from_their_meta(recordings, capsys):
+    rc, out, err = listing(capsys, str(recordings["root"]), "--json")
+    assert rc == 0 and err == ""
+    entries = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
+    fin, torn = meta_of(recordings["finished"]), meta_of(recordings["torn"])
+    assert fin["start_time"] < torn["start_time"]
+    assert [e["run"] for e in entries] == ["z-torn", "a-finished"]
+    t, f = entries
+
+    assert t["status"] == "torn" and t["exit_status"] == "torn" and t["exit_code"] is None
+    assert torn["finalised"] is False                      # what makes it torn: never closed
+    assert t["start_time"] == torn["start_time"]
+    assert t["rig"] == "steel-beam" and t["law"] == "paper time-varying"
+    assert t["feedback"] == "angle" and t["interlock"] == TORN_INTERLOCK
+    assert t["target_rad"] == pytest.approx(math.radians(45.0), rel=1e-12)
+    assert t["final_error_rad"] is None and t["residual_rms_strain"] is None
+    assert t["first_mode"] is None
+
+    s = fin["summary"]
+    assert f["status"] == "finished" and fin["finalised"] is True
+    assert f["exit_status"] == fin["exit_status"] == "ok" and f["exit_code"] == 0
+    assert f["start_time"] == fin["start_time"] and f["rig"] == fin["rig"]["name"]
+    assert f["law"] == fin["gains"]["source"] and f["feedback"] == fin["gains"]["feedback"]
+    assert f["interlock"] is None and s["interlocks"] == []
+    assert f["target_rad"] == fin["slew"]["target_rad"]
+    assert f["final_error_rad"] == pytest.approx(math.radians(s["final_error_deg"]), rel=1e-12)
+    assert f["residual_rms_strain"] == s["residual_rms_root_strain"]
+    ident = s["modes"]["identified"]
+    lowest = min(ident, key=lambda m: m["frequency_hz"])
+    assert f["first_mode"] == {"frequency_hz": lowest["frequency_hz"],
+                               "damping_percent": lowest["damping_percent"]}
+    # The slew's own target, independent of the recording: labrig slew's default for the panel.
+    assert math.degrees(f["target_rad"]) == pytest.approx(30.0, abs=1e-4)
+
+
+def test_table_shows_degrees_and_microstrain(recordings, capsys):
+    rc, out, err = listing(capsys, str(recordings["root"]))
+    assert rc == 0 and err == ""
+    lines = out.splitlines()
+    assert len(lines) == 3 and lines[0].startswith("start (UTC)")
+    torn_line, fin_line = lines[1], lines[2]
+    assert "z-torn" in torn_line and "a-finished" in fin_line
+    assert f"torn ({TORN_INTERLOCK})" in torn_line and "45.00°" in torn_line
+    assert torn_line.count("—") == 3                       # final error, residual, mode: dashes
+    s = meta_of(recordings["finished"])["summary"]
+    assert f"{s['final_error_deg']:+.3f}°" in fin_line
+    assert f"{s['residual_rms_root_strain'] * 1e6:.1f} µε" in fin_line
+    lowest = min(s["modes"]["identified"], key=lambda m: m["frequency_hz"])
+    assert f"{lowest['frequency_hz']:.3f} Hz {lowest['damping_percent']:.2f} %" in fin_line
+    # Aligned: every column starts where the header's does.
+    for name in ("rig", "target", "exit", "run"):
+        col = lines[0].index(name)
+        assert torn_line[col - 2:col] == "  " and fin_line[col - 2:col] == "  "
+
+
+def test_garbage_directories_are_listed_unreadable(recordings, tmp_path, capsys):
+    root = tmp_path / "runs"
+    shutil.copytree(recordings["root"], root)
+    (root / "empty").mkdir()
+    (root / "notjson").mkdir()
+    (root / "notjson" / "meta.json").write_text("{not json\n")
+    (root / "array").mkdir()
+    (root / "array" / "meta.json").write_text("[1, 2]\n")
+    (root / "README.txt").write_text("a file beside the runs is not a run\n")
+    rc, out, err = listing(capsys, str(root), "--json")
+    assert rc == 0 and err == ""
+    entries = json.loads(out)
+    assert [e["run"] for e in entries] == ["z-torn", "a-finished", "array", "empty", "notjson"]
+    bad = {e["run"]: e for e in entries[2:]}
+    assert all(e["status"] == "unreadable" and "\n" not in e["reason"] for e in bad.values())
+    assert "missing" in bad["empty"]["reason"]
+    assert "JSON" in bad["notjson"]["reason"] or "json" in bad["notjson"]["reason"]
+    assert "expected a JSON object" in bad["array"]["reason"]
+
+    rc, out, err = listing(capsys, str(root))
+    assert rc == 0 and err == "" and "Traceback" not in out
+    lines = out.splitlines()
+    assert len(lines) == 6
+    for line, name in zip(lines[3:], ["array", "empty", "notjson"]):
+        assert "unreadable: " in line and line.endswith(f"({name})")
+
+
+def test_a_torn_meta_that_is_not_a_recording_start_is_unreadable(tmp_path, capsys):
+    root = tmp_path / "runs"
+    torn_run(tmp_path / "live", root / "r")
+    meta = meta_of(root / "r")
+    meta["start_time"] = "yesterday"
+    (root / "r" / "meta.json").write_text(json.dumps(meta))
+    rc, out, err = listing(capsys, str(root), "--json")
+    (e,) = json.loads(out)
+    assert rc == 0 and e["status"] == "unreadable" and "start_time" in e["reason"]
+
+
+def test_empty_dir_and_bad_dir(tmp_path, capsys):
+    empty = tmp_path / "none"
+    empty.mkdir()
+    rc, out, err = listing(capsys, str(empty))
+    assert (rc, out, err) == (0, f"no recordings in {empty}\n", "")
+    rc, out, err = listing(capsys, str(empty), "--json")
+    assert rc == 0 and json.loads(out) == []
+
+    for bad, words in ((tmp_path / "missing", "no such directory"),
+                       (tmp_path / "file", "not a directory")):
+        if bad.name == "file":
+            bad.write_text("x")
+        rc, out, err = listing(capsys, str(bad))
+        assert rc == 2 and out == ""
+        assert err.count("\n") == 1 and "labrig runs" in err and str(bad) in err and words in err
+
+
+def test_default_dir_is_runs(recordings, monkeypatch, capsys):
+    monkeypatch.chdir(recordings["root"].parent)
+    rc, out, err = listing(capsys, "--json")
+    assert rc == 0 and [e["run"] for e in json.loads(out)] == ["z-torn", "a-finished"]
