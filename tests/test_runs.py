@@ -12,12 +12,13 @@ from pathlib import Path
 
 import pytest
 
-from labrig import cli
+from labrig import cli, config
 from labrig.commands import runs as runs_command
 from labrig.record import Recorder
+from labrig.safety import Interlock
 
 # Listed with a torn run's interlock: what the loop's interlock event names (labrig.loop.slew).
-TORN_INTERLOCK = "soft_limit"
+TORN_INTERLOCK = Interlock.SOFT_LIMIT.value
 
 
 @pytest.fixture(autouse=True)
@@ -48,25 +49,45 @@ def torn_run(run_dir: Path, snapshot: Path) -> None:
     rec.close()
 
 
+def tripping_rig(tmp_path: Path) -> Path:
+    """The shipped panel with its high limit switch tripping 0.7 s into the armed phase (sim time
+    1.2 s: bias removal and preflight take the first 0.5 s)."""
+    text = (config.RIGS_DIR / "solar-panel.yaml").read_text(encoding="utf-8")
+    assert text.count("\nsim:") == 1 and "faults:" not in text
+    text = text.replace("\nsim:", "\nsim:\n  faults: [{kind: limit_trip, switch: high, at: 1.2}]"
+                        "\n  #", 1)
+    path = tmp_path / "panel-trip.yaml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def slew_into(out: Path, rc: int, *argv: str) -> Path:
+    assert cli.main(["slew", "--virtual", *argv, "--record", str(out)]) == rc
+    return only_dir(out)
+
+
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """runs/: a finished virtual slew with ERA modes (t_f 0.5 s, 2.3 s of free decay), and a torn
-    run started after it; named so that name order is the reverse of start order."""
+    """runs/: a finished virtual slew with ERA modes (t_f 0.5 s, 2.3 s of free decay), a later
+    one stopped by its limit switch, and a torn run started last; named so that neither name
+    order matches start order."""
     base = tmp_path_factory.mktemp("runs")
     root = base / "runs"
-    out = base / "slew"
-    rc = cli.main(["slew", "--virtual", "--time", "0.5", "--duration", "2.8", "--record",
-                   str(out)])
-    assert rc == 0
-    finished = root / "a-finished"          # older start, first by name
     root.mkdir()
-    shutil.move(only_dir(out), finished)
-    torn = root / "z-torn"                  # newer start, last by name
+    finished = root / "a-finished"                       # oldest
+    shutil.move(slew_into(base / "s1", 0, "--time", "0.5", "--duration", "2.8"), finished)
+    tripped = root / "c-interlocked"
+    shutil.move(slew_into(base / "s2", 3, "--rig", str(tripping_rig(base)), "--duration", "1"),
+                tripped)
+    torn = root / "b-torn"                               # newest
     torn_run(base / "live", torn)
-    # The older run's files touched last: an mtime order would put it first.
+    # The oldest run's files touched last: an mtime order would put it first.
     os.utime(finished, None)
     os.utime(finished / "meta.json", None)
-    return {"root": root, "finished": finished, "torn": torn}
+    return {"root": root, "finished": finished, "tripped": tripped, "torn": torn}
+
+
+NEWEST_FIRST = ["b-torn", "c-interlocked", "a-finished"]
 
 
 def meta_of(run_dir: Path) -> dict:
@@ -84,9 +105,10 @@ def test_json_lists_torn_and_finished_newest_first_from_their_meta(recordings, c
     assert rc == 0 and err == ""
     entries = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
     fin, torn = meta_of(recordings["finished"]), meta_of(recordings["torn"])
-    assert fin["start_time"] < torn["start_time"]
-    assert [e["run"] for e in entries] == ["z-torn", "a-finished"]
-    t, f = entries
+    trip = meta_of(recordings["tripped"])
+    assert fin["start_time"] < trip["start_time"] < torn["start_time"]
+    assert [e["run"] for e in entries] == NEWEST_FIRST
+    t, i, f = entries
 
     assert t["status"] == "torn" and t["exit_status"] == "torn" and t["exit_code"] is None
     assert torn["finalised"] is False                      # what makes it torn: never closed
@@ -113,15 +135,23 @@ def test_json_lists_torn_and_finished_newest_first_from_their_meta(recordings, c
     # The slew's own target, independent of the recording: labrig slew's default for the panel.
     assert math.degrees(f["target_rad"]) == pytest.approx(30.0, abs=1e-4)
 
+    # The run the injected limit switch stopped: the interlock, its exit code (ExitCode 3).
+    assert i["status"] == "finished" and i["exit_status"] == trip["exit_status"] == "limit_switch"
+    assert i["interlock"] == Interlock.LIMIT_SWITCH.value and i["exit_code"] == 3
+    assert i["final_error_rad"] == pytest.approx(
+        math.radians(trip["summary"]["final_error_deg"]), rel=1e-12)
+    assert i["first_mode"] is None and trip["summary"]["modes"] is None     # no free decay
+
 
 def test_table_shows_degrees_and_microstrain(recordings, capsys):
     rc, out, err = listing(capsys, str(recordings["root"]))
     assert rc == 0 and err == ""
     lines = out.splitlines()
-    assert len(lines) == 3 and lines[0].startswith("start (UTC)")
-    torn_line, fin_line = lines[1], lines[2]
-    assert "z-torn" in torn_line and "a-finished" in fin_line
+    assert len(lines) == 4 and lines[0].startswith("start (UTC)")
+    torn_line, trip_line, fin_line = lines[1:]
+    assert "b-torn" in torn_line and "a-finished" in fin_line and "c-interlocked" in trip_line
     assert f"torn ({TORN_INTERLOCK})" in torn_line and "45.00°" in torn_line
+    assert "limit_switch (exit 3)" in trip_line and "ok (exit 0)" in fin_line
     assert torn_line.count("—") == 3                       # final error, residual, mode: dashes
     s = meta_of(recordings["finished"])["summary"]
     assert f"{s['final_error_deg']:+.3f}°" in fin_line
@@ -131,7 +161,7 @@ def test_table_shows_degrees_and_microstrain(recordings, capsys):
     # Aligned: every column starts where the header's does.
     for name in ("rig", "target", "exit", "run"):
         col = lines[0].index(name)
-        assert torn_line[col - 2:col] == "  " and fin_line[col - 2:col] == "  "
+        assert all(line[col - 2:col] == "  " for line in (torn_line, trip_line, fin_line))
 
 
 def test_garbage_directories_are_listed_unreadable(recordings, tmp_path, capsys):
@@ -146,8 +176,8 @@ def test_garbage_directories_are_listed_unreadable(recordings, tmp_path, capsys)
     rc, out, err = listing(capsys, str(root), "--json")
     assert rc == 0 and err == ""
     entries = json.loads(out)
-    assert [e["run"] for e in entries] == ["z-torn", "a-finished", "array", "empty", "notjson"]
-    bad = {e["run"]: e for e in entries[2:]}
+    assert [e["run"] for e in entries] == [*NEWEST_FIRST, "array", "empty", "notjson"]
+    bad = {e["run"]: e for e in entries[3:]}
     assert all(e["status"] == "unreadable" and "\n" not in e["reason"] for e in bad.values())
     assert "missing" in bad["empty"]["reason"]
     assert "JSON" in bad["notjson"]["reason"] or "json" in bad["notjson"]["reason"]
@@ -156,8 +186,8 @@ def test_garbage_directories_are_listed_unreadable(recordings, tmp_path, capsys)
     rc, out, err = listing(capsys, str(root))
     assert rc == 0 and err == "" and "Traceback" not in out
     lines = out.splitlines()
-    assert len(lines) == 6
-    for line, name in zip(lines[3:], ["array", "empty", "notjson"]):
+    assert len(lines) == 7
+    for line, name in zip(lines[4:], ["array", "empty", "notjson"]):
         assert "unreadable: " in line and line.endswith(f"({name})")
 
 
@@ -192,4 +222,4 @@ def test_empty_dir_and_bad_dir(tmp_path, capsys):
 def test_default_dir_is_runs(recordings, monkeypatch, capsys):
     monkeypatch.chdir(recordings["root"].parent)
     rc, out, err = listing(capsys, "--json")
-    assert rc == 0 and [e["run"] for e in json.loads(out)] == ["z-torn", "a-finished"]
+    assert rc == 0 and [e["run"] for e in json.loads(out)] == NEWEST_FIRST

@@ -163,7 +163,11 @@ def _row(e: dict[str, Any]) -> list[str]:
     if e["status"] == UNREADABLE:
         return [DASH, f"unreadable: {e['reason']}", _shown(e["run"])]
     start = _dt.datetime.fromisoformat(e["start_time"]).astimezone(_dt.timezone.utc)
-    exit_text = e["exit_status"] + ("" if e["interlock"] is None else f" ({e['interlock']})")
+    status, interlock = e["exit_status"], e["interlock"]
+    # An interlock that stopped a finished run is usually its exit status too: named once.
+    notes = ([] if e["exit_code"] is None else [f"exit {e['exit_code']}"]) + (
+        [] if interlock in (None, status) else [interlock])
+    exit_text = status + (f" ({', '.join(notes)})" if notes else "")
     mode = e["first_mode"]
     mode_text = DASH if mode is None else (
         f"{mode['frequency_hz']:.3f} Hz " + _fmt(mode["damping_percent"], ".2f") + " %")
