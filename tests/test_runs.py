@@ -223,3 +223,39 @@ def test_default_dir_is_runs(recordings, monkeypatch, capsys):
     monkeypatch.chdir(recordings["root"].parent)
     rc, out, err = listing(capsys, "--json")
     assert rc == 0 and [e["run"] for e in json.loads(out)] == NEWEST_FIRST
+
+
+def test_a_finished_meta_with_odd_values_is_listed_never_a_traceback(recordings, tmp_path, capsys):
+    """Each summary, gains and rig value replaced by values of the wrong type: the run is still
+    listed (the field a dash), or unreadable with a reason, and the output stays strict JSON."""
+    src = recordings["finished"]
+    good = meta_of(src)
+    odd = [None, "x", [], {}, [1, "a"], {"a": [1]}, True, -1, 1e308, float("nan")]
+    k = 0
+    root = tmp_path / "runs"
+    for section in ("summary", "gains", "rig", "slew"):
+        for key in good[section]:
+            for value in odd:
+                meta = json.loads(json.dumps(good))
+                meta[section][key] = value
+                d = root / f"r{k:05d}"
+                d.mkdir(parents=True)
+                (d / "meta.json").write_text(json.dumps(meta))   # NaN: a bare token, read
+                (d / "events.jsonl").write_text("")
+                k += 1
+    for section, value in (("events", [1]), ("events", "x"), ("summary", [])):
+        meta = json.loads(json.dumps(good))
+        meta[section] = value
+        d = root / f"r{k:05d}"
+        d.mkdir(parents=True)
+        (d / "meta.json").write_text(json.dumps(meta))
+        k += 1
+    rc, out, err = listing(capsys, str(root), "--json")
+    assert rc == 0 and err == ""
+    entries = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
+    assert len(entries) == k
+    assert {e["status"] for e in entries} == {"finished", "unreadable"}
+    by_name = {e["run"]: e for e in entries}
+    assert all(by_name[f"r{j:05d}"]["status"] == "unreadable" for j in range(k - 3, k))
+    rc, out, err = listing(capsys, str(root))
+    assert rc == 0 and err == "" and len(out.splitlines()) == k + 1

@@ -26,8 +26,12 @@ from pathlib import Path
 from typing import Any
 
 from labrig.errors import RecordingError, clip
-from labrig.record import EVENTS_FILE, META_FILE
-from labrig.record.reader import _read_events, _read_meta  # the reader's bounded, checked reads
+from labrig.record import EVENTS_FILE, META_FILE, shown_path
+from labrig.record.reader import (  # the reader's own bounded, checked reads
+    _check_events,
+    _read_events,
+    _read_meta,
+)
 
 FINISHED, TORN, UNREADABLE = "finished", "torn", "unreadable"
 REASON_CHARS = 160          # an unreadable run's reason, as a table line shows it
@@ -100,7 +104,9 @@ def entry(run_dir: Path) -> dict[str, Any]:
         finalised = meta.get("finalised") is True
         if finalised and not isinstance(meta.get("exit_status"), str):
             raise RecordingError("a finalised run needs 'exit_status' (a string)")
-        events = meta.get("events") if finalised else _read_events(run_dir / EVENTS_FILE)[0]
+        # A finished run's events are meta's, checked as load checks them; a torn run's, the log.
+        events = (_check_events(meta.get("events"), shown_path(run_dir / META_FILE)) if finalised
+                  else _read_events(run_dir / EVENTS_FILE)[0])
     except RecordingError as exc:
         return {**base, "status": UNREADABLE, "reason": clip(str(exc), REASON_CHARS)}
     rig = meta.get("rig") if isinstance(meta.get("rig"), dict) else {}
@@ -110,7 +116,7 @@ def entry(run_dir: Path) -> dict[str, Any]:
     if finalised:
         interlocks = summary.get("interlocks")
         interlock = (_text(interlocks[0]) if isinstance(interlocks, list) and interlocks
-                     else _torn_interlock(events if isinstance(events, list) else []))
+                     else _torn_interlock(events))
     else:
         interlock = _torn_interlock(events)
     target = _number(slew.get("target_rad"))
