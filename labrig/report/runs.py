@@ -25,7 +25,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from labrig.errors import RecordingError, clip
+from labrig.errors import RecordingError, clip, show
 from labrig.record import EVENTS_FILE, META_FILE, shown_path
 from labrig.record.reader import (  # the reader's own bounded, checked reads
     _check_events,
@@ -51,7 +51,7 @@ def _text(v: Any) -> str | None:
     return v if isinstance(v, str) else None
 
 
-def _start_time(meta: dict[str, Any]) -> _dt.datetime:
+def _start_time(meta: dict[str, Any], shown: str) -> _dt.datetime:
     """meta's start_time as an aware datetime (the recorder writes UTC ISO 8601)."""
     raw = meta.get("start_time")
     try:
@@ -59,7 +59,7 @@ def _start_time(meta: dict[str, Any]) -> _dt.datetime:
     except ValueError:
         t = None
     if t is None:
-        raise RecordingError(f"start_time must be an ISO 8601 time, got {clip(repr(raw), 60)}")
+        raise RecordingError(f"{shown}: 'start_time' must be an ISO 8601 time, got {show(raw)}")
     return t if t.tzinfo is not None else t.replace(tzinfo=_dt.timezone.utc)
 
 
@@ -99,13 +99,14 @@ def entry(run_dir: Path) -> dict[str, Any]:
     """One run directory's record (SI); ``status`` says which of finished, torn, unreadable."""
     base: dict[str, Any] = {"run": run_dir.name, "path": os.fspath(run_dir)}
     try:
+        shown = shown_path(run_dir / META_FILE)
         meta = _read_meta(run_dir / META_FILE)
-        start = _start_time(meta)
+        start = _start_time(meta, shown)
         finalised = meta.get("finalised") is True
         if finalised and not isinstance(meta.get("exit_status"), str):
-            raise RecordingError("a finalised run needs 'exit_status' (a string)")
+            raise RecordingError(f"{shown}: a finalised run needs 'exit_status' (a string)")
         # A finished run's events are meta's, checked as load checks them; a torn run's, the log.
-        events = (_check_events(meta.get("events"), shown_path(run_dir / META_FILE)) if finalised
+        events = (_check_events(meta.get("events"), shown) if finalised
                   else _read_events(run_dir / EVENTS_FILE)[0])
     except RecordingError as exc:
         return {**base, "status": UNREADABLE, "reason": clip(str(exc), REASON_CHARS)}
