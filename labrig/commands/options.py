@@ -31,7 +31,8 @@ def parents() -> dict[str, argparse.ArgumentParser]:
     rig.add_argument("--rig", default="solar-panel",
                      help="shipped rig name or path (default: solar-panel)")
     json = _parent()
-    json.add_argument("--json", action="store_true", help="print one JSON object")
+    json.add_argument("--json", action="store_true",
+                      help="print the result as strict JSON (one object; runs: a list)")
     seed = _parent()
     seed.add_argument("--seed", type=int, default=None, help="simulated rig's random seed")
     backend = _parent()

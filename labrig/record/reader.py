@@ -82,7 +82,7 @@ _META_FIELDS: tuple[tuple[str, Any, str], ...] = (
 )
 
 
-def _check_events(events: Any, where: str) -> list[dict[str, Any]]:
+def check_events(events: Any, where: str) -> list[dict[str, Any]]:
     if not isinstance(events, list):
         raise RecordingError(f"{where}: 'events' must be a list, got {show(events)}")
     for k, ev in enumerate(events):
@@ -100,7 +100,7 @@ def _check_event(ev: Any, where: str) -> None:
         raise RecordingError(f"{where}: 't_s' must be a number, got {show(ev.get('t_s'))}")
 
 
-def _read_meta(path: Path) -> dict[str, Any]:
+def read_meta(path: Path) -> dict[str, Any]:
     shown = shown_path(path)
     raw = read_bounded(path, MAX_META_BYTES, "missing (not a labrig run directory?)")
     meta = parse_json(raw, shown)
@@ -124,7 +124,7 @@ def _read_meta(path: Path) -> dict[str, Any]:
     return meta
 
 
-def _read_events(path: Path) -> tuple[list[dict[str, Any]], bool]:
+def read_events(path: Path) -> tuple[list[dict[str, Any]], bool]:
     """Events from events.jsonl; a torn final line (crash mid-append) is dropped."""
     raw = read_bounded(path, MAX_EVENTS_BYTES)
     lines = bytes(raw).split(b"\n")
@@ -158,14 +158,14 @@ def load(run_dir: str | os.PathLike[str]) -> Run:
     d = Path(run_dir)
     if not d.is_dir():
         raise RecordingError(f"{shown_path(d)}: no such run directory")
-    meta = _read_meta(d / META_FILE)
+    meta = read_meta(d / META_FILE)
     spec = {str(k): str(v) for k, v in meta["columns"].items()}
     columns, scan = read_samples(d / SAMPLES_FILE, spec)
     n_rows = len(next(iter(columns.values())))
     truncated = scan.torn
     if meta.get("finalised"):
         shown_meta = shown_path(d / META_FILE)
-        events = _check_events(meta.get("events"), shown_meta)
+        events = check_events(meta.get("events"), shown_meta)
         if not isinstance(meta.get("exit_status"), str):     # a closed run says how it ended
             raise RecordingError(f"{shown_meta}: a finalised run needs 'exit_status' (a string), "
                                  f"got {show(meta.get('exit_status'))}")
@@ -176,7 +176,7 @@ def load(run_dir: str | os.PathLike[str]) -> Run:
         if not scan.eos or short or meta.get("lost_rows"):
             truncated = True
     else:
-        events, events_torn = _read_events(d / EVENTS_FILE)
+        events, events_torn = read_events(d / EVENTS_FILE)
         truncated = truncated or events_torn
         meta["exit_status"] = "incomplete"
         meta["events"] = events

@@ -28,9 +28,9 @@ from typing import Any
 from labrig.errors import RecordingError, clip, show
 from labrig.record import EVENTS_FILE, META_FILE, shown_path
 from labrig.record.reader import (  # the reader's own bounded, checked reads
-    _check_events,
-    _read_events,
-    _read_meta,
+    check_events,
+    read_events,
+    read_meta,
 )
 
 FINISHED, TORN, UNREADABLE = "finished", "torn", "unreadable"
@@ -100,14 +100,14 @@ def entry(run_dir: Path) -> dict[str, Any]:
     base: dict[str, Any] = {"run": run_dir.name, "path": os.fspath(run_dir)}
     try:
         shown = shown_path(run_dir / META_FILE)
-        meta = _read_meta(run_dir / META_FILE)
+        meta = read_meta(run_dir / META_FILE)
         start = _start_time(meta, shown)
         finalised = meta.get("finalised") is True
         if finalised and not isinstance(meta.get("exit_status"), str):
             raise RecordingError(f"{shown}: a finalised run needs 'exit_status' (a string)")
         # A finished run's events are meta's, checked as load checks them; a torn run's, the log.
-        events = (_check_events(meta.get("events"), shown) if finalised
-                  else _read_events(run_dir / EVENTS_FILE)[0])
+        events = (check_events(meta.get("events"), shown) if finalised
+                  else read_events(run_dir / EVENTS_FILE)[0])
     except RecordingError as exc:
         return {**base, "status": UNREADABLE, "reason": clip(str(exc), REASON_CHARS)}
     rig = meta.get("rig") if isinstance(meta.get("rig"), dict) else {}
