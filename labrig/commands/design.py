@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.schedule_rate > 0 and np.isfinite(args.schedule_rate)):
         raise BadInput(f"labrig design: --schedule-rate must be > 0 Hz, got {args.schedule_rate}")
-    cfg = options.with_terminal(config.load(args.rig), args.terminal)
+    cfg = config.with_terminal(config.load(args.rig), args.terminal)
     rep = design_report(cfg, feedback=args.feedback, torque_shaping=args.torque_shaping,
                         velocity_gains=args.velocity_gains, schedule_dt=1.0 / args.schedule_rate)
     if args.json:

@@ -1,5 +1,5 @@
 """The options several commands share, each defined once as an argparse parent parser, and what
-they mean (the spin, the terminal constraint).
+they mean (the spin).
 
 ``parents()`` builds them: ``rig`` (--rig), ``json`` (--json), ``seed`` (--seed), ``backend``
 (--backend and every option a backend of the registry takes: ``labrig.backends.OPTIONS``) and
@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
 
 from labrig import backends
 from labrig.errors import BadInput
@@ -70,10 +69,3 @@ def spin_seconds(value: str | None, command: str = "slew") -> float | None:
         what = "milliseconds >= 0 or 'full'" if command == "slew" else "milliseconds >= 0"
         raise BadInput(f"labrig {command}: --spin must be {what}, got {value[:40]!r}")
     return ms * 1e-3
-
-
-def with_terminal(cfg: Any, terminal: str | None) -> Any:
-    """The rig file's terminal constraint, or the one asked for (--terminal angle|all)."""
-    if terminal is None:
-        return cfg
-    return cfg.replace(controller={"H": "angle" if terminal == "angle" else "identity"})

@@ -18,7 +18,7 @@ import numpy as np
 
 from labrig import backends
 from labrig.commands.options import law as law_options
-from labrig.commands.options import spin_seconds, with_terminal
+from labrig.commands.options import spin_seconds
 from labrig.errors import BadInput
 from labrig.formats import jsonout
 
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
             raise BadInput(f"labrig slew: --time must be longer than controller.terminal_freeze "
                            f"({cfg.controller.terminal_freeze:g} s), got {args.time}")
         cfg = cfg.replace(controller={"slew_time": args.time})
-    cfg = with_terminal(cfg, args.terminal)
+    cfg = config.with_terminal(cfg, args.terminal)
     options = backends.given(args)
     backends.check_options("labrig slew", args.backend, options)
     in_process = backends.in_process(args.backend)   # False for an unknown one (build_rig refuses)

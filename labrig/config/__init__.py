@@ -478,6 +478,15 @@ class RigConfig:
         return dataclasses.replace(self, **changes)
 
 
+def with_terminal(cfg: RigConfig, terminal: str | None) -> RigConfig:
+    """The rig file's terminal constraint (Eq. 30's H), or the one asked for (``--terminal``
+    angle|all, a sweep law's ``terminal``): ``angle`` brings the angle to the target at t_f,
+    ``all`` every measurement to rest."""
+    if terminal is None:
+        return cfg
+    return cfg.replace(controller={"H": "angle" if terminal == "angle" else "identity"})
+
+
 def shipped_rigs() -> list[str]:
     """Names of the rig files shipped in the package."""
     return sorted(p.stem for p in RIGS_DIR.glob("*.yaml"))
@@ -519,6 +528,11 @@ def loads(text: str, src: str = "<string>") -> RigConfig:
     data = safe_yaml.parse(text, src)   # strict: duplicate keys, alias bombs, deep nesting refused
     if data is None:
         raise ConfigError(src, "", "is empty", show_value=False)
+    return from_data(data, src)
+
+
+def from_data(data: Any, src: str) -> RigConfig:
+    """Validate a rig file's parsed data (what ``loads`` parses; a sweep's drawn rig)."""
     cfg = dataclasses.replace(build(RigConfig, data, "", src), source=src)
     # The sim: section is validated now too, so a bad one fails at load like any other key
     # (labrig.config.sim imports only the schema, not the simulator).

@@ -21,9 +21,10 @@ import math
 import time
 from typing import Any
 
+from labrig import config
 from labrig.errors import BadInput, ExitCode, clip
 from labrig.sweep.draw import draw, drawn_data
-from labrig.sweep.spec import Law, Sweep, rig_config
+from labrig.sweep.spec import Law, Sweep
 
 __all__ = ["FIGURES", "ROW_FIELDS", "row_schema", "run_one"]
 
@@ -64,13 +65,10 @@ def _configs(sweep: Sweep, law: Law, overrides: dict[str, Any]) -> tuple[Any, An
     t_f = sweep.file.t_f
     out = []
     for data in (sweep.rig_data, drawn_data(sweep.rig_data, overrides)):
-        cfg = rig_config(data, sweep.rig_src)
+        cfg = config.from_data(data, sweep.rig_src)
         if t_f is not None:
             cfg = cfg.replace(controller={"slew_time": t_f})
-        if law.terminal is not None:      # labrig.commands.options.with_terminal's mapping
-            cfg = cfg.replace(controller={"H": "angle" if law.terminal == "angle"
-                                          else "identity"})
-        out.append(cfg)
+        out.append(config.with_terminal(cfg, law.terminal))
     return out[0], out[1]
 
 

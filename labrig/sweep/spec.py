@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from labrig.config.schema import build, spec
+from labrig.config.schema import build, spec, to_dict
 from labrig.errors import ConfigError
 from labrig.formats import safe_yaml
 
@@ -186,32 +186,15 @@ class Sweep:
     def fingerprint(self) -> str:
         """What the rows depend on: the sweep's keys and the rig file's data (a resumed sweep must
         be the same sweep)."""
-        text = json.dumps({"sweep": _plain(self.file), "rig": self.rig_data}, sort_keys=True,
+        text = json.dumps({"sweep": to_dict(self.file), "rig": self.rig_data}, sort_keys=True,
                           default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def nominal_config(self) -> Any:
         """The nominal rig file, validated (a RigConfig)."""
-        return rig_config(self.rig_data, self.rig_src)
+        from labrig.config import from_data
 
-
-def _plain(obj: Any) -> Any:
-    if dataclasses.is_dataclass(obj):
-        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    return obj
-
-
-def rig_config(data: dict, src: str) -> Any:
-    """A rig file's parsed data → RigConfig, exactly as ``labrig.config.loads`` validates it
-    (its ``sim:`` section too)."""
-    from labrig.config import RigConfig
-    from labrig.config.sim import sim_config
-
-    cfg = dataclasses.replace(build(RigConfig, data, "", src), source=src)
-    sim_config(cfg)
-    return cfg
+        return from_data(self.rig_data, self.rig_src)
 
 
 def load(path: str | Path) -> Sweep:
