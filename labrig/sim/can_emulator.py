@@ -90,11 +90,10 @@ def spawn(cfg: RigConfig, *, seed: int | None = None, sim_options: Mapping | Non
 def _build_sim(doc: dict, *, fixture: bool) -> RigSim:
     from labrig import config
     from labrig.config.can import check_wiring
-    from labrig.formats import safe_yaml
     from labrig.sim.daq import RigSim
 
     src = doc.get("source") or "<can emulator>"
-    cfg = config.loads(safe_yaml.dump(doc["rig"]), src)
+    cfg = config.from_data(doc["rig"], src)
     check_wiring(cfg, src)
     sim = RigSim(cfg, seed=doc.get("seed"), name="emulated CAN rig")   # virtual time: SYNC paced
     _warm(sim, fixture=fixture)

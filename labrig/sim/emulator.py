@@ -463,11 +463,10 @@ def _ready_line(proc: subprocess.Popen) -> bytes:
 
 def _build_sim(doc: dict) -> RigSim:
     from labrig import config
-    from labrig.formats import safe_yaml
     from labrig.sim.daq import RigSim
 
-    # safe_yaml.dump: what parse reads back unchanged (a rig named 1e3 stays a string)
-    cfg = config.loads(safe_yaml.dump(doc["rig"]), doc.get("source") or "<emulator>")
+    # The parent's validated rig as plain data (JSON keeps its types): validated again as data.
+    cfg = config.from_data(doc["rig"], doc.get("source") or "<emulator>")
     return RigSim(cfg, seed=doc.get("seed"), realtime=True, name="emulated rig")
 
 
