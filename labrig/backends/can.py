@@ -73,12 +73,11 @@ def bus_choice(cfg: Any, options: dict[str, Any]) -> dict[str, Any]:
             raise BadInput(f"{WHO}: python-can's configuration cannot be read: "
                            f"{type(exc).__name__}: {exc}") from None
         interface = found.pop("interface")
-        channel = options.get("can_channel") or found.pop("channel", None)
-        found.pop("channel", None)
-        if bitrate is None and found.get("bitrate") is not None:
-            bitrate = _bitrate("python-can's configuration: bitrate", found["bitrate"])
-        found.pop("bitrate", None)
-        extra = found
+        configured_channel, configured_rate = found.pop("channel", None), found.pop("bitrate", None)
+        channel = options.get("can_channel") or configured_channel
+        if bitrate is None and configured_rate is not None:
+            bitrate = _bitrate("python-can's configuration: bitrate", configured_rate)
+        extra = found             # its further keys go to the interface
     elif interface not in can.VALID_INTERFACES:
         source = ("--can-interface" if options.get("can_interface")
                   else f"{cfg.source}: can.interface")
