@@ -219,10 +219,9 @@ class CanOpenDAQ(DAQ):
 
     def _setup(self, bus: can.BusABC) -> None:
         self._check_node(bus)
-        net, node = self._network, self._node
-        assert net is not None and node is not None
         self._configure_node()
-        self._start_cyclic(net)
+        assert self._network is not None
+        self._start_cyclic(self._network)
 
     def _check_node(self, bus: can.BusABC) -> None:
         """canopen's network (its Notifier running) and client on ``bus``; 0x1000 and 0x1018
@@ -248,16 +247,18 @@ class CanOpenDAQ(DAQ):
         if got != s.device_type:
             raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where}: device type 0x1000 is "
                                f"{got:#010x}, the settings expect {s.device_type:#010x}")
+        known: dict[int, int] = {}     # the 0x1018 entries read here, by sub (for _identify)
         for what, sub in obj.IDENTITY_SUBS.items():
             want = getattr(s, what.replace(" id", "_id").replace(" ", "_"))
             if want is None:
                 continue
-            got = self._upload(obj.IDENTITY, sub, f"identity 0x1018:{sub:02X} ({what})")
+            got = known[sub] = self._upload(obj.IDENTITY, sub,
+                                            f"identity 0x1018:{sub:02X} ({what})")
             if got != want:
                 raise LinkProtocol(f"{self.name}: node {s.node_id} on {s.where}: identity "
                                    f"0x1018:{sub:02X} ({what}) is {got:#010x}, the settings "
                                    f"expect {want:#010x}")
-        self.info = self._identify()
+        self.info = self._identify(known)
         if self.info.emulated and self.rig is not None and self.info.rig != self.rig:
             # An emulator serves one rig file's physics: another's would run the wrong beam.
             raise LinkProtocol(f"{self.name}: the emulated node {s.node_id} on {s.where} serves "
@@ -314,18 +315,23 @@ class CanOpenDAQ(DAQ):
         if notifier is not None:
             notifier.stop(1.0)
 
-    def _identify(self) -> NodeInfo:
+    def _identify(self, known: dict[int, int]) -> NodeInfo:
         """:class:`NodeInfo` over SDO: 0x1018:01 (mandatory in CiA 301) and :02 (optional: an
-        abort leaves it unknown), then 0x2F00, which only labrig's emulator has."""
+        abort leaves it unknown) unless ``known`` has them (read by the identity check), then
+        0x2F00, which only labrig's emulator has."""
         import canopen
 
         assert self._node is not None
         s = self.settings
-        vendor = self._upload(obj.IDENTITY, 1, "identity 0x1018:01 (vendor id)")
-        try:
-            product: int | None = self._upload(obj.IDENTITY, 2, "identity 0x1018:02 (product code)")
-        except LinkProtocol:
-            product = None
+        vendor = known.get(1)
+        if vendor is None:
+            vendor = self._upload(obj.IDENTITY, 1, "identity 0x1018:01 (vendor id)")
+        product = known.get(2)
+        if product is None:
+            try:
+                product = self._upload(obj.IDENTITY, 2, "identity 0x1018:02 (product code)")
+            except LinkProtocol:
+                product = None
         name = (f"CANopen node {s.node_id} vendor 0x{vendor:08x} "
                 + ("no product code" if product is None else f"product 0x{product:08x}"))
         what = "the emulator's mark 0x2F00:01"
