@@ -5,7 +5,26 @@
 node. python-can and canopen are imported when a bus is opened, so ``drivers`` imports without them.
 """
 
-from drivers.can.daq import CanOpenDAQ
-from drivers.can.settings import CanSettings
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from drivers.can.daq import CanOpenDAQ
+    from drivers.can.settings import CanSettings
 
 __all__ = ["CanOpenDAQ", "CanSettings"]
+
+
+def __getattr__(name: str) -> Any:
+    # Imported when first asked for: the rig file's can: section reads the object map's sizes
+    # (drivers.can.objects) at every load, which must not import the DAQ and numpy behind it.
+    if name == "CanOpenDAQ":
+        from drivers.can.daq import CanOpenDAQ
+
+        return CanOpenDAQ
+    if name == "CanSettings":
+        from drivers.can.settings import CanSettings
+
+        return CanSettings
+    raise AttributeError(f"module 'drivers.can' has no attribute {name!r}")

@@ -73,6 +73,8 @@ ABORT_NO_SUBINDEX = 0x06090011  # CiA 301 SDO abort: sub-index does not exist
 ABORT_VALUE_RANGE = 0x06090030  # CiA 301 SDO abort: value range of parameter exceeded
 ABORT_NOT_STORED = 0x08000020   # CiA 301 SDO abort: data cannot be transferred or stored to the app
 
+COUNT_V = 10.0 / 32768          # V per count of ±10 V over the INTEGER16 range: the default
+#                                 scaling of a module whose data sheet says nothing else
 N_AI = 4                        # 0x6401:01..04: pot and three strain bridges
 N_AO = 1                        # 0x6411:01: the amplifier command
 N_DO = 8                        # 0x6200:01: one byte of digital outputs

@@ -74,9 +74,9 @@ class CanSettings:
     product_code: int | None = None
     revision: int | None = None
     serial_number: int | None = None
-    ai_scale: tuple[float, ...] = field(default=(10.0 / 32768,) * obj.N_AI)
+    ai_scale: tuple[float, ...] = field(default=(obj.COUNT_V,) * obj.N_AI)
     ai_offset: tuple[float, ...] = field(default=(0.0,) * obj.N_AI)
-    ao_scale: float = 10.0 / 32768
+    ao_scale: float = obj.COUNT_V
     ao_offset: float = 0.0
     enable_bit: int = 0
     brake_bit: int = 1

@@ -13,15 +13,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import drivers.can.objects as obj
 from labrig.config.schema import spec
 from labrig.errors import ConfigError
 
 # CiA 301's bit rates (CiA 102): any other is refused at load, not by the adapter at open.
 BITRATES = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
-N_AI = 4            # 0x6401:01..04 of the labrig I/O node (drivers/can/labrig_io401.eds)
-N_BITS = 8          # one byte of digital inputs (0x6000:01) and of outputs (0x6200:01)
-DEVICE_TYPE_401 = 0x000F0191          # CiA 401 with digital in/out and analog in/out
-COUNT_V = 10.0 / 32768                # ±10 V over the INTEGER16 range: a common module's default
+# The node's shape and defaults are the object map's (drivers/can/objects.py, the EDS's).
+N_AI = obj.N_AI     # 0x6401:01..04
+N_BITS = min(obj.N_DI, obj.N_DO)      # a byte of digital inputs (0x6000:01) and outputs (0x6200:01)
+DEVICE_TYPE_401 = obj.DEVICE_TYPE_401
+COUNT_V = obj.COUNT_V                 # ±10 V over the INTEGER16 range: a common module's default
 U32 = 0xFFFFFFFF
 
 

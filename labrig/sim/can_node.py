@@ -58,8 +58,7 @@ if TYPE_CHECKING:
 
     from labrig.sim.daq import RigSim
 
-FULL_SCALE_V = 10.0                 # the default module: ±10 V over the INTEGER16 range
-DEFAULT_SCALE = FULL_SCALE_V / 32768
+DEFAULT_SCALE = obj.COUNT_V         # the default module: ±10 V over the INTEGER16 range
 EMCY_PDO_LENGTH = 0x8210            # CiA 301: PDO not processed due to length error
 EMCY_AMP_FAULT = 0x2310             # CiA 301: current at the device output side
 _EMCY_OF_STATUS = ((DeviceStatus.AMP_FAULT, EMCY_AMP_FAULT),
