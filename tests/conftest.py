@@ -26,6 +26,16 @@ def labrig_data_dir(tmp_path_factory, monkeypatch):
 
 
 @pytest.fixture
+def no_python_can_config(monkeypatch, tmp_path):
+    """python-can reads ~/.canrc, ~/can.conf, can.ini in the working directory and the CAN_*
+    variables: none of this machine's (the CAN tests use it, ``pytestmark``)."""
+    monkeypatch.setenv("HOME", str(tmp_path))
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.chdir(tmp_path)
+
+
+@pytest.fixture
 def tiny_tmpfs(tmp_path):
     """A tmpfs of ``size`` bytes mounted by the test, unmounted after it (root only)."""
     mounted = []

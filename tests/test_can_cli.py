@@ -24,13 +24,7 @@ from labrig.sim.can_node import CanOpenNode
 RIG = "steel-beam"
 
 
-@pytest.fixture(autouse=True)
-def no_python_can_config(monkeypatch, tmp_path):
-    """python-can reads ~/.canrc, ~/can.conf and CAN_* variables: none of this machine's."""
-    monkeypatch.setenv("HOME", str(tmp_path))
-    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.chdir(tmp_path)         # can.ini in the working directory
+pytestmark = pytest.mark.usefixtures("no_python_can_config")
 
 
 def rig_file(tmp_path, can_section: str, wiring: str = "") -> str:

@@ -27,11 +27,7 @@ METRICS = ("final_angle_deg", "overshoot_deg", "settling_time_s", "peak_root_str
            "residual_rms_root_strain", "peak_command_v")
 
 
-@pytest.fixture(autouse=True)
-def no_python_can_config(monkeypatch, tmp_path):
-    monkeypatch.setenv("HOME", str(tmp_path))
-    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
-        monkeypatch.delenv(var, raising=False)
+pytestmark = pytest.mark.usefixtures("no_python_can_config")
 
 
 @pytest.fixture(scope="module")

@@ -45,11 +45,7 @@ def loose_rig(tmp_path_factory):
     RIG = str(loose_rig_file(tmp_path_factory.mktemp("rig"), "steel-beam"))
 
 
-@pytest.fixture(autouse=True)
-def no_python_can_config(monkeypatch, tmp_path):
-    monkeypatch.setenv("HOME", str(tmp_path))
-    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
-        monkeypatch.delenv(var, raising=False)
+pytestmark = pytest.mark.usefixtures("no_python_can_config")
 
 
 class Node:

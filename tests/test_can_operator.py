@@ -56,10 +56,7 @@ class Person:
 
 
 @pytest.fixture
-def node_and_rig(monkeypatch, tmp_path):
-    monkeypatch.setenv("HOME", str(tmp_path))
-    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
-        monkeypatch.delenv(var, raising=False)
+def node_and_rig(no_python_can_config):
     base = config.load("steel-beam")
     cfg = base.replace(wiring=WIRING, can=CAN, calibration=QUICK,
                        sim={**base.sim, "drift": [0.0]})    # a pause's drift is not the link's
