@@ -15,6 +15,7 @@ import uuid
 
 import can
 import pytest
+from wait_helpers import eventually
 
 import drivers.can.objects as obj
 from drivers.can import CanOpenDAQ, CanSettings
@@ -68,16 +69,6 @@ def rig():
     r = Rig()
     yield r
     r.stop()            # pytest runs a fixture's teardown whether or not the test passed
-
-
-def eventually(what, timeout: float = 5.0):
-    """Poll ``what()`` until truthy (a frame crosses threads); a bound, not a timing claim."""
-    deadline = time.monotonic() + timeout
-    while True:
-        got = what()
-        if got or time.monotonic() > deadline:
-            return got
-        time.sleep(0.002)
 
 
 def one_line(e: BaseException) -> str:

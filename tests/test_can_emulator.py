@@ -12,14 +12,14 @@ bounded polls, never timing claims.
 from __future__ import annotations
 
 import dataclasses
-import os
 import signal
 import struct
 import subprocess
 import sys
-import time
 
 import pytest
+from wait_helpers import alive
+from wait_helpers import eventually as _eventually
 
 import drivers.can.objects as obj
 from drivers.can import CanOpenDAQ, CanSettings
@@ -29,6 +29,12 @@ from labrig import config
 from labrig.config.sim import resolve, sim_config
 from labrig.errors import BadInput
 from labrig.sim import can_emulator
+
+
+def eventually(what, timeout: float = 10.0, step: float = 0.01):
+    """wait_helpers.eventually with this module's bound (a child process starts in seconds)."""
+    return _eventually(what, timeout, step)
+
 
 RIG = "solar-panel"
 WATCHDOG = 0.5          # the node's consumer heartbeat time (wiring.watchdog): loose, for a loaded
@@ -82,28 +88,6 @@ def sim_outputs(channel: str, node_id: int) -> tuple[float, int]:
         return ao, do
     finally:
         net.disconnect()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:                         # a zombie answers kill(0) but has exited
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
-def eventually(what, timeout: float = 10.0, step: float = 0.01):
-    """Poll ``what()`` until truthy; a bound, not a timing claim."""
-    deadline = time.monotonic() + timeout
-    while True:
-        got = what()
-        if got or time.monotonic() > deadline:
-            return got
-        time.sleep(step)
 
 
 def one_line(e: BaseException) -> str:
@@ -176,10 +160,10 @@ def test_the_child_dies_with_its_parent():
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
         pid = int(parent.stdout.readline())
-        assert _alive(pid)
+        assert alive(pid)
         parent.kill()                       # no clean-up of its own: the child must see it
         parent.wait()
-        assert eventually(lambda: not _alive(pid), timeout=5.0, step=0.05)
+        assert eventually(lambda: not alive(pid), timeout=5.0, step=0.05)
     finally:
         if parent.poll() is None:
             parent.kill()

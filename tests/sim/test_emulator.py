@@ -17,6 +17,7 @@ import tty
 
 import numpy as np
 import pytest
+from wait_helpers import alive
 
 from drivers.daq import DeviceStatus
 from drivers.faults import DAQFault, DeviceFault, ReadTimeout
@@ -45,19 +46,6 @@ def emulated():
         if rig.daq.is_open:
             rig.daq.close()
         rig.release()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # A zombie still answers kill(0); it has exited all the same (and may be reaped meanwhile).
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def test_the_device_reports_the_rig_files_channels_and_clock(emulated):
@@ -311,9 +299,9 @@ def test_the_emulator_dies_with_its_host():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     pid = int(out.stdout.split()[0])
     deadline = time.monotonic() + 5.0
-    while _alive(pid) and time.monotonic() < deadline:
+    while alive(pid) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not _alive(pid)
+    assert not alive(pid)
 
 
 def test_sigterm_mid_slew_on_the_emulator_exits_130_with_0_v_recorded(tmp_path):
@@ -344,7 +332,7 @@ def test_sigterm_mid_slew_on_the_emulator_exits_130_with_0_v_recorded(tmp_path):
     assert doc["exit_status"] == "terminated"
     run = load(doc["record_dir"])
     assert run["command_v"][-1] == 0.0 and not run["amp_enabled"][-1]
-    assert children and not any(_alive(int(pid)) for pid in children)
+    assert children and not any(alive(int(pid)) for pid in children)
 
 
 @pytest.mark.parametrize("argv, needle", [
