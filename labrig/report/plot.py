@@ -1,0 +1,592 @@
+"""``labrig plot``: recorded slews drawn in the paper's layout (Figs. 4–7).
+
+One column per run (the sensor feedback of each is what the paper puts across the top of its
+figures), and three kinds of row: the hub angle with its target, the strain of the chosen gauges
+(the root gauge by default), and the motor command. ``units="si"`` draws degrees, µε and the
+motor's volts e_a; ``units="volts"`` draws the sensor chain's volts, as the paper's vertical axes
+are ("The vertical axis is in volts", the discussion of Fig. 4): the pot's and the bridges'
+converter channels (the rig's ``wiring.pot_channel`` and ``wiring.strain_channels``) and the
+command at the DAC. ``overlay=True`` draws every run on one column of shared axes, with a legend.
+
+t_f (the slew time), each interlock, each stop request and, on a run that did not end ``ok``, the
+safe stop are vertical lines in every row. Titles come from the run's meta.json: rig, law (the
+gains' source, time-varying, torque shaping), feedback and start date.
+
+The figure is built on ``matplotlib.figure.Figure`` with its own Agg canvas, never through
+pyplot: pyplot's global state would pick a backend from the environment (and need a display for
+an interactive one), and would keep every figure alive in the process of a caller that draws many.
+
+Public: :func:`figure` (a Figure, for a caller that embeds it) and :func:`draw` (the file). Each
+drawn line and axes carries a ``gid`` naming its run and row (``run0:angle``, ``col0:strain_1``,
+``run0:t_f``…), so a caller or a test can find the data it was given.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from labrig.errors import BadInput, RecordingError, clip, show
+from labrig.record import Run, load, shown_path
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+__all__ = ["FORMATS", "UNITS", "PlotResult", "draw", "figure", "gauge_indices", "load_run"]
+
+UNITS = ("si", "volts")
+FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
+DEFAULT_NAME = "plot.png"
+TITLE_CHARS = 90               # a title from a recording's meta: one bounded line
+DPI = 110
+
+# The feedback as the paper's figures head their columns.
+_FEEDBACK_WORDS = {"angle": "angle feedback", "angle+root": "angle + root strain feedback",
+                   "all": "angle + all strains feedback"}
+_MARKER_STYLE = {"t_f": dict(color="0.45", linestyle="--", linewidth=0.9),
+                 "interlock": dict(color="tab:red", linestyle="-", linewidth=1.1),
+                 "stop": dict(color="tab:orange", linestyle="-.", linewidth=1.1),
+                 "safe": dict(color="black", linestyle=":", linewidth=1.1)}
+
+
+@dataclass(frozen=True)
+class PlotResult:
+    """What :func:`draw` wrote: the file, its format, and the panels drawn (``"<column>: <row>"``,
+    column by column, rows top to bottom)."""
+
+    path: Path
+    panels: list[str]
+    format: str = "png"
+    units: str = "si"
+    runs: list[Path] = field(default_factory=list)
+    t_from: float | None = None
+    t_to: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"path": os.fspath(self.path), "format": self.format, "units": self.units,
+                "runs": [os.fspath(p) for p in self.runs], "from_s": self.t_from,
+                "to_s": self.t_to, "panels": list(self.panels)}
+
+
+@dataclass
+class _Row:
+    key: str                   # "angle", "strain_<k>", "command"
+    label: str                 # the y axis label, with its unit
+    y: np.ndarray
+    target: np.ndarray | None = None
+
+
+@dataclass
+class _Marker:
+    kind: str                  # t_f, interlock, stop, safe
+    t: float
+    text: str
+
+
+@dataclass
+class _Prepared:
+    run: Run
+    name: str
+    title: str
+    short: str                 # one line, for an overlay's legend
+    t: np.ndarray
+    rows: list[_Row]
+    markers: list[_Marker]
+
+
+# --- reading --------------------------------------------------------------------------------
+
+def _name(run: Run) -> str:
+    return clip(run.path.name or os.fspath(run.path), TITLE_CHARS)
+
+
+def load_run(path: str | os.PathLike[str] | Run) -> Run:
+    """A finished recording, or BadInput naming the run and why (missing, not a recording, torn:
+    never finalised, samples unreadable, no rows)."""
+    if isinstance(path, Run):
+        run = path
+    else:
+        d = Path(path)
+        shown = shown_path(d)
+        if not d.exists():
+            raise BadInput(f"labrig plot: {shown}: no such run directory")
+        if not d.is_dir():
+            raise BadInput(f"labrig plot: {shown}: not a run directory (a file)")
+        try:
+            run = load(d)
+        except RecordingError as exc:
+            raise BadInput(f"labrig plot: {shown}: not a readable recording: {exc}") from None
+    shown = shown_path(run.path)
+    if run.meta.get("exit_status") == "incomplete":
+        raise BadInput(f"labrig plot: {shown}: a torn recording (meta.json never finalised: the "
+                       "run did not close)")
+    if run.n_rows == 0:
+        raise BadInput(f"labrig plot: {shown}: the recording holds no samples")
+    return run
+
+
+def _section(meta: dict[str, Any], *keys: str) -> Any:
+    v: Any = meta
+    for k in keys:
+        v = v.get(k) if isinstance(v, dict) else None
+    return v
+
+
+def _number(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    return float(v) if math.isfinite(v) else None
+
+
+def _gauge_label(name: str) -> str:
+    # "0.22l" as the paper writes a position: 0.22ℓ (a bare l reads as a one or an I).
+    head = name[:-1]
+    return f"{head}ℓ" if name.endswith("l") and _float(head) is not None else name
+
+
+def _float(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def _gauge_names(run: Run) -> list[str]:
+    """The gauges' names as the rig file gives them (labrig.config.Beam.names): its gauge_names,
+    else ``root``, ``0.22l``… from the positions; else the column numbers."""
+    beam = _section(run.meta, "rig", "beam") or {}
+    names = beam.get("gauge_names") if isinstance(beam, dict) else None
+    positions = beam.get("gauges") if isinstance(beam, dict) else None
+    n = _n_gauges(run)
+    if isinstance(names, list) and len(names) == n and all(isinstance(s, str) for s in names):
+        return [clip(s, 32) for s in names]
+    if (isinstance(positions, list) and len(positions) == n
+            and all(_number(p) is not None for p in positions)):
+        return ["root" if p == 0 else f"{p:g}l" for p in positions]
+    return [f"strain_{k}" for k in range(n)]
+
+
+def _n_gauges(run: Run) -> int:
+    n = 0
+    while f"strain_{n}" in run.columns:
+        n += 1
+    return n
+
+
+def _root_gauge(run: Run) -> int:
+    positions = _section(run.meta, "rig", "beam", "gauges")
+    if isinstance(positions, list) and len(positions) == _n_gauges(run) and positions:
+        vals = [_number(p) for p in positions]
+        finite = [v for v in vals if v is not None]
+        if len(finite) == len(vals):
+            return finite.index(min(finite))
+    return 0
+
+
+def gauge_indices(spec: str, run: Run) -> list[int]:
+    """``--gauges``' text as the recording's gauge indices (its ``strain_<k>`` columns).
+
+    A comma-separated list of: a gauge's name as the rig file has it (``root``, ``0.22l``,
+    ``0.5l``, or the rig's ``beam.gauge_names``); its position as a fraction of the length, with a
+    decimal point (``0.22``, ``0.5``, ``0.0``); its column number without one (``0`` is
+    ``strain_0``, the first gauge), or ``strain_<k>``; ``all`` for every gauge.
+    """
+    n = _n_gauges(run)
+    names = _gauge_names(run)
+    positions = _section(run.meta, "rig", "beam", "gauges")
+    positions = positions if isinstance(positions, list) and len(positions) == n else []
+    out: list[int] = []
+    items = [s.strip() for s in spec.split(",")]
+    if not spec.strip() or any(not s for s in items):
+        raise BadInput(f"labrig plot: --gauges: an empty item in {show(spec)} (e.g. root,0.22,0.5)")
+    for item in items:
+        low = item.lower()
+        if low == "all":
+            found = list(range(n))
+        elif low in [s.lower() for s in names]:
+            found = [[s.lower() for s in names].index(low)]
+        elif low.startswith("strain_") and low[7:].isdigit():
+            found = [int(low[7:])]
+        elif item.isdigit():
+            found = [int(item)]
+        else:
+            x = _float(low[:-1] if low.endswith("l") else low)
+            x = math.nan if x is None else x
+            match = [k for k, p in enumerate(positions)
+                     if _number(p) is not None and math.isfinite(x) and abs(float(p) - x) < 1e-9]
+            if not match:
+                raise BadInput(
+                    f"labrig plot: --gauges: {show(item)} names no gauge of "
+                    f"{shown_path(run.path)} (its gauges: {', '.join(names) or 'none'}; or a "
+                    f"position, a column number 0..{n - 1}, all)")
+            found = match
+        for k in found:
+            if not 0 <= k < n:
+                raise BadInput(f"labrig plot: --gauges: {show(item)}: no column strain_{k} in "
+                               f"{shown_path(run.path)} (it has {n} gauges: 0..{n - 1})")
+            if k not in out:
+                out.append(k)
+    return out
+
+
+# --- what each run draws -------------------------------------------------------------------
+
+def _law(meta: dict[str, Any]) -> str:
+    gains = meta.get("gains") if isinstance(meta.get("gains"), dict) else {}
+    source = gains.get("source") if isinstance(gains.get("source"), str) else "unknown law"
+    words = [source + (" gains" if source in ("paper", "design") else "")]
+    if gains.get("time_varying") is True:
+        words.append("time-varying")
+    if gains.get("torque_shaping") is True:
+        words.append("torque shaping")
+    return clip(" ".join(words), 40)
+
+
+def _date(meta: dict[str, Any]) -> str:
+    raw = meta.get("start_time")
+    try:
+        t = _dt.datetime.fromisoformat(raw) if isinstance(raw, str) else None
+    except ValueError:
+        t = None
+    if t is None:
+        return "date unknown"
+    if t.tzinfo is not None:
+        t = t.astimezone(_dt.timezone.utc)
+    return t.strftime("%Y-%m-%d %H:%M UTC")
+
+
+def _titles(run: Run) -> tuple[str, str]:
+    meta = run.meta
+    rig = _section(meta, "rig", "name")
+    rig = clip(rig, 32) if isinstance(rig, str) else "rig unknown"
+    feedback = _section(meta, "gains", "feedback")
+    fb = _FEEDBACK_WORDS.get(feedback, f"{clip(str(feedback), 20)} feedback"
+                             if isinstance(feedback, str) else "feedback unknown")
+    status = meta.get("exit_status")
+    end = "" if status == "ok" else f" · stopped: {clip(str(status), 24)}"
+    if meta.get("truncated"):
+        end += " · truncated"
+    title = f"{fb}\n{rig} · {_law(meta)} · {_date(meta)}{end}\n{_name(run)}"
+    short = f"{rig} · {_law(meta)} · {fb}{end}"
+    return title, short
+
+
+def _column(run: Run, name: str, why: str) -> np.ndarray:
+    if name not in run.columns:
+        raise BadInput(f"labrig plot: {shown_path(run.path)}: the recording has no column "
+                       f"{name!r} ({why})")
+    return np.asarray(run.columns[name], dtype=float)
+
+
+def _channel(run: Run, key: str) -> Any:
+    return _section(run.meta, "rig", "wiring", key)
+
+
+def _volts_column(run: Run, channel: Any, what: str) -> np.ndarray:
+    """The converter channel ``channel``'s recorded volts (``ai_<channel>``)."""
+    if isinstance(channel, bool) or not isinstance(channel, int):
+        raise BadInput(f"labrig plot: {shown_path(run.path)}: --units volts needs the rig's "
+                       f"wiring.{what} in meta.json, got {show(channel)}")
+    name = f"ai_{channel}"
+    if name not in run.columns:
+        raise BadInput(f"labrig plot: {shown_path(run.path)}: --units volts: the recording has "
+                       f"no volts column {name!r} (the {what.replace('_', ' ')}'s); draw it "
+                       "with --units si")
+    return np.asarray(run.columns[name], dtype=float)
+
+
+def _target_volts(angle_v: np.ndarray, angle: np.ndarray, target: np.ndarray) -> np.ndarray | None:
+    """The target through the pot's chain: the recording's angle column is the chain's affine
+    image of the pot's volts (Eq. 21 inverted with the run's calibration), so a straight-line fit
+    of volts on angle recovers that map from the run itself, calibration and null included."""
+    ok = np.isfinite(angle_v) & np.isfinite(angle)
+    if ok.sum() < 2 or np.ptp(angle[ok]) <= 0:
+        return None
+    slope, offset = np.polyfit(angle[ok], angle_v[ok], 1)
+    return slope * target + offset
+
+
+def _rows(run: Run, units: str, gauges: Sequence[int]) -> list[_Row]:
+    names = _gauge_names(run)
+    angle = _column(run, "angle_rad", "the hub angle")
+    target = np.asarray(run.columns["target_rad"], dtype=float) if "target_rad" in run else None
+    rows: list[_Row] = []
+    if units == "si":
+        rows.append(_Row("angle", "hub angle (deg)", np.degrees(angle),
+                         None if target is None else np.degrees(target)))
+        for k in gauges:
+            y = _column(run, f"strain_{k}", f"gauge {k}") * 1e6
+            rows.append(_Row(f"strain_{k}", f"{_gauge_label(names[k])} strain (µε)", y))
+        rows.append(_Row("command", "motor command e_a (V)",
+                         _column(run, "command_v", "the motor command")))
+        return rows
+    pot = _volts_column(run, _channel(run, "pot_channel"), "pot_channel")
+    rows.append(_Row("angle", f"hub angle: pot, ai_{_channel(run, 'pot_channel')} (V)", pot,
+                     None if target is None else _target_volts(pot, angle, target)))
+    channels = _channel(run, "strain_channels")
+    for k in gauges:
+        ch = channels[k] if isinstance(channels, list) and k < len(channels) else None
+        y = _volts_column(run, ch, "strain_channels")
+        rows.append(_Row(f"strain_{k}", f"{_gauge_label(names[k])} bridge, ai_{ch} (V)", y))
+    if "dac_v" not in run.columns:
+        raise BadInput(f"labrig plot: {shown_path(run.path)}: --units volts: the recording has "
+                       "no volts column 'dac_v' (the command at the DAC); draw it with --units si")
+    rows.append(_Row("command", "command at the DAC (V)", np.asarray(run["dac_v"], dtype=float)))
+    return rows
+
+
+def _markers(run: Run) -> list[_Marker]:
+    out: list[_Marker] = []
+    t_f = _number(_section(run.meta, "slew", "slew_time_s"))
+    if t_f is not None:
+        out.append(_Marker("t_f", t_f, "t_f"))
+    for ev in run.events:
+        t = _number(ev.get("t_s"))
+        if t is None:
+            continue
+        if ev.get("name") == "interlock":
+            name = ev.get("interlock") if isinstance(ev.get("interlock"), str) else "interlock"
+            out.append(_Marker("interlock", t, clip(name, 32)))
+        elif ev.get("name") == "stop":
+            req = ev.get("request")
+            out.append(_Marker("stop", t, "stop" + (f": {clip(req, 24)}"
+                                                     if isinstance(req, str) else "")))
+        elif ev.get("name") == "safe" and run.meta.get("exit_status") != "ok":
+            # A run that ended early: where the command went to 0 V.
+            out.append(_Marker("safe", t, "safe (0 V)"))
+    return out
+
+
+def _time(run: Run) -> np.ndarray:
+    name = run.meta.get("time_column") if isinstance(run.meta.get("time_column"), str) else "t_s"
+    return _column(run, name, "the run's time")
+
+
+def _check_window(runs: Sequence[_Prepared], t_from: float | None,
+                  t_to: float | None) -> None:
+    for flag, v in (("--from", t_from), ("--to", t_to)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise BadInput(f"labrig plot: {flag} must be a time in seconds >= 0, got {show(v)}")
+    if t_from is not None and t_to is not None and t_from >= t_to:
+        raise BadInput(f"labrig plot: --from ({t_from:g} s) must be before --to ({t_to:g} s)")
+    ends = [float(np.nanmax(p.t)) for p in runs]
+    starts = [float(np.nanmin(p.t)) for p in runs]
+    if t_from is not None:
+        for p, end in zip(runs, ends):
+            if t_from >= end:
+                raise BadInput(f"labrig plot: --from {t_from:g} s is beyond the run "
+                               f"{shown_path(p.run.path)} (it ends at {end:g} s)")
+    if t_to is not None:
+        if t_to > max(ends) * (1 + 1e-12):
+            worst = runs[ends.index(max(ends))]
+            raise BadInput(f"labrig plot: --to {t_to:g} s is beyond the run "
+                           f"{shown_path(worst.run.path)} (it ends at {max(ends):g} s)")
+        for p, start in zip(runs, starts):
+            if t_to <= start:
+                raise BadInput(f"labrig plot: --to {t_to:g} s is before the run "
+                               f"{shown_path(p.run.path)} starts ({start:g} s)")
+
+
+def _prepare(runs: Sequence[str | os.PathLike[str] | Run], units: str,
+             gauges: Sequence[int] | None, titles: Sequence[str] | None) -> list[_Prepared]:
+    if units not in UNITS:
+        raise BadInput(f"labrig plot: --units must be one of {', '.join(UNITS)}, got {show(units)}")
+    if not runs:
+        raise BadInput("labrig plot: no run to draw")
+    if titles is not None and len(titles) != len(runs):
+        raise BadInput(f"labrig plot: {len(titles)} titles for {len(runs)} runs")
+    out = []
+    for i, path in enumerate(runs):
+        run = load_run(path)
+        n = _n_gauges(run)
+        chosen = [_root_gauge(run)] if gauges is None else list(gauges)
+        for k in chosen:
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < n:
+                raise BadInput(f"labrig plot: gauge {show(k)}: no column strain_{k} in "
+                               f"{shown_path(run.path)} (it has {n} gauges: 0..{n - 1})")
+        if n == 0 and gauges is None:
+            chosen = []
+        title, short = _titles(run)
+        if titles is not None:
+            title = short = titles[i]
+        out.append(_Prepared(run, _name(run), title, short, _time(run),
+                             _rows(run, units, [int(k) for k in chosen]), _markers(run)))
+    keys = [[r.key for r in p.rows] for p in out]
+    if any(k != keys[0] for k in keys):
+        # Every column draws the same rows (the panels line up, and an overlay shares them).
+        raise BadInput("labrig plot: the runs do not have the same gauges to draw: "
+                       + "; ".join(f"{p.name}: {', '.join(k)}" for p, k in zip(out, keys)))
+    return out
+
+
+# --- drawing --------------------------------------------------------------------------------
+
+def _mask(t: np.ndarray, t_from: float | None, t_to: float | None) -> np.ndarray:
+    m = np.ones(t.shape, dtype=bool)
+    if t_from is not None:
+        m &= t >= t_from
+    if t_to is not None:
+        m &= t <= t_to
+    return m
+
+
+def _draw_markers(ax: Axes, p: _Prepared, run_index: int, color: str | None, top: bool,
+                  t_from: float | None, t_to: float | None) -> list[tuple[float, str, str]]:
+    """The run's markers as vertical lines in ``ax``; their labels (time, text, colour) for the
+    top panel's upper axis."""
+    labels = []
+    for mk in p.markers:
+        if (t_from is not None and mk.t < t_from) or (t_to is not None and mk.t > t_to):
+            continue
+        style = dict(_MARKER_STYLE[mk.kind])
+        if color is not None and mk.kind == "t_f":
+            style["color"] = color
+        line = ax.axvline(mk.t, **style)
+        line.set_gid(f"run{run_index}:{mk.kind}" + (f":{mk.text}" if mk.kind == "interlock"
+                                                      else ""))
+        if top:
+            labels.append((mk.t, "$t_f$" if mk.kind == "t_f" else mk.text, str(style["color"])))
+    return labels
+
+
+def _label_markers(ax: Axes, labels: list[tuple[float, str, str]]) -> None:
+    """The markers' names as ticks of an axis on top of the panel: the layout makes room for
+    them, and they hide no trace."""
+    if not labels:
+        return
+    top = ax.secondary_xaxis("top")
+    top.set_xticks([t for t, _, _ in labels], [text for _, text, _ in labels], fontsize=7)
+    for tick, (_, _, color) in zip(top.get_xticklabels(), labels):
+        tick.set_color(color)
+    top.tick_params(length=2, pad=1)
+
+
+def figure(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None = None,
+           t_to: float | None = None, units: str = "si", gauges: Sequence[int] | None = None,
+           overlay: bool = False, titles: Sequence[str] | None = None) -> Figure:
+    """The runs drawn in the paper's layout (module docstring), as a Figure with its Agg canvas.
+
+    ``runs``: run directories (or loaded :class:`labrig.record.Run`); ``t_from``/``t_to``: the
+    window in the runs' time (s, armed at 0); ``gauges``: the strain rows, as the recordings'
+    gauge indices (``strain_<k>``; default the root gauge); ``titles``: one per run instead of
+    the meta's. Bad input of any kind (a missing or torn run, a window beyond a run, a column a
+    recording lacks) raises BadInput, one line.
+    """
+    return _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges, overlay=overlay,
+                  titles=titles)[0]
+
+
+def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None,
+           t_to: float | None, units: str, gauges: Sequence[int] | None, overlay: bool,
+           titles: Sequence[str] | None) -> tuple[Figure, list[str]]:
+    """The figure and its panels' names."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    prepared = _prepare(runs, units, gauges, titles)
+    _check_window(prepared, t_from, t_to)
+    n_rows = len(prepared[0].rows)
+    n_cols = 1 if overlay else len(prepared)
+    width = 6.4 if overlay else max(4.6 * n_cols, 5.0)
+    fig = Figure(figsize=(width, 1.0 + 2.0 * n_rows), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(n_rows, n_cols, sharex="col", sharey="row" if n_cols > 1 else False,
+                        squeeze=False)
+    colors = [f"C{i % 10}" for i in range(len(prepared))]
+    top_labels: list[list[tuple[float, str, str]]] = [[] for _ in range(n_cols)]
+    for i, p in enumerate(prepared):
+        c = 0 if overlay else i
+        m = _mask(p.t, t_from, t_to)
+        t = p.t[m]
+        for r, row in enumerate(p.rows):
+            ax = axes[r][c]
+            ax.set_gid(f"col{c}:{row.key}")
+            color = colors[i] if overlay else "C0"
+            label = p.short if overlay else ("angle" if row.key == "angle" else None)
+            (line,) = ax.plot(t, row.y[m], color=color, linewidth=1.0, label=label)
+            line.set_gid(f"run{i}:{row.key}")
+            if row.target is not None:
+                (tl,) = ax.plot(t, row.target[m], color=color if overlay else "0.2",
+                                linestyle=(0, (4, 2)), linewidth=0.9, alpha=0.8,
+                                label=None if overlay else "target")
+                tl.set_gid(f"run{i}:target")
+            labels = _draw_markers(ax, p, i, colors[i] if overlay else None, r == 0, t_from,
+                                   t_to)
+            if r == 0:
+                top_labels[c].extend(labels)
+            ax.set_ylabel(row.label, fontsize=9)
+            ax.tick_params(labelsize=8)
+            ax.grid(True, linewidth=0.4, alpha=0.5)
+            if r == n_rows - 1:
+                ax.set_xlabel("time (s)", fontsize=9)
+        if not overlay:
+            axes[0][c].set_title(p.title, fontsize=8.5)
+            if p.rows[0].target is not None:
+                axes[0][c].legend(fontsize=7, loc="lower right")
+    for c in range(n_cols):
+        _label_markers(axes[0][c], top_labels[c])
+    if overlay:
+        axes[0][0].set_title("overlay of " + ", ".join(p.name for p in prepared)
+                             if len(prepared) <= 3 else f"overlay of {len(prepared)} runs",
+                             fontsize=8.5, wrap=True)
+        # The runs' legend, below the panels: a legend inside would hide the traces.
+        handles = [ax_line for ax_line in axes[0][0].get_lines()
+                   if ax_line.get_gid() and ax_line.get_gid().endswith(":angle")]
+        fig.legend(handles=handles, labels=[p.short for p in prepared], loc="outside lower center",
+                   fontsize=7, ncols=1)
+    if t_from is not None or t_to is not None:
+        lo = t_from if t_from is not None else min(float(p.t.min()) for p in prepared)
+        hi = t_to if t_to is not None else max(float(p.t.max()) for p in prepared)
+        for row_axes in axes:
+            for ax in row_axes:
+                ax.set_xlim(lo, hi)
+    return fig, _panels(prepared, overlay)
+
+
+def _panels(prepared: Sequence[_Prepared], overlay: bool) -> list[str]:
+    if overlay:
+        return [f"overlay: {row.label}" for row in prepared[0].rows]
+    return [f"{p.name}: {row.label}" for p in prepared for row in p.rows]
+
+
+def out_format(out: Path) -> str:
+    fmt = FORMATS.get(out.suffix.lower())
+    if fmt is None:
+        raise BadInput(f"labrig plot: --out {shown_path(out)}: the file's extension must be "
+                       f"{', '.join(FORMATS)}, got {show(out.suffix or 'none')}")
+    return fmt
+
+
+def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: float | None = None,
+         t_to: float | None = None, units: str = "si", gauges: Sequence[int] | None = None,
+         overlay: bool = False, titles: Sequence[str] | None = None) -> PlotResult:
+    """:func:`figure` written to ``out`` (PNG, SVG or PDF by its extension), atomically: a file
+    that exists is a whole picture."""
+    out = Path(out)
+    fmt = out_format(out)
+    if not out.parent.is_dir():
+        raise BadInput(f"labrig plot: --out {shown_path(out)}: no such directory "
+                       f"{shown_path(out.parent)}")
+    fig, panels = _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges,
+                         overlay=overlay, titles=titles)
+    # No creation date in the file: the same runs give the same bytes (SVG and PDF).
+    metadata: dict[str, Any] = {"png": {}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        fig.savefig(tmp, format=fmt, metadata=metadata[fmt])
+        os.replace(tmp, out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise BadInput(f"labrig plot: {shown_path(out)}: cannot be written "
+                       f"({exc.strerror or type(exc).__name__})") from None
+    paths = [r.path if isinstance(r, Run) else Path(r) for r in runs]
+    return PlotResult(path=out, panels=panels,
+                      format=fmt, units=units, runs=paths, t_from=t_from, t_to=t_to)
