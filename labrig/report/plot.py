@@ -273,7 +273,10 @@ def _titles(run: Run) -> tuple[str, str]:
     status = meta.get("exit_status")
     end = "" if status == "ok" else f" · stopped: {clip(str(status), 24)}"
     if meta.get("truncated"):
-        end += " · truncated"
+        # A finalised run cut after the fact (a copy interrupted, disk trouble): what survives.
+        expected = meta.get("n_rows")
+        end += (f" · truncated: {run.n_rows} of {expected} rows"
+                if isinstance(expected, int) and expected > run.n_rows else " · truncated")
     title = f"{fb}\n{rig} · {_law(meta)} · {_date(meta)}{end}\n{_name(run)}"
     short = f"{rig} · {_law(meta)} · {fb}{end}"
     return title, short
@@ -443,8 +446,12 @@ def _draw_markers(ax: Axes, p: _Prepared, run_index: int, color: str | None, top
     """The run's markers as vertical lines in ``ax``; their labels (time, text, colour) for the
     top panel's upper axis."""
     labels = []
+    lo = max(float(p.t.min()), -math.inf if t_from is None else t_from)
+    hi = min(float(p.t.max()), math.inf if t_to is None else t_to)
     for mk in p.markers:
-        if (t_from is not None and mk.t < t_from) or (t_to is not None and mk.t > t_to):
+        # Only what the drawn samples reach: a t_f after an early stop is not drawn (the title
+        # says the run stopped), nor is anything outside the window.
+        if not lo <= mk.t <= hi:
             continue
         style = dict(_MARKER_STYLE[mk.kind])
         if color is not None and mk.kind == "t_f":
@@ -462,9 +469,17 @@ def _label_markers(ax: Axes, labels: list[tuple[float, str, str]]) -> None:
     them, and they hide no trace."""
     if not labels:
         return
+    lo, hi = ax.get_xlim()
+    merged: list[tuple[float, str, str]] = []
+    for t, text, color in sorted(labels, key=lambda x: x[0]):
+        # Markers at one instant (an interlock and its safe stop) share one label.
+        if merged and abs(t - merged[-1][0]) <= 0.02 * (hi - lo) and text not in merged[-1][1]:
+            merged[-1] = (merged[-1][0], f"{merged[-1][1]} · {text}", merged[-1][2])
+        elif not merged or abs(t - merged[-1][0]) > 0.02 * (hi - lo):
+            merged.append((t, text, color))
     top = ax.secondary_xaxis("top")
-    top.set_xticks([t for t, _, _ in labels], [text for _, text, _ in labels], fontsize=7)
-    for tick, (_, _, color) in zip(top.get_xticklabels(), labels):
+    top.set_xticks([t for t, _, _ in merged], [text for _, text, _ in merged], fontsize=7)
+    for tick, (_, _, color) in zip(top.get_xticklabels(), merged):
         tick.set_color(color)
     top.tick_params(length=2, pad=1)
 
@@ -531,6 +546,12 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
             axes[0][c].set_title(p.title, fontsize=8.5)
             if p.rows[0].target is not None:
                 axes[0][c].legend(fontsize=7, loc="lower right")
+    if t_from is not None or t_to is not None:
+        lo = t_from if t_from is not None else min(float(p.t.min()) for p in prepared)
+        hi = t_to if t_to is not None else max(float(p.t.max()) for p in prepared)
+        for row_axes in axes:
+            for ax in row_axes:
+                ax.set_xlim(lo, hi)
     for c in range(n_cols):
         _label_markers(axes[0][c], top_labels[c])
     if overlay:
@@ -540,14 +561,11 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
         # The runs' legend, below the panels: a legend inside would hide the traces.
         handles = [ax_line for ax_line in axes[0][0].get_lines()
                    if ax_line.get_gid() and ax_line.get_gid().endswith(":angle")]
-        fig.legend(handles=handles, labels=[p.short for p in prepared], loc="outside lower center",
-                   fontsize=7, ncols=1)
-    if t_from is not None or t_to is not None:
-        lo = t_from if t_from is not None else min(float(p.t.min()) for p in prepared)
-        hi = t_to if t_to is not None else max(float(p.t.max()) for p in prepared)
-        for row_axes in axes:
-            for ax in row_axes:
-                ax.set_xlim(lo, hi)
+        labels = [p.short for p in prepared]
+        if titles is None and len(set(labels)) < len(labels):
+            labels = [f"{p.short} · {p.name}" for p in prepared]     # runs alike: by name
+        fig.legend(handles=handles, labels=labels, loc="outside lower center", fontsize=7,
+                   ncols=1)
     return fig, _panels(prepared, overlay)
 
 
