@@ -26,7 +26,7 @@ from labrig.errors import BadInput, ExitCode, clip
 # canopen), which would otherwise print through logging's bare last-resort handler.
 LOGGERS = ("labrig", "drivers", "calibration", "can", "canopen")
 # as the line of a missing command names them
-_NAMED = "design, slew, calibrate, view, runs, emulate, sweep"
+_NAMED = "design, slew, calibrate, view, runs, plot, reproduce, emulate, sweep"
 
 
 class _Parser(argparse.ArgumentParser):

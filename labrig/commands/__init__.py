@@ -11,8 +11,8 @@ application's modules). Importing a command is cheap: what it runs is imported w
 
 from __future__ import annotations
 
-from labrig.commands import calibrate, design, emulate, runs, slew, sweep, view
+from labrig.commands import calibrate, design, emulate, plot, reproduce, runs, slew, sweep, view
 
-COMMANDS = (design, slew, emulate, calibrate, view, runs, sweep)     # in the order of --help
+COMMANDS = (design, slew, emulate, calibrate, view, runs, plot, reproduce, sweep)     # in the order of --help
 
 __all__ = ["COMMANDS"]
