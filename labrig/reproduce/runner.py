@@ -69,14 +69,18 @@ def rig_data(rig: str) -> tuple[dict, str]:
     return safe_yaml.parse(safe_yaml.read_text(path, cfg.source), cfg.source), cfg.source
 
 
-def case_config(case: Case, overrides: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> Any:
+def case_config(case: Case, overrides: Mapping[str, Any] | Sequence[tuple[str, Any]],
+                seed: int | None = None) -> Any:
     """The case's rig: the rig file's data with the reading's overrides, then the case's, set
-    at their dotted keys (labrig.sweep.draw.drawn_data), validated, with the case's t_f."""
+    at their dotted keys (labrig.sweep.draw.drawn_data), validated, with the case's t_f. A seed
+    is set as the rig file's ``sim.seed`` (not build_rig's seed=), so the recording's meta.json
+    names the seed the simulated rig ran with."""
     from labrig import config
     from labrig.sweep.draw import drawn_data
 
     data, src = rig_data(case.rig)
-    data = drawn_data(data, {**dict(overrides), **dict(case.overrides)})
+    seeded = {} if seed is None else {"sim.seed": int(seed)}
+    data = drawn_data(data, {**dict(overrides), **dict(case.overrides), **seeded})
     cfg = config.from_data(data, src)
     return cfg.replace(controller={"slew_time": case.slew_time})
 
@@ -109,12 +113,12 @@ def _slew(job: Job) -> dict[str, Any]:
     from labrig.rig import build_rig
 
     case = job.case
-    cfg = case_config(case, job.reading_overrides)
+    cfg = case_config(case, job.reading_overrides, job.seed)
     # As labrig slew designs it: the torque-shaping design only for labrig's own gains.
     d = design(cfg, torque_shaping=case.torque_shaping and case.gains == "design")
     law = LawOptions(feedback=case.feedback, gains=case.gains, time_varying=case.time_varying,
                      torque_shaping=case.torque_shaping)
-    rig = build_rig(cfg, "sim", seed=job.seed, max_sample_age=None, realtime=False,
+    rig = build_rig(cfg, "sim", max_sample_age=None, realtime=False,
                     sample_rate=RATE_HZ)
     try:
         opts = SlewOptions(target=math.radians(case.target_deg), duration=case.duration,
@@ -201,15 +205,6 @@ class Pool:
             exc = f.exception()
             out.append((job, None, exc) if exc is not None else (job, f.result(), None))
         return out
-
-    def cancel_pending(self) -> int:
-        """Cancel the jobs not started; their number."""
-        n = 0
-        for f in list(self.pending):
-            if f.cancel():
-                self.pending.pop(f)
-                n += 1
-        return n
 
     def kill(self) -> None:
         """End the worker processes now (a second Ctrl-C): their runs are left as they stand."""

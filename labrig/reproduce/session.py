@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -112,21 +113,23 @@ def _draw_for(out: Path, reading: str, group: str, jobs: list[Job],
 def run(out: Path, cases: Sequence[Case], readings: Sequence[Any], shipped: str, *,
         jobs: int, seed: int | None, progress: Progress | None = None) -> Outcome:
     """Every job on a pool of ``jobs`` processes, each figure drawn when its runs are done.
-    KeyboardInterrupt: the pending jobs are cancelled, the running ones finish (a second one
-    ends them at once), and the outcome so far is returned with ``interrupted``."""
+
+    At most ``jobs`` jobs are handed to the pool at a time (a figure before the next slew), so a
+    job not yet handed over can always be cancelled. KeyboardInterrupt: the jobs not started are
+    dropped, the running ones finish (a second one ends them at once), and the outcome so far is
+    returned with ``interrupted``."""
     started = time.perf_counter()
     todo = plan(out, cases, readings, shipped, seed)
     outcome = Outcome(out=out, jobs=todo)
     total_draws = len({(j.reading, j.case.group) for j in todo})
+    queue: deque[tuple[Callable[[Any], dict], Any]] = deque((run_job, j) for j in todo)
     pool = Pool(jobs)
     try:
-        for j in todo:
-            pool.submit(run_job, j)
         try:
-            _drain(pool, outcome, total_draws, progress)
+            _drain(pool, queue, outcome, total_draws, progress)
         except KeyboardInterrupt:
             outcome.interrupted = True
-            pool.cancel_pending()
+            queue.clear()
             try:
                 while pool.pending:              # the running slews finish and are kept
                     for job, res, _exc in pool.wait_any():
@@ -141,9 +144,12 @@ def run(out: Path, cases: Sequence[Case], readings: Sequence[Any], shipped: str,
     return outcome
 
 
-def _drain(pool: Pool, outcome: Outcome, total_draws: int, progress: Progress | None) -> None:
+def _drain(pool: Pool, queue: deque, outcome: Outcome, total_draws: int,
+           progress: Progress | None) -> None:
     n_runs = len(outcome.jobs)
-    while pool.pending:
+    while queue or pool.pending:
+        while queue and len(pool.pending) < pool.jobs:
+            pool.submit(*queue.popleft())
         for job, res, exc in pool.wait_any():
             if isinstance(job, Job):
                 if res is None:            # its process died (killed, out of memory)
@@ -153,14 +159,14 @@ def _drain(pool: Pool, outcome: Outcome, total_draws: int, progress: Progress | 
                            "cpu_s": None,
                            "error": f"the worker process died ({exc.__class__.__name__})"}
                 outcome.results[(job.reading, job.case.name)] = res
+                d = _draw_for(outcome.out, job.reading, job.case.group, outcome.jobs,
+                              outcome.results)
+                if d is not None:
+                    queue.appendleft((draw_job, d))
                 if progress is not None:
                     status = "ok" if res["ok"] else "failed"
                     progress("run", len(outcome.results), n_runs,
                              f"{job.reading} {job.case.name}: {status}")
-                d = _draw_for(outcome.out, job.reading, job.case.group, outcome.jobs,
-                              outcome.results)
-                if d is not None:
-                    pool.submit(draw_job, d)
             else:
                 outcome.figures[(job.reading, job.group)] = res if res is not None else {
                     "path": None, "panels": [],
