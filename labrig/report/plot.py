@@ -181,6 +181,10 @@ def _n_gauges(run: Run) -> int:
     return n
 
 
+def _have(n: int) -> str:
+    return f"it has {n} gauges: 0..{n - 1}" if n else "it recorded no strain gauge"
+
+
 def _root_gauge(run: Run) -> int:
     positions = _section(run.meta, "rig", "beam", "gauges")
     if isinstance(positions, list) and len(positions) == _n_gauges(run) and positions:
@@ -226,12 +230,12 @@ def gauge_indices(spec: str, run: Run) -> list[int]:
                 raise BadInput(
                     f"labrig plot: --gauges: {show(item)} names no gauge of "
                     f"{shown_path(run.path)} (its gauges: {', '.join(names) or 'none'}; or a "
-                    f"position, a column number 0..{n - 1}, all)")
+                    f"position, a column number, all; {_have(n)})")
             found = match
         for k in found:
             if not 0 <= k < n:
                 raise BadInput(f"labrig plot: --gauges: {show(item)}: no column strain_{k} in "
-                               f"{shown_path(run.path)} (it has {n} gauges: 0..{n - 1})")
+                               f"{shown_path(run.path)} ({_have(n)})")
             if k not in out:
                 out.append(k)
     return out
@@ -410,13 +414,14 @@ def _prepare(runs: Sequence[str | os.PathLike[str] | Run], units: str,
     for i, path in enumerate(runs):
         run = load_run(path)
         n = _n_gauges(run)
-        chosen = [_root_gauge(run)] if gauges is None else list(gauges)
+        if gauges is None:
+            chosen = [_root_gauge(run)] if n else []     # a recording of the angle alone
+        else:
+            chosen = list(gauges)
         for k in chosen:
             if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < n:
-                raise BadInput(f"labrig plot: gauge {show(k)}: no column strain_{k} in "
-                               f"{shown_path(run.path)} (it has {n} gauges: 0..{n - 1})")
-        if n == 0 and gauges is None:
-            chosen = []
+                raise BadInput(f"labrig plot: gauge {show(k)}: no column strain_{show(k)} in "
+                               f"{shown_path(run.path)} ({_have(n)})")
         title, short = _titles(run)
         if titles is not None:
             title = short = titles[i]
@@ -517,6 +522,8 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
                         squeeze=False)
     colors = [f"C{i % 10}" for i in range(len(prepared))]
     top_labels: list[list[tuple[float, str, str]]] = [[] for _ in range(n_cols)]
+    # A row's label said once, at the left, when every column's is the same (the axes share y).
+    same_labels = [len({p.rows[r].label for p in prepared}) == 1 for r in range(n_rows)]
     for i, p in enumerate(prepared):
         c = 0 if overlay else i
         m = _mask(p.t, t_from, t_to)
@@ -537,7 +544,8 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
                                    t_to)
             if r == 0:
                 top_labels[c].extend(labels)
-            ax.set_ylabel(row.label, fontsize=9)
+            if c == 0 or not same_labels[r]:
+                ax.set_ylabel(row.label, fontsize=9)
             ax.tick_params(labelsize=8)
             ax.grid(True, linewidth=0.4, alpha=0.5)
             if r == n_rows - 1:
