@@ -205,7 +205,8 @@ def test_interrupt_keeps_the_finished_runs(tmp_path: Path) -> None:
     out = session.check_out(tmp_path / "out")
 
     def interrupt(kind: str, done: int, total: int, text: str) -> None:
-        raise KeyboardInterrupt
+        if done:                                 # the first run or figure finished
+            raise KeyboardInterrupt
 
     outcome = session.run(out, cases, readings, SHIPPED, jobs=1, seed=SEED, progress=interrupt)
     assert outcome.interrupted

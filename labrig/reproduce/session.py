@@ -123,7 +123,11 @@ def run(out: Path, cases: Sequence[Case], readings: Sequence[Any], shipped: str,
     outcome = Outcome(out=out, jobs=todo)
     total_draws = len({(j.reading, j.case.group) for j in todo})
     queue: deque[tuple[Callable[[Any], dict], Any]] = deque((run_job, j) for j in todo)
+    if progress is not None:                     # both counts on screen from the start
+        progress("run", 0, len(todo), "")
+        progress("figure", 0, total_draws, "")
     pool = Pool(jobs)
+    killed = False
     try:
         try:
             _drain(pool, queue, outcome, total_draws, progress)
@@ -136,9 +140,10 @@ def run(out: Path, cases: Sequence[Case], readings: Sequence[Any], shipped: str,
                         if isinstance(job, Job) and res is not None:
                             outcome.results[(job.reading, job.case.name)] = res
             except KeyboardInterrupt:
+                killed = True
                 pool.kill()
     finally:
-        if not outcome.interrupted:
+        if not killed:
             pool.close()
     outcome.wall_s = time.perf_counter() - started
     return outcome

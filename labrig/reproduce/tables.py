@@ -88,9 +88,10 @@ def _identified_on(pred_rows: list[dict | None], entry: dict | None,
                     if p is not None and pf is not None
                     and abs(p["frequency_hz"] - pf) <= 1e-9 * max(1.0, pf)), None)
         if row is None or out[row] is not None:
+            where = ("not matched to a predicted mode" if pf is None else
+                     f"matched to the predicted {pf:.3f} Hz, not on the paper's rows")
             notes.append(f"{label} ({entry['case']}): ERA also identified "
-                         f"{m['frequency_hz']:.3f} Hz at {m['damping_percent']:.2f} % "
-                         f"(not matched to a predicted mode)")
+                         f"{m['frequency_hz']:.3f} Hz at {m['damping_percent']:.2f} % ({where})")
         else:
             out[row] = m
     return out
@@ -108,7 +109,13 @@ def mode_table(name: str, entries: list[dict]) -> dict[str, Any]:
         paper_case, design_case = (by.get(c) for c in cases[fb])
         cols = []
         for label, entry in (("paper gains", paper_case), ("default law", design_case)):
-            pred = _on_rows(ref, entry.get("predicted") or []) if entry else [None] * len(ref)
+            modes = (entry or {}).get("predicted") or []
+            pred = _on_rows(ref, modes) if entry else [None] * len(ref)
+            for m in modes:
+                if not any(p is m for p in pred):
+                    notes.append(f"{label} ({entry['case']}): the model also predicts "
+                                 f"{m['frequency_hz']:.3f} Hz at {m['damping_percent']:.2f} % "
+                                 "(not on the paper's rows)")
             cols.append((pred, _identified_on(pred, entry, notes, label)))
         for i, (fa, za) in enumerate(analysis):
             fe, ze = experiment[i] if i < len(experiment) else (None, None)
@@ -120,7 +127,7 @@ def mode_table(name: str, entries: list[dict]) -> dict[str, Any]:
         for c in cases[fb]:
             if c not in by:
                 notes.append(f"{c} did not run (or failed): its columns are empty")
-    num = [".3g", ".2f"]
+    paper_num, num = [".2f", ".2f"], [".3f", ".2f"]
     return {"title": title,
             "source": (f"paper: {title.split(':')[0]}; labrig: the runs "
                        f"{', '.join(c for v in cases.values() for c in v)} (predicted: the design "
@@ -128,7 +135,7 @@ def mode_table(name: str, entries: list[dict]) -> dict[str, Any]:
             "columns": ["feedback", "mode", "paper analysis Hz", "%", "paper experiment Hz", "%",
                         "labrig model, paper gains Hz", "%", "ERA on sim, paper gains Hz", "%",
                         "labrig model, default law Hz", "%", "ERA on sim, default law Hz", "%"],
-            "formats": [None, "d", *num * 6], "rows": rows, "notes": notes}
+            "formats": [None, "d", *paper_num * 2, *num * 4], "rows": rows, "notes": notes}
 
 
 def tables(entries: list[dict]) -> dict[str, dict]:
