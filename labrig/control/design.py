@@ -50,19 +50,34 @@ def output_mask(feedback: str, n_gauges: int, velocity_gains: bool) -> np.ndarra
 
 @dataclass(frozen=True)
 class TorqueShapingDesign:
-    """Augmented design z = (x, u), input v = u̇ penalised by r_v (chosen to place the torque pole).
+    """Torque shaping (Fig. 7): the augmented design z = (x, u) with input v = u̇ (Eqs. 27–28
+    augmented), cost ∫ yᵀQy + q_u·u² + r_v·u̇² dt.
 
-    Closed loop of the command: u̇ = a·u + g_y·(e, ė) with a the torque-shaping constant (Table 3:
-    −6.5 1/s) and g_y = −K_x C⁻¹.
+    r_v is Table 2's R: the paper penalises "the derivative of the torque", so R moves to u̇, and the
+    command itself gets the one free weight q_u, the one that places the torque pole: the closed
+    loop of the command is u̇ = a·u + g_y·(e, ė) with a = −K_u the torque-shaping constant (Table 3:
+    −6.5 1/s) and g_y = −K_x C⁻¹. The rigid angle enters no equation of the plant (A's θ column is
+    zero), so the (θ, θ) entry of the CARE gives K_θ = √(Q_θθ/r_v) whatever q_u is: the angle gain
+    of g_y is the unshaped design's, −s√(Q₁₁/R) — Fig. 7's "the control gains are the same as those
+    used in case 2" — and the DC stiffness is g_y/|a|. (With R on u and the u̇ weight placing the
+    pole instead, the angle gain came out √(R/r_v) = 3.3 times case 2's on the panel: the DC
+    stiffness halved where the paper's falls 6.5-fold, and the residual vibration did not fall;
+    docs/slew.md.)
     """
 
-    r_v: float
+    r_v: float               # weight on v = u̇ (Table 2's R)
+    q_u: float               # weight on u, chosen to place the torque pole
     constant: float          # a = −K_u
     K: np.ndarray            # (1, nx + 1) state gain of the augmented problem
     g_y: np.ndarray          # (ny,) output gains driving u̇
     A: np.ndarray
     B: np.ndarray
     P: np.ndarray
+
+    @property
+    def dc_gain(self) -> np.ndarray:
+        """The command's static gain on y, g_y/|a| (u = −g_y·y/a at rest): the loop's stiffness."""
+        return self.g_y / -self.constant
 
 
 @dataclass(frozen=True)
@@ -172,38 +187,38 @@ def _torque_shaping(A, B, Qx, R, C, constant: float,
     Az[:nx, nx:] = B
     Bz = np.zeros((nx + 1, 1))
     Bz[nx, 0] = 1.0
-    Qz = np.zeros((nx + 1, nx + 1))
-    Qz[:nx, :nx] = Qx
-    Qz[nx, nx] = R[0, 0]
+    rv = np.asarray(R, dtype=float).reshape(1, 1)
 
-    def solve(log_rv: float):
-        rv = np.array([[np.exp(log_rv)]])
+    def solve(log_qu: float):
+        Qz = np.zeros((nx + 1, nx + 1))
+        Qz[:nx, :nx] = Qx
+        Qz[nx, nx] = np.exp(log_qu)
         P = care(Az, Bz, Qz, rv)
         return P, state_gain(Bz, rv, P)
 
-    # −K_u falls monotonically toward 0 as the rate weight grows: solve −K_u(r_v) = constant.
-    # Very large or small weights leave the Hamiltonian ill-posed (undamped modes, tiny weights),
-    # so bracket on a grid of usable weights first.
-    def f(lr: float) -> float:
-        return -solve(lr)[1][0, nx] - constant
+    # −K_u falls monotonically as the weight on the command grows (a stiffer command state): solve
+    # −K_u(q_u) = constant. Very large or small weights leave the Hamiltonian ill-posed, so bracket
+    # on a grid of usable weights first.
+    def f(lq: float) -> float:
+        return -solve(lq)[1][0, nx] - constant
 
     grid = []
-    for lr in np.arange(-24.0, 24.01, 4.0):
+    for lq in np.arange(-24.0, 24.01, 2.0):
         try:
-            grid.append((lr, f(lr)))
+            grid.append((lq, f(lq)))
         except np.linalg.LinAlgError:
             continue
     pairs = [(a, b) for (a, fa), (b, fb) in zip(grid, grid[1:]) if fa * fb <= 0]
     if not pairs:
         raise DegenerateDesign(source, "controller.torque_shaping.constant",
-                               "cannot be placed by a rate weight on this plant "
+                               "cannot be placed by a weight on the command on this plant "
                                "(no weight in e^±24 gives that pole)", constant)
     lo, hi = pairs[0]
-    log_rv = bisect(f, lo, hi, xtol=1e-10)
-    P, K = solve(log_rv)
+    log_qu = bisect(f, lo, hi, xtol=1e-10)
+    P, K = solve(log_qu)
     g_y = output_gain(K[:, :nx], C)[0]
-    return TorqueShapingDesign(r_v=float(np.exp(log_rv)), constant=float(-K[0, nx]), K=K, g_y=g_y,
-                               A=Az, B=Bz, P=P)
+    return TorqueShapingDesign(r_v=float(rv[0, 0]), q_u=float(np.exp(log_qu)),
+                               constant=float(-K[0, nx]), K=K, g_y=g_y, A=Az, B=Bz, P=P)
 
 
 def design(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool = False,
