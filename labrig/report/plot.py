@@ -51,10 +51,12 @@ DPI = 110
 # The feedback as the paper's figures head their columns.
 _FEEDBACK_WORDS = {"angle": "angle feedback", "angle+root": "angle + root strain feedback",
                    "all": "angle + all strains feedback"}
-_MARKER_STYLE = {"t_f": dict(color="0.45", linestyle="--", linewidth=0.9),
-                 "interlock": dict(color="tab:red", linestyle="-", linewidth=1.1),
-                 "stop": dict(color="tab:orange", linestyle="-.", linewidth=1.1),
-                 "safe": dict(color="black", linestyle=":", linewidth=1.1)}
+_MARKER_STYLE: dict[str, dict[str, Any]] = {
+    "t_f": dict(color="0.45", linestyle="--", linewidth=0.9),
+    "interlock": dict(color="tab:red", linestyle="-", linewidth=1.1),
+    "stop": dict(color="tab:orange", linestyle="-.", linewidth=1.1),
+    "safe": dict(color="black", linestyle=":", linewidth=1.1),
+}
 
 
 @dataclass(frozen=True)
@@ -244,8 +246,8 @@ def gauge_indices(spec: str, run: Run) -> list[int]:
 # --- what each run draws -------------------------------------------------------------------
 
 def _law(meta: dict[str, Any]) -> str:
-    gains = meta.get("gains") if isinstance(meta.get("gains"), dict) else {}
-    source = gains.get("source") if isinstance(gains.get("source"), str) else "unknown law"
+    gains: dict[str, Any] = meta["gains"] if isinstance(meta.get("gains"), dict) else {}
+    source = gains["source"] if isinstance(gains.get("source"), str) else "unknown law"
     words = [source + (" gains" if source in ("paper", "design") else "")]
     if gains.get("time_varying") is True:
         words.append("time-varying")
@@ -360,7 +362,7 @@ def _markers(run: Run) -> list[_Marker]:
         if t is None:
             continue
         if ev.get("name") == "interlock":
-            name = ev.get("interlock") if isinstance(ev.get("interlock"), str) else "interlock"
+            name = ev["interlock"] if isinstance(ev.get("interlock"), str) else "interlock"
             out.append(_Marker("interlock", t, clip(name, 32)))
         elif ev.get("name") == "stop":
             req = ev.get("request")
@@ -373,7 +375,7 @@ def _markers(run: Run) -> list[_Marker]:
 
 
 def _time(run: Run) -> np.ndarray:
-    name = run.meta.get("time_column") if isinstance(run.meta.get("time_column"), str) else "t_s"
+    name = run.meta["time_column"] if isinstance(run.meta.get("time_column"), str) else "t_s"
     return _column(run, name, "the run's time")
 
 
@@ -569,10 +571,10 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
         # The runs' legend, below the panels: a legend inside would hide the traces.
         handles = [ax_line for ax_line in axes[0][0].get_lines()
                    if ax_line.get_gid() and ax_line.get_gid().endswith(":angle")]
-        labels = [p.short for p in prepared]
-        if titles is None and len(set(labels)) < len(labels):
-            labels = [f"{p.short} · {p.name}" for p in prepared]     # runs alike: by name
-        fig.legend(handles=handles, labels=labels, loc="outside lower center", fontsize=7,
+        names = [p.short for p in prepared]
+        if titles is None and len(set(names)) < len(names):
+            names = [f"{p.short} · {p.name}" for p in prepared]      # runs alike: by name
+        fig.legend(handles=handles, labels=names, loc="outside lower center", fontsize=7,
                    ncols=1)
     return fig, _panels(prepared, overlay)
 
