@@ -19,6 +19,9 @@ from labrig.control.law import LawOptions
 from labrig.loop import SlewLoop, SlewOptions
 from labrig.rig import build_rig
 
+# Table 2's panel weights (the paper's; the rig file's default law may weight otherwise).
+TABLE2_PANEL = {"Q": [10.0, 1.0, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6], "R": 34.7}
+
 CASES = [
     ("Fig. 4 steel 45° in 1.5 s", "steel-beam", 10.0, {}, dict(feedback="angle", gains="paper")),
     ("Fig. 4 steel 45° in 1.5 s", "steel-beam", 10.0, {}, dict(feedback="all", gains="paper")),
@@ -37,6 +40,10 @@ CASES = [
      dict(feedback="all", gains="paper", torque_shaping=True)),
     ("torque shaping, labrig design", "solar-panel", 10.0, {},
      dict(feedback="all", torque_shaping=True)),
+    ("panel, labrig Table 2 weights", "solar-panel", 10.0, {"controller": TABLE2_PANEL},
+     dict(feedback="all")),
+    ("torque shaping, Table 2 wts", "solar-panel", 10.0, {"controller": TABLE2_PANEL},
+     dict(feedback="all", torque_shaping=True)),
     ("fast: steel 20° in 1.0 s", "steel-beam", 2.0, {"slew_time": 1.0, "target_deg": 20.0},
      dict(feedback="all")),
     ("fast: steel 20° in 1.0 s", "steel-beam", 2.0, {"slew_time": 1.0, "target_deg": 20.0},
@@ -46,6 +53,8 @@ CASES = [
 
 def run_case(rig_name: str, duration: float, extra: dict, law: dict) -> dict:
     cfg = config.load(rig_name)
+    if "controller" in extra:
+        cfg = cfg.replace(controller=extra["controller"])
     if "slew_time" in extra:
         cfg = cfg.replace(controller={"slew_time": extra["slew_time"]})
     target = (math.radians(extra["target_deg"]) if "target_deg" in extra
@@ -72,9 +81,13 @@ def run_case(rig_name: str, duration: float, extra: dict, law: dict) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--match", metavar="TEXT", default="",
+                    help="run only the cases whose title contains TEXT")
     args = ap.parse_args()
     rows = []
     for title, rig_name, duration, extra, law in CASES:
+        if args.match not in title:
+            continue
         rows.append({"case": title, "rig": rig_name, "law": law,
                      **run_case(rig_name, duration, extra, law)})
     if args.json:
