@@ -19,14 +19,19 @@ import pytest
 
 from labrig import cli, config
 from labrig.commands import plot as plot_command
+from labrig.config.sim import nominal_sensors
+from labrig.control import design
 from labrig.errors import BadInput
+from labrig.loop import SlewLoop, SlewOptions
 from labrig.record import Recorder, load
 from labrig.report import plot
+from labrig.rig import build_rig
 
 REPO = Path(__file__).resolve().parents[1]
 T_F = 0.5                   # the slews' --time: t_f of the recordings, s
 DURATION = 1.5              # their --duration, s
 RATE_HZ = 1000.0            # the shipped rigs' loop rate
+CTRL_C_TICK, RAMP_S = 300, 0.2   # the soft stop's tick and its ramp to 0 V
 
 
 @pytest.fixture(autouse=True)
@@ -69,7 +74,24 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "angle": slew_into(base / "angle", 0, *short, "--feedback", "angle"),
         "tripped": slew_into(base / "trip", 3, "--rig", str(tripping_rig(base)),
                              "--duration", "1"),
+        "ctrl_c": soft_stopped(base / "ctrl-c"),
     }
+
+
+def soft_stopped(run_dir: Path) -> Path:
+    """The steel beam's slew recorded with a Ctrl-C at tick 300 (as tests/test_loop_states.py
+    sends one): the interrupted interlock, then the command's ramp to 0 V, then the safe stop."""
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, sim_options=nominal_sensors(cfg.sim))
+
+    def ctrl_c(loop, tick):
+        if tick == CTRL_C_TICK:
+            loop._on_sigint(2, None)
+
+    opts = SlewOptions(realtime=False, record_dir=run_dir, install_signals=False, duration=1.0,
+                       target=cfg.controller.slew_angle, on_tick=ctrl_c, stop_ramp_s=RAMP_S)
+    assert SlewLoop(rig, design(cfg), opts).run().exit_status == "interrupted"
+    return run_dir
 
 
 def axes_by_gid(fig) -> dict[str, object]:
@@ -234,6 +256,7 @@ def test_interlock_and_stop_marked_at_the_events_time(runs):
     assert run.meta["slew"]["slew_time_s"] > run["t_s"][-1]
     assert lines_with(fig, "run0:t_f") == []
     assert "stopped: limit_switch" in axes_by_gid(fig)["col0:angle"].get_title()
+    assert top_labels(fig) == ["limit_switch · safe (0 V)"]     # one instant, one label
     # A finished run marks no stop.
     ok = plot.figure([runs["all"]])
     assert not [ln for ax in ok.axes for ln in ax.get_lines()
@@ -262,6 +285,30 @@ def test_columns_per_run_and_overlay_on_shared_axes(runs):
     assert len(texts) == 2 and "angle feedback" in texts[1] and "all strains" in texts[0]
     titled = plot.figure([runs["all"], runs["angle"]], overlay=True, titles=["A", "B"])
     assert [t.get_text() for t in titled.legends[0].get_texts()] == ["A", "B"]
+
+
+def top_labels(fig) -> list[str]:
+    """The markers' names on the top panel's upper axis."""
+    (top,) = axes_by_gid(fig)["col0:angle"].child_axes
+    return [t.get_text() for t in top.get_xticklabels()]
+
+
+def test_a_controlled_stop_marks_the_interlock_and_the_safe_stop_after_its_ramp(runs):
+    run = load(runs["ctrl_c"])
+    dt = 1.0 / RATE_HZ
+    fig = plot.figure([runs["ctrl_c"]])
+    (stop,) = {ln.get_xdata()[0] for ln in lines_with(fig, "run0:interlock:interrupted")}
+    (safe,) = {ln.get_xdata()[0] for ln in lines_with(fig, "run0:safe")}
+    # The stop is seen in the tick after the one it was asked in; the safe stop a ramp later.
+    assert stop == pytest.approx((CTRL_C_TICK + 1) * dt, abs=1e-9)
+    assert safe == pytest.approx(stop + RAMP_S, abs=2 * dt)
+    assert top_labels(fig) == ["interrupted", "safe (0 V)"]
+    cmd = one_line(fig, "run0:command")
+    ramp = (cmd.get_xdata() > stop) & (cmd.get_xdata() < safe)
+    assert np.all(np.diff(np.abs(cmd.get_ydata()[ramp])) <= 1e-9)     # down to 0 V
+    assert cmd.get_ydata()[-1] == 0.0 and run["amp_enabled"][-1] == False  # noqa: E712
+    assert "stopped: interrupted" in axes_by_gid(fig)["col0:angle"].get_title()
+    assert "t_f" not in " ".join(top_labels(fig))    # t_f (1.5 s) is past the stop
 
 
 # --- the command and the files ----------------------------------------------------------------
