@@ -120,11 +120,7 @@ def reproduce(out: Path, cases: Any, readings: list[Any], shipped: str, *, jobs:
                              "interrupted": outcome.interrupted, "claims": verdicts,
                              "wall_s": outcome.wall_s}))
     else:
-        names = list(verdicts)
-        width = max(len(c) for v in verdicts.values() for c in v) if verdicts else 10
-        print(f"{'claim':<{width}}  " + "  ".join(f"{n:<14}" for n in names))
-        for cid in (verdicts[names[0]] if names else {}):
-            print(f"{cid:<{width}}  " + "  ".join(f"{verdicts[n][cid]:<14}" for n in names))
+        _scoreboard(res, verdicts)
         for e in failed:
             print(f"failed: {e['reading']} {e['case']}: {e['error']}", file=sys.stderr)
         print(f"{len(res['runs'])} runs in {outcome.wall_s:.1f} s; report: "
@@ -135,6 +131,33 @@ def reproduce(out: Path, cases: Any, readings: list[Any], shipped: str, *, jobs:
                   f"(kept under {shown_path(out / 'runs')})", file=sys.stderr)
         return ExitCode.INTERRUPTED
     return ExitCode.INTERNAL if failed else ExitCode.OK
+
+
+def _scoreboard(res: dict, verdicts: dict[str, dict[str, str]]) -> None:
+    """The verdicts on screen: a rich table on a terminal, aligned plain text otherwise."""
+    names = list(verdicts)
+    if not names:
+        return
+    first = res["by_reading"][names[0]]["claims"]
+    if _isatty(sys.stdout):
+        from rich.console import Console
+        from rich.table import Table
+
+        style = {"holds": "green", "does not hold": "bold red", "not run": "dim"}
+        t = Table(title="the paper's claims on the simulated rig")
+        t.add_column("claim")
+        t.add_column("source")
+        for n in names:
+            t.add_column(n + (" (rig files)" if n == res["shipped_reading"] else ""))
+        for c in first:
+            t.add_row(c["id"], c["source"],
+                      *(f"[{style[v]}]{v}[/]" for v in (verdicts[n][c["id"]] for n in names)))
+        Console().print(t)
+        return
+    width = max(len(c["id"]) for c in first)
+    print(f"{'claim':<{width}}  " + "  ".join(f"{n:<14}" for n in names))
+    for c in first:
+        print(f"{c['id']:<{width}}  " + "  ".join(f"{verdicts[n][c['id']]:<14}" for n in names))
 
 
 class _Progress:
