@@ -341,6 +341,10 @@ def test_svg_and_pdf_by_extension_anything_else_refused(runs, capsys, tmp_path):
     assert (tmp_path / "b.pdf").read_bytes()[:5] == b"%PDF-"
     assert result.panels == ["overlay: hub angle (deg)", "overlay: root strain (µε)",
                              "overlay: motor command e_a (V)"]
+    # The same run, the same bytes (no dates, SVG's ids from a fixed salt).
+    again = plot.draw([runs["angle"]], tmp_path / "again.svg")
+    assert again.path.read_bytes() == (tmp_path / "a.svg").read_bytes()
+    again.path.unlink()
     for name in ("a.jpg", "a", "a.png.txt"):
         assert "extension" in bad(capsys, str(runs["angle"]), "--out", str(tmp_path / name))
         assert not (tmp_path / name).exists()

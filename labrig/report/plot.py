@@ -598,6 +598,8 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
          overlay: bool = False, titles: Sequence[str] | None = None) -> PlotResult:
     """:func:`figure` written to ``out`` (PNG, SVG or PDF by its extension), atomically: a file
     that exists is a whole picture."""
+    import matplotlib
+
     out = Path(out)
     fmt = out_format(out)
     if not out.parent.is_dir():
@@ -605,11 +607,13 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
                        f"{shown_path(out.parent)}")
     fig, panels = _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges,
                          overlay=overlay, titles=titles)
-    # No creation date in the file: the same runs give the same bytes (SVG and PDF).
+    # No creation date in the file, and SVG's element ids from a fixed salt (a fresh uuid each
+    # save otherwise): the same runs give the same bytes in every format.
     metadata: dict[str, Any] = {"png": {}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
-        fig.savefig(tmp, format=fmt, metadata=metadata[fmt])
+        with matplotlib.rc_context({"svg.hashsalt": "labrig"}):
+            fig.savefig(tmp, format=fmt, metadata=metadata[fmt])
         os.replace(tmp, out)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
