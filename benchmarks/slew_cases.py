@@ -51,7 +51,23 @@ CASES = [
 ]
 
 
-def run_case(rig_name: str, duration: float, extra: dict, law: dict) -> dict:
+# --sim-off EFFECT: the sim: keys that switch one of the rig's unmodelled effects off.
+SIM_OFF = {"backlash": {"backlash": {"enabled": False}},
+           "friction": {"friction": {"enabled": False}},
+           "drag": {"drag": {"enabled": False}}, "noise": {"noise": [0.0]},
+           "armature_current": {"motor": {"armature_current": False}}}
+
+
+def _sim_options(cfg, off: list[str]) -> dict:
+    sim = nominal_sensors(cfg.sim)
+    for effect in off:
+        for key, value in SIM_OFF[effect].items():
+            sim[key] = {**sim.get(key, {}), **value} if isinstance(value, dict) else value
+    return sim
+
+
+def run_case(rig_name: str, duration: float, extra: dict, law: dict,
+             sim_off: list[str] | None = None) -> dict:
     cfg = config.load(rig_name)
     if "controller" in extra:
         cfg = cfg.replace(controller=extra["controller"])
@@ -59,7 +75,7 @@ def run_case(rig_name: str, duration: float, extra: dict, law: dict) -> dict:
         cfg = cfg.replace(controller={"slew_time": extra["slew_time"]})
     target = (math.radians(extra["target_deg"]) if "target_deg" in extra
               else cfg.controller.slew_angle)
-    loop = SlewLoop(build_rig(cfg, sim_options=nominal_sensors(cfg.sim)),
+    loop = SlewLoop(build_rig(cfg, sim_options=_sim_options(cfg, sim_off or [])),
                     design(cfg, torque_shaping=law.get("torque_shaping", False),
                            velocity_gains=law.get("velocity_gains")),
                     SlewOptions(target=target, realtime=False, record_root=None, duration=duration,
@@ -83,13 +99,15 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--match", metavar="TEXT", default="",
                     help="run only the cases whose title contains TEXT")
+    ap.add_argument("--sim-off", metavar="EFFECT", action="append", default=[],
+                    choices=sorted(SIM_OFF), help="switch one simulated effect off (repeatable)")
     args = ap.parse_args()
     rows = []
     for title, rig_name, duration, extra, law in CASES:
         if args.match not in title:
             continue
         rows.append({"case": title, "rig": rig_name, "law": law,
-                     **run_case(rig_name, duration, extra, law)})
+                     **run_case(rig_name, duration, extra, law, args.sim_off)})
     if args.json:
         print(json.dumps(rows))
         return
