@@ -461,7 +461,8 @@ def _draw_markers(ax: Axes, p: _Prepared, run_index: int, color: str | None, top
         if not lo <= mk.t <= hi:
             continue
         style = dict(_MARKER_STYLE[mk.kind])
-        if color is not None and mk.kind == "t_f":
+        if color is not None:
+            # On an overlay a marker is in its run's colour; its kind is the line's style.
             style["color"] = color
         line = ax.axvline(mk.t, **style)
         line.set_gid(f"run{run_index}:{mk.kind}" + (f":{mk.text}" if mk.kind == "interlock"
@@ -473,19 +474,33 @@ def _draw_markers(ax: Axes, p: _Prepared, run_index: int, color: str | None, top
 
 def _label_markers(ax: Axes, labels: list[tuple[float, str, str]]) -> None:
     """The markers' names as ticks of an axis on top of the panel: the layout makes room for
-    them, and they hide no trace."""
+    them, and they hide no trace. Names that would overlap are set a line higher."""
     if not labels:
         return
     lo, hi = ax.get_xlim()
+    span = hi - lo
     merged: list[tuple[float, str, str]] = []
     for t, text, color in sorted(labels, key=lambda x: x[0]):
-        # Markers at one instant (an interlock and its safe stop) share one label.
-        if merged and abs(t - merged[-1][0]) <= 0.02 * (hi - lo) and text not in merged[-1][1]:
-            merged[-1] = (merged[-1][0], f"{merged[-1][1]} · {text}", merged[-1][2])
-        elif not merged or abs(t - merged[-1][0]) > 0.02 * (hi - lo):
+        if merged and abs(t - merged[-1][0]) <= 0.02 * span:
+            # Markers at one instant (an interlock and its safe stop) share one label.
+            if text not in merged[-1][1]:
+                merged[-1] = (merged[-1][0], f"{merged[-1][1]} · {text}", merged[-1][2])
+        else:
             merged.append((t, text, color))
+    # A label's half width in data units, from its characters at 7 pt (about 0.6 em each).
+    width_pt = ax.figure.get_figwidth() * 72.0 * ax.get_position().width
+    half = [len(text.replace("$", "")) * 0.6 * 7.0 / 2.0 / width_pt * span for _, text, _ in merged]
+    level_end: list[float] = []          # the right edge of the last label on each line
+    shown = []
+    for (t, text, _), h in zip(merged, half):
+        level = next((k for k, end in enumerate(level_end) if end < t - h), len(level_end))
+        if level == len(level_end):
+            level_end.append(t + h)
+        else:
+            level_end[level] = t + h
+        shown.append(text + "\n" * level)
     top = ax.secondary_xaxis("top")
-    top.set_xticks([t for t, _, _ in merged], [text for _, text, _ in merged], fontsize=7)
+    top.set_xticks([t for t, _, _ in merged], shown, fontsize=7)
     for tick, (_, _, color) in zip(top.get_xticklabels(), merged):
         tick.set_color(color)
     top.tick_params(length=2, pad=1)
