@@ -78,7 +78,7 @@ def test_torque_shaping_places_the_torque_pole_at_the_table_3_constant():
     assert d.torque.constant == pytest.approx(-6.5, abs=1e-6)
     # The augmented Riccati solution is a real solution of its own CARE.
     ts = d.torque
-    Qz = sla.block_diag(d.C.T @ d.Q @ d.C, d.R)
+    Qz = sla.block_diag(d.C.T @ d.Q @ d.C, ts.q_u)
     Qz = 0.5 * (Qz + Qz.T)
     K, _, _ = control.lqr(ts.A, ts.B, Qz, np.array([[ts.r_v]]))
     np.testing.assert_allclose(ts.K, K, rtol=1e-7, atol=1e-10 * np.abs(K).max())
@@ -162,7 +162,9 @@ def test_at_the_paper_slew_times_the_time_varying_part_changes_little():
 
 
 def test_schedule_gains_are_finite_and_grow_toward_tf():
-    d = design(config.load("steel-beam"))
+    # Table 2's design (--gains table2): its strains weigh 1e-6 of the angle, so the constant loop
+    # leaves the beam undamped and the terminal gains must do the work near t_f.
+    d = design(config.with_gains(config.load("steel-beam"), "table2"))
     s = d.gain_schedule(dt=1e-3)
     assert np.all(np.isfinite(s.g)) and np.all(np.isfinite(s.Lff))
     norms = np.abs(s.Kx[:, 0, :]).max(axis=1)
