@@ -390,6 +390,8 @@ def torn_copy(src: Path, dst: Path) -> Path:
 def test_missing_torn_and_unreadable_recordings_are_one_line(runs, capsys, tmp_path):
     missing = tmp_path / "gone"
     assert f"{missing}: no such run directory" in bad(capsys, str(missing))
+    # A name with a line break in it is named escaped: the error stays one line.
+    assert "gone\\nerror: no such run directory" in bad(capsys, str(missing) + "\nerror")
     (tmp_path / "file").write_text("x")
     assert "not a run directory" in bad(capsys, str(tmp_path / "file"))
     assert "meta.json" in bad(capsys, str(tmp_path))                 # a directory, not a run

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +62,6 @@ def add_parser(subparsers: Any, parents: dict[str, argparse.ArgumentParser]) -> 
 
 def run(args: argparse.Namespace) -> int:
     from labrig.formats import jsonout
-    from labrig.record import shown_path
     from labrig.report import plot
 
     dirs = [Path(d) for d in args.runs]
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         per_run = [plot.gauge_indices(args.gauges, r) for r in runs]
         if any(g != per_run[0] for g in per_run):
             raise BadInput(f"labrig plot: --gauges {show(args.gauges)} names different gauges "
-                           "in the runs: " + "; ".join(f"{shown_path(r.path)}: {g}"
+                           "in the runs: " + "; ".join(f"{plot.where(r.path)}: {g}"
                                                        for r, g in zip(runs, per_run)))
         gauges = per_run[0]
     if args.out is None:
@@ -88,5 +88,5 @@ def run(args: argparse.Namespace) -> int:
         obj["note"] = note
         print(jsonout.dumps(obj))
     else:
-        print(f"wrote {shown_path(result.path)}" + (f" {note}" if note else ""))
+        print(f"wrote {os.fspath(result.path)}" + (f" {note}" if note else ""))
     return ExitCode.OK

@@ -33,14 +33,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labrig.errors import BadInput, RecordingError, clip, show
+from labrig.errors import SOURCE_CHARS, BadInput, RecordingError, clip, show
 from labrig.record import Run, load, shown_path
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["FORMATS", "UNITS", "PlotResult", "draw", "figure", "gauge_indices", "load_run"]
+__all__ = ["FORMATS", "UNITS", "PlotResult", "draw", "figure", "gauge_indices", "load_run",
+           "where"]
 
 UNITS = ("si", "volts")
 FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
@@ -106,6 +107,11 @@ class _Prepared:
 
 # --- reading --------------------------------------------------------------------------------
 
+def where(path: str | os.PathLike[str]) -> str:
+    """A path as an error line names it: bounded, and on one line whatever its characters."""
+    return clip(shown_path(path), SOURCE_CHARS)
+
+
 def _name(run: Run) -> str:
     return clip(run.path.name or os.fspath(run.path), TITLE_CHARS)
 
@@ -117,7 +123,7 @@ def load_run(path: str | os.PathLike[str] | Run) -> Run:
         run = path
     else:
         d = Path(path)
-        shown = shown_path(d)
+        shown = where(d)
         if not d.exists():
             raise BadInput(f"labrig plot: {shown}: no such run directory")
         if not d.is_dir():
@@ -125,8 +131,9 @@ def load_run(path: str | os.PathLike[str] | Run) -> Run:
         try:
             run = load(d)
         except RecordingError as exc:
-            raise BadInput(f"labrig plot: {shown}: not a readable recording: {exc}") from None
-    shown = shown_path(run.path)
+            raise BadInput(f"labrig plot: {shown}: not a readable recording: "
+                           f"{clip(str(exc), 2 * SOURCE_CHARS)}") from None
+    shown = where(run.path)
     if run.meta.get("exit_status") == "incomplete":
         raise BadInput(f"labrig plot: {shown}: a torn recording (meta.json never finalised: the "
                        "run did not close)")
@@ -231,13 +238,13 @@ def gauge_indices(spec: str, run: Run) -> list[int]:
             if not match:
                 raise BadInput(
                     f"labrig plot: --gauges: {show(item)} names no gauge of "
-                    f"{shown_path(run.path)} (its gauges: {', '.join(names) or 'none'}; or a "
+                    f"{where(run.path)} (its gauges: {', '.join(names) or 'none'}; or a "
                     f"position, a column number, all; {_have(n)})")
             found = match
         for k in found:
             if not 0 <= k < n:
                 raise BadInput(f"labrig plot: --gauges: {show(item)}: no column strain_{k} in "
-                               f"{shown_path(run.path)} ({_have(n)})")
+                               f"{where(run.path)} ({_have(n)})")
             if k not in out:
                 out.append(k)
     return out
@@ -290,7 +297,7 @@ def _titles(run: Run) -> tuple[str, str]:
 
 def _column(run: Run, name: str, why: str) -> np.ndarray:
     if name not in run.columns:
-        raise BadInput(f"labrig plot: {shown_path(run.path)}: the recording has no column "
+        raise BadInput(f"labrig plot: {where(run.path)}: the recording has no column "
                        f"{name!r} ({why})")
     return np.asarray(run.columns[name], dtype=float)
 
@@ -302,11 +309,11 @@ def _channel(run: Run, key: str) -> Any:
 def _volts_column(run: Run, channel: Any, what: str) -> np.ndarray:
     """The converter channel ``channel``'s recorded volts (``ai_<channel>``)."""
     if isinstance(channel, bool) or not isinstance(channel, int):
-        raise BadInput(f"labrig plot: {shown_path(run.path)}: --units volts needs the rig's "
+        raise BadInput(f"labrig plot: {where(run.path)}: --units volts needs the rig's "
                        f"wiring.{what} in meta.json, got {show(channel)}")
     name = f"ai_{channel}"
     if name not in run.columns:
-        raise BadInput(f"labrig plot: {shown_path(run.path)}: --units volts: the recording has "
+        raise BadInput(f"labrig plot: {where(run.path)}: --units volts: the recording has "
                        f"no volts column {name!r} (the {what.replace('_', ' ')}'s); draw it "
                        "with --units si")
     return np.asarray(run.columns[name], dtype=float)
@@ -346,7 +353,7 @@ def _rows(run: Run, units: str, gauges: Sequence[int]) -> list[_Row]:
         y = _volts_column(run, ch, "strain_channels")
         rows.append(_Row(f"strain_{k}", f"{_gauge_label(names[k])} bridge, ai_{ch} (V)", y))
     if "dac_v" not in run.columns:
-        raise BadInput(f"labrig plot: {shown_path(run.path)}: --units volts: the recording has "
+        raise BadInput(f"labrig plot: {where(run.path)}: --units volts: the recording has "
                        "no volts column 'dac_v' (the command at the DAC); draw it with --units si")
     rows.append(_Row("command", "command at the DAC (V)", np.asarray(run["dac_v"], dtype=float)))
     return rows
@@ -392,16 +399,16 @@ def _check_window(runs: Sequence[_Prepared], t_from: float | None,
         for p, end in zip(runs, ends):
             if t_from >= end:
                 raise BadInput(f"labrig plot: --from {t_from:g} s is beyond the run "
-                               f"{shown_path(p.run.path)} (it ends at {end:g} s)")
+                               f"{where(p.run.path)} (it ends at {end:g} s)")
     if t_to is not None:
         if t_to > max(ends) * (1 + 1e-12):
             worst = runs[ends.index(max(ends))]
             raise BadInput(f"labrig plot: --to {t_to:g} s is beyond the run "
-                           f"{shown_path(worst.run.path)} (it ends at {max(ends):g} s)")
+                           f"{where(worst.run.path)} (it ends at {max(ends):g} s)")
         for p, start in zip(runs, starts):
             if t_to <= start:
                 raise BadInput(f"labrig plot: --to {t_to:g} s is before the run "
-                               f"{shown_path(p.run.path)} starts ({start:g} s)")
+                               f"{where(p.run.path)} starts ({start:g} s)")
 
 
 def _prepare(runs: Sequence[str | os.PathLike[str] | Run], units: str,
@@ -423,7 +430,7 @@ def _prepare(runs: Sequence[str | os.PathLike[str] | Run], units: str,
         for k in chosen:
             if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < n:
                 raise BadInput(f"labrig plot: gauge {show(k)}: no column strain_{show(k)} in "
-                               f"{shown_path(run.path)} ({_have(n)})")
+                               f"{where(run.path)} ({_have(n)})")
         title, short = _titles(run)
         if titles is not None:
             title = short = titles[i]
@@ -603,7 +610,7 @@ def _panels(prepared: Sequence[_Prepared], overlay: bool) -> list[str]:
 def out_format(out: Path) -> str:
     fmt = FORMATS.get(out.suffix.lower())
     if fmt is None:
-        raise BadInput(f"labrig plot: --out {shown_path(out)}: the file's extension must be "
+        raise BadInput(f"labrig plot: --out {where(out)}: the file's extension must be "
                        f"{', '.join(FORMATS)}, got {show(out.suffix or 'none')}")
     return fmt
 
@@ -618,8 +625,8 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
     out = Path(out)
     fmt = out_format(out)
     if not out.parent.is_dir():
-        raise BadInput(f"labrig plot: --out {shown_path(out)}: no such directory "
-                       f"{shown_path(out.parent)}")
+        raise BadInput(f"labrig plot: --out {where(out)}: no such directory "
+                       f"{where(out.parent)}")
     fig, panels = _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges,
                          overlay=overlay, titles=titles)
     # No creation date in the file, and SVG's element ids from a fixed salt (a fresh uuid each
@@ -632,7 +639,7 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
         os.replace(tmp, out)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        raise BadInput(f"labrig plot: {shown_path(out)}: cannot be written "
+        raise BadInput(f"labrig plot: {where(out)}: cannot be written "
                        f"({exc.strerror or type(exc).__name__})") from None
     paths = [r.path if isinstance(r, Run) else Path(r) for r in runs]
     return PlotResult(path=out, panels=panels,
