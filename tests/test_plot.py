@@ -193,7 +193,10 @@ def test_volts_are_the_converter_channels_of_the_chain(runs):
     for k, ch in enumerate(wiring["strain_channels"]):
         np.testing.assert_array_equal(one_line(fig, f"run0:strain_{k}").get_ydata(),
                                       run[f"ai_{ch}"])
-    np.testing.assert_array_equal(one_line(fig, "run0:command").get_ydata(), run["dac_v"])
+    cmd = one_line(fig, "run0:command").get_ydata()
+    np.testing.assert_array_equal(cmd, run["dac_v"])
+    # The command before the motor amplifier: e_a over its gain (2.7 on the paper's rig).
+    np.testing.assert_allclose(cmd * chain["motor_gain"], run["command_v"], rtol=0, atol=1e-9)
     # They are the chain's volts: the pot's slope is c_p (MU/rad, Table 1) × 10 V/MU; each
     # bridge's is c_s × the strain amplifier's gain (Eq. 24, the run's nominal calibration).
     angle = run["angle_rad"]

@@ -16,7 +16,8 @@ from labrig.errors import BadInput, ExitCode, show
 
 NAME = "plot"
 
-GAUGES_HELP = ("the strain rows, comma-separated (default: root): a gauge's name as the rig file "
+GAUGES_HELP = ("the strain rows, comma-separated (default: root, the gauge nearest the hub): a "
+               "gauge's name as the rig file "
                "gives it (root, 0.22l, 0.5l, or its beam.gauge_names); its position as a fraction "
                "of the beam's length, with a decimal point (0.22, 0.5); the recorded column's "
                "number without one (0 is strain_0, the first gauge; or strain_0); all, every "

@@ -5,8 +5,16 @@ figures), and three kinds of row: the hub angle with its target, the strain of t
 (the root gauge by default), and the motor command. ``units="si"`` draws degrees, µε and the
 motor's volts e_a; ``units="volts"`` draws the sensor chain's volts, as the paper's vertical axes
 are ("The vertical axis is in volts", the discussion of Fig. 4): the pot's and the bridges'
-converter channels (the rig's ``wiring.pot_channel`` and ``wiring.strain_channels``) and the
-command at the DAC. ``overlay=True`` draws every run on one column of shared axes, with a legend.
+converter channels (the rig's ``wiring.pot_channel`` and ``wiring.strain_channels``: the pot's
+e_p of Eq. 21 and the bridges' e_o of Eq. 24 after their amplifiers, offsets and all) and the
+command at the DAC (the analog computer's output: e_a over the motor amplifier's gain,
+``signal_chain.motor_gain``, 2.7 on the paper's rig). ``overlay=True``
+draws every run on one column of shared axes, with a legend.
+
+A recording is input: a missing directory, one that is not a recording, a torn one (never
+finalised) or one whose samples cannot be read is BadInput, one line naming the run and why. A
+finalised run whose samples were cut after the fact (an interrupted copy) is drawn as far as it
+reaches, its title saying how many rows of how many survive.
 
 t_f (the slew time), each interlock, each stop request and, on a run that did not end ``ok``, the
 safe stop are vertical lines in every row. Titles come from the run's meta.json: rig, law (the
