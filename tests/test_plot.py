@@ -288,6 +288,9 @@ def test_columns_per_run_and_overlay_on_shared_axes(runs):
     assert len(texts) == 2 and "angle feedback" in texts[1] and "all strains" in texts[0]
     titled = plot.figure([runs["all"], runs["angle"]], overlay=True, titles=["A", "B"])
     assert [t.get_text() for t in titled.legends[0].get_texts()] == ["A", "B"]
+    headed = plot.figure([runs["all"], runs["angle"]], titles=["A", "B"])
+    title = axes_by_gid(headed)["col1:angle"].get_title().split("\n")
+    assert title[0] == "B" and "steel-beam" in title[1] and title[2] == runs["angle"].name
 
 
 def top_labels(fig) -> list[str]:

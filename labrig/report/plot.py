@@ -441,7 +441,9 @@ def _prepare(runs: Sequence[str | os.PathLike[str] | Run], units: str,
                                f"{where(run.path)} ({_have(n)})")
         title, short = _titles(run)
         if titles is not None:
-            title = short = titles[i]
+            # The caller's heading in place of the feedback's; where the run came from stays.
+            short = str(titles[i])
+            title = "\n".join([short, *title.split("\n")[1:]])
         out.append(_Prepared(run, _name(run), title, short, _time(run),
                              _rows(run, units, [int(k) for k in chosen]), _markers(run)))
     keys = [[r.key for r in p.rows] for p in out]
@@ -528,8 +530,9 @@ def figure(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
 
     ``runs``: run directories (or loaded :class:`labrig.record.Run`); ``t_from``/``t_to``: the
     window in the runs' time (s, armed at 0); ``gauges``: the strain rows, as the recordings'
-    gauge indices (``strain_<k>``; default the root gauge); ``titles``: one per run instead of
-    the meta's. Bad input of any kind (a missing or torn run, a window beyond a run, a column a
+    gauge indices (``strain_<k>``; default the root gauge); ``titles``: one heading per run, in
+    place of its feedback (the lines of rig, law, date and run name stay), and on an overlay the
+    legend's names. Bad input of any kind (a missing or torn run, a window beyond a run, a column a
     recording lacks) raises BadInput, one line.
     """
     return _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges, overlay=overlay,
