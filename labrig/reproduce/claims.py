@@ -27,6 +27,7 @@ SHAPING_RATIO = 0.5             # torque shaping's residual at most half case 2'
 DAMPING_FACTOR = 2.0            # identified ≥ 2 × predicted damping, and ≥ predicted + 1 point
 DAMPING_POINTS = 1.0
 TV_FACTOR = 2.0                 # "not significantly": neither figure better by a factor 2
+SIMILAR_FACTOR = 2.0            # "similar performance": residual at most 2× the other's
 
 
 def _fig(e: dict, key: str) -> float | None:
@@ -67,22 +68,41 @@ def strain_residual(by: dict[str, dict], angle: str, strains: tuple[str, ...]) -
     return _result(HOLDS if ok else NOT_HOLD, measured)
 
 
-def peak_strain(by: dict[str, dict]) -> dict:
-    got = _need(by, "fig4-root", "fig4-all")
+def peak_strain(by: dict[str, dict], fewer: str, more: str, *, slight: bool,
+                also: str | None = None) -> dict:
+    """``more``'s peak root strain below ``fewer``'s (by less than SLIGHT_PERCENT if ``slight``)."""
+    got = _need(by, fewer, more)
     if got is None:
         return _result(NOT_RUN, [])
-    p_root, p_all = (_fig(e, "peak_root_strain") for e in got)
-    if p_root is None or p_all is None:
+    p_few, p_more = (_fig(e, "peak_root_strain") for e in got)
+    if p_few is None or p_more is None:
         return _result(NOT_RUN, [])
-    drop = (p_root - p_all) / p_root * 100.0
+    drop = (p_few - p_more) / p_few * 100.0
+    shown = [by[also]] if also in by else []
     measured = [[e["case"], "peak root strain", _ue(_fig(e, "peak_root_strain")),
-                 _fig(e, "peak_root_strain")] for e in got]
-    if "fig4-angle" in by:
-        e = by["fig4-angle"]
-        measured.insert(0, [e["case"], "peak root strain", _ue(_fig(e, "peak_root_strain")),
-                            _fig(e, "peak_root_strain")])
-    measured.append(["fig4-all vs fig4-root", "reduction", f"{drop:.1f} %", drop])
-    return _result(HOLDS if 0.0 < drop < SLIGHT_PERCENT else NOT_HOLD, measured)
+                 _fig(e, "peak_root_strain")] for e in (*shown, *got)]
+    measured.append([f"{more} vs {fewer}", "reduction", f"{drop:.1f} %", drop])
+    ok = 0.0 < drop < SLIGHT_PERCENT if slight else drop > 0.0
+    return _result(HOLDS if ok else NOT_HOLD, measured)
+
+
+def shaping_vs_critical(by: dict[str, dict]) -> dict:
+    measured, ok, pairs = [], True, 0
+    for fb in ("angle", "all"):
+        s, c = by.get(f"fig7-{fb}"), by.get(f"fig6-{fb}")
+        if s is None or c is None:
+            continue
+        rs, rc = _fig(s, "residual_rms_root_strain"), _fig(c, "residual_rms_root_strain")
+        if rs is None or rc is None:
+            continue
+        pairs += 1
+        measured.append([f"fig7-{fb} (t_f {s['slew_time_s']:g} s) vs fig6-{fb} "
+                         f"(t_f {c['slew_time_s']:g} s)", "residual RMS root strain",
+                         f"{_ue(rs)} vs {_ue(rc)}", rs])
+        ok = ok and s["slew_time_s"] < c["slew_time_s"] and rs <= SIMILAR_FACTOR * rc
+    if not pairs:
+        return _result(NOT_RUN, [])
+    return _result(HOLDS if ok else NOT_HOLD, measured)
 
 
 def panel_overshoot(by: dict[str, dict]) -> dict:
@@ -214,7 +234,8 @@ CLAIMS: tuple[tuple[str, str, str, str, Rule], ...] = (
      "When all three strains are used, the maximum peak strain is reduced slightly more.",
      "Fig. 4",
      f"holds if fig4-all's peak root strain is below fig4-root's by more than 0 and less than "
-     f"{SLIGHT_PERCENT:g} %", peak_strain),
+     f"{SLIGHT_PERCENT:g} %",
+     lambda by: peak_strain(by, "fig4-root", "fig4-all", slight=True, also="fig4-angle")),
     ("panel-overshoot",
      "When only angle feedback is used, some overshoot for the angle measurement is observed "
      "[for the panel], in contrast to the steel beam.", "Figs. 4, 5",
@@ -231,12 +252,27 @@ CLAIMS: tuple[tuple[str, str, str, str, Rule], ...] = (
      "improved over any of the other cases shown.", "Fig. 6",
      "holds if the largest overshoot of the critically damped runs (fig6-*) is below the "
      "smallest of the panel's other runs (fig5-*, fig7-*)", critical_overshoot),
+    ("critical-peak-strain",
+     "Further reduction of the peak strain is obtained when strain information is also used.",
+     "Fig. 6", "holds if fig6-all's peak root strain is below fig6-angle's",
+     lambda by: peak_strain(by, "fig6-angle", "fig6-all", slight=False)),
     ("torque-shaping",
      "The performance of the system with torque shaping is tremendously improved over case 2 "
      "... very small residual vibration.", "Fig. 7 vs Fig. 5",
      f"holds if each torque-shaped run's residual RMS root strain is at most {SHAPING_RATIO:g}× "
      "case 2's with the same feedback (fig7-angle vs fig5-angle, fig7-all vs fig5-all)",
      torque_shaping),
+    ("shaping-strain-peak",
+     "The inclusion of strain information produced a slight reduction in the peak strain but is "
+     "not very significant.", "Fig. 7",
+     f"holds if fig7-all's peak root strain is below fig7-angle's by more than 0 and less than "
+     f"{SLIGHT_PERCENT:g} %", lambda by: peak_strain(by, "fig7-angle", "fig7-all", slight=True)),
+    ("shaping-vs-critical",
+     "By adding the torque shaping, a faster slew rate is achieved than in the critically damped "
+     "case, with similar performance.", "Fig. 7 vs Fig. 6",
+     f"holds if each torque-shaped run's t_f is shorter than the critically damped run's with the "
+     f"same feedback and its residual RMS root strain at most {SIMILAR_FACTOR:g}× that run's",
+     shaping_vs_critical),
     ("identified-damping",
      "The predicted modal damping for the first mode is considerably lower than the "
      "experimental value ... about 15 times the predicted values [for the panel].",

@@ -103,6 +103,15 @@ def _scoreboard(results: dict) -> dict:
             "formats": [None] * (3 + len(names)), "rows": rows, "notes": []}
 
 
+def _sims(results: dict) -> dict[str, str]:
+    """Each rig's simulated physics in words, from its first recorded run."""
+    out: dict[str, str] = {}
+    for e in results["runs"]:
+        if e.get("ok") and e["rig"] not in out:
+            out[e["rig"]] = e.get("sim") or "—"
+    return out
+
+
 def blocks(results: dict) -> list[Block]:
     names = [r["name"] for r in results["readings"]]
     shipped = results["shipped_reading"]
@@ -113,10 +122,10 @@ def blocks(results: dict) -> list[Block]:
         ("h1", "labrig reproduce: the paper's cases on the simulated rig"),
         ("p", f"`{' '.join(['labrig', 'reproduce', *t['argv']])}` — {len(results['runs'])} "
               f"runs ({n_ok} recorded and finished), seed {results['seed']}, {t['jobs']} "
-              f"processes, {t['wall_s']:.1f} s. Each run is a 10-s virtual slew of the "
-              "in-process simulated rig (6 truth modes, backlash, friction, air drag, sensor "
-              "noise), recorded under `runs/`; the law armed on the rig file's nominal sensor "
-              "constants (no calibration file is read)."
+              f"processes, {t['wall_s']:.1f} s. Each run is a virtual slew of the in-process "
+              "simulated rig, recorded under `runs/`; the law armed on the rig file's nominal "
+              "sensor constants (no calibration file is read). The simulated rigs modelled "
+              + "; ".join(f"{rig}: {words}" for rig, words in _sims(results).items()) + "."
               + (" **Interrupted: the report holds the runs that finished.**"
                  if results["interrupted"] else "")),
         ("p", f"The rig files use the reading **{shipped}**: {_reading(results, shipped)['title']}"

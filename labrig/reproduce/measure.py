@@ -79,7 +79,28 @@ def record(job: Any, res: dict, out: Path) -> dict[str, Any]:
     entry["command_harmonic3"] = harmonic3(run["t_s"], run["command_v"], c.slew_time)
     entry["interlocks"] = [str(ev.get("interlock")) for ev in run.events
                            if ev.get("name") == "interlock"]
+    entry["sim"] = sim_words(run.meta.get("rig", {}).get("sim") or {})
     return entry
+
+
+def sim_words(sim: dict) -> str:
+    """What the simulated rig of a run modelled beyond the design model, in a few words, from its
+    recorded sim: section (labrig/config/sim.py's keys)."""
+    words = [f"{sim['truth_modes']} truth modes" if "truth_modes" in sim else "truth modes"]
+    for key, text in (("backlash", "gear backlash"), ("friction", "friction"),
+                      ("drag", "air drag")):
+        part = sim.get(key)
+        if isinstance(part, dict) and part.get("enabled"):
+            gap = part.get("gap") if key == "backlash" else None
+            words.append(f"{text} ({gap * 1e3:g} mrad gap)" if gap else text)
+    motor = sim.get("motor") or {}
+    if motor.get("armature_current"):
+        words.append("the armature current")
+    if any(sim.get("noise") or []):
+        words.append("sensor noise")
+    if any(sim.get("drift") or []):
+        words.append("drift")
+    return ", ".join(words)
 
 
 def _num(v: Any) -> float | None:
