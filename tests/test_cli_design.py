@@ -95,13 +95,15 @@ def test_design_of_a_stable_rig_says_so_and_marks_nothing(capsys):
 
 def test_an_unstable_mode_beyond_the_matched_rows_gets_a_row_and_tiny_damping_is_not_printed_as_zero(  # noqa: E501
         capsys):
-    # On the undamped steel-beam model, torque shaping with angle + root feedback leaves the first
-    # mode with a damping of about −0.001 % (growth over hours, but growth).
-    assert main(["design", "--rig", "steel-beam", "--torque-shaping", "--json"]) == 0
+    # On the undamped steel-beam model (Table 2's weights), torque shaping with angle + root
+    # feedback leaves the first mode with a damping of about −0.001 % (growth over hours, but
+    # growth).
+    assert main(["design", "--rig", "steel-beam", "--gains", "table2", "--torque-shaping",
+                 "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     bad = [u for u in out["unstable"] if u["gains"] == "labrig"]
     assert [u["feedback"] for u in bad] == ["angle+root"] and -0.01 < bad[0]["damping_percent"] < 0
-    assert main(["design", "--rig", "steel-beam", "--torque-shaping"]) == 0
+    assert main(["design", "--rig", "steel-beam", "--gains", "table2", "--torque-shaping"]) == 0
     screen = capsys.readouterr().out
     row = [line for line in screen.splitlines() if "UNSTABLE (labrig design)" in line]
     assert (len(row) == 1 and f"{bad[0]['damping_percent']:.2g} %" in row[0]

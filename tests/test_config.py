@@ -271,7 +271,9 @@ def test_a_degenerate_design_inside_the_bounds_is_one_line(tmp_path, bad, capsys
     from labrig.control import design
     from labrig.control.wellposed import DegenerateDesign
 
-    path = _bad(tmp_path, lambda d: d["motor"].update(bad))
+    # Table 2's weights (the strains weigh 1e-6 of the angle): the beam is all but unweighted.
+    path = _bad(tmp_path, lambda d: (d["motor"].update(bad),
+                                     d["controller"].update(Q=d["paper"]["weights"]["Q"])))
     with pytest.raises(DegenerateDesign,
                        match=r"controller gives no design: the Riccati equation \(Eq\. 31\)"):
         design(config.load(path))

@@ -34,11 +34,11 @@ def _clean_sim(cfg, **extra):
 
 
 def _run(name="steel-beam", tmp_path=None, faults=(), law=None, on_tick=None, target=None, **kw):
-    cfg = config.load(name)
+    law = law or LawOptions()
+    cfg = config.with_gains(config.load(name), law.gains)
     rig = build_rig(cfg, sim_options=_clean_sim(cfg))
     for f in faults:
         rig.sim.inject(f)
-    law = law or LawOptions()
     d = design(cfg, torque_shaping=law.torque_shaping)
     opts = SlewOptions(target=cfg.controller.slew_angle if target is None else target,
                        realtime=False, record_dir=None if tmp_path is None else tmp_path / "run",
@@ -56,7 +56,9 @@ def _ends_safe(result, rig):
 
 
 def test_time_varying_slew_lands_on_target_and_is_recorded(tmp_path):
-    loop, r, rig = _run("steel-beam", tmp_path, law=LawOptions(time_varying=True))
+    # Table 2's design (--gains table2), the schedule's own case: its constant loop leaves the beam
+    # undamped (the default law's strain gains end this slew 0.24° off: docs/reproduction.md).
+    loop, r, rig = _run("steel-beam", tmp_path, law=LawOptions(time_varying=True, gains="table2"))
     assert r.exit_code == 0 and r.exit_status == "ok"
     assert abs(r.summary["final_error_deg"]) < 0.2
     run = _ends_safe(r, rig)

@@ -129,13 +129,17 @@ def test_fig7_torque_shaping_lowers_the_command_rate_and_the_residual_vibration(
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_time_varying_law_reaches_the_target_at_tf_where_constant_gains_do_not(seed):
     # Steel beam 20° in 1.0 s, the rig file's terminal constraint (the angle at t_f); three noise
-    # seeds, because a law with large gains near t_f must not depend on one noise draw.
-    cfg = config.load("steel-beam").replace(controller={"slew_time": 1.0})
+    # seeds, because a law with large gains near t_f must not depend on one noise draw. Table 2's
+    # design (--gains table2), whose constant loop leaves the beam undamped: the schedule's case.
+    # (The default law's strain gains land this fast slew 0.83-0.85° past the target at t_f on
+    # the simulated rig: docs/reproduction.md.)
+    cfg = config.with_gains(config.load("steel-beam"), "table2").replace(
+        controller={"slew_time": 1.0})
     target = math.radians(20.0)
     at_tf = {}
     for tv in (False, True):
         loop, s, _ = _slew("steel-beam", cfg=cfg, duration=2.0, target=target, seed=seed,
-                           time_varying=tv)
+                           time_varying=tv, gains="table2")
         angle = np.asarray(loop._rows["angle_rad"])
         at_tf[tv] = math.degrees(angle[int(round(1.0 / loop.dt))] - target)
     assert abs(at_tf[True]) < 0.2

@@ -45,7 +45,7 @@ def test_panel_angle_plus_root_law_is_predicted_unstable_as_its_eigenvalues_say(
     assert bad[0]["frequency_hz"] == pytest.approx(abs(growing[0]) / (2 * math.pi), rel=1e-9)
     assert bad[0]["damping_percent"] == pytest.approx(-100 * growing[0].real / abs(growing[0]),
                                                       rel=1e-9)
-    assert bad[0]["frequency_hz"] == pytest.approx(7.215, abs=1e-3)
+    assert bad[0]["frequency_hz"] == pytest.approx(7.574, abs=1e-3)
     assert bad[0]["damping_percent"] < -3.0
 
 
@@ -147,7 +147,7 @@ def test_an_unstable_law_is_refused_before_anything_is_opened_or_armed(tmp_path)
     with pytest.raises(BadInput) as exc:
         loop.run()
     msg = str(exc.value)
-    assert "unstable" in msg and "7.215 Hz" in msg and "-3.20 %" in msg
+    assert "unstable" in msg and "7.574 Hz" in msg and "-4.03 %" in msg
     assert "--allow-unstable" in msg
     assert "\n" not in msg and len(msg) < 300
     assert not enabled and not rig.daq.is_open and not rig.amplifier.enabled
@@ -159,7 +159,7 @@ def test_cli_refuses_angle_plus_root_on_the_panel_with_one_line_exit_2(tmp_path,
     err = capsys.readouterr().err
     assert code == 2
     line = [x for x in err.splitlines() if x.startswith("error:")]
-    assert len(line) == 1 and "7.215 Hz at -3.20 % damping" in line[0]
+    assert len(line) == 1 and "7.574 Hz at -4.03 % damping" in line[0]
     assert "--allow-unstable" in line[0]
     assert list(tmp_path.iterdir()) == []
 
@@ -183,7 +183,7 @@ def test_with_the_override_the_limit_cycle_interlock_stops_it_at_0v_recorded(tmp
     # The override is recorded: in the meta and as a warning event.
     assert run.meta["stability"]["allow_unstable"] is True
     pred = run.meta["stability"]["predicted_unstable"]
-    assert len(pred) == 1 and pred[0]["frequency_hz"] == pytest.approx(7.215, abs=1e-3)
+    assert len(pred) == 1 and pred[0]["frequency_hz"] == pytest.approx(7.574, abs=1e-3)
     assert any(e["name"] == "warning" and "--allow-unstable" in e["text"] for e in run.events)
 
 

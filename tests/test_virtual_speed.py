@@ -40,15 +40,18 @@ import pytest
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "virtual_slew_golden.json"
 
-# name → the slew's options. Both shipped rigs with their default law, and the law's other paths
-# (the paper's gains with torque shaping; the time-varying schedule) on one rig each.
+# name → the slew's options. Both shipped rigs with Table 2's design (their default law when the
+# digests were made: --gains table2 since issue 17 gave each rig a default law of its own), and
+# the law's other paths (the paper's gains with torque shaping; the time-varying schedule) on one
+# rig each.
 CASES = {
-    "steel-beam": ["--rig", "steel-beam", "--duration", "10", "--seed", "0"],
-    "solar-panel": ["--rig", "solar-panel", "--duration", "10", "--seed", "0"],
+    "steel-beam": ["--rig", "steel-beam", "--duration", "10", "--seed", "0", "--gains", "table2"],
+    "solar-panel": ["--rig", "solar-panel", "--duration", "10", "--seed", "0", "--gains",
+                    "table2"],
     "solar-panel-paper-shaping": ["--rig", "solar-panel", "--duration", "6", "--seed", "3",
                                   "--gains", "paper", "--torque-shaping"],
     "steel-beam-time-varying": ["--rig", "steel-beam", "--duration", "6", "--seed", "5",
-                                "--time-varying"],
+                                "--time-varying", "--gains", "table2"],
 }
 NOT_PHYSICS = {"wall_s"}
 

@@ -24,6 +24,10 @@ def add_parser(subparsers: Any, parents: dict[str, argparse.ArgumentParser]) -> 
     d = subparsers.add_parser(NAME, parents=[parents["rig"], parents["feedback"], law,
                                              parents["json"]],
                               help="controller gains and predicted closed-loop modes (Tables 3-5)")
+    d.add_argument("--gains", choices=("design", "table2"), default="design",
+                   help="the weights designed: the rig file's own (controller.Q/R, its default "
+                        "law) or the paper's Table 2 (paper.weights) (default: design); the "
+                        "paper's Table 3 gains are closed on the model beside it either way")
     d.add_argument("--schedule-rate", type=float, default=1000.0, metavar="HZ",
                    help="rate of the time-varying gain schedule computed over t_f (default 1000)")
     d.set_defaults(func=run)
@@ -35,9 +39,11 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.schedule_rate > 0 and np.isfinite(args.schedule_rate)):
         raise BadInput(f"labrig design: --schedule-rate must be > 0 Hz, got {args.schedule_rate}")
-    cfg = config.with_terminal(config.load(args.rig), args.terminal)
+    cfg = config.with_terminal(config.with_gains(config.load(args.rig), args.gains),
+                               args.terminal)
     rep = design_report(cfg, feedback=args.feedback, torque_shaping=args.torque_shaping,
-                        velocity_gains=args.velocity_gains, schedule_dt=1.0 / args.schedule_rate)
+                        velocity_gains=args.velocity_gains, schedule_dt=1.0 / args.schedule_rate,
+                        gains=args.gains)
     if args.json:
         print(jsonout.dumps(rep))
     else:

@@ -19,6 +19,7 @@ import numpy as np
 from labrig import backends
 from labrig.commands.options import law as law_options
 from labrig.commands.options import spin_seconds
+from labrig.config import DESIGNED_GAINS, GAINS_CHOICES
 from labrig.errors import BadInput
 from labrig.formats import jsonout
 
@@ -48,8 +49,12 @@ def add_parser(subparsers: Any, parents: dict[str, argparse.ArgumentParser]) -> 
     s.add_argument("--duration", type=float, default=None, metavar="S",
                    help="run time in s (default: slew time + the rig file's "
                         "controller.settle_time)")
-    s.add_argument("--gains", choices=("design", "paper"), default="design",
-                   help="labrig's Eq. 43 gains or the paper's Table 3 gains (default: design)")
+    s.add_argument("--gains", choices=GAINS_CHOICES, default="design",
+                   help="design: labrig's Eq. 43 law for the rig file's weights (its default "
+                        "law); table2: that design with the paper's Table 2 weights "
+                        "(paper.weights); paper: Table 3's gains; paper-critical: Table 3's "
+                        "critically damped gains (Fig. 6; its slew time, 4.5 s, unless --time) "
+                        "(default: design)")
     s.add_argument("--time-varying", action="store_true",
                    help="add the time-varying terms of Eqs. 40-41")
     s.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
@@ -110,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     if args.deg is not None and not np.isfinite(args.deg):
         raise BadInput(f"labrig slew: --deg must be a finite angle, got {args.deg}")
     spin_s = spin_seconds(args.spin)     # checked before anything is built
-    cfg = config.load(args.rig)
+    cfg = config.with_gains(config.load(args.rig), args.gains)   # refused: no such gains here
     if args.time is not None:
         if args.time <= cfg.controller.terminal_freeze:
             raise BadInput(f"labrig slew: --time must be longer than controller.terminal_freeze "
@@ -162,7 +167,7 @@ def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace, spin_s: float | None)
     cal, cal_warning = slew_calibration(rig, args.calibration, args.port)
     if cal is not None:
         apply_calibration(rig, cal)
-    d = design(cfg, torque_shaping=args.torque_shaping and args.gains == "design",
+    d = design(cfg, torque_shaping=args.torque_shaping and args.gains in DESIGNED_GAINS,
                velocity_gains=args.velocity_gains)
     target = math.radians(args.deg) if args.deg is not None else cfg.controller.slew_angle
     law = LawOptions(feedback=args.feedback or cfg.controller.feedback, gains=args.gains,

@@ -277,12 +277,37 @@ class PaperModes:
 
 
 @dataclass(frozen=True, kw_only=True)
+class PaperWeights:
+    """Table 2's weights of one maneuver, in the units of ``controller.Q``/``R`` (the design uses
+    ``controller.weight_scale``² × Q with R, as for the rig's own weights)."""
+
+    Q: list[float] = spec([], check="nonneg", hi=1e12, max_len=2 * (1 + MAX_GAUGES),
+                          doc="diag of Q on (e, ė), Table 2 (empty: none given)")
+    R: float | None = spec(None, check="positive", lo=1e-12, hi=1e12, doc="control weight")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PaperGainSet:
+    """One more row of Table 3 (the panel's critically damped gains, Fig. 6) with the Table 2
+    weights the paper gives for it and the slew the paper ran with it."""
+
+    gains: list[float] = spec([], lo=-1e9, hi=1e9, max_len=2 * (1 + MAX_GAUGES),
+                              doc="Table 3 g_ss, in the units of e (empty: none given)")
+    weights: PaperWeights = field(default_factory=PaperWeights)
+    slew_time: float | None = spec(None, check="positive", hi=60.0,
+                                   doc="the paper's slew time with these gains, s (default t_f of "
+                                       "--gains with them)")
+
+
+@dataclass(frozen=True, kw_only=True)
 class Paper:
-    """The paper's own numbers for this rig, kept beside the model for comparison (never used to
-    run)."""
+    """The paper's own numbers for this rig, kept beside the model for comparison, and the gains
+    and weights ``--gains paper``, ``paper-critical`` and ``table2`` run."""
 
     gains: list[float] = spec([], lo=-1e9, hi=1e9, max_len=2 * (1 + MAX_GAUGES),
                               doc="Table 3 g_ss, in the units of e")
+    weights: PaperWeights = field(default_factory=PaperWeights)
+    critically_damped: PaperGainSet = field(default_factory=PaperGainSet)
     torque_shaping_constant: float | None = spec(None, check="negative", lo=-1e4)
     analysis_angle: PaperModes = field(default_factory=PaperModes)
     analysis_all: PaperModes = field(default_factory=PaperModes)
@@ -394,10 +419,23 @@ class RigConfig:
             raise ConfigError(src, "controller.Q[0]",
                               "must be > 0 (the weight on the angle: without it nothing "
                               "holds the hub)", self.controller.Q[0])
-        if self.paper.gains and len(self.paper.gains) != n_e:
-            raise ConfigError(src, "paper.gains",
-                              f"must be empty or have {n_e} entries (Table 3: one per "
-                              "measurement)", self.paper.gains)
+        for key, gains in (("paper.gains", self.paper.gains),
+                           ("paper.critically_damped.gains", self.paper.critically_damped.gains)):
+            if gains and len(gains) != n_e:
+                raise ConfigError(src, key, f"must be empty or have {n_e} entries (Table 3: one "
+                                  "per measurement)", gains)
+        for key, w in (("paper.weights", self.paper.weights),
+                       ("paper.critically_damped.weights", self.paper.critically_damped.weights)):
+            if not w.Q and w.R is None:
+                continue
+            if len(w.Q) != 2 * n_e:
+                raise ConfigError(src, f"{key}.Q", f"must have {2 * n_e} entries (weights on e "
+                                  f"then ė for the pot and {n_g} gauges)", w.Q)
+            if not w.Q[0] > 0:
+                raise ConfigError(src, f"{key}.Q[0]", "must be > 0 (the weight on the angle: "
+                                  "without it nothing holds the hub)", w.Q[0])
+            if w.R is None:
+                raise ConfigError(src, f"{key}.R", "must be given with its Q", w.R)
         H = self.controller.H
         if isinstance(H, str):
             if H not in ("identity", "angle"):
@@ -485,6 +523,44 @@ def with_terminal(cfg: RigConfig, terminal: str | None) -> RigConfig:
     if terminal is None:
         return cfg
     return cfg.replace(controller={"H": "angle" if terminal == "angle" else "identity"})
+
+
+# The gains a slew runs (``labrig slew --gains``, a sweep law's ``gains``): the rig file's own law
+# (controller.Q/R, the design of Eq. 43), that design with Table 2's weights (paper.weights), and
+# the paper's Table 3 gains as they stand (paper.gains; paper.critically_damped.gains, Fig. 6).
+GAINS_CHOICES = ("design", "table2", "paper", "paper-critical")
+DESIGNED_GAINS = ("design", "table2")       # Eq. 43 designed by labrig: rate gains, schedule
+
+
+def with_gains(cfg: RigConfig, gains: str) -> RigConfig:
+    """The rig file as the gains ``gains`` need it: for ``table2`` the controller's weights
+    replaced by Table 2's (``paper.weights``), for ``paper-critical`` the slew time the paper ran
+    them with (``paper.critically_damped.slew_time``, when given) — an explicit slew time is set
+    after this. ``design`` and ``paper`` leave it as it is. Raises ConfigError (one line) when the
+    rig file lacks what the gains need."""
+    if gains not in GAINS_CHOICES:
+        raise ConfigError(cfg.source, "gains", f"must be one of {', '.join(GAINS_CHOICES)}",
+                          gains)
+    paper = cfg.paper
+    if gains == "table2":
+        if not paper.weights.Q:
+            raise ConfigError(cfg.source, "paper.weights",
+                              "is not in this rig file: --gains table2 needs Table 2's weights "
+                              "(paper.weights: {Q, R})", show_value=False)
+        return cfg.replace(controller={"Q": list(paper.weights.Q), "R": paper.weights.R})
+    if gains == "paper" and not paper.gains:
+        raise ConfigError(cfg.source, "paper.gains",
+                          "is not in this rig file: --gains paper needs Table 3's gains",
+                          show_value=False)
+    if gains == "paper-critical":
+        crit = paper.critically_damped
+        if not crit.gains:
+            raise ConfigError(cfg.source, "paper.critically_damped.gains",
+                              "is not in this rig file: --gains paper-critical needs Table 3's "
+                              "critically damped gains", show_value=False)
+        if crit.slew_time is not None and crit.slew_time > cfg.controller.terminal_freeze:
+            return cfg.replace(controller={"slew_time": crit.slew_time})
+    return cfg
 
 
 def shipped_rigs() -> list[str]:

@@ -6,9 +6,12 @@ with y = (e, ė), u the analog computer's output in machine units (armature e_a 
 from the target (the reference pot nulls at the target, so ψ = 0 and only the constant and the
 Z_m⁻¹ terms act; ``GainSchedule`` documents the frozen-multiplier end). Options:
 
-* ``gains="design"`` uses labrig's Eq. 43 gains; ``gains="paper"`` uses Table 3's gains (on e,
-  no rate gains) — the gains the experiment actually ran.
-* ``time_varying`` adds g(t) (and after the freeze −R⁻¹BᵀΦᵀμ). Needs the design's gains.
+* ``gains`` (``labrig.config.GAINS_CHOICES``): ``"design"`` uses labrig's Eq. 43 gains for the
+  rig file's own weights (its default law); ``"table2"`` the same design with Table 2's weights
+  (the caller designs it on ``labrig.config.with_gains(cfg, "table2")``, and the law checks it
+  was); ``"paper"`` Table 3's gains (on e, no rate gains) — the gains the experiment ran in
+  Figs. 4, 5 and 7; ``"paper-critical"`` Table 3's critically damped gains (Fig. 6).
+* ``time_varying`` adds g(t) (and after the freeze −R⁻¹BᵀΦᵀμ). Needs a designed law.
 * ``torque_shaping``: the command is a first-order state u̇ = a·u + g_y·y (a = the torque-shaping
   constant, Table 3: −6.5 1/s), advanced exactly over each sample (zero-order hold on y). With
   the paper's gains the paper's words are taken literally (Fig. 7: "the control gains are the same
@@ -34,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from labrig.config import DESIGNED_GAINS, GAINS_CHOICES
 from labrig.control.design import Design, feedback_mask, output_mask
 from labrig.control.phases import PHASE_CODES, Phase, PhaseCode
 
@@ -90,7 +94,7 @@ class RateFilter:
 @dataclass(frozen=True)
 class LawOptions:
     feedback: str = "all"
-    gains: str = "design"           # "design" | "paper"
+    gains: str = "design"           # labrig.config.GAINS_CHOICES
     time_varying: bool = False
     torque_shaping: bool = False
     velocity_gains: bool | None = None     # None: the design's (controller.velocity_gains)
@@ -102,30 +106,41 @@ class ControlLaw:
     the start of the slew) given e (the measurement from the target, paper units)."""
 
     def __init__(self, d: Design, dt: float, opts: LawOptions) -> None:
-        if opts.gains not in ("design", "paper"):
-            raise ValueError(f"gains must be 'design' or 'paper', got {opts.gains!r}")
+        if opts.gains not in GAINS_CHOICES:
+            raise ValueError(f"gains must be one of {', '.join(GAINS_CHOICES)}, got "
+                             f"{opts.gains!r}")
+        designed = opts.gains in DESIGNED_GAINS
         if opts.time_varying and opts.torque_shaping:
             raise ValueError("the time-varying law and torque shaping cannot be combined "
                              "(the schedule is designed for the plant without the torque state)")
-        if opts.time_varying and opts.gains == "paper":
-            raise ValueError("the time-varying law needs the design's gains (--gains design)")
+        if opts.time_varying and not designed:
+            raise ValueError("the time-varying law needs the design's gains (--gains design "
+                             "or table2)")
+        if opts.gains == "table2":
+            w, ctl = d.cfg.paper.weights, d.cfg.controller
+            if not w.Q or list(ctl.Q) != list(w.Q) or ctl.R != w.R:
+                # A law called table2 that ran other weights would mislabel its recording.
+                raise ValueError("--gains table2 needs a design made with Table 2's weights "
+                                 "(labrig.config.with_gains(cfg, 'table2'): paper.weights)")
         self.d, self.dt, self.opts = d, dt, opts
         n_e = d.n_e
         self.n_e = n_e
         pos = feedback_mask(opts.feedback, n_e - 1)
         if opts.velocity_gains is None:     # Table 3 has none; the design's as the rig file says
-            velocity = d.velocity_gains and opts.gains == "design"
+            velocity = d.velocity_gains and designed
         else:
             velocity = bool(opts.velocity_gains)
-        if velocity and opts.gains == "paper":
-            raise ValueError("Table 3 has no rate gains: velocity gains need the design's gains "
-                             "(--gains design)")
+        if velocity and not designed:
+            raise ValueError("Table 3 has no rate gains: velocity gains need designed gains "
+                             "(--gains design or table2)")
         self.mask = output_mask(opts.feedback, n_e - 1, velocity)
-        if opts.gains == "paper":
-            g = np.asarray(d.cfg.paper.gains, dtype=float)
+        if not designed:
+            key = "gains" if opts.gains == "paper" else "critically_damped.gains"
+            g = np.asarray(d.cfg.paper.gains if opts.gains == "paper"
+                           else d.cfg.paper.critically_damped.gains, dtype=float)
             if g.size != n_e:
                 raise ValueError(f"the rig file has no Table 3 gains for {n_e} measurements "
-                                 "(paper.gains)")
+                                 f"(paper.{key})")
             self.g = np.concatenate([g * pos, np.zeros(n_e)])
         else:
             self.g = d.g_ss * self.mask
@@ -133,7 +148,7 @@ class ControlLaw:
         self.torque: tuple[float, np.ndarray] | None = None     # (a, g_y) of u̇ = a·u + g_y·y
         if opts.torque_shaping:
             a = d.cfg.controller.torque_shaping.constant
-            if opts.gains == "paper":
+            if not designed:
                 gy = self.g                           # u̇ = a·u + g·e: case 2's gains, Fig. 7's text
             else:
                 if d.torque is None:

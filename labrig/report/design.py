@@ -1,9 +1,11 @@
 """What ``labrig design`` reports: gains as Table 3, predicted modes as Tables 4–5, beside the
 paper.
 
-The comparison closes the loop on this rig's model three ways for each feedback choice (angle,
-angle + root strain, all): with labrig's design gains, and with the paper's own Table 3 gains
-(both through the same κ = 27 V/MU command scale), and lists the paper's "Analysis" column.
+The comparison closes the loop on this rig's model for each feedback choice (angle, angle + root
+strain, all): with labrig's design gains (the rig file's own weights, or Table 2's with
+``--gains table2``), with the paper's own Table 3 gains and, where the rig file has them, Table 3's
+critically damped gains (all through the rig file's command scale κ,
+``signal_chain.command_scale``), and lists the paper's "Analysis" column.
 
 Stability. A closed-loop mode with negative damping carries ``"stable": false`` in the JSON and
 the mark UNSTABLE on its row; the top-level ``unstable`` lists every such mode (and any real pole
@@ -51,8 +53,11 @@ def _paper_modes(cfg: RigConfig, key: str) -> list[dict]:
 
 
 def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping: bool = False,
-                  velocity_gains: bool | None = None, schedule_dt: float = 1e-3) -> dict:
-    """Everything ``labrig design --json`` prints (one JSON-ready dict)."""
+                  velocity_gains: bool | None = None, schedule_dt: float = 1e-3,
+                  gains: str = "design") -> dict:
+    """Everything ``labrig design --json`` prints (one JSON-ready dict). ``gains`` names the
+    weights ``cfg`` holds (``design``: the rig file's; ``table2``: ``with_gains(cfg, "table2")``),
+    for the report only."""
     t_start = time.perf_counter()
     d = design(cfg, feedback=feedback, torque_shaping=torque_shaping, velocity_gains=velocity_gains)
     sched = d.gain_schedule(dt=schedule_dt)
@@ -69,6 +74,8 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
     return {
         "rig": cfg.name,
         "source": cfg.source,
+        "gains": gains,
+        "weights": {"Q": list(cfg.controller.Q), "R": cfg.controller.R},
         "feedback": d.feedback,
         "velocity_gains": d.velocity_gains,
         "torque_shaping": ts,
@@ -94,6 +101,9 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
                      "max_abs_g_at_freeze": float(np.abs(sched.g[-1]).max())},
         "design_wall_s": wall,
         "paper": {"gains": cfg.paper.gains,
+                  "critically_damped_gains": cfg.paper.critically_damped.gains,
+                  "table2_weights": ({"Q": cfg.paper.weights.Q, "R": cfg.paper.weights.R}
+                                     if cfg.paper.weights.Q else None),
                   "analysis_angle": _paper_modes(cfg, "analysis_angle"),
                   "analysis_all": _paper_modes(cfg, "analysis_all"),
                   "experiment_angle": _paper_modes(cfg, "experiment_angle"),
@@ -113,6 +123,7 @@ def _comparisons(cfg: RigConfig, d) -> tuple[dict, list[dict]]:
     unstable: list[dict] = []
     n_e = d.n_e
     paper_g = np.asarray(cfg.paper.gains, dtype=float)
+    crit_g = np.asarray(cfg.paper.critically_damped.gains, dtype=float)
     for fb in FEEDBACK_CHOICES:
         mask = d.mask_for(fb)
         A_ours = d.closed_loop(mask)
@@ -126,6 +137,13 @@ def _comparisons(cfg: RigConfig, d) -> tuple[dict, list[dict]]:
             paper_modes = modal_table(A_paper)[0]
             unstable += _unstable_entries(A_paper, fb, "paper")
             entry["paper_gains_on_model"] = _modes(paper_modes)
+        if crit_g.size == n_e:
+            g_full = np.concatenate([crit_g * feedback_mask(fb, n_e - 1), np.zeros(n_e)])
+            A_crit = closed_loop_matrix(d.A, d.B, d.C, g_full)
+            crit_modes, crit_real = modal_table(A_crit)
+            unstable += _unstable_entries(A_crit, fb, "paper-critical")
+            entry["paper_critical_gains_on_model"] = _modes(crit_modes)
+            entry["paper_critical_real_poles"] = crit_real
         if fb in _PAPER_ROWS:
             ref = _paper_modes(cfg, _PAPER_ROWS[fb])
             entry["paper"] = ref
@@ -158,7 +176,8 @@ def _stability_lines(unstable: list[dict]) -> list[str]:
     lines = ["  UNSTABLE closed loops (negative damping; `labrig slew` refuses to arm them unless "
              "--allow-unstable):"]
     for (fb, gains), whats in groups.items():
-        who = "labrig's design gains" if gains == "labrig" else "the paper's Table 3 gains"
+        who = {"labrig": "labrig's design gains", "paper": "the paper's Table 3 gains"}.get(
+            gains, "Table 3's critically damped gains")
         lines.append(f"    {fb} feedback with {who}: {', '.join(whats)}")
     return lines
 
@@ -167,18 +186,23 @@ def format_design(rep: dict) -> str:
     """The human-readable screen of ``labrig design``."""
     n_e = len(rep["g_ss"]) // 2
     names = ["e1 (angle)"] + [f"e{i + 2} (strain {i + 1})" for i in range(n_e - 1)]
-    out = [f"labrig design — rig {rep['rig']} ({rep['source']}), feedback {rep['feedback']}"
-           + (", torque shaping" if rep["torque_shaping"] else "")]
+    weights = "Table 2's weights" if rep["gains"] == "table2" else "the rig file's weights"
+    out = [f"labrig design — rig {rep['rig']} ({rep['source']}), feedback {rep['feedback']}, "
+           f"{weights}" + (", torque shaping" if rep["torque_shaping"] else "")]
     units = rep["units"]
     out.append(f"units: u in machine units, e_a = {units['command_scale_v_per_mu']:g} V/MU · u; "
-               f"weights Table 2 × s² (s = {units['weight_scale']:g}, inferred)")
+               f"Q = s² × diag({', '.join(f'{q:g}' for q in rep['weights']['Q'])}), "
+               f"R = {rep['weights']['R']:g} (s = {units['weight_scale']:g}, inferred)")
     out.append(f"CARE residual {rep['care_residual']:.1e} (relative)")
     out.append("")
-    out.append("Gains on e (Table 3 form: u = g·e)        labrig        paper")
+    crit = rep["paper"]["critically_damped_gains"]
+    out.append("Gains on e (Table 3 form: u = g·e)        labrig        paper"
+               + ("  critically damped" if crit else ""))
     paper = rep["paper"]["gains"]
     for i, name in enumerate(names):
         pv = f"{paper[i]:10.2f}" if i < len(paper) else "        —"
-        out.append(f"  g_ss{i + 1}  {name:<22} {rep['g_ss'][i]:12.4g} {pv}")
+        cv = f" {crit[i]:12.2f}" if i < len(crit) else ""
+        out.append(f"  g_ss{i + 1}  {name:<22} {rep['g_ss'][i]:12.4g} {pv}{cv}")
     out.append("Rate gains on ė (dropped unless --velocity-gains, as the paper does)")
     out.append("  " + "  ".join(f"{v:.4g}" for v in rep["g_ss"][n_e:]))
     if rep["torque_shaping"]:
@@ -209,6 +233,14 @@ def format_design(rep: dict) -> str:
                        f"   {_fmt_mode(theirs[k])}"
                        f"   {_fmt_mode(ref[k] if k < len(ref) else None)}"
                        + (f"   UNSTABLE ({', '.join(mark)})" if mark else ""))
+    for fb, entry in rep["comparison"].items():
+        if "paper_critical_gains_on_model" in entry:
+            modes = entry["paper_critical_gains_on_model"][:3]
+            real = entry["paper_critical_real_poles"]
+            out.append(f"  critically damped gains, {fb}: "
+                       + ", ".join(_fmt_mode(m).strip() for m in modes)
+                       + ("; real poles " + ", ".join(f"{p:.3f}" for p in real) + " 1/s"
+                          if real else ""))
     out.extend(_stability_lines(rep["unstable"]))
     out.append("  open loop: " + ", ".join(_fmt_mode(m) for m in rep["open_loop_modes"]))
     out.append(f"  rigid/real poles with {rep['feedback']} feedback: "

@@ -30,8 +30,13 @@ signal_chain:
   motor_gain: 2.7
   machine_unit: 10.0
 controller:
-  # Table 2: Q = diag[1e7, 1e6, 1, 1, 1, 1, 1, 1] x 1e-6; R = 34.7
-  Q: [10.0, 1.0, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6]
+  # The default law (--gains design): Table 2's weights (paper.weights, --gains table2) with the
+  # root strain's weight raised from 1 to 3e3. With Table 2's the simulated rig's residual fell
+  # only from 27 to 16 µε with strain feedback (the air drag already damps the angle-only loop's
+  # first mode to ~12 %). 3e3 gives the first mode 24.0 % with all strains on the design model
+  # (Table 2's: 13.4 %; 1e3: 17.9 %) and on the simulated rig 5.0 µε of residual against 23 µε with
+  # the angle alone (1e3: 10.0 against 25 µε) (docs/reproduction.md).
+  Q: [10.0, 3.0e+3, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6]
   R: 34.7
   # Inferred (docs/reproduction.md): Table 3's angle gain is s·sqrt(Q11/R) with s = 43.48/0.53683.
   weight_scale: 80.99
@@ -58,8 +63,15 @@ bias_removal:             # the gauges' zero offsets at rest, measured before ar
   samples: 500            # 0.5 s at 1 kHz: long enough to see the beam's slow swing
   max_noise: 1.0e-5       # strain (10 µε): largest σ of a gauge at rest
   max_drift: 5.0e-6       # strain (5 µε): largest spread of the window's 5 block means
-paper:
-  gains: [-43.48, 64.89, 117.70, 0.55]       # Table 3
+paper:                  # the paper's numbers: for comparison, and for --gains paper / paper-critical / table2
+  gains: [-43.48, 64.89, 117.70, 0.55]       # Table 3 (Fig. 5, 3.5 s)
+  # Table 2: Q = diag[1e7, 1e6, 1, 1, 1, 1, 1, 1] x 1e-6; R = 34.7 (--gains table2)
+  weights: {Q: [10.0, 1.0, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6], R: 34.7}
+  critically_damped:      # Table 3's third row (Fig. 6: 30° in 4.5 s; --gains paper-critical)
+    gains: [-4.35, 27.22, 39.96, 8.06]
+    # Table 2: Q = diag[1e5, 1e4, 1, 1, 1, 1, 1, 1] x 1e-6; R = 34.7
+    weights: {Q: [0.1, 0.01, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6], R: 34.7}
+    slew_time: 4.5
   torque_shaping_constant: -6.5
   analysis_angle:   {frequency_hz: [0.33, 2.10, 6.02], damping_percent: [0.52, 2.05, 1.83]}  # Table 5
   analysis_all:     {frequency_hz: [0.30, 2.05, 6.00], damping_percent: [1.32, 2.90, 1.76]}

@@ -30,8 +30,15 @@ signal_chain:
   motor_gain: 2.7
   machine_unit: 10.0    # V per machine unit (EAI 2000: "one-tenth of the actual units")
 controller:
-  # Table 2: Q = diag[1e8, 1e2, 1, 1, 1, 1, 1, 1] x 1e-6 on (e, ė); R = 2.718e3
-  Q: [1.0e+2, 1.0e-4, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6]
+  # The default law (--gains design): Table 2's weights (paper.weights, --gains table2) with the
+  # root strain's weight raised from 1e-4 to 1e5. Table 2's 1e-6-relative strain weights buy the
+  # first mode no damping (0.00 % with all strains on the model), so the default slew showed
+  # nothing of Fig. 4 (210-297 µε residual either way). 1e5 is the smallest decade that gives the
+  # first mode >= 15 % with strain feedback on the design model (17.0 %; 1e4: 5.2 %), and it
+  # repeats Table 3's pattern of signs (root +, 0.22l +, mid-span -: g = -14.82, 356.5, 167.6,
+  # -105.7). On the simulated rig (labrig slew --virtual) all strains leave 37 µε of residual
+  # against 212 µε with the angle alone (docs/reproduction.md).
+  Q: [1.0e+2, 1.0e+5, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6]
   R: 2718.0
   # Inferred (docs/reproduction.md): Table 3's angle gain is s·sqrt(Q11/R) with s = 14.82/0.19181.
   weight_scale: 77.26
@@ -55,8 +62,10 @@ bias_removal:             # the gauges' zero offsets at rest, measured before ar
   samples: 500            # 0.5 s at 1 kHz: long enough to see the beam's slow swing
   max_noise: 1.0e-5       # strain (10 µε): largest σ of a gauge at rest
   max_drift: 5.0e-6       # strain (5 µε): largest spread of the window's 5 block means
-paper:                  # the paper's numbers, for comparison only
+paper:                  # the paper's numbers: for comparison, and for --gains paper / table2
   gains: [-14.82, 185.20, 44.99, -25.43]     # Table 3
+  # Table 2: Q = diag[1e8, 1e2, 1, 1, 1, 1, 1, 1] x 1e-6 on (e, ė); R = 2.718e3 (--gains table2)
+  weights: {Q: [1.0e+2, 1.0e-4, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6], R: 2718.0}
   analysis_angle:   {frequency_hz: [0.67, 4.23, 11.8], damping_percent: [0.0, 0.0, 0.0]}   # Table 4
   analysis_all:     {frequency_hz: [0.59, 4.14, 11.8], damping_percent: [6.40, 5.89, 2.27]}
   experiment_angle: {frequency_hz: [0.61, 4.18], damping_percent: [2.61, 1.05]}

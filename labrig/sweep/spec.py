@@ -68,8 +68,8 @@ class Law:
     """One law of the comparison: the options of ``labrig slew`` that choose it."""
 
     name: str = spec(max_len=40, doc="the law's name in the rows and the summary")
-    gains: str = spec("design", choices=("design", "paper"),
-                      doc="labrig's Eq. 43 gains or the paper's Table 3 gains")
+    gains: str = spec("design", choices=("design", "table2", "paper", "paper-critical"),
+                      doc="as labrig slew's --gains (labrig.config.GAINS_CHOICES)")
     feedback: str | None = spec(None, choices=("angle", "angle+root", "all"),
                                 doc="default: the rig file's controller.feedback")
     torque_shaping: bool = spec(False, doc="the command as a first-order state (Fig. 7)")
