@@ -107,7 +107,7 @@ def _draw_for(out: Path, reading: str, group: str, jobs: list[Job],
         return None
     return DrawJob(reading=reading, group=group, runs=tuple(j.run_dir for j in done),
                    out=str(out / "figures" / f"{reading}_{group}.png"),
-                   titles=tuple(f"{j.case.name}: {j.case.law}" for j in done))
+                   titles=tuple(j.case.law for j in done))   # plot adds the run's name
 
 
 def run(out: Path, cases: Sequence[Case], readings: Sequence[Any], shipped: str, *,
