@@ -244,9 +244,20 @@ def test_bad_out_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 
 
 def test_paper_numbers_agree_with_the_rig_files() -> None:
+    def weights(key: str) -> tuple[list[float], float]:
+        w = paper.TABLE2[key]
+        return [q * w["Q_scale"] for q in w["Q"]], w["R"]
+
+    crit = config.load("solar-panel").paper.critically_damped
+    key = "solar-panel (critically damped)"
+    assert list(crit.gains) == list(paper.TABLE3[key])
+    q, r = weights(key)
+    assert list(crit.weights.Q) == pytest.approx(q, rel=1e-12) and crit.weights.R == r
     for rig, table in (("steel-beam", paper.TABLE4), ("solar-panel", paper.TABLE5)):
         p = config.load(rig).paper
         assert list(p.gains) == list(paper.TABLE3[rig])
+        q, r = weights(rig)
+        assert list(p.weights.Q) == pytest.approx(q, rel=1e-12) and p.weights.R == r
         for fb in ("angle", "all"):
             for kind in ("analysis", "experiment"):
                 rows = getattr(p, f"{kind}_{fb}")
@@ -267,3 +278,32 @@ def test_harmonic3_closed_forms() -> None:
         assert h is not None and h["fundamental_hz"] == pytest.approx(f0, rel=0.01)
         assert h["ratio"] == pytest.approx(want, abs=0.02)
     assert measure.harmonic3(t, 0.01 * square, 2.0) is None          # at rest
+
+
+def test_plan_runs_the_figures_under_every_reading(tmp_path: Path) -> None:
+    """The paper's cases under each reading asked for, labrig's own under the shipped one only
+    (or the first asked for when it is not), each into a directory of its own."""
+    by = {c.name: c for c in case_list.CASES}
+    chosen = [by["fig4-angle"], by["steel-design-all"]]
+    alt = next(r for r in READINGS if r.name != SHIPPED)
+    shipped = next(r for r in READINGS if r.name == SHIPPED)
+    jobs = session.plan(tmp_path, chosen, [shipped, alt], SHIPPED, SEED)
+    assert [(j.reading, j.case.name) for j in jobs] == [
+        (SHIPPED, "fig4-angle"), (SHIPPED, "steel-design-all"), (alt.name, "fig4-angle")]
+    assert len({j.run_dir for j in jobs}) == 3
+    jobs = session.plan(tmp_path, chosen, [alt], SHIPPED, SEED)
+    assert [(j.reading, j.case.name) for j in jobs] == [
+        (alt.name, "fig4-angle"), (alt.name, "steel-design-all")]
+
+
+def test_a_reading_and_a_seed_reach_the_simulated_rig() -> None:
+    from labrig.reproduce.runner import case_config
+
+    case = next(c for c in case_list.CASES if c.name == "fig4-angle")
+    for r in READINGS:
+        cfg = case_config(case, tuple(dict(r.overrides).items()), 17)
+        for key, value in r.overrides.items():
+            section, name = key.split(".")
+            assert getattr(getattr(cfg, section), name) == value
+        assert cfg.sim["seed"] == 17                 # the sim: section stays data
+        assert cfg.controller.slew_time == case.slew_time

@@ -81,7 +81,9 @@ def case_config(case: Case, overrides: Mapping[str, Any] | Sequence[tuple[str, A
     data, src = rig_data(case.rig)
     seeded = {} if seed is None else {"sim.seed": int(seed)}
     data = drawn_data(data, {**dict(overrides), **dict(case.overrides), **seeded})
-    cfg = config.from_data(data, src)
+    # As labrig slew sets it: the rig file as the gains need it (Table 2's weights for table2),
+    # then the slew time.
+    cfg = config.with_gains(config.from_data(data, src), case.gains)
     return cfg.replace(controller={"slew_time": case.slew_time})
 
 
@@ -107,6 +109,7 @@ def run_job(job: Job) -> dict[str, Any]:
 
 def _slew(job: Job) -> dict[str, Any]:
     from labrig.analysis.run_modes import predicted_modes
+    from labrig.config import DESIGNED_GAINS
     from labrig.control import design
     from labrig.control.law import LawOptions
     from labrig.loop import SlewLoop, SlewOptions
@@ -115,7 +118,7 @@ def _slew(job: Job) -> dict[str, Any]:
     case = job.case
     cfg = case_config(case, job.reading_overrides, job.seed)
     # As labrig slew designs it: the torque-shaping design only for labrig's own gains.
-    d = design(cfg, torque_shaping=case.torque_shaping and case.gains == "design")
+    d = design(cfg, torque_shaping=case.torque_shaping and case.gains in DESIGNED_GAINS)
     law = LawOptions(feedback=case.feedback, gains=case.gains, time_varying=case.time_varying,
                      torque_shaping=case.torque_shaping)
     rig = build_rig(cfg, "sim", max_sample_age=None, realtime=False,
