@@ -26,7 +26,9 @@ def cell(value: Any, fmt: str | None) -> str:
         return str(value)
     if fmt == "d":
         return str(int(value))
-    return format(value, fmt)
+    text = format(value, fmt)
+    # -0.00: a damping of −1e-9 % is no sign worth printing
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
 
 
 def _reading(results: dict, name: str) -> dict:
