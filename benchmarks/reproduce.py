@@ -14,6 +14,9 @@ the baseline. Figures:
 * ``cases``       of the best ``--jobs 2`` run, from its results.json ``timing``: each case's wall
                   and CPU time in its worker (a 10-s virtual slew, recorded, with its design),
                   their mean, and each figure's drawing time.
+* ``cpu_s``       the command's CPU with its workers' (reaped by its exit), per run;
+                  ``cpu_over_cores_s`` the least over the cores: what the wall would be on an
+                  otherwise idle machine that kept every core busy (a bound, not a measurement).
 * ``machine_s``   a fixed workload independent of labrig, the same as benchmarks/virtual_slew.py's
                   (10 000 rounds of a 36×36 matrix–vector product and a 36-float Python loop), best
                   of the repeats, measured between the runs; ``wall_over_machine`` = best jobs-2
@@ -128,6 +131,10 @@ def main() -> None:
         "runs": best[2]["runs"], "failed": best[2]["failed"],
         "wall_s": {str(j): [r["wall_s"] for r in rs] for j, rs in runs.items()},
         "best_wall_s": {str(j): r["wall_s"] for j, r in best.items()},
+        # CPU of the command and its workers (reaped at its exit), and that over the cores: the
+        # wall the run would take on an otherwise idle machine if it kept every core busy
+        "cpu_s": {str(j): [r["cpu_s"] for r in rs] for j, rs in runs.items()},
+        "cpu_over_cores_s": min(r["cpu_s"] for r in runs[2]) / len(os.sched_getaffinity(0)),
         "speedup": best[1]["wall_s"] / best[2]["wall_s"],
         "speedup_per_repeat": [b["wall_s"] / a["wall_s"] for a, b in zip(runs[2], runs[1])],
         "goal_60s_met": best[2]["wall_s"] <= 60.0,
@@ -159,6 +166,8 @@ def main() -> None:
     print(f"per case (best jobs-2 run): wall {result['case_wall_mean_s']:.2f} s mean, CPU "
           f"{result['case_cpu_mean_s']:.2f} s mean, over {len(case_wall)} cases; figures "
           + " ".join(f"{w:.1f}" for w in result["figure_wall_s"].values() if w is not None))
+    print(f"CPU of the --jobs 2 run {min(result['cpu_s']['2']):.1f} s, over the cores "
+          f"{result['cpu_over_cores_s']:.1f} s (its wall on an idle machine, at best)")
     print(f"machine baseline {result['machine_s']:.3f} s (wall / machine "
           f"{result['wall_over_machine']:.0f}); load average {result['load_average_1min']:.1f}")
 
