@@ -311,8 +311,11 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
         line = proc.stdout.readline()
         if line != READY:
             raise SystemExit(f"the CAN node did not start (it said {line!r})")
+        # The heartbeats loosened (0.5 s, 10 periods): a stall of this shared machine is not
+        # what is measured, and a run it ends measures nothing (tests/rig_helpers.py does so too).
         settings = CanSettings(interface="slcan", channel=port, node_id=NODE_ID,
-                               enable_bit=cfg.wiring.enable_bit, brake_bit=cfg.wiring.brake_bit)
+                               enable_bit=cfg.wiring.enable_bit, brake_bit=cfg.wiring.brake_bit,
+                               consumer_timeout_s=0.5, heartbeat_loss=10.0)
         scale, offset = settings.ao_scale, settings.ao_offset
 
         def bus() -> FastSlcanBus:
@@ -420,6 +423,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--split", action="store_true",
                     help="also where the CAN host's CPU goes, per tick (adds ~1 µs a wrapped call)")
+    ap.add_argument("--only", choices=BACKENDS, action="append",
+                    help="run only this backend (repeatable; default: all three)")
     ap.add_argument("--device-fd", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.device_fd is not None:
@@ -440,7 +445,11 @@ def main() -> None:
             "serial": lambda: bench_serial(cfg, n, args.seed, dev_cpus),
             "can": lambda: bench_can(cfg, args.rig, n, args.seed, dev_cpus,
                                      Split() if args.split else None)}
+    chosen = [b for b in BACKENDS if not args.only or b in args.only]
     for name in BACKENDS:
+        if name not in chosen:
+            out[name] = {"error": "not run (--only)"}
+            continue
         try:
             out[name] = runs[name]()
         except DAQFault as e:        # a stall beyond the device's watchdog, say: that run ends

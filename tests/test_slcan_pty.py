@@ -570,3 +570,104 @@ def test_the_can_daq_reaches_the_emulated_node_across_the_pty():
         daq.close()
         node.stop()
     assert node.error is None
+
+
+# ---- the SYNC's reply as its place in the stream (CanOpenDAQ's cyclic read on FastSlcanBus) ------
+
+@contextlib.contextmanager
+def can_daq_on_pty(node_cls=None, **device_kw):
+    """CanOpenDAQ on FastSlcanBus ↔ an emulated node (``node_cls``, CanOpenNode by default) on
+    SlcanDeviceBus (``device_kw``) over a new pty, open; yields (daq, node, dev)."""
+    import dataclasses
+
+    from drivers.can import CanOpenDAQ, CanSettings
+    from labrig import config
+    from labrig.sim.can_node import CanOpenNode
+    from labrig.sim.daq import RigSim
+
+    cfg = config.load("steel-beam")
+    cfg = dataclasses.replace(cfg, wiring=dataclasses.replace(cfg.wiring, watchdog=2.0))
+    dev = SlcanDeviceBus.on_new_pty(**device_kw)
+    node = (node_cls or CanOpenNode)(RigSim(cfg, seed=5), dev, node_id=5).start()
+    settings = CanSettings(interface="slcan", channel=dev.port, node_id=5,
+                           host_heartbeat_s=0.05, node_heartbeat_s=0.2, consumer_timeout_s=1.0,
+                           sync_window_s=1.0)      # no SYNC missed on a loaded machine
+    daq = CanOpenDAQ(settings, bus_factory=lambda: FastSlcanBus(dev.port, bitrate=1_000_000,
+                                                                sleep_after_open=0))
+    try:
+        daq.open()
+        yield daq, node, dev
+    finally:
+        daq.close()
+        node.stop()
+    assert node.error is None
+
+
+def _fresh(daq, node, k: int):
+    """One tick (write, read) whose sample must be the node's newest (the SYNC it just took)."""
+    from labrig.sim.can_node import DEFAULT_SCALE
+
+    daq.write([0.0], 0)
+    s = daq.read(2 * RECV_S)
+    truth = node.last_sample
+    assert s.seq == k
+    assert s.ai.tolist() == pytest.approx(truth.ai.tolist(), abs=DEFAULT_SCALE / 2 + 1e-12)
+    return s
+
+
+@pytest.mark.parametrize("reply", [None, b"\r"], ids=["z", "cr"])
+def test_a_tpdo_that_comes_before_the_syncs_reply_is_dropped_as_late(reply):
+    """A stale TPDO2 (all counts at full scale: no sample of the rig at rest reads that) put on
+    the line after one tick, before the host's next SYNC: the host reads it before the adapter's
+    reply to that SYNC, so it answered an earlier SYNC and is dropped; the sample is the one
+    the node took at the SYNC. With Lawicel's ``z`` and CANable 2's bare ``\\r`` alike."""
+    import drivers.can.objects as obj
+
+    stale = encode(can.Message(arbitration_id=obj.tpdo2(5), data=b"\xff\x7f" * 4,
+                               is_extended_id=False))
+    with can_daq_on_pty(frame_reply=reply) as (daq, node, dev):
+        assert daq._marked        # the reply marks the SYNC: no look at the port before it
+        _fresh(daq, node, 0)
+        for k in range(1, 6):
+            dev.inject(stale)
+            _fresh(daq, node, k)
+        assert daq.late_tpdos == 5
+
+
+def test_a_tpdo_sent_twice_is_never_the_next_syncs_sample():
+    """A node that sends each TPDO2 twice (the copy carries full-scale counts): the copy comes
+    after the host has its sample, so it waits until the next read, before that SYNC's reply:
+    dropped, every tick; each sample is the node's own at its SYNC."""
+    import drivers.can.objects as obj
+    from labrig.sim.can_node import CanOpenNode
+
+    class Twice(CanOpenNode):
+        def _sync(self) -> None:
+            super()._sync()
+            if self.state == obj.STATE_OPERATIONAL:
+                self._send(obj.tpdo2(self.node_id), b"\xff\x7f" * 4)
+
+    with can_daq_on_pty(Twice) as (daq, node, dev):
+        assert daq._marked
+        for k in range(20):
+            _fresh(daq, node, k)
+        assert daq.late_tpdos >= 19
+
+
+def test_an_adapter_that_does_not_answer_frames_is_read_with_a_look_before_sync():
+    """No reply to frames (``frame_reply=b""``): the SYNC's place in the stream is unknown, so
+    the host looks at the port before each SYNC and drops the TPDOs waiting there."""
+    import drivers.can.objects as obj
+
+    stale = encode(can.Message(arbitration_id=obj.tpdo2(5), data=b"\xff\x7f" * 4,
+                               is_extended_id=False))
+    with can_daq_on_pty(frame_reply=b"") as (daq, node, dev):
+        assert not daq._marked
+        _fresh(daq, node, 0)
+        for k in range(1, 4):
+            dev.inject(stale)
+            # the injected line reaches the host's port before it looks: wait for it there
+            assert until(lambda: select.select((daq._bus._fd,), (), (), 0)[0],
+                         lambda: time.sleep(0.001))
+            _fresh(daq, node, k)
+        assert daq.late_tpdos == 3

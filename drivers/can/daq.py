@@ -138,6 +138,11 @@ class CanOpenDAQ(DAQ):
         self._network: canopen.Network | None = None
         self._node: canopen.RemoteNode | None = None
         self._msgs: tuple[Any, ...] = ()
+        # The cyclic read on an SLCAN adapter that answers each frame (FastSlcanBus.recv_cyclic):
+        # the reply to the SYNC marks its place in the stream (see _read_marked).
+        self._marked = False
+        self._heads: dict[bytes, int] = {}
+        self._sync_line = b""
         self._seq = -1
         self._last_t = -math.inf
         self._next_hb = 0.0
@@ -314,6 +319,19 @@ class CanOpenDAQ(DAQ):
         notifier, net.notifier = net.notifier, None
         if notifier is not None:
             notifier.stop(1.0)
+        bus = self._live_bus()
+        answers = getattr(bus, "replies_to_frames", False)   # FastSlcanBus: the adapter acks
+        if getattr(bus, "recv_cyclic", None) is not None and answers:
+            from drivers.can.slcan import frame_line
+
+            self._marked = True
+            self._sync_line = frame_line(self._msgs[0])
+            n = s.node_id
+            # A cyclic TPDO's line starts with 't' and its 3-digit COB-ID (upper-case hex, as
+            # adapters write it; lower case goes the general way and is not lost: _other drops it).
+            self._heads = {b"t%03X" % obj.tpdo1(n): 0, b"t%03X" % obj.tpdo2(n): 1}
+        else:
+            self._marked = False
 
     def _identify(self, known: dict[int, int]) -> NodeInfo:
         """:class:`NodeInfo` over SDO: 0x1018:01 (mandatory in CiA 301) and :02 (optional: an
@@ -545,11 +563,54 @@ class CanOpenDAQ(DAQ):
             # An OSError, which DAQ.read/close type as Disconnected ("read failed: ...").
             raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
 
+    def _read_marked(self, bus: Any, timeout: float) -> Sample:
+        """:meth:`_read_pdos` on an SLCAN adapter that answers every frame it takes: the reply to
+        the SYNC (written last) marks where the SYNC went out in the adapter's stream, so a TPDO
+        read before it answered an earlier SYNC (late, or sent twice) and is dropped
+        (``late_tpdos``) without a look at the port before SYNC (one system call a tick fewer).
+        The TPDOs' lines are decoded straight to their data (``FastSlcanBus.recv_cyclic``)."""
+        deadline = _monotonic() + timeout
+        window = self.settings.sync_window_s
+        heads, other = self._heads, self._other
+        while True:
+            bus.send_raw(self._sync_line, 1)   # SYNC: the node samples its inputs now
+            t = _monotonic()
+            if not t > self._last_t:
+                t = math.nextafter(self._last_t, math.inf)
+            self._seq += 1
+            got: list[bytes | None] = [None, None]
+            self.late_tpdos += bus.recv_cyclic(heads, got, min(t + window, deadline), other)
+            di_data, ai_data = got
+            if ai_data is not None and len(ai_data) != 8:
+                self._wrong_length("TPDO2", self._tpdo2, ai_data, 8)
+            if di_data is not None and len(di_data) != 1:
+                self._wrong_length("TPDO1", self._tpdo1, di_data, 1)
+            if ai_data is not None and di_data is not None:
+                break
+            self._check_node_alive(_monotonic())
+            if self._fault is not None:
+                self._raise_fault(None)
+            if _monotonic() >= deadline:
+                missing = " and ".join(n for n, v in (("TPDO1", di_data), ("TPDO2", ai_data))
+                                       if v is None)
+                raise ReadTimeout(f"{self.name}: no {missing} from node {self.settings.node_id} "
+                                  f"on {self.settings.where} within {timeout:g} s of SYNC",
+                                  timeout_s=timeout)
+        self._last_t = t
+        volts = np.multiply(_TPDO2.unpack(ai_data), self._ai_scale)
+        volts += self._ai_offset
+        self._check_node_alive(_monotonic())
+        if self._fault is None:
+            return Sample(t, self._seq, volts, di_data[0])
+        return self._raise_fault(Sample(t, self._seq, volts, di_data[0], self._fault.status))
+
     def _read_pdos(self, timeout: float) -> Sample:
         """SYNC, then TPDO1 and TPDO2 within the SYNC window; a SYNC they miss is a lost sample
         (its seq is skipped, so the check reports the gap) and the next SYNC follows, until
         ``timeout``."""
         bus = self._live_bus()
+        if self._marked:
+            return self._read_marked(bus, timeout)
         self._drain_late()
         recv = bus.recv
         deadline = _monotonic() + timeout
@@ -624,7 +685,7 @@ class CanOpenDAQ(DAQ):
                 self._other(msg)
         return tpdo1s, tpdo2s
 
-    def _wrong_length(self, label: str, cob: int, data: bytearray, want: int,
+    def _wrong_length(self, label: str, cob: int, data: bytes | bytearray, want: int,
                       rule: str = "the object map has") -> None:
         raise LinkProtocol(f"{self.name}: {label} (COB-ID 0x{cob:03X}) from node "
                            f"{self.settings.node_id} on {self.settings.where} has {len(data)} "
@@ -749,6 +810,7 @@ class CanOpenDAQ(DAQ):
         bus, net = self._bus, self._network
         self._bus = self._network = self._node = None
         self._msgs = ()
+        self._marked = False
         try:
             if pre_operational and bus is not None:
                 import can

@@ -27,6 +27,17 @@ that differ on purpose:
   closed all the same. A second ``shutdown`` does nothing (the stock one writes ``C`` to the
   closed port and raises). An ``__init__`` that fails after the port was opened closes it.
 
+Replies as the frames' place in the stream: an adapter answers every frame it takes for
+transmission (``z``/``Z`` in Lawicel's protocol; a bare ``\r`` on some firmware, e.g. CANable 2;
+BELL when it refuses one), in order with the frames it receives. :attr:`FastSlcanBus.unacked`
+counts the frames written that have no reply yet, so a frame read while it is above 0 was taken
+off the bus before the adapter took the last frame written: with the SYNC written last, a TPDO
+read then answers an earlier SYNC. :meth:`FastSlcanBus.recv_cyclic` is the cyclic phase's read on
+that basis: the cyclic PDOs' lines decoded straight to their data (no Message, no regex), every
+other line as ``recv`` has it. Whether the adapter replies to frames at all is
+:attr:`FastSlcanBus.replies_to_frames` (more replies than the commands written: python-can's open
+writes five, each answered).
+
 A read error (the adapter gone) is a :class:`can.CanOperationError` naming the channel.
 """
 
@@ -38,6 +49,7 @@ import os
 import re
 import select
 import termios
+import threading
 import time
 from collections.abc import Iterable
 from contextlib import suppress
@@ -110,6 +122,11 @@ class FastSlcanBus(slcanBus):
         self.garbage = 0
         self.nacks = 0
         self.last_garbage = b""
+        self.unacked = 0                  # frames written without their reply yet (>= 0)
+        self.frames_out = 0               # frames written ('t'/'T'/'r'/'R'/FD lines)
+        self.commands_out = 0             # command lines written (open, close, bitrate, V, N)
+        self.replies = 0                  # reply lines read: z, Z, empty (OK), BELL
+        self._acct = threading.Lock()     # the counts above: a sender and a reader thread
         self._channel = channel
         self._where = f"slcan {channel}"
         try:
@@ -268,6 +285,71 @@ class FastSlcanBus(slcanBus):
         lines.clear()
         return out
 
+    def _reply(self) -> None:
+        """A reply line: the oldest frame (or command) written has its answer."""
+        with self._acct:
+            self.replies += 1
+            if self.unacked:
+                self.unacked -= 1
+
+    @property
+    def replies_to_frames(self) -> bool:
+        """The adapter answers frames (``z``, ``\\r`` or BELL each): more replies than commands
+        written, once frames have been written and answered (python-can's open writes five
+        commands, each answered with ``\\r``: those replies may come while frames wait for
+        theirs, which is why :attr:`unacked` is clamped at 0 and exact again once every frame
+        written has been answered)."""
+        return self.frames_out > 0 and self.replies > self.commands_out
+
+    def recv_cyclic(self, heads: dict[bytes, int], got: list[bytes | None],
+                    deadline: float, other: Any) -> int:
+        """Read until every slot of ``got`` holds the data of a frame that came after the reply
+        to the last frame written (its place in the stream: see the module doc), or until
+        ``deadline`` (monotonic s). ``heads`` maps a cyclic frame's first four line bytes
+        (``b"t285"``: a standard data frame and its identifier) to its slot; such a frame's data
+        goes to its slot (the later of two after the reply), and one read while frames still
+        wait for their reply is counted and dropped (returned: how many). Every other frame goes
+        to ``other`` as a Message, as ``recv`` makes it; replies and garbage are as in ``recv``.
+        python-can's receive filters are not applied."""
+        lines = self._lines
+        queued = self._queue
+        while queued.qsize():              # lines put back by get_version: in front, in order
+            lines.appendleft(queued.get_nowait().encode("latin-1").rstrip(b"\r"))
+        need = sum(1 for g in got if g is None)
+        stale = 0
+        fromhex = bytes.fromhex
+        while need:
+            if not lines:
+                if not self._fill(deadline):
+                    break
+                continue
+            line = lines.popleft()
+            slot = heads.get(line[:4])
+            if slot is not None:
+                size = line[4] - 48 if len(line) > 4 else -1
+                data = None
+                if 0 <= size <= 8 and len(line) == 5 + 2 * size:
+                    try:
+                        data = fromhex(line[5:].decode("ascii"))
+                    except (ValueError, UnicodeDecodeError):
+                        data = None
+                    # fromhex skips whitespace: a line with some is shorter than its DLC says
+                    if data is not None and len(data) != size:
+                        data = None
+                if data is None:
+                    self._parse(line, self._stamp)     # malformed: counted as garbage
+                elif self.unacked:
+                    stale += 1
+                else:
+                    if got[slot] is None:
+                        need -= 1
+                    got[slot] = data
+                continue
+            msg = self._parse(line, self._stamp)
+            if msg is not None:
+                other(msg)
+        return stale
+
     # -- writing ----------------------------------------------------------------------------------
 
     def send(self, msg: Message, timeout: float | None = None) -> None:
@@ -275,18 +357,39 @@ class FastSlcanBus(slcanBus):
         write timeout for what the descriptor does not take at once, None: wait)."""
         if timeout != self.serialPortOrig.write_timeout:
             self.serialPortOrig.write_timeout = timeout
-        self._write_bytes(_line(msg) + b"\r")
+        self._write_counted(_line(msg) + b"\r", 1)
 
     def send_frames(self, msgs: Iterable[Message], timeout: float | None = None) -> None:
         """Several frames, in order, in one write (see :meth:`send`); the adapter answers each
         as if it had come alone."""
         if timeout != self.serialPortOrig.write_timeout:
             self.serialPortOrig.write_timeout = timeout
-        self._write_bytes(b"".join([_line(m) + b"\r" for m in msgs]))
+        lines = [_line(m) + b"\r" for m in msgs]
+        self._write_counted(b"".join(lines), len(lines))
+
+    def send_raw(self, data: bytes, frames: int) -> None:
+        """``frames`` frames' lines, already formatted (:func:`frame_line`), in one write: a
+        caller's cyclic frames built once (the same bytes as :meth:`send_frames`)."""
+        self._write_counted(data, frames)
+
+    def _write_counted(self, data: bytes, frames: int) -> None:
+        # Counted before the write: the reply may be read (by another thread, canopen's Notifier
+        # at open) before the write returns.
+        with self._acct:
+            self.frames_out += frames
+            self.unacked += frames
+        try:
+            self._write_bytes(data)
+        except BaseException:
+            with self._acct:
+                self.frames_out -= frames
+                self.unacked = max(0, self.unacked - frames)
+            raise
 
     def _write(self, string: str) -> None:
         """One command line (python-can's open, close, bitrate and queries) to the adapter."""
         self._write_bytes(string.encode() + self.LINE_TERMINATOR)
+        self.commands_out += 1
 
     def _write_bytes(self, data: bytes) -> None:
         """Lines to the adapter: one ``os.write`` on the port's descriptor when it takes them all
@@ -313,13 +416,15 @@ class FastSlcanBus(slcanBus):
         """A frame line without its '\\r' (``t``/``T``/``x``/``r``/``R``, FD ``d``/``D``/``b``/
         ``B``) → a Message; a reply (OK, BELL, ``z``…) → None; anything else is counted as
         garbage → None."""
-        if not line or line == b"z":
-            return None                    # OK, or a frame taken: what a cycle mostly reads
+        if not line or line == b"z" or line == b"Z":
+            self._reply()                  # OK, or a frame taken: what a cycle mostly reads
+            return None
         spec = _KINDS.get(line[0])
         m = None if spec is None else spec[0].fullmatch(line, 1)
         if spec is None or m is None:
             if line[-1] == _BELL:
                 if len(line) == 1:
+                    self._reply()
                     self.nacks += 1
                     if self.nacks == 1:
                         logger.warning("%s: the adapter refused a command (BELL reply; further "
@@ -377,6 +482,11 @@ class FastSlcanBus(slcanBus):
                 self.serialPortOrig.close()
         finally:
             self._fd = None               # closed: its number may be another file's next
+
+
+def frame_line(msg: Message) -> bytes:
+    """The SLCAN line of ``msg`` with its ``\\r``: what :meth:`FastSlcanBus.send` writes."""
+    return _line(msg) + b"\r"
 
 
 def _line(msg: Message) -> bytes:

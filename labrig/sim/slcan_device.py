@@ -19,7 +19,9 @@ empty line and ``O`` twice to open at 1 Mbit/s, ``C`` to close, ``V``/``N`` only
   twice); ``\\r``.
 * ``V`` / ``N``: ``V1013\\r`` / ``N<serial>\\r``; ``F``: ``F00\\r`` when open (no error flags: the
   emulated bus has no errors).
-* a ``t``/``T``/``r``/``R`` frame: delivered to ``recv``, answered ``z\\r`` / ``Z\\r``; BELL while
+* a ``t``/``T``/``r``/``R`` frame: delivered to ``recv``, answered ``z\\r`` / ``Z\\r`` (Lawicel's
+  protocol; ``frame_reply=b"\\r"`` answers a bare ``\\r`` as CANable 2's firmware does, and
+  ``frame_reply=b""`` nothing, for an adapter that does not acknowledge frames); BELL while
   closed or listen-only.
 * anything else: BELL. A command well-formed but not emulated (``Y``, ``Z``, ``M``, ``m``, CAN FD
   frames) counts in ``refused``; a malformed one also in ``garbage``.
@@ -74,8 +76,12 @@ class SlcanDeviceBus(can.BusABC):
 
     def __init__(self, fd: int, *, hold_fd: int | None = None, port: str | None = None,
                  tx_limit: int = TX_LIMIT, serial_number: bytes = SERIAL,
-                 coalesce: bool = False, **kwargs: Any) -> None:
+                 coalesce: bool = False, frame_reply: bytes | None = None,
+                 **kwargs: Any) -> None:
         os.set_blocking(fd, False)
+        if frame_reply not in (None, b"\r", b""):
+            raise ValueError(f"frame_reply must be None (z/Z), b'\\r' or b'', got {frame_reply!r}")
+        self._frame_reply = frame_reply
         # A USB adapter hands the host what it has once per USB frame, not one write per CAN
         # frame: with ``coalesce`` the frames and replies made while the node works (a SYNC's
         # 'z' and its TPDOs) leave in one write when its thread next waits in recv. Only for a
@@ -290,6 +296,8 @@ class SlcanDeviceBus(can.BusABC):
                 return _BELL
             self._rx.append(msg)
             self.received += 1
+            if self._frame_reply is not None:
+                return self._frame_reply
             return b"z\r" if kind in (b"t", b"r") else b"Z\r"
         self.commands.append(line)
         if line == b"":
