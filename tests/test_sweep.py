@@ -213,25 +213,29 @@ def test_the_serial_sweep_is_whole_slews_of_the_drawn_rigs(reference):
     assert reference[0]["final_error_deg"] != reference[1]["final_error_deg"]
 
 
+@pytest.mark.parametrize("gains", ["design", "table2"])
 def test_a_row_is_the_slew_labrig_slew_virtual_gives_on_the_drawn_rig(labrig, tmp_path, capsys,
-                                                                      monkeypatch):
+                                                                      monkeypatch, gains):
     """Varying only the simulated rig (sim.*), the law's design is the rig file's either way: a
     row's figures are those of ``labrig slew --virtual`` on a rig file holding the drawn values,
-    with the row's rig seed — the same code path, to the last bit."""
+    with the row's rig seed — the same code path, to the last bit. ``table2`` (the design on Table
+    2's weights, not the rig file's) is designed on the same weights as the slew's."""
     monkeypatch.chdir(tmp_path)          # no calibration file of anyone's is found
     text = (SWEEP.replace("beam.EI, distribution: normal, std: 0.1",
                           "sim.backlash.gap, distribution: uniform, low: 0.5, high: 2.0}\n"
                           "  - {key: sim.true_c_s, distribution: normal, std: 0.02")
+            .replace("{name: design}", f"{{name: law, gains: {gains}}}")
             .replace("samples: 3", "samples: 2") + "target_deg: 10\nt_f: 0.6\nduration: 2.6\n")
     s = loads(text, "t.yaml")
-    row = run_one(s, 1, "design")
+    row = run_one(s, 1, "law")
+    assert row["error"] == "" and row["exit_code"] == 0
     d = draw(s, 1)
     from labrig.formats import safe_yaml
 
     (tmp_path / "drawn.yaml").write_text(safe_yaml.dump(drawn_data(s.rig_data, d.overrides)))
     assert labrig("slew", "--rig", tmp_path / "drawn.yaml", "--virtual", "--no-record",
                   "--rerun", "off", "--seed", d.rig_seed, "--deg", 10, "--time", 0.6,
-                  "--duration", 2.6, "--json") == 0
+                  "--duration", 2.6, "--gains", gains, "--json") == 0
     import json
 
     slew = json.loads(capsys.readouterr().out)

@@ -89,7 +89,10 @@ def _slew(sweep: Sweep, law: Law, nominal: Any, drawn: Any, rig_seed: int) -> An
         key = (sweep.fingerprint(), law)
         d = _DESIGNS.get(key)
         if d is None:
-            d = design(nominal, torque_shaping=law.torque_shaping and law.gains == "design",
+            # The gains' own rig file (Table 2's weights for table2, the paper's slew time for
+            # paper-critical), as labrig slew sets it before its design.
+            d = design(config.with_gains(nominal, law.gains),
+                       torque_shaping=law.torque_shaping and law.gains in config.DESIGNED_GAINS,
                        velocity_gains=law.velocity_gains)
             if len(_DESIGNS) >= MAX_DESIGNS:
                 _DESIGNS.pop(next(iter(_DESIGNS)))
