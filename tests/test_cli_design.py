@@ -31,6 +31,13 @@ def test_design_screen_and_options(capsys):
     screen = capsys.readouterr().out
     assert "g_ss1" in screen and "-43.48" in screen and "Torque shaping" in screen
     assert "-6.500" in screen
+    # The torque equation's weights and stiffness: R on u̇ (Table 2's), the weight on u placing
+    # the pole, and the static gain g_y/6.5 — the angle's equal to the unshaped design's / 6.5.
+    assert main(["design", "--rig", "solar-panel", "--torque-shaping", "--json"]) == 0
+    ts = json.loads(capsys.readouterr().out)["torque_shaping"]
+    assert ts["rate_weight"] == pytest.approx(34.7) and ts["command_weight"] > 0
+    np.testing.assert_allclose(ts["dc_gain"], np.array(ts["g_y"]) / 6.5, rtol=1e-9)
+    assert ts["dc_gain"][0] == pytest.approx(-43.48 / 6.5, rel=1e-3)
     assert main(["design", "--rig", "solar-panel", "--feedback", "angle", "--no-velocity-gains",
                  "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

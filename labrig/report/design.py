@@ -70,7 +70,9 @@ def design_report(cfg: RigConfig, *, feedback: str | None = None, torque_shaping
     ts = None
     if d.torque is not None:
         ts = {"constant": d.torque.constant, "rate_weight": d.torque.r_v,
-              "g_y": d.torque.g_y.tolist(), "paper_constant": cfg.paper.torque_shaping_constant}
+              "command_weight": d.torque.q_u, "g_y": d.torque.g_y.tolist(),
+              "dc_gain": d.torque.dc_gain.tolist(),
+              "paper_constant": cfg.paper.torque_shaping_constant}
     return {
         "rig": cfg.name,
         "source": cfg.source,
@@ -208,7 +210,8 @@ def format_design(rep: dict) -> str:
     if rep["torque_shaping"]:
         ts = rep["torque_shaping"]
         out.append(f"Torque shaping: u̇ = {ts['constant']:.3f}·u + g_y·(e, ė); rate weight "
-                   f"{ts['rate_weight']:.4g}; paper constant {ts['paper_constant']}")
+                   f"{ts['rate_weight']:.4g} (R, on u̇), command weight {ts['command_weight']:.4g} "
+                   f"(on u, placing the pole); paper constant {ts['paper_constant']}")
         out.append("  g_y: " + "  ".join(f"{v:.4g}" for v in ts["g_y"]))
     out.append("")
     out.append("Closed-loop flexible modes (Tables 4–5 'Analysis')")
