@@ -307,3 +307,18 @@ def test_a_reading_and_a_seed_reach_the_simulated_rig() -> None:
             assert getattr(getattr(cfg, section), name) == value
         assert cfg.sim["seed"] == 17                 # the sim: section stays data
         assert cfg.controller.slew_time == case.slew_time
+
+
+def test_an_unreadable_recording_is_a_failed_run(fig4: dict, tmp_path: Path) -> None:
+    import shutil
+
+    from labrig.reproduce.runner import Job
+
+    e = entry(fig4["results"], "fig4-angle")
+    run_dir = tmp_path / "runs" / "x"
+    shutil.copytree(fig4["out"] / e["run_dir"], run_dir)
+    (run_dir / "meta.json").write_text("{", encoding="utf-8")
+    case = next(c for c in case_list.CASES if c.name == "fig4-angle")
+    job = Job(case=case, reading=SHIPPED, reading_overrides=(), seed=SEED, run_dir=str(run_dir))
+    got = measure.record(job, {"ok": True, "exit_code": 0, "exit_status": "ok"}, tmp_path)
+    assert not got["ok"] and "meta.json" in got["error"] and "figures" not in got

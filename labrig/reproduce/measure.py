@@ -53,6 +53,7 @@ def harmonic3(t: np.ndarray, u: np.ndarray, t_from: float) -> dict[str, float] |
 def record(job: Any, res: dict, out: Path) -> dict[str, Any]:
     """One run's entry of results.json: the case, the reading, where it is recorded (relative to
     ``out``), how it ended, and when it recorded, its figures read from the recording."""
+    from labrig.errors import RecordingError
     from labrig.record import load
 
     c = job.case
@@ -68,7 +69,11 @@ def record(job: Any, res: dict, out: Path) -> dict[str, Any]:
     }
     if not entry["ok"]:
         return entry
-    run = load(job.run_dir)
+    try:
+        run = load(job.run_dir)
+    except RecordingError as exc:          # a recording the reader refuses: the run failed
+        entry.update(ok=False, error=str(exc))
+        return entry
     s = run.meta.get("summary") or {}
     entry["figures"] = {k: _num(s.get(k)) for k in FIGURES}
     entry["gains_ran"] = run.meta.get("gains")
