@@ -42,6 +42,11 @@ def _deg(x: float | None) -> str:
     return "—" if x is None else f"{x:.2f}°"
 
 
+def _pct(x: float) -> str:
+    text = f"{x:.2f}"
+    return (text[1:] if text == "-0.00" else text) + " %"
+
+
 def _need(by: dict[str, dict], *names: str) -> list[dict] | None:
     got = [by.get(n) for n in names]
     return None if any(g is None for g in got) else got   # type: ignore[return-value]
@@ -170,8 +175,7 @@ def torque_shaping(by: dict[str, dict]) -> dict:
             continue
         pairs += 1
         measured.append([f"fig7-{fb} vs fig5-{fb}", "residual RMS root strain",
-                         f"{_ue(rs)} vs {_ue(rc)} ({rc / rs:.1f}× lower)" if rs else
-                         f"{_ue(rs)} vs {_ue(rc)}", rs / rc])
+                         f"{_ue(rs)} vs {_ue(rc)} ({rs / rc:.2f}× case 2's)", rs / rc])
         ok = ok and rs <= SHAPING_RATIO * rc
     if not pairs:
         return _result(NOT_RUN, [])
@@ -197,7 +201,7 @@ def damping(by: dict[str, dict]) -> dict:
             continue
         z, zp = m["damping_percent"], m["predicted_damping_percent"]
         measured.append([name, "first mode damping, identified vs predicted",
-                         f"{z:.2f} % vs {zp:.2f} % at {m['frequency_hz']:.3f} Hz", z])
+                         f"{_pct(z)} vs {_pct(zp)} at {m['frequency_hz']:.3f} Hz", z])
         ok = ok and z >= DAMPING_FACTOR * zp and z >= zp + DAMPING_POINTS
         n += 1
     if not n:
