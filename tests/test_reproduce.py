@@ -322,3 +322,35 @@ def test_an_unreadable_recording_is_a_failed_run(fig4: dict, tmp_path: Path) -> 
     job = Job(case=case, reading=SHIPPED, reading_overrides=(), seed=SEED, run_dir=str(run_dir))
     got = measure.record(job, {"ok": True, "exit_code": 0, "exit_status": "ok"}, tmp_path)
     assert not got["ok"] and "meta.json" in got["error"] and "figures" not in got
+
+
+def _entry(case: str, **figures: float) -> dict:
+    c = next(x for x in case_list.CASES if x.name == case)
+    return {"case": case, "ok": True, "target_deg": c.target_deg, "slew_time_s": c.slew_time,
+            "figures": figures, "identified": [], "command_harmonic3": None}
+
+
+@pytest.mark.parametrize("ratio, verdict", [(0.49, HOLDS), (0.51, NOT_HOLD)])
+def test_rules_at_their_thresholds(ratio: float, verdict: str) -> None:
+    """Each rule's verdict turns where its stated threshold is: the residual ratios of the
+    strain-feedback and torque-shaping claims, an overshoot of 2 % of the panel's 30°, identified
+    damping twice the predicted."""
+    from labrig.reproduce import claims
+
+    def board(entries: list[dict]) -> dict[str, str]:
+        return {c["id"]: c["verdict"] for c in claims.score(entries)}
+
+    r = 100e-6
+    b = board([_entry("fig4-angle", residual_rms_root_strain=r, overshoot_deg=0.1),
+               _entry("fig4-root", residual_rms_root_strain=ratio * r),
+               _entry("fig5-angle", residual_rms_root_strain=r,
+                      overshoot_deg=30 * 0.04 * ratio),      # 2 % of 30° at ratio 0.5
+               _entry("fig7-angle", residual_rms_root_strain=ratio * r)])
+    assert b["strain-residual"] == b["torque-shaping"] == verdict
+    assert b["panel-overshoot"] == (NOT_HOLD if verdict == HOLDS else HOLDS)
+    e = _entry("fig5-all")
+    e["identified"] = [{"frequency_hz": 0.33, "damping_percent": 4.0 / (2 * ratio),
+                        "predicted_frequency_hz": 0.33, "predicted_damping_percent": 2.0},
+                       {"frequency_hz": 0.2, "damping_percent": 0.1,     # unmatched: not mode 1
+                        "predicted_frequency_hz": None, "predicted_damping_percent": None}]
+    assert board([e])["identified-damping"] == verdict
