@@ -123,7 +123,9 @@ def blocks(results: dict) -> list[Block]:
     out: list[Block] = [
         ("h1", "labrig reproduce: the paper's cases on the simulated rig"),
         ("p", f"`{' '.join(['labrig', 'reproduce', *t['argv']])}` — {len(results['runs'])} "
-              f"runs ({n_ok} recorded and finished), seed {results['seed']}, {t['jobs']} "
+              f"runs ({n_ok} recorded and finished), "
+              + ("each rig file's own sim.seed" if results['seed'] is None
+                 else f"seed {results['seed']}") + f", {t['jobs']} "
               f"processes, {t['wall_s']:.1f} s. Each run is a virtual slew of the in-process "
               "simulated rig, recorded under `runs/`; the law armed on the rig file's nominal "
               "sensor constants (no calibration file is read). The simulated rigs modelled "
