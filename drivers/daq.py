@@ -403,7 +403,8 @@ class DAQ(abc.ABC):
             raise
         if type(sample) is not Sample and not isinstance(sample, Sample):
             raise TypeError(f"{self.name}: backend returned {type(sample).__name__}, not a Sample")
-        if sample.n_ai != self.n_ai:
+        # len(ai) is Sample.n_ai for a Sample itself (ai is 1-D), without the property's call
+        if (len(sample.ai) if type(sample) is Sample else sample.n_ai) != self.n_ai:
             raise ValueError(f"{self.name}: backend returned {sample.n_ai} analog inputs at seq "
                              f"{sample.seq}, the contract says n_ai = {self.n_ai}")
         return self.sample_check.check(sample, self.now())

@@ -2,49 +2,65 @@
 
 While armed the loop keeps the garbage collector off. A Python list of floats grows the heap by a
 float object per value, and each fresh heap page costs a page fault inside some tick, which then
-takes several times its usual CPU (docs/benchmarks.md). A column written into a numpy array
-touched up front allocates nothing per tick.
+takes several times its usual CPU (docs/benchmarks.md). A column written into an array of doubles
+touched up front allocates nothing per tick. The doubles live in an ``array.array``: storing a
+Python float there costs a fraction of a numpy element store (no index parsing, no scalar
+conversion machinery); ``values`` and ``np.asarray(column)`` are numpy views of the same memory.
 """
 
 from __future__ import annotations
 
+import array
+import math
+
 import numpy as np
+
+
+def _filled(capacity: int) -> tuple[array.array, np.ndarray]:
+    a = array.array("d", [math.nan]) * capacity            # every element written: pages touched
+    return a, np.frombuffer(a, dtype=np.float64)
 
 
 class Column:
     """``append`` values; ``np.asarray(column)`` (or ``values``) is the filled part, a view."""
 
-    __slots__ = ("_a", "_n")
+    __slots__ = ("_a", "_v", "_n")
 
     def __init__(self, capacity: int = 1024) -> None:
-        self._a = np.full(max(1, int(capacity)), np.nan)   # np.full writes every page now
+        self._a, self._v = _filled(max(1, int(capacity)))
         self._n = 0
 
     def append(self, x: float) -> None:
         n = self._n
-        if n == self._a.size:                              # past the expected run: double
-            a = np.full(2 * n, np.nan)
-            a[:n] = self._a
-            self._a = a
-        self._a[n] = x
+        try:
+            self._a[n] = x           # n ≥ 0: past the end is an IndexError, never a wrap-around
+        except IndexError:                                 # past the expected run: double
+            self._grow(2 * n)
+            self._v[n] = x
+        except TypeError:            # what array.array refuses (a numeric string): numpy decides
+            self._v[n] = x
         self._n = n + 1
+
+    def _grow(self, capacity: int) -> None:
+        # A new array, never a resize: numpy views handed out keep the old one alive.
+        a, v = _filled(capacity)
+        v[:self._n] = self._v[:self._n]
+        self._a, self._v = a, v
 
     def reserve(self, capacity: int) -> None:
         """Make room for ``capacity`` values in all (before arming: no growth inside a tick)."""
-        if capacity > self._a.size:
-            a = np.full(int(capacity), np.nan)
-            a[:self._n] = self._a[:self._n]
-            self._a = a
+        if capacity > len(self._a):
+            self._grow(int(capacity))
 
     @property
     def values(self) -> np.ndarray:
-        return self._a[:self._n]
+        return self._v[:self._n]
 
     def __len__(self) -> int:
         return self._n
 
     def __array__(self, dtype=None, copy=None) -> np.ndarray:
-        v = self._a[:self._n]
+        v = self._v[:self._n]
         if dtype is not None and np.dtype(dtype) != v.dtype:
             return v.astype(dtype)
         return v.copy() if copy else v

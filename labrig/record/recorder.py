@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import array
 import json
 import os
 import queue
@@ -28,6 +29,10 @@ from labrig.record.layout import (
 )
 from labrig.record.messages import first_line, shown_path
 from labrig.record.meta import caller_meta, json_default, lenient_default, start_meta, utc_now_iso
+
+# array.array type codes of the columns whose rows append stores through one (same size and byte
+# order as the numpy dtype: checked per code when the buffers are made).
+_ARRAY_CODES = {"float64": "d", "int64": "q", "uint32": "I"}
 
 
 def _column_spec(columns: Mapping[str, Any], time_column: str) -> dict[str, str]:
@@ -152,9 +157,10 @@ class Recorder:
         self._np_dtypes = [np.dtype(self._spec[n]) for n in self._names]
         self._schema = arrow_schema(self._spec)
         self._encoder = BatchEncoder(self._schema, self._np_dtypes)
-        self._bufs = self._new_buffers()
+        self._bufs, stores = self._new_buffers()
         self._encoder.bind(self._bufs)
-        self._items = list(zip(self._names, self._bufs))
+        self._items = list(zip(self._names, stores))
+        self._exact = list(zip(self._names, self._bufs))
         self._ncols = len(self._names)
 
     def _init_state(self, hold_bytes: int | None) -> None:
@@ -287,10 +293,16 @@ class Recorder:
                 buf[i] = row[name]
         except KeyError:
             self._bad_row(row)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise RecordingError(
-                f"{self.run_dir}: row {self._n_rows}: {first_line(exc)}"
-            ) from None
+        except (TypeError, ValueError, OverflowError):
+            # What an array.array refuses, numpy may convert (a float for an int column, a
+            # numeric string): the row again through numpy's own element conversion, as before.
+            try:
+                for name, buf in self._exact:
+                    buf[i] = row[name]
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise RecordingError(
+                    f"{self.run_dir}: row {self._n_rows}: {first_line(exc)}"
+                ) from None
         t = float(row[self.time_column])
         self._n = i + 1
         self._n_rows += 1
@@ -310,8 +322,22 @@ class Recorder:
             parts.append(f"unknown {', '.join(extra)}")
         raise RecordingError(f"{self.run_dir}: row {self._n_rows}: {'; '.join(parts) or 'bad row'}")
 
-    def _new_buffers(self) -> list[np.ndarray]:
-        return [np.empty(self.flush_every_rows, dtype=d) for d in self._np_dtypes]
+    def _new_buffers(self) -> tuple[list[np.ndarray], list[Any]]:
+        """The column buffers (numpy, what the encoder reads) and what ``append`` stores into: for
+        the int and float columns an array.array over the same memory — it takes a Python int or
+        float for a fraction of a numpy element store's cost (no index parsing, no scalar
+        conversion machinery), the same bits — and for the others the numpy buffer itself."""
+        bufs, stores = [], []
+        for d in self._np_dtypes:
+            code = _ARRAY_CODES.get(d.name)
+            if code is not None and array.array(code).itemsize == d.itemsize:
+                store: Any = array.array(code, bytes(d.itemsize * self.flush_every_rows))
+                buf = np.frombuffer(store, dtype=d)
+            else:
+                store = buf = np.empty(self.flush_every_rows, dtype=d)
+            bufs.append(buf)
+            stores.append(store)
+        return bufs, stores
 
     def _flush_pending(self, report: bool = True) -> None:
         """Encode the buffered rows as one record-batch message, here in the caller's thread (the

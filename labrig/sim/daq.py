@@ -114,7 +114,11 @@ class RigSim(DAQ):
         self._dac_q = (dac.lsb_v, dac.min_count, dac.max_count) if dac.bits is not None else None
         self._dac_range = dac.range_v
         self._accepted: tuple[bytes, int] | None = None
+        # The accepted DAC volts: DAQ.write's own read-only copy is kept, never written into (a
+        # trip or an open puts a fresh array of zeros in its place).
         self._ao = np.zeros(self.instruments.n_ao)
+        self._motor_ch = self.instruments.motor_channel
+        self._connected = bool(sim.motor.connected)
         self._do = 0
         self._amp_fault = False
         self._k = 0                       # sample periods since open
@@ -209,25 +213,30 @@ class RigSim(DAQ):
     def _apply(self) -> None:
         """Drive the mechanics from the accepted outputs (amplifier and brake logic)."""
         do = self._do
-        enabled = bool((do >> self._enable_bit) & 1)
-        released = bool((do >> self._brake_bit) & 1)
-        live = enabled and self.config.motor.connected and not self._amp_fault and not self._tripped
+        live = ((do >> self._enable_bit) & 1 == 1 and self._connected and not self._amp_fault
+                and not self._tripped)
         e_a = 0.0
         if live:
-            v = float(self._ao[self.instruments.motor_channel])
+            v = self._ao.item(self._motor_ch)
             q = self._dac_q
             if q is None:        # AnalogChannel.quantize without bits: clip to the range
                 r = self._dac_range
                 dac = r if v > r else (-r if v < -r else v)
             else:                # AnalogChannel.volts_to_counts → counts_to_volts, inlined
-                dac = float(min(max(round(v / q[0]), q[1]), q[2])) * q[0]
-            e_a = max(-self._v_max, min(self._v_max, self._motor_gain * dac))
-        self.stepper.set_inputs(u=e_a, driven=live, brake=not released)
+                # (conditionals for min/max: the same count; an int count times lsb is
+                # float(count) * lsb)
+                lsb, lo, hi = q
+                c = round(v / lsb)
+                dac = (lo if c < lo else (hi if c > hi else c)) * lsb
+            v_max = self._v_max
+            e_a = self._motor_gain * dac
+            e_a = max(-v_max, min(v_max, e_a))
+        self.stepper.set_drive(e_a, live, (do >> self._brake_bit) & 1 == 0)
 
     def _trip(self) -> None:
         self._tripped = True
         self._ready = None
-        self._ao[:] = 0.0
+        self._ao = np.zeros(self.instruments.n_ao)
         self._do = 0
         self._accepted = None
         self._apply()
@@ -270,7 +279,7 @@ class RigSim(DAQ):
         self._last = None
         self._ready = None
         self._stuck.clear()
-        self._ao[:] = 0.0
+        self._ao = np.zeros(self.instruments.n_ao)
         self._do = 0
         self._apply()
 
@@ -292,12 +301,14 @@ class RigSim(DAQ):
         if self._tripped:
             return                      # tripped: outputs stay at 0 V until re-opened
         self._feed_tick = st.tick
-        key = (ao_volts.tobytes(), int(do))
+        do = int(do)
+        key = (ao_volts.tobytes(), do)
         if key == self._accepted:
             return                      # same outputs again: only the keep-alive
         self._accepted = key
-        self._ao[:] = ao_volts
-        self._do = int(do)
+        # DAQ.write's float64 copy, read-only: kept as it is (nobody changes it afterwards)
+        self._ao = ao_volts
+        self._do = do
         self._apply()
 
     def _idle(self) -> None:
@@ -404,12 +415,15 @@ class RigSim(DAQ):
             # The oscillatory-flow drag coefficient, every 4th sample (250 Hz: ≥ 37 points per
             # period of the highest design mode; the strokes it measures change over periods).
             m.drag_track(z)
-        add = inst.additive()
         status = 0
         force_lo = force_hi = False
-        if quiet:
-            ai, over = inst.volts(z, add)
+        got = inst.sample_volts(z) if quiet else None
+        if got is not None:                 # the usual sample: noise, rail and ADC in one pass
+            ai, over = got
+        elif quiet:
+            ai, over = inst.volts(z, inst.additive())
         else:
+            add = inst.additive()
             ai, over, force_lo, force_hi = self._acquire_faulted(z, add, t)
             if self._amp_fault:
                 status |= DeviceStatus.AMP_FAULT
@@ -419,7 +433,7 @@ class RigSim(DAQ):
             status |= DeviceStatus.WATCHDOG_TRIPPED
         if overrun:
             status |= DeviceStatus.BUFFER_OVERRUN
-        di = inst.limit_di(float(z[m.ih]), force_lo, force_hi)
+        di = inst.limit_di(z.item(m.ih), force_lo, force_hi)
         stamp = t if not self._realtime else self._mono_open + self._k * m.period
         if not quiet:
             late = self.faults.take("late", t)
@@ -427,7 +441,7 @@ class RigSim(DAQ):
                 stamp -= late.delay
             if self.faults.take("stale", t) is not None and self._last is not None:
                 return self._last           # the host gets the previous sample again
-        sample = Sample(t=stamp, seq=self._k - 1, ai=ai, di=di, status=status)
+        sample = Sample(stamp, self._k - 1, ai, di, status)
         self._last = sample
         return sample
 

@@ -95,6 +95,7 @@ class Instruments:
         self._white = np.empty((BLOCK, self.n_ai))
         self._xi = np.empty((BLOCK, self.n_ai))
         self._xi_scale = self._b * self.drift_sigma
+        self._block = BLOCK
         self._i = BLOCK                                 # empty: the first sample draws
         self._const = self.offsets.tolist()
         # Limit switches (wired per cfg.wiring).
@@ -114,6 +115,11 @@ class Instruments:
         np.multiply(white, self.sigma, out=white)
         self._rng_drift.standard_normal(out=xi)
         np.multiply(xi, self._xi_scale, out=xi)
+        # The rows as Python floats, once a block: a sample then reads its row without making a
+        # row view and its tolist (the same floats). The previous block's lists are freed here,
+        # so the heap they take does not grow over a run.
+        self._white_rows = white.tolist()
+        self._xi_rows = xi.tolist()
         self._i = 0
 
     def additive(self) -> list[float]:
@@ -125,13 +131,42 @@ class Instruments:
         if not self._any_noise:
             return self._const
         i = self._i
-        if i >= self._white.shape[0]:
+        if i >= self._block:
             self._refill()
             i = 0
         self._i = i + 1
         a = self._a
-        d = self._drift = [a * p + x for p, x in zip(self._drift, self._xi[i].tolist())]
-        return [o + dk + w for o, dk, w in zip(self._const, d, self._white[i].tolist())]
+        d = self._drift = [a * p + x for p, x in zip(self._drift, self._xi_rows[i])]
+        return [o + dk + w for o, dk, w in zip(self._const, d, self._white_rows[i])]
+
+    def sample_volts(self, z: np.ndarray) -> tuple[list[float], bool] | None:
+        """``volts(z, additive())`` of the usual sample in one pass (noise on, the ADC quantizing,
+        the rail inside its range): the same operations in the same order — the drift step, the
+        sum offset + drift + noise, added to the ideal volts, the rail, the ADC — without the two
+        intermediate lists. None (nothing consumed) where that case does not hold: the caller
+        then takes ``additive`` and ``volts``."""
+        q = self._adc_q
+        if q is None or self.can_overrange or not self._any_noise:
+            return None
+        i = self._i
+        if i >= self._block:
+            self._refill()
+            i = 0
+        self._i = i + 1
+        a, rail = self._a, self.rail
+        lsb, lo, hi = q
+        drift = []
+        out = []
+        for v, o, p, x, w in zip(self.C.dot(z).tolist(), self._const, self._drift,
+                                 self._xi_rows[i], self._white_rows[i]):
+            d = a * p + x
+            drift.append(d)
+            v += o + d + w
+            v = rail if v > rail else (-rail if v < -rail else v)
+            c = round(v / lsb)
+            out.append((lo if c < lo else (hi if c > hi else c)) * lsb)
+        self._drift = drift
+        return out, False
 
     # ---- converters ------------------------------------------------------------------------------
 

@@ -101,6 +101,7 @@ class Stepper:
         self.tick = 0
         self.dt_tick = model.period / self.ticks_per_sample
         self.f_load = np.zeros(model.nq)
+        self._loaded = False                           # any nonzero tip load (set_load)
         self._ramped: dict[Region, list] = {}          # region → ramped transitions by level (_S)
         # switching functions (_forms)
         self._form_cache: dict[tuple, tuple[np.ndarray, list[float]]] = {}
@@ -109,10 +110,18 @@ class Stepper:
         # Model constants the per-tick code reads (plain attributes: one lookup each).
         self._split, self._drag = model.split, model.drag
         self._im, self._ih, self._iwm = model.im, model.ih, model.nq + model.im
+        self._iu = model.iu
+        self._one_step = model.base_level == 0          # a period is one segment
         self._half_gap = model.half_gap
         self._sf, self._sg = model.sf, model.sg
-        self._no_slope = np.zeros(model.nq)            # ġ with no drag history (read-only)
-        self._no_slope.flags.writeable = False
+        # z's tail (f, ġ) as _forces writes it: two buffers in turn, each with its f and ġ views
+        assert model.sg.stop == model.nz and model.sf.stop == model.sg.start
+        self._tail = slice(model.sf.start, model.nz)
+        self._tails = []
+        for _ in range(2):
+            fg = np.zeros(2 * model.nq)
+            self._tails.append((fg, fg[:model.nq], fg[model.nq:]))
+        self._tail_k = 0
         self.region = Region(driven=False, brake=True, clamp=False, contact=0, slip=None)
         self.region = self._with_slip(self.region)
         self._fast_region: Region | None = None     # the linear piece whose period step is cached
@@ -181,8 +190,17 @@ class Stepper:
         if new != r:
             self.region = self._with_slip(new)
 
+    def set_drive(self, u: float, driven: bool, brake: bool) -> None:
+        """``set_inputs(u=u, driven=driven, brake=brake)`` (the device's every accepted write): the
+        held volts, and the pieces only when the amplifier or the brake changed."""
+        self.z[self._iu] = u
+        r = self.region
+        if driven != r.driven or brake != r.brake:
+            self.set_inputs(driven=driven, brake=brake)
+
     def set_load(self, f_gen: np.ndarray) -> None:
         self.f_load = np.asarray(f_gen, dtype=float).copy()
+        self._loaded = bool(np.any(self.f_load))
         self._reset_history()
         self._load_in_slots()
 
@@ -256,12 +274,12 @@ class Stepper:
                 self.z = self._fast_S @ self.z
                 self.tick += P
                 return
-            if not (self.m.drag or self._switching(r)):
+            if not (self._drag or self._switching(r)):
                 self._fast_region, self._fast_S = r, self.m.step_matrix(r, 0)
                 self.z = self._fast_S @ self.z
                 self.tick += P
                 return
-            if self.m.base_level == 0:
+            if self._one_step:
                 self._settle()
                 self._segment(self.tick + P)
                 return
@@ -279,20 +297,37 @@ class Stepper:
         pull, a stuck shaft whose load now exceeds the friction torque."""
         r = self.region
         if r.contact != 0:
-            if r.contact * self._rows(r)[0].dot(self.z) < 0.0:
+            rows = self._row_cache.get(r) or self._rows(r)
+            if r.contact * rows[0].dot(self.z) < 0.0:
                 r = self._moved(r, 0, r.slip)
         if r.slip == 0:
             r = self._stick_or_slip(r)
         self.region = r
 
     def _forces(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        f = self.m.drag_force(z)
-        f += self.f_load
-        if self._f_prev is None:
-            return f, self._no_slope
-        g = f - self._f_prev
-        g *= 1.0 / self._h_prev
-        return f, g
+        """The held force f (drag at z, plus the load) and its AB2 slope ġ, as z's tail (f, ġ) in
+        one array, and f (a view of it, the next step's history).
+
+        TruthModel.drag_force's operations, in its order, with the results written into the next of
+        two preallocated tails (the other holds the previous f, the history ġ needs): one slice
+        store into z instead of two, and no fresh arrays for f and ġ. The same bits: the products
+        are the same BLAS calls (``out=`` only says where the result goes)."""
+        m = self.m
+        k = self._tail_k = 1 - self._tail_k
+        fg, f, g = self._tails[k]
+        v = m.drag_V.dot(z)
+        t = m.drag_cd * v
+        t *= abs(v)
+        m.drag_P.dot(t, out=f)
+        if self._loaded:           # no load: adding its zeros changes no value (only a −0.0's sign)
+            f += self.f_load
+        fp = self._f_prev
+        if fp is None:
+            g.fill(0.0)            # no drag history: no slope
+        else:
+            np.subtract(f, fp, out=g)
+            g *= 1.0 / self._h_prev
+        return fg, f
 
     def _S(self, r: Region, level: int) -> np.ndarray:
         """The transition of ``r`` over T/2^level that also carries the force ramp on: its f row
@@ -345,9 +380,8 @@ class Stepper:
             z = self.z
             n = stop - self.tick
             if drag and fresh:
-                f, g = self._forces(z)
-                z[self._sf] = f
-                z[self._sg] = g
+                fg, f = self._forces(z)
+                z[self._tail] = fg
                 start = self.tick
             zn = self._propagate(r, z, n)
             rn = self._classify(zn, r) if (self._split or r.slip is not None) else r
@@ -485,22 +519,23 @@ class Stepper:
 
     def _classify(self, z: np.ndarray, r: Region) -> Region:
         contact = r.contact
+        rows = self._row_cache.get(r) or self._rows(r)
         if self._split:
             if contact == 0:
-                d = z[self._im] - z[self._ih]
+                d = z.item(self._im) - z.item(self._ih)   # Python floats: the same difference
                 if d > self._half_gap:
                     contact = 1
                 elif d < -self._half_gap:
                     contact = -1
-            elif contact * self._rows(r)[0].dot(z) < 0.0:
+            elif contact * rows[0].dot(z) < 0.0:
                 contact = 0
         slip = r.slip
         if slip == 0:
-            _, hold_row, torque = self._rows(r)
+            _, hold_row, torque = rows
             hold = float(hold_row.dot(z))
             if abs(hold) > torque:
                 slip = -1 if hold > 0 else 1          # breaks away the way the load pushes
-        elif slip is not None and slip * z[self._iwm] < 0.0:
+        elif slip is not None and slip * z.item(self._iwm) < 0.0:
             slip = 0                                  # the sliding shaft came to rest
         if contact == r.contact and slip == r.slip:
             return r
