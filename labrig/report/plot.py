@@ -489,13 +489,60 @@ def _draw_markers(ax: Axes, p: _Prepared, run_index: int, color: str | None, top
     return labels
 
 
-def _label_markers(ax: Axes, labels: list[tuple[float, str, str]]) -> None:
-    """The markers' names as ticks of an axis on top of the panel: the layout makes room for
-    them, and they hide no trace. Names that would overlap are set a line higher."""
-    if not labels:
-        return
-    lo, hi = ax.get_xlim()
-    span = hi - lo
+# --- geometry -------------------------------------------------------------------------------
+# The layout is computed here, once, from what the figure holds (its rows and columns, the title
+# lines, the markers' label lines, the widest tick label), not by matplotlib's constrained
+# layout: that measured every text of every axes, and each shared axis's siblings' ticks, on every
+# save (issue 17: ~45 % of a figure's CPU). The few texts whose size sets a margin are measured
+# once each with the Agg renderer's own metrics, so the margins fit what is drawn. Points
+# (1/72 in) throughout.
+TICK_PT = 8.0              # the tick labels
+LABEL_PT = 9.0             # the axis labels
+TITLE_PT = 8.5
+MARK_PT = 7.0              # the markers' names on the top panel's upper axis
+LEGEND_PT = 7.0
+EDGE_PT = 5.0              # clear paper at the figure's edges
+ROW_GAP_PT = 12.0          # between rows (the inner rows' x tick labels are hidden: shared x)
+COL_GAP_PT = 14.0          # between columns (the inner columns' y tick labels are hidden)
+MARK_TICK_PT, MARK_PAD_PT = 2.0, 1.0      # the top axis's ticks and their labels' gap
+
+
+@dataclass
+class _TopLabels:
+    """The markers' labels of one column, merged, set on lines and aligned (_place_labels)."""
+
+    t: list[float]
+    text: list[str]             # with a newline per line the label is raised by
+    color: list[str]
+    ha: list[str]               # center, or right/left at the axes' ends: inside the column
+    height_pt: float            # the tallest label: the band the top axis takes
+
+
+def _text_pt(fig: Figure, renderer: Any, text: str, size: float) -> tuple[float, float]:
+    """A text's width and height in points, laid out as matplotlib will draw it."""
+    from matplotlib.text import Text
+
+    box = Text(0, 0, text, fontsize=size)
+    box.set_figure(fig)
+    bb = box.get_window_extent(renderer)
+    return bb.width * 72.0 / fig.dpi, bb.height * 72.0 / fig.dpi
+
+
+def _tick_labels(axis: Any) -> tuple[list[str], str]:
+    """The major tick labels ``axis`` will draw and its offset text, from its locator and
+    formatter as matplotlib's Axis._update_ticks runs them (only the ticks inside the view, with
+    its relative tolerance), without building a tick."""
+    locs = np.asarray(axis.get_majorticklocs(), dtype=float)
+    formatter = axis.get_major_formatter()
+    labels = formatter.format_ticks(locs)
+    lo, hi = sorted(axis.get_view_interval())
+    eps = (hi - lo) * 1e-10
+    shown = [s for x, s in zip(locs, labels) if lo - eps <= x <= hi + eps and s]
+    return shown, formatter.get_offset()
+
+
+def _merge_labels(labels: list[tuple[float, str, str]],
+                  span: float) -> list[tuple[float, str, str]]:
     merged: list[tuple[float, str, str]] = []
     for t, text, color in sorted(labels, key=lambda x: x[0]):
         if merged and abs(t - merged[-1][0]) <= 0.02 * span:
@@ -504,23 +551,87 @@ def _label_markers(ax: Axes, labels: list[tuple[float, str, str]]) -> None:
                 merged[-1] = (merged[-1][0], f"{merged[-1][1]} · {text}", merged[-1][2])
         else:
             merged.append((t, text, color))
-    # A label's half width in data units, from its characters at 7 pt (about 0.6 em each).
-    width_pt = ax.figure.get_figwidth() * 72.0 * ax.get_position().width
-    half = [len(text.replace("$", "")) * 0.6 * 7.0 / 2.0 / width_pt * span for _, text, _ in merged]
+    return merged
+
+
+def _place_labels(fig: Figure, renderer: Any, ax: Axes, width_pt: float,
+                  labels: list[tuple[float, str, str]]) -> _TopLabels | None:
+    """The markers' names for the top panel's upper axis of a panel ``width_pt`` wide: merged,
+    each centred on its marker, or ending (starting) at it when centred it would pass the axes'
+    right (left) end, and set a line higher when it would overlap one before it."""
+    if not labels:
+        return None
+    lo, hi = ax.get_xlim()
+    span = hi - lo
+    merged = _merge_labels(labels, span)
     level_end: list[float] = []          # the right edge of the last label on each line
-    shown = []
-    for (t, text, _), h in zip(merged, half):
-        level = next((k for k, end in enumerate(level_end) if end < t - h), len(level_end))
+    out = _TopLabels([], [], [], [], 0.0)
+    for t, text, color in merged:
+        # The label's width in data units, measured, with a point of air on each side.
+        w = (_text_pt(fig, renderer, text, MARK_PT)[0] + 2.0) / width_pt * span
+        left, ha = t - w / 2, "center"
+        if t + w / 2 > hi and t - w >= lo:
+            left, ha = t - w, "right"
+        elif t - w / 2 < lo and t + w <= hi:
+            left, ha = t, "left"
+        level = next((k for k, end in enumerate(level_end) if end < left), len(level_end))
         if level == len(level_end):
-            level_end.append(t + h)
+            level_end.append(left + w)
         else:
-            level_end[level] = t + h
-        shown.append(text + "\n" * level)
+            level_end[level] = left + w
+        shown = text + "\n" * level
+        out.t.append(t)
+        out.text.append(shown)
+        out.color.append(color)
+        out.ha.append(ha)
+        out.height_pt = max(out.height_pt, _text_pt(fig, renderer, shown, MARK_PT)[1])
+    return out
+
+
+def _label_markers(ax: Axes, placed: _TopLabels | None, pad_pt: float) -> None:
+    """The markers' names as ticks of an axis on top of the panel: the geometry makes room for
+    them, and they hide no trace."""
+    if placed is None:
+        return
     top = ax.secondary_xaxis("top")
-    top.set_xticks([t for t, _, _ in merged], shown, fontsize=7)
-    for tick, (_, _, color) in zip(top.get_xticklabels(), merged):
+    top.set_xticks(placed.t, placed.text, fontsize=MARK_PT)
+    for tick, color, ha in zip(top.get_xticklabels(), placed.color, placed.ha):
         tick.set_color(color)
-    top.tick_params(length=2, pad=1)
+        tick.set_horizontalalignment(ha)
+    top.tick_params(length=MARK_TICK_PT, pad=MARK_PAD_PT + pad_pt)
+
+
+def _m4(x_px: np.ndarray, y: np.ndarray) -> np.ndarray | None:
+    """The samples a raster needs to draw the line through (x_px, y) (x in display pixels, in
+    time order): in each pixel column the first, the last, the lowest and the highest (M4,
+    Jugel et al., "M4: a visualization-oriented time series data aggregation", VLDB 2014: a line
+    through these four crosses every pixel the whole line crosses in that column, and joins its
+    neighbours' as the whole line does). Indices into the samples, increasing; None where
+    nothing would be saved, or where the line has a gap (a non-finite sample) or goes back in
+    time, which are drawn whole."""
+    col = np.floor(x_px).astype(np.int64)
+    n = col.size
+    if (n < 8 or not (np.isfinite(x_px).all() and np.isfinite(y).all())
+            or bool(np.any(np.diff(col) < 0))):
+        return None
+    starts = np.flatnonzero(np.diff(col)) + 1
+    if 4 * (starts.size + 1) >= n:
+        return None
+    first = np.concatenate(([0], starts))
+    last = np.concatenate((starts - 1, [n - 1]))
+    # Sorted by column, then value (stable: ties in time order): a column's lowest is its run's
+    # first entry, its highest the last.
+    order = np.lexsort((y, col))
+    return np.unique(np.concatenate((first, last, order[first], order[last])))
+
+
+def _decimate(ax: Axes, line: Any) -> None:
+    """``line`` (drawn with every sample) cut to the samples of _m4 at ``ax``'s final geometry."""
+    x, y = np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float)
+    x_px = ax.transData.transform(np.column_stack((x, np.zeros_like(x))))[:, 0]
+    keep = _m4(x_px, y)
+    if keep is not None:
+        line.set_data(x[keep], y[keep])
 
 
 def figure(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None = None,
@@ -533,7 +644,8 @@ def figure(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
     gauge indices (``strain_<k>``; default the root gauge); ``titles``: one heading per run, in
     place of its feedback (the lines of rig, law, date and run name stay), and on an overlay the
     legend's names. Bad input of any kind (a missing or torn run, a window beyond a run, a column a
-    recording lacks) raises BadInput, one line.
+    recording lacks) raises BadInput, one line. Every line holds every sample in the window (the
+    caller may save it at any resolution); :func:`draw` thins a PNG's (see there).
     """
     return _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges, overlay=overlay,
                   titles=titles)[0]
@@ -541,8 +653,12 @@ def figure(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
 
 def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None,
            t_to: float | None, units: str, gauges: Sequence[int] | None, overlay: bool,
-           titles: Sequence[str] | None) -> tuple[Figure, list[str]]:
-    """The figure and its panels' names."""
+           titles: Sequence[str] | None, decimate: bool = False) -> tuple[Figure, list[str]]:
+    """The figure and its panels' names; ``decimate``: each data line cut to the samples its
+    pixels need at the figure's dpi (_m4)."""
+    import textwrap
+
+    import matplotlib as mpl
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -551,14 +667,17 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
     n_rows = len(prepared[0].rows)
     n_cols = 1 if overlay else len(prepared)
     width = 6.4 if overlay else max(4.6 * n_cols, 5.0)
-    fig = Figure(figsize=(width, 1.0 + 2.0 * n_rows), dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
+    height = 1.0 + 2.0 * n_rows
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    canvas = FigureCanvasAgg(fig)
     axes = fig.subplots(n_rows, n_cols, sharex="col", sharey="row" if n_cols > 1 else False,
                         squeeze=False)
     colors = [f"C{i % 10}" for i in range(len(prepared))]
     top_labels: list[list[tuple[float, str, str]]] = [[] for _ in range(n_cols)]
     # A row's label said once, at the left, when every column's is the same (the axes share y).
     same_labels = [len({p.rows[r].label for p in prepared}) == 1 for r in range(n_rows)]
+    data_lines = []
+    col_titles: list[str | None] = [None] * n_cols
     for i, p in enumerate(prepared):
         c = 0 if overlay else i
         m = _mask(p.t, t_from, t_to)
@@ -570,45 +689,121 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
             label = p.short if overlay else ("angle" if row.key == "angle" else None)
             (line,) = ax.plot(t, row.y[m], color=color, linewidth=1.0, label=label)
             line.set_gid(f"run{i}:{row.key}")
+            data_lines.append((ax, line))
             if row.target is not None:
                 (tl,) = ax.plot(t, row.target[m], color=color if overlay else "0.2",
                                 linestyle=(0, (4, 2)), linewidth=0.9, alpha=0.8,
                                 label=None if overlay else "target")
                 tl.set_gid(f"run{i}:target")
+                data_lines.append((ax, tl))
             labels = _draw_markers(ax, p, i, colors[i] if overlay else None, r == 0, t_from,
                                    t_to)
             if r == 0:
                 top_labels[c].extend(labels)
             if c == 0 or not same_labels[r]:
-                ax.set_ylabel(row.label, fontsize=9)
-            ax.tick_params(labelsize=8)
+                ax.set_ylabel(row.label, fontsize=LABEL_PT)
+            ax.tick_params(labelsize=TICK_PT)
             ax.grid(True, linewidth=0.4, alpha=0.5)
             if r == n_rows - 1:
-                ax.set_xlabel("time (s)", fontsize=9)
+                ax.set_xlabel("time (s)", fontsize=LABEL_PT)
         if not overlay:
-            axes[0][c].set_title(p.title, fontsize=8.5)
+            col_titles[c] = p.title
             if p.rows[0].target is not None:
-                axes[0][c].legend(fontsize=7, loc="lower right")
+                axes[0][c].legend(fontsize=LEGEND_PT, loc="lower right")
     if t_from is not None or t_to is not None:
         lo = t_from if t_from is not None else min(float(p.t.min()) for p in prepared)
         hi = t_to if t_to is not None else max(float(p.t.max()) for p in prepared)
         for row_axes in axes:
             for ax in row_axes:
                 ax.set_xlim(lo, hi)
-    for c in range(n_cols):
-        _label_markers(axes[0][c], top_labels[c])
+    fig_w, fig_h = width * 72.0, height * 72.0
+    renderer = canvas.get_renderer()
+    legend_pt = 0.0
     if overlay:
-        axes[0][0].set_title("overlay of " + ", ".join(p.name for p in prepared)
-                             if len(prepared) <= 3 else f"overlay of {len(prepared)} runs",
-                             fontsize=8.5, wrap=True)
+        text = ("overlay of " + ", ".join(p.name for p in prepared) if len(prepared) <= 3
+                else f"overlay of {len(prepared)} runs")
+        # Wrapped here at a width its characters cannot pass (DejaVu Sans's widest common
+        # glyphs, ~0.65 em), so the margin above is the height of the lines drawn.
+        col_titles[0] = textwrap.fill(text, max(20, int((fig_w - 2 * EDGE_PT)
+                                                        / (0.65 * TITLE_PT))),
+                                      break_long_words=True, break_on_hyphens=False)
         # The runs' legend, below the panels: a legend inside would hide the traces.
         handles = [ax_line for ax_line in axes[0][0].get_lines()
                    if ax_line.get_gid() and ax_line.get_gid().endswith(":angle")]
         names = [p.short for p in prepared]
         if titles is None and len(set(names)) < len(names):
             names = [f"{p.short} · {p.name}" for p in prepared]      # runs alike: by name
-        fig.legend(handles=handles, labels=names, loc="outside lower center", fontsize=7,
-                   ncols=1)
+        legend = fig.legend(handles=handles, labels=names, loc="lower center",
+                            bbox_to_anchor=(0.5, EDGE_PT / fig_h), fontsize=LEGEND_PT, ncols=1)
+        legend_pt = legend.get_window_extent(renderer).height * 72.0 / fig.dpi + EDGE_PT
+
+    rc = mpl.rcParams
+    x_tick = rc["xtick.major.size"] + rc["xtick.major.pad"]
+    y_tick = rc["ytick.major.size"] + rc["ytick.major.pad"]
+    label_pad = rc["axes.labelpad"]
+    digits_w, digits_h = _text_pt(fig, renderer, "0123456789.−", TICK_PT)
+    label_h = _text_pt(fig, renderer, "time (s)µεℓ", LABEL_PT)[1]
+    title_h = max((_text_pt(fig, renderer, s, TITLE_PT)[1] for s in col_titles if s), default=0.0)
+    # Inner columns carry a y label of their own where a row's labels differ between columns.
+    col_gap = COL_GAP_PT + (0.0 if all(same_labels) else rc["ytick.major.size"] + label_pad
+                            + label_h)
+    right = EDGE_PT + digits_w / 12 * 2          # the last x tick label's half, past the axes
+
+    def apply(left: float, top: float, bottom: float, row_gap: float) -> tuple[float, float]:
+        """The grid set from its margins; the panels' width and height."""
+        panel_w = (fig_w - left - right - (n_cols - 1) * col_gap) / n_cols
+        panel_h = (fig_h - top - bottom - (n_rows - 1) * row_gap) / n_rows
+        if panel_w < 36 or panel_h < 36:
+            raise BadInput(f"labrig plot: the figure has no room for its {n_rows}x{n_cols} "
+                           "panels (titles or labels too long)")
+        fig.subplots_adjust(left=left / fig_w, right=1 - right / fig_w, top=1 - top / fig_h,
+                            bottom=bottom / fig_h, wspace=col_gap / panel_w,
+                            hspace=row_gap / panel_h)
+        return panel_w, panel_h
+
+    # 1. The markers' labels, placed on panels as narrow as the widest y tick labels could make
+    #    them (a left margin of 1 in: wider panels only part the labels further).
+    guess_left = 72.0
+    panel_w = (fig_w - guess_left - right - (n_cols - 1) * col_gap) / n_cols
+    placed = [_place_labels(fig, renderer, axes[0][c], panel_w, top_labels[c])
+              for c in range(n_cols)]
+    band = max((pl.height_pt + MARK_TICK_PT + MARK_PAD_PT for pl in placed if pl), default=0.0)
+    # 2. The rows: the title, the markers' band and the x labels set the margins; then the
+    #    y axes' ticks (their count depends on the panels' height) and any offset texts.
+    bottom = EDGE_PT + x_tick + digits_h + label_pad + label_h + legend_pt
+    top = EDGE_PT + title_h + rc["axes.titlepad"] + band
+    apply(guess_left, top, bottom, ROW_GAP_PT)
+    shown_cols = range(n_cols) if n_cols == 1 else range(1)      # shared y: the left ones
+    tick_w, y_offset = 0.0, 0.0
+    for r in range(n_rows):
+        for c in shown_cols:
+            labels, offset = _tick_labels(axes[r][c].yaxis)
+            tick_w = max([tick_w] + [_text_pt(fig, renderer, s, TICK_PT)[0] for s in labels])
+            if offset:
+                y_offset = max(y_offset, _text_pt(fig, renderer, offset, TICK_PT)[1] + 2.0)
+    x_offset = max((_text_pt(fig, renderer, off, TICK_PT)[1] + 2.0
+                    for off in (_tick_labels(axes[-1][c].xaxis)[1] for c in range(n_cols))
+                    if off), default=0.0)
+    left = EDGE_PT + label_h + label_pad + y_tick + tick_w
+    top += y_offset
+    bottom += x_offset
+    panel_w, panel_h = apply(left, top, bottom, ROW_GAP_PT + y_offset)
+    for r in range(n_rows):
+        for c in range(n_cols):
+            ax = axes[r][c]
+            # The labels' places set, not measured from the tick labels at each draw.
+            shown = tick_w if c in shown_cols else 0.0
+            ax.yaxis.set_label_coords(-(shown + y_tick + label_pad) / panel_w, 0.5)
+            if r == n_rows - 1:
+                ax.xaxis.set_label_coords(0.5, -(x_tick + digits_h + label_pad) / panel_h)
+    for c in range(n_cols):
+        _label_markers(axes[0][c], placed[c], y_offset)
+        if col_titles[c]:
+            axes[0][c].set_title(col_titles[c], fontsize=TITLE_PT, y=1.0, va="bottom",
+                                 pad=rc["axes.titlepad"] + band + y_offset)
+    if decimate:
+        for ax, line in data_lines:
+            _decimate(ax, line)
     return fig, _panels(prepared, overlay)
 
 
@@ -630,7 +825,9 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
          t_to: float | None = None, units: str = "si", gauges: Sequence[int] | None = None,
          overlay: bool = False, titles: Sequence[str] | None = None) -> PlotResult:
     """:func:`figure` written to ``out`` (PNG, SVG or PDF by its extension), atomically: a file
-    that exists is a whole picture."""
+    that exists is a whole picture. A PNG's lines are cut to the samples its pixels show (each
+    pixel column's first, last, lowest and highest, :func:`_m4`); SVG and PDF hold every
+    sample."""
     import matplotlib
 
     out = Path(out)
@@ -638,8 +835,11 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
     if not out.parent.is_dir():
         raise BadInput(f"labrig plot: --out {where(out)}: no such directory "
                        f"{where(out.parent)}")
+    # A PNG's lines hold the samples its pixels need (_m4: each pixel column's first, last,
+    # lowest and highest: the raster of every sample); SVG and PDF keep every sample, as a
+    # reader may zoom into them.
     fig, panels = _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges,
-                         overlay=overlay, titles=titles)
+                         overlay=overlay, titles=titles, decimate=fmt == "png")
     # No creation date in the file, and SVG's element ids from a fixed salt (a fresh uuid each
     # save otherwise): the same runs give the same bytes in every format.
     metadata: dict[str, Any] = {"png": {}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
