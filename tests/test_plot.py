@@ -294,9 +294,9 @@ def test_columns_per_run_and_overlay_on_shared_axes(runs):
 
 
 def top_labels(fig) -> list[str]:
-    """The markers' names on the top panel's upper axis."""
-    (top,) = axes_by_gid(fig)["col0:angle"].child_axes
-    return [t.get_text() for t in top.get_xticklabels()]
+    """The markers' names above the top panel."""
+    return [t.get_text() for t in axes_by_gid(fig)["col0:angle"].texts
+            if t.get_gid() == "col0:marker"]
 
 
 def test_a_controlled_stop_marks_the_interlock_and_the_safe_stop_after_its_ramp(runs):

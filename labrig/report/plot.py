@@ -468,7 +468,9 @@ def _mask(t: np.ndarray, t_from: float | None, t_to: float | None) -> np.ndarray
 def _draw_markers(ax: Axes, p: _Prepared, run_index: int, color: str | None, top: bool,
                   t_from: float | None, t_to: float | None) -> list[tuple[float, str, str]]:
     """The run's markers as vertical lines in ``ax``; their labels (time, text, colour) for the
-    top panel's upper axis."""
+    names above the top panel."""
+    from matplotlib.lines import Line2D
+
     labels = []
     lo = max(float(p.t.min()), -math.inf if t_from is None else t_from)
     hi = min(float(p.t.max()), math.inf if t_to is None else t_to)
@@ -481,7 +483,10 @@ def _draw_markers(ax: Axes, p: _Prepared, run_index: int, color: str | None, top
         if color is not None:
             # On an overlay a marker is in its run's colour; its kind is the line's style.
             style["color"] = color
-        line = ax.axvline(mk.t, **style)
+        # The line axvline draws (x in data, y the axes' height), without its bounds check,
+        # which autoscaled the shared axes at every marker (the markers are inside the data).
+        line = Line2D([mk.t, mk.t], [0.0, 1.0], transform=ax.get_xaxis_transform(), **style)
+        ax.add_line(line)
         line.set_gid(f"run{run_index}:{mk.kind}" + (f":{mk.text}" if mk.kind == "interlock"
                                                       else ""))
         if top:
@@ -499,12 +504,12 @@ def _draw_markers(ax: Axes, p: _Prepared, run_index: int, color: str | None, top
 TICK_PT = 8.0              # the tick labels
 LABEL_PT = 9.0             # the axis labels
 TITLE_PT = 8.5
-MARK_PT = 7.0              # the markers' names on the top panel's upper axis
+MARK_PT = 7.0              # the markers' names above the top panel
 LEGEND_PT = 7.0
 EDGE_PT = 5.0              # clear paper at the figure's edges
 ROW_GAP_PT = 12.0          # between rows (the inner rows' x tick labels are hidden: shared x)
 COL_GAP_PT = 14.0          # between columns (the inner columns' y tick labels are hidden)
-MARK_TICK_PT, MARK_PAD_PT = 2.0, 1.0      # the top axis's ticks and their labels' gap
+MARK_TICK_PT, MARK_PAD_PT = 2.0, 1.0      # the markers' names: their gap above the axes
 
 
 @dataclass
@@ -515,7 +520,7 @@ class _TopLabels:
     text: list[str]             # with a newline per line the label is raised by
     color: list[str]
     ha: list[str]               # center, or right/left at the axes' ends: inside the column
-    height_pt: float            # the tallest label: the band the top axis takes
+    height_pt: float            # the tallest label: the band the names take
 
 
 def _text_pt(fig: Figure, renderer: Any, text: str, size: float) -> tuple[float, float]:
@@ -556,7 +561,7 @@ def _merge_labels(labels: list[tuple[float, str, str]],
 
 def _place_labels(fig: Figure, renderer: Any, ax: Axes, width_pt: float,
                   labels: list[tuple[float, str, str]]) -> _TopLabels | None:
-    """The markers' names for the top panel's upper axis of a panel ``width_pt`` wide: merged,
+    """The markers' names above the top panel, of a panel ``width_pt`` wide: merged,
     each centred on its marker, or ending (starting) at it when centred it would pass the axes'
     right (left) end, and set a line higher when it would overlap one before it."""
     if not labels:
@@ -588,50 +593,20 @@ def _place_labels(fig: Figure, renderer: Any, ax: Axes, width_pt: float,
     return out
 
 
-def _label_markers(ax: Axes, placed: _TopLabels | None, pad_pt: float) -> None:
-    """The markers' names as ticks of an axis on top of the panel: the geometry makes room for
-    them, and they hide no trace."""
+def _label_markers(ax: Axes, placed: _TopLabels | None, pad_pt: float, column: int) -> None:
+    """The markers' names above the top panel, each over its marker (texts in the axes' x and a
+    fixed offset above its top, gid ``col<c>:marker``; a secondary axis of ticks cost an axes
+    more per column): the geometry makes room for them, and they hide no trace."""
+    from matplotlib.transforms import offset_copy
+
     if placed is None:
         return
-    top = ax.secondary_xaxis("top")
-    top.set_xticks(placed.t, placed.text, fontsize=MARK_PT)
-    for tick, color, ha in zip(top.get_xticklabels(), placed.color, placed.ha):
-        tick.set_color(color)
-        tick.set_horizontalalignment(ha)
-    top.tick_params(length=MARK_TICK_PT, pad=MARK_PAD_PT + pad_pt)
-
-
-def _m4(x_px: np.ndarray, y: np.ndarray) -> np.ndarray | None:
-    """The samples a raster needs to draw the line through (x_px, y) (x in display pixels, in
-    time order): in each pixel column the first, the last, the lowest and the highest (M4,
-    Jugel et al., "M4: a visualization-oriented time series data aggregation", VLDB 2014: a line
-    through these four crosses every pixel the whole line crosses in that column, and joins its
-    neighbours' as the whole line does). Indices into the samples, increasing; None where
-    nothing would be saved, or where the line has a gap (a non-finite sample) or goes back in
-    time, which are drawn whole."""
-    col = np.floor(x_px).astype(np.int64)
-    n = col.size
-    if (n < 8 or not (np.isfinite(x_px).all() and np.isfinite(y).all())
-            or bool(np.any(np.diff(col) < 0))):
-        return None
-    starts = np.flatnonzero(np.diff(col)) + 1
-    if 4 * (starts.size + 1) >= n:
-        return None
-    first = np.concatenate(([0], starts))
-    last = np.concatenate((starts - 1, [n - 1]))
-    # Sorted by column, then value (stable: ties in time order): a column's lowest is its run's
-    # first entry, its highest the last.
-    order = np.lexsort((y, col))
-    return np.unique(np.concatenate((first, last, order[first], order[last])))
-
-
-def _decimate(ax: Axes, line: Any) -> None:
-    """``line`` (drawn with every sample) cut to the samples of _m4 at ``ax``'s final geometry."""
-    x, y = np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float)
-    x_px = ax.transData.transform(np.column_stack((x, np.zeros_like(x))))[:, 0]
-    keep = _m4(x_px, y)
-    if keep is not None:
-        line.set_data(x[keep], y[keep])
+    where_ = offset_copy(ax.get_xaxis_transform(), fig=ax.figure, x=0.0,
+                         y=MARK_TICK_PT + MARK_PAD_PT + pad_pt, units="points")
+    for t, text, color, ha in zip(placed.t, placed.text, placed.color, placed.ha):
+        label = ax.text(t, 1.0, text, transform=where_, fontsize=MARK_PT, color=color, ha=ha,
+                        va="bottom", clip_on=False)
+        label.set_gid(f"col{column}:marker")
 
 
 def figure(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None = None,
@@ -644,8 +619,7 @@ def figure(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
     gauge indices (``strain_<k>``; default the root gauge); ``titles``: one heading per run, in
     place of its feedback (the lines of rig, law, date and run name stay), and on an overlay the
     legend's names. Bad input of any kind (a missing or torn run, a window beyond a run, a column a
-    recording lacks) raises BadInput, one line. Every line holds every sample in the window (the
-    caller may save it at any resolution); :func:`draw` thins a PNG's (see there).
+    recording lacks) raises BadInput, one line.
     """
     return _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges, overlay=overlay,
                   titles=titles)[0]
@@ -653,9 +627,8 @@ def figure(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
 
 def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None,
            t_to: float | None, units: str, gauges: Sequence[int] | None, overlay: bool,
-           titles: Sequence[str] | None, decimate: bool = False) -> tuple[Figure, list[str]]:
-    """The figure and its panels' names; ``decimate``: each data line cut to the samples its
-    pixels need at the figure's dpi (_m4)."""
+           titles: Sequence[str] | None) -> tuple[Figure, list[str]]:
+    """The figure and its panels' names."""
     import textwrap
 
     import matplotlib as mpl
@@ -676,7 +649,6 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
     top_labels: list[list[tuple[float, str, str]]] = [[] for _ in range(n_cols)]
     # A row's label said once, at the left, when every column's is the same (the axes share y).
     same_labels = [len({p.rows[r].label for p in prepared}) == 1 for r in range(n_rows)]
-    data_lines = []
     col_titles: list[str | None] = [None] * n_cols
     for i, p in enumerate(prepared):
         c = 0 if overlay else i
@@ -689,13 +661,11 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
             label = p.short if overlay else ("angle" if row.key == "angle" else None)
             (line,) = ax.plot(t, row.y[m], color=color, linewidth=1.0, label=label)
             line.set_gid(f"run{i}:{row.key}")
-            data_lines.append((ax, line))
             if row.target is not None:
                 (tl,) = ax.plot(t, row.target[m], color=color if overlay else "0.2",
                                 linestyle=(0, (4, 2)), linewidth=0.9, alpha=0.8,
                                 label=None if overlay else "target")
                 tl.set_gid(f"run{i}:target")
-                data_lines.append((ax, tl))
             labels = _draw_markers(ax, p, i, colors[i] if overlay else None, r == 0, t_from,
                                    t_to)
             if r == 0:
@@ -797,13 +767,10 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
             if r == n_rows - 1:
                 ax.xaxis.set_label_coords(0.5, -(x_tick + digits_h + label_pad) / panel_h)
     for c in range(n_cols):
-        _label_markers(axes[0][c], placed[c], y_offset)
+        _label_markers(axes[0][c], placed[c], y_offset, c)
         if col_titles[c]:
             axes[0][c].set_title(col_titles[c], fontsize=TITLE_PT, y=1.0, va="bottom",
                                  pad=rc["axes.titlepad"] + band + y_offset)
-    if decimate:
-        for ax, line in data_lines:
-            _decimate(ax, line)
     return fig, _panels(prepared, overlay)
 
 
@@ -825,9 +792,7 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
          t_to: float | None = None, units: str = "si", gauges: Sequence[int] | None = None,
          overlay: bool = False, titles: Sequence[str] | None = None) -> PlotResult:
     """:func:`figure` written to ``out`` (PNG, SVG or PDF by its extension), atomically: a file
-    that exists is a whole picture. A PNG's lines are cut to the samples its pixels show (each
-    pixel column's first, last, lowest and highest, :func:`_m4`); SVG and PDF hold every
-    sample."""
+    that exists is a whole picture."""
     import matplotlib
 
     out = Path(out)
@@ -835,11 +800,8 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
     if not out.parent.is_dir():
         raise BadInput(f"labrig plot: --out {where(out)}: no such directory "
                        f"{where(out.parent)}")
-    # A PNG's lines hold the samples its pixels need (_m4: each pixel column's first, last,
-    # lowest and highest: the raster of every sample); SVG and PDF keep every sample, as a
-    # reader may zoom into them.
     fig, panels = _build(runs, t_from=t_from, t_to=t_to, units=units, gauges=gauges,
-                         overlay=overlay, titles=titles, decimate=fmt == "png")
+                         overlay=overlay, titles=titles)
     # No creation date in the file, and SVG's element ids from a fixed salt (a fresh uuid each
     # save otherwise): the same runs give the same bytes in every format.
     metadata: dict[str, Any] = {"png": {}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
