@@ -41,7 +41,10 @@ Figures:
 * the machine's noise over the run: ``steal_percent`` (the hypervisor's, VM only) and
   ``others_cpu_percent`` (every other process, % of a core).
 
-``--split``: where the CAN host's CPU goes, per tick (:class:`Split`).
+``--split``: where the CAN host's CPU goes, per tick (:class:`Split`). ``--command-at-sync``: the
+CAN backend with ``CanSettings.command_at_sync`` (the command synchronous, sent with the next
+SYNC: one write a tick; the node applies it one period after its sample, so "SYNC → node applies
+command" is a period plus the transport). ``--only NAME``: that backend alone (repeatable).
 
 Run: python -P benchmarks/can.py [--seconds 10] [--rig steel-beam] [--split] [--json]
 """
@@ -114,9 +117,9 @@ def node_child(fd: int, rig: str, seed: int) -> None:
             stamps["sync"].append(clock())
             super()._sync()
 
-        def _rpdo(self, cob: int, data: bytearray) -> None:
-            super()._rpdo(cob, data)
-            if cob == rpdo2 and self.state == obj.STATE_OPERATIONAL and len(data) == 2:
+        def _apply_rpdo(self, cob: int, data) -> None:
+            super()._apply_rpdo(cob, data)     # RPDO2 is synchronous: at the next SYNC
+            if cob == rpdo2:
                 stamps["applied"].append(clock())
                 stamps["counts"].append(obj.RPDO2_LAYOUT.unpack(data)[0])
 
@@ -304,7 +307,8 @@ SPLIT_PIECES = (("read", "DAQ.read, all of it"),
                                 "heartbeat)"))
 
 
-def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None) -> dict:
+def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None,
+              command_at_sync: bool = False) -> dict:
     with child_on_pty(__file__, ["--rig", rig, "--seed", str(seed)], cpus=cpus,
                       stdin=subprocess.PIPE, stdout=subprocess.PIPE) as (port, proc):
         assert proc.stdin is not None and proc.stdout is not None
@@ -315,7 +319,8 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
         # what is measured, and a run it ends measures nothing (tests/rig_helpers.py does so too).
         settings = CanSettings(interface="slcan", channel=port, node_id=NODE_ID,
                                enable_bit=cfg.wiring.enable_bit, brake_bit=cfg.wiring.brake_bit,
-                               consumer_timeout_s=0.5, heartbeat_loss=10.0)
+                               consumer_timeout_s=0.5, heartbeat_loss=10.0,
+                               **({"command_at_sync": True} if command_at_sync else {}))
         scale, offset = settings.ao_scale, settings.ao_offset
 
         def bus() -> FastSlcanBus:
@@ -350,10 +355,13 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
     # host's n-th write; the counts must agree one for one, or the pairing is not known.
     # (The open's zeroing write reaches a node that is not yet operational or just is: it is
     # applied or not, so the offset is found, not assumed.)
+    # With command_at_sync the last tick's command is held for a SYNC that never comes (close's
+    # 0 V replaces it): n - 1 pairs.
+    m = n - 1 if command_at_sync else n
     paired, mine = False, applied[:0]
     for first in (WARM_TICKS, WARM_TICKS + 1, WARM_TICKS + 2):
-        mine = applied[first:first + n]
-        if len(mine) == n and np.array_equal(counts[first:first + n], t.counts):
+        mine = applied[first:first + m]
+        if len(mine) == m and np.array_equal(counts[first:first + m], t.counts[:m]):
             paired = True
             break
     out["commands_paired"] = paired
@@ -361,7 +369,7 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
     if t.seq[-1] < len(sync):
         out["sync_to_node_sync_us"] = _us(sync[t.seq] - t.sample_t)
     if paired:
-        out["sync_to_command_applied_us"] = _us(mine - t.sample_t)
+        out["sync_to_command_applied_us"] = _us(mine - t.sample_t[:m])
     if split is not None:
         out["split"] = split.per_tick(n)
     return out
@@ -423,6 +431,9 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--split", action="store_true",
                     help="also where the CAN host's CPU goes, per tick (adds ~1 µs a wrapped call)")
+    ap.add_argument("--command-at-sync", action="store_true",
+                    help="the CAN backend with CanSettings.command_at_sync (RPDO2 type 1: the "
+                         "command goes out with the next SYNC, one write a tick)")
     ap.add_argument("--only", choices=BACKENDS, action="append",
                     help="run only this backend (repeatable; default: all three)")
     ap.add_argument("--device-fd", type=int, help=argparse.SUPPRESS)
@@ -439,12 +450,13 @@ def main() -> None:
         os.sched_setaffinity(0, {host_cpu})
     set_timer_slack(1)
     out: dict = {"seconds": args.seconds, "rig": args.rig, "rate_hz": 1 / PERIOD_S,
+                 "command_at_sync": args.command_at_sync,
                  "host_cpu": host_cpu, "device_cpus": sorted(dev_cpus) if dev_cpus else None}
     st0, busy0, own0, t0 = steal_s(), machine_busy_s(), own_cpu_s(), time.monotonic()
     runs = {"sim": lambda: bench_sim(cfg, n, args.seed),
             "serial": lambda: bench_serial(cfg, n, args.seed, dev_cpus),
             "can": lambda: bench_can(cfg, args.rig, n, args.seed, dev_cpus,
-                                     Split() if args.split else None)}
+                                     Split() if args.split else None, args.command_at_sync)}
     chosen = [b for b in BACKENDS if not args.only or b in args.only]
     for name in BACKENDS:
         if name not in chosen:

@@ -575,7 +575,7 @@ def test_the_can_daq_reaches_the_emulated_node_across_the_pty():
 # ---- the SYNC's reply as its place in the stream (CanOpenDAQ's cyclic read on FastSlcanBus) ------
 
 @contextlib.contextmanager
-def can_daq_on_pty(node_cls=None, **device_kw):
+def can_daq_on_pty(node_cls=None, settings_kw=None, **device_kw):
     """CanOpenDAQ on FastSlcanBus ↔ an emulated node (``node_cls``, CanOpenNode by default) on
     SlcanDeviceBus (``device_kw``) over a new pty, open; yields (daq, node, dev)."""
     import dataclasses
@@ -591,7 +591,8 @@ def can_daq_on_pty(node_cls=None, **device_kw):
     node = (node_cls or CanOpenNode)(RigSim(cfg, seed=5), dev, node_id=5).start()
     settings = CanSettings(interface="slcan", channel=dev.port, node_id=5,
                            host_heartbeat_s=0.05, node_heartbeat_s=0.2, consumer_timeout_s=1.0,
-                           sync_window_s=1.0)      # no SYNC missed on a loaded machine
+                           sync_window_s=1.0,      # no SYNC missed on a loaded machine
+                           **(settings_kw or {}))
     daq = CanOpenDAQ(settings, bus_factory=lambda: FastSlcanBus(dev.port, bitrate=1_000_000,
                                                                 sleep_after_open=0))
     try:
@@ -671,3 +672,100 @@ def test_an_adapter_that_does_not_answer_frames_is_read_with_a_look_before_sync(
                          lambda: time.sleep(0.001))
             _fresh(daq, node, k)
         assert daq.late_tpdos == 3
+
+
+def _truths(seed: int, volts: list[float], enable: int):
+    """The samples of a fresh RigSim (the node's rig, its seed) driven as the node drives its own:
+    each SYNC samples, then the command held for it is applied (RPDO2, type 1: one period after
+    the sample it answers); the digital outputs applied at once after the first sample (RPDO1).
+    Returned for that one-period delay and, to show the test can tell, for none."""
+    import dataclasses
+
+    from labrig import config
+    from labrig.sim.daq import RigSim
+
+    cfg = config.load("steel-beam")
+    cfg = dataclasses.replace(cfg, wiring=dataclasses.replace(cfg.wiring, watchdog=2.0))
+    out = []
+    for delay in (1, 0):
+        sim = RigSim(cfg, seed=seed)
+        sim.open()
+        got = []
+        for k in range(len(volts)):
+            if delay == 0:
+                sim.write([volts[k - 1] if k else 0.0], enable if k else 0)
+            got.append(sim._read(1.0).ai.tolist())
+            if delay == 1:
+                sim.write([volts[k - 1] if k else 0.0], enable if k else 0)
+                if k == 0:
+                    sim.write([0.0], enable)
+        sim.close()
+        out.append(got)
+    return out
+
+
+def test_the_command_goes_out_with_the_next_sync_and_acts_one_period_after_its_sample():
+    """``command_at_sync``: a tick's command (RPDO2, synchronous) rides in the next read's one
+    write, before the SYNC, and the node applies it at that SYNC, after sampling: the samples are
+    exactly those of the simulated rig with each command applied one period after the sample it
+    answers (and not those of the command applied at once)."""
+    from labrig.sim.can_node import DEFAULT_SCALE
+
+    enable = 1 << 0 | 1 << 1
+    counts = [round((9.0 if (k // 40) % 2 else -9.0) / DEFAULT_SCALE) for k in range(240)]
+    volts = [c * DEFAULT_SCALE for c in counts]
+    delayed, at_once = _truths(5, volts, enable)
+    with can_daq_on_pty(settings_kw={"command_at_sync": True}) as (daq, node, dev):
+        assert daq._marked
+        writes0 = daq._bus.frames_out
+        got = []
+        for k in range(len(volts)):
+            got.append(daq.read(2 * RECV_S).ai.tolist())
+            daq.write([volts[k]], enable)
+        # one write a tick: the pending RPDO2 (+ heartbeat) and SYNC go out together
+        assert daq._bus.frames_out - writes0 < 2.5 * len(volts)
+    half = DEFAULT_SCALE / 2 + 1e-12
+    for k, (g, want) in enumerate(zip(got, delayed, strict=True)):
+        assert g == pytest.approx(want, abs=half), k
+    assert any(g != pytest.approx(w, abs=half) for g, w in zip(got, at_once, strict=True))
+
+
+def test_with_the_command_at_sync_a_stop_and_a_close_put_the_node_at_0_v_at_once():
+    """``command_at_sync``: a tick's command is held by the node until the next SYNC, but a stop
+    (0 V and the amplifier off, after a read, as the loop's safe state is) is applied without
+    one, and so is close's 0 V after a tick's command: the node's own outputs say so."""
+    import drivers.can.objects as obj
+    from labrig.sim.can_node import CanOpenNode
+
+    class Recording(CanOpenNode):       # the commands the node applies from RPDO2, in order
+        def _apply_rpdo(self, cob, data):
+            super()._apply_rpdo(cob, data)
+            if cob == obj.rpdo2(self.node_id):
+                commands.append(obj.RPDO2_LAYOUT.unpack(data)[0])
+
+    commands: list[int] = []
+    enable = 1 << 0 | 1 << 1
+    with can_daq_on_pty(Recording, settings_kw={"command_at_sync": True}) as (daq, node, dev):
+        daq.read(2 * RECV_S)
+        daq.write([4.0], enable)
+        daq.read(2 * RECV_S)             # the SYNC that applies 4 V
+        assert until(lambda: node.outputs[0] == pytest.approx(4.0, abs=1e-3),
+                     lambda: time.sleep(0.001))
+        daq.write([2.0], enable)         # a tick's command: held for the next SYNC, not applied
+        time.sleep(0.05)
+        assert node.outputs[0] == pytest.approx(4.0, abs=1e-3)
+        daq.read(2 * RECV_S)
+        daq.write([0.0], 0)              # the stop: no read follows
+        assert until(lambda: node.outputs == (0.0, 0), lambda: time.sleep(0.001))
+        daq.read(2 * RECV_S)
+        daq.write([3.0], enable)
+        daq.read(2 * RECV_S)
+        assert until(lambda: node.outputs[0] == pytest.approx(3.0, abs=1e-3),
+                     lambda: time.sleep(0.001))
+        daq.write([3.0], enable)         # the last tick's command, then close
+        daq.close()
+        assert until(lambda: node.outputs == (0.0, 0), lambda: time.sleep(0.001))
+        # 0 V applied from RPDO2 at a SYNC before NMT, not only the node's own fail-safe on
+        # leaving operational (a real module need not have one); 3 V never applied twice
+        assert commands[-2:] == [round(3.0 / obj.COUNT_V), 0]
+        assert until(lambda: node.state == obj.STATE_PRE_OPERATIONAL, lambda: time.sleep(0.001))

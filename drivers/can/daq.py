@@ -143,6 +143,14 @@ class CanOpenDAQ(DAQ):
         self._marked = False
         self._heads: dict[bytes, int] = {}
         self._sync_line = b""
+        # RPDO2 (the command) is synchronous (type 1): the node applies it at the next SYNC. What
+        # went out and what the node applies: the digital-output byte last sent (RPDO1, applied
+        # on arrival), the command's counts last sent, and those the last SYNC applied.
+        self._do_sent: int | None = None
+        self._cmd_sent = self._cmd_applied = self._zero_counts
+        self._ticking = False        # a read came since the last write: this write is a tick's
+        self._pending = b""          # marked: a tick's frames, to go out with the next SYNC
+        self._pending_n = 0
         self._seq = -1
         self._last_t = -math.inf
         self._next_hb = 0.0
@@ -173,6 +181,10 @@ class CanOpenDAQ(DAQ):
     def _open(self) -> None:
         self.info = None
         self._fault = None
+        # Set-up writes 0 V and all outputs low over SDO (0x6411:01, 0x6200:01).
+        self._do_sent, self._cmd_sent = 0, self._zero_counts
+        self._cmd_applied = self._zero_counts
+        self._ticking, self._pending, self._pending_n = False, b"", 0
         self._node_state = None
         self._node_hb_at = -math.inf
         bus = self._connect()
@@ -276,6 +288,8 @@ class CanOpenDAQ(DAQ):
         zero = _RPDO2.pack(self._zero_counts)
         self._nmt(obj.NMT_PRE_OPERATIONAL)
         for label, comm, mapping, base, trans, entries in obj.PDO_SET:
+            if label == "RPDO2" and s.command_at_sync:
+                trans = obj.TRANS_SYNC_EVERY   # applied at the next SYNC (see _write_pdos)
             cob = base + s.node_id
             self._download(comm, 1, _U32.pack(cob | obj.COB_ID_INVALID), f"{label} COB-ID")
             self._download(comm, 2, _U8.pack(trans), f"{label} transmission type")
@@ -330,6 +344,8 @@ class CanOpenDAQ(DAQ):
             # A cyclic TPDO's line starts with 't' and its 3-digit COB-ID (upper-case hex, as
             # adapters write it; lower case goes the general way and is not lost: _other drops it).
             self._heads = {b"t%03X" % obj.tpdo1(n): 0, b"t%03X" % obj.tpdo2(n): 1}
+            self._rpdo_heads = (b"t%03X1" % obj.rpdo1(n), b"t%03X2" % obj.rpdo2(n))
+            self._hb_line = frame_line(self._msgs[1])
         else:
             self._marked = False
 
@@ -452,7 +468,8 @@ class CanOpenDAQ(DAQ):
             if now >= deadline:
                 raise _NoAnswer
             if now >= next_feed:
-                self._write_zero()
+                # 0 V and the heartbeat, never a SYNC: no sample older than the point follows it
+                self._write_pdos(np.zeros(1), 0, feed=True)
                 next_feed = now + feed_every
             msg = bus.recv(min(deadline, next_feed) - now)
             if msg is not None and msg.arbitration_id not in (self._tpdo1, self._tpdo2):
@@ -572,8 +589,16 @@ class CanOpenDAQ(DAQ):
         deadline = _monotonic() + timeout
         window = self.settings.sync_window_s
         heads, other = self._heads, self._other
+        self._ticking = True
         while True:
-            bus.send_raw(self._sync_line, 1)   # SYNC: the node samples its inputs now
+            # The tick's frames written last (RPDO2, the heartbeat when due), then SYNC, in one
+            # write: the node samples its inputs, then applies the command (type 1).
+            if self._pending_n:
+                bus.send_raw(self._pending + self._sync_line, self._pending_n + 1)
+                self._pending, self._pending_n = b"", 0
+            else:
+                bus.send_raw(self._sync_line, 1)
+            self._cmd_applied = self._cmd_sent
             t = _monotonic()
             if not t > self._last_t:
                 t = math.nextafter(self._last_t, math.inf)
@@ -615,8 +640,10 @@ class CanOpenDAQ(DAQ):
         recv = bus.recv
         deadline = _monotonic() + timeout
         window = self.settings.sync_window_s
+        self._ticking = True
         while True:
-            bus.send(self._msgs[0])    # SYNC: the node samples its inputs now
+            bus.send(self._msgs[0])    # SYNC: the node samples its inputs, then applies RPDO2
+            self._cmd_applied = self._cmd_sent
             t = _monotonic()
             if not t > self._last_t:
                 t = math.nextafter(self._last_t, math.inf)
@@ -759,7 +786,14 @@ class CanOpenDAQ(DAQ):
         except self._can_error as e:
             raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
 
-    def _write_pdos(self, ao_volts: np.ndarray, do: int) -> None:
+    def _write_pdos(self, ao_volts: np.ndarray, do: int, *, feed: bool = False) -> None:
+        if not self.settings.command_at_sync:
+            self._write_at_once(ao_volts, do)
+            return
+        self._write_synced(ao_volts, do, feed=feed)
+
+    def _write_at_once(self, ao_volts: np.ndarray, do: int) -> None:
+        """RPDO1 and RPDO2 (both applied on reception) and, when due, the heartbeat, now."""
         bus = self._live_bus()
         counts = round((float(ao_volts[0]) - self._ao_offset) / self._ao_scale)
         msgs = self._msgs
@@ -783,6 +817,91 @@ class CanOpenDAQ(DAQ):
             self._next_hb = _monotonic() + self.settings.host_heartbeat_s
         else:
             send_frames((rp1, rp2))
+
+    def _write_synced(self, ao_volts: np.ndarray, do: int, *, feed: bool = False) -> None:
+        """RPDO1 (the digital outputs, applied on arrival) when the byte changes, RPDO2 (the
+        command, applied at the next SYNC) and the heartbeat when due.
+
+        A tick's write (a read came since the last one) leaves the command for the next read's
+        SYNC: on an adapter whose replies mark the SYNC (``_marked``) its frames go out in that
+        read's one write, before the SYNC; elsewhere now. A change of the digital outputs goes
+        out now (an amplifier disabled is disabled at once). A write outside a tick (a write
+        after a write: ``keep_safe``, open's and close's zeroing) goes out now. 0 V, when the
+        node applies another command, goes out with a SYNC of its own, outside a tick or with
+        a change of the outputs (a stop), so that the node applies it at once, not only holds
+        it. ``feed``: now and never with a SYNC (the fixture's keep-alive: no sample may be
+        taken meanwhile)."""
+        bus = self._live_bus()
+        counts = obj.clamp16(round((float(ao_volts[0]) - self._ao_offset) / self._ao_scale))
+        do &= 0xFF
+        # Close's (and open's) zeroing write is never a tick's: it goes out now, and a link that
+        # fails it fails the close (DAQ.close clears is_open before it).
+        ticking, self._ticking = self._ticking and not feed and self._is_open, False
+        urgent = do != self._do_sent
+        now = _monotonic()
+        hb = now >= self._next_hb
+        if hb:
+            self._next_hb = now + self.settings.host_heartbeat_s
+        # 0 V, when the node applies another command, goes out with a SYNC of its own outside a
+        # tick or with the outputs' change (a stop: applied now, not at the next sample); any
+        # other command waits for the next read's SYNC, as a tick's does.
+        sync = (not feed and counts == self._zero_counts and counts != self._cmd_applied
+                and (urgent or not ticking))
+        if self._marked:
+            r1, r2 = self._rpdo_heads
+            v = counts & 0xFFFF
+            out = r2 + b"%02X%02X\r" % (v & 0xFF, v >> 8)
+            n = 1
+            if urgent:
+                out = r1 + b"%02X\r" % do + out
+                n += 1
+            if hb:
+                out += self._hb_line
+                n += 1
+            self._cmd_sent = counts
+            if ticking and not urgent:
+                self._pending, self._pending_n = out, n
+                return
+            if self._pending_n and not hb and self._pending.endswith(self._hb_line):
+                out += self._hb_line          # a tick's heartbeat not yet sent: with this write
+                n += 1
+            self._pending, self._pending_n = b"", 0
+            if sync:
+                out += self._sync_line
+                n += 1
+                self._cmd_applied = counts
+            fast: Any = bus            # FastSlcanBus (_marked)
+            fast.send_raw(out, n)
+            self._do_sent = do
+            return
+        msgs = self._msgs
+        if len(msgs) < 4:
+            import can
+            msgs = self._msgs = msgs[:2] + (
+                can.Message(arbitration_id=self._rpdo1, data=b"\0", is_extended_id=False),
+                can.Message(arbitration_id=self._rpdo2, data=b"\0\0", is_extended_id=False))
+        rp1, rp2 = msgs[2], msgs[3]
+        frames = []
+        if urgent:
+            rp1.data = bytearray(_RPDO1.pack(do))
+            frames.append(rp1)
+        rp2.data = bytearray(_RPDO2.pack(counts))
+        frames.append(rp2)
+        if hb:
+            frames.append(msgs[1])
+        if sync:
+            frames.append(msgs[0])
+        send_frames = getattr(bus, "send_frames", None)
+        if send_frames is not None:
+            # One write for the frames (FastSlcanBus): on a pty or a USB serial adapter each
+            # write is a system call and a wake-up of the adapter's reader.
+            send_frames(frames)
+        else:
+            for m in frames:
+                bus.send(m)
+        self._do_sent, self._cmd_sent = do, counts
+        if sync:
+            self._cmd_applied = counts
 
     def _send_heartbeat_if_due(self) -> None:
         if _monotonic() >= self._next_hb:
@@ -808,14 +927,24 @@ class CanOpenDAQ(DAQ):
         """NMT pre-operational (the node stops its PDOs), then the network and bus released; the
         bus is shut down whatever failed before."""
         bus, net = self._bus, self._network
+        msgs, pending = self._msgs, self._pending
+        unapplied = self._pending_n or self._cmd_sent != self._cmd_applied
         self._bus = self._network = self._node = None
         self._msgs = ()
         self._marked = False
+        self._pending, self._pending_n = b"", 0
         try:
             if pre_operational and bus is not None:
                 import can
 
                 try:
+                    if unapplied and msgs and net is not None and net.notifier is None:
+                        # The command last written (close's 0 V) applied at a SYNC before the
+                        # node leaves operational (RPDO2 is synchronous).
+                        if pending:
+                            fast: Any = bus    # FastSlcanBus: only it has a pending write
+                            fast.send_raw(pending, pending.count(b"\r"))
+                        bus.send(msgs[0])
                     bus.send(can.Message(arbitration_id=obj.NMT, is_extended_id=False,
                                          data=bytes((obj.NMT_PRE_OPERATIONAL,
                                                      self.settings.node_id))))

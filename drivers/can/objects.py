@@ -140,7 +140,8 @@ def map_entry(index: int, subindex: int, bits: int) -> int:
 
 
 # The PDO set both sides use: (communication index, mapping index, COB-ID base, transmission
-# type, mapping entries). TPDOs are sent on every SYNC; RPDOs are applied on reception.
+# type, mapping entries). TPDOs are sent on every SYNC; RPDOs are applied on reception (RPDO2 at
+# the next SYNC instead, type 1, with CanSettings.command_at_sync: see drivers.can.daq).
 TPDO1_MAP = (map_entry(DI_8, 1, 8),)
 TPDO2_MAP = tuple(map_entry(AI_16, k, 16) for k in range(1, N_AI + 1))
 RPDO1_MAP = (map_entry(DO_8, 1, 8),)

@@ -53,6 +53,12 @@ class CanSettings:
     vendor_id, product_code, revision, serial_number:  expected 0x1018:01..04 (None: not checked)
     ai_scale, ai_offset: per analog input 0x6401:01..04, V per count and V
     ao_scale, ao_offset: for 0x6411:01, V per count and V
+    command_at_sync: RPDO2 (the command) synchronous, CiA 301 type 1: the node applies each
+                     command at the SYNC after the sample it answers (one period later, exactly),
+                     and on an SLCAN adapter whose replies mark the SYNC a tick's command goes out
+                     in the next read's one write, before that SYNC; False: applied on reception
+                     (type 255), written at once. With it, a write takes effect at the next read,
+                     not on its own (see drivers.can.daq)
     enable_bit, brake_bit: the rig file's wiring bits in 0x6200:01
     limit_low_bit, limit_high_bit: the rig file's wiring bits in 0x6000:01
     """
@@ -78,6 +84,7 @@ class CanSettings:
     ai_offset: tuple[float, ...] = field(default=(0.0,) * obj.N_AI)
     ao_scale: float = obj.COUNT_V
     ao_offset: float = 0.0
+    command_at_sync: bool = False
     enable_bit: int = 0
     brake_bit: int = 1
     limit_low_bit: int = 0
@@ -87,6 +94,8 @@ class CanSettings:
         for what, v in (("node_id", self.node_id), ("host_id", self.host_id)):
             if type(v) is not int or not 1 <= v <= 127:
                 raise _fail(what, "must be a CANopen node id in 1..127", v)
+        if type(self.command_at_sync) is not bool:
+            raise _fail("command_at_sync", "must be true or false", self.command_at_sync)
         if self.host_id == self.node_id:
             raise _fail("host_id", f"must differ from node_id {self.node_id} (two producers of "
                         "one heartbeat COB-ID)", self.host_id)

@@ -10,9 +10,12 @@ its heartbeat from a periodic-send thread), and one thread that owns the bus:
 * SYNC: when operational, the inputs sampled (one ``RigSim`` sample: a virtual-time sim advances
   one sample period per SYNC, in lock step with its host) and sent as TPDO1 (0x6000:01) and TPDO2
   (0x6401:01..04), each only while its COB-ID (0x1800/0x1801:01) is valid;
-* RPDO1 (0x6200:01) and RPDO2 (0x6411:01), when operational: applied on reception (type 255) to
-  the sim's digital outputs and command DAC; one of the wrong length is not applied and answered
-  by EMCY 0x8210 (PDO not processed due to length error);
+* RPDO1 (0x6200:01) and RPDO2 (0x6411:01), when operational, to the sim's digital outputs and
+  command DAC, by their transmission types (0x1400/0x1401:02): 255 (or 254) applied on reception,
+  0-240 held and applied at the next SYNC, after that SYNC's inputs were sampled (CiA 301's
+  synchronous RPDO: the command of one sample acts from the next sample instant; the last one
+  received before the SYNC wins); one of the wrong length is not applied and answered by EMCY
+  0x8210 (PDO not processed due to length error);
 * heartbeat: produced every 0x1017 ms with the NMT state; consumed per 0x1016:01 from the host: the
   first heartbeat arms it, and with none for its time the node sends EMCY 0x8130, applies the
   error behaviour 0x1029:01 (0: pre-operational) and puts its outputs at the fail-safe values
@@ -134,6 +137,8 @@ class CanOpenNode:
         self._status = 0
         self._config_dirty = True
         self._tpdo_cobs: tuple[int | None, int | None] = (None, None)
+        self._rpdo_sync: frozenset[int] = frozenset()   # RPDO COB-IDs applied at SYNC
+        self._held: dict[int, bytes] = {}               # synchronous RPDOs for the next SYNC
         self._hb_period = 0.0
         self._next_hb = math.inf
         self._consumer: tuple[int, float] | None = None      # (producer COB-ID, timeout s)
@@ -266,6 +271,7 @@ class CanOpenNode:
         elif cmd == obj.NMT_PRE_OPERATIONAL:
             self._set_state(obj.STATE_PRE_OPERATIONAL)
         elif cmd in (obj.NMT_RESET_NODE, obj.NMT_RESET_COMMUNICATION):
+            self._held.clear()
             self._fail_safe()
             self._restore(0x0000 if cmd == obj.NMT_RESET_NODE else 0x1000)
             self._boot()
@@ -276,6 +282,7 @@ class CanOpenNode:
         if state == self.state:
             return
         if self.state == obj.STATE_OPERATIONAL:
+            self._held.clear()
             self._fail_safe()
         self.state = state
         if self._hb_period:       # a state change is reported at once (CiA 301 allows it)
@@ -298,6 +305,7 @@ class CanOpenNode:
         try:
             s = self.sim._read(1.0)   # the device's own sample: no host-side checks here
         except OSError:               # an injected disconnect: sampled, nothing sent
+            self._apply_held()
             return
         counts = np.rint((s.ai - self._ai_offset[:self._n_ai]) / self._ai_scale[:self._n_ai])
         ai = [obj.clamp16(int(c)) for c in counts.tolist()] + [0] * (obj.N_AI - self._n_ai)
@@ -309,20 +317,33 @@ class CanOpenNode:
             bad, self._tpdo2_data = self._tpdo2_data, None
             self._send(c2, obj.TPDO2_LAYOUT.pack(*ai) if bad is None else bad)
         self.syncs += 1
+        self._apply_held()            # sampled first: the held command acts from this instant
         self._report_status(int(s.status))
+
+    def _apply_held(self) -> None:
+        held = self._held
+        if held:
+            for cob, data in list(held.items()):
+                self._apply_rpdo(cob, data)
+            held.clear()
 
     def _rpdo(self, cob: int, data: bytearray) -> None:
         if self.state != obj.STATE_OPERATIONAL:
             return
+        size = (obj.RPDO1_LAYOUT if cob == obj.rpdo1(self.node_id) else obj.RPDO2_LAYOUT).size
+        if len(data) != size:
+            self._emcy(EMCY_PDO_LENGTH, bytes(data[:5]))
+            return
+        if cob in self._rpdo_sync:
+            self._held[cob] = bytes(data)      # applied at the next SYNC
+        else:
+            self._apply_rpdo(cob, data)
+
+    def _apply_rpdo(self, cob: int, data: bytes | bytearray) -> None:
+        """An RPDO of the right length applied to the sim's outputs (on reception, or at SYNC)."""
         if cob == obj.rpdo1(self.node_id):
-            if len(data) != obj.RPDO1_LAYOUT.size:
-                self._emcy(EMCY_PDO_LENGTH, bytes(data[:5]))
-                return
             self._apply(self._ao, data[0])
         else:
-            if len(data) != obj.RPDO2_LAYOUT.size:
-                self._emcy(EMCY_PDO_LENGTH, bytes(data[:5]))
-                return
             (counts,) = obj.RPDO2_LAYOUT.unpack(data)
             self._apply(counts * self._ao_scale + self._ao_offset, self._do)
         self.rpdos += 1
@@ -491,6 +512,11 @@ class CanOpenNode:
             cob = self._u32(comm, 1)
             cobs.append(None if cob & obj.COB_ID_INVALID else cob & 0x7FF)
         self._tpdo_cobs = (cobs[0], cobs[1])
+        # CiA 301: transmission types 0-240 synchronous (applied at SYNC), 254/255 on reception
+        self._rpdo_sync = frozenset(
+            cob(self.node_id) for comm, cob in ((obj.RPDO_COMM, obj.rpdo1),
+                                                (obj.RPDO_COMM + 1, obj.rpdo2))
+            if self._u8(comm, 2) <= 240)
         period = struct.unpack("<H", self.local.get_data(obj.PRODUCER_HEARTBEAT, 0))[0] / 1e3
         if period != self._hb_period:
             self._hb_period = period
