@@ -62,6 +62,32 @@ def test_a_slew_through_the_emulated_node_is_the_in_process_sims_slew(panel, cap
         assert can[key] == pytest.approx(sim[key], rel=1e-9, abs=1e-12), key
 
 
+# figure: (absolute, relative) bound on what one period more from sample to command may change
+DELAYED = {"final_angle_deg": (0.02, 0), "overshoot_deg": (0.05, 0), "settling_time_s": (0.05, 0),
+           "peak_root_strain": (0, 0.02), "residual_rms_root_strain": (0, 0.1),
+           "peak_command_v": (0, 0.02)}
+
+
+def test_with_the_command_at_sync_the_slew_lands_and_settles_as_the_sims(panel, capsys, tmp_path):
+    """``can.command_at_sync``: each command acts one period after its sample (the exact samples
+    are tests/test_slcan_pty.py's); the panel's slew still lands within 0.2° of 30° and its
+    figures stay within bounds of the sim's (where the command acts at once)."""
+    rig, cal = panel
+    synced = tmp_path / "panel-sync.yaml"
+    text = rig.read_text(encoding="utf-8")
+    assert text.rstrip().splitlines()[-1].startswith("  ")      # the can: section is the last
+    synced.write_text(text + "  command_at_sync: true\n", encoding="utf-8")
+    capsys.readouterr()
+    can = _slew(capsys, synced, cal, "--backend", "can-emulator")
+    sim = _slew(capsys, rig, cal, "--backend", "sim", "--virtual")
+    assert abs(can["final_angle_deg"] - 30.0) < 0.2
+    assert can["settling_time_s"] is not None
+    for key, (abs_, rel) in DELAYED.items():
+        assert can[key] == pytest.approx(sim[key], rel=rel, abs=abs_), key
+    # and it is not the at-once slew: the delay shows in the figures
+    assert any(can[key] != pytest.approx(sim[key], rel=1e-9, abs=1e-12) for key in METRICS)
+
+
 def test_a_calibration_through_the_emulated_node_recovers_the_true_constants(panel, capsys,
                                                                             tmp_path):
     rig, _ = panel

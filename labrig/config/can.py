@@ -60,6 +60,10 @@ class Can:
     sync_window: float = spec(0.015, check="positive", lo=1e-4, hi=1.0,
                               doc="how long after a SYNC its TPDOs may come, s (later: the sample "
                                   "is lost); shorter than wiring.loop_watchdog")
+    command_at_sync: bool = spec(False,
+                                 doc="the command (RPDO2) synchronous, CiA 301 type 1: applied "
+                                     "at the SYNC after its sample, one period later, and sent "
+                                     "with that SYNC (one write a tick); false: on reception")
     device_type: int = spec(DEVICE_TYPE_401, check="nonneg", hi=U32,
                             doc="0x1000 the node must report (CiA 401 with DI, DO, AI, AO)")
     vendor_id: int | None = spec(None, check="nonneg", hi=U32,
