@@ -317,6 +317,77 @@ def test_a_controlled_stop_marks_the_interlock_and_the_safe_stop_after_its_ramp(
     assert "t_f" not in " ".join(top_labels(fig))    # t_f (1.5 s) is past the stop
 
 
+# --- the layout ----------------------------------------------------------------------------
+
+def drawn_texts(fig) -> list[tuple[str, object]]:
+    """Every text the figure draws, with its box on the canvas as Agg lays it out: titles, axis
+    labels, the tick labels inside each view, offset texts, the markers' names, the figure's
+    legend (an axes' legend is meant to sit inside its panel and is not listed)."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    found = []
+    for ax in fig.axes:
+        items = [("title", ax.title), ("y label", ax.yaxis.label), ("x label", ax.xaxis.label),
+                 ("y offset", ax.yaxis.get_offset_text()),
+                 ("x offset", ax.xaxis.get_offset_text()),
+                 *(("marker", t) for t in ax.texts)]
+        for name, axis in (("y tick", ax.yaxis), ("x tick", ax.xaxis)):
+            lo, hi = sorted(axis.get_view_interval())
+            eps = (hi - lo) * 1e-9
+            items += [(name, tick.label1) for tick in axis.get_major_ticks()
+                      if lo - eps <= tick.get_loc() <= hi + eps]
+        for what, text in items:
+            if text.get_visible() and text.get_text().strip():
+                found.append((f"{ax.get_gid()} {what}: {text.get_text()!r}",
+                              text.get_window_extent(renderer)))
+    found += [("figure legend", lg.get_window_extent(renderer)) for lg in fig.legends]
+    return found
+
+
+def overlap(a, b, air: float = 0.5) -> bool:
+    return (min(a.x1, b.x1) - max(a.x0, b.x0) > air) and (min(a.y1, b.y1) - max(a.y0, b.y0) > air)
+
+
+@pytest.mark.parametrize("case", ["three columns", "gauges and a stop", "controlled stop",
+                                  "overlay", "volts window", "stopped runs side by side",
+                                  "titles wider than their panels"])
+def test_no_text_is_clipped_or_overlaps_another_or_a_panel(runs, case):
+    """The fixed geometry against the texts' own extents as the renderer lays them out: each
+    inside the canvas, none over another, none (but a panel's own legend) over a panel."""
+    fig = {
+        "three columns": lambda: plot.figure([runs["all"], runs["angle"], runs["all"]],
+                                             titles=["Table 3 gains, feedback angle+root",
+                                                     "Table 3 gains, feedback angle", "again"]),
+        "gauges and a stop": lambda: plot.figure([runs["all"], runs["ctrl_c"]],
+                                                 gauges=[0, 1, 2]),
+        "controlled stop": lambda: plot.figure([runs["ctrl_c"]]),
+        "overlay": lambda: plot.figure([runs["all"], runs["angle"], runs["ctrl_c"]],
+                                       overlay=True),
+        "volts window": lambda: plot.figure([runs["all"]], units="volts", t_from=0.2, t_to=1.0),
+        # The longest titles (a stop's), and the markers' names at a panel's right end.
+        "stopped runs side by side": lambda: plot.figure([runs["tripped"], runs["ctrl_c"],
+                                                          runs["tripped"]]),
+        "titles wider than their panels": lambda: plot.figure(
+            [runs["all"], runs["angle"], runs["all"]],
+            titles=["a caller's heading of many words, wider than the panel it heads, " * 3] * 3),
+    }[case]()
+    texts = drawn_texts(fig)
+    kinds = {name.split(": ")[0].split(" ", 1)[1] for name, _ in texts if ": " in name}
+    assert {"title", "y label", "x label", "y tick", "x tick"} <= kinds, kinds
+    if case in ("gauges and a stop", "controlled stop", "overlay", "stopped runs side by side"):
+        assert "marker" in kinds
+    canvas = fig.bbox
+    for name, box in texts:
+        assert (box.x0 >= canvas.x0 - 0.5 and box.x1 <= canvas.x1 + 0.5
+                and box.y0 >= canvas.y0 - 0.5 and box.y1 <= canvas.y1 + 0.5), \
+            f"{name} clipped: {box} outside {canvas}"
+    for i, (name, box) in enumerate(texts):
+        for other, obox in texts[i + 1:]:
+            assert not overlap(box, obox), f"{name} overlaps {other}"
+        for ax in fig.axes:
+            assert not overlap(box, ax.bbox), f"{name} over the panel {ax.get_gid()}"
+
+
 # --- the command and the files ----------------------------------------------------------------
 
 def test_cli_writes_png_next_to_the_run_and_prints_it(runs, capsys):

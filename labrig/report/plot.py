@@ -533,6 +533,24 @@ def _text_pt(fig: Figure, renderer: Any, text: str, size: float) -> tuple[float,
     return bb.width * 72.0 / fig.dpi, bb.height * 72.0 / fig.dpi
 
 
+def _fit(fig: Figure, renderer: Any, text: str, size: float, width_pt: float) -> str:
+    """``text`` with each line wider than ``width_pt`` wrapped at words to fit it (measured)."""
+    import textwrap
+
+    out = []
+    for line in text.split("\n"):
+        w = _text_pt(fig, renderer, line, size)[0]
+        chars = len(line)
+        while w > width_pt and chars > 8:
+            chars = max(8, min(chars - 1, int(chars * width_pt / w)))
+            wrapped = textwrap.fill(line, chars, break_on_hyphens=False)
+            w = _text_pt(fig, renderer, wrapped, size)[0]
+            if w <= width_pt:
+                line = wrapped
+        out.append(line)
+    return "\n".join(out)
+
+
 def _tick_labels(axis: Any) -> tuple[list[str], str]:
     """The major tick labels ``axis`` will draw and its offset text, from its locator and
     formatter as matplotlib's Axis._update_ticks runs them (only the ticks inside the view, with
@@ -713,28 +731,51 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
     label_pad = rc["axes.labelpad"]
     digits_w, digits_h = _text_pt(fig, renderer, "0123456789.−", TICK_PT)
     label_h = _text_pt(fig, renderer, "time (s)µεℓ", LABEL_PT)[1]
-    title_h = max((_text_pt(fig, renderer, s, TITLE_PT)[1] for s in col_titles if s), default=0.0)
+    # A title wider than a column's pitch is wrapped to it (a caller's long heading): titles
+    # meet no neighbour and leave the canvas on no side.
+    pitch = (fig_w - 2 * EDGE_PT) / n_cols - 6.0
+    col_titles = [_fit(fig, renderer, s, TITLE_PT, pitch) if s else s for s in col_titles]
+    title_sizes = [_text_pt(fig, renderer, s, TITLE_PT) for s in col_titles if s]
+    title_w = max((w for w, _ in title_sizes), default=0.0)
+    title_h = max((h for _, h in title_sizes), default=0.0)
     # Inner columns carry a y label of their own where a row's labels differ between columns.
     col_gap = COL_GAP_PT + (0.0 if all(same_labels) else rc["ytick.major.size"] + label_pad
                             + label_h)
-    right = EDGE_PT + digits_w / 12 * 2          # the last x tick label's half, past the axes
+    tick_right = EDGE_PT + digits_w / 12 * 2     # the last x tick label's half, past the axes
+
+    def across(left: float) -> tuple[float, float, float]:
+        """The right margin, the columns' gap and the panels' width for a left margin: the gap
+        the least, or wider where titles wider than their panels would meet their neighbours'
+        (each centred on its panel, two halves of the excess plus air: g >= title_w + 6 -
+        panel_w); the right margin room for the last title's half excess. Each widening
+        narrows the panels, so they are solved together (the excess converges by halves)."""
+        right = tick_right
+        for _ in range(12):
+            avail = fig_w - left - right
+            gap = max(col_gap, n_cols * (title_w + 6.0) - avail) if n_cols > 1 else col_gap
+            panel_w = (avail - (n_cols - 1) * gap) / n_cols
+            need = max(tick_right, EDGE_PT + (title_w - panel_w) / 2 + 1.0)
+            if need <= right:
+                break
+            right = need
+        return right, gap, panel_w
 
     def apply(left: float, top: float, bottom: float, row_gap: float) -> tuple[float, float]:
         """The grid set from its margins; the panels' width and height."""
-        panel_w = (fig_w - left - right - (n_cols - 1) * col_gap) / n_cols
+        right, gap, panel_w = across(left)
         panel_h = (fig_h - top - bottom - (n_rows - 1) * row_gap) / n_rows
         if panel_w < 36 or panel_h < 36:
             raise BadInput(f"labrig plot: the figure has no room for its {n_rows}x{n_cols} "
                            "panels (titles or labels too long)")
         fig.subplots_adjust(left=left / fig_w, right=1 - right / fig_w, top=1 - top / fig_h,
-                            bottom=bottom / fig_h, wspace=col_gap / panel_w,
+                            bottom=bottom / fig_h, wspace=gap / panel_w,
                             hspace=row_gap / panel_h)
         return panel_w, panel_h
 
     # 1. The markers' labels, placed on panels as narrow as the widest y tick labels could make
     #    them (a left margin of 1 in: wider panels only part the labels further).
     guess_left = 72.0
-    panel_w = (fig_w - guess_left - right - (n_cols - 1) * col_gap) / n_cols
+    panel_w = across(guess_left)[2]
     placed = [_place_labels(fig, renderer, axes[0][c], panel_w, top_labels[c])
               for c in range(n_cols)]
     band = max((pl.height_pt + MARK_TICK_PT + MARK_PAD_PT for pl in placed if pl), default=0.0)
