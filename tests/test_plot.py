@@ -348,12 +348,18 @@ def overlap(a, b, air: float = 0.5) -> bool:
     return (min(a.x1, b.x1) - max(a.x0, b.x0) > air) and (min(a.y1, b.y1) - max(a.y0, b.y0) > air)
 
 
+@pytest.mark.parametrize("guess_left", [plot.GUESS_LEFT_PT, 20.0])
 @pytest.mark.parametrize("case", ["three columns", "gauges and a stop", "controlled stop",
                                   "overlay", "volts window", "stopped runs side by side",
                                   "titles wider than their panels"])
-def test_no_text_is_clipped_or_overlaps_another_or_a_panel(runs, case):
+def test_no_text_is_clipped_or_overlaps_another_or_a_panel(runs, case, guess_left,
+                                                             monkeypatch):
     """The fixed geometry against the texts' own extents as the renderer lays them out: each
-    inside the canvas, none over another, none (but a panel's own legend) over a panel."""
+    inside the canvas, none over another, none (but a panel's own legend) over a panel. Also
+    with the markers' names first placed for a left margin narrower than the tick labels need
+    (it runs the path where they are placed again; these runs' markers are too far apart for
+    the first placing to overlap on the final panels)."""
+    monkeypatch.setattr(plot, "GUESS_LEFT_PT", guess_left)
     fig = {
         "three columns": lambda: plot.figure([runs["all"], runs["angle"], runs["all"]],
                                              titles=["Table 3 gains, feedback angle+root",

@@ -510,6 +510,7 @@ EDGE_PT = 5.0              # clear paper at the figure's edges
 ROW_GAP_PT = 12.0          # between rows (the inner rows' x tick labels are hidden: shared x)
 COL_GAP_PT = 14.0          # between columns (the inner columns' y tick labels are hidden)
 MARK_TICK_PT, MARK_PAD_PT = 2.0, 1.0      # the markers' names: their gap above the axes
+GUESS_LEFT_PT = 72.0       # the left margin the markers' names are first placed for (1 in)
 
 
 @dataclass
@@ -773,8 +774,8 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
         return panel_w, panel_h
 
     # 1. The markers' labels, placed on panels as narrow as the widest y tick labels could make
-    #    them (a left margin of 1 in: wider panels only part the labels further).
-    guess_left = 72.0
+    #    them (a left margin of GUESS_LEFT_PT: wider panels only part the labels further).
+    guess_left = GUESS_LEFT_PT
     panel_w = across(guess_left)[2]
     placed = [_place_labels(fig, renderer, axes[0][c], panel_w, top_labels[c])
               for c in range(n_cols)]
@@ -785,13 +786,19 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
     top = EDGE_PT + title_h + rc["axes.titlepad"] + band
     apply(guess_left, top, bottom, ROW_GAP_PT)
     shown_cols = range(n_cols) if n_cols == 1 else range(1)      # shared y: the left ones
-    tick_w, y_offset = 0.0, 0.0
-    for r in range(n_rows):
-        for c in shown_cols:
-            labels, offset = _tick_labels(axes[r][c].yaxis)
-            tick_w = max([tick_w] + [_text_pt(fig, renderer, s, TICK_PT)[0] for s in labels])
-            if offset:
-                y_offset = max(y_offset, _text_pt(fig, renderer, offset, TICK_PT)[1] + 2.0)
+
+    def y_ticks() -> tuple[float, float]:
+        """The widest y tick label drawn at the left, and the height an offset text takes."""
+        tick_w, y_offset = 0.0, 0.0
+        for r in range(n_rows):
+            for c in shown_cols:
+                labels, offset = _tick_labels(axes[r][c].yaxis)
+                tick_w = max([tick_w] + [_text_pt(fig, renderer, s, TICK_PT)[0] for s in labels])
+                if offset:
+                    y_offset = max(y_offset, _text_pt(fig, renderer, offset, TICK_PT)[1] + 2.0)
+        return tick_w, y_offset
+
+    tick_w, y_offset = y_ticks()
     x_offset = max((_text_pt(fig, renderer, off, TICK_PT)[1] + 2.0
                     for off in (_tick_labels(axes[-1][c].xaxis)[1] for c in range(n_cols))
                     if off), default=0.0)
@@ -799,6 +806,19 @@ def _build(runs: Sequence[str | os.PathLike[str] | Run], *, t_from: float | None
     top += y_offset
     bottom += x_offset
     panel_w, panel_h = apply(left, top, bottom, ROW_GAP_PT + y_offset)
+    if left > guess_left:
+        # Tick labels wider than the guess: the panels are narrower than the markers' names
+        # were placed on; placed again on them, with the rows' margins and ticks again.
+        placed = [_place_labels(fig, renderer, axes[0][c], panel_w, top_labels[c])
+                  for c in range(n_cols)]
+        grown = max((pl.height_pt + MARK_TICK_PT + MARK_PAD_PT for pl in placed if pl),
+                    default=0.0)
+        top += max(0.0, grown - band)
+        band = max(band, grown)
+        apply(left, top, bottom, ROW_GAP_PT + y_offset)
+        tick_w = max(tick_w, y_ticks()[0])
+        left = EDGE_PT + label_h + label_pad + y_tick + tick_w
+        panel_w, panel_h = apply(left, top, bottom, ROW_GAP_PT + y_offset)
     for r in range(n_rows):
         for c in range(n_cols):
             ax = axes[r][c]
