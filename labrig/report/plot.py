@@ -866,10 +866,13 @@ def draw(runs: Sequence[str | os.PathLike[str] | Run], out: Path, *, t_from: flo
     # No creation date in the file, and SVG's element ids from a fixed salt (a fresh uuid each
     # save otherwise): the same runs give the same bytes in every format.
     metadata: dict[str, Any] = {"png": {}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
+    # PNG at zlib level 1: ~12 % larger than PIL's default 6, at under half its encoding CPU
+    # (~0.1 s of a 3-column figure's ~0.5 s; docs/benchmarks.md).
+    extra: dict[str, Any] = {"pil_kwargs": {"compress_level": 1}} if fmt == "png" else {}
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
         with matplotlib.rc_context({"svg.hashsalt": "labrig"}):
-            fig.savefig(tmp, format=fmt, metadata=metadata[fmt])
+            fig.savefig(tmp, format=fmt, metadata=metadata[fmt], **extra)
         os.replace(tmp, out)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
