@@ -15,6 +15,7 @@ import numpy as np
 
 from labrig.control.phases import PhaseCode
 from labrig.errors import RecordingError
+from labrig.loop.series import append_each
 
 __all__ = ["COLUMNS", "Rows", "record_columns"]
 
@@ -106,8 +107,7 @@ class Rows:
         """The row to the per-tick columns (``metrics``: not the final safe row, which is the
         exit, not the control law), the recorder and the live stream."""
         if metrics:
-            for k, col in self._row_columns:
-                col.append(row[k])
+            append_each(self._row_columns, row)
         rec = self.recorder
         if rec is not None:
             try:

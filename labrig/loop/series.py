@@ -41,6 +41,11 @@ class Column:
             self._v[n] = x
         self._n = n + 1
 
+    def _put(self, n: int, x: float) -> None:
+        # append's rare paths (a full column, a value array.array refuses), for append_each
+        self._n = n
+        self.append(x)
+
     def _grow(self, capacity: int) -> None:
         # A new array, never a resize: numpy views handed out keep the old one alive.
         a, v = _filled(capacity)
@@ -64,3 +69,17 @@ class Column:
         if dtype is not None and np.dtype(dtype) != v.dtype:
             return v.astype(dtype)
         return v.copy() if copy else v
+
+
+def append_each(pairs: tuple[tuple[str, Column], ...], row: dict) -> None:
+    """``column.append(row[key])`` for each (key, column) of ``pairs``, in one call: the loop's
+    per-tick series take a row's values at once, without a Python call per column."""
+    for key, col in pairs:
+        n = col._n
+        x = row[key]
+        try:
+            col._a[n] = x
+        except (IndexError, TypeError):
+            col._put(n, x)
+            continue
+        col._n = n + 1

@@ -383,7 +383,11 @@ class Stepper:
                 fg, f = self._forces(z)
                 z[self._tail] = fg
                 start = self.tick
-            zn = self._propagate(r, z, n)
+            row = self._ramped.get(r) if n == self.ticks_per_sample else None
+            S = None if row is None else row[0]
+            # A whole period is one product with the period's transition (what _propagate takes
+            # for n = 2^L), without the call.
+            zn = S.dot(z) if S is not None else self._propagate(r, z, n)
             rn = self._classify(zn, r) if (self._split or r.slip is not None) else r
             if rn is r:
                 self.z = zn
