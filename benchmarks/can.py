@@ -418,7 +418,10 @@ def python_floor(n: int) -> float:
     zero = np.zeros(1)
     t0 = time.process_time()
     for _ in range(n):
-        daq.read(0.1)
+        try:
+            daq.read(0.1)
+        except DroppedSamples:       # this process descheduled past the SYNC window: go on
+            pass
         daq.write(zero, 0)
     return (time.process_time() - t0) / n * 1e6
 
