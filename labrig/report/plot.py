@@ -26,7 +26,12 @@ an interactive one), and would keep every figure alive in the process of a calle
 
 Public: :func:`figure` (a Figure, for a caller that embeds it) and :func:`draw` (the file). Each
 drawn line and axes carries a ``gid`` naming its run and row (``run0:angle``, ``col0:strain_1``,
-``run0:t_f``…), so a caller or a test can find the data it was given.
+``run0:t_f``…), and each marker's name above the top panel ``col0:marker``, so a caller or a test
+can find the data it was given. Every line holds every sample of its window, in every format.
+
+The layout is a fixed grid whose margins are computed from what the figure holds (see
+"geometry" below), not matplotlib's constrained layout, which measured every text again on every
+save: the drawing's CPU halved (issue 17).
 """
 
 from __future__ import annotations
