@@ -1,7 +1,7 @@
 """The whole-stack virtual slew (``labrig slew --virtual``) in x real time, beside two baselines.
 
     python -P benchmarks/virtual_slew.py [--rig solar-panel --rig steel-beam] [--seconds 10]
-                                         [--repeat 3] [--parts] [--json]
+                                         [--repeat 3] [--parts] [--instructions] [--json]
 
 Per shipped rig (issue 18's goal: >= 40x real time, 10 s of a 1 kHz slew in <= 0.25 s):
 
@@ -30,6 +30,13 @@ contract's own checks around it (``rig.read`` less the sim), ``read_engineering`
 supervisor, ``rig.command`` (amplifier, DAQ.write, the sim's write), the row, the record
 (columns + Recorder.append), the rest of the tick (the loop's own lines), and the summary. The
 wrappers cost ~0.2 µs each call, so that run is slower than the timed ones.
+
+``--instructions``: instead, the CPU instructions per armed tick, counted by valgrind's callgrind
+(deterministic: the same figure on a loaded machine as on an idle one, where the wall figures of
+this shared 2-core VM swing 2x from run to run). Two slews of each rig, 1 s and 4 s, each in a
+process of its own under ``valgrind --tool=callgrind`` with ``OPENBLAS_NUM_THREADS=1``; per tick
+= (instructions of the 4-s run − those of the 1-s run) / 3000: start-up, imports, preflight and
+the fixed part of the summary cancel. Takes ~3 min per rig; needs valgrind.
 
 BLAS threads: numpy's OpenBLAS runs the sim's matrix exponentials (its transitions, built as the
 run first meets them) and the ERA's 2000×400 SVD on as many threads as there are cores; on this
@@ -212,14 +219,79 @@ def measure(rig_name: str, seconds: float, repeat: int, parts: bool) -> dict:
     return out
 
 
+def _one_slew(rig_name: str, seconds: float) -> int:
+    """One virtual slew as ``_slew`` runs it, nothing measured or read back (the process callgrind
+    counts: reading the recording back would add a cost that grows with the run)."""
+    from labrig import config
+    from labrig.control import design
+    from labrig.loop import SlewLoop, SlewOptions
+    from labrig.rig import build_rig
+
+    cfg = config.load(rig_name)
+    d = design(cfg)
+    rig = build_rig(cfg, "sim", seed=0, max_sample_age=None, realtime=False,
+                    sample_rate=RATE_HZ)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            opts = SlewOptions(target=cfg.controller.slew_angle, duration=seconds,
+                               rate_hz=RATE_HZ, realtime=False, record_root=Path(tmp),
+                               install_signals=False)
+            result = SlewLoop(rig, d, opts).run()
+    finally:
+        rig.release()
+    return int(result.exit_code)
+
+
+def instructions_per_tick(rig_name: str) -> dict:
+    """Callgrind's instruction count of a 4-s and a 1-s slew (each its own process): per tick."""
+    import os
+    import re
+    import shutil
+    import subprocess
+
+    if shutil.which("valgrind") is None:
+        raise SystemExit("virtual_slew: --instructions needs valgrind (not found on PATH)")
+    counts = {}
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    with tempfile.TemporaryDirectory() as tmp:
+        for seconds in (1.0, 4.0):
+            out = Path(tmp) / f"cg.{seconds:g}"
+            proc = subprocess.run(
+                ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
+                 "-P", __file__, "--one-slew", rig_name, str(seconds)],
+                capture_output=True, text=True, env=env, check=False)
+            found = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
+            if proc.returncode != 0 or found is None:
+                tail = " ".join(proc.stderr.split()[-40:])
+                raise SystemExit(f"virtual_slew: the callgrind run of {rig_name} ({seconds:g} s) "
+                                 f"failed (exit {proc.returncode}): {tail}")
+            counts[seconds] = int(found.group(1))
+    per_tick = (counts[4.0] - counts[1.0]) / (3.0 * RATE_HZ)
+    return {"rig": rig_name, "instructions_1s": counts[1.0], "instructions_4s": counts[4.0],
+            "instructions_per_tick": round(per_tick)}
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None and sys.argv[1:2] == ["--one-slew"]:
+        return _one_slew(sys.argv[2], float(sys.argv[3]))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rig", action="append", default=None, help="a rig (repeatable; default both)")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--parts", action="store_true", help="also time each part of the tick")
+    ap.add_argument("--instructions", action="store_true",
+                    help="instead, the instructions per tick under callgrind (deterministic)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
+    if args.instructions:
+        counted = [instructions_per_tick(r) for r in (args.rig or RIGS)]
+        if args.json:
+            print(json.dumps({"python": sys.version.split()[0], "rigs": counted}))
+        else:
+            for c in counted:
+                print(f"{c['rig']}: {c['instructions_per_tick']} instructions per tick "
+                      f"(callgrind; 1 s: {c['instructions_1s']}, 4 s: {c['instructions_4s']})")
+        return 0
     if not (args.seconds > 0 and args.repeat >= 1):
         print(f"virtual_slew: --seconds must be > 0 and --repeat >= 1, got {args.seconds}, "
               f"{args.repeat}", file=sys.stderr)

@@ -182,7 +182,10 @@ def test_only_a_real_time_slew_warms_the_sim_and_collects_first(monkeypatch):
         monkeypatch.setattr(physics, "_SHARED_STEPS", {})
         calls.clear()
         loop, rig = _loop(realtime=realtime, duration=0.2)
-        assert loop.run().exit_status == "ok"
+        status = loop.run().exit_status
+        # A real-time slew on a loaded shared machine may meet its loop watchdog (a stall of the
+        # host, not what is tested here: the warming and the collection come before arming).
+        assert status == "ok" or (realtime and status == "loop_watchdog")
         model = rig.daq.model
         every = sum(model.max_level + 1 - model.base(r) for r in model.regions(clamp=False))
         assert (len(model._steps) == every) == realtime
