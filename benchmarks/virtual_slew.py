@@ -46,6 +46,11 @@ sets the BLAS thread counts to 1), and compare.
 
 The machine is shared (2 cores, other engineers' tests): every figure is the best of
 ``--repeat``, and the baselines are measured in the same run, interleaved with the slews.
+
+Another tree (the code before a change, a ``git worktree``): ``PYTHONPATH=TREE python -P
+benchmarks/virtual_slew.py``. Not ``cd TREE && python -P benchmarks/virtual_slew.py``: ``-P`` keeps
+the current directory off ``sys.path``, so that imports the installed (editable) checkout, the
+same code both ways.
 """
 
 from __future__ import annotations
