@@ -309,3 +309,31 @@ def test_warnings_of_every_package_are_one_line_each_while_a_command_runs(monkey
     assert capsys.readouterr().err == "warning: the live view's\nwarning: a driver's: 100% %s\n"
     assert not any(logging.getLogger(name).handlers
                    for name in ("labrig", "drivers", "calibration"))
+
+
+def test_a_virtual_slew_runs_its_blas_on_one_thread_and_gives_the_threads_back(monkeypatch,
+                                                                               capsys):
+    """The sim's matrix exponentials and the ERA SVD of a --virtual run go to one BLAS thread
+    (a second one only contends with the loop on a loaded machine); the process's own setting is
+    back after the run, and a real-time run's is left alone."""
+    from threadpoolctl import threadpool_info
+
+    from labrig.loop import SlewLoop
+
+    def blas_threads() -> list[int]:
+        return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+
+    seen: list[list[int]] = []
+    real_run = SlewLoop.run
+
+    def run(self):
+        seen.append(blas_threads())
+        return real_run(self)
+
+    monkeypatch.setattr(SlewLoop, "run", run)
+    before = blas_threads()
+    assert before                                          # numpy's BLAS is seen at all
+    assert main(["slew", "--rig", "steel-beam", "--virtual", "--duration", "0.5", "--no-record",
+                 "--json"]) == 0
+    assert seen == [[1] * len(before)] and blas_threads() == before
+    capsys.readouterr()

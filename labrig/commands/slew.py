@@ -9,6 +9,7 @@ and the JSON object are ``labrig.report.slew``'s.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import sys
@@ -153,6 +154,18 @@ def _check_environment(args: argparse.Namespace) -> None:
     check_sink(args.rerun, who="labrig slew: --rerun")
 
 
+def _one_blas_thread(virtual: bool) -> Any:
+    """A virtual slew's BLAS on one thread: its matrix exponentials (the sim's transitions, built as
+    the run meets them) and the summary's ERA SVD are small, and a second BLAS thread on a loaded
+    machine only contends with the loop's own (docs/benchmarks.md). A real-time run keeps the
+    default: its transitions are built before arming."""
+    if not virtual:
+        return contextlib.nullcontext()
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace, spin_s: float | None) -> int:
     from pathlib import Path
 
@@ -210,7 +223,8 @@ def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace, spin_s: float | None)
     if stream is not None:
         stream.watch_events(loop.events)
     try:
-        result = loop.run()
+        with _one_blas_thread(args.virtual):
+            result = loop.run()
     finally:
         if status is not None:
             status.close()
