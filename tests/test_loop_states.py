@@ -4,6 +4,7 @@ lifecycle serialise to the values recordings, JSON and the screen have always ca
 import json
 import pickle
 
+import numpy as np
 import pytest
 
 from labrig import config
@@ -105,6 +106,31 @@ def test_a_controlled_stop_ramps_in_its_own_state():
     r = loop.run()
     assert r.exit_status == "interrupted" and r.exit_code == 130
     assert loop.lifecycle.history == ["idle", "connected", "armed", "stopping", "safe", "closed"]
+
+
+def test_a_controlled_stops_ramp_takes_the_tick_it_was_seen_in_and_the_safe_row_its_newest_sample(
+        tmp_path):
+    """The ramp's rows follow the last armed row with no tick or instant left out, each its own
+    new sample, down to 0 V; the safe stop's row stands beside the ramp's newest sample, not the
+    one from before the ramp (the recording's angle and strains do not jump back at its end)."""
+    from labrig.record import load
+
+    def ctrl_c(loop, tick):
+        if tick == 50:
+            loop._on_sigint(2, None)
+    loop = _loop(duration=0.3, on_tick=ctrl_c, stop_ramp_s=0.02, record_dir=tmp_path / "r")
+    assert loop.run().exit_status == "interrupted"
+    run = load(tmp_path / "r")
+    ramp = run["phase"] == int(PhaseCode.STOP_RAMP)
+    armed = run["phase"] >= 0
+    assert ramp.sum() == 20 and run["phase"][-1] == int(PhaseCode.SAFE)
+    ticks, t, seq = run["tick"][armed], run["t_s"][armed], run["seq"][armed]
+    assert (np.diff(ticks) == 1).all() and np.allclose(np.diff(t), 1e-3)
+    assert (np.diff(seq) == 1).all()                   # each tick, armed or ramping, a new sample
+    assert run["command_v"][ramp][-1] == 0.0
+    assert run["seq"][-1] == seq[-1] and run["t_s"][-1] == pytest.approx(t[-1] + 1e-3)
+    for col in ("angle_rad", "strain_0", "ai_0"):
+        assert run[col][-1] == run[col][armed][-1]
 
 
 def test_a_stop_before_arming_goes_safe_without_arming_and_a_refusal_closes_from_idle():

@@ -185,7 +185,10 @@ class ArmedPhase:
                 n_ticks = 0
             for tick in range(n_ticks):
                 if self.stop_request is not None:      # a signal: stop here (soft: a ramp first)
-                    self._stop_requested(tick, e_a, t + dt)
+                    ramp_end = self._stop_requested(tick, e_a, t + dt)
+                    if ramp_end is not None:           # the safe row beside the ramp's newest
+                        tick, sample, reading = ramp_end
+                        tick += 1                      # as after the ticks: the one not run
                     break
                 # Wait: the device-side work of the wait (DAQ.idle), then the deadline.
                 deadline = next_deadline

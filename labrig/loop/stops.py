@@ -91,10 +91,13 @@ class Stops:
         self.event("safe", 0.0)
         self.lifecycle.to(LoopState.SAFE)
 
-    def _stop_requested(self, tick: int, e_a: float, t_stop: float) -> None:
+    def _stop_requested(self, tick: int, e_a: float, t_stop: float) -> tuple[int, Any, Any] | None:
         """A stop asked for while armed, seen at the tick it is due: latched as its interlock; a
-        soft stop (the first Ctrl-C) ramps the command to 0 V first."""
+        soft stop (the first Ctrl-C) ramps the command to 0 V first, in that tick and the ones
+        after it. Returns the ramp's last tick and its newest sample and reading (what the safe
+        stop's row stands beside), or None when no ramp read a sample."""
         self._trip(stop_interlock(self.stop_request), t_stop, stop_detail(self.stop_request))
+        self._ramp_last: tuple[int, Any, Any] | None = None
         if self.stop_request == StopRequest.SOFT:
             self.lifecycle.to(LoopState.STOPPING)
             try:
@@ -103,6 +106,7 @@ class Stops:
                 self._make_safe(t_stop)
                 self.event("stop", t_stop, request=StopRequest.FAULT,
                            detail=f"the ramp met a fault: {exc}")
+        return self._ramp_last
 
     def _stop_ramp(self, tick: int, e_a_from: float, t_from: float) -> None:
         """Controlled stop: ramp e_a to 0 V within stop_ramp_s, reading and recording each tick,
@@ -114,7 +118,8 @@ class Stops:
         t0 = clock.now()
         last_write = t0
         for j in range(1, n + 1):
-            t = t_from + j * dt
+            # The ramp's first tick is the one the stop was seen in (``tick`` at ``t_from``).
+            k, t = tick + j - 1, t_from + (j - 1) * dt
             if self.stop_request in HARD_STOPS:
                 self.event("stop", t, request=self.stop_request,
                            detail=stop_detail(self.stop_request))
@@ -125,6 +130,7 @@ class Stops:
                 clock.wait_until(t0 + j * dt)
             sample = rig.read(self._read_timeout)
             reading = rig.read_engineering(sample, check_limits=False)
+            self._ramp_last = (k, sample, reading)
             e_a = e_a_from * (1.0 - j / n)
             gap = clock.now() - last_write
             if clock.realtime and gap > self._loop_watchdog_s:
@@ -134,7 +140,7 @@ class Stops:
                 return
             out = rig.command(e_a)
             last_write = clock.now()
-            self._record(self._row(tick + j, t, sample, reading, u=e_a / self.kappa, out=out,
+            self._record(self._row(k, t, sample, reading, u=e_a / self.kappa, out=out,
                                    period=dt, compute=0.0, overrun=False, phase=_STOP_RAMP))
 
     def _end_safe(self, tick: int, sample: Any, reading: Any) -> None:
