@@ -270,16 +270,19 @@ def test_the_device_watches_for_its_parents_death_while_streaming():
 
 def test_a_closed_loop_slew_through_the_emulator_reaches_the_target(emulated, tmp_path):
     from labrig.control import design
+    from labrig.control.law import LawOptions
     from labrig.loop import SlewLoop, SlewOptions
     from labrig.record import load
 
     rig = emulated("steel-beam")
     cfg = rig.cfg
     loop_cpu, _ = placement(None)
+    # Table 2's design: the steel beam's default law (strain weight raised) overshoots 2.7° and
+    # is still swinging ±0.7° at 3 s; this test is of the link, so it runs the well-damped angle.
     opts = SlewOptions(target=cfg.controller.slew_angle, duration=3.0, realtime=True,
                        record_dir=tmp_path / "run", record_root=None, install_signals=False,
-                       cpu=loop_cpu)
-    r = SlewLoop(rig, design(cfg), opts).run()
+                       cpu=loop_cpu, law=LawOptions(gains="table2"))
+    r = SlewLoop(rig, design(config.with_gains(cfg, "table2")), opts).run()
     # On a loaded machine the device can fall behind (its samples too old: stale_sample; a gap
     # between commands: the loop watchdog) or the host can stall past the device's watchdog:
     # safety stops, which must still end at 0 V; anything else is a failure.
