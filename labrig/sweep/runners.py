@@ -125,6 +125,11 @@ def run_dask(sweep: Sweep, keys: Iterable[tuple[int, str]], on_row: OnRow, *,
         on_dashboard(str(client.dashboard_link))
     try:
         run_on(client, sweep, keys, on_row)
+    except KeyboardInterrupt:
+        # Stopped by the user: what the scheduler then logs of the keys it loses ("Couldn't
+        # gather keys") is not an error of the sweep, and the screen keeps its two lines.
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        raise
     finally:
         client.close()
         if cluster is not None:
