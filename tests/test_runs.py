@@ -128,8 +128,7 @@ def test_json_lists_torn_and_finished_newest_first_from_their_meta(recordings, c
     assert f["target_rad"] == fin["slew"]["target_rad"]
     assert f["final_error_rad"] == pytest.approx(math.radians(s["final_error_deg"]), rel=1e-12)
     assert f["residual_rms_strain"] == s["residual_rms_root_strain"]
-    ident = s["modes"]["identified"]
-    lowest = min(ident, key=lambda m: m["frequency_hz"])
+    lowest = beams_first(s["modes"]["identified"])
     assert f["first_mode"] == {"frequency_hz": lowest["frequency_hz"],
                                "damping_percent": lowest["damping_percent"]}
     # The slew's own target, independent of the recording: labrig slew's default for the panel.
@@ -141,6 +140,34 @@ def test_json_lists_torn_and_finished_newest_first_from_their_meta(recordings, c
     assert i["final_error_rad"] == pytest.approx(
         math.radians(trip["summary"]["final_error_deg"]), rel=1e-12)
     assert i["first_mode"] is None and trip["summary"]["modes"] is None     # no free decay
+
+
+def beams_first(identified):
+    """The rule, stated apart from the code: the lowest in frequency of the identified modes that
+    carry at least a tenth of the free decay's energy."""
+    return min((m for m in identified if m["energy"] >= 0.1), key=lambda m: m["frequency_hz"])
+
+
+@pytest.mark.parametrize("identified, first", [
+    # The Quick start's panel run: a weak slow settling term below the first mode (0.377 Hz).
+    ([{"frequency_hz": 0.0952, "damping_percent": 32.6, "energy": 0.028},
+      {"frequency_hz": 0.3768, "damping_percent": 20.4, "energy": 0.848},
+      {"frequency_hz": 12.787, "damping_percent": 0.37, "energy": 0.048}], 0.3768),
+    # None strong: the strongest; recorded before modes carried their energy: the lowest.
+    ([{"frequency_hz": 0.2, "damping_percent": 9.0, "energy": 0.05},
+      {"frequency_hz": 4.1, "damping_percent": 2.0, "energy": 0.08}], 4.1),
+    ([{"frequency_hz": 4.1, "damping_percent": 2.0}, {"frequency_hz": 0.6, "damping_percent": 5.0}],
+     0.6),
+    # A meta read as found: rows that are not modes are passed over.
+    ([{"frequency_hz": "x"}, None, {"frequency_hz": float("nan")},
+      {"frequency_hz": 0.7, "damping_percent": 3.0, "energy": 0.9}], 0.7),
+    ([], None),
+])
+def test_the_first_mode_is_the_lowest_strong_one(identified, first):
+    from labrig.analysis.first_mode import first_mode
+
+    m = first_mode(identified)
+    assert (m and m["frequency_hz"]) == first
 
 
 def test_table_shows_degrees_and_microstrain(recordings, capsys):
@@ -156,7 +183,7 @@ def test_table_shows_degrees_and_microstrain(recordings, capsys):
     s = meta_of(recordings["finished"])["summary"]
     assert f"{s['final_error_deg']:+.3f}°" in fin_line
     assert f"{s['residual_rms_root_strain'] * 1e6:.1f} µε" in fin_line
-    lowest = min(s["modes"]["identified"], key=lambda m: m["frequency_hz"])
+    lowest = beams_first(s["modes"]["identified"])
     assert f"{lowest['frequency_hz']:.3f} Hz {lowest['damping_percent']:.2f} %" in fin_line
     # Aligned: every column starts where the header's does.
     for name in ("rig", "target", "exit", "run"):

@@ -242,7 +242,9 @@ def test_a_row_is_the_slew_labrig_slew_virtual_gives_on_the_drawn_rig(labrig, tm
     for key in ("final_angle_deg", "final_error_deg", "overshoot_deg", "peak_root_strain",
                 "residual_rms_root_strain", "peak_command_v"):
         assert row[key] == slew[key], key
-    first = min(slew["modes"]["identified"], key=lambda m: m["frequency_hz"])
+    # The beam's first mode: the lowest of those holding a tenth of the free decay's energy.
+    first = min((m for m in slew["modes"]["identified"] if m["energy"] >= 0.1),
+                key=lambda m: m["frequency_hz"])
     assert row["mode1_frequency_hz"] == first["frequency_hz"]
     assert row["ticks"] == slew["loop"]["ticks"] and row["exit_status"] == slew["exit_status"]
 

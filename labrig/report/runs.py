@@ -25,6 +25,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from labrig.analysis.first_mode import first_mode
 from labrig.errors import RecordingError, clip, show
 from labrig.record import EVENTS_FILE, META_FILE, shown_path
 from labrig.record.reader import (  # the reader's own bounded, checked reads
@@ -75,16 +76,16 @@ def _law(gains: dict[str, Any]) -> str | None:
 
 
 def _first_mode(summary: dict[str, Any]) -> dict[str, float] | None:
-    """The lowest-frequency mode ERA identified in the free decay (the summary's ``modes``), or
-    None when the run identified none (a free decay shorter than ERA's window, or no summary)."""
+    """The beam's first mode among those ERA identified in the free decay (the summary's
+    ``modes``; labrig.analysis.first_mode), or None when the run identified none (a free decay
+    shorter than ERA's window, or no summary)."""
     modes = summary.get("modes")
     rows = modes.get("identified") if isinstance(modes, dict) else None
-    best = None
-    for m in rows if isinstance(rows, list) else []:
-        f = _number(m.get("frequency_hz")) if isinstance(m, dict) else None
-        if f is not None and (best is None or f < best["frequency_hz"]):
-            best = {"frequency_hz": f, "damping_percent": _number(m.get("damping_percent"))}
-    return best
+    m = first_mode(rows if isinstance(rows, list) else [])
+    if m is None:
+        return None
+    return {"frequency_hz": float(m["frequency_hz"]),
+            "damping_percent": _number(m.get("damping_percent"))}
 
 
 def _torn_interlock(events: Iterable[dict[str, Any]]) -> str | None:

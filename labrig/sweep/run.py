@@ -22,14 +22,15 @@ import time
 from typing import Any
 
 from labrig import config
+from labrig.analysis.first_mode import first_mode
 from labrig.errors import BadInput, ExitCode, clip
 from labrig.sweep.draw import draw, drawn_data
 from labrig.sweep.spec import Law, Sweep
 
 __all__ = ["FIGURES", "ROW_FIELDS", "row_schema", "run_one"]
 
-# Every figure of merit of a slew's summary (labrig.analysis.metrics.slew_metrics) and the first
-# (lowest) mode ERA identified in the free decay after t_f.
+# Every figure of merit of a slew's summary (labrig.analysis.metrics.slew_metrics) and the beam's
+# first mode among those ERA identified in the free decay after t_f (labrig.analysis.first_mode).
 FIGURES = ("final_angle_deg", "final_error_deg", "overshoot_deg", "settling_time_s",
            "peak_root_strain", "residual_rms_root_strain", "peak_command_v",
            "peak_command_rate_v_per_s", "duration_s", "mode1_frequency_hz",
@@ -52,11 +53,10 @@ def row_schema(sweep: Sweep) -> dict[str, str]:
 
 
 def _first_mode(modes: dict | None) -> tuple[float, float]:
-    rows = (modes or {}).get("identified") or []
-    if not rows:
+    first = first_mode((modes or {}).get("identified") or [])
+    if first is None:
         return math.nan, math.nan
-    low = min(rows, key=lambda m: m["frequency_hz"])
-    return float(low["frequency_hz"]), float(low["damping_percent"])
+    return float(first["frequency_hz"]), float(first["damping_percent"])
 
 
 def _configs(sweep: Sweep, law: Law, overrides: dict[str, Any]) -> tuple[Any, Any]:
