@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from labrig.commands import calibrate, design, emulate, plot, reproduce, runs, slew, sweep, view
 
-COMMANDS = (design, slew, emulate, calibrate, view, runs, plot, reproduce, sweep)     # in the order of --help
+# In the order of --help.
+COMMANDS = (design, slew, emulate, calibrate, view, runs, plot, reproduce, sweep)
 
 __all__ = ["COMMANDS"]
