@@ -113,9 +113,9 @@ def node_child(fd: int, rig: str, seed: int) -> None:
     class StampingNode(CanOpenNode):
         """Stamps each SYNC as it is taken and each command once applied (the node's thread)."""
 
-        def _sync(self) -> None:
+        def _sync(self, produce: int | None = None) -> None:
             stamps["sync"].append(clock())
-            super()._sync()
+            super()._sync(produce)
 
         def _apply_rpdo(self, cob: int, data) -> None:
             super()._apply_rpdo(cob, data)     # RPDO2 is synchronous: at the next SYNC
@@ -308,7 +308,7 @@ SPLIT_PIECES = (("read", "DAQ.read, all of it"),
 
 
 def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None,
-              command_at_sync: bool = False) -> dict:
+              command_at_sync: bool = False, sync_producer: str = "host") -> dict:
     with child_on_pty(__file__, ["--rig", rig, "--seed", str(seed)], cpus=cpus,
                       stdin=subprocess.PIPE, stdout=subprocess.PIPE) as (port, proc):
         assert proc.stdin is not None and proc.stdout is not None
@@ -320,7 +320,9 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
         settings = CanSettings(interface="slcan", channel=port, node_id=NODE_ID,
                                enable_bit=cfg.wiring.enable_bit, brake_bit=cfg.wiring.brake_bit,
                                consumer_timeout_s=0.5, heartbeat_loss=10.0,
+                               sync_producer=sync_producer, sync_period_s=PERIOD_S,
                                **({"command_at_sync": True} if command_at_sync else {}))
+        streaming = sync_producer == "node"    # the node's SYNC paces the host, as serial's
         scale, offset = settings.ao_scale, settings.ao_offset
 
         def bus() -> FastSlcanBus:
@@ -336,7 +338,9 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
                 split.wrap(daq, name, label)
         try:
             with daq:
-                t = run_ticks(daq, WARM_TICKS, n, _enable(cfg), streaming=False, idle=False,
+                if streaming:
+                    daq.read(0.1)            # the node's clock known: its next SYNC
+                t = run_ticks(daq, WARM_TICKS, n, _enable(cfg), streaming=streaming, idle=False,
                               counts_of=lambda v: obj.clamp16(round((v - offset) / scale)),
                               on_start=None if split is None else split.reset)
                 late, other = daq.late_tpdos, daq.other_frames
@@ -348,7 +352,8 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
     if node.get("error"):
         raise SystemExit(f"the CAN node failed: {node['error']}")
     out = summary(t)
-    out.update(late_tpdos=late, other_frames=other, node_cpu_s=round(node["cpu_s"], 2))
+    out.update(late_tpdos=late, other_frames=other, node_cpu_s=round(node["cpu_s"], 2),
+               sync_producer=sync_producer)
     sync = np.array(node["sync"])
     applied, counts = np.array(node["applied"]), np.array(node["counts"], dtype=np.int64)
     # The node's n-th applied command after the open's zero write (and the warm-up's) is the
@@ -366,7 +371,9 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
             break
     out["commands_paired"] = paired
     out["sync_to_command_written_us"] = _us(t.written - t.sample_t)
-    if t.seq[-1] < len(sync):
+    # The node's stamps are indexed by the host's SYNCs only when the host sends them (a node
+    # that produces SYNC counts those of its pre-operational phase too, which the host does not).
+    if not streaming and t.seq[-1] < len(sync):
         out["sync_to_node_sync_us"] = _us(sync[t.seq] - t.sample_t)
     if paired:
         out["sync_to_command_applied_us"] = _us(mine - t.sample_t[:m])
@@ -437,6 +444,9 @@ def main() -> None:
     ap.add_argument("--command-at-sync", action="store_true",
                     help="the CAN backend with CanSettings.command_at_sync (RPDO2 type 1: the "
                          "command goes out with the next SYNC, one write a tick)")
+    ap.add_argument("--sync-producer", choices=("host", "node"), default="host",
+                    help="who sends SYNC on the CAN backend: host (each read, lock step) or node "
+                         "(CanSettings.sync_producer: the node's SYNC at 1 kHz paces the host)")
     ap.add_argument("--only", choices=BACKENDS, action="append",
                     help="run only this backend (repeatable; default: all three)")
     ap.add_argument("--device-fd", type=int, help=argparse.SUPPRESS)
@@ -453,13 +463,14 @@ def main() -> None:
         os.sched_setaffinity(0, {host_cpu})
     set_timer_slack(1)
     out: dict = {"seconds": args.seconds, "rig": args.rig, "rate_hz": 1 / PERIOD_S,
-                 "command_at_sync": args.command_at_sync,
+                 "command_at_sync": args.command_at_sync, "sync_producer": args.sync_producer,
                  "host_cpu": host_cpu, "device_cpus": sorted(dev_cpus) if dev_cpus else None}
     st0, busy0, own0, t0 = steal_s(), machine_busy_s(), own_cpu_s(), time.monotonic()
     runs = {"sim": lambda: bench_sim(cfg, n, args.seed),
             "serial": lambda: bench_serial(cfg, n, args.seed, dev_cpus),
             "can": lambda: bench_can(cfg, args.rig, n, args.seed, dev_cpus,
-                                     Split() if args.split else None, args.command_at_sync)}
+                                     Split() if args.split else None, args.command_at_sync,
+                                     args.sync_producer)}
     chosen = [b for b in BACKENDS if not args.only or b in args.only]
     for name in BACKENDS:
         if name not in chosen:

@@ -349,8 +349,21 @@ class CanSlcanHarness(CanHarness):
     def lose_link(self):
         self.node.stop()                     # the adapter's end of the pty closed
 
+class CanNodeSyncHarness(CanSlcanHarness):
+    """As ``can-slcan``, with the node the SYNC producer (``sync_producer`` "node", 1 kHz): the
+    node sends SYNC and its TPDOs on its own clock, the DAQ streams (``drivers.can.daq``)."""
+
+    name = "can-node-sync"
+
+    def _start(self, node_bus: can.BusABC, interface: str, bus_factory) -> None:
+        super()._start(node_bus, interface, bus_factory)
+        self.daq = CanOpenDAQ(dataclasses.replace(self.daq.settings, sync_producer="node",
+                                                  sync_period_s=0.001),
+                              name="can rig", bus_factory=bus_factory)
+
+
 HARNESSES = {h.name: h for h in (FakeHarness, SimHarness, SerialHarness, CanHarness,
-                                   CanSlcanHarness)}
+                                   CanSlcanHarness, CanNodeSyncHarness)}
 
 
 @pytest.fixture(params=list(HARNESSES))
@@ -573,13 +586,27 @@ def test_read_returns_validated_consecutive_samples(backend):
     assert got[-1].t <= daq.now() + 0.05         # on the DAQ's own timebase
 
 
-@only("fake", "serial", "can", "can-slcan",
+@only("fake", "serial", "can", "can-slcan", "can-node-sync",
       why="the sim in virtual time takes a sample whenever it is read")
 def test_read_timeout_is_a_stale_sample(backend):
     streaming(backend)
     backend.silence()
     e = read_until_fault(backend, ReadTimeout, 0.02, feed=False)
     assert isinstance(e, StaleSample) and e.timeout_s == 0.02
+
+
+@only("serial", "can-node-sync", why="the others take a sample when read (lock step)")
+def test_a_streaming_device_keeps_the_newest_and_counts_what_skip_to_newest_dropped(backend):
+    daq = streaming(backend)
+    assert daq.streams and daq.sample_clock_hz == 1000.0
+    first = tick(backend)
+    time.sleep(0.05)                     # its clock goes on: samples arrive unread
+    dropped = daq.skip_to_newest()
+    newest = daq.read(1.0)
+    assert dropped >= 1
+    assert newest.seq - first.seq == dropped + 1     # every sample between them counted
+    assert daq.next_sample_time() == pytest.approx(newest.t + 1e-3, abs=1e-12)
+    assert tick(backend).seq == newest.seq + 1         # and reading goes on from the newest
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])

@@ -37,6 +37,25 @@ Pacing: software-paced, lock step (``streams`` False, as the in-process sim): th
 own grid and the sample is taken at the SYNC its read sends; ``busy_wait`` polls the bus instead
 of blocking in ``recv``.
 
+With ``settings.sync_producer`` "node" the node is the SYNC producer instead (CiA 301: 0x1006 the
+communication cycle period in µs, then 0x1005 with bit 30 set, written at open; bit 30 cleared at
+close before NMT pre-operational): the host sends no SYNC, the DAQ ``streams`` at
+``1 / sync_period_s`` and the loop is paced by the samples' arrival, as with the serial device.
+Each frame read is put in its group: a TPDO belongs to the SYNC before it (the node sends SYNC,
+then its TPDOs, in order); a group is a sample once both TPDOs came, with the SYNC count as its
+seq (a SYNC whose TPDOs did not all come before the next SYNC is a lost sample: its seq is
+skipped, ``DroppedSamples``). Its instant is its SYNC's count × the period from a phase: the
+least of (time the host took a SYNC from the link − its count × period) over the last one to two
+hundred SYNCs. So an instant is never later than the read that took its SYNC, and a host that
+took a SYNC late (stalled, or reading a backlog at once) stamps it when it came, not when it was
+read: the loop's ``max_sample_age`` judges the sample's true age (a node clock slower than its
+period makes samples look older by the drift over that window, ~10 µs at 50 ppm; a SYNC frame
+lost on the link, older by a period: both on the safe side; a host stalled longer than the window
+is the loop watchdog's). A read returns the oldest sample
+not yet read, ``skip_to_newest`` drops all but the newest (the loop's overrun count), and with no
+SYNC group completing the read ends in ``ReadTimeout`` (or the node's heartbeat loss,
+``DeviceFault``).
+
 Close: zero outputs (``DAQ.close``), NMT pre-operational, the network and bus released.
 
 Identity (``info``, read at open): the node's name from 0x1018, and whether it is labrig's emulator
@@ -46,6 +65,7 @@ object) and which rig it serves (0x2F00:02). Only an emulator takes :meth:`CanOp
 
 from __future__ import annotations
 
+import collections
 import math
 import queue
 import struct
@@ -58,7 +78,14 @@ import numpy as np
 import drivers.can.objects as obj
 from drivers.can.settings import CanSettings
 from drivers.daq import DAQ, SampleCheck
-from drivers.faults import DeviceFault, Disconnected, LinkProtocol, ReadTimeout
+from drivers.faults import (
+    DAQFault,
+    DeviceFault,
+    Disconnected,
+    LinkProtocol,
+    ReadTimeout,
+    StaleSample,
+)
 from drivers.sample import DeviceStatus, Sample, describe_status
 
 if TYPE_CHECKING:  # python-can and canopen are imported at open: drivers import without them
@@ -70,6 +97,7 @@ _U8, _U16, _U32, _I32 = (struct.Struct(f) for f in ("<B", "<H", "<I", "<i"))
 _TPDO1, _TPDO2 = obj.TPDO1_LAYOUT, obj.TPDO2_LAYOUT
 _RPDO1, _RPDO2 = obj.RPDO1_LAYOUT, obj.RPDO2_LAYOUT
 NOTIFIER_CYCLE_S = 0.005
+_PHASE_BLOCK = 100              # SYNCs a node-produced SYNC's phase is the least over (twice)
 _CAN_ERR_BUSOFF = 0x40          # socketcan's error class bit (linux/can/error.h CAN_ERR_BUSOFF)
 _HOST_STATE = bytes((obj.STATE_OPERATIONAL,))  # a host heartbeat reports the host's NMT state
 
@@ -160,6 +188,22 @@ class CanOpenDAQ(DAQ):
         # python-can's error base, known once it is imported (at open); until then nothing matches
         self._can_error: type[BaseException] = _NoError
         self.late_tpdos = 0          # TPDOs that came after their SYNC's window, dropped
+        # sync_producer "node": the SYNC the node sends, the group (SYNC instant, its count, TPDO1,
+        # TPDO2) being filled, and the complete groups not yet read, oldest first.
+        self._node_sync = settings.sync_producer == "node"
+        self._sync_set = False       # 0x1005 bit 30 written: to be cleared at close
+        self._syncs = -1
+        self._group: list[Any] | None = None
+        self._ready: collections.deque[tuple[float, int, int, tuple[int, ...]]] = (
+            collections.deque(maxlen=4096))
+        self.node_syncs = 0          # SYNCs the node produced that the host read
+        self._phase = self._phase_prev = math.inf    # see _group_frames
+        self._sync_t = math.inf      # the newest SYNC's instant (inf: none yet)
+        n = settings.node_id
+        # An SLCAN line's head for TPDO1 and TPDO2 (their group slots), and SYNC's whole line.
+        self._heads_node = {b"t%03X" % obj.tpdo1(n): 2, b"t%03X" % obj.tpdo2(n): 3}
+        self._sync_key = b"t%03X0" % obj.SYNC
+        self._phase_n = 0
         self.other_frames = 0        # frames forwarded to canopen during the cyclic phase
         self.error_frames = 0        # error frames the interface reported (not all report them)
         self.info: NodeInfo | None = None
@@ -170,6 +214,20 @@ class CanOpenDAQ(DAQ):
     def port_name(self) -> str:
         """The bus and the node, for messages: ``virtual:rig node 5``."""
         return f"{self.settings.where} node {self.settings.node_id}"
+
+    @property
+    def streams(self) -> bool:
+        """True with ``sync_producer`` "node": the node's SYNC is the sample clock."""
+        return self._node_sync
+
+    @property
+    def sample_clock_hz(self) -> float | None:
+        return 1.0 / self.settings.sync_period_s if self._node_sync else None
+
+    def next_sample_time(self) -> float | None:
+        if not self._node_sync or self._last_t == -math.inf:
+            return None
+        return self._last_t + self.settings.sync_period_s
 
     @property
     def node_state(self) -> int | None:
@@ -185,6 +243,11 @@ class CanOpenDAQ(DAQ):
         self._do_sent, self._cmd_sent = 0, self._zero_counts
         self._cmd_applied = self._zero_counts
         self._ticking, self._pending, self._pending_n = False, b"", 0
+        self._syncs, self._group = -1, None
+        self._ready.clear()
+        self._phase = self._phase_prev = math.inf
+        self._phase_n = 0
+        self._sync_t = math.inf
         self._node_state = None
         self._node_hb_at = -math.inf
         bus = self._connect()
@@ -314,6 +377,13 @@ class CanOpenDAQ(DAQ):
                        "producer heartbeat 0x1017")
         self._download(obj.CONSUMER_HEARTBEAT, 1, _U32.pack(s.consumer_heartbeat),
                        "consumer heartbeat 0x1016:01")
+        if self._node_sync:
+            # CiA 301: the period first, then the generate bit (a producer starts at once).
+            self._download(obj.COMM_CYCLE_PERIOD, 0, _U32.pack(s.sync_period_us),
+                           "communication cycle period 0x1006")
+            self._sync_set = True      # cleared at close even if the write below fails midway
+            self._download(obj.COB_ID_SYNC, 0, _U32.pack(obj.SYNC | obj.SYNC_GENERATE),
+                           "COB-ID SYNC 0x1005 (bit 30: the node produces SYNC)")
 
 
     def _start_cyclic(self, net: canopen.Network) -> None:
@@ -335,7 +405,7 @@ class CanOpenDAQ(DAQ):
             notifier.stop(1.0)
         bus = self._live_bus()
         answers = getattr(bus, "replies_to_frames", False)   # FastSlcanBus: the adapter acks
-        if getattr(bus, "recv_cyclic", None) is not None and answers:
+        if getattr(bus, "recv_cyclic", None) is not None and answers and not self._node_sync:
             from drivers.can.slcan import frame_line
 
             self._marked = True
@@ -399,7 +469,9 @@ class CanOpenDAQ(DAQ):
         direction, then the go, which the node applies before it confirms) and return the seq of
         the first sample taken under the new state (the next read's).
 
-        No SYNC is sent meanwhile, so no sample older than the point can follow it. The cyclic
+        No SYNC is sent meanwhile, so no sample older than the point can follow it (with a node
+        that produces SYNC, its SYNCs are counted and every sample before the confirmation is
+        dropped). The cyclic
         phase owns the bus (canopen's Notifier is stopped), so the SDO exchange pumps it itself:
         the node is kept fed (zero RPDOs: 0 V, outputs low; the host heartbeat), frames that are
         not SDO go to canopen as in a read (a fault it reports stays for the next read), TPDOs
@@ -446,6 +518,13 @@ class CanOpenDAQ(DAQ):
                 raise Disconnected(f"{self.name}: set {what} failed: {e}") from None
             finally:
                 del node.sdo.read_response        # canopen's own again (a queue it waits on)
+        if self._node_sync:
+            # Every group complete before the confirmation was sampled before the point: dropped,
+            # and the sequence check starts afresh (the SYNCs meanwhile are a gap by design).
+            self._ready.clear()
+            self._group = None
+            self.sample_check.reset()
+            return self._syncs + 1
         return self._seq + 1
 
     def _pumped_response(self, deadline: float) -> bytes:
@@ -472,7 +551,15 @@ class CanOpenDAQ(DAQ):
                 self._write_pdos(np.zeros(1), 0, feed=True)
                 next_feed = now + feed_every
             msg = bus.recv(min(deadline, next_feed) - now)
-            if msg is not None and msg.arbitration_id not in (self._tpdo1, self._tpdo2):
+            if msg is None:
+                continue
+            cob = msg.arbitration_id
+            if self._node_sync and cob == obj.SYNC:
+                # The node's SYNC keeps counting (the seq and instant of what follows); its
+                # group is dropped, as its TPDOs are.
+                self._syncs += 1
+                self._group = None
+            elif cob not in (self._tpdo1, self._tpdo2):
                 self._other(msg)
         if response[0] == 0x80:                # CiA 301: abort transfer (the server's)
             raise canopen.SdoAbortedError(_U32.unpack_from(response, 4)[0])
@@ -634,6 +721,8 @@ class CanOpenDAQ(DAQ):
         (its seq is skipped, so the check reports the gap) and the next SYNC follows, until
         ``timeout``."""
         bus = self._live_bus()
+        if self._node_sync:
+            return self._read_streamed(timeout)
         if self._marked:
             return self._read_marked(bus, timeout)
         self._drain_late()
@@ -689,6 +778,211 @@ class CanOpenDAQ(DAQ):
         if self._fault is None:
             return Sample(t, self._seq, volts, di)
         return self._raise_fault(Sample(t, self._seq, volts, di, self._fault.status))
+
+    # ---- sync_producer "node": the node's SYNC paces ------------------------------------------
+
+    def _read_streamed(self, timeout: float) -> Sample:
+        """The oldest complete SYNC group not yet read, waiting up to ``timeout`` for one."""
+        ready = self._ready
+        if not ready:
+            self._take(0.0)
+        deadline = _monotonic() + timeout
+        fault_by = math.inf
+        while not ready:
+            self._check_node_alive(_monotonic())
+            now = _monotonic()
+            if self._fault is not None:
+                # Its status bits go on the next sample; with none within the SYNC window, the
+                # fault is raised alone.
+                fault_by = min(fault_by, now + self.settings.sync_window_s)
+                if now >= fault_by:
+                    self._raise_fault(None)
+            max_age = self.sample_check.max_age_s
+            if max_age is not None and now - self._sync_t > max_age + self.settings.sync_period_s:
+                # The node's clock stopped (or its link): nothing fresh can come in this read.
+                raise StaleSample(f"{self.name}: no SYNC from node {self.settings.node_id} on "
+                                  f"{self.settings.where} for {(now - self._sync_t) * 1e3:.4g} "
+                                  f"ms (it produces one every "
+                                  f"{self.settings.sync_period_s * 1e3:g} ms; max sample age "
+                                  f"{max_age * 1e3:g} ms)")
+            if now >= deadline:
+                raise ReadTimeout(f"{self.name}: no SYNC with its TPDO1 and TPDO2 from node "
+                                  f"{self.settings.node_id} on {self.settings.where} within "
+                                  f"{timeout:g} s (the node produces SYNC every "
+                                  f"{self.settings.sync_period_s * 1e3:g} ms)", timeout_s=timeout)
+            self._take(0.0 if self.busy_wait else min(deadline, fault_by) - now)
+        t, seq, di, ai = ready.popleft()
+        self._seq, self._last_t = seq, t
+        volts = np.multiply(ai, self._ai_scale)
+        volts += self._ai_offset
+        self._check_node_alive(_monotonic())
+        if self._fault is None:
+            return Sample(t, seq, volts, di)
+        return self._raise_fault(Sample(t, seq, volts, di, self._fault.status))
+
+    def _take(self, wait: float) -> None:
+        """Receive what has arrived (waiting up to ``wait`` s for a first frame if nothing has)
+        and put each frame in its SYNC group (see the module docstring)."""
+        bus = self._live_bus()
+        take = getattr(bus, "take_lines", None)     # FastSlcanBus: the lines, decoded here
+        if take is not None:
+            lines = take(_monotonic() + wait)
+            if lines:
+                self._group_lines(bus, lines, _monotonic())
+            return
+        arrived = getattr(bus, "recv_arrived", None)     # one look at the port
+        if arrived is not None:
+            msgs = arrived()
+            if not msgs and wait > 0.0:
+                first = bus.recv(wait)
+                if first is not None:
+                    msgs = [first, *arrived()]
+        else:
+            msgs = []
+            msg = bus.recv(wait) if wait > 0.0 else bus.recv(0.0)
+            while msg is not None:
+                msgs.append(msg)
+                msg = bus.recv(0.0)
+        if msgs:
+            self._group_frames(msgs, _monotonic())
+
+    def _new_group(self, t_read: float) -> list[Any]:
+        """A SYNC came: its group (a group still open lost a TPDO: its seq is skipped, the
+        check's gap). The instant: count × period from the least-delayed SYNC of the last one or
+        two blocks (the module docstring), never later than this read."""
+        self._syncs += 1
+        self.node_syncs += 1
+        k_period = self._syncs * self.settings.sync_period_s
+        x = t_read - k_period
+        if x < self._phase:
+            self._phase = x
+        self._phase_n += 1
+        if self._phase_n >= _PHASE_BLOCK:
+            self._phase_prev, self._phase, self._phase_n = self._phase, math.inf, 0
+        t = min(self._phase, self._phase_prev) + k_period
+        if not t > self._last_t:
+            t = math.nextafter(self._last_t, math.inf)
+        ready = self._ready
+        if ready and not t > ready[-1][0]:
+            t = math.nextafter(ready[-1][0], math.inf)
+        self._sync_t = t
+        return [t, self._syncs, None, None]
+
+    def _group_lines(self, bus: Any, lines: list[bytes], t_read: float) -> None:
+        """:meth:`_group_frames` on an SLCAN adapter's lines (``FastSlcanBus.take_lines``): SYNC
+        and the TPDOs decoded from their lines, every other line as ``recv`` makes it."""
+        heads, ready, sync_line = self._heads_node, self._ready, self._sync_key
+        fromhex = bytes.fromhex
+        group = self._group
+        for line in lines:
+            if line == sync_line:
+                group = self._new_group(t_read)
+                continue
+            slot = heads.get(line[:4])
+            if slot is None or len(line) != (7 if slot == 2 else 21) or line[4] != (
+                    49 if slot == 2 else 56):             # DLC '1' (TPDO1), '8' (TPDO2)
+                if slot is not None:      # the wrong length (or a malformed line): as recv
+                    self._group = group
+                    msg = bus.parse_line(line)
+                    if msg is not None:
+                        self._group_frames([msg], t_read)
+                    group = self._group
+                    continue
+                msg = bus.parse_line(line)
+                if msg is not None:
+                    self._other(msg)
+                continue
+            try:
+                data = fromhex(line[5:].decode("ascii"))
+            except (ValueError, UnicodeDecodeError):
+                bus.parse_line(line)      # counted as garbage
+                continue
+            value = data[0] if slot == 2 else _TPDO2.unpack(data)
+            if group is None or group[slot] is not None:
+                self.late_tpdos += 1   # no SYNC before it, or a second one: not this sample's
+                continue
+            group[slot] = value
+            if group[2] is not None and group[3] is not None:
+                ready.append((group[0], group[1], group[2], group[3]))
+                group = None
+        self._group = group
+
+    def _group_frames(self, msgs: list[Any], t_read: float) -> None:
+        tpdo1, tpdo2, ready = self._tpdo1, self._tpdo2, self._ready
+        group = self._group
+        for msg in msgs:
+            cob = msg.arbitration_id
+            if msg.is_remote_frame or msg.is_error_frame:
+                self._other(msg)
+                continue
+            if cob == obj.SYNC:
+                group = self._new_group(t_read)
+                continue
+            if cob == tpdo2:
+                data = msg.data
+                if len(data) != 8:
+                    self._wrong_length("TPDO2", cob, data, 8)
+                slot, value = 3, _TPDO2.unpack(data)
+            elif cob == tpdo1:
+                data = msg.data
+                if len(data) != 1:
+                    self._wrong_length("TPDO1", cob, data, 1)
+                slot, value = 2, data[0]
+            else:
+                self._other(msg)
+                continue
+            if group is None or group[slot] is not None:
+                self.late_tpdos += 1   # no SYNC before it, or a second one: not this sample's
+                continue
+            group[slot] = value
+            if group[2] is not None and group[3] is not None:
+                ready.append((group[0], group[1], group[2], group[3]))
+                group = None
+        self._group = group
+
+    def _drop_ready(self, *, keep_newest: bool) -> int:
+        if self._bus is None or self._network is None or self._network.notifier is not None:
+            return 0
+        self._take(0.0)
+        ready = self._ready
+        keep = ready[-1] if keep_newest and ready else None
+        dropped = len(ready) - (keep is not None)
+        ready.clear()
+        if keep is not None:
+            ready.append(keep)
+        if dropped:
+            self.sample_check.reset()
+        return dropped
+
+    def skip_to_newest(self) -> int:
+        """``sync_producer`` "node": keep only the newest complete SYNC group for the next read;
+        returns how many were dropped (``DAQ.skip_to_newest``). Lock step: nothing to drop."""
+        return self._drop_ready(keep_newest=True) if self._node_sync else 0
+
+    def _clear_sync_producer(self) -> None:
+        """0x1005 back to a SYNC consumer's value (bit 30 clear) over SDO, before NMT
+        pre-operational: a SYNC producer keeps producing in pre-operational (CiA 301). In the
+        cyclic phase the SDO exchange pumps the bus itself (as :meth:`fixture`). A link that
+        fails it is let be: the node's consumer heartbeat makes its outputs safe."""
+        import canopen
+
+        self._sync_set = False
+        node, net = self._node, self._network
+        if node is None or net is None or self._bus is None:
+            return
+        try:
+            if net.notifier is None:
+                deadline = _monotonic() + self.settings.sdo_timeout_s
+                node.sdo.read_response = lambda: self._pumped_response(deadline)
+                try:
+                    node.sdo.download(obj.COB_ID_SYNC, 0, _U32.pack(obj.SYNC))
+                finally:
+                    del node.sdo.read_response
+            else:
+                node.sdo.download(obj.COB_ID_SYNC, 0, _U32.pack(obj.SYNC))
+        except (canopen.SdoAbortedError, canopen.SdoCommunicationError, _NoAnswer, DAQFault,
+                OSError, self._can_error):
+            pass
 
     def _drain_late(self) -> None:
         """Before a SYNC: a TPDO still waiting answered an earlier SYNC after its window (or
@@ -776,6 +1070,8 @@ class CanOpenDAQ(DAQ):
     def discard_buffered(self) -> int:
         """Receive what has arrived: TPDOs are dropped (returns how many TPDO2s, one per sample),
         every other frame goes to canopen as in a read."""
+        if self._node_sync:
+            return self._drop_ready(keep_newest=False)
         if self._bus is None or self._network is None or self._network.notifier is not None:
             return 0
         return self._drain(self._bus)[1]
@@ -925,7 +1221,9 @@ class CanOpenDAQ(DAQ):
 
     def _release(self, *, pre_operational: bool) -> None:
         """NMT pre-operational (the node stops its PDOs), then the network and bus released; the
-        bus is shut down whatever failed before."""
+        bus is shut down whatever failed before. A node made the SYNC producer stops first."""
+        if self._sync_set:
+            self._clear_sync_producer()
         bus, net = self._bus, self._network
         msgs, pending = self._msgs, self._pending
         unapplied = self._pending_n or self._cmd_sent != self._cmd_applied

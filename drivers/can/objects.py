@@ -20,7 +20,9 @@ EDS_PATH = Path(__file__).with_name("labrig_io401.eds")
 # ---- CiA 301 communication objects ------------------------------------------------------------
 DEVICE_TYPE = 0x1000            # U32: profile 401 in the low word, I/O classes in bits 16-19
 ERROR_REGISTER = 0x1001         # U8
-COB_ID_SYNC = 0x1005            # U32
+COB_ID_SYNC = 0x1005            # U32: bits 0-10 the COB-ID; bit 30 set: this node produces SYNC
+SYNC_GENERATE = 1 << 30         # 0x1005 bit 30 (CiA 301): the node is the SYNC producer
+COMM_CYCLE_PERIOD = 0x1006      # U32: the SYNC producer's period, µs (0: none)
 COB_ID_EMCY = 0x1014            # U32
 CONSUMER_HEARTBEAT = 0x1016     # ARRAY of U32: (producer node id << 16) | time in ms
 PRODUCER_HEARTBEAT = 0x1017     # U16: heartbeat period, ms (0 = off)

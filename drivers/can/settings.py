@@ -31,6 +31,13 @@ def _ms(seconds: float) -> int:
     return int(round(seconds * 1e3))
 
 
+def _us(seconds: float) -> int:
+    return int(round(seconds * 1e6))
+
+
+SYNC_PRODUCERS = ("host", "node")
+
+
 @dataclass(frozen=True)
 class CanSettings:
     """The host's view of one CiA 401 node on one bus.
@@ -59,6 +66,12 @@ class CanSettings:
                      in the next read's one write, before that SYNC; False: applied on reception
                      (type 255), written at once. With it, a write takes effect at the next read,
                      not on its own (see drivers.can.daq)
+    sync_producer:   "host" (default): the host sends each SYNC from its read (lock step); "node":
+                     the node produces SYNC (0x1005 bit 30, 0x1006 = ``sync_period_s`` in µs,
+                     written at open, bit 30 cleared at close), the host sends none and the DAQ
+                     streams (the loop is paced by the samples' arrival)
+    sync_period_s:   the node's communication cycle period with ``sync_producer`` "node" (the
+                     loop's period), s
     enable_bit, brake_bit: the rig file's wiring bits in 0x6200:01
     limit_low_bit, limit_high_bit: the rig file's wiring bits in 0x6000:01
     """
@@ -85,6 +98,8 @@ class CanSettings:
     ao_scale: float = obj.COUNT_V
     ao_offset: float = 0.0
     command_at_sync: bool = False
+    sync_producer: str = "host"
+    sync_period_s: float = 0.001
     enable_bit: int = 0
     brake_bit: int = 1
     limit_low_bit: int = 0
@@ -96,6 +111,19 @@ class CanSettings:
                 raise _fail(what, "must be a CANopen node id in 1..127", v)
         if type(self.command_at_sync) is not bool:
             raise _fail("command_at_sync", "must be true or false", self.command_at_sync)
+        if self.sync_producer not in SYNC_PRODUCERS:
+            raise _fail("sync_producer", "must be " + " or ".join(SYNC_PRODUCERS),
+                        self.sync_producer)
+        if self.sync_producer == "node":
+            if self.command_at_sync:
+                raise _fail("command_at_sync", "must be false with sync_producer node (the host "
+                            "sends no SYNC to send the command with)", self.command_at_sync)
+            if (isinstance(self.sync_period_s, bool)
+                    or not isinstance(self.sync_period_s, (int, float))
+                    or not 1e-4 <= self.sync_period_s <= 1.0
+                    or abs(_us(self.sync_period_s) - self.sync_period_s * 1e6) > 1e-3):
+                raise _fail("sync_period_s", "must be whole microseconds in [1e-4, 1] s (0x1006 "
+                            "counts µs)", self.sync_period_s)
         if self.host_id == self.node_id:
             raise _fail("host_id", f"must differ from node_id {self.node_id} (two producers of "
                         "one heartbeat COB-ID)", self.host_id)
@@ -165,6 +193,11 @@ class CanSettings:
     def consumer_heartbeat(self) -> int:
         """The 0x1016:01 value: the host's id and the consumer time in ms."""
         return obj.consumer_heartbeat(self.host_id, _ms(self.consumer_timeout_s))
+
+    @property
+    def sync_period_us(self) -> int:
+        """The 0x1006 value (communication cycle period), µs."""
+        return _us(self.sync_period_s)
 
     @property
     def producer_heartbeat_ms(self) -> int:

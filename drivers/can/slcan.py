@@ -350,6 +350,27 @@ class FastSlcanBus(slcanBus):
                 other(msg)
         return stale
 
+    def take_lines(self, deadline: float) -> list[bytes]:
+        """Every complete line that has arrived (without its '\\r'), oldest first: those already
+        buffered, or else what one read of the port brings (a look when ``deadline``, monotonic
+        s, has passed; a wait until it otherwise); [] if nothing came. For a reader that decodes
+        its cyclic frames' lines itself (``CanOpenDAQ`` with the node producing SYNC); every other
+        line goes to :meth:`parse_line`, which counts replies and garbage as ``recv`` does."""
+        lines = self._lines
+        queued = self._queue
+        while queued.qsize():              # lines put back by get_version: in front, in order
+            lines.appendleft(queued.get_nowait().encode("latin-1").rstrip(b"\r"))
+        if not lines:
+            self._fill(deadline)
+        out = list(lines)
+        lines.clear()
+        return out
+
+    def parse_line(self, line: bytes) -> Message | None:
+        """A line of :meth:`take_lines` as ``recv`` makes it: a Message, or None for a reply
+        (counted) or garbage (counted)."""
+        return self._parse(line, self._stamp)
+
     # -- writing ----------------------------------------------------------------------------------
 
     def send(self, msg: Message, timeout: float | None = None) -> None:

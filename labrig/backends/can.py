@@ -111,6 +111,7 @@ def settings(cfg: Any, options: dict[str, Any] | None = None, **override: Any) -
         node_heartbeat_s=c.node_heartbeat, consumer_timeout_s=w.watchdog,
         heartbeat_loss=c.heartbeat_loss, sdo_timeout_s=c.sdo_timeout,
         sync_window_s=c.sync_window, command_at_sync=c.command_at_sync,
+        sync_producer=c.sync_producer,
         device_type=c.device_type, vendor_id=c.vendor_id,
         product_code=c.product_code, revision=c.revision, serial_number=c.serial_number,
         ai_scale=tuple(c.ai_scale), ai_offset=tuple(c.ai_offset), ao_scale=c.ao_scale,
@@ -123,6 +124,15 @@ def can_daq(cfg: Any, request: Request, name: str, **override: Any) -> Any:
     """The CanOpenDAQ of rig ``cfg`` (:func:`settings`, ``override`` its fields)."""
     from drivers.can import CanOpenDAQ
 
+    if cfg.can.sync_producer == "node" and "sync_period_s" not in override:
+        # The node's SYNC is the loop's sample clock: one period of the loop's rate (0x1006).
+        rate = request.sample_rate or float(dict(cfg.sim).get("sample_rate", 1000.0))
+        period = 1.0 / rate
+        if abs(round(period * 1e6) - period * 1e6) > 1e-3 or not 1e-4 <= period <= 1.0:
+            raise BadInput(f"{WHO}: can.sync_producer node in {cfg.source}: the loop's period "
+                           f"at {rate:g} Hz is {period * 1e6:.6g} µs; the node's 0x1006 takes "
+                           "whole microseconds, 100 µs to 1 s")
+        override = {**override, "sync_period_s": period}
     s = settings(cfg, dict(request.options or {}), **override)
     return CanOpenDAQ(s, name=name, sample_check=request.sample_check,
                       bus_factory=_slcan_factory(s), rig=cfg.name)

@@ -64,6 +64,10 @@ class Can:
                                  doc="the command (RPDO2) synchronous, CiA 301 type 1: applied "
                                      "at the SYNC after its sample, one period later, and sent "
                                      "with that SYNC (one write a tick); false: on reception")
+    sync_producer: str = spec("host", choices=("host", "node"),
+                              doc="who sends SYNC: host (each read sends one, lock step) or node "
+                                  "(CiA 301 0x1005 bit 30, 0x1006 = the loop's period: the node's "
+                                  "clock paces the loop, as a streaming device's)")
     device_type: int = spec(DEVICE_TYPE_401, check="nonneg", hi=U32,
                             doc="0x1000 the node must report (CiA 401 with DI, DO, AI, AO)")
     vendor_id: int | None = spec(None, check="nonneg", hi=U32,
@@ -91,6 +95,9 @@ class Can:
         for k, x in enumerate(self.ai_scale):
             if x == 0:
                 raise ConfigError(src, f"{prefix}.ai_scale[{k}]", "must not be 0 (V per count)", x)
+        if self.sync_producer == "node" and self.command_at_sync:
+            raise ConfigError(src, f"{prefix}.command_at_sync", "must be false with "
+                              "sync_producer node (the host sends no SYNC)", self.command_at_sync)
         if self.ao_scale == 0:
             raise ConfigError(src, f"{prefix}.ao_scale", "must not be 0 (V per count)",
                               self.ao_scale)

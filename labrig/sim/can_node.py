@@ -10,6 +10,15 @@ its heartbeat from a periodic-send thread), and one thread that owns the bus:
 * SYNC: when operational, the inputs sampled (one ``RigSim`` sample: a virtual-time sim advances
   one sample period per SYNC, in lock step with its host) and sent as TPDO1 (0x6000:01) and TPDO2
   (0x6401:01..04), each only while its COB-ID (0x1800/0x1801:01) is valid;
+* SYNC producer (CiA 301 0x1005 bit 30 set and 0x1006, the communication cycle period in µs,
+  non-zero): the node sends SYNC (COB-ID 0x1005 bits 0-10) on its own clock every period while
+  pre-operational or operational, and, operational, answers it as any SYNC: its inputs sampled
+  and sent as TPDO1 and TPDO2 right after its SYNC, in order (a real producer's SYNC and its own
+  TPDOs). The grid is kept: a SYNC this thread is late for (a loaded machine's stall) is sent as
+  soon as it can, so that the sim's sample clock keeps the wall clock's time (a backlog the host
+  drops as a streaming device's, and stamps by count × period: on the safe side); a stall of more
+  than ``SYNC_CATCH_UP`` periods is skipped instead (``syncs_missed``). A SYNC from another
+  producer meanwhile is ignored;
 * RPDO1 (0x6200:01) and RPDO2 (0x6411:01), when operational, to the sim's digital outputs and
   command DAC, by their transmission types (0x1400/0x1401:02): 255 (or 254) applied on reception,
   0-240 held and applied at the next SYNC, after that SYNC's inputs were sampled (CiA 301's
@@ -69,6 +78,7 @@ _EMCY_OF_STATUS = ((DeviceStatus.AMP_FAULT, EMCY_AMP_FAULT),
                    (DeviceStatus.WATCHDOG_TRIPPED, obj.EMCY_HEARTBEAT))
 _POLL_S = 0.01                      # the longest the loop blocks in recv (stop is seen within it)
 _F64, _I8 = struct.Struct("<d"), struct.Struct("<b")
+SYNC_CATCH_UP = 50                   # periods a late SYNC producer sends late before it skips
 WHY_MAX = 200                       # bytes of a fixture refusal's reason kept in 0x2F01:05
 
 
@@ -141,6 +151,12 @@ class CanOpenNode:
         self._held: dict[int, bytes] = {}               # synchronous RPDOs for the next SYNC
         self._hb_period = 0.0
         self._next_hb = math.inf
+        self._sync_cob = obj.SYNC
+        self._sync_period = 0.0          # s; 0: not the SYNC producer
+        self._next_sync = math.inf
+        self.sync_stopped = False        # fault injection: the producer's timer stopped
+        self.syncs_produced = 0
+        self.syncs_missed = 0
         self._consumer: tuple[int, float] | None = None      # (producer COB-ID, timeout s)
         self._host_seen: float | None = None
         self._thread: threading.Thread | None = None
@@ -220,7 +236,7 @@ class CanOpenNode:
     def poll(self, timeout: float) -> None:
         """Serve one frame (waiting at most ``timeout`` s) and the node's timers."""
         now = self._clock()
-        wait = min(timeout, max(0.0, self._next_hb - now))
+        wait = min(timeout, max(0.0, self._next_hb - now), max(0.0, self._next_sync - now))
         if self._consumer is not None and self._host_seen is not None:
             wait = min(wait, max(0.0, self._host_seen + self._consumer[1] - now))
         msg = self.bus.recv(wait)
@@ -229,6 +245,8 @@ class CanOpenNode:
         if self._config_dirty:
             self._configure()
         now = self._clock()
+        if now >= self._next_sync:
+            self._produce_sync(now)
         if now >= self._next_hb:
             self._send(obj.heartbeat(self.node_id), bytes((self.state,)))
             self._next_hb = now + self._hb_period if self._hb_period else math.inf
@@ -246,7 +264,8 @@ class CanOpenNode:
         if remote:
             self.ignored += 1
         elif cob == obj.SYNC:
-            self._sync()
+            if not self._sync_period:     # a producer ignores another's SYNC
+                self._sync()
         elif cob == obj.rpdo2(n) or cob == obj.rpdo1(n):
             self._rpdo(cob, data)
         elif cob == obj.SDO_RX_BASE + n:
@@ -288,6 +307,26 @@ class CanOpenNode:
         if self._hb_period:       # a state change is reported at once (CiA 301 allows it)
             self._next_hb = self._clock()
 
+    def _produce_sync(self, now: float) -> None:
+        """The SYNC producer's period came: SYNC, then (operational) its TPDOs; the next one on
+        the grid, a missed period skipped."""
+        period = self._sync_period
+        nxt = self._next_sync + period
+        behind = int((now - nxt) // period) + 1 if nxt <= now else 0
+        if behind > SYNC_CATCH_UP:
+            self.syncs_missed += behind
+            nxt += behind * period
+        self._next_sync = nxt
+        if self.sync_stopped or self.state not in (obj.STATE_PRE_OPERATIONAL,
+                                                   obj.STATE_OPERATIONAL):
+            return
+        self.syncs_produced += 1
+        self._sync(self._sync_cob)
+
+    def stop_sync(self) -> None:
+        """Fault injection: the node stops producing SYNC (its timer died; heartbeats go on)."""
+        self.sync_stopped = True
+
     def skip_syncs(self, n: int) -> None:
         """Fault injection: the next ``n`` SYNCs get no TPDOs (a node that misses them)."""
         self._skip += int(n)
@@ -296,17 +335,27 @@ class CanOpenNode:
         """Fault injection: the next SYNC's TPDO2 carries ``data`` instead (a wrong length)."""
         self._tpdo2_data = bytes(data)
 
-    def _sync(self) -> None:
+    def _sync(self, produce: int | None = None) -> None:
+        """SYNC taken (or, ``produce``: this node's own SYNC COB-ID, sent here): the inputs
+        sampled and sent as TPDO1 and TPDO2. A producer sends its SYNC once the sample is taken,
+        right before the TPDOs: on the wire SYNC and its TPDOs then follow each other as a
+        module's controller sends them (its sampling is hardware, not a physics step)."""
         if self.state != obj.STATE_OPERATIONAL:
+            if produce is not None:
+                self._send(produce, b"")
             return
         if self._skip:
             self._skip -= 1
+            if produce is not None:
+                self._send(produce, b"")
             return
         try:
             s = self.sim._read(1.0)   # the device's own sample: no host-side checks here
         except OSError:               # an injected disconnect: sampled, nothing sent
             self._apply_held()
             return
+        if produce is not None:
+            self._send(produce, b"")
         counts = np.rint((s.ai - self._ai_offset[:self._n_ai]) / self._ai_scale[:self._n_ai])
         ai = [obj.clamp16(int(c)) for c in counts.tolist()] + [0] * (obj.N_AI - self._n_ai)
         self.last_sample = s          # before the TPDOs leave: a host that has them sees it
@@ -389,6 +438,8 @@ class CanOpenNode:
         behaviour, the fail-safe outputs; monitoring waits for the host's next heartbeat."""
         self.heartbeat_events += 1
         self._host_seen = None
+        # Safe before it says so: a host that reads the EMCY finds the outputs already safe.
+        self._fail_safe()
         self._emcy(obj.EMCY_HEARTBEAT)
         behaviour = self._u8(obj.ERROR_BEHAVIOUR, 1)
         if behaviour == 0 and self.state == obj.STATE_OPERATIONAL:
@@ -517,6 +568,13 @@ class CanOpenNode:
             cob(self.node_id) for comm, cob in ((obj.RPDO_COMM, obj.rpdo1),
                                                 (obj.RPDO_COMM + 1, obj.rpdo2))
             if self._u8(comm, 2) <= 240)
+        sync_cob = self._u32(obj.COB_ID_SYNC, 0)
+        cycle_us = self._u32(obj.COMM_CYCLE_PERIOD, 0)
+        self._sync_cob = sync_cob & 0x7FF
+        sync_period = cycle_us / 1e6 if sync_cob & obj.SYNC_GENERATE else 0.0
+        if sync_period != self._sync_period:
+            self._sync_period = sync_period
+            self._next_sync = self._clock() + sync_period if sync_period else math.inf
         period = struct.unpack("<H", self.local.get_data(obj.PRODUCER_HEARTBEAT, 0))[0] / 1e3
         if period != self._hb_period:
             self._hb_period = period
