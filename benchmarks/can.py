@@ -154,6 +154,7 @@ class Ticks:
         self.dropped = 0                 # samples lost (DroppedSamples), measured ticks only
         self.cpu_s = 0.0
         self.wall_s = 0.0
+        self.margin_s = MARGIN_S         # how long after a sample instant a streaming tick starts
 
 
 def _sleep_until(t: float) -> None:
@@ -163,16 +164,25 @@ def _sleep_until(t: float) -> None:
 
 
 def run_ticks(daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
-              counts_of=None, on_start=None) -> Ticks:
+              counts_of=None, on_start=None, lag_margin: bool = False) -> Ticks:
     """``n_warm`` + ``n`` ticks at 1 kHz (see the module docstring); the last ``n`` measured
-    (``on_start`` called as they start)."""
+    (``on_start`` called as they start). ``lag_margin``: streaming, the measured ticks start the
+    median arrival lag of the warm-up's second half after each sample instant (at least
+    ``MARGIN_S``), as the loop's deadlines do (its preflight's ``arrival_lag_s``)."""
     out = Ticks(n)
     mono, tt = time.monotonic, time.thread_time
-    next_t = (daq.next_sample_time() + MARGIN_S) if streaming else mono() + PERIOD_S
+    margin = MARGIN_S
+    next_t = (daq.next_sample_time() + margin) if streaming else mono() + PERIOD_S
     t_wall = cpu0 = 0.0
+    lags: list[float] = []
     for k in range(n_warm + n):
         i = k - n_warm
         if i == 0:
+            if lag_margin and lags:
+                tail = sorted(lags[len(lags) // 2:])
+                margin = max(MARGIN_S, tail[len(tail) // 2])
+                out.margin_s = margin
+                next_t = daq.next_sample_time() + margin
             if on_start is not None:
                 on_start()
             t_wall, cpu0 = mono(), time.process_time()
@@ -181,7 +191,7 @@ def run_ticks(daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
         following = next_t + PERIOD_S
         if streaming and start > following:     # a period late: the newest sample, back onto
             daq.skip_to_newest()                # the device's grid (the loop's realign)
-            following = daq.next_sample_time() + MARGIN_S
+            following = daq.next_sample_time() + margin
         c0 = tt()
         try:
             s = daq.read(0.1)
@@ -189,6 +199,8 @@ def run_ticks(daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
             s = e.sample                 # a device lost): counted; the loop would stop on it
             if i >= 0:
                 out.dropped += e.count
+        if i < 0 and lag_margin:
+            lags.append(mono() - s.t)
         v = command(k)
         daq.write([v], on)
         written = mono()
@@ -341,6 +353,7 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
                 if streaming:
                     daq.read(0.1)            # the node's clock known: its next SYNC
                 t = run_ticks(daq, WARM_TICKS, n, _enable(cfg), streaming=streaming, idle=False,
+                              lag_margin=streaming,
                               counts_of=lambda v: obj.clamp16(round((v - offset) / scale)),
                               on_start=None if split is None else split.reset)
                 late, other = daq.late_tpdos, daq.other_frames
@@ -353,7 +366,7 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
         raise SystemExit(f"the CAN node failed: {node['error']}")
     out = summary(t)
     out.update(late_tpdos=late, other_frames=other, node_cpu_s=round(node["cpu_s"], 2),
-               sync_producer=sync_producer)
+               sync_producer=sync_producer, tick_margin_us=round(t.margin_s * 1e6, 1))
     sync = np.array(node["sync"])
     applied, counts = np.array(node["applied"]), np.array(node["counts"], dtype=np.int64)
     # The node's n-th applied command after the open's zero write (and the warm-up's) is the
