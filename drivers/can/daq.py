@@ -784,8 +784,6 @@ class CanOpenDAQ(DAQ):
     def _read_streamed(self, timeout: float) -> Sample:
         """The oldest complete SYNC group not yet read, waiting up to ``timeout`` for one."""
         ready = self._ready
-        if not ready:
-            self._take(0.0)
         deadline = _monotonic() + timeout
         fault_by = math.inf
         while not ready:
