@@ -1,5 +1,6 @@
-"""CPU accounting shared by the timing benchmarks: this process's CPU, the whole machine's, and the
-hypervisor's steal (time a virtual CPU was ready to run and the host ran something else)."""
+"""CPU accounting shared by the timing benchmarks: this process's CPU, the whole machine's, the
+hypervisor's steal (time a virtual CPU was ready to run and the host ran something else), and a
+fixed baseline workload that figures from two runs, or two machines, compare through."""
 
 from __future__ import annotations
 
@@ -45,6 +46,26 @@ def others_cpu_percent(busy0: float, own0: float, wall: float) -> float:
 def steal_percent(steal0: float, wall: float) -> float:
     """% of a core the hypervisor stole since steal0, over ``wall`` s (all CPUs summed)."""
     return max(0.0, steal_s() - steal0) / wall * 100.0
+
+
+def baseline_workload_s(rounds: int) -> float:
+    """Wall seconds of a fixed workload of the simulated rig's kind, independent of labrig:
+    ``rounds`` rounds of a 36×36 matrix–vector product and a Python loop over its floats."""
+    import time
+
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((36, 36)) * 0.1
+    z = rng.standard_normal(36)
+    t0 = time.perf_counter()
+    acc = 0.0
+    for _ in range(rounds):
+        z = A.dot(z)
+        for v in z.tolist():
+            acc += v if v > 0.0 else -v
+        z *= 1.0 / (1.0 + acc * 1e-12)
+    return time.perf_counter() - t0
 
 
 def set_rt() -> str:

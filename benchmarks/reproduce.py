@@ -44,28 +44,16 @@ from typing import Any
 # ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is
 # shadowed) for the shared CPU accounting.
 sys.path.append(str(Path(__file__).resolve().parent))
-from _machine import machine_busy_s, own_cpu_s, steal_percent, steal_s  # noqa: E402
+from _machine import (  # noqa: E402
+    baseline_workload_s,
+    machine_busy_s,
+    own_cpu_s,
+    steal_percent,
+    steal_s,
+)
 
 SEED = 0
 MACHINE_ROUNDS = 10_000
-
-
-def _machine(n: int) -> float:
-    """benchmarks/virtual_slew.py's baseline workload (a copy: the benchmarks import nothing of
-    each other but _machine)."""
-    import numpy as np
-
-    rng = np.random.default_rng(0)
-    A = rng.standard_normal((36, 36)) * 0.1
-    z = rng.standard_normal(36)
-    t0 = time.perf_counter()
-    acc = 0.0
-    for _ in range(n):
-        z = A.dot(z)
-        for v in z.tolist():
-            acc += v if v > 0.0 else -v
-        z *= 1.0 / (1.0 + acc * 1e-12)
-    return time.perf_counter() - t0
 
 
 def _children_cpu_s() -> float:
@@ -119,7 +107,7 @@ def main() -> None:
     for _ in range(args.repeat):
         for jobs in (2, 1):
             runs[jobs].append(run_once(jobs, args.cases, args.readings))
-        machine.append(_machine(MACHINE_ROUNDS))
+        machine.append(baseline_workload_s(MACHINE_ROUNDS))
     best = {j: min(rs, key=lambda r: r["wall_s"]) for j, rs in runs.items()}
     cases = best[2]["timing"]["cases"]
     case_wall = [v["wall_s"] for v in cases.values() if v["wall_s"] is not None]

@@ -64,28 +64,40 @@ from pathlib import Path
 
 import numpy as np
 
+# ``python -P`` keeps this folder off sys.path; append it (after the packages, so nothing is
+# shadowed) for the shared baseline workload.
+sys.path.append(str(Path(__file__).resolve().parent))
+from _machine import baseline_workload_s  # noqa: E402
+
 RIGS = ("solar-panel", "steel-beam")
 RATE_HZ = 1000.0
 
 
+def _virtual_loop(cfg, d, seconds: float, record_root: Path):
+    """The rig and the SlewLoop of ``labrig slew --virtual`` (the sim backend with the rig file's
+    ``sim:`` section, seed 0, the live stream off), recording under ``record_root``; the caller
+    releases the rig."""
+    from labrig.loop import SlewLoop, SlewOptions
+    from labrig.rig import build_rig
+
+    rig = build_rig(cfg, "sim", seed=0, max_sample_age=None, realtime=False,
+                    sample_rate=RATE_HZ)
+    opts = SlewOptions(target=cfg.controller.slew_angle, duration=seconds, rate_hz=RATE_HZ,
+                       realtime=False, record_root=record_root, install_signals=False)
+    return rig, SlewLoop(rig, d, opts)
+
+
 def _slew(cfg, d, seconds: float, parts: dict | None = None):
     """One virtual slew as the CLI runs it; (wall s of run(), the loop, its recording's dac_v)."""
-    from labrig.loop import SlewLoop, SlewOptions
     from labrig.record import load
-    from labrig.rig import build_rig
     from labrig.sim import physics
 
     # Cold: a sweep's every sample is a rig of its own physics, whose transitions no earlier run
     # of the process has built (the process-wide cache of labrig.sim.physics is emptied).
     physics._SHARED_STEPS.clear()
-    rig = build_rig(cfg, "sim", seed=0, max_sample_age=None, realtime=False,
-                    sample_rate=RATE_HZ)
-    try:
-        with tempfile.TemporaryDirectory() as tmp:
-            opts = SlewOptions(target=cfg.controller.slew_angle, duration=seconds,
-                               rate_hz=RATE_HZ, realtime=False, record_root=Path(tmp),
-                               install_signals=False)
-            loop = SlewLoop(rig, d, opts)
+    with tempfile.TemporaryDirectory() as tmp:
+        rig, loop = _virtual_loop(cfg, d, seconds, Path(tmp))
+        try:
             acc: dict[str, float] = {}
             _wrap(loop, "_ticks", acc, "armed")
             _wrap(loop, "summary", acc, "summary")
@@ -97,8 +109,8 @@ def _slew(cfg, d, seconds: float, parts: dict | None = None):
             if undo is not None:
                 undo()
             dac = load(result.record_dir)["dac_v"]
-    finally:
-        rig.release()
+        finally:
+            rig.release()
     if result.exit_code != 0:
         raise SystemExit(f"virtual_slew: the {cfg.name} slew ended {result.exit_status}")
     if parts is not None:
@@ -167,22 +179,6 @@ def _sim_only(cfg, dac: np.ndarray) -> float:
         rig.release()
 
 
-def _machine(n: int) -> float:
-    """A fixed workload of the sim's kind (a small matrix–vector product and a Python loop over its
-    floats per round), independent of labrig."""
-    rng = np.random.default_rng(0)
-    A = rng.standard_normal((36, 36)) * 0.1
-    z = rng.standard_normal(36)
-    t0 = time.perf_counter()
-    acc = 0.0
-    for _ in range(n):
-        z = A.dot(z)
-        for v in z.tolist():
-            acc += v if v > 0.0 else -v
-        z *= 1.0 / (1.0 + acc * 1e-12)
-    return time.perf_counter() - t0
-
-
 def measure(rig_name: str, seconds: float, repeat: int, parts: bool) -> dict:
     from labrig import config
     from labrig.control import design
@@ -202,7 +198,7 @@ def measure(rig_name: str, seconds: float, repeat: int, parts: bool) -> dict:
         best["armed"] = min(best["armed"], acc["armed"])
         best["summary"] = min(best["summary"], acc["summary"])
         best["sim_only"] = min(best["sim_only"], _sim_only(cfg, dac[:n]))
-        best["machine"] = min(best["machine"], _machine(n))
+        best["machine"] = min(best["machine"], baseline_workload_s(n))
     out = {"rig": rig_name, "seconds": seconds, "rate_hz": RATE_HZ, "repeat": repeat,
            "design_s": round(design_s, 4),
            **{f"{k}_s": round(float(v), 4) for k, v in best.items()},
@@ -229,21 +225,14 @@ def _one_slew(rig_name: str, seconds: float) -> int:
     counts: reading the recording back would add a cost that grows with the run)."""
     from labrig import config
     from labrig.control import design
-    from labrig.loop import SlewLoop, SlewOptions
-    from labrig.rig import build_rig
 
     cfg = config.load(rig_name)
-    d = design(cfg)
-    rig = build_rig(cfg, "sim", seed=0, max_sample_age=None, realtime=False,
-                    sample_rate=RATE_HZ)
-    try:
-        with tempfile.TemporaryDirectory() as tmp:
-            opts = SlewOptions(target=cfg.controller.slew_angle, duration=seconds,
-                               rate_hz=RATE_HZ, realtime=False, record_root=Path(tmp),
-                               install_signals=False)
-            result = SlewLoop(rig, d, opts).run()
-    finally:
-        rig.release()
+    with tempfile.TemporaryDirectory() as tmp:
+        rig, loop = _virtual_loop(cfg, design(cfg), seconds, Path(tmp))
+        try:
+            result = loop.run()
+        finally:
+            rig.release()
     return int(result.exit_code)
 
 
