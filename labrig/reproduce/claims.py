@@ -91,15 +91,21 @@ def peak_strain(by: dict[str, dict], fewer: str, more: str, *, slight: bool,
     return _result(HOLDS if ok else NOT_HOLD, measured)
 
 
-def shaping_vs_critical(by: dict[str, dict]) -> dict:
-    measured, ok, pairs = [], True, 0
+def _residual_pairs(by: dict[str, dict], fig: str, against: str):
+    """(feedback, run, other run, their residual RMS root strains) for each feedback both
+    figures ran with a residual."""
     for fb in ("angle", "all"):
-        s, c = by.get(f"fig7-{fb}"), by.get(f"fig6-{fb}")
+        s, c = by.get(f"{fig}-{fb}"), by.get(f"{against}-{fb}")
         if s is None or c is None:
             continue
         rs, rc = _fig(s, "residual_rms_root_strain"), _fig(c, "residual_rms_root_strain")
-        if rs is None or rc is None:
-            continue
+        if rs is not None and rc is not None:
+            yield fb, s, c, rs, rc
+
+
+def shaping_vs_critical(by: dict[str, dict]) -> dict:
+    measured, ok, pairs = [], True, 0
+    for fb, s, c, rs, rc in _residual_pairs(by, "fig7", "fig6"):
         pairs += 1
         measured.append([f"fig7-{fb} (t_f {s['slew_time_s']:g} s) vs fig6-{fb} "
                          f"(t_f {c['slew_time_s']:g} s)", "residual RMS root strain",
@@ -166,12 +172,8 @@ def critical_overshoot(by: dict[str, dict]) -> dict:
 
 def torque_shaping(by: dict[str, dict]) -> dict:
     measured, ok, pairs = [], True, 0
-    for fb in ("angle", "all"):
-        s, c = by.get(f"fig7-{fb}"), by.get(f"fig5-{fb}")
-        if s is None or c is None:
-            continue
-        rs, rc = _fig(s, "residual_rms_root_strain"), _fig(c, "residual_rms_root_strain")
-        if rs is None or rc is None or rc == 0:
+    for fb, _s, _c, rs, rc in _residual_pairs(by, "fig7", "fig5"):
+        if rc == 0:                     # a ratio to case 2's is undefined
             continue
         pairs += 1
         measured.append([f"fig7-{fb} vs fig5-{fb}", "residual RMS root strain",
