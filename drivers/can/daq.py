@@ -866,10 +866,22 @@ class CanOpenDAQ(DAQ):
         self._sync_t = t
         return [t, self._syncs, None, None]
 
+    def _place(self, group: list[Any] | None, slot: int, value: Any) -> list[Any] | None:
+        """A TPDO's value into the open SYNC group (slot 2: TPDO1, 3: TPDO2); the group still
+        open, or None once both TPDOs came and it went to the ready samples."""
+        if group is None or group[slot] is not None:
+            self.late_tpdos += 1   # no SYNC before it, or a second one: not this sample's
+            return group
+        group[slot] = value
+        if group[3 if slot == 2 else 2] is None:
+            return group
+        self._ready.append((group[0], group[1], group[2], group[3]))
+        return None
+
     def _group_lines(self, bus: Any, lines: list[bytes], t_read: float) -> None:
         """:meth:`_group_frames` on an SLCAN adapter's lines (``FastSlcanBus.take_lines``): SYNC
         and the TPDOs decoded from their lines, every other line as ``recv`` makes it."""
-        heads, ready, sync_line = self._heads_node, self._ready, self._sync_key
+        heads, sync_line = self._heads_node, self._sync_key
         fromhex = bytes.fromhex
         group = self._group
         for line in lines:
@@ -896,17 +908,11 @@ class CanOpenDAQ(DAQ):
                 bus.parse_line(line)      # counted as garbage
                 continue
             value = data[0] if slot == 2 else _TPDO2.unpack(data)
-            if group is None or group[slot] is not None:
-                self.late_tpdos += 1   # no SYNC before it, or a second one: not this sample's
-                continue
-            group[slot] = value
-            if group[2] is not None and group[3] is not None:
-                ready.append((group[0], group[1], group[2], group[3]))
-                group = None
+            group = self._place(group, slot, value)
         self._group = group
 
     def _group_frames(self, msgs: list[Any], t_read: float) -> None:
-        tpdo1, tpdo2, ready = self._tpdo1, self._tpdo2, self._ready
+        tpdo1, tpdo2 = self._tpdo1, self._tpdo2
         group = self._group
         for msg in msgs:
             cob = msg.arbitration_id
@@ -929,13 +935,7 @@ class CanOpenDAQ(DAQ):
             else:
                 self._other(msg)
                 continue
-            if group is None or group[slot] is not None:
-                self.late_tpdos += 1   # no SYNC before it, or a second one: not this sample's
-                continue
-            group[slot] = value
-            if group[2] is not None and group[3] is not None:
-                ready.append((group[0], group[1], group[2], group[3]))
-                group = None
+            group = self._place(group, slot, value)
         self._group = group
 
     def _drop_ready(self, *, keep_newest: bool) -> int:
