@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from labrig import cli, config
-from labrig.commands import plot as plot_command
 from labrig.config.sim import nominal_sensors
 from labrig.control import design
 from labrig.errors import BadInput
@@ -32,13 +31,6 @@ T_F = 0.5                   # the slews' --time: t_f of the recordings, s
 DURATION = 1.5              # their --duration, s
 RATE_HZ = 1000.0            # the shipped rigs' loop rate
 CTRL_C_TICK, RAMP_S = 300, 0.2   # the soft stop's tick and its ramp to 0 V
-
-
-@pytest.fixture(autouse=True)
-def registered(monkeypatch: pytest.MonkeyPatch) -> None:
-    # Until labrig.commands registers plot, the tests add it themselves (as tests/test_runs.py).
-    if plot_command not in cli.COMMANDS:
-        monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, plot_command))
 
 
 def only_dir(root: Path) -> Path:
@@ -443,8 +435,7 @@ def test_works_without_a_display(runs, tmp_path):
     env["MPLBACKEND"] = "TkAgg"
     env["MPLCONFIGDIR"] = str(tmp_path / "mpl")
     out = tmp_path / "x.png"
-    code = ("import sys\nfrom labrig import cli\nfrom labrig.commands import plot\n"
-            "if plot not in cli.COMMANDS:\n    cli.COMMANDS = (*cli.COMMANDS, plot)\n"
+    code = ("import sys\nfrom labrig import cli\n"
             f"rc = cli.main(['plot', {str(runs['angle'])!r}, '--out', {str(out)!r}])\n"
             "print('pyplot' if 'matplotlib.pyplot' in sys.modules else 'no pyplot')\n"
             "sys.exit(rc)\n")

@@ -27,13 +27,6 @@ SEED = 3
 FIG4 = ("fig4-angle", "fig4-root", "fig4-all")
 
 
-@pytest.fixture(autouse=True)
-def registered(monkeypatch: pytest.MonkeyPatch) -> None:
-    # Until labrig.commands registers reproduce, the tests add it (as tests/test_runs.py does).
-    if reproduce_command not in cli.COMMANDS:
-        monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, reproduce_command))
-
-
 def strict_json(text: str) -> dict:
     def refuse(token: str) -> None:
         raise AssertionError(f"not strict JSON: {token}")
@@ -49,9 +42,7 @@ def fig4(tmp_path_factory: pytest.TempPathFactory) -> dict:
     import io
 
     buf = io.StringIO()
-    with contextlib.redirect_stdout(buf), pytest.MonkeyPatch.context() as mp:
-        if reproduce_command not in cli.COMMANDS:
-            mp.setattr(cli, "COMMANDS", (*cli.COMMANDS, reproduce_command))
+    with contextlib.redirect_stdout(buf):
         rc = cli.main(["reproduce", "--out", str(out), "--cases", "fig4", "--readings", SHIPPED,
                        "--seed", str(SEED), "--jobs", "2", "--json"])
     printed = strict_json(buf.getvalue())

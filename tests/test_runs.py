@@ -13,19 +13,11 @@ from pathlib import Path
 import pytest
 
 from labrig import cli, config
-from labrig.commands import runs as runs_command
 from labrig.record import Recorder
 from labrig.safety import Interlock
 
 # Listed with a torn run's interlock: what the loop's interlock event names (labrig.loop.slew).
 TORN_INTERLOCK = Interlock.SOFT_LIMIT.value
-
-
-@pytest.fixture(autouse=True)
-def registered(monkeypatch: pytest.MonkeyPatch) -> None:
-    # Until labrig.commands registers runs, the tests add it themselves (as tests/test_sweep.py).
-    if runs_command not in cli.COMMANDS:
-        monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, runs_command))
 
 
 def only_dir(root: Path) -> Path:

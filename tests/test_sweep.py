@@ -22,7 +22,6 @@ import pyarrow.parquet as pq
 import pytest
 
 import labrig.cli as cli
-from labrig.commands import sweep as sweep_command
 from labrig.errors import ConfigError
 from labrig.sweep.draw import draw, drawn_data
 from labrig.sweep.run import run_one
@@ -31,24 +30,19 @@ from labrig.sweep.spec import loads
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "sweeps" / "tiny.yaml"
-# The CLI with the sweep command (until labrig.commands lists it, the tests add it).
+# The CLI as a script of its own (a process the tests signal).
 MAIN = textwrap.dedent("""
     import sys
     import labrig.cli as cli
-    from labrig.commands import sweep
     if __name__ == "__main__":
-        if sweep not in cli.COMMANDS:
-            cli.COMMANDS = (*cli.COMMANDS, sweep)
         sys.exit(cli.main())
 """)
 TIMEOUT_S = 240.0
 
 
 @pytest.fixture
-def labrig(monkeypatch):
+def labrig():
     """``labrig ARGS...`` in this process: the exit code."""
-    if sweep_command not in cli.COMMANDS:
-        monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, sweep_command))
     return lambda *argv: cli.main([str(a) for a in argv])
 
 
@@ -56,13 +50,8 @@ def labrig(monkeypatch):
 def reference(tmp_path_factory):
     """The serial sweep of the tiny file: its rows in key order."""
     out = tmp_path_factory.mktemp("serial")
-    saved = cli.COMMANDS
-    cli.COMMANDS = (*saved, sweep_command) if sweep_command not in saved else saved
-    try:
-        assert cli.main(["sweep", str(TINY), "--workers", "0", "--out", str(out), "--json",
-                         "--no-plots"]) == 0
-    finally:
-        cli.COMMANDS = saved
+    assert cli.main(["sweep", str(TINY), "--workers", "0", "--out", str(out), "--json",
+                     "--no-plots"]) == 0
     return _rows(out)
 
 
