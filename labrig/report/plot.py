@@ -48,6 +48,7 @@ import numpy as np
 
 from labrig.errors import SOURCE_CHARS, BadInput, RecordingError, clip, show
 from labrig.record import Run, load, shown_path
+from labrig.report.runs import start_time
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -277,16 +278,10 @@ def _law(meta: dict[str, Any]) -> str:
 
 
 def _date(meta: dict[str, Any]) -> str:
-    raw = meta.get("start_time")
-    try:
-        t = _dt.datetime.fromisoformat(raw) if isinstance(raw, str) else None
-    except ValueError:
-        t = None
+    t = start_time(meta)
     if t is None:
         return "date unknown"
-    if t.tzinfo is not None:
-        t = t.astimezone(_dt.timezone.utc)
-    return t.strftime("%Y-%m-%d %H:%M UTC")
+    return t.astimezone(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
 
 
 def _titles(run: Run) -> tuple[str, str]:

@@ -52,16 +52,25 @@ def _text(v: Any) -> str | None:
     return v if isinstance(v, str) else None
 
 
-def _start_time(meta: dict[str, Any], shown: str) -> _dt.datetime:
-    """meta's start_time as an aware datetime (the recorder writes UTC ISO 8601)."""
+def start_time(meta: dict[str, Any]) -> _dt.datetime | None:
+    """meta's start_time as an aware datetime (the recorder writes UTC ISO 8601; a time without
+    its zone is UTC), or None when it is missing or not ISO 8601."""
     raw = meta.get("start_time")
     try:
         t = _dt.datetime.fromisoformat(raw) if isinstance(raw, str) else None
     except ValueError:
-        t = None
+        return None
     if t is None:
-        raise RecordingError(f"{shown}: 'start_time' must be an ISO 8601 time, got {show(raw)}")
+        return None
     return t if t.tzinfo is not None else t.replace(tzinfo=_dt.timezone.utc)
+
+
+def _start_time(meta: dict[str, Any], shown: str) -> _dt.datetime:
+    t = start_time(meta)
+    if t is None:
+        raise RecordingError(f"{shown}: 'start_time' must be an ISO 8601 time, "
+                             f"got {show(meta.get('start_time'))}")
+    return t
 
 
 def _law(gains: dict[str, Any]) -> str | None:
