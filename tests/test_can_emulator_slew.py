@@ -20,9 +20,10 @@ import pytest
 from labrig import config
 from labrig.cli import main
 
+from can_slew_helpers import SEED, calibrated_panel
+from can_slew_helpers import slew_json as _slew
 from rig_helpers import loose_rig_file
 
-SEED = 7
 METRICS = ("final_angle_deg", "overshoot_deg", "settling_time_s", "peak_root_strain",
            "residual_rms_root_strain", "peak_command_v")
 
@@ -33,20 +34,7 @@ pytestmark = pytest.mark.usefixtures("no_python_can_config")
 @pytest.fixture(scope="module")
 def panel(tmp_path_factory):
     """The solar panel's rig file (watchdogs loosened) and a calibration of its simulated rig."""
-    d = tmp_path_factory.mktemp("can-emu")
-    rig = loose_rig_file(d, "solar-panel")
-    cal = d / "sim-cal.yaml"
-    assert main(["calibrate", "--rig", str(rig), "--yes", "--seed", str(SEED), "--out", str(cal),
-                 "--json"]) == 0
-    return rig, cal
-
-
-def _slew(capsys, rig, cal, *backend: str) -> dict:
-    code = main(["slew", "--rig", str(rig), *backend, "--seed", str(SEED), "--deg", "30",
-                 "--duration", "6", "--calibration", str(cal), "--no-record", "--json"])
-    out = json.loads(capsys.readouterr().out)
-    assert code == 0, out["exit_status"]
-    return out
+    return calibrated_panel(tmp_path_factory.mktemp("can-emu"))
 
 
 def test_a_slew_through_the_emulated_node_is_the_in_process_sims_slew(panel, capsys):

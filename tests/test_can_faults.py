@@ -29,6 +29,7 @@ from labrig.safety import exit_code_for
 from labrig.sim import RigSim
 from labrig.sim.can_node import CanOpenNode
 
+from can_slew_helpers import assert_recovers_true_constants
 from rig_helpers import loose_rig_file
 
 RIG = "steel-beam"      # replaced by its loosened copy (loose_rig below)
@@ -98,10 +99,7 @@ def test_a_calibration_over_can_recovers_the_simulated_rigs_true_constants(calib
     sim = config.load(RIG).sim
     assert doc["backend"] == "can" and doc["device"]["emulated"] is True
     r = doc["result"]
-    # The tolerances of the simulated rig's own calibration (tests/test_calibration.py).
-    assert abs(r["c_p"] / sim["true_c_p"] - 1) < 0.005
-    for got, true in zip(r["c_s"], sim["true_c_s"], strict=True):
-        assert abs(got / true - 1) < 0.01
+    assert_recovers_true_constants(r, sim)
     for got, true in zip(r["offsets_v"], sim["offsets"], strict=True):
         assert got == pytest.approx(true, abs=5e-3)
 

@@ -26,9 +26,10 @@ from labrig.record import load
 from labrig.sim import RigSim
 from labrig.sim.can_node import CanOpenNode
 
+from can_slew_helpers import SEED, assert_recovers_true_constants, calibrated_panel
+from can_slew_helpers import slew_json as _slew
 from rig_helpers import loose_rig_file
 
-SEED = 7
 ARMED_AFTER = 1500      # SYNCs: past bias removal (500) and preflight, well into the slew
 
 pytestmark = pytest.mark.usefixtures("no_python_can_config")
@@ -39,23 +40,12 @@ def panel(tmp_path_factory):
     """The solar panel's rig file (watchdogs loosened), its copy with the node producing SYNC,
     and a calibration of its simulated rig."""
     d = tmp_path_factory.mktemp("can-node-sync")
-    rig = loose_rig_file(d, "solar-panel")
+    rig, cal = calibrated_panel(d)
     text = rig.read_text(encoding="utf-8")
     assert text.rstrip().splitlines()[-1].startswith("  ")      # the can: section is the last
     node = d / "solar-panel-node-sync.yaml"
     node.write_text(text + "  sync_producer: node\n", encoding="utf-8")
-    cal = d / "sim-cal.yaml"
-    assert main(["calibrate", "--rig", str(rig), "--yes", "--seed", str(SEED), "--out", str(cal),
-                 "--json"]) == 0
     return rig, node, cal
-
-
-def _slew(capsys, rig, cal, *backend: str) -> dict:
-    code = main(["slew", "--rig", str(rig), *backend, "--seed", str(SEED), "--deg", "30",
-                 "--duration", "6", "--calibration", str(cal), "--no-record", "--json"])
-    out = json.loads(capsys.readouterr().out)
-    assert code == 0, out["exit_status"]
-    return out
 
 
 # figure: (absolute, relative) bound on what the node's clock changes against the sim's lock
@@ -121,11 +111,7 @@ def can_calibration(panel, tmp_path_factory):
     doc = results.read(out)
     sim = config.load(rig).sim
     assert doc["backend"] == "can" and doc["device"]["emulated"] is True
-    r = doc["result"]
-    # The tolerances of the simulated rig's own calibration (tests/test_calibration.py).
-    assert abs(r["c_p"] / sim["true_c_p"] - 1) < 0.005
-    for got, true in zip(r["c_s"], sim["true_c_s"], strict=True):
-        assert abs(got / true - 1) < 0.01
+    assert_recovers_true_constants(doc["result"], sim)
     return out
 
 
