@@ -20,7 +20,7 @@ import numpy as np
 from labrig import backends
 from labrig.commands.options import law as law_options
 from labrig.commands.options import spin_seconds
-from labrig.config import DESIGNED_GAINS, GAINS_CHOICES
+from labrig.config import GAINS_CHOICES
 from labrig.errors import BadInput
 from labrig.formats import jsonout
 
@@ -170,8 +170,7 @@ def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace, spin_s: float | None)
     from pathlib import Path
 
     from labrig.calibrations import apply_calibration, slew_calibration
-    from labrig.control import design
-    from labrig.control.law import LawOptions
+    from labrig.control.law import LawOptions, design_for
     from labrig.live import build_stream, sink_kind
     from labrig.loop import SlewLoop, SlewOptions
     from labrig.report.slew import format_slew, slew_json
@@ -180,12 +179,11 @@ def _slew_on(rig: Any, cfg: Any, args: argparse.Namespace, spin_s: float | None)
     cal, cal_warning = slew_calibration(rig, args.calibration, args.port)
     if cal is not None:
         apply_calibration(rig, cal)
-    d = design(cfg, torque_shaping=args.torque_shaping and args.gains in DESIGNED_GAINS,
-               velocity_gains=args.velocity_gains)
     target = math.radians(args.deg) if args.deg is not None else cfg.controller.slew_angle
     law = LawOptions(feedback=args.feedback or cfg.controller.feedback, gains=args.gains,
                      time_varying=args.time_varying, torque_shaping=args.torque_shaping,
                      velocity_gains=args.velocity_gains)
+    d = design_for(cfg, law)
     opts = SlewOptions(target=target, duration=args.duration, rate_hz=args.rate,
                        realtime=not args.virtual, law=law,
                        record_root=None if args.no_record else Path(args.record),

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labrig.config import DESIGNED_GAINS, GAINS_CHOICES
-from labrig.control.design import Design, feedback_mask, output_mask
+from labrig.config import DESIGNED_GAINS, GAINS_CHOICES, RigConfig
+from labrig.control.design import Design, design, feedback_mask, output_mask
 from labrig.control.phases import PHASE_CODES, Phase, PhaseCode
 
 __all__ = ["ControlLaw", "LawOptions", "Phase", "PhaseCode", "RateFilter"]
@@ -99,6 +99,15 @@ class LawOptions:
     torque_shaping: bool = False
     velocity_gains: bool | None = None     # None: the design's (controller.velocity_gains)
     rate_cutoff_hz: float | None = None    # None: the rig file's controller.rate_cutoff_hz
+
+
+def design_for(cfg: RigConfig, opts: LawOptions) -> Design:
+    """The design a law of ``opts`` runs on, as ``labrig slew`` makes it (and the sweep and the
+    reproduction, the same slew): the torque-shaping design (Eq. 28 augmented) only for labrig's
+    designed gains — Table 3's are shaped by the paper's closed-loop torque equation on the plain
+    design. ``cfg`` is the rig file as the gains need it (labrig.config.with_gains)."""
+    return design(cfg, torque_shaping=opts.torque_shaping and opts.gains in DESIGNED_GAINS,
+                  velocity_gains=opts.velocity_gains)
 
 
 class ControlLaw:

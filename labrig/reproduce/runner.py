@@ -109,18 +109,15 @@ def run_job(job: Job) -> dict[str, Any]:
 
 def _slew(job: Job) -> dict[str, Any]:
     from labrig.analysis.run_modes import predicted_modes
-    from labrig.config import DESIGNED_GAINS
-    from labrig.control import design
-    from labrig.control.law import LawOptions
+    from labrig.control.law import LawOptions, design_for
     from labrig.loop import SlewLoop, SlewOptions
     from labrig.rig import build_rig
 
     case = job.case
     cfg = case_config(case, job.reading_overrides, job.seed)
-    # As labrig slew designs it: the torque-shaping design only for labrig's own gains.
-    d = design(cfg, torque_shaping=case.torque_shaping and case.gains in DESIGNED_GAINS)
     law = LawOptions(feedback=case.feedback, gains=case.gains, time_varying=case.time_varying,
                      torque_shaping=case.torque_shaping)
+    d = design_for(cfg, law)        # as labrig slew designs it
     rig = build_rig(cfg, "sim", max_sample_age=None, realtime=False,
                     sample_rate=RATE_HZ)
     try:

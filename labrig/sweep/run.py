@@ -75,8 +75,7 @@ def _configs(sweep: Sweep, law: Law, overrides: dict[str, Any]) -> tuple[Any, An
 def _slew(sweep: Sweep, law: Law, nominal: Any, drawn: Any, rig_seed: int) -> Any:
     """The slew of ``labrig slew --virtual --no-record`` (labrig.commands.slew's _slew_on, with
     no calibration, no live view and no signal handlers: a worker thread cannot install them)."""
-    from labrig.control import design
-    from labrig.control.law import LawOptions
+    from labrig.control.law import LawOptions, design_for
     from labrig.loop import SlewLoop, SlewOptions
     from labrig.rig import build_rig
 
@@ -86,22 +85,20 @@ def _slew(sweep: Sweep, law: Law, nominal: Any, drawn: Any, rig_seed: int) -> An
     try:
         # Every run of a law designs the same nominal rig: one design per law and process (a
         # frozen Design; the torque-shaped one costs seconds, more than a 10-s virtual slew).
+        options = LawOptions(feedback=law.feedback or nominal.controller.feedback,
+                             gains=law.gains, time_varying=law.time_varying,
+                             torque_shaping=law.torque_shaping, velocity_gains=law.velocity_gains)
         key = (sweep.fingerprint(), law)
         d = _DESIGNS.get(key)
         if d is None:
             # The gains' own rig file (Table 2's weights for table2, the paper's slew time for
             # paper-critical), as labrig slew sets it before its design.
-            d = design(config.with_gains(nominal, law.gains),
-                       torque_shaping=law.torque_shaping and law.gains in config.DESIGNED_GAINS,
-                       velocity_gains=law.velocity_gains)
+            d = design_for(config.with_gains(nominal, law.gains), options)
             if len(_DESIGNS) >= MAX_DESIGNS:
                 _DESIGNS.pop(next(iter(_DESIGNS)))
             _DESIGNS[key] = d
         target = (math.radians(f.target_deg) if f.target_deg is not None
                   else nominal.controller.slew_angle)
-        options = LawOptions(feedback=law.feedback or nominal.controller.feedback,
-                             gains=law.gains, time_varying=law.time_varying,
-                             torque_shaping=law.torque_shaping, velocity_gains=law.velocity_gains)
         opts = SlewOptions(target=target, duration=f.duration, rate_hz=f.rate_hz,
                            realtime=False, law=options, record_root=None, calibration=None,
                            install_signals=False)
