@@ -281,10 +281,11 @@ class TruthModel:
 
     def _update_cd(self, amp: list[float]) -> None:
         """C_d of every point from its stroke amplitude (the Keulegan–Carpenter law, clipped to the
-        steady and the maximum C_d). minimum(maximum()) is np.clip's result, without its wrapper."""
+        steady and the maximum C_d). minimum(maximum()) is np.clip's result, without its wrapper.
+        Written into drag_cd's own buffer, which the compiled step holds (labrig.sim.kernels)."""
         a, w, cd_lo, cd_hi, _ = self._kc
         kc = np.maximum(np.array(amp) * (2.0 * np.pi / w), 1e-12)
-        self.drag_cd = np.minimum(np.maximum(a * kc ** (-1.0 / 3.0), cd_lo), cd_hi)
+        np.minimum(np.maximum(a * kc ** (-1.0 / 3.0), cd_lo), cd_hi, out=self.drag_cd)
 
     def load_vector(self, force: float) -> np.ndarray:
         """Generalized forces of a tip force F (N, in the direction of positive θ and y):

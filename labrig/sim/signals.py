@@ -32,6 +32,7 @@ import numpy as np
 
 from drivers.chain import AnalogChannel
 from labrig.config.sim import Resolved
+from labrig.sim import kernels
 from labrig.sim.physics import TruthModel
 
 if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.sim
@@ -87,7 +88,9 @@ class Instruments:
         self._rng_drift = np.random.default_rng(seqs[1])
         self.rng_burst = np.random.default_rng(seqs[2])
         drift0 = self.drift_sigma * self._rng_drift.standard_normal(self.n_ai)   # stationary start
-        self._drift: list[float] = drift0.tolist()      # drift of the last sample, per channel
+        # The drift of the last sample, per channel: one buffer, which the compiled sample_volts
+        # updates in place too.
+        self._drift = np.ascontiguousarray(drift0, dtype=np.float64)
         self._any_noise = bool(np.any(self.sigma) or np.any(self.drift_sigma))
         # Rows of white noise and of drift innovations (V), one per sample, drawn BLOCK at a time
         # into these same buffers (a refill allocates nothing: the loop's heap keeps growing while
@@ -98,6 +101,16 @@ class Instruments:
         self._block = BLOCK
         self._i = BLOCK                                 # empty: the first sample draws
         self._const = self.offsets.tolist()
+        # The compiled sample_volts (labrig.sim.kernels; None: the numpy reference path), over the
+        # same buffers: the state → volts rows, the offsets, the drift, the noise blocks.
+        self._volts = None
+        step = kernels.step_module()
+        if (step is not None and self._adc_q is not None and not self.can_overrange
+                and self._any_noise):
+            lsb, lo, hi = self._adc_q
+            self._volts = step.Volts(self.n_ai, model.nz, BLOCK, self.C, self.offsets,
+                                     self._drift, self._xi, self._white, self._a, self.rail,
+                                     float(lsb), float(lo), float(hi))
         # Limit switches (wired per cfg.wiring).
         lo, hi = cfg.limits.limit_switch_angle
         self.limit_lo, self.limit_hi = float(lo), float(hi)
@@ -117,10 +130,17 @@ class Instruments:
         np.multiply(xi, self._xi_scale, out=xi)
         # The rows as Python floats, once a block: a sample then reads its row without making a
         # row view and its tolist (the same floats). The previous block's lists are freed here,
-        # so the heap they take does not grow over a run.
-        self._white_rows = white.tolist()
-        self._xi_rows = xi.tolist()
+        # so the heap they take does not grow over a run. The compiled path reads the buffers.
+        if self._volts is None:
+            self._white_rows = white.tolist()
+            self._xi_rows = xi.tolist()
         self._i = 0
+
+    def _noise_rows(self, i: int) -> tuple[list[float], list[float]]:
+        """Row i of the drift innovations and of the white noise, as Python floats."""
+        if self._volts is None:
+            return self._xi_rows[i], self._white_rows[i]
+        return self._xi[i].tolist(), self._white[i].tolist()
 
     def additive(self) -> list[float]:
         """Offset + drift + noise of the next sample period, per AI channel (consumes one row).
@@ -136,8 +156,10 @@ class Instruments:
             i = 0
         self._i = i + 1
         a = self._a
-        d = self._drift = [a * p + x for p, x in zip(self._drift, self._xi_rows[i])]
-        return [o + dk + w for o, dk, w in zip(self._const, d, self._white_rows[i])]
+        xi, white = self._noise_rows(i)
+        d = [a * p + x for p, x in zip(self._drift.tolist(), xi)]
+        self._drift[:] = d
+        return [o + dk + w for o, dk, w in zip(self._const, d, white)]
 
     def sample_volts(self, z: np.ndarray) -> tuple[list[float], bool] | None:
         """``volts(z, additive())`` of the usual sample in one pass (noise on, the ADC quantizing,
@@ -153,11 +175,14 @@ class Instruments:
             self._refill()
             i = 0
         self._i = i + 1
+        volts = self._volts
+        if volts is not None:               # compiled: the same operations, in C
+            return volts.sample(z, i), False
         a, rail = self._a, self.rail
         lsb, lo, hi = q
         drift = []
         out = []
-        for v, o, p, x, w in zip(self.C.dot(z).tolist(), self._const, self._drift,
+        for v, o, p, x, w in zip(self.C.dot(z).tolist(), self._const, self._drift.tolist(),
                                  self._xi_rows[i], self._white_rows[i]):
             d = a * p + x
             drift.append(d)
@@ -165,7 +190,7 @@ class Instruments:
             v = rail if v > rail else (-rail if v < -rail else v)
             c = round(v / lsb)
             out.append((lo if c < lo else (hi if c > hi else c)) * lsb)
-        self._drift = drift
+        self._drift[:] = drift
         return out, False
 
     # ---- converters ------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from labrig.sim import kernels
 from labrig.sim.physics import Region, TruthModel
 
 # Matrix–vector products are taken with the ndarray.dot method: the very routine np.dot calls (the
@@ -130,6 +131,33 @@ class Stepper:
         self._h_prev = 0.0
         self._warm = False                          # keep every transition built (see warm())
         self._load_in_slots()
+        # The compiled plain period (labrig.sim.kernels; None: the numpy reference path). It
+        # takes an aligned period of one segment (substeps 1): a piece's period transition, drag,
+        # and the classification; an event in the period goes on here, in _segment.
+        self._kernel = None
+        self._pieces: dict[Region, object] = {}     # region → its _step.Piece (_piece)
+        step = kernels.step_module() if self._one_step else None
+        if step is not None:
+            m = model
+            self._kernel = step.Model(
+                m.nz, m.nq, m.im, m.ih, m.nq + m.im, m.sf.start, float(m.half_gap),
+                int(m.split), int(m.drag), m.drag_V, getattr(m, "drag_cd", None), m.drag_P,
+                self._tails[0][0], self._tails[1][0])
+            self._step = step
+            self._h_period = self.ticks_per_sample * self.dt_tick
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the compiled plain period steps this stepper (else the numpy reference)."""
+        return self._kernel is not None
+
+    def _piece(self, r: Region):
+        """The compiled step's data of piece ``r``: its period transition (as _segment takes it),
+        its switching rows and friction torque (_rows)."""
+        lam, hold, torque = self._rows(r)
+        got = self._pieces[r] = self._step.Piece(
+            self.m.nz, self._S(r, 0), lam, hold, float(torque), int(r.contact), r.slip)
+        return got
 
     def warm(self) -> None:
         """Build every transition the mechanics can need (all pieces, every step and bisection
@@ -280,6 +308,27 @@ class Stepper:
                 self.tick += P
                 return
             if self._one_step:
+                kernel = self._kernel
+                if kernel is not None:
+                    piece = self._pieces.get(r) or self._piece(r)
+                    k = 1 - self._tail_k
+                    z = self.z
+                    zn = np.empty(z.shape[0])
+                    got = kernel.period(piece, z, zn, k, self._f_prev is not None, self._h_prev,
+                                        self.f_load if self._loaded else None)
+                    if got is None:                    # stayed in the piece: the whole period
+                        self.z = zn
+                        self.tick += P
+                        if self._drag:
+                            self._tail_k = k
+                            self._f_prev, self._h_prev = self._tails[k][1], self._h_period
+                        return
+                    if got != -1:                      # an event in the period: locate it here
+                        if self._drag:
+                            self._tail_k = k
+                        self._segment(self.tick + P, (zn, self._moved(r, *got)))
+                        return
+                    # -1: the inputs just moved the state out of its piece: _settle first
                 self._settle()
                 self._segment(self.tick + P)
                 return
@@ -363,7 +412,7 @@ class Stepper:
             n -= 1 << p
         return z
 
-    def _segment(self, stop: int) -> None:
+    def _segment(self, stop: int, first: tuple[np.ndarray, Region] | None = None) -> None:
         """Advance to tick ``stop`` (at most one of the piece's coarsest steps away), taking every
         switching event on the way.
 
@@ -372,23 +421,31 @@ class Stepper:
         any tick of the step is a product of the ramped dyadic transitions. If the end lies in
         another piece, the first tick at which the piece changes is found on that one trajectory
         (:meth:`_locate`), the event is taken there (impact, lock), and the rest of the step goes on
-        from the event state."""
+        from the event state.
+
+        ``first``: the end state and piece of the first product, already taken by the compiled
+        period (its forces in the current tail and in z, as _forces leaves them)."""
         drag = self._drag
         fresh, start = True, self.tick
         while True:
             r = self.region
             z = self.z
             n = stop - self.tick
-            if drag and fresh:
-                fg, f = self._forces(z)
-                z[self._tail] = fg
-                start = self.tick
-            row = self._ramped.get(r) if n == self.ticks_per_sample else None
-            S = None if row is None else row[0]
-            # A whole period is one product with the period's transition (what _propagate takes
-            # for n = 2^L), without the call.
-            zn = S.dot(z) if S is not None else self._propagate(r, z, n)
-            rn = self._classify(zn, r) if (self._split or r.slip is not None) else r
+            if first is not None:
+                (zn, rn), first = first, None
+                f = self._tails[self._tail_k][1]
+                fresh = False
+            else:
+                if drag and fresh:
+                    fg, f = self._forces(z)
+                    z[self._tail] = fg
+                    start = self.tick
+                row = self._ramped.get(r) if n == self.ticks_per_sample else None
+                S = None if row is None else row[0]
+                # A whole period is one product with the period's transition (what _propagate
+                # takes for n = 2^L), without the call.
+                zn = S.dot(z) if S is not None else self._propagate(r, z, n)
+                rn = self._classify(zn, r) if (self._split or r.slip is not None) else r
             if rn is r:
                 self.z = zn
                 self.tick = stop

@@ -1,0 +1,553 @@
+/* labrig.sim._step: the simulated rig's plain sample period, compiled (issue 18).
+ *
+ * The reference implementation is the numpy code of labrig/sim/stepper.py (Stepper._settle,
+ * _forces, _segment's first product, _classify) and labrig/sim/signals.py
+ * (Instruments.sample_volts); this file does the same operations in the same order. Its matrix
+ * products are made by the very BLAS routines numpy's ndarray.dot calls (cblas_dgemv, RowMajor,
+ * NoTrans, alpha 1, beta 0; cblas_ddot for a vector dot, added to 0.0 as numpy's DOUBLE_dot
+ * does), found in numpy's own OpenBLAS at bind() time, so the results are the same bits; the
+ * elementwise arithmetic is IEEE double, one operation at a time (built with -ffp-contract=off:
+ * no fused multiply-add), and Python's round() is nearbyint() under round-to-nearest-even.
+ * labrig.sim.kernels binds it, checks its products against numpy's, and chooses the path.
+ *
+ * No numpy headers: arrays come in through the buffer protocol (held for the life of the objects,
+ * which also keeps numpy from resizing them).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <dlfcn.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+typedef int64_t blasint64;
+typedef void (*dgemv_fn)(int order, int trans, blasint64 m, blasint64 n, double alpha,
+                         const double *a, blasint64 lda, const double *x, blasint64 incx,
+                         double beta, double *y, blasint64 incy);
+typedef double (*ddot_fn)(blasint64 n, const double *x, blasint64 incx, const double *y,
+                          blasint64 incy);
+
+enum { ROW_MAJOR = 101, NO_TRANS = 111 };
+
+static dgemv_fn g_dgemv = NULL;
+static ddot_fn g_ddot = NULL;
+
+/* y = A x, A (m, n) C-contiguous: what ndarray.dot does for a 2-d by 1-d product. */
+static inline void gemv(const double *a, Py_ssize_t m, Py_ssize_t n, const double *x, double *y)
+{
+    g_dgemv(ROW_MAJOR, NO_TRANS, (blasint64)m, (blasint64)n, 1.0, a, (blasint64)(n > 1 ? n : 1),
+            x, 1, 0.0, y, 1);
+}
+
+/* a . b of two contiguous vectors: numpy's DOUBLE_dot (sum = 0.; sum += ddot(...)). */
+static inline double dot(const double *a, const double *b, Py_ssize_t n)
+{
+    double sum = 0.0;
+    sum += g_ddot((blasint64)n, a, 1, b, 1);
+    return sum;
+}
+
+/* ---- buffers ----------------------------------------------------------------------------- */
+
+/* A C-contiguous float64 buffer of exactly `n` elements (n < 0: any length); writable if asked. */
+static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable,
+                       const char *what)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0)
+        return -1;
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0 ||
+        (n >= 0 && view->len != n * 8)) {
+        PyErr_Format(PyExc_ValueError, "labrig.sim._step: %s must be %zd float64 values", what, n);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+/* ---- bind ---------------------------------------------------------------------------------- */
+
+static PyObject *step_bind(PyObject *self, PyObject *args)
+{
+    const char *path, *gemv_name, *dot_name;
+    if (!PyArg_ParseTuple(args, "sss", &path, &gemv_name, &dot_name))
+        return NULL;
+    /* RTLD_NOLOAD: only the library this process has loaded already (numpy's own). */
+    void *h = dlopen(path, RTLD_NOW | RTLD_NOLOAD | RTLD_LOCAL);
+    if (h == NULL) {
+        PyErr_Format(PyExc_OSError, "%s is not loaded in this process", path);
+        return NULL;
+    }
+    void *gv = dlsym(h, gemv_name), *dt = dlsym(h, dot_name);
+    if (gv == NULL || dt == NULL) {
+        PyErr_Format(PyExc_OSError, "%s exports no %s or %s", path, gemv_name, dot_name);
+        return NULL;   /* the handle stays open: the library is numpy's, loaded for good */
+    }
+    g_dgemv = (dgemv_fn)gv;
+    g_ddot = (ddot_fn)dt;
+    Py_RETURN_NONE;
+}
+
+static int need_bound(void)
+{
+    if (g_dgemv == NULL || g_ddot == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "labrig.sim._step: no BLAS bound (bind() first)");
+        return -1;
+    }
+    return 0;
+}
+
+/* gemv(A, x) and dot(a, b) as numpy arrays would give them: for the binding's check. */
+static PyObject *step_gemv(PyObject *self, PyObject *args)
+{
+    PyObject *ao, *xo, *yo;
+    Py_ssize_t m, n;
+    if (!PyArg_ParseTuple(args, "OnnOO", &ao, &m, &n, &xo, &yo) || need_bound() < 0)
+        return NULL;
+    Py_buffer a, x, y;
+    if (get_doubles(ao, &a, m * n, 0, "A") < 0)
+        return NULL;
+    if (get_doubles(xo, &x, n, 0, "x") < 0) {
+        PyBuffer_Release(&a);
+        return NULL;
+    }
+    if (get_doubles(yo, &y, m, 1, "y") < 0) {
+        PyBuffer_Release(&a);
+        PyBuffer_Release(&x);
+        return NULL;
+    }
+    gemv(a.buf, m, n, x.buf, y.buf);
+    PyBuffer_Release(&a);
+    PyBuffer_Release(&x);
+    PyBuffer_Release(&y);
+    Py_RETURN_NONE;
+}
+
+static PyObject *step_dot(PyObject *self, PyObject *args)
+{
+    PyObject *ao, *bo;
+    if (!PyArg_ParseTuple(args, "OO", &ao, &bo) || need_bound() < 0)
+        return NULL;
+    Py_buffer a, b;
+    if (get_doubles(ao, &a, -1, 0, "a") < 0)
+        return NULL;
+    if (get_doubles(bo, &b, a.len / 8, 0, "b") < 0) {
+        PyBuffer_Release(&a);
+        return NULL;
+    }
+    double r = dot(a.buf, b.buf, a.len / 8);
+    PyBuffer_Release(&a);
+    PyBuffer_Release(&b);
+    return PyFloat_FromDouble(r);
+}
+
+/* ---- Piece: one piecewise-linear piece's period data ------------------------------------- */
+
+typedef struct {
+    PyObject_HEAD
+    Py_buffer S, lam, hold;     /* S (nz, nz); lam, hold (nz) or not held (obj NULL) */
+    double torque;
+    int contact;                /* 0, +1, -1 */
+    int slip;                   /* 0, +1, -1; SLIP_NONE: no friction piece */
+    Py_ssize_t nz;
+} Piece;
+
+#define SLIP_NONE 2
+
+static void piece_dealloc(Piece *p)
+{
+    if (p->S.obj) PyBuffer_Release(&p->S);
+    if (p->lam.obj) PyBuffer_Release(&p->lam);
+    if (p->hold.obj) PyBuffer_Release(&p->hold);
+    Py_TYPE(p)->tp_free((PyObject *)p);
+}
+
+static int piece_init(Piece *p, PyObject *args, PyObject *kw)
+{
+    PyObject *S, *lam, *hold, *slip;
+    Py_ssize_t nz;
+    if (!PyArg_ParseTuple(args, "nOOOdiO", &nz, &S, &lam, &hold, &p->torque, &p->contact, &slip))
+        return -1;
+    p->nz = nz;
+    if (slip == Py_None) {
+        p->slip = SLIP_NONE;
+    } else {
+        long s = PyLong_AsLong(slip);
+        if (s == -1 && PyErr_Occurred())
+            return -1;
+        p->slip = (int)s;
+    }
+    if (get_doubles(S, &p->S, nz * nz, 0, "S") < 0)
+        return -1;
+    if (lam != Py_None && get_doubles(lam, &p->lam, nz, 0, "lam") < 0)
+        return -1;
+    if (hold != Py_None && get_doubles(hold, &p->hold, nz, 0, "hold") < 0)
+        return -1;
+    if (p->contact != 0 && p->lam.obj == NULL) {
+        PyErr_SetString(PyExc_ValueError, "labrig.sim._step: an engaged piece needs its lam row");
+        return -1;
+    }
+    if (p->slip == 0 && p->hold.obj == NULL) {
+        PyErr_SetString(PyExc_ValueError, "labrig.sim._step: a stuck piece needs its hold row");
+        return -1;
+    }
+    return 0;
+}
+
+static PyTypeObject PieceType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "labrig.sim._step.Piece",
+    .tp_basicsize = sizeof(Piece),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Piece(nz, S, lam, hold, torque, contact, slip): one piece's period transition "
+              "and switching rows (Stepper._rows), held for Model.period.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)piece_init,
+    .tp_dealloc = (destructor)piece_dealloc,
+};
+
+/* ---- Model: one stepper's constants and drag buffers -------------------------------------- */
+
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t nz, nq, npts, im, ih, iwm, tail;
+    double half_gap;
+    int split, drag;
+    Py_buffer V, cd, P, tails[2];   /* drag only: V (npts, nz), cd (npts), P (nq, npts), 2nq each */
+    double *v, *t;                  /* scratch (npts) */
+} Model;
+
+static void model_dealloc(Model *m)
+{
+    if (m->V.obj) PyBuffer_Release(&m->V);
+    if (m->cd.obj) PyBuffer_Release(&m->cd);
+    if (m->P.obj) PyBuffer_Release(&m->P);
+    for (int k = 0; k < 2; k++)
+        if (m->tails[k].obj) PyBuffer_Release(&m->tails[k]);
+    PyMem_Free(m->v);
+    PyMem_Free(m->t);
+    Py_TYPE(m)->tp_free((PyObject *)m);
+}
+
+static int model_init(Model *m, PyObject *args, PyObject *kw)
+{
+    PyObject *V, *cd, *P, *t0, *t1;
+    if (!PyArg_ParseTuple(args, "nnnnnndiiOOOOO", &m->nz, &m->nq, &m->im, &m->ih, &m->iwm,
+                          &m->tail, &m->half_gap, &m->split, &m->drag, &V, &cd, &P, &t0, &t1))
+        return -1;
+    if (m->tail + 2 * m->nq != m->nz || m->im >= m->nz || m->ih >= m->nz || m->iwm >= m->nz) {
+        PyErr_SetString(PyExc_ValueError, "labrig.sim._step: inconsistent state layout");
+        return -1;
+    }
+    if (!m->drag)
+        return 0;
+    if (get_doubles(cd, &m->cd, -1, 0, "cd") < 0)
+        return -1;
+    m->npts = m->cd.len / 8;
+    if (get_doubles(V, &m->V, m->npts * m->nz, 0, "V") < 0 ||
+        get_doubles(P, &m->P, m->nq * m->npts, 0, "P") < 0 ||
+        get_doubles(t0, &m->tails[0], 2 * m->nq, 1, "tail 0") < 0 ||
+        get_doubles(t1, &m->tails[1], 2 * m->nq, 1, "tail 1") < 0)
+        return -1;
+    m->v = PyMem_Malloc(sizeof(double) * (size_t)m->npts);
+    m->t = PyMem_Malloc(sizeof(double) * (size_t)m->npts);
+    if (m->v == NULL || m->t == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
+
+/* The piece that z is classified into from p (Stepper._classify). */
+static void classify(const Model *m, const Piece *p, const double *z, int *contact, int *slip)
+{
+    int c = p->contact, s = p->slip;
+    if (m->split) {
+        if (c == 0) {
+            double d = z[m->im] - z[m->ih];
+            if (d > m->half_gap)
+                c = 1;
+            else if (d < -m->half_gap)
+                c = -1;
+        } else if ((double)c * dot(p->lam.buf, z, m->nz) < 0.0) {
+            c = 0;
+        }
+    }
+    if (s == 0) {
+        double hold = dot(p->hold.buf, z, m->nz);
+        if (fabs(hold) > p->torque)
+            s = hold > 0 ? -1 : 1;
+    } else if (s != SLIP_NONE && (double)s * z[m->iwm] < 0.0) {
+        s = 0;
+    }
+    *contact = c;
+    *slip = s;
+}
+
+/* Model.period(piece, z, zn, k, have_prev, h_prev, f_load) -> None | -1 | (contact, slip)
+ *
+ * One aligned sample period of Stepper.advance in `piece` (one segment: substeps 1):
+ * - if _settle would leave the piece (engaged teeth that pull; a stuck shaft whose load exceeds
+ *   the friction torque), -1 and nothing is touched: the caller takes the reference path;
+ * - with drag, Stepper._forces into tails[k] (the slope against tails[1 - k]'s f when have_prev),
+ *   f_load added when given, and the tail (f, g) stored into z;
+ * - zn = S z, classified from the piece: None if it stays (the caller commits zn), else the new
+ *   piece's (contact, slip), slip None for no friction piece (the caller locates the event). */
+static PyObject *model_period(Model *m, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "Model.period takes 7 arguments");
+        return NULL;
+    }
+    if (Py_TYPE(args[0]) != &PieceType) {
+        PyErr_SetString(PyExc_TypeError, "Model.period: piece must be a Piece");
+        return NULL;
+    }
+    if (need_bound() < 0)
+        return NULL;
+    Piece *p = (Piece *)args[0];
+    int k = PyLong_AsLong(args[3]) ? 1 : 0;
+    int have_prev = PyObject_IsTrue(args[4]);
+    double h_prev = PyFloat_AsDouble(args[5]);
+    if (PyErr_Occurred())
+        return NULL;
+    Py_ssize_t nz = m->nz;
+    if (p->nz != nz) {
+        PyErr_SetString(PyExc_ValueError, "Model.period: the piece is of another model");
+        return NULL;
+    }
+    Py_buffer zb, znb, lb;
+    lb.obj = NULL;
+    if (get_doubles(args[1], &zb, nz, 1, "z") < 0)
+        return NULL;
+    if (get_doubles(args[2], &znb, nz, 1, "zn") < 0) {
+        PyBuffer_Release(&zb);
+        return NULL;
+    }
+    if (args[6] != Py_None && get_doubles(args[6], &lb, m->nq, 0, "f_load") < 0) {
+        PyBuffer_Release(&zb);
+        PyBuffer_Release(&znb);
+        return NULL;
+    }
+    double *z = zb.buf, *zn = znb.buf;
+    PyObject *result = NULL;
+
+    /* _settle on the current state */
+    if ((p->contact != 0 && (double)p->contact * dot(p->lam.buf, z, nz) < 0.0) ||
+        (p->slip == 0 && fabs(dot(p->hold.buf, z, nz)) > p->torque)) {
+        result = PyLong_FromLong(-1);
+        goto done;
+    }
+    if (m->drag) {
+        Py_ssize_t nq = m->nq, np_ = m->npts;
+        double *fg = m->tails[k].buf, *f = fg, *g = fg + nq;
+        const double *fp = (double *)m->tails[1 - k].buf;
+        const double *cd = m->cd.buf;
+        double *v = m->v, *t = m->t;
+        gemv(m->V.buf, np_, nz, z, v);                 /* v = V z */
+        for (Py_ssize_t j = 0; j < np_; j++) {         /* t = cd * v; t *= |v| */
+            double tj = cd[j] * v[j];
+            tj *= fabs(v[j]);
+            t[j] = tj;
+        }
+        gemv(m->P.buf, nq, np_, t, f);                 /* f = P t */
+        if (lb.obj != NULL) {
+            const double *fl = lb.buf;
+            for (Py_ssize_t i = 0; i < nq; i++)
+                f[i] += fl[i];
+        }
+        if (have_prev) {
+            double s = 1.0 / h_prev;
+            for (Py_ssize_t i = 0; i < nq; i++) {
+                double gi = f[i] - fp[i];
+                gi *= s;
+                g[i] = gi;
+            }
+        } else {
+            for (Py_ssize_t i = 0; i < nq; i++)
+                g[i] = 0.0;
+        }
+        memcpy(z + m->tail, fg, sizeof(double) * (size_t)(2 * nq));
+    }
+    gemv(p->S.buf, nz, nz, z, zn);                     /* zn = S z */
+    int c, s;
+    classify(m, p, zn, &c, &s);
+    if (c == p->contact && s == p->slip) {
+        result = Py_None;
+        Py_INCREF(result);
+    } else if (s == SLIP_NONE) {
+        result = Py_BuildValue("(iO)", c, Py_None);
+    } else {
+        result = Py_BuildValue("(ii)", c, s);
+    }
+done:
+    PyBuffer_Release(&zb);
+    PyBuffer_Release(&znb);
+    if (lb.obj != NULL)
+        PyBuffer_Release(&lb);
+    return result;
+}
+
+static PyMethodDef model_methods[] = {
+    {"period", (PyCFunction)(void (*)(void))model_period, METH_FASTCALL,
+     "period(piece, z, zn, k, have_prev, h_prev, f_load) -> None | -1 | (contact, slip)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject ModelType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "labrig.sim._step.Model",
+    .tp_basicsize = sizeof(Model),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Model(nz, nq, im, ih, iwm, tail, half_gap, split, drag, V, cd, P, tail0, tail1): "
+              "one Stepper's layout and drag buffers.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)model_init,
+    .tp_dealloc = (destructor)model_dealloc,
+    .tp_methods = model_methods,
+};
+
+/* ---- Volts: Instruments.sample_volts -------------------------------------------------------- */
+
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t n, nz, block;
+    double a, rail, lsb, lo, hi;
+    Py_buffer C, offsets, drift, xi, white;   /* C (n, nz); offsets, drift (n); xi, white (block, n) */
+    double *y;
+} Volts;
+
+static void volts_dealloc(Volts *o)
+{
+    Py_buffer *b[] = {&o->C, &o->offsets, &o->drift, &o->xi, &o->white};
+    for (int i = 0; i < 5; i++)
+        if (b[i]->obj) PyBuffer_Release(b[i]);
+    PyMem_Free(o->y);
+    Py_TYPE(o)->tp_free((PyObject *)o);
+}
+
+static int volts_init(Volts *o, PyObject *args, PyObject *kw)
+{
+    PyObject *C, *off, *drift, *xi, *white;
+    if (!PyArg_ParseTuple(args, "nnnOOOOOddddd", &o->n, &o->nz, &o->block, &C, &off, &drift, &xi,
+                          &white, &o->a, &o->rail, &o->lsb, &o->lo, &o->hi))
+        return -1;
+    if (get_doubles(C, &o->C, o->n * o->nz, 0, "C") < 0 ||
+        get_doubles(off, &o->offsets, o->n, 0, "offsets") < 0 ||
+        get_doubles(drift, &o->drift, o->n, 1, "drift") < 0 ||
+        get_doubles(xi, &o->xi, o->block * o->n, 0, "xi") < 0 ||
+        get_doubles(white, &o->white, o->block * o->n, 0, "white") < 0)
+        return -1;
+    o->y = PyMem_Malloc(sizeof(double) * (size_t)(o->n > 0 ? o->n : 1));
+    if (o->y == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
+
+/* Volts.sample(z, i) -> list: Instruments.sample_volts' loop on noise row i (the drift updated). */
+static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "Volts.sample takes 2 arguments");
+        return NULL;
+    }
+    if (need_bound() < 0)
+        return NULL;
+    Py_ssize_t i = PyLong_AsSsize_t(args[1]);
+    if (i == -1 && PyErr_Occurred())
+        return NULL;
+    if (i < 0 || i >= o->block) {
+        PyErr_Format(PyExc_IndexError, "Volts.sample: row %zd outside the block", i);
+        return NULL;
+    }
+    Py_buffer zb;
+    if (get_doubles(args[0], &zb, o->nz, 0, "z") < 0)
+        return NULL;
+    Py_ssize_t n = o->n;
+    double *y = o->y;
+    gemv(o->C.buf, n, o->nz, zb.buf, y);
+    PyBuffer_Release(&zb);
+    PyObject *out = PyList_New(n);
+    if (out == NULL)
+        return NULL;
+    const double *off = o->offsets.buf;
+    const double *xi = (double *)o->xi.buf + i * n, *w = (double *)o->white.buf + i * n;
+    double *drift = o->drift.buf;
+    double a = o->a, rail = o->rail, lsb = o->lsb, lo = o->lo, hi = o->hi;
+    for (Py_ssize_t ch = 0; ch < n; ch++) {
+        double d = a * drift[ch];
+        d += xi[ch];                       /* d = a·p + x */
+        double add = off[ch] + d;
+        add += w[ch];                      /* o + d + w, left to right */
+        double v = y[ch] + add;
+        v = v > rail ? rail : (v < -rail ? -rail : v);
+        /* round(): half to even, and an int (no -0: Python's count 0 times lsb is +0.0) */
+        double c = nearbyint(v / lsb) + 0.0;
+        c = c < lo ? lo : (c > hi ? hi : c);
+        drift[ch] = d;
+        PyObject *f = PyFloat_FromDouble(c * lsb);
+        if (f == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, ch, f);
+    }
+    return out;
+}
+
+static PyMethodDef volts_methods[] = {
+    {"sample", (PyCFunction)(void (*)(void))volts_sample, METH_FASTCALL,
+     "sample(z, i) -> list of volts (noise row i; the drift buffer updated)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject VoltsType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "labrig.sim._step.Volts",
+    .tp_basicsize = sizeof(Volts),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Volts(n, nz, block, C, offsets, drift, xi, white, a, rail, lsb, lo, hi): "
+              "Instruments.sample_volts over its buffers.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)volts_init,
+    .tp_dealloc = (destructor)volts_dealloc,
+    .tp_methods = volts_methods,
+};
+
+/* ---- the module ------------------------------------------------------------------------------ */
+
+static PyMethodDef step_methods[] = {
+    {"bind", step_bind, METH_VARARGS,
+     "bind(path, dgemv_symbol, ddot_symbol): the BLAS of an already loaded library (numpy's)"},
+    {"gemv", step_gemv, METH_VARARGS, "gemv(A, m, n, x, y): y = A x through the bound BLAS"},
+    {"dot", step_dot, METH_VARARGS, "dot(a, b) -> float through the bound BLAS"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef step_module = {
+    PyModuleDef_HEAD_INIT, "labrig.sim._step",
+    "The simulated rig's plain sample period, compiled (see labrig.sim.kernels).", -1,
+    step_methods,
+};
+
+PyMODINIT_FUNC PyInit__step(void)
+{
+    if (PyType_Ready(&PieceType) < 0 || PyType_Ready(&ModelType) < 0 ||
+        PyType_Ready(&VoltsType) < 0)
+        return NULL;
+    PyObject *mod = PyModule_Create(&step_module);
+    if (mod == NULL)
+        return NULL;
+    Py_INCREF(&PieceType);
+    Py_INCREF(&ModelType);
+    Py_INCREF(&VoltsType);
+    if (PyModule_AddObject(mod, "Piece", (PyObject *)&PieceType) < 0 ||
+        PyModule_AddObject(mod, "Model", (PyObject *)&ModelType) < 0 ||
+        PyModule_AddObject(mod, "Volts", (PyObject *)&VoltsType) < 0) {
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
+}

@@ -1,0 +1,97 @@
+"""Which path steps the simulated rig: the compiled plain period (``labrig.sim._step``) or the numpy
+reference (issue 18).
+
+The compiled step does the numpy code's operations in its order, its products through the BLAS
+routines numpy's ``ndarray.dot`` calls — found in numpy's own OpenBLAS, already loaded by numpy —
+so it gives the same bits (tests/sim/test_sim_kernels.py holds it to the numpy path sample for
+sample; the golden digests of tests/test_virtual_speed.py hold for both). It is used when:
+
+* the extension was built (``pip install`` builds it when a C compiler is there; it is optional,
+  so without one the package installs and runs on numpy alone);
+* numpy's BLAS is the OpenBLAS of numpy's wheels (``scipy_cblas_dgemv64_``), bound at first use;
+* a product through the binding equals numpy's own, bit for bit (checked once a process);
+* ``LABRIG_SIM_KERNEL`` is not ``numpy`` (which forces the reference path).
+
+``status()`` says which path runs and why; ``python -m labrig.sim.kernels`` prints it. Importing
+this module costs a glob of numpy's library folder and one small product (well under a
+millisecond); nothing is compiled at run time.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+ENV = "LABRIG_SIM_KERNEL"      # "numpy": the reference path, whatever is built
+
+# numpy ≥ 2's wheels: OpenBLAS as scipy-openblas64 (ILP64, these names), vendored in numpy.libs
+_GEMV, _DOT = "scipy_cblas_dgemv64_", "scipy_cblas_ddot64_"
+
+_state: tuple[object | None, str] | None = None
+
+
+def _numpy_blas() -> Path | None:
+    """numpy's vendored OpenBLAS (numpy.libs beside the package), if it is there."""
+    libs = Path(np.__file__).resolve().parent.parent / "numpy.libs"
+    try:
+        found = sorted(libs.glob("libscipy_openblas64_*.so*"))
+    except OSError:
+        return None
+    return found[0] if found else None
+
+
+def _self_check(step) -> str | None:
+    """A product and a dot through the binding against numpy's own: None if bit for bit, else what
+    differed. Deterministic values of the sizes the sim uses (35 × 35, 12 × 35, 4 × 35)."""
+    for m, n in ((35, 35), (12, 35), (4, 35), (8, 12)):
+        a = np.sin(np.arange(m * n, dtype=float) * 0.7311 + m).reshape(m, n) * 1e3
+        x = np.cos(np.arange(n, dtype=float) * 1.913 + n) * 1e-2
+        y = np.empty(m)
+        step.gemv(a, m, n, x, y)
+        if y.tobytes() != a.dot(x).tobytes():
+            return f"a {m}x{n} product through the binding differs from numpy's"
+        if step.dot(a[0], x) != float(a[0].dot(x)):
+            return f"a {n}-vector dot through the binding differs from numpy's"
+    return None
+
+
+def _load() -> tuple[object | None, str]:
+    if os.environ.get(ENV, "").strip().lower() == "numpy":
+        return None, f"numpy (the reference path: {ENV}=numpy)"
+    try:
+        from labrig.sim import _step
+    except ImportError as exc:
+        return None, f"numpy (the compiled step is not built: {exc})"
+    lib = _numpy_blas()
+    if lib is None:
+        return None, "numpy (numpy's BLAS is not the OpenBLAS of its wheels: nothing to bind)"
+    try:
+        _step.bind(str(lib), _GEMV, _DOT)
+    except OSError as exc:
+        return None, f"numpy (numpy's BLAS could not be bound: {exc})"
+    bad = _self_check(_step)
+    if bad is not None:
+        return None, f"numpy ({bad})"
+    return _step, f"compiled ({Path(_step.__file__).name}, BLAS {lib.name})"
+
+
+def step_module():
+    """``labrig.sim._step`` bound to numpy's BLAS, or None: the numpy reference path runs."""
+    global _state
+    if _state is None:
+        _state = _load()
+    return _state[0]
+
+
+def status() -> str:
+    """Which path steps the sim in this process, and why (e.g. ``compiled (...)``, ``numpy
+    (...)``)."""
+    step_module()
+    assert _state is not None
+    return _state[1]
+
+
+if __name__ == "__main__":
+    print(status())

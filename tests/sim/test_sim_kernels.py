@@ -1,0 +1,163 @@
+"""The compiled plain period (labrig/sim/_step.c, chosen by labrig.sim.kernels) against the numpy
+reference path it replaces: the same inputs give the same samples and the same states, bit for
+bit, through everything that switches pieces (tooth impacts, stick–slip, the brake, the amplifier
+off, a tip load, the clamp, faults, the watchdog), on both shipped rigs with their rig files'
+``sim:`` sections (every effect on). The reference is the numpy code, run in the same process with
+the compiled path switched off; the compiled code's every outcome (the period kept, an event
+located in Python, the reference path after a write) is shown to have occurred."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+
+import numpy as np
+import pytest
+
+import labrig.sim.kernels as kernels
+from labrig.sim import Fault, RigSim
+
+
+def _compiler() -> bool:
+    return any(shutil.which(c) for c in ("cc", "gcc", "clang"))
+
+
+def _need_compiled() -> None:
+    if kernels.step_module() is None:
+        if not _compiler() or kernels.status().startswith("numpy (the reference path"):
+            pytest.skip(f"no compiled step here: {kernels.status()}")
+        pytest.fail(f"a C compiler is here but the compiled step is not used: {kernels.status()}")
+
+
+class _Counting:
+    """The compiled Model with its outcomes counted: None (kept), -1 (reference), a piece."""
+
+    def __init__(self, kernel) -> None:
+        self.kernel = kernel
+        self.seen = {"kept": 0, "reference": 0, "event": 0}
+
+    def period(self, *args):
+        got = self.kernel.period(*args)
+        self.seen["kept" if got is None else ("reference" if got == -1 else "event")] += 1
+        return got
+
+
+def _script(sim: RigSim, cfg):
+    """The inputs: reversals (impacts, stick–slip), the brake on while driven, the amplifier off,
+    an amplifier fault and a noise burst, a tip load, the clamp and its release, the watchdog's
+    trip and a re-open. Yields after each read: (sample, state, piece)."""
+    w = cfg.wiring
+    gain = cfg.signal_chain.motor_gain
+    live, braked, off = (1 << w.enable_bit) | (1 << w.brake_bit), 1 << w.enable_bit, 0
+
+    def run(n, volts, do, write=True):
+        for k in range(n):
+            if write:
+                v = volts(k) if callable(volts) else volts
+                sim._write(np.array([v / gain]), do)
+            s = sim._read(0.1)
+            yield s, sim.stepper.z.copy(), sim.stepper.region
+
+    with sim:
+        yield from run(5, 0.0, off)
+        yield from run(900, lambda k: 4.0 if (k // 150) % 2 else -4.0, live)
+        yield from run(60, 4.0, braked)
+        yield from run(80, 0.0, off)
+        sim.inject(Fault(kind="amp_fault", at=sim.time + 0.002, duration=0.02))
+        sim.inject(Fault(kind="noise_burst", channel=w.strain_channels[0], sigma=0.05,
+                         at=sim.time + 0.001, duration=0.01))
+        yield from run(60, 4.0, live)
+        sim.fixture.tip_load(0.2)
+        yield from run(200, lambda k: 3.0 if k % 80 < 40 else -3.0, live)
+        # Held by the brake under a tip load beyond the Coulomb torque, then released: the write
+        # leaves the stuck piece (the reference path's _settle breaks it away).
+        sim.fixture.tip_load(2.0)
+        yield from run(300, 0.0, off)
+        yield from run(100, 0.0, live)
+        sim.fixture.set_angle(0.05)
+        yield from run(100, lambda k: 4.0 if k % 20 < 10 else -4.0, live)
+        sim.fixture.release()
+        sim.fixture.tip_load(0.0)
+        yield from run(200, 2.0, live)
+        yield from run(int(w.watchdog * sim.config.sample_rate) + 20, 0.0, live, write=False)
+        sim.close()
+        sim.open()
+        yield from run(300, lambda k: -4.0 if k < 150 else 4.0, live)
+
+
+def _run(cfg, compiled: bool, monkeypatch):
+    with monkeypatch.context() as mp:
+        if not compiled:
+            mp.setattr(kernels, "step_module", lambda: None)
+        sim = RigSim(cfg, seed=7)
+    assert sim.stepper.compiled == compiled
+    assert (sim.instruments._volts is not None) == compiled
+    counting = None
+    if compiled:
+        counting = sim.stepper._kernel = _Counting(sim.stepper._kernel)
+    out = [(s.t, s.seq, np.asarray(s.ai).tobytes(), s.di, int(s.status), z.tobytes(), r)
+           for s, z, r in _script(sim, cfg)]
+    return out, counting
+
+
+@pytest.mark.parametrize("rig", ["steel", "panel"])
+def test_the_compiled_step_gives_the_numpy_paths_samples_and_states_bit_for_bit(
+        rig, request, monkeypatch):
+    _need_compiled()
+    cfg = request.getfixturevalue(rig)
+    want, _ = _run(cfg, False, monkeypatch)
+    got, counting = _run(cfg, True, monkeypatch)
+    assert len(got) == len(want)
+    first = next((k for k, (a, b) in enumerate(zip(got, want)) if a != b), None)
+    assert first is None, f"{rig}: sample {first} differs: {got[first]} vs {want[first]}"
+    # Every outcome of the compiled period happened (so each was compared), most periods kept.
+    seen = counting.seen
+    assert seen["event"] > 10 and seen["reference"] > 0 and seen["kept"] > 0.8 * len(got), seen
+    pieces = {(r.driven, r.brake, r.clamp, r.contact, r.slip) for *_, r in got}
+    assert {p[3] for p in pieces} == {-1, 0, 1} and {p[4] for p in pieces} == {-1, 0, 1}
+    assert {p[2] for p in pieces} == {False, True}
+
+
+def test_two_compiled_runs_of_one_seed_are_the_same_bits(steel, monkeypatch):
+    _need_compiled()
+    digests = []
+    for _ in range(2):
+        got, _ = _run(steel, True, monkeypatch)
+        h = hashlib.sha256()
+        for t, seq, ai, di, status, z, _r in got:
+            h.update(np.array([t, seq, di, status], dtype=float).tobytes() + ai + z)
+        digests.append(h.hexdigest())
+    assert digests[0] == digests[1]
+
+
+def test_the_binding_products_are_numpys(monkeypatch):
+    """The bound BLAS gives numpy's own products; another library is refused in one line."""
+    _need_compiled()
+    step = kernels.step_module()
+    assert kernels._self_check(step) is None
+    rng = np.random.default_rng(3)
+    for m, n in ((35, 35), (4, 23), (16, 8)):
+        a, x = rng.standard_normal((m, n)), rng.standard_normal(n)
+        y = np.empty(m)
+        step.gemv(a, m, n, x, y)
+        assert y.tobytes() == a.dot(x).tobytes()
+        assert step.dot(a[1], x) == a[1].dot(x)
+    with pytest.raises(OSError, match="not loaded in this process"):
+        step.bind("/nonexistent/libblas.so", "cblas_dgemv", "cblas_ddot")
+    with pytest.raises(ValueError, match="S must be 1225 float64 values"):
+        step.Piece(35, np.zeros(34), None, None, 0.0, 0, None)
+
+
+def test_the_environment_forces_the_reference_path(monkeypatch):
+    monkeypatch.setenv(kernels.ENV, "numpy")
+    mod, why = kernels._load()
+    assert mod is None and why == "numpy (the reference path: LABRIG_SIM_KERNEL=numpy)"
+    monkeypatch.delenv(kernels.ENV)
+    mod, why = kernels._load()
+    assert (mod is None) == why.startswith("numpy")
+
+
+def test_substeps_take_the_reference_path(steel):
+    # The compiled period is one segment; with substeps the numpy path steps (and says so).
+    sim = RigSim(steel, options={"substeps": 2, "backlash": {"enabled": True}})
+    assert not sim.stepper.compiled
