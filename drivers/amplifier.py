@@ -121,7 +121,10 @@ class MotorAmplifier:
         self._consts = self._constants()
         self._enabled = False
         self._brake = config.brake_bit is not None  # no brake line: never "engaged"
-        self._last = AmpOutput(0.0, 0.0, 0.0, False, False)
+        # The most recent output as AmpOutput's fields; the object itself is built when asked
+        # for (``last``, ``drive``), not by the loop's ``output`` every tick.
+        self._last_fields: tuple[float, float, float, bool, bool] = (0.0, 0.0, 0.0, False, False)
+        self._last: AmpOutput | None = None
 
     def _constants(self) -> tuple[str, float, float, int]:
         # What every command needs from the (frozen) config, computed as the properties compute
@@ -151,7 +154,14 @@ class MotorAmplifier:
     @property
     def last(self) -> AmpOutput:
         """The most recent output (0 V before any command)."""
-        return self._last
+        out = self._last
+        if out is None:
+            out = self._last = AmpOutput(*self._last_fields)
+        return out
+
+    def _set_last(self, fields: tuple[float, float, float, bool, bool]) -> None:
+        self._last_fields = fields
+        self._last = None
 
     def enable(self, *, release_brake: bool = True) -> None:
         """Set the enable line (and, by default, release the brake)."""
@@ -164,13 +174,13 @@ class MotorAmplifier:
         self._enabled = False
         if engage_brake:
             self.engage_brake()
-        self._last = AmpOutput(0.0, 0.0, self._last.requested_v, False, False)
+        self._set_last((0.0, 0.0, self._last_fields[2], False, False))
 
     def engage_brake(self) -> None:
         """Engage the brake (brake line low). Output becomes 0 V."""
         if self.config.brake_bit is not None:
             self._brake = True
-            self._last = AmpOutput(0.0, 0.0, self._last.requested_v, False, False)
+            self._set_last((0.0, 0.0, self._last_fields[2], False, False))
 
     def release_brake(self) -> None:
         """Release the brake (brake line high). No-op without a brake line."""
@@ -182,21 +192,36 @@ class MotorAmplifier:
     def drive(self, armature_v: float) -> AmpOutput:
         """Ask for ``armature_v`` volts at the motor: clamp to ±limit_v, gate by enable/brake,
         and give the DAC volts to write (armature / stage_gain)."""
-        name, limit, stage_gain, _ = (self._consts if self.config is self._consts_for
-                                      else self._constants())
+        self.output(armature_v)
+        out = self._last = AmpOutput(*self._last_fields)
+        return out
+
+    def output(self, armature_v: float, do: int = 0) -> tuple[float, float, int]:
+        """:meth:`drive` without building its AmpOutput (the loop's path, every tick): returns
+        (dac_v, armature_v, the digital-output word ``do`` with this amplifier's bits, as
+        :meth:`merge_do`); ``last`` is the same AmpOutput as after ``drive``."""
+        if self.config is self._consts_for:
+            name, limit, stage_gain, not_mask = self._consts
+        else:
+            name, limit, stage_gain, not_mask = self._constants()
         if type(armature_v) is float and math.isfinite(armature_v):
             requested = armature_v
         else:
             requested = _checks.finite(name, "armature command (V)", armature_v)
+        if type(do) is not int or do < 0:
+            do = _checks.integer(name, "digital-output word", do, lo=0)
         if not (self._enabled and not self._brake):   # not self.live
-            out = AmpOutput(0.0, 0.0, requested, False, False)
-        else:
-            clamped = abs(requested) > limit
-            armature = max(-limit, min(limit, requested))
-            # + 0.0 turns a −0.0 into 0.0: "exactly 0 V" should print as 0.0, too.
-            out = AmpOutput(armature / stage_gain + 0.0, armature + 0.0, requested, clamped, True)
-        self._last = out
-        return out
+            self._last_fields = (0.0, 0.0, requested, False, False)
+            self._last = None
+            return 0.0, 0.0, (do & not_mask) | self.do_bits
+        clamped = abs(requested) > limit
+        armature = max(-limit, min(limit, requested))
+        # + 0.0 turns a −0.0 into 0.0: "exactly 0 V" should print as 0.0, too.
+        dac_v, armature = armature / stage_gain + 0.0, armature + 0.0
+        self._last_fields = (dac_v, armature, requested, clamped, True)
+        self._last = None
+        # live: enabled and the brake released, so do_bits is every bit this amplifier owns
+        return dac_v, armature, (do & not_mask) | ~not_mask
 
     def command(self, command_v: float) -> AmpOutput:
         """A command in volts at the amplifier's input (the DAC / analog-computer output):

@@ -240,6 +240,10 @@ class DAQ(abc.ABC):
         self._n_ai = 0 if n_ai is None else n_ai
         self._n_ao = 0 if n_ao is None else n_ao
         self._n_do = n_do
+        # Whether the counts are the plain reads of the above (no overriding property): read and
+        # write then take them without the property's call, every tick.
+        self._plain_counts = all(getattr(cls, what) is getattr(DAQ, what)
+                                 for what in ("n_ai", "n_ao", "n_do"))
         self._watchdog_s = math.nan if watchdog_s is None else watchdog_s
         self.sample_check = sample_check if sample_check is not None else SampleCheck(self.name)
         self._is_open = False
@@ -401,13 +405,33 @@ class DAQ(abc.ABC):
                 raise ReadTimeout(f"{self.name}: no sample within {timeout:g} s ({e.__cause__})",
                                   timeout_s=timeout) from e.__cause__
             raise
-        if type(sample) is not Sample and not isinstance(sample, Sample):
+        check = self.sample_check
+        if type(sample) is Sample:
+            # The clean stream of every tick, SampleCheck.check's fast path inlined (a plain
+            # SampleCheck only): a Sample with the contract's n_ai, one seq after the previous,
+            # later in time, status OK, and — only when a maximum age is set, the one check
+            # that needs the clock — young enough. Nothing in the full checks would raise for
+            # it, and the baseline moves to it, exactly as there.
+            prev = check.last
+            if (type(check) is SampleCheck and prev is not None
+                    and len(sample.ai) == (self._n_ai if self._plain_counts else self.n_ai)
+                    and sample.seq == prev.seq + 1 and sample.t > prev.t and not sample.status):
+                max_age = check.max_age_s
+                if max_age is None:
+                    check.last = sample
+                    return sample
+                now = self.now()
+                if type(now) is float and now - sample.t <= max_age:
+                    check.last = sample
+                    return sample
+                return check.check(sample, now)
+        elif not isinstance(sample, Sample):
             raise TypeError(f"{self.name}: backend returned {type(sample).__name__}, not a Sample")
         # len(ai) is Sample.n_ai for a Sample itself (ai is 1-D), without the property's call
         if (len(sample.ai) if type(sample) is Sample else sample.n_ai) != self.n_ai:
             raise ValueError(f"{self.name}: backend returned {sample.n_ai} analog inputs at seq "
                              f"{sample.seq}, the contract says n_ai = {self.n_ai}")
-        return self.sample_check.check(sample, self.now())
+        return check.check(sample, self.now())
 
     def write(self, ao_volts: Sequence[float], do: int) -> None:
         """Set the analog outputs (volts, one per channel) and the digital-output word.
@@ -419,7 +443,8 @@ class DAQ(abc.ABC):
         ao = np.array(ao_volts, dtype=np.float64)  # the one copy: the backend gets it read-only
         if ao.ndim != 1:
             ao = ao.reshape(-1)
-        if ao.shape[0] != self.n_ao:
+        plain = self._plain_counts
+        if ao.shape[0] != (self._n_ao if plain else self.n_ao):
             raise ValueError(f"{self.name}: write got {ao.shape[0]} analog outputs, "
                              f"expected n_ao = {self.n_ao}")
         if not ((ao.shape[0] <= 64 and _isfinite(sum(ao.tolist()))) or _checks.all_finite(ao)):
@@ -428,7 +453,7 @@ class DAQ(abc.ABC):
                              f"got {float(ao[k])!r}")
         if type(do) is not int or do < 0:
             do = _checks.integer(self.name, "digital-output word", do, lo=0)
-        if do >> self.n_do:
+        if do >> (self._n_do if plain else self.n_do):
             raise ValueError(f"{self.name}: digital-output word {do:#x} has bits beyond "
                              f"n_do = {self.n_do}")
         ao.setflags(write=False)

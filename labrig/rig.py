@@ -98,6 +98,7 @@ class Rig:
         self._device = device       # what the backend runs besides the DAQ (the emulator's process)
         self._other_do = 0          # digital outputs not owned by the amplifier (none yet)
         self.exit_errors: list[BaseException] = []
+        self._plan: tuple | None = None   # read_tick's sensor constants (the sensors they are of)
 
     # ---- lifetime ---------------------------------------------------------------------------
 
@@ -203,6 +204,19 @@ class Rig:
         Both switches are updated (debounce, latch) first; then, with ``check_limits``, a tripped
         switch raises LimitSwitchTripped. A railed channel raises SensorRail / OpenBridge.
         """
+        theta, strains, low_tripped, high_tripped = self.read_tick(sample, check_limits)
+        return Reading(sample.t, sample.seq, theta, np.array(strains), low_tripped, high_tripped)
+
+    def read_tick(self, sample: Sample,
+                  check_limits: bool = True) -> tuple[float, list[float], bool, bool]:
+        """:meth:`read_engineering` as the loop's tick takes it, without building a Reading:
+        (θ, the strains as a list of floats, limit_low tripped, limit_high tripped). The same
+        updates, checks and faults, in the same order.
+
+        The sensors' conversions (Eqs. 21, 24) are taken from one ``ai.tolist()`` with each
+        sensor's precomputed constants (``PotBridge.read``'s and ``StrainBridge.read``'s fast
+        path, the same IEEE operations in the same order); a reading at a rail, or a sensor
+        without those constants, goes through the sensor's own ``read``, which raises."""
         di = sample.di
         low, high = self.limit_low, self.limit_high
         low_tripped = low.update(di)    # update returns tripped (check() below leaves it so)
@@ -212,27 +226,66 @@ class Rig:
                 low.check(di)           # raises (already tripped: no extra debounce count)
             if high_tripped:
                 high.check(di)
-        theta = self.pot.read(sample)
-        strains = np.array([g.read(sample) for g in self.gauges])
-        return Reading(sample.t, sample.seq, theta, strains, low_tripped, high_tripped)
+        plan = self._plan
+        pot, gauges = self.pot, self.gauges
+        # The constants are the sensors' own: rebuilt whenever one was replaced (calibration,
+        # bias removal: rig.pot = …, rig.gauges[k] = …).
+        if plan is None or plan[0] is not pot or plan[1] != gauges:
+            consts = [getattr(x, "_read_consts", None) for x in (pot, *gauges)]
+            plan = self._plan = (pot, list(gauges), consts[0], tuple(zip(gauges, consts[1:])),
+                                 max([k[0] for k in consts if k is not None], default=-1))
+        if type(sample) is not Sample or sample.ai.shape[0] <= plan[4]:
+            # Not a plain Sample, or an index beyond its inputs: each sensor's own read decides.
+            return (pot.read(sample), [g.read(sample) for g in gauges], low_tripped,
+                    high_tripped)
+        ai = sample.ai.tolist()
+        k = plan[2]
+        theta = None
+        if k is not None:
+            index, rail_v, lsb, q_lo, q_hi, offset_v, theta_null, c_p = k
+            v = ai[index]
+            if -rail_v < v < rail_v and (lsb is None or q_lo < v / lsb <= q_hi):
+                theta = theta_null + (v - offset_v) / c_p
+        if theta is None:
+            theta = pot.read(sample)                     # a rail raises SensorRail
+        strains = []
+        for g, k in plan[3]:
+            if k is not None:
+                index, rail_v, lsb, q_lo, q_hi, offset_v, c_s_adc = k
+                v = ai[index]
+                if -rail_v < v < rail_v and (lsb is None or q_lo < v / lsb <= q_hi):
+                    strains.append((v - offset_v) / c_s_adc)
+                    continue
+            strains.append(g.read(sample))               # a rail raises OpenBridge
+        return theta, strains, low_tripped, high_tripped
 
-    def _write(self, dac_v: float) -> None:
+    def _write(self, dac_v: float, do: int) -> None:
         # A list, not an array: DAQ.write makes its one float64 copy of it either way.
-        n, ch = self.daq.n_ao, self.motor_channel
-        if type(ch) is int and -n <= ch < n:
+        daq = self.daq
+        n, ch = daq.n_ao, self.motor_channel
+        if n == 1 and ch == 0:
+            ao: Any = [dac_v]
+        elif type(ch) is int and -n <= ch < n:
             ao = [0.0] * n
             ao[ch] = dac_v
         else:                           # numpy's indexing decides (and raises as before)
             ao = np.zeros(n)
             ao[ch] = dac_v
-        self.daq.write(ao, self.amplifier.merge_do(self._other_do))
+        daq.write(ao, do)
 
     def command(self, armature_volts: float) -> AmpOutput:
         """Ask for e_a (armature volts): clamped, gated by enable/brake, written to the device.
         Write every tick, zeros included: the write is the device watchdog's keep-alive."""
-        out = self.amplifier.drive(armature_volts)
-        self._write(out.dac_v)
-        return out
+        dac_v, _, do = self.amplifier.output(armature_volts, self._other_do)
+        self._write(dac_v, do)
+        return self.amplifier.last
+
+    def command_volts(self, armature_volts: float) -> tuple[float, float]:
+        """:meth:`command` as the loop's tick takes it, without building the AmpOutput: the same
+        clamp, gate and write; returns (armature_v, dac_v)."""
+        dac_v, armature_v, do = self.amplifier.output(armature_volts, self._other_do)
+        self._write(dac_v, do)
+        return armature_v, dac_v
 
     def enable(self) -> None:
         """Enable the amplifier and release the brake (writes 0 V). Arming is the caller's decision,
@@ -243,7 +296,7 @@ class Rig:
     def safe(self) -> None:
         """0 V, amplifier disabled, brake engaged — written to the device."""
         self.amplifier.disable(engage_brake=True)
-        self._write(0.0)
+        self._write(0.0, self.amplifier.merge_do(self._other_do))
 
 
 def _no_device(exc: Disconnected) -> BadInput:

@@ -146,6 +146,7 @@ class Supervisor:
     limit_cycle_fraction: float = 0.5          # of the window's ticks on the clamp that trips it
     clamped_now: bool = False                  # this tick's command was clamped (limit_command)
     clamped_in_window: int = 0                 # clamped ticks among the window's last ones
+    limit_cycling: bool = False                # limit_command_window's last check tripped
 
     def __post_init__(self) -> None:
         # limit_cycle in O(1) a tick: a ring of the window's clamped flags and their running count.
@@ -205,6 +206,34 @@ class Supervisor:
         ring[i] = c
         self._ring_i = i + 1 if i + 1 < len(ring) else 0
         return _LIMIT_CYCLE if self.clamped_in_window >= self.limit_cycle_ticks else None
+
+    def limit_command_window(self, e_a: float) -> float:
+        """The loop's tick: :meth:`limit_command`, then :meth:`check_limit_cycle`, in one call.
+        Returns the limited command; ``limit_cycling`` is then whether the window tripped."""
+        # Both bodies written out (one call a tick instead of two); the same statements in the
+        # same order, which tests/test_stability.py checks against the two calls.
+        if not math.isfinite(e_a):
+            raise ValueError(f"control law produced a non-finite command ({e_a})")
+        last = self.last_command
+        step = self.slew_rate * self.dt
+        if abs(e_a - last) > step:
+            e_a = last + math.copysign(step, e_a - last)
+            self.slew_limited += 1
+        clamped = abs(e_a) > self.v_max
+        if clamped:
+            e_a = math.copysign(self.v_max, e_a)
+            self.clamps += 1
+        self.clamped_now = clamped
+        self.last_command = e_a
+        ring = self._ring
+        if ring:
+            i = self._ring_i
+            c = 1 if clamped else 0
+            self.clamped_in_window += c - ring[i]
+            ring[i] = c
+            self._ring_i = i + 1 if i + 1 < len(ring) else 0
+            self.limit_cycling = self.clamped_in_window >= self.limit_cycle_ticks
+        return e_a
 
     def limit_cycle_detail(self) -> str:
         n = len(self._ring)

@@ -141,7 +141,7 @@ def test_a_stalled_loop_trips_the_device_watchdog(tmp_path):
     def hook(loop, tick):
         if tick == 300:
             real = loop.rig._write
-            loop.rig._write = lambda v: None                      # writes stop reaching the device
+            loop.rig._write = lambda *a: None                     # writes stop reaching the device
             loop._restore_write = real
         if tick == 400:
             loop.rig._write = loop._restore_write

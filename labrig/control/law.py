@@ -33,6 +33,7 @@ rigs use 5 Hz (docs/slew.md). Discretised by Tustin.
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -173,6 +174,8 @@ class ControlLaw:
         if cutoff is None:
             cutoff = d.cfg.controller.rate_cutoff_hz
         self.rates = RateFilter(n_e, dt, cutoff)
+        self._y = np.zeros(2 * n_e)                               # step's y = (e, ė)
+        self._pack_y = struct.Struct(f"={2 * n_e}d").pack_into
         self.u = 0.0
         self.mu = None
         self.phase: Phase = _CONST
@@ -183,9 +186,15 @@ class ControlLaw:
         self.mu = None
 
     def step(self, t: float, e: np.ndarray | list[float]) -> float:
-        # y = (e, ė) built from floats: the same values np.concatenate would give, one array.
+        # y = (e, ė) from floats: the same values np.concatenate would give, packed into the one
+        # preallocated array (a struct pack is one call; nothing keeps y past this step).
         el = e if type(e) is list else np.array(e, dtype=float).tolist()
-        y = np.array(el + self.rates.step_list(el))
+        rates = self.rates.step_list(el)
+        y = self._y
+        try:
+            self._pack_y(y, 0, *el, *rates)
+        except (struct.error, TypeError):         # another length: numpy's error decides
+            y = np.array(el + rates)
         if self.shaping is not None:
             u = self.u                                 # the command state holds over this sample
             phi, gain = self.shaping

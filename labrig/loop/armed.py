@@ -35,10 +35,12 @@ from typing import Any
 import numpy as np
 
 from drivers.faults import DAQFault
-from labrig.loop.clocks import TIMER_SLACK_NS
+from labrig.errors import RecordingError
+from labrig.loop.clocks import TIMER_SLACK_NS, VirtualClock
 from labrig.loop.lifecycle import LoopState
 from labrig.loop.stops import TickInterlock
 from labrig.ostime import set_timer_slack
+from labrig.rig import Reading as _Reading
 from labrig.safety import Interlock
 
 __all__ = ["ArmedPhase"]
@@ -46,6 +48,7 @@ __all__ = ["ArmedPhase"]
 # Interlocks a tick raises, as globals (read faster than an enum's attribute, on the rare path).
 _CONTROL_EXCEPTION, _LIMIT_CYCLE = Interlock.CONTROL_EXCEPTION, Interlock.LIMIT_CYCLE
 _SWITCH_INTERVAL_S = 1e-4   # armed: the longest the recorder's thread may hold the GIL's switch
+_wall_time = time.time       # the rows' wall_s
 
 
 def _unrefreshed(gap: float, watchdog_s: float) -> TickInterlock:
@@ -151,11 +154,15 @@ class ArmedPhase:
         rig, sup, law, opts = self.rig, self.supervisor, self.law, self.opts
         clock, dt, kappa = self.clock, self.dt, self.kappa
         realtime, paced, daq = clock.realtime, self._paced, rig.daq
+        # Virtual time's clock, kept here (VirtualClock's wait_until and now, the same values).
+        virtual = type(clock) is VirtualClock
         n_ticks = self.n_ticks
         wd_s = self._loop_watchdog_s           # the longest two commands may be apart
         last_write = self.armed_at
         next_deadline = 0.0
-        tick, last_tick_start, e_a, reading, sample = 0, None, 0.0, None, None
+        tick, last_tick_start, e_a, sample = 0, None, 0.0, None
+        theta, strains, low, high = None, [], False, False      # the newest reading's values
+        end_reading = None                     # a stop ramp's newest reading
         t, seq0 = -dt, None                    # the tick's time from arming; paced: first seq
         t_last_tick = (n_ticks - 0.5) * dt
         t0_device, clock_tol = 0.0, 5 * dt     # paced: the first sample's stamp; the tolerance
@@ -165,9 +172,22 @@ class ArmedPhase:
         cpu_mark, work_cpu = None, self.timing["work_cpu"]
         lag = self.arrival_lag_s
         read_timeout = self._read_timeout
-        # The tick's per-tick series, looked up once.
-        t_period_error, t_compute, t_overrun = (self.timing[k]
-                                                for k in ("period_error", "compute", "overrun"))
+        on_tick = opts.on_tick
+        # The constants of a tick's checks and its row. (Its calls are looked up each tick, as
+        # attributes: a test may replace one, even during the run.)
+        amp = rig.amplifier
+        scale_p, scale_s = self._scale_p, self._scale_s
+        n_scale = len(scale_s)
+        # The supervisor's angle check, its two ranges as one: inside both, nothing to check; a
+        # value outside either (or NaN) is judged by check_angle itself.
+        angle_lo = max(sup.soft_angle[0], sup.sensor_angle[0])
+        angle_hi = min(sup.soft_angle[1], sup.sensor_angle[1])
+        overrun_every = sup.overrun_limit is not None and sup.overrun_limit < 1
+        put_row, put_timing = self._row_table.put, self._timing_table.put
+        rec = self.recorder
+        append = rec.append_values if rec is not None else None
+        stream = opts.stream
+        wall = _wall_time
         if paced and spin >= dt:
             daq.busy_wait = True               # the whole-period spin: the read polls, never sleeps
         check = daq.sample_check
@@ -189,6 +209,7 @@ class ArmedPhase:
                     if ramp_end is not None:           # the safe row beside the ramp's newest
                         tick, sample, reading = ramp_end
                         tick += 1                      # as after the ticks: the one not run
+                        end_reading = reading
                     break
                 # Wait: the device-side work of the wait (DAQ.idle), then the deadline.
                 deadline = next_deadline
@@ -196,7 +217,10 @@ class ArmedPhase:
                     rig.daq.idle()
                     if cpu_mark is not None:
                         work_cpu.append(time.thread_time() - cpu_mark)
-                if not paced:
+                if virtual:
+                    if deadline > clock._t:            # VirtualClock.wait_until: max(_t, deadline)
+                        clock._t = deadline
+                elif not paced:
                     clock.wait_until(deadline)
                 elif spin < dt:                # sleep until the spin window before the sample
                     clock.wait_until(deadline - spin)
@@ -204,8 +228,8 @@ class ArmedPhase:
                 try:
                     # Read: paced, the newest sample that arrived; on the grid, the tick's.
                     if paced:
-                        if opts.on_tick is not None:
-                            opts.on_tick(self, tick)
+                        if on_tick is not None:
+                            on_tick(self, tick)
                         skipped = daq.skip_to_newest()  # act on the newest: behind is an overrun
                         sample = rig.read(read_timeout)
                         t_start = clock.now()
@@ -228,39 +252,45 @@ class ArmedPhase:
                         if late:
                             self.skipped_samples += skipped
                     else:
-                        t_start = clock.now()
+                        t_start = clock._t if virtual else clock.now()
                         if realtime:
                             cpu_mark = time.thread_time()
                         next_deadline = deadline + dt
                         late = realtime and t_start > next_deadline
-                        if opts.on_tick is not None:
-                            opts.on_tick(self, tick)
+                        if on_tick is not None:
+                            on_tick(self, tick)
                         if late:                        # reads the link: inside the fault handling
                             next_deadline = self._realign(t_start)
                         sample = rig.read(read_timeout)
                     period = (t_start - last_tick_start) if last_tick_start is not None else dt
                     period_err = t_start - deadline
                     last_tick_start = t_start
-                    # The law and the supervisor.
-                    reading = rig.read_engineering(sample)
-                    bad = sup.check_angle(reading.theta)
-                    if bad is not None:
-                        raise TickInterlock(bad, f"angle {math.degrees(reading.theta):.3f}°")
-                    e = self._e(reading.theta, reading.strains, target)
+                    # Engineering units, the angle's check, e, the law and the command's limits.
+                    theta, strains, low, high = rig.read_tick(sample)
+                    if not angle_lo <= theta <= angle_hi:
+                        bad = sup.check_angle(theta)
+                        if bad is not None:
+                            raise TickInterlock(bad, f"angle {math.degrees(theta):.3f}°")
+                    # e = scale_e · (θ − target, strains), as _e computes it
+                    if len(strains) == n_scale:
+                        e = [scale_p * (theta - target)]
+                        e += map(operator.mul, scale_s, strains)
+                    else:
+                        e = self._e(theta, np.array(strains), target)
                     try:
                         u = law.step(t, e)
-                        e_a = sup.limit_command(kappa * u)
+                        e_a = sup.limit_command_window(kappa * u)
                     except Exception as exc:
                         raise TickInterlock(_CONTROL_EXCEPTION,
                                             f"{exc.__class__.__name__}: {exc}") from exc
-                    if sup.check_limit_cycle() is not None:
+                    if sup.limit_cycling:
                         raise TickInterlock(_LIMIT_CYCLE, sup.limit_cycle_detail())
                     # Write, unless the loop watchdog has expired.
                     if realtime:
                         gap = clock.now() - last_write
                         if gap > wd_s:
                             raise _unrefreshed(gap, wd_s)
-                    out = rig.command(e_a)
+                    armature_v, dac_v = rig.command_volts(e_a)
                 except (DAQFault, TickInterlock) as exc:
                     self._stop_on_fault(t, exc)         # 0 V and disabled in the tick it is seen
                     break
@@ -270,26 +300,36 @@ class ArmedPhase:
                 if realtime:
                     last_write = clock.now()
                     compute = last_write - t_start
-                    overrun = late or (not paced and last_write > next_deadline)
+                    overrun = bool(late or (not paced and last_write > next_deadline))
+                    put_timing((period_err, compute, 1.0 if overrun else 0.0))
                 else:
                     compute, overrun = 0.0, False
-                t_period_error.append(period_err if realtime else 0.0)
-                t_compute.append(compute)
-                t_overrun.append(1.0 if overrun else 0.0)
+                    put_timing((0.0, 0.0, 0.0))
                 if wake_sink is not None:
                     wake_sink.next_wake = next_deadline - spin
-                # Record, then the stops a tick's end can call for.
-                self._record(self._row(tick, t, sample, reading, u=u, out=out, period=period,
-                                       compute=compute, overrun=bool(overrun),
-                                       phase=law.phase_code))
+                # Record (the row, in the recording's columns: Rows._row's values), then the
+                # stops a tick's end can call for.
+                row = (t, wall(), tick, sample.seq, theta, target, u, armature_v, dac_v,
+                       amp.enabled, low, high, law.phase_code, period, compute, overrun,
+                       *strains, *sample.ai.tolist())
+                put_row((t, theta, armature_v, *strains))
+                if append is not None:
+                    try:
+                        append(row)
+                    except RecordingError as exc:     # the loop stops at the end of this tick
+                        if self._record_error is None:
+                            self._record_error = exc
+                if stream is not None:
+                    self._stream_row(row)
                 if self._record_error is not None:   # the disk filled (or failed): stop, recorded
                     self._stop_at(t, Interlock.RECORDING_FAILED,
                                   f"{self._record_error}; the run was stopped")
                     break
-                wd = sup.check_overrun(bool(overrun))
-                if wd is not None:
-                    self._stop_at(t, wd, f"{sup.consecutive_overruns} consecutive overruns")
-                    break
+                if overrun or sup.consecutive_overruns or overrun_every:
+                    wd = sup.check_overrun(overrun)
+                    if wd is not None:
+                        self._stop_at(t, wd, f"{sup.consecutive_overruns} consecutive overruns")
+                        break
             else:
                 tick = n_ticks
         finally:
@@ -301,4 +341,9 @@ class ArmedPhase:
             sys.setswitchinterval(old_switch)
             if old_slack is not None:
                 set_timer_slack(old_slack)
+            # The safe row stands beside the newest sample and its reading (built here: the
+            # ticks keep its values, not a Reading a tick).
+            reading = end_reading
+            if reading is None and sample is not None and theta is not None:
+                reading = _Reading(sample.t, sample.seq, theta, np.array(strains), low, high)
             self._end_safe(tick + 1, sample, reading)

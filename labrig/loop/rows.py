@@ -15,7 +15,6 @@ import numpy as np
 
 from labrig.control.phases import PhaseCode
 from labrig.errors import RecordingError
-from labrig.loop.series import append_each
 
 __all__ = ["COLUMNS", "Rows", "record_columns"]
 
@@ -57,7 +56,8 @@ def record_columns(n_gauges: int, n_ai: int) -> dict[str, str]:
 
 class Rows:
     """SlewLoop's rows (a mixin). Set by SlewLoop: ``rig``, ``n_g``, ``dt``, ``opts``,
-    ``recorder``, ``_rows`` (and ``_row_columns``, its items), ``_strain_keys``, ``_ai_keys``,
+    ``recorder``, ``_rows`` (and ``_row_table``, whose columns they are), ``_column_names``
+    (``_columns()``' keys), ``_strain_keys``, ``_ai_keys``,
     ``_target``, ``stream_drops``, ``_record_error``."""
 
     rig: Any
@@ -67,7 +67,8 @@ class Rows:
     recorder: Any
     stream_drops: int
     _rows: dict
-    _row_columns: tuple
+    _row_table: Any
+    _column_names: tuple[str, ...]
     _strain_keys: tuple[str, ...]
     _ai_keys: tuple[str, ...]
     _target: float
@@ -107,7 +108,8 @@ class Rows:
         """The row to the per-tick columns (``metrics``: not the final safe row, which is the
         exit, not the control law), the recorder and the live stream."""
         if metrics:
-            append_each(self._row_columns, row)
+            self._row_table.put((row["t_s"], row["angle_rad"], row["command_v"],
+                                 *[row[k] for k in self._strain_keys]))
         rec = self.recorder
         if rec is not None:
             try:
@@ -121,3 +123,11 @@ class Rows:
                 stream.put_nowait(row)
             except Exception:                      # a full or dead viewer never stops the run
                 self.stream_drops += 1
+
+    def _stream_row(self, values: tuple) -> None:
+        """A tick's row, given as its values in the recording's columns' order, to the live
+        stream (a fresh dict: the stream may still hold the previous one)."""
+        try:
+            self.opts.stream.put_nowait(dict(zip(self._column_names, values)))
+        except Exception:                          # a full or dead viewer never stops the run
+            self.stream_drops += 1

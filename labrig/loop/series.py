@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import array
 import math
+import struct
+from typing import Any
 
 import numpy as np
 
@@ -83,3 +85,83 @@ def append_each(pairs: tuple[tuple[str, Column], ...], row: dict) -> None:
             col._put(n, x)
             continue
         col._n = n + 1
+
+
+class Table:
+    """Float columns filled a row at a time: each row one struct pack into a preallocated
+    row-major array of doubles (one call, not one store per column). ``table[name]`` is a
+    :class:`TableColumn`, read as a :class:`Column` is (``values``, ``len``, ``np.asarray``).
+
+    A value is stored as ``Column.append`` stores it: a float (or an int, or anything with
+    ``__float__``) as its double; what the pack refuses goes through numpy's element conversion
+    (which raises what it raises)."""
+
+    def __init__(self, names: tuple[str, ...] | list[str], capacity: int = 1024) -> None:
+        self.names = tuple(names)
+        self._pack = struct.Struct(f"={len(self.names)}d").pack_into
+        self._row_bytes = 8 * len(self.names)
+        self._n = 0
+        self._a = _table(max(1, int(capacity)), len(self.names))
+        self.columns = {name: TableColumn(self, k) for k, name in enumerate(self.names)}
+
+    def __getitem__(self, name: str) -> TableColumn:
+        return self.columns[name]
+
+    def __len__(self) -> int:
+        return self._n
+
+    def put(self, values: tuple[Any, ...] | list[Any]) -> None:
+        """One row: a value per column, in ``names``' order."""
+        n = self._n
+        try:
+            self._pack(self._a, n * self._row_bytes, *values)
+        except (struct.error, TypeError, ValueError, OverflowError):
+            self._put_slow(n, values)
+        self._n = n + 1
+
+    def _put_slow(self, n: int, values: tuple[Any, ...] | list[Any]) -> None:
+        # put's rare paths: a full table (double it), a value the pack refuses (numpy decides),
+        # a row of another length (refused, as numpy would refuse it).
+        if len(values) != len(self.names):
+            raise ValueError(f"Table: a row of {len(values)} values for the {len(self.names)} "
+                             f"columns {', '.join(self.names)}")
+        if n >= self._a.shape[0]:
+            self.reserve(2 * n)
+        self._a[n] = values
+
+    def reserve(self, capacity: int) -> None:
+        """Make room for ``capacity`` rows in all (before arming: no growth inside a tick). A new
+        array, never a resize: numpy views handed out keep the old one alive."""
+        if capacity > self._a.shape[0]:
+            a = _table(int(capacity), len(self.names))
+            a[:self._n] = self._a[:self._n]
+            self._a = a
+
+
+def _table(rows: int, cols: int) -> np.ndarray:
+    return np.full((rows, cols), math.nan)        # every element written: pages touched
+
+
+class TableColumn:
+    """One column of a :class:`Table`: ``values`` is the filled part (a strided view);
+    ``np.asarray(column)`` a contiguous copy of it (what a reduction is then taken over, as over
+    a Column's values)."""
+
+    __slots__ = ("_table", "_k")
+
+    def __init__(self, table: Table, k: int) -> None:
+        self._table, self._k = table, k
+
+    @property
+    def values(self) -> np.ndarray:
+        t = self._table
+        return t._a[:t._n, self._k]
+
+    def __len__(self) -> int:
+        return self._table._n
+
+    def reserve(self, capacity: int) -> None:
+        self._table.reserve(capacity)
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        return np.ascontiguousarray(self.values, dtype=dtype)

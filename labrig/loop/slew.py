@@ -28,7 +28,7 @@ from labrig.loop.options import SlewOptions, SlewResult
 from labrig.loop.preflight import Preflight
 from labrig.loop.realtime import RealtimeSetup
 from labrig.loop.rows import Rows
-from labrig.loop.series import Column
+from labrig.loop.series import Column, Table
 from labrig.loop.signals import SignalHandlers
 from labrig.loop.stops import Stops
 from labrig.loop.summary import Summary
@@ -97,11 +97,14 @@ class SlewLoop(Preflight, ArmedPhase, Stops, DeviceGrid, Rows, Summary, SignalHa
         self._sigints = 0
         # Per-tick series in preallocated columns (labrig.loop.series: no heap growth while armed);
         # work_cpu is the loop thread's own CPU per tick (labrig.loop.armed).
-        self.timing = {k: Column() for k in ("period_error", "compute", "overrun", "work_cpu")}
+        # A tick's series are rows of two tables (one pack a row each: labrig.loop.series), read
+        # as columns; the stop ramp's rows go to _rows only, so the timing has a row per tick.
+        self._timing_table = Table(("period_error", "compute", "overrun"))
+        self.timing: dict[str, Any] = {**self._timing_table.columns, "work_cpu": Column()}
         self.stream_drops = 0
-        self._rows: dict[str, Column] = {k: Column() for k in ("t_s", "angle_rad", "command_v",
-                                                               *self._strain_keys)}
-        self._row_columns = tuple(self._rows.items())    # what _record appends to, each tick
+        self._row_table = Table(("t_s", "angle_rad", "command_v", *self._strain_keys))
+        self._rows: dict[str, Any] = dict(self._row_table.columns)
+        self._column_names = tuple(self._columns())      # a row's values, in this order
 
     # ---- events -----------------------------------------------------------------------------
 

@@ -6,8 +6,9 @@ import array
 import json
 import os
 import queue
+import struct
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -162,6 +163,29 @@ class Recorder:
         self._items = list(zip(self._names, stores))
         self._exact = list(zip(self._names, self._bufs))
         self._ncols = len(self._names)
+        self._init_staging()
+
+    def _init_staging(self) -> None:
+        """``append_values``' row-major staging: one struct pack a row into a (rows × columns)
+        array of 8-byte cells — a float64 column packed as ``d``, an int64 or bool column as
+        ``q`` (a bool as 0 or 1) — moved into the column buffers once per batch (``_unstage``).
+        None (every row through ``append``'s stores) for a recorder with other column types."""
+        codes = {"float64": "d", "int64": "q", "bool": "q"}
+        spec = [self._spec[n] for n in self._names]
+        self._time_index = self._names.index(self.time_column)
+        self._staged_from: int | None = None     # rows [this, _n) are staged, not yet stored
+        if not all(d in codes for d in spec):
+            self._pack = None
+            return
+        packer = struct.Struct("=" + "".join(codes[d] for d in spec))
+        assert packer.size == 8 * self._ncols
+        self._pack = packer.pack_into
+        self._row_bytes = packer.size
+        self._stage = np.zeros((self.flush_every_rows, self._ncols), dtype=np.uint64)
+        # The cells' bits go to each column as they are (float64, int64: a view of the buffer
+        # as uint64), or as 0/1 to a bool column.
+        self._unstage_to = [(k, buf if d == "bool" else buf.view(np.uint64))
+                            for k, (buf, d) in enumerate(zip(self._bufs, spec))]
 
     def _init_state(self, hold_bytes: int | None) -> None:
         """The counters of rows and events, and what a failed write leaves to be held."""
@@ -284,6 +308,8 @@ class Recorder:
         i = self._n
         if self._closed:
             raise RecordingError(f"{self.run_dir}: append after close")
+        if self._staged_from is not None:
+            self._unstage()
         # A length check is O(1) and, with the lookups below, catches extra and missing keys
         # without building sets per sample.
         if len(row) != self._ncols:
@@ -311,6 +337,52 @@ class Recorder:
             self._t0 = t
         if self._n >= self.flush_every_rows or t - self._t0 >= self.flush_every_s:
             self._flush_pending()
+
+    def append_values(self, values: Sequence[Any]) -> None:
+        """``append(dict(zip(columns, values)))`` without the dict: one row's values in the
+        columns' order (``columns``), stored exactly as ``append`` stores them — a float64
+        column's value as its double, an int64 column's as its integer, a bool column's as 0 or 1
+        — by one struct pack into a row-major staging buffer, whose rows go to the column buffers
+        once per batch. A value the pack refuses (an int64 column's float, a bool column's numpy
+        bool, a numeric string) takes ``append``'s path and its conversions; a bool column takes
+        an int only as 0 or 1 (``append`` would store its truth)."""
+        i = self._n
+        if self._closed:
+            raise RecordingError(f"{self.run_dir}: append after close")
+        if len(values) != self._ncols:
+            raise RecordingError(f"{self.run_dir}: row {self._n_rows}: {len(values)} values for "
+                                 f"{self._ncols} columns")
+        pack = self._pack
+        if pack is None:
+            self.append(dict(zip(self._names, values)))
+            return
+        try:
+            pack(self._stage, i * self._row_bytes, *values)
+        except (struct.error, TypeError, ValueError, OverflowError):
+            self.append(dict(zip(self._names, values)))
+            return
+        if self._staged_from is None:
+            self._staged_from = i
+        t = float(values[self._time_index])
+        self._n = i + 1
+        self._n_rows += 1
+        self._t_last = t
+        if i == 0:
+            self._t0 = t
+        if self._n >= self.flush_every_rows or t - self._t0 >= self.flush_every_s:
+            self._flush_pending()
+
+    def _unstage(self) -> None:
+        """The staged rows into the column buffers (before a batch is encoded, and before a row
+        of ``append`` is stored after them)."""
+        lo = self._staged_from
+        if lo is None:
+            return
+        self._staged_from = None
+        n = self._n
+        rows = self._stage[lo:n]
+        for k, dst in self._unstage_to:
+            dst[lo:n] = rows[:, k]
 
     def _bad_row(self, row: Mapping[str, Any]) -> None:
         missing = [n for n in self._names if n not in row]
@@ -346,6 +418,7 @@ class Recorder:
         first: a failure never loses the call's own data)."""
         n = self._n
         if n:
+            self._unstage()
             self._n = 0
             assert self._t_last is not None
             if self._encoder.ok:
