@@ -1,6 +1,6 @@
 """Speed of the simulated rig: 10 s of rig time with 1 kHz I/O in virtual time.
 
-    python benchmarks/sim.py [--rig steel-beam] [--seconds 10] [--repeat 3] [--json]
+    python benchmarks/sim.py [--rig steel-beam] [--seconds 10] [--repeat 3] [--numpy] [--json]
 
 Rows (best of ``--repeat`` runs each; wall seconds for ``--seconds`` of rig time):
 
@@ -14,6 +14,10 @@ Rows (best of ``--repeat`` runs each; wall seconds for ``--seconds`` of rig time
 * full Rig stack    ``rig.command`` + ``rig.read`` + ``rig.read_engineering`` (drivers' sensors)
 * python-control    ``control.input_output_response`` on ``control.ss`` of the same linear plant
                     (``build_plant(n_modes=6, coupling='coupled')``, outputs = the four ADC volts)
+
+``--numpy``: the first four rows again on the sim's numpy reference path
+(``labrig.sim.kernels.reference()``), interleaved with the default path's runs: the compiled
+step's before and after in one invocation. The output names the path that ran (``sim_path``).
 
 The input is the same 1 kHz sequence for every row, held for a sample period as the rig's DAC
 holds it (ZOH). python-control interpolates its input linearly between the given points, so it is
@@ -31,6 +35,7 @@ the sim is then at least as accurate (its linear part is exact to rounding).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import platform
 import sys
@@ -44,7 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from labrig import config  # noqa: E402
 from labrig.model.plant import build_plant  # noqa: E402
 from labrig.rig import build_rig  # noqa: E402
-from labrig.sim import RigSim  # noqa: E402
+from labrig.sim import RigSim, kernels  # noqa: E402
 
 
 def command(n: int, dt: float) -> np.ndarray:
@@ -61,6 +66,18 @@ def _best(fn, repeat: int) -> tuple[float, object]:
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
+
+
+def _best_both(fn, repeat: int) -> tuple[float, float]:
+    """Best of ``repeat`` on the default path and on the numpy reference path, interleaved."""
+    best = [float("inf"), float("inf")]
+    for _ in range(repeat):
+        for i in (0, 1):
+            with kernels.reference() if i else contextlib.nullcontext():
+                t0 = time.perf_counter()
+                fn()
+                best[i] = min(best[i], time.perf_counter() - t0)
+    return best[0], best[1]
 
 
 def run_daq(cfg, u: np.ndarray, options) -> np.ndarray:
@@ -146,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--accuracy", type=float, default=1e-6)
+    ap.add_argument("--numpy", action="store_true",
+                    help="also the first four rows on the sim's numpy reference path")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
 
@@ -155,12 +174,19 @@ def main(argv: list[str] | None = None) -> int:
     u = command(n, dt)
     rows: dict[str, float] = {}
 
-    rows["physics only"], _ = _best(lambda: run_physics(cfg, n, {}), args.repeat)
-    rows["sim via DAQ (default sim options)"], _ = _best(lambda: run_daq(cfg, u, {}), args.repeat)
-    rows["sim via DAQ (rig file sim: section)"], _ = _best(lambda: run_daq(cfg, u, None),
-                                                           args.repeat)
-    rows["full Rig stack (rig file sim: section)"], _ = _best(lambda: run_rig(cfg, u),
-                                                              max(1, args.repeat - 1))
+    timed = {
+        "physics only": (lambda: run_physics(cfg, n, {}), args.repeat),
+        "sim via DAQ (default sim options)": (lambda: run_daq(cfg, u, {}), args.repeat),
+        "sim via DAQ (rig file sim: section)": (lambda: run_daq(cfg, u, None), args.repeat),
+        "full Rig stack (rig file sim: section)": (lambda: run_rig(cfg, u),
+                                                   max(1, args.repeat - 1)),
+    }
+    numpy_rows: dict[str, float] = {}
+    for name, (fn, rep) in timed.items():
+        if args.numpy:
+            rows[name], numpy_rows[name] = _best_both(fn, rep)
+        else:
+            rows[name], _ = _best(fn, rep)
 
     A, B, C = linear_system(cfg)
     ref = reference(A, B, C, u, dt)
@@ -186,6 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     t_default = rows["sim via DAQ (default sim options)"]
     result = {
         "rig": cfg.name,
+        "sim_path": kernels.status(),
         "sim_seconds": args.seconds,
         "io_rate_hz": 1000.0,
         "wall_s": {k: round(v, 4) for k, v in rows.items()},
@@ -200,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         "python_control_rtol": pc_rtol,
         "accuracy_target": args.accuracy,
         "goal_met": bool(t_default <= 0.05 * args.seconds),
+        **({"wall_s_numpy_path": {k: round(v, 4) for k, v in numpy_rows.items()}}
+           if numpy_rows else {}),
         "python": platform.python_version(),
         "machine": platform.machine(),
     }
@@ -207,10 +236,12 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result))
         return 0
     print(f"{args.seconds:g} s of {cfg.name} rig time, 1 kHz I/O, virtual time "
-          f"(best of {args.repeat})")
-    print(f"{'':52s} {'wall s':>8s} {'x real time':>12s}")
+          f"(best of {args.repeat}); sim path: {result['sim_path']}")
+    print(f"{'':52s} {'wall s':>8s} {'x real time':>12s}"
+          + (f" {'numpy path s':>13s} {'speedup':>8s}" if numpy_rows else ""))
     for k, v in rows.items():
-        print(f"{k:52s} {v:8.3f} {args.seconds / v:12.1f}")
+        extra = (f" {numpy_rows[k]:13.3f} {numpy_rows[k] / v:8.2f}" if k in numpy_rows else "")
+        print(f"{k:52s} {v:8.3f} {args.seconds / v:12.1f}{extra}")
     print("realtime_factor (default sim options, via DAQ)      "
           f"{result['realtime_factor']:.1f}  (goal >= 20)")
     print("speedup_vs_python_control (same plant and input)    "

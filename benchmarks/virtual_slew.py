@@ -1,7 +1,8 @@
 """The whole-stack virtual slew (``labrig slew --virtual``) in x real time, beside two baselines.
 
     python -P benchmarks/virtual_slew.py [--rig solar-panel --rig steel-beam] [--seconds 10]
-                                         [--repeat 3] [--parts] [--instructions] [--json]
+                                         [--repeat 3] [--parts] [--instructions] [--numpy]
+                                         [--json]
 
 Per shipped rig (issue 18's goal: >= 40x real time, 10 s of a 1 kHz slew in <= 0.25 s):
 
@@ -43,6 +44,11 @@ run first meets them) and the ERA's 2000×400 SVD on as many threads as there ar
 shared 2-core machine two threads contend with the other load (the SVD takes 0.12 s on one thread,
 0.18–2 s on two). Run it under ``OPENBLAS_NUM_THREADS=1`` too, as a Dask worker runs (its nanny
 sets the BLAS thread counts to 1), and compare.
+
+``--numpy``: the same figures again on the simulated rig's numpy reference path
+(``labrig.sim.kernels.reference()``; under callgrind ``LABRIG_SIM_KERNEL=numpy``), measured in the
+same invocation, interleaved: the compiled step's before and after. Each rig's result names the
+path that ran (``sim_path``: ``labrig.sim.kernels.status()``).
 
 The machine is shared (2 cores, other engineers' tests): every figure is the best of
 ``--repeat``, and the baselines are measured in the same run, interleaved with the slews.
@@ -179,45 +185,70 @@ def _sim_only(cfg, dac: np.ndarray) -> float:
         rig.release()
 
 
-def measure(rig_name: str, seconds: float, repeat: int, parts: bool) -> dict:
+def _path(numpy_path: bool):
+    """The sim path the slews built inside use: the numpy reference, or whatever kernels chose."""
+    import contextlib
+
+    from labrig.sim import kernels
+
+    return kernels.reference() if numpy_path else contextlib.nullcontext()
+
+
+def measure(rig_name: str, seconds: float, repeat: int, parts: bool,
+            numpy_too: bool = False) -> dict:
+    """The figures of one rig on the default sim path, and with ``numpy_too`` on the numpy
+    reference path as well (``numpy``: the same keys), interleaved repeat by repeat."""
     from labrig import config
     from labrig.control import design
+    from labrig.sim import kernels
 
     cfg = config.load(rig_name)
     t0 = time.perf_counter()
     d = design(cfg)
     design_s = time.perf_counter() - t0
     n = int(round(seconds * RATE_HZ))
-    best = {"slew": np.inf, "slew_cpu": np.inf, "armed": np.inf, "summary": np.inf,
-            "sim_only": np.inf, "machine": np.inf}
-    dac = None
+    paths = (False, True) if numpy_too else (False,)
+    best = {p: {"slew": np.inf, "slew_cpu": np.inf, "armed": np.inf, "summary": np.inf,
+                "sim_only": np.inf, "machine": np.inf} for p in paths}
+    status = {}
     for _ in range(repeat):                  # interleaved: the machine's load weighs on all alike
-        wall, acc, dac = _slew(cfg, d, seconds)
-        best["slew"] = min(best["slew"], wall)
-        best["slew_cpu"] = min(best["slew_cpu"], acc["cpu"])
-        best["armed"] = min(best["armed"], acc["armed"])
-        best["summary"] = min(best["summary"], acc["summary"])
-        best["sim_only"] = min(best["sim_only"], _sim_only(cfg, dac[:n]))
-        best["machine"] = min(best["machine"], baseline_workload_s(n))
-    out = {"rig": rig_name, "seconds": seconds, "rate_hz": RATE_HZ, "repeat": repeat,
-           "design_s": round(design_s, 4),
-           **{f"{k}_s": round(float(v), 4) for k, v in best.items()},
-           "x_real_time": round(seconds / best["slew"], 2),
-           "armed_x_real_time": round(seconds / best["armed"], 2),
-           "slew_over_sim": round(best["slew"] / best["sim_only"], 3),
-           "slew_over_machine": round(best["slew"] / best["machine"], 3),
-           "goal_x_real_time": 40.0}
-    if parts:
-        got: dict[str, float] = {}
-        _slew(cfg, d, seconds, parts=got)
-        us = {k: v / n * 1e6 for k, v in got.items()}
-        us["read"] = us.get("read", 0.0) - us.get("sim", 0.0)       # the contract's own share
-        inner = ("sim", "read", "read_engineering", "e", "law", "supervisor", "command", "row",
-                 "record")
-        us["loop_rest"] = us["armed"] - sum(us.get(k, 0.0) for k in inner)
-        out["parts_us_per_tick"] = {k: round(us[k], 2)
-                                    for k in (*inner, "loop_rest", "armed", "summary")}
-    return out
+        for p in paths:
+            b = best[p]
+            with _path(p):
+                status[p] = kernels.status()
+                wall, acc, dac = _slew(cfg, d, seconds)
+                b["slew"] = min(b["slew"], wall)
+                b["slew_cpu"] = min(b["slew_cpu"], acc["cpu"])
+                b["armed"] = min(b["armed"], acc["armed"])
+                b["summary"] = min(b["summary"], acc["summary"])
+                b["sim_only"] = min(b["sim_only"], _sim_only(cfg, dac[:n]))
+            b["machine"] = min(b["machine"], baseline_workload_s(n))
+    results = {}
+    for p in paths:
+        b = best[p]
+        out = {"rig": rig_name, "sim_path": status[p], "seconds": seconds, "rate_hz": RATE_HZ,
+               "repeat": repeat, "design_s": round(design_s, 4),
+               **{f"{k}_s": round(float(v), 4) for k, v in b.items()},
+               "x_real_time": round(seconds / b["slew"], 2),
+               "armed_x_real_time": round(seconds / b["armed"], 2),
+               "slew_over_sim": round(b["slew"] / b["sim_only"], 3),
+               "slew_over_machine": round(b["slew"] / b["machine"], 3),
+               "goal_x_real_time": 40.0}
+        if parts:
+            got: dict[str, float] = {}
+            with _path(p):
+                _slew(cfg, d, seconds, parts=got)
+            us = {k: v / n * 1e6 for k, v in got.items()}
+            us["read"] = us.get("read", 0.0) - us.get("sim", 0.0)   # the contract's own share
+            inner = ("sim", "read", "read_engineering", "e", "law", "supervisor", "command",
+                     "row", "record")
+            us["loop_rest"] = us["armed"] - sum(us.get(k, 0.0) for k in inner)
+            out["parts_us_per_tick"] = {k: round(us[k], 2)
+                                        for k in (*inner, "loop_rest", "armed", "summary")}
+        results[p] = out
+    if numpy_too:
+        results[False]["numpy"] = results[True]
+    return results[False]
 
 
 def _one_slew(rig_name: str, seconds: float) -> int:
@@ -236,17 +267,23 @@ def _one_slew(rig_name: str, seconds: float) -> int:
     return int(result.exit_code)
 
 
-def instructions_per_tick(rig_name: str) -> dict:
-    """Callgrind's instruction count of a 4-s and a 1-s slew (each its own process): per tick."""
+def instructions_per_tick(rig_name: str, numpy_path: bool = False) -> dict:
+    """Callgrind's instruction count of a 4-s and a 1-s slew (each its own process): per tick.
+    ``numpy_path``: on the sim's numpy reference path (``LABRIG_SIM_KERNEL=numpy``)."""
     import os
     import re
     import shutil
     import subprocess
 
+    from labrig.sim import kernels
+
     if shutil.which("valgrind") is None:
         raise SystemExit("virtual_slew: --instructions needs valgrind (not found on PATH)")
     counts = {}
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    env.pop(kernels.ENV, None)
+    if numpy_path:
+        env[kernels.ENV] = "numpy"
     with tempfile.TemporaryDirectory() as tmp:
         for seconds in (1.0, 4.0):
             out = Path(tmp) / f"cg.{seconds:g}"
@@ -261,7 +298,8 @@ def instructions_per_tick(rig_name: str) -> dict:
                                  f"failed (exit {proc.returncode}): {tail}")
             counts[seconds] = int(found.group(1))
     per_tick = (counts[4.0] - counts[1.0]) / (3.0 * RATE_HZ)
-    return {"rig": rig_name, "instructions_1s": counts[1.0], "instructions_4s": counts[4.0],
+    return {"rig": rig_name, "sim_path": "numpy" if numpy_path else "default",
+            "instructions_1s": counts[1.0], "instructions_4s": counts[4.0],
             "instructions_per_tick": round(per_tick)}
 
 
@@ -275,26 +313,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--parts", action="store_true", help="also time each part of the tick")
     ap.add_argument("--instructions", action="store_true",
                     help="instead, the instructions per tick under callgrind (deterministic)")
+    ap.add_argument("--numpy", action="store_true",
+                    help="also on the sim's numpy reference path (the compiled step's baseline)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
+    from labrig.sim import kernels
+
     if args.instructions:
-        counted = [instructions_per_tick(r) for r in (args.rig or RIGS)]
+        counted = [instructions_per_tick(r, p) for r in (args.rig or RIGS)
+                   for p in ((False, True) if args.numpy else (False,))]
         if args.json:
-            print(json.dumps({"python": sys.version.split()[0], "rigs": counted}))
+            print(json.dumps({"python": sys.version.split()[0], "sim_path": kernels.status(),
+                              "rigs": counted}))
         else:
+            print(f"sim path (default): {kernels.status()}")
             for c in counted:
-                print(f"{c['rig']}: {c['instructions_per_tick']} instructions per tick "
-                      f"(callgrind; 1 s: {c['instructions_1s']}, 4 s: {c['instructions_4s']})")
+                print(f"{c['rig']} ({c['sim_path']} sim path): {c['instructions_per_tick']} "
+                      f"instructions per tick (callgrind; 1 s: {c['instructions_1s']}, 4 s: "
+                      f"{c['instructions_4s']})")
         return 0
     if not (args.seconds > 0 and args.repeat >= 1):
         print(f"virtual_slew: --seconds must be > 0 and --repeat >= 1, got {args.seconds}, "
               f"{args.repeat}", file=sys.stderr)
         return 2
-    results = [measure(r, args.seconds, args.repeat, args.parts) for r in (args.rig or RIGS)]
+    results = [measure(r, args.seconds, args.repeat, args.parts, args.numpy)
+               for r in (args.rig or RIGS)]
     if args.json:
         print(json.dumps({"python": sys.version.split()[0], "rigs": results}))
         return 0
-    for r in results:
+    for r in [x for res in results for x in (res, res.get("numpy")) if x is not None]:
+        print(f"[sim path: {r['sim_path']}]")
         print(f"{r['rig']}: {r['seconds']:g} s at {r['rate_hz']:g} Hz in {r['slew_s']:.3f} s = "
               f"{r['x_real_time']:.1f}x real time (goal {r['goal_x_real_time']:g}x; CPU "
               f"{r['slew_cpu_s']:.3f} s); armed "

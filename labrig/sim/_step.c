@@ -65,6 +65,107 @@ static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writabl
     return 0;
 }
 
+/* ---- per-call arrays ------------------------------------------------------------------------
+ *
+ * The state vectors change every call (a fresh z each period), and numpy's buffer export costs
+ * ~800 instructions an array. An exact ndarray's data pointer is read instead from the head of its
+ * struct (PyArrayObject_fields: data, nd, dimensions, strides, base, descr, flags — numpy's ABI
+ * since 1.7, the layout its PyArray_DATA macro reads), when it is 1-d, of the float64 dtype
+ * singleton, aligned and C-contiguous (writable if asked); anything else goes through the buffer
+ * protocol. layout() turns this on only after checking the head against the buffer protocol's
+ * answer on live arrays. */
+
+typedef struct {
+    PyObject_HEAD
+    char *data;
+    int nd;
+    Py_ssize_t *dimensions;
+    Py_ssize_t *strides;
+    PyObject *base;
+    PyObject *descr;
+    int flags;
+} ArrayHead;
+
+enum { NPY_C_CONTIGUOUS = 0x0001, NPY_ALIGNED = 0x0100, NPY_WRITEABLE = 0x0400 };
+
+static PyTypeObject *g_ndarray = NULL;   /* numpy.ndarray, once layout() checked the head */
+static PyObject *g_float64 = NULL;       /* numpy.dtype('float64') */
+
+static double *head_doubles(PyObject *o, Py_ssize_t n, int writable)
+{
+    if (g_ndarray == NULL || Py_TYPE(o) != g_ndarray)
+        return NULL;
+    ArrayHead *a = (ArrayHead *)o;
+    int need = NPY_C_CONTIGUOUS | NPY_ALIGNED | (writable ? NPY_WRITEABLE : 0);
+    if (a->nd != 1 || a->dimensions[0] != n || a->descr != g_float64 || (a->flags & need) != need)
+        return NULL;
+    return (double *)a->data;
+}
+
+typedef struct {
+    double *p;
+    Py_buffer view;     /* held only when the head could not be read (view.obj != NULL) */
+} Arg;
+
+static int arg_get(Arg *a, PyObject *o, Py_ssize_t n, int writable, const char *what)
+{
+    a->view.obj = NULL;
+    a->p = head_doubles(o, n, writable);
+    if (a->p != NULL)
+        return 0;
+    if (get_doubles(o, &a->view, n, writable, what) < 0)
+        return -1;
+    a->p = a->view.buf;
+    return 0;
+}
+
+static void arg_release(Arg *a)
+{
+    if (a->view.obj != NULL)
+        PyBuffer_Release(&a->view);
+}
+
+/* layout(ndarray, float64, probes): read the data pointer from the head of exact ndarrays, if it
+ * agrees with the buffer protocol's on every probe (1-d float64 arrays); True if so. */
+static PyObject *step_layout(PyObject *self, PyObject *args)
+{
+    PyObject *nd, *f64, *probes;
+    if (!PyArg_ParseTuple(args, "O!OO", &PyType_Type, &nd, &f64, &probes))
+        return NULL;
+    PyObject *seq = PySequence_Fast(probes, "probes must be a sequence");
+    if (seq == NULL)
+        return NULL;
+    PyTypeObject *old_nd = g_ndarray;
+    PyObject *old_f64 = g_float64;
+    g_ndarray = (PyTypeObject *)nd;
+    g_float64 = f64;
+    int ok = PySequence_Fast_GET_SIZE(seq) > 0;
+    for (Py_ssize_t i = 0; ok && i < PySequence_Fast_GET_SIZE(seq); i++) {
+        PyObject *o = PySequence_Fast_GET_ITEM(seq, i);
+        Py_buffer v;
+        if (PyObject_GetBuffer(o, &v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
+            PyErr_Clear();
+            ok = 0;
+            break;
+        }
+        double *p = head_doubles(o, v.len / 8, 1);
+        ok = p != NULL && p == (double *)v.buf && v.itemsize == 8 && v.format != NULL &&
+             strcmp(v.format, "d") == 0;
+        PyBuffer_Release(&v);
+    }
+    Py_DECREF(seq);
+    if (!ok) {
+        g_ndarray = old_nd;
+        g_float64 = old_f64;
+        Py_RETURN_FALSE;
+    }
+    Py_INCREF(nd);
+    Py_INCREF(f64);
+    Py_XDECREF((PyObject *)old_nd);
+    Py_XDECREF(old_f64);
+    Py_RETURN_TRUE;
+}
+
 /* ---- bind ---------------------------------------------------------------------------------- */
 
 static PyObject *step_bind(PyObject *self, PyObject *args)
@@ -316,20 +417,21 @@ static PyObject *model_period(Model *m, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_ValueError, "Model.period: the piece is of another model");
         return NULL;
     }
-    Py_buffer zb, znb, lb;
-    lb.obj = NULL;
-    if (get_doubles(args[1], &zb, nz, 1, "z") < 0)
+    Arg za, zna, la;
+    la.p = NULL;
+    la.view.obj = NULL;
+    if (arg_get(&za, args[1], nz, 1, "z") < 0)
         return NULL;
-    if (get_doubles(args[2], &znb, nz, 1, "zn") < 0) {
-        PyBuffer_Release(&zb);
-        return NULL;
-    }
-    if (args[6] != Py_None && get_doubles(args[6], &lb, m->nq, 0, "f_load") < 0) {
-        PyBuffer_Release(&zb);
-        PyBuffer_Release(&znb);
+    if (arg_get(&zna, args[2], nz, 1, "zn") < 0) {
+        arg_release(&za);
         return NULL;
     }
-    double *z = zb.buf, *zn = znb.buf;
+    if (args[6] != Py_None && arg_get(&la, args[6], m->nq, 0, "f_load") < 0) {
+        arg_release(&za);
+        arg_release(&zna);
+        return NULL;
+    }
+    double *z = za.p, *zn = zna.p;
     PyObject *result = NULL;
 
     /* _settle on the current state */
@@ -351,8 +453,8 @@ static PyObject *model_period(Model *m, PyObject *const *args, Py_ssize_t nargs)
             t[j] = tj;
         }
         gemv(m->P.buf, nq, np_, t, f);                 /* f = P t */
-        if (lb.obj != NULL) {
-            const double *fl = lb.buf;
+        if (la.p != NULL) {
+            const double *fl = la.p;
             for (Py_ssize_t i = 0; i < nq; i++)
                 f[i] += fl[i];
         }
@@ -381,10 +483,9 @@ static PyObject *model_period(Model *m, PyObject *const *args, Py_ssize_t nargs)
         result = Py_BuildValue("(ii)", c, s);
     }
 done:
-    PyBuffer_Release(&zb);
-    PyBuffer_Release(&znb);
-    if (lb.obj != NULL)
-        PyBuffer_Release(&lb);
+    arg_release(&za);
+    arg_release(&zna);
+    arg_release(&la);
     return result;
 }
 
@@ -411,8 +512,10 @@ static PyTypeObject ModelType = {
 
 typedef struct {
     PyObject_HEAD
-    Py_ssize_t n, nz, block;
+    Py_ssize_t n, nz, block, ih;
     double a, rail, lsb, lo, hi;
+    double limit_lo, limit_hi;     /* the limit switches (Instruments.limit_di) */
+    int active_high, bit_lo, bit_hi;
     Py_buffer C, offsets, drift, xi, white;   /* C (n, nz); offsets, drift (n); xi, white (block, n) */
     double *y;
 } Volts;
@@ -429,9 +532,15 @@ static void volts_dealloc(Volts *o)
 static int volts_init(Volts *o, PyObject *args, PyObject *kw)
 {
     PyObject *C, *off, *drift, *xi, *white;
-    if (!PyArg_ParseTuple(args, "nnnOOOOOddddd", &o->n, &o->nz, &o->block, &C, &off, &drift, &xi,
-                          &white, &o->a, &o->rail, &o->lsb, &o->lo, &o->hi))
+    if (!PyArg_ParseTuple(args, "nnnOOOOOddddd(nddiii)", &o->n, &o->nz, &o->block, &C, &off,
+                          &drift, &xi, &white, &o->a, &o->rail, &o->lsb, &o->lo, &o->hi, &o->ih,
+                          &o->limit_lo, &o->limit_hi, &o->active_high, &o->bit_lo, &o->bit_hi))
         return -1;
+    if (o->ih < 0 || o->ih >= o->nz || o->bit_lo < 0 || o->bit_lo > 62 || o->bit_hi < 0 ||
+        o->bit_hi > 62) {
+        PyErr_SetString(PyExc_ValueError, "labrig.sim._step: Volts: bad hub index or bit");
+        return -1;
+    }
     if (get_doubles(C, &o->C, o->n * o->nz, 0, "C") < 0 ||
         get_doubles(off, &o->offsets, o->n, 0, "offsets") < 0 ||
         get_doubles(drift, &o->drift, o->n, 1, "drift") < 0 ||
@@ -446,7 +555,8 @@ static int volts_init(Volts *o, PyObject *args, PyObject *kw)
     return 0;
 }
 
-/* Volts.sample(z, i) -> list: Instruments.sample_volts' loop on noise row i (the drift updated). */
+/* Volts.sample(z, i) -> (list, di): Instruments.sample_volts' loop on noise row i (the drift
+ * updated), and the limit switches' digital inputs at the hub angle (Instruments.limit_di). */
 static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 2) {
@@ -462,13 +572,17 @@ static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
         PyErr_Format(PyExc_IndexError, "Volts.sample: row %zd outside the block", i);
         return NULL;
     }
-    Py_buffer zb;
-    if (get_doubles(args[0], &zb, o->nz, 0, "z") < 0)
+    Arg za;
+    if (arg_get(&za, args[0], o->nz, 0, "z") < 0)
         return NULL;
     Py_ssize_t n = o->n;
     double *y = o->y;
-    gemv(o->C.buf, n, o->nz, zb.buf, y);
-    PyBuffer_Release(&zb);
+    gemv(o->C.buf, n, o->nz, za.p, y);
+    double theta = za.p[o->ih];
+    arg_release(&za);
+    int ah = o->active_high != 0;
+    long di = ((long)((theta <= o->limit_lo) == ah) << o->bit_lo) |
+              ((long)((theta >= o->limit_hi) == ah) << o->bit_hi);
     PyObject *out = PyList_New(n);
     if (out == NULL)
         return NULL;
@@ -494,12 +608,25 @@ static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
         }
         PyList_SET_ITEM(out, ch, f);
     }
-    return out;
+    PyObject *dio = PyLong_FromLong(di);
+    if (dio == NULL) {
+        Py_DECREF(out);
+        return NULL;
+    }
+    PyObject *pair = PyTuple_New(2);
+    if (pair == NULL) {
+        Py_DECREF(out);
+        Py_DECREF(dio);
+        return NULL;
+    }
+    PyTuple_SET_ITEM(pair, 0, out);
+    PyTuple_SET_ITEM(pair, 1, dio);
+    return pair;
 }
 
 static PyMethodDef volts_methods[] = {
     {"sample", (PyCFunction)(void (*)(void))volts_sample, METH_FASTCALL,
-     "sample(z, i) -> list of volts (noise row i; the drift buffer updated)"},
+     "sample(z, i) -> (volts, di): noise row i (the drift buffer updated), the limit inputs"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -508,12 +635,125 @@ static PyTypeObject VoltsType = {
     .tp_name = "labrig.sim._step.Volts",
     .tp_basicsize = sizeof(Volts),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "Volts(n, nz, block, C, offsets, drift, xi, white, a, rail, lsb, lo, hi): "
-              "Instruments.sample_volts over its buffers.",
+    .tp_doc = "Volts(n, nz, block, C, offsets, drift, xi, white, a, rail, lsb, lo, hi, "
+              "(ih, limit_lo, limit_hi, active_high, bit_lo, bit_hi)): Instruments.sample_volts "
+              "and limit_di over its buffers.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)volts_init,
     .tp_dealloc = (destructor)volts_dealloc,
     .tp_methods = volts_methods,
+};
+
+/* ---- Track: TruthModel.drag_track's stroke bookkeeping -------------------------------------- */
+
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t n, nz;
+    double half_min;
+    int started;
+    Py_buffer UV, turn, sign, last, amp;   /* UV (2n, nz); the rest (n), amp the output */
+    double *uv;
+} Track;
+
+static void track_dealloc(Track *o)
+{
+    Py_buffer *b[] = {&o->UV, &o->turn, &o->sign, &o->last, &o->amp};
+    for (int i = 0; i < 5; i++)
+        if (b[i]->obj) PyBuffer_Release(b[i]);
+    PyMem_Free(o->uv);
+    Py_TYPE(o)->tp_free((PyObject *)o);
+}
+
+static int track_init(Track *o, PyObject *args, PyObject *kw)
+{
+    PyObject *UV, *turn, *sign, *last, *amp;
+    if (!PyArg_ParseTuple(args, "nndOOOOO", &o->n, &o->nz, &o->half_min, &UV, &turn, &sign,
+                          &last, &amp))
+        return -1;
+    if (get_doubles(UV, &o->UV, 2 * o->n * o->nz, 0, "UV") < 0 ||
+        get_doubles(turn, &o->turn, o->n, 1, "turn") < 0 ||
+        get_doubles(sign, &o->sign, o->n, 1, "sign") < 0 ||
+        get_doubles(last, &o->last, o->n, 1, "last") < 0 ||
+        get_doubles(amp, &o->amp, o->n, 1, "amp") < 0)
+        return -1;
+    o->uv = PyMem_Malloc(sizeof(double) * (size_t)(2 * o->n > 0 ? 2 * o->n : 1));
+    if (o->uv == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
+
+static inline double sign_of(double x)
+{
+    return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : 0.0);
+}
+
+/* Track.track(z) -> bool: one sample's stroke bookkeeping (TruthModel.drag_track's loop); True
+ * when some amplitude changed, the new amplitudes in `amp` (the caller updates C_d from them). */
+static PyObject *track_track(Track *o, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "Track.track takes 1 argument");
+        return NULL;
+    }
+    if (need_bound() < 0)
+        return NULL;
+    Arg za;
+    if (arg_get(&za, args[0], o->nz, 0, "z") < 0)
+        return NULL;
+    Py_ssize_t n = o->n;
+    double *uv = o->uv;
+    gemv(o->UV.buf, 2 * n, o->nz, za.p, uv);
+    arg_release(&za);
+    const double *u = uv, *v = uv + n;
+    double *turn = o->turn.buf, *sign = o->sign.buf, *last = o->last.buf, *amp = o->amp.buf;
+    if (!o->started) {                   /* the first sample: still air, no stroke yet */
+        for (Py_ssize_t j = 0; j < n; j++) {
+            turn[j] = u[j];
+            sign[j] = sign_of(v[j]);
+            last[j] = INFINITY;
+        }
+        o->started = 1;
+        Py_RETURN_FALSE;
+    }
+    int changed = 0;
+    memcpy(amp, last, sizeof(double) * (size_t)n);
+    for (Py_ssize_t j = 0; j < n; j++) {
+        double vj = v[j], sj = sign[j];
+        if (sj == 0.0)
+            sj = sign[j] = sign_of(vj);
+        double h = 0.5 * fabs(u[j] - turn[j]);
+        if (vj * sj < 0.0 && h >= o->half_min) {
+            amp[j] = last[j] = h;
+            turn[j] = u[j];
+            sign[j] = -sj;
+            changed = 1;
+        } else if (h > last[j]) {
+            amp[j] = h;
+            changed = 1;
+        }
+    }
+    return PyBool_FromLong(changed);
+}
+
+static PyMethodDef track_methods[] = {
+    {"track", (PyCFunction)(void (*)(void))track_track, METH_FASTCALL,
+     "track(z) -> bool: the stroke bookkeeping of one sample (amp holds the amplitudes)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject TrackType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "labrig.sim._step.Track",
+    .tp_basicsize = sizeof(Track),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Track(n, nz, half_min, UV, turn, sign, last, amp): TruthModel.drag_track's "
+              "bookkeeping over its buffers.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)track_init,
+    .tp_dealloc = (destructor)track_dealloc,
+    .tp_methods = track_methods,
 };
 
 /* ---- the module ------------------------------------------------------------------------------ */
@@ -521,6 +761,8 @@ static PyTypeObject VoltsType = {
 static PyMethodDef step_methods[] = {
     {"bind", step_bind, METH_VARARGS,
      "bind(path, dgemv_symbol, ddot_symbol): the BLAS of an already loaded library (numpy's)"},
+    {"layout", step_layout, METH_VARARGS,
+     "layout(ndarray, float64, probes) -> bool: read 1-d float64 arrays' data from their head"},
     {"gemv", step_gemv, METH_VARARGS, "gemv(A, m, n, x, y): y = A x through the bound BLAS"},
     {"dot", step_dot, METH_VARARGS, "dot(a, b) -> float through the bound BLAS"},
     {NULL, NULL, 0, NULL},
@@ -535,7 +777,7 @@ static struct PyModuleDef step_module = {
 PyMODINIT_FUNC PyInit__step(void)
 {
     if (PyType_Ready(&PieceType) < 0 || PyType_Ready(&ModelType) < 0 ||
-        PyType_Ready(&VoltsType) < 0)
+        PyType_Ready(&VoltsType) < 0 || PyType_Ready(&TrackType) < 0)
         return NULL;
     PyObject *mod = PyModule_Create(&step_module);
     if (mod == NULL)
@@ -543,9 +785,11 @@ PyMODINIT_FUNC PyInit__step(void)
     Py_INCREF(&PieceType);
     Py_INCREF(&ModelType);
     Py_INCREF(&VoltsType);
+    Py_INCREF(&TrackType);
     if (PyModule_AddObject(mod, "Piece", (PyObject *)&PieceType) < 0 ||
         PyModule_AddObject(mod, "Model", (PyObject *)&ModelType) < 0 ||
-        PyModule_AddObject(mod, "Volts", (PyObject *)&VoltsType) < 0) {
+        PyModule_AddObject(mod, "Volts", (PyObject *)&VoltsType) < 0 ||
+        PyModule_AddObject(mod, "Track", (PyObject *)&TrackType) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

@@ -54,6 +54,7 @@ if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.si
     from labrig.config import RigConfig
 
 FIFO_DEPTH = 1000   # samples a real-time sim buffers for a late host before it overruns
+_TRIPPED = int(DeviceStatus.WATCHDOG_TRIPPED)
 
 
 @dataclass(frozen=True)
@@ -133,6 +134,16 @@ class RigSim(DAQ):
         # exponential of the same matrix, the same bits — and only the few a run meets (about 100
         # of the ~400 pieces × step sizes on a shipped rig's slew) are built at all.
         self.warm_on_open = True
+        # The usual virtual-time sample compiled (labrig.sim.kernels): _acquire_compiled, the same
+        # values as _acquire(True, False) in fewer Python steps. None: the numpy reference path.
+        self._track = model._track if model.drag else None
+        self._compiled_acquire = instruments.compiled and not self._realtime
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the compiled step computes this sim's plain samples (labrig.sim.kernels says
+        why, or why not: ``kernels.status()``)."""
+        return self.stepper.compiled and self.instruments.compiled
 
     # ---- the contract's properties --------------------------------------------------------
 
@@ -333,7 +344,8 @@ class RigSim(DAQ):
         # The converters too: the sample is what the device will hold at that instant.
         self._k = k_next
         try:
-            self._ready = (k_next, self._acquire(True, False))
+            self._ready = (k_next, self._acquire_compiled() if self._compiled_acquire
+                           else self._acquire(True, False))
         finally:
             self._k = k_next - 1
 
@@ -372,6 +384,8 @@ class RigSim(DAQ):
             if st.tick == tick - P and self._plain_until(tick):
                 st.advance(P)
                 self._k = k_next
+                if self._compiled_acquire:
+                    return self._acquire_compiled()
                 return self._acquire(True, False)
         T = self.model.period
         overrun = False
@@ -442,6 +456,24 @@ class RigSim(DAQ):
             if self.faults.take("stale", t) is not None and self._last is not None:
                 return self._last           # the host gets the previous sample again
         sample = Sample(stamp, self._k - 1, ai, di, status)
+        self._last = sample
+        return sample
+
+    def _acquire_compiled(self) -> Sample:
+        """``_acquire(True, False)`` in virtual time on the compiled path: the drag coefficient's
+        tracking every 4th sample, the volts and the limit switches in one call, the same
+        Sample."""
+        st = self.stepper
+        z = st.z
+        k = self._k
+        if not k & 3:
+            track = self._track
+            if track is not None and track.track(z):
+                m = self.model
+                m._update_cd(m._track_amp)
+        ai, di = self.instruments.sample_compiled(z)
+        sample = Sample(st.tick * st.dt_tick, k - 1, ai, di,
+                        _TRIPPED if self._tripped else 0)
         self._last = sample
         return sample
 

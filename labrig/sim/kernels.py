@@ -19,7 +19,9 @@ millisecond); nothing is compiled at run time.
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +32,7 @@ ENV = "LABRIG_SIM_KERNEL"      # "numpy": the reference path, whatever is built
 _GEMV, _DOT = "scipy_cblas_dgemv64_", "scipy_cblas_ddot64_"
 
 _state: tuple[object | None, str] | None = None
+_forced = 0        # reference(): the numpy path for the sims built meanwhile
 
 
 def _numpy_blas() -> Path | None:
@@ -74,15 +77,32 @@ def _load() -> tuple[object | None, str]:
     bad = _self_check(_step)
     if bad is not None:
         return None, f"numpy ({bad})"
+    # The state vectors' data read from their arrays' head (cheaper than a buffer export), if
+    # that agrees with the buffer protocol here; else every array goes through the protocol.
+    _step.layout(np.ndarray, np.dtype(np.float64), [np.zeros(35), np.empty(4), np.arange(3.0),
+                                                    np.zeros((2, 8))[1]])
     return _step, f"compiled ({Path(_step.__file__).name}, BLAS {lib.name})"
 
 
 def step_module():
-    """``labrig.sim._step`` bound to numpy's BLAS, or None: the numpy reference path runs."""
+    """``labrig.sim._step`` bound to numpy's BLAS, or None: the numpy reference path runs. A sim
+    asks once, when it is built."""
     global _state
     if _state is None:
         _state = _load()
-    return _state[0]
+    return None if _forced else _state[0]
+
+
+@contextlib.contextmanager
+def reference() -> Iterator[None]:
+    """The numpy reference path for every sim built inside (a benchmark's baseline, a test's
+    reference run), in this process, whatever is built."""
+    global _forced
+    _forced += 1
+    try:
+        yield
+    finally:
+        _forced -= 1
 
 
 def status() -> str:
@@ -90,7 +110,7 @@ def status() -> str:
     (...)``)."""
     step_module()
     assert _state is not None
-    return _state[1]
+    return "numpy (the reference path: kernels.reference())" if _forced else _state[1]
 
 
 if __name__ == "__main__":

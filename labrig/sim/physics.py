@@ -53,6 +53,7 @@ import scipy.linalg as sla
 from labrig.config.sim import Resolved
 from labrig.model.beam import CantileverModes
 from labrig.model.plant import mass_matrix
+from labrig.sim import kernels
 
 if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.sim
     from labrig.config import RigConfig
@@ -227,6 +228,15 @@ class TruthModel:
         self._kc_turn: list[float] | None = None   # displacement at the last reversal
         self._kc_sign = [0.0] * d.points           # direction of the current stroke
         self._kc_amp = [math.inf] * d.points       # amplitude of the last half cycle
+        # The compiled bookkeeping (labrig.sim.kernels; None: the loop below), on buffers of its
+        # own: the same operations, in the same order.
+        self._track = None
+        step = kernels.step_module()
+        if self._kc is not None and step is not None:
+            n = d.points
+            self._track_amp = np.zeros(n)
+            self._track = step.Track(n, self.nz, float(self._kc[4]), self._drag_UV, np.zeros(n),
+                                     np.zeros(n), np.zeros(n), self._track_amp)
 
     def drag_force(self, z: np.ndarray) -> np.ndarray:
         """Generalized air-drag forces (nq,) at state z: ∫ (x | φ_i) · (−½ρC_d w |v| v) dx by
@@ -249,6 +259,11 @@ class TruthModel:
         over the points' Python floats (a dozen points: far cheaper than a dozen small array
         operations), and C_d is recomputed, as arrays, only when some amplitude changed."""
         if self._kc is None:
+            return
+        track = self._track
+        if track is not None:
+            if track.track(z):
+                self._update_cd(self._track_amp)
             return
         uv = self._drag_UV.dot(z).tolist()
         n = len(uv) // 2
@@ -279,7 +294,7 @@ class TruthModel:
         if changed:
             self._update_cd(amp)
 
-    def _update_cd(self, amp: list[float]) -> None:
+    def _update_cd(self, amp: list[float] | np.ndarray) -> None:
         """C_d of every point from its stroke amplitude (the Keulegan–Carpenter law, clipped to the
         steady and the maximum C_d). minimum(maximum()) is np.clip's result, without its wrapper.
         Written into drag_cd's own buffer, which the compiled step holds (labrig.sim.kernels)."""

@@ -101,21 +101,24 @@ class Instruments:
         self._block = BLOCK
         self._i = BLOCK                                 # empty: the first sample draws
         self._const = self.offsets.tolist()
-        # The compiled sample_volts (labrig.sim.kernels; None: the numpy reference path), over the
-        # same buffers: the state → volts rows, the offsets, the drift, the noise blocks.
-        self._volts = None
-        step = kernels.step_module()
-        if (step is not None and self._adc_q is not None and not self.can_overrange
-                and self._any_noise):
-            lsb, lo, hi = self._adc_q
-            self._volts = step.Volts(self.n_ai, model.nz, BLOCK, self.C, self.offsets,
-                                     self._drift, self._xi, self._white, self._a, self.rail,
-                                     float(lsb), float(lo), float(hi))
         # Limit switches (wired per cfg.wiring).
         lo, hi = cfg.limits.limit_switch_angle
         self.limit_lo, self.limit_hi = float(lo), float(hi)
         self.bit_lo, self.bit_hi = w.limit_low_bit, w.limit_high_bit
         self.active_high = w.limit_active_high
+        # The compiled sample_volts and limit_di (labrig.sim.kernels; None: the numpy reference
+        # path), over the same buffers: the state → volts rows, the offsets, the drift, the noise
+        # blocks. It serves the usual sample only (sample_volts' case).
+        self._volts = None
+        step = kernels.step_module()
+        if (step is not None and self._adc_q is not None and not self.can_overrange
+                and self._any_noise):
+            lsb, lo_count, hi_count = self._adc_q
+            self._volts = step.Volts(
+                self.n_ai, model.nz, BLOCK, self.C, self.offsets, self._drift, self._xi,
+                self._white, self._a, self.rail, float(lsb), float(lo_count), float(hi_count),
+                (model.ih, self.limit_lo, self.limit_hi, int(bool(self.active_high)),
+                 int(self.bit_lo), int(self.bit_hi)))
 
     # ---- per-sample additive terms -------------------------------------------------------------
 
@@ -177,7 +180,7 @@ class Instruments:
         self._i = i + 1
         volts = self._volts
         if volts is not None:               # compiled: the same operations, in C
-            return volts.sample(z, i), False
+            return volts.sample(z, i)[0], False
         a, rail = self._a, self.rail
         lsb, lo, hi = q
         drift = []
@@ -192,6 +195,21 @@ class Instruments:
             out.append((lo if c < lo else (hi if c > hi else c)) * lsb)
         self._drift[:] = drift
         return out, False
+
+    def sample_compiled(self, z: np.ndarray) -> tuple[list[float], int]:
+        """The usual sample's volts and the limit switches' inputs at z's hub angle, compiled:
+        ``sample_volts(z)[0]`` and ``limit_di(θ)`` in one call. Only when ``compiled``."""
+        i = self._i
+        if i >= self._block:
+            self._refill()
+            i = 0
+        self._i = i + 1
+        return self._volts.sample(z, i)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the usual sample is converted by the compiled step (else the numpy path)."""
+        return self._volts is not None
 
     # ---- converters ------------------------------------------------------------------------------
 

@@ -8,6 +8,7 @@ located in Python, the reference path after a write) is shown to have occurred."
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import shutil
 
@@ -85,10 +86,8 @@ def _script(sim: RigSim, cfg):
         yield from run(300, lambda k: -4.0 if k < 150 else 4.0, live)
 
 
-def _run(cfg, compiled: bool, monkeypatch):
-    with monkeypatch.context() as mp:
-        if not compiled:
-            mp.setattr(kernels, "step_module", lambda: None)
+def _run(cfg, compiled: bool):
+    with contextlib.nullcontext() if compiled else kernels.reference():
         sim = RigSim(cfg, seed=7)
     assert sim.stepper.compiled == compiled
     assert (sim.instruments._volts is not None) == compiled
@@ -101,12 +100,11 @@ def _run(cfg, compiled: bool, monkeypatch):
 
 
 @pytest.mark.parametrize("rig", ["steel", "panel"])
-def test_the_compiled_step_gives_the_numpy_paths_samples_and_states_bit_for_bit(
-        rig, request, monkeypatch):
+def test_the_compiled_step_gives_the_numpy_paths_samples_and_states_bit_for_bit(rig, request):
     _need_compiled()
     cfg = request.getfixturevalue(rig)
-    want, _ = _run(cfg, False, monkeypatch)
-    got, counting = _run(cfg, True, monkeypatch)
+    want, _ = _run(cfg, False)
+    got, counting = _run(cfg, True)
     assert len(got) == len(want)
     first = next((k for k, (a, b) in enumerate(zip(got, want)) if a != b), None)
     assert first is None, f"{rig}: sample {first} differs: {got[first]} vs {want[first]}"
@@ -118,11 +116,11 @@ def test_the_compiled_step_gives_the_numpy_paths_samples_and_states_bit_for_bit(
     assert {p[2] for p in pieces} == {False, True}
 
 
-def test_two_compiled_runs_of_one_seed_are_the_same_bits(steel, monkeypatch):
+def test_two_compiled_runs_of_one_seed_are_the_same_bits(steel):
     _need_compiled()
     digests = []
     for _ in range(2):
-        got, _ = _run(steel, True, monkeypatch)
+        got, _ = _run(steel, True)
         h = hashlib.sha256()
         for t, seq, ai, di, status, z, _r in got:
             h.update(np.array([t, seq, di, status], dtype=float).tobytes() + ai + z)
@@ -130,7 +128,7 @@ def test_two_compiled_runs_of_one_seed_are_the_same_bits(steel, monkeypatch):
     assert digests[0] == digests[1]
 
 
-def test_the_binding_products_are_numpys(monkeypatch):
+def test_the_binding_products_are_numpys():
     """The bound BLAS gives numpy's own products; another library is refused in one line."""
     _need_compiled()
     step = kernels.step_module()
@@ -155,6 +153,19 @@ def test_the_environment_forces_the_reference_path(monkeypatch):
     monkeypatch.delenv(kernels.ENV)
     mod, why = kernels._load()
     assert (mod is None) == why.startswith("numpy")
+
+
+def test_reference_forces_the_numpy_path_inside_only(steel):
+    _need_compiled()
+    with kernels.reference():
+        inside = RigSim(steel)
+        assert kernels.status() == "numpy (the reference path: kernels.reference())"
+    after = RigSim(steel)
+    assert not inside.stepper.compiled and inside.instruments._volts is None
+    assert inside.model._track is None
+    assert after.stepper.compiled and after.instruments._volts is not None
+    assert after.model._track is not None
+    assert kernels.status().startswith("compiled")
 
 
 def test_substeps_take_the_reference_path(steel):
