@@ -21,7 +21,8 @@ period late first skips to the newest sample. The wait is a sleep (timer slack 1
 reads block (``busy_wait`` False): the loop's default whole-period spin would make the host 100 %
 busy whatever the backend costs, so this is the backend's own cost. A tick: read, write the next
 command (0.5 V sine at 2 Hz: a new value nearly every tick, so that the node's applied commands
-are matched to the host's writes one for one), the sim's ``idle``.
+are matched to the host's writes one for one), the sim's ``idle``. The garbage collector is off
+for the ticks, as in the loop's armed phase.
 
 Figures:
 
@@ -60,6 +61,7 @@ sys.path.sort(key=lambda p: os.path.realpath(p or ".") == os.path.dirname(
     os.path.realpath(__file__)))
 
 import argparse
+import gc
 import json
 import math
 import subprocess
@@ -170,6 +172,21 @@ def run_ticks(daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
     median arrival lag of the warm-up's second half after each sample instant (at least
     ``MARGIN_S``), as the loop's deadlines do (its preflight's ``arrival_lag_s``)."""
     out = Ticks(n)
+    # As the loop's armed phase: a full collection first, then the collector off for the ticks
+    # (a collection inside a period is the loop's to avoid, not a backend's cost).
+    gc.collect()
+    was_on = gc.isenabled()
+    gc.disable()
+    try:
+        return _ticks(out, daq, n_warm, n, on, streaming=streaming, idle=idle,
+                      counts_of=counts_of, on_start=on_start, lag_margin=lag_margin)
+    finally:
+        if was_on:
+            gc.enable()
+
+
+def _ticks(out: Ticks, daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
+           counts_of, on_start, lag_margin: bool) -> Ticks:
     mono, tt = time.monotonic, time.thread_time
     margin = MARGIN_S
     next_t = (daq.next_sample_time() + margin) if streaming else mono() + PERIOD_S

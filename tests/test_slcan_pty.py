@@ -769,3 +769,39 @@ def test_with_the_command_at_sync_a_stop_and_a_close_put_the_node_at_0_v_at_once
         # leaving operational (a real module need not have one); 3 V never applied twice
         assert commands[-2:] == [round(3.0 / obj.COUNT_V), 0]
         assert until(lambda: node.state == obj.STATE_PRE_OPERATIONAL, lambda: time.sleep(0.001))
+
+
+def test_a_ticks_rpdos_on_slcan_are_the_bytes_of_their_messages_and_the_node_applies_them():
+    """The default write on an answering adapter formats RPDO1 and RPDO2 itself (one write, no
+    python-can Message): its bytes are :func:`frame_line` of the two messages the CiA 401 object
+    map defines (the DO byte; the command's INTEGER16 counts, little-endian, clamped), for
+    commands across and beyond the range and every enable/brake word; and the node applies each
+    (its outputs after the write are the command's counts × scale)."""
+    import drivers.can.objects as obj
+    from drivers.can.slcan import frame_line
+    from labrig.sim.can_node import DEFAULT_SCALE
+
+    rng = random.Random(16)
+    volts = [0.0, -0.0, DEFAULT_SCALE, -DEFAULT_SCALE, 32767 * DEFAULT_SCALE,
+             -32768 * DEFAULT_SCALE, 40000 * DEFAULT_SCALE, -1e6, 1e6, 3.3, -7.25]
+    volts += [rng.uniform(-12.0, 12.0) for _ in range(40)]
+    with can_daq_on_pty() as (daq, node, dev):
+        assert daq._marked
+        sent: list[bytes] = []
+        raw = daq._bus.send_raw
+        daq._bus.send_raw = lambda data, n: (sent.append(data), raw(data, n))[1]
+        for k, v in enumerate(volts):
+            do = (k % 4) & 0b11
+            daq.read(2 * RECV_S)
+            del sent[:]
+            daq.write([v], do)
+            counts = obj.clamp16(round((v - daq.settings.ao_offset) / daq.settings.ao_scale))
+            want = (frame_line(can.Message(arbitration_id=obj.rpdo1(5), is_extended_id=False,
+                                           data=obj.RPDO1_LAYOUT.pack(do)))
+                    + frame_line(can.Message(arbitration_id=obj.rpdo2(5), is_extended_id=False,
+                                             data=obj.RPDO2_LAYOUT.pack(counts))))
+            assert len(sent) == 1 and sent[0].startswith(want), (v, sent)
+            assert sent[0][len(want):] in (b"", frame_line(daq._msgs[1]))  # the heartbeat
+            assert until(lambda: node.outputs[1] == do
+                         and node.outputs[0] == pytest.approx(counts * DEFAULT_SCALE),
+                         lambda: time.sleep(0.001)), v

@@ -97,6 +97,12 @@ _U8, _U16, _U32, _I32 = (struct.Struct(f) for f in ("<B", "<H", "<I", "<i"))
 _TPDO1, _TPDO2 = obj.TPDO1_LAYOUT, obj.TPDO2_LAYOUT
 _RPDO1, _RPDO2 = obj.RPDO1_LAYOUT, obj.RPDO2_LAYOUT
 NOTIFIER_CYCLE_S = 0.005
+
+
+def _affine(count: int, scale: float, offset: float) -> float:
+    """An analog input's volts from its counts (the data sheet's scale and offset)."""
+    return count * scale + offset
+
 _PHASE_BLOCK = 100              # SYNCs a node-produced SYNC's phase is the least over (twice)
 _CAN_ERR_BUSOFF = 0x40          # socketcan's error class bit (linux/can/error.h CAN_ERR_BUSOFF)
 _HOST_STATE = bytes((obj.STATE_OPERATIONAL,))  # a host heartbeat reports the host's NMT state
@@ -159,6 +165,8 @@ class CanOpenDAQ(DAQ):
         self._hb_node, self._emcy = obj.heartbeat(n), obj.emcy(n)
         self._ai_scale = np.array(settings.ai_scale, dtype=np.float64)
         self._ai_offset = np.array(settings.ai_offset, dtype=np.float64)
+        self._ai_scale_f = [float(v) for v in self._ai_scale]      # the same, as Python floats
+        self._ai_offset_f = [float(v) for v in self._ai_offset]
         self._ao_scale, self._ao_offset = float(settings.ao_scale), float(settings.ao_offset)
         # The command's count for 0 V (with a data sheet's offset it is not count 0).
         self._zero_counts = obj.clamp16(round(-self._ao_offset / self._ao_scale))
@@ -709,11 +717,13 @@ class CanOpenDAQ(DAQ):
                                   f"on {self.settings.where} within {timeout:g} s of SYNC",
                                   timeout_s=timeout)
         self._last_t = t
-        volts = np.multiply(_TPDO2.unpack(ai_data), self._ai_scale)
-        volts += self._ai_offset
+        # counts × scale + offset on Python floats: the products and sums numpy's would give,
+        # one conversion (Sample's copy) in place of three array operations.
+        volts: Any = list(map(_affine, _TPDO2.unpack(ai_data), self._ai_scale_f,
+                              self._ai_offset_f))    # Sample takes any sequence (its copy)
         self._check_node_alive(_monotonic())
         if self._fault is None:
-            return Sample(t, self._seq, volts, di_data[0])
+            return Sample(t, self._seq, volts, di_data[0], 0)
         return self._raise_fault(Sample(t, self._seq, volts, di_data[0], self._fault.status))
 
     def _read_pdos(self, timeout: float) -> Sample:
@@ -1089,7 +1099,21 @@ class CanOpenDAQ(DAQ):
     def _write_at_once(self, ao_volts: np.ndarray, do: int) -> None:
         """RPDO1 and RPDO2 (both applied on reception) and, when due, the heartbeat, now."""
         bus = self._live_bus()
-        counts = round((float(ao_volts[0]) - self._ao_offset) / self._ao_scale)
+        counts = round((ao_volts.item(0) - self._ao_offset) / self._ao_scale)
+        if self._marked:
+            # FastSlcanBus: the lines formatted here, byte for byte what send_frames makes of
+            # the two messages (upper-case hex; RPDO2's INTEGER16 little-endian), in one write.
+            v = obj.clamp16(counts) & 0xFFFF
+            r1, r2 = self._rpdo_heads
+            out = b"%s%02X\r%s%02X%02X\r" % (r1, do & 0xFF, r2, v & 0xFF, v >> 8)
+            fast: Any = bus            # FastSlcanBus (_marked)
+            now = _monotonic()
+            if now >= self._next_hb:
+                self._next_hb = now + self.settings.host_heartbeat_s
+                fast.send_raw(out + self._hb_line, 3)
+            else:
+                fast.send_raw(out, 2)
+            return
         msgs = self._msgs
         if len(msgs) < 4:
             import can

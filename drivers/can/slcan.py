@@ -292,6 +292,12 @@ class FastSlcanBus(slcanBus):
             if self.unacked:
                 self.unacked -= 1
 
+    def _replied(self, n: int) -> None:
+        """``n`` reply lines in a row: :meth:`_reply` ``n`` times, under the lock once."""
+        with self._acct:
+            self.replies += n
+            self.unacked = max(0, self.unacked - n)
+
     @property
     def replies_to_frames(self) -> bool:
         """The adapter answers frames (``z``, ``\\r`` or BELL each): more replies than commands
@@ -315,8 +321,9 @@ class FastSlcanBus(slcanBus):
         queued = self._queue
         while queued.qsize():              # lines put back by get_version: in front, in order
             lines.appendleft(queued.get_nowait().encode("latin-1").rstrip(b"\r"))
-        need = sum(1 for g in got if g is None)
+        need = got.count(None)
         stale = 0
+        taken = 0                          # "z" replies not yet counted (see _replied)
         fromhex = bytes.fromhex
         while need:
             if not lines:
@@ -324,6 +331,12 @@ class FastSlcanBus(slcanBus):
                     break
                 continue
             line = lines.popleft()
+            if line == b"z":               # a frame taken (most lines of a cycle): as _parse does,
+                taken += 1                 # counted once the run of replies ends
+                continue
+            if taken:
+                self._replied(taken)
+                taken = 0
             slot = heads.get(line[:4])
             if slot is not None:
                 size = line[4] - 48 if len(line) > 4 else -1
@@ -348,6 +361,8 @@ class FastSlcanBus(slcanBus):
             msg = self._parse(line, self._stamp)
             if msg is not None:
                 other(msg)
+        if taken:
+            self._replied(taken)
         return stale
 
     def take_lines(self, deadline: float) -> list[bytes]:
