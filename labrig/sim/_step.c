@@ -15,6 +15,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <structmember.h>
 #include <dlfcn.h>
 #include <math.h>
 #include <stdint.h>
@@ -512,6 +513,7 @@ static PyTypeObject ModelType = {
 
 typedef struct {
     PyObject_HEAD
+    Py_ssize_t i;                  /* the next row of the noise block (Instruments._i) */
     Py_ssize_t n, nz, block, ih;
     double a, rail, lsb, lo, hi;
     double limit_lo, limit_hi;     /* the limit switches (Instruments.limit_di) */
@@ -555,23 +557,20 @@ static int volts_init(Volts *o, PyObject *args, PyObject *kw)
     return 0;
 }
 
-/* Volts.sample(z, i) -> (list, di): Instruments.sample_volts' loop on noise row i (the drift
- * updated), and the limit switches' digital inputs at the hub angle (Instruments.limit_di). */
+/* Volts.sample(z) -> (list, di) | None: Instruments.sample_volts' loop on the noise block's next
+ * row (the drift updated, the row counted), and the limit switches' digital inputs at the hub
+ * angle (Instruments.limit_di); None, nothing done, when the block is used up (refill it). */
 static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 2) {
-        PyErr_SetString(PyExc_TypeError, "Volts.sample takes 2 arguments");
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "Volts.sample takes 1 argument");
         return NULL;
     }
     if (need_bound() < 0)
         return NULL;
-    Py_ssize_t i = PyLong_AsSsize_t(args[1]);
-    if (i == -1 && PyErr_Occurred())
-        return NULL;
-    if (i < 0 || i >= o->block) {
-        PyErr_Format(PyExc_IndexError, "Volts.sample: row %zd outside the block", i);
-        return NULL;
-    }
+    Py_ssize_t i = o->i;
+    if (i < 0 || i >= o->block)
+        Py_RETURN_NONE;
     Arg za;
     if (arg_get(&za, args[0], o->nz, 0, "z") < 0)
         return NULL;
@@ -621,13 +620,19 @@ static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
     }
     PyTuple_SET_ITEM(pair, 0, out);
     PyTuple_SET_ITEM(pair, 1, dio);
+    o->i = i + 1;
     return pair;
 }
 
 static PyMethodDef volts_methods[] = {
     {"sample", (PyCFunction)(void (*)(void))volts_sample, METH_FASTCALL,
-     "sample(z, i) -> (volts, di): noise row i (the drift buffer updated), the limit inputs"},
+     "sample(z) -> (volts, di) | None: the next noise row (None: the block is used up)"},
     {NULL, NULL, 0, NULL},
+};
+
+static PyMemberDef volts_members[] = {
+    {"i", T_PYSSIZET, offsetof(Volts, i), 0, "the next row of the noise block"},
+    {NULL, 0, 0, 0, NULL},
 };
 
 static PyTypeObject VoltsType = {
@@ -642,6 +647,7 @@ static PyTypeObject VoltsType = {
     .tp_init = (initproc)volts_init,
     .tp_dealloc = (destructor)volts_dealloc,
     .tp_methods = volts_methods,
+    .tp_members = volts_members,
 };
 
 /* ---- Track: TruthModel.drag_track's stroke bookkeeping -------------------------------------- */

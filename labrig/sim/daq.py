@@ -138,6 +138,7 @@ class RigSim(DAQ):
         # values as _acquire(True, False) in fewer Python steps. None: the numpy reference path.
         self._track = model._track if model.drag else None
         self._compiled_acquire = instruments.compiled and not self._realtime
+        self._volts_sample = instruments._volts.sample if instruments.compiled else None
 
     @property
     def compiled(self) -> bool:
@@ -471,7 +472,11 @@ class RigSim(DAQ):
             if track is not None and track.track(z):
                 m = self.model
                 m._update_cd(m._track_amp)
-        ai, di = self.instruments.sample_compiled(z)
+        got = self._volts_sample(z)
+        if got is None:                     # the noise block is used up: the next one
+            self.instruments._refill()
+            got = self._volts_sample(z)
+        ai, di = got
         sample = Sample(st.tick * st.dt_tick, k - 1, ai, di,
                         _TRIPPED if self._tripped else 0)
         self._last = sample

@@ -99,6 +99,7 @@ class Instruments:
         self._xi = np.empty((BLOCK, self.n_ai))
         self._xi_scale = self._b * self.drift_sigma
         self._block = BLOCK
+        self._volts = None                              # the compiled step (set below)
         self._i = BLOCK                                 # empty: the first sample draws
         self._const = self.offsets.tolist()
         # Limit switches (wired per cfg.wiring).
@@ -109,7 +110,6 @@ class Instruments:
         # The compiled sample_volts and limit_di (labrig.sim.kernels; None: the numpy reference
         # path), over the same buffers: the state → volts rows, the offsets, the drift, the noise
         # blocks. It serves the usual sample only (sample_volts' case).
-        self._volts = None
         step = kernels.step_module()
         if (step is not None and self._adc_q is not None and not self.can_overrange
                 and self._any_noise):
@@ -119,6 +119,7 @@ class Instruments:
                 self._white, self._a, self.rail, float(lsb), float(lo_count), float(hi_count),
                 (model.ih, self.limit_lo, self.limit_hi, int(bool(self.active_high)),
                  int(self.bit_lo), int(self.bit_hi)))
+            self._volts.i = self._i_py               # the noise block's next row: C's from now
 
     # ---- per-sample additive terms -------------------------------------------------------------
 
@@ -173,14 +174,13 @@ class Instruments:
         q = self._adc_q
         if q is None or self.can_overrange or not self._any_noise:
             return None
+        if self._volts is not None:         # compiled: the same operations, in C
+            return self.sample_compiled(z)[0], False
         i = self._i
         if i >= self._block:
             self._refill()
             i = 0
         self._i = i + 1
-        volts = self._volts
-        if volts is not None:               # compiled: the same operations, in C
-            return volts.sample(z, i)[0], False
         a, rail = self._a, self.rail
         lsb, lo, hi = q
         drift = []
@@ -199,12 +199,25 @@ class Instruments:
     def sample_compiled(self, z: np.ndarray) -> tuple[list[float], int]:
         """The usual sample's volts and the limit switches' inputs at z's hub angle, compiled:
         ``sample_volts(z)[0]`` and ``limit_di(θ)`` in one call. Only when ``compiled``."""
-        i = self._i
-        if i >= self._block:
+        got = self._volts.sample(z)
+        if got is None:
             self._refill()
-            i = 0
-        self._i = i + 1
-        return self._volts.sample(z, i)
+            got = self._volts.sample(z)
+        return got
+
+    @property
+    def _i(self) -> int:
+        """The next row of the noise block (the compiled step's count when it is used)."""
+        v = self._volts
+        return self._i_py if v is None else v.i
+
+    @_i.setter
+    def _i(self, value: int) -> None:
+        v = self._volts
+        if v is None:
+            self._i_py = value
+        else:
+            v.i = value
 
     @property
     def compiled(self) -> bool:

@@ -145,6 +145,10 @@ class Stepper:
                 self._tails[0][0], self._tails[1][0])
             self._step = step
             self._h_period = self.ticks_per_sample * self.dt_tick
+            self._tail_f = (self._tails[0][1], self._tails[1][1])
+            # The compiled period's end states, in turn: z after a compiled period is one of
+            # these, overwritten two periods later (z is the state now: copy it to keep it).
+            self._zbufs = (np.zeros(model.nz), np.zeros(model.nz))
 
     @property
     def compiled(self) -> bool:
@@ -313,7 +317,7 @@ class Stepper:
                     piece = self._pieces.get(r) or self._piece(r)
                     k = 1 - self._tail_k
                     z = self.z
-                    zn = np.empty(z.shape[0])
+                    zn = self._zbufs[0] if z is not self._zbufs[0] else self._zbufs[1]
                     got = kernel.period(piece, z, zn, k, self._f_prev is not None, self._h_prev,
                                         self.f_load if self._loaded else None)
                     if got is None:                    # stayed in the piece: the whole period
@@ -321,7 +325,7 @@ class Stepper:
                         self.tick += P
                         if self._drag:
                             self._tail_k = k
-                            self._f_prev, self._h_prev = self._tails[k][1], self._h_period
+                            self._f_prev, self._h_prev = self._tail_f[k], self._h_period
                         return
                     if got != -1:                      # an event in the period: locate it here
                         if self._drag:
