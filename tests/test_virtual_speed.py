@@ -22,6 +22,11 @@ Haswell here), and a CPU with other kernels may round a product differently. The
 BLAS thread or two (checked). The file names its CPU (``cpu``); on another the golden test skips
 and the lazy-vs-eager test, which needs no file, is the proof there. To make them on another CPU,
 use the commands above (from the pre-change commit, never from the code under test).
+
+The simulated rig's compiled step (labrig/sim/_step.c, labrig.sim.kernels) keeps these bits: it
+makes numpy's own BLAS calls in numpy's order. The golden slews run on whichever path this
+machine uses (the compiled one wherever the extension is built), and one of them again on the
+numpy reference path, so both paths are held to the same digests.
 """
 
 from __future__ import annotations
@@ -126,14 +131,18 @@ def test_a_virtual_slew_building_its_transitions_lazily_records_the_eager_ones_b
     assert changed == [], f"{name}: lazy transitions changed columns {changed}"
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_virtual_slew_samples_are_the_golden_ones(name, tmp_path):
+@pytest.mark.parametrize("name, path", [(n, "default") for n in sorted(CASES)]
+                         + [("steel-beam-time-varying", "numpy")])
+def test_virtual_slew_samples_are_the_golden_ones(name, path, tmp_path):
+    from labrig.sim import kernels
+
     doc = json.loads(GOLDEN.read_text())
     if doc.get("cpu") != this_cpu():
         pytest.skip(f"the golden digests are of {doc.get('cpu')!r}'s BLAS kernels, this CPU is "
                     f"{this_cpu()!r} (the lazy-vs-eager test above holds on any CPU)")
     golden = doc["cases"][name]
-    got = run_case(CASES[name], tmp_path)
+    with kernels.reference() if path == "numpy" else contextlib.nullcontext():
+        got = run_case(CASES[name], tmp_path)
     assert got["rows"] == golden["rows"] and got["exit_status"] == golden["exit_status"]
     assert got["exit_code"] == golden["exit_code"]
     assert set(got["columns"]) == set(golden["columns"])
