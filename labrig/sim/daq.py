@@ -382,7 +382,9 @@ class RigSim(DAQ):
             # Fast path: virtual time, no fault due, the watchdog not expiring within the period.
             P = st.ticks_per_sample
             tick = self._tick_open + k_next * P
-            if st.tick == tick - P and self._plain_until(tick):
+            fed = self._feed_tick             # _plain_until(tick), inlined: one call less a tick
+            if (st.tick == tick - P and self.faults.quiet(tick * st.dt_tick)
+                    and (fed is None or self._tripped or fed + self._wd_ticks + 1 > tick)):
                 st.advance(P)
                 self._k = k_next
                 if self._compiled_acquire:
