@@ -330,7 +330,9 @@ def test_an_emulated_nodes_fixture_sets_the_point_before_the_next_sample(emulate
     rig.daq.write([0.0], 0)
     before = rig.daq.read(1.0)
     half_gap = 0.5 * rig.sim.config.backlash.gap
-    first = rig.daq.fixture("angle", 0.25, -1)
+    # (a guard, not a figure: the clamp's transitions are built in the node's fixture call,
+    # which takes seconds on a loaded machine)
+    first = rig.daq.fixture("angle", 0.25, -1, timeout=10.0)
     # applied at the confirmation: the sim's hub is there before the host's next SYNC
     assert rig.sim.truth().theta == pytest.approx(0.25 + half_gap, abs=1e-12)
     assert rig.node.syncs == before.seq + 1                 # no SYNC while it was set
@@ -339,9 +341,9 @@ def test_an_emulated_nodes_fixture_sets_the_point_before_the_next_sample(emulate
     assert s.seq == first == before.seq + 1
     assert s.ai.tolist() == pytest.approx(rig.node.last_sample.ai.tolist(),
                                           abs=DEFAULT_SCALE / 2 + 1e-12)
-    rig.daq.fixture("load", -0.5)
+    rig.daq.fixture("load", -0.5, timeout=10.0)
     assert rig.sim.fixture.load == -0.5 and rig.sim.fixture.clamped
-    rig.daq.fixture("release")
+    rig.daq.fixture("release", timeout=10.0)
     assert not rig.sim.fixture.clamped and rig.sim.fixture.load == 0.0
     assert rig.node.fixtures == 3
 

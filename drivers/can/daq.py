@@ -166,6 +166,7 @@ class CanOpenDAQ(DAQ):
         self._ai_scale = np.array(settings.ai_scale, dtype=np.float64)
         self._ai_offset = np.array(settings.ai_offset, dtype=np.float64)
         self._ai_scale_f = [float(v) for v in self._ai_scale]      # the same, as Python floats
+        self._node_lost_s = settings.node_lost_s     # read every tick (a property's call)
         self._ai_offset_f = [float(v) for v in self._ai_offset]
         self._ao_scale, self._ao_offset = float(settings.ao_scale), float(settings.ao_offset)
         # The command's count for 0 V (with a data sheet's offset it is not count 0).
@@ -1053,7 +1054,7 @@ class CanOpenDAQ(DAQ):
 
     def _check_node_alive(self, now: float) -> None:
         quiet = now - self._node_hb_at
-        if quiet > self.settings.node_lost_s and (
+        if quiet > self._node_lost_s and (
                 self._fault is None
                 or not self._fault.status & DeviceStatus.WATCHDOG_TRIPPED):
             self._note(DeviceStatus.WATCHDOG_TRIPPED,

@@ -147,23 +147,26 @@ class FastSlcanBus(slcanBus):
 
     # -- reading ----------------------------------------------------------------------------------
 
-    def _fill(self, deadline: float | None) -> bool:
+    def _fill(self, deadline: float | None, look_first: bool = False) -> bool:
         """Read what the port holds (waiting until ``deadline``, monotonic s; None: no limit) and
         split it into lines. False: the deadline passed with nothing read.
 
         On a port with a descriptor: ``select`` (µs deadlines) and one ``os.read`` of everything
         waiting — two system calls, where pyserial's ``read(max(1, in_waiting))`` makes five
         (ioctl, select, ioctl, select, read). Elsewhere (``socket://`` and other URL handlers)
-        pyserial's ``read(max(1, in_waiting))``, bounded by the port's own read timeout."""
+        pyserial's ``read(max(1, in_waiting))``, bounded by the port's own read timeout.
+        ``look_first``: one read before any wait (no select when the bytes are there already)."""
         fd = self._fd
         try:
-            if fd is not None and self._look and deadline is not None \
-                    and deadline <= time.monotonic():
+            if fd is not None and self._look and deadline is not None and (
+                    look_first or deadline <= time.monotonic()):
                 # A look, not a wait (a drain before SYNC): one read, no select.
                 try:
                     data = os.read(fd, 65536)
                 except BlockingIOError:
-                    return False
+                    if not look_first:
+                        return False
+                    return self._fill(deadline)     # nothing there yet: wait for it
                 if not data:
                     raise CanOperationError(f"{self._where}: the port hung up")
             elif fd is not None:
@@ -325,10 +328,12 @@ class FastSlcanBus(slcanBus):
         stale = 0
         taken = 0                          # "z" replies not yet counted (see _replied)
         fromhex = bytes.fromhex
+        look_first = True                  # the replies to the last tick's frames wait there
         while need:
             if not lines:
-                if not self._fill(deadline):
+                if not self._fill(deadline, look_first):
                     break
+                look_first = False
                 continue
             line = lines.popleft()
             if line == b"z":               # a frame taken (most lines of a cycle): as _parse does,
