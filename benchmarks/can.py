@@ -104,7 +104,7 @@ def node_child(fd: int, rig: str, seed: int) -> None:
     """The emulated CiA 401 node on the pty master ``fd``: serve until a line (or EOF) on stdin,
     then print its stamps as one JSON object."""
     from labrig.ostime import die_with_parent
-    from labrig.sim.can_node import CanOpenNode
+    from labrig.sim.can_node import SYNC_SPIN_S, CanOpenNode
     from labrig.sim.slcan_device import SlcanDeviceBus
 
     die_with_parent()
@@ -127,7 +127,8 @@ def node_child(fd: int, rig: str, seed: int) -> None:
 
     stamps: dict[str, list] = {"sync": [], "applied": [], "counts": []}
     node = StampingNode(RigSim(config.load(rig), seed=seed, name="CAN node rig"),
-                        SlcanDeviceBus(fd, coalesce=True), node_id=NODE_ID)
+                        SlcanDeviceBus(fd, coalesce=True), node_id=NODE_ID,
+                        sync_spin_s=SYNC_SPIN_S)     # as labrig.sim.can_emulator's child
     node.start()
     try:
         sys.stdout.buffer.write(READY)
@@ -172,9 +173,10 @@ def run_ticks(daq, n_warm: int, n: int, on: int, *, streaming: bool, idle: bool,
     median arrival lag of the warm-up's second half after each sample instant (at least
     ``MARGIN_S``), as the loop's deadlines do (its preflight's ``arrival_lag_s``)."""
     out = Ticks(n)
-    # As the loop's armed phase: a full collection first, then the collector off for the ticks
-    # (a collection inside a period is the loop's to avoid, not a backend's cost).
-    gc.collect()
+    # As the loop's armed phase: the collector off for the ticks (a collection inside a period is
+    # the loop's to avoid, not a backend's cost). main() collects before each backend opens: a
+    # full collection here, with the link live and no heartbeat sent, took longer than a loaded
+    # machine's node waits for one.
     was_on = gc.isenabled()
     gc.disable()
     try:
@@ -506,6 +508,7 @@ def main() -> None:
         if name not in chosen:
             out[name] = {"error": "not run (--only)"}
             continue
+        gc.collect()
         try:
             out[name] = runs[name]()
         except DAQFault as e:        # a stall beyond the device's watchdog, say: that run ends

@@ -204,3 +204,69 @@ def test_a_rig_files_bad_sync_producer_is_one_line_exit_2(tmp_path, capsys):
                  "--no-record"]) == 2
     err = capsys.readouterr().err.strip()
     assert "can.sync_producer" in err and "both" in err and len(err.splitlines()) == 1
+
+
+class _Clock:
+    """Monotonic seconds that move only when asked: each reading 1 µs on (a spin's readings),
+    a wait by its length plus the oversleep set (a select timeout on a loaded machine)."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+        self.oversleep = 0.0
+
+    def __call__(self) -> float:
+        self.t += 1e-6
+        return self.t
+
+
+class _QuietBus(can.BusABC):
+    """Nothing comes from the host; the waits asked for and the frames sent, with their time."""
+
+    def __init__(self, clock: _Clock) -> None:
+        self.clock, self.waits, self.sent = clock, [], []
+        super().__init__(channel="quiet")
+
+    def recv(self, timeout=None):       # BusABC's would repeat the wait on the real clock
+        self.waits.append(timeout)
+        self.clock.t += (timeout or 0.0) + self.clock.oversleep
+        return None
+
+    def _recv_internal(self, timeout):
+        raise AssertionError("recv is the fake's")
+
+    def send(self, msg, timeout=None) -> None:
+        self.sent.append((self.clock.t, msg.arbitration_id))
+
+
+@pytest.mark.parametrize("spin_s", [0.0, 2e-4])
+def test_a_producing_node_spins_to_its_sync_instant_when_asked(panel, spin_s):
+    """With ``sync_spin_s`` the node waits for frames until that long before its SYNC instant,
+    then spins to the instant: each SYNC leaves at its instant (within a clock reading), however
+    late the wait wakes (300 µs here, short of the spin's start). Without it the wait runs to the
+    instant and a late wake-up makes a late SYNC. A fake clock: logic, not timing."""
+    _, rig, _ = panel
+    clock = _Clock()
+    bus = _QuietBus(clock)
+    node = CanOpenNode(RigSim(config.load(rig), seed=SEED), bus, node_id=1, clock=clock,
+                       own_bus=False, sync_spin_s=spin_s)
+    node.local.set_data(obj.COB_ID_SYNC, 0, (obj.SYNC | obj.SYNC_GENERATE).to_bytes(4, "little"))
+    node.local.set_data(obj.COMM_CYCLE_PERIOD, 0, (1000).to_bytes(4, "little"))
+    node._configure()
+    node.state = obj.STATE_PRE_OPERATIONAL       # SYNC only: no sample, no TPDO
+    node._config_dirty = False
+    clock.oversleep = 1e-4 if spin_s else 3e-4   # woken late: inside the spin window, or not
+    instants = []
+    for _ in range(200):
+        instants.append(node._next_sync)
+        while node.syncs_produced < len(instants):
+            node.poll(0.01)
+    bus.shutdown()
+    sent = [t for t, cob in bus.sent if cob == obj.SYNC]
+    assert len(sent) == 200
+    lateness = [t - due for t, due in zip(sent, instants, strict=True)]
+    assert min(lateness) >= 0.0                      # never before its instant
+    if spin_s:
+        assert max(lateness) < 3e-6                  # the spin's last reading
+        assert all(w <= 1e-3 - spin_s + 1e-5 for w in bus.waits)
+    else:
+        assert min(lateness) >= 3e-4                 # the late wake-up, every period

@@ -147,7 +147,9 @@ def serve_on_new_pty(rig: str, *, seed: int | None = None, out: Any = None) -> i
     sim = RigSim(cfg, seed=seed, name="emulated CAN rig")
     _warm(sim, fixture=True)             # by hand: slews and calibrations
     bus = SlcanDeviceBus.on_new_pty(coalesce=True)   # it holds the slave (a host may close its end)
-    node = make_node(sim, bus)
+    from labrig.sim.can_node import SYNC_SPIN_S
+
+    node = make_node(sim, bus, sync_spin_s=SYNC_SPIN_S)     # a process of its own: see there
     print(f"serving {sim.cfg.name} as CANopen node {node.node_id} on {bus.port}: labrig slew "
           f"--backend can --can-interface slcan --can-channel {bus.port} --rig {rig}  "
           "(Ctrl-C ends)", file=out or sys.stdout, flush=True)
@@ -176,9 +178,11 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             raise BadInput(f"the rig document on stdin is not JSON: {e}") from None
         sim = _build_sim(doc, fixture=args.fixture)
+        from labrig.sim.can_node import SYNC_SPIN_S
         from labrig.sim.slcan_device import SlcanDeviceBus
 
-        _serve(make_node(sim, SlcanDeviceBus(args.fd, coalesce=True)), parent)
+        _serve(make_node(sim, SlcanDeviceBus(args.fd, coalesce=True), sync_spin_s=SYNC_SPIN_S),
+               parent)
     except BadInput as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

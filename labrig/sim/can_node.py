@@ -78,6 +78,11 @@ _EMCY_OF_STATUS = ((DeviceStatus.AMP_FAULT, EMCY_AMP_FAULT),
                    (DeviceStatus.WATCHDOG_TRIPPED, obj.EMCY_HEARTBEAT))
 _POLL_S = 0.01                      # the longest the loop blocks in recv (stop is seen within it)
 _F64, _I8 = struct.Struct("<d"), struct.Struct("<b")
+# How long before its SYNC instant a node that produces SYNC stops waiting and spins to it, in a
+# process of its own (the emulators': a module's SYNC timer is hardware, punctual to µs; a select
+# timeout on this VM wakes 50–500 µs late, so a host paced by the SYNC would wake before it and
+# wait again). 0: no spin (in-process nodes: a spinning thread holds the host's GIL).
+SYNC_SPIN_S = 2e-4
 SYNC_CATCH_UP = 50                   # periods a late SYNC producer sends late before it skips
 WHY_MAX = 200                       # bytes of a fixture refusal's reason kept in 0x2F01:05
 
@@ -112,7 +117,8 @@ class CanOpenNode:
                  ai_offset: Sequence[float] = (0.0,) * obj.N_AI,
                  ao_scale: float = DEFAULT_SCALE, ao_offset: float = 0.0,
                  own_bus: bool = True, clock: Callable[[], float] = time.monotonic,
-                 name: str = "labrig CAN node", emulated: bool = False) -> None:
+                 name: str = "labrig CAN node", emulated: bool = False,
+                 sync_spin_s: float = 0.0) -> None:
         if sim.n_ai > obj.N_AI or sim.n_ao != obj.N_AO:
             raise ValueError(f"{name}: the rig has {sim.n_ai} analog inputs and {sim.n_ao} "
                              f"outputs; the node has {obj.N_AI} (0x6401) and {obj.N_AO} (0x6411)")
@@ -154,6 +160,7 @@ class CanOpenNode:
         self._sync_cob = obj.SYNC
         self._sync_period = 0.0          # s; 0: not the SYNC producer
         self._next_sync = math.inf
+        self._sync_spin = float(sync_spin_s)    # see SYNC_SPIN_S
         self.sync_stopped = False        # fault injection: the producer's timer stopped
         self.syncs_produced = 0
         self.syncs_missed = 0
@@ -236,7 +243,9 @@ class CanOpenNode:
     def poll(self, timeout: float) -> None:
         """Serve one frame (waiting at most ``timeout`` s) and the node's timers."""
         now = self._clock()
-        wait = min(timeout, max(0.0, self._next_hb - now), max(0.0, self._next_sync - now))
+        spin = self._sync_spin
+        wait = min(timeout, max(0.0, self._next_hb - now),
+                   max(0.0, self._next_sync - spin - now))
         if self._consumer is not None and self._host_seen is not None:
             wait = min(wait, max(0.0, self._host_seen + self._consumer[1] - now))
         msg = self.bus.recv(wait)
@@ -245,6 +254,9 @@ class CanOpenNode:
         if self._config_dirty:
             self._configure()
         now = self._clock()
+        if msg is None and spin and self._next_sync - spin <= now < self._next_sync:
+            while now < self._next_sync:      # the SYNC timer's instant (frames wait till after)
+                now = self._clock()
         if now >= self._next_sync:
             self._produce_sync(now)
         if now >= self._next_hb:
