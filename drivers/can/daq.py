@@ -783,11 +783,10 @@ class CanOpenDAQ(DAQ):
                                   f"on {self.settings.where} within {timeout:g} s of SYNC",
                                   timeout_s=timeout)
         self._last_t = t
-        volts = np.multiply(ai, self._ai_scale)
-        volts += self._ai_offset
+        volts: Any = list(map(_affine, ai, self._ai_scale_f, self._ai_offset_f))  # as _read_marked
         self._check_node_alive(_monotonic())
         if self._fault is None:
-            return Sample(t, self._seq, volts, di)
+            return Sample(t, self._seq, volts, di, 0)
         return self._raise_fault(Sample(t, self._seq, volts, di, self._fault.status))
 
     # ---- sync_producer "node": the node's SYNC paces ------------------------------------------
@@ -822,11 +821,10 @@ class CanOpenDAQ(DAQ):
             self._take(0.0 if self.busy_wait else min(deadline, fault_by) - now)
         t, seq, di, ai = ready.popleft()
         self._seq, self._last_t = seq, t
-        volts = np.multiply(ai, self._ai_scale)
-        volts += self._ai_offset
+        volts: Any = list(map(_affine, ai, self._ai_scale_f, self._ai_offset_f))  # as _read_marked
         self._check_node_alive(_monotonic())
         if self._fault is None:
-            return Sample(t, seq, volts, di)
+            return Sample(t, seq, volts, di, 0)
         return self._raise_fault(Sample(t, seq, volts, di, self._fault.status))
 
     def _take(self, wait: float) -> None:
