@@ -215,7 +215,8 @@ class MotorAmplifier:
             self._last = None
             return 0.0, 0.0, (do & not_mask) | self.do_bits
         clamped = abs(requested) > limit
-        armature = max(-limit, min(limit, requested))
+        # max(-limit, min(limit, requested)), without the builtins' argument parsing
+        armature = limit if requested > limit else -limit if requested < -limit else requested
         # + 0.0 turns a −0.0 into 0.0: "exactly 0 V" should print as 0.0, too.
         dac_v, armature = armature / stage_gain + 0.0, armature + 0.0
         self._last_fields = (dac_v, armature, requested, clamped, True)

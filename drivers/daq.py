@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import abc
 import math
+import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -60,6 +61,7 @@ from drivers.sample import (  # re-exported: the contract's data, in a module of
 )
 
 _INF = math.inf
+_frombuffer = np.frombuffer
 _isfinite = math.isfinite
 _T = TypeVar("_T")
 
@@ -240,6 +242,8 @@ class DAQ(abc.ABC):
         self._n_ai = 0 if n_ai is None else n_ai
         self._n_ao = 0 if n_ao is None else n_ao
         self._n_do = n_do
+        self._ao_pack: struct.Struct | None = None           # write's clean path (_ao_of_floats)
+        self._ao_last: tuple[bytes, np.ndarray] | None = None
         # Whether the counts are the plain reads of the above (no overriding property): read and
         # write then take them without the property's call, every tick.
         self._plain_counts = all(getattr(cls, what) is getattr(DAQ, what)
@@ -440,14 +444,23 @@ class DAQ(abc.ABC):
         """
         if not self._is_open:
             self._require_open("write")
+        if type(ao_volts) is list and type(do) is int and self._plain_counts:
+            ao = self._ao_of_floats(ao_volts)
+            if ao is not None and 0 <= do and not do >> self._n_do:
+                try:
+                    self._write(ao, do)
+                except OSError as e:  # as _guard does
+                    raise Disconnected(f"{self.name}: write failed: {e}") from e
+                return
         ao = np.array(ao_volts, dtype=np.float64)  # the one copy: the backend gets it read-only
         if ao.ndim != 1:
             ao = ao.reshape(-1)
         plain = self._plain_counts
-        if ao.shape[0] != (self._n_ao if plain else self.n_ao):
-            raise ValueError(f"{self.name}: write got {ao.shape[0]} analog outputs, "
+        n = len(ao)                     # ao is 1-D: its length, without building shape's tuple
+        if n != (self._n_ao if plain else self.n_ao):
+            raise ValueError(f"{self.name}: write got {n} analog outputs, "
                              f"expected n_ao = {self.n_ao}")
-        if not ((ao.shape[0] <= 64 and _isfinite(sum(ao.tolist()))) or _checks.all_finite(ao)):
+        if not ((n <= 64 and _isfinite(sum(ao.tolist()))) or _checks.all_finite(ao)):
             k = int(np.flatnonzero(~np.isfinite(ao))[0])
             raise ValueError(f"{self.name}: analog output {k} must be finite volts, "
                              f"got {float(ao[k])!r}")
@@ -461,6 +474,28 @@ class DAQ(abc.ABC):
             self._write(ao, do)
         except OSError as e:  # as _guard does
             raise Disconnected(f"{self.name}: write failed: {e}") from e
+
+    def _ao_of_floats(self, ao_volts: list[Any]) -> np.ndarray | None:
+        """``write``'s clean path: a list of n_ao finite Python floats as the backend's read-only
+        float64 vector — the same doubles as ``write``'s ``np.array`` copy, built from their
+        packed bytes (a read-only array, without setflags), and the previous write's vector
+        itself when the bytes are the same (an immutable array may be handed out twice). None:
+        anything else, which the general path checks and converts."""
+        if len(ao_volts) != self._n_ao:
+            return None
+        for x in ao_volts:
+            if type(x) is not float or not _isfinite(x):    # all finite: _checks.all_finite
+                return None
+        pack = self._ao_pack
+        if pack is None or pack.size != 8 * self._n_ao:
+            pack = self._ao_pack = struct.Struct(f"={self._n_ao}d")
+        raw = pack.pack(*ao_volts)
+        last = self._ao_last
+        if last is not None and last[0] == raw:
+            return last[1]
+        ao = _frombuffer(raw)           # float64, its default (a keyword costs its parsing)
+        self._ao_last = (raw, ao)
+        return ao
 
     def idle(self) -> None:
         """Time the host does not need before its next read: a backend may do device-side work

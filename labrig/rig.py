@@ -24,6 +24,7 @@ exit, on any exception and on Ctrl-C. Enabling the amplifier is an explicit :met
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,6 +100,7 @@ class Rig:
         self._other_do = 0          # digital outputs not owned by the amplifier (none yet)
         self.exit_errors: list[BaseException] = []
         self._plan: tuple | None = None   # read_tick's sensor constants (the sensors they are of)
+        self._n_ao_of: tuple[Any, int] = (None, 0)       # (the DAQ, its n_ao)
 
     # ---- lifetime ---------------------------------------------------------------------------
 
@@ -228,41 +230,27 @@ class Rig:
                 high.check(di)
         plan = self._plan
         pot, gauges = self.pot, self.gauges
-        # The constants are the sensors' own: rebuilt whenever one was replaced (calibration,
+        # The conversion is the sensors' own: rebuilt whenever one was replaced (calibration,
         # bias removal: rig.pot = …, rig.gauges[k] = …).
         if plan is None or plan[0] is not pot or plan[1] != gauges:
-            consts = [getattr(x, "_read_consts", None) for x in (pot, *gauges)]
-            plan = self._plan = (pot, list(gauges), consts[0], tuple(zip(gauges, consts[1:])),
-                                 max([k[0] for k in consts if k is not None], default=-1))
-        if type(sample) is not Sample or sample.ai.shape[0] <= plan[4]:
-            # Not a plain Sample, or an index beyond its inputs: each sensor's own read decides.
-            return (pot.read(sample), [g.read(sample) for g in gauges], low_tripped,
-                    high_tripped)
-        ai = sample.ai.tolist()
-        k = plan[2]
-        theta = None
-        if k is not None:
-            index, rail_v, lsb, q_lo, q_hi, offset_v, theta_null, c_p = k
-            v = ai[index]
-            if -rail_v < v < rail_v and (lsb is None or q_lo < v / lsb <= q_hi):
-                theta = theta_null + (v - offset_v) / c_p
-        if theta is None:
-            theta = pot.read(sample)                     # a rail raises SensorRail
-        strains = []
-        for g, k in plan[3]:
-            if k is not None:
-                index, rail_v, lsb, q_lo, q_hi, offset_v, c_s_adc = k
-                v = ai[index]
-                if -rail_v < v < rail_v and (lsb is None or q_lo < v / lsb <= q_hi):
-                    strains.append((v - offset_v) / c_s_adc)
-                    continue
-            strains.append(g.read(sample))               # a rail raises OpenBridge
-        return theta, strains, low_tripped, high_tripped
+            plan = self._plan = (pot, list(gauges), _converter(pot, gauges))
+        convert = plan[2]
+        if convert is not None and type(sample) is Sample:
+            ai = sample.ai.tolist()
+            if len(ai) > convert.max_index:
+                got = convert(ai)
+                if got is not None:
+                    return got[0], got[1], low_tripped, high_tripped
+        # A reading at a rail (or what the converter does not take): each sensor's own read,
+        # which raises SensorRail / OpenBridge.
+        return pot.read(sample), [g.read(sample) for g in gauges], low_tripped, high_tripped
 
     def _write(self, dac_v: float, do: int) -> None:
         # A list, not an array: DAQ.write makes its one float64 copy of it either way.
         daq = self.daq
-        n, ch = daq.n_ao, self.motor_channel
+        if self._n_ao_of[0] is not daq:          # n_ao once per DAQ, not a property call a tick
+            self._n_ao_of = (daq, daq.n_ao)
+        n, ch = self._n_ao_of[1], self.motor_channel
         if n == 1 and ch == 0:
             ao: Any = [dac_v]
         elif type(ch) is int and -n <= ch < n:
@@ -297,6 +285,48 @@ class Rig:
         """0 V, amplifier disabled, brake engaged — written to the device."""
         self.amplifier.disable(engage_brake=True)
         self._write(0.0, self.amplifier.merge_do(self._other_do))
+
+
+def _converter(pot: Any, gauges: list[Any]) -> Any:
+    """θ and the strains from a sample's converter volts (``ai``, a list of floats), as
+    straight-line code over the sensors' constants: ``PotBridge.read``'s and
+    ``StrainBridge.read``'s fast path (Eqs. 21, 24 inverted, each reading checked clear of its
+    rails) with every loop, index and tuple of theirs resolved once and each constant a literal
+    (``repr`` of a float reads back as the same double) — the same IEEE operations, in the same
+    order, on the same doubles. Returns (θ, [strains]) or None when a reading is at a rail (the
+    sensors' own reads then raise). None instead of a converter when a sensor has no such
+    constants (a subclass, a channel without an index)."""
+    consts = [getattr(x, "_read_consts", None) for x in (pot, *gauges)]
+    if any(k is None for k in consts):
+        return None
+
+    def lit(x: Any) -> str:
+        x = float(x)
+        if not math.isfinite(x) or float(repr(x)) != x:
+            raise ValueError(x)
+        return f"({x!r})"
+
+    body: list[str] = []
+    try:
+        for j, k in enumerate(consts):
+            index, rail_v, lsb = k[0], k[1], k[2]
+            cond = f"-{lit(rail_v)} < v < {lit(rail_v)}"
+            if lsb is not None:
+                cond += f" and {lit(k[3])} < v / {lit(lsb)} <= {lit(k[4])}"
+            body += [f"    v = ai[{int(index)}]", f"    if not ({cond}):", "        return None"]
+            if j == 0:               # the pot: theta_null + (v − offset_v) / c_p
+                body.append(f"    theta = {lit(k[6])} + (v - {lit(k[5])}) / {lit(k[7])}")
+            else:                    # a gauge: (v − offset_v) / c_s_adc
+                body.append(f"    s{j} = (v - {lit(k[5])}) / {lit(k[6])}")
+    except ValueError:               # a constant that is no finite float: the sensors' reads
+        return None
+    strains = ", ".join(f"s{j}" for j in range(1, len(consts)))
+    body.append(f"    return theta, [{strains}]")
+    ns: dict[str, Any] = {}
+    exec("def convert(ai):\n" + "\n".join(body), ns)  # noqa: S102 - our own constants only
+    convert = ns["convert"]
+    convert.max_index = max(int(k[0]) for k in consts)
+    return convert
 
 
 def _no_device(exc: Disconnected) -> BadInput:

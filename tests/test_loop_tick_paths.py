@@ -208,17 +208,21 @@ def test_append_values_records_what_append_records(tmp_path):
     assert np.asarray(runs[1]["x"])[7] == 0.5 and np.asarray(runs[1]["tick"])[8] == 8
 
 
-def test_append_values_refuses_a_short_row_and_a_bad_value(tmp_path):
-    with Recorder(tmp_path / "r", COLS) as rec:
+def test_append_values_refuses_a_short_row_and_reports_a_bad_value_with_its_batch(tmp_path):
+    with Recorder(tmp_path / "r", COLS, flush_every_rows=4) as rec:
         rec.append_values((0.0, 0, False, 1.0))
         with pytest.raises(RecordingError, match="3 values for 4 columns"):
             rec.append_values((0.0, 1, False))
-        with pytest.raises(RecordingError, match="row 1"):
-            rec.append_values((1e-3, "one", False, 1.0))
         rec.append_values((1e-3, 1, True, 2.0))
+        rec.append_values((2e-3, "two", True, 3.0))      # no int64 conversion takes it
+        rec.append_values((3e-3, 3, True, 4.0))          # the batch of 4: converted now
+        with pytest.raises(RecordingError, match=r"row 2: tick: .*1 rows after it"):
+            rec.append_values((4e-3, 4, False, 5.0))
+        assert rec.n_rows == 2
+        rec.append_values((4e-3, 4, False, 5.0))
     run = load(tmp_path / "r")
-    assert np.asarray(run["tick"]).tolist() == [0, 1] and np.asarray(run["armed"]).tolist() == [
-        False, True]
+    assert np.asarray(run["tick"]).tolist() == [0, 1, 4]
+    assert np.asarray(run["armed"]).tolist() == [False, True, False]
 
 
 def test_a_table_holds_what_columns_hold():

@@ -33,7 +33,7 @@ rigs use 5 Hz (docs/slew.md). Discretised by Tustin.
 
 from __future__ import annotations
 
-import struct
+import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -174,8 +174,10 @@ class ControlLaw:
         if cutoff is None:
             cutoff = d.cfg.controller.rate_cutoff_hz
         self.rates = RateFilter(n_e, dt, cutoff)
-        self._y = np.zeros(2 * n_e)                               # step's y = (e, ė)
-        self._pack_y = struct.Struct(f"={2 * n_e}d").pack_into
+        # step's y = (e, ė): a numpy view of doubles the step overwrites in place (an array
+        # slice assignment is one copy; nothing keeps y past the step).
+        self._y_doubles = array.array("d", bytes(16 * n_e))
+        self._y = np.frombuffer(self._y_doubles, dtype=np.float64)
         self.u = 0.0
         self.mu = None
         self.phase: Phase = _CONST
@@ -189,11 +191,20 @@ class ControlLaw:
         # y = (e, ė) from floats: the same values np.concatenate would give, packed into the one
         # preallocated array (a struct pack is one call; nothing keeps y past this step).
         el = e if type(e) is list else np.array(e, dtype=float).tolist()
-        rates = self.rates.step_list(el)
+        rf = self.rates
+        if rf._primed and len(el) == len(rf._prev):
+            # RateFilter.step_list's filter written out (one call less a tick): the same
+            # operations in the same order, its state left as step_list leaves it.
+            a, b = rf._a, rf._b
+            rates = [a * r + b * (x - p) for r, x, p in zip(rf._rate, el, rf._prev)]
+            rf._rate = rates
+            rf._prev = el[:]                        # the caller's list may be reused
+        else:
+            rates = rf.step_list(el)
         y = self._y
         try:
-            self._pack_y(y, 0, *el, *rates)
-        except (struct.error, TypeError):         # another length: numpy's error decides
+            self._y_doubles[:] = array.array("d", el + rates)   # y's memory, the same doubles
+        except (BufferError, TypeError):      # another length (y cannot resize), or not floats
             y = np.array(el + rates)
         if self.shaping is not None:
             u = self.u                                 # the command state holds over this sample

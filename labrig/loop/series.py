@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import array
 import math
-import struct
 from typing import Any
 
 import numpy as np
@@ -88,21 +87,24 @@ def append_each(pairs: tuple[tuple[str, Column], ...], row: dict) -> None:
 
 
 class Table:
-    """Float columns filled a row at a time: each row one struct pack into a preallocated
-    row-major array of doubles (one call, not one store per column). ``table[name]`` is a
-    :class:`TableColumn`, read as a :class:`Column` is (``values``, ``len``, ``np.asarray``).
-
-    A value is stored as ``Column.append`` stores it: a float (or an int, or anything with
-    ``__float__``) as its double; what the pack refuses goes through numpy's element conversion
-    (which raises what it raises)."""
+    """Float columns of one length, filled a row at a time: ``put`` stores a row's values into
+    the columns' preallocated arrays (as ``Column.append`` each) and moves the one shared length
+    once. ``table[name]`` is a :class:`TableColumn`, read as a :class:`Column` is (``values``,
+    ``len``, ``np.asarray``: contiguous views)."""
 
     def __init__(self, names: tuple[str, ...] | list[str], capacity: int = 1024) -> None:
         self.names = tuple(names)
-        self._pack = struct.Struct(f"={len(self.names)}d").pack_into
-        self._row_bytes = 8 * len(self.names)
         self._n = 0
-        self._a = _table(max(1, int(capacity)), len(self.names))
+        self._alloc(max(1, int(capacity)))
         self.columns = {name: TableColumn(self, k) for k, name in enumerate(self.names)}
+
+    def _alloc(self, capacity: int) -> None:
+        filled = [_filled(capacity) for _ in self.names]
+        # put stores through memoryviews of the arrays: a double each, as array.array stores it
+        # (PyFloat_AsDouble), without its item converter's argument parsing.
+        self._arrays = [memoryview(a) for a, _ in filled]
+        self._views = [v for _, v in filled]
+        self._cap = capacity
 
     def __getitem__(self, name: str) -> TableColumn:
         return self.columns[name]
@@ -113,39 +115,42 @@ class Table:
     def put(self, values: tuple[Any, ...] | list[Any]) -> None:
         """One row: a value per column, in ``names``' order."""
         n = self._n
-        try:
-            self._pack(self._a, n * self._row_bytes, *values)
-        except (struct.error, TypeError, ValueError, OverflowError):
-            self._put_slow(n, values)
-        self._n = n + 1
+        if n < self._cap and len(values) == len(self._arrays):
+            try:
+                for a, x in zip(self._arrays, values):
+                    a[n] = x
+                self._n = n + 1
+                return
+            except (TypeError, ValueError):  # what a double's store refuses (a numeric string)
+                pass
+        self._put_slow(n, values)
 
     def _put_slow(self, n: int, values: tuple[Any, ...] | list[Any]) -> None:
-        # put's rare paths: a full table (double it), a value the pack refuses (numpy decides),
-        # a row of another length (refused, as numpy would refuse it).
+        # put's rare paths: a full table (double it), a value array.array refuses (numpy
+        # decides, as for a Column), a row of another length (refused).
         if len(values) != len(self.names):
             raise ValueError(f"Table: a row of {len(values)} values for the {len(self.names)} "
                              f"columns {', '.join(self.names)}")
-        if n >= self._a.shape[0]:
+        if n >= self._cap:
             self.reserve(2 * n)
-        self._a[n] = values
+        row = np.array(values, dtype=np.float64)      # numpy's conversions (and errors)
+        for v, x in zip(self._views, row.tolist()):
+            v[n] = x
+        self._n = n + 1
 
     def reserve(self, capacity: int) -> None:
-        """Make room for ``capacity`` rows in all (before arming: no growth inside a tick). A new
-        array, never a resize: numpy views handed out keep the old one alive."""
-        if capacity > self._a.shape[0]:
-            a = _table(int(capacity), len(self.names))
-            a[:self._n] = self._a[:self._n]
-            self._a = a
-
-
-def _table(rows: int, cols: int) -> np.ndarray:
-    return np.full((rows, cols), math.nan)        # every element written: pages touched
+        """Make room for ``capacity`` rows in all (before arming: no growth inside a tick). New
+        arrays, never a resize: numpy views handed out keep the old ones alive."""
+        if capacity > self._cap:
+            old, n = self._views, self._n
+            self._alloc(int(capacity))
+            for v, o in zip(self._views, old):
+                v[:n] = o[:n]
 
 
 class TableColumn:
-    """One column of a :class:`Table`: ``values`` is the filled part (a strided view);
-    ``np.asarray(column)`` a contiguous copy of it (what a reduction is then taken over, as over
-    a Column's values)."""
+    """One column of a :class:`Table`: ``values`` and ``np.asarray(column)`` are the filled
+    part, a view."""
 
     __slots__ = ("_table", "_k")
 
@@ -155,7 +160,7 @@ class TableColumn:
     @property
     def values(self) -> np.ndarray:
         t = self._table
-        return t._a[:t._n, self._k]
+        return t._views[self._k][:t._n]
 
     def __len__(self) -> int:
         return self._table._n
@@ -164,4 +169,7 @@ class TableColumn:
         self._table.reserve(capacity)
 
     def __array__(self, dtype=None, copy=None) -> np.ndarray:
-        return np.ascontiguousarray(self.values, dtype=dtype)
+        v = self.values
+        if dtype is not None and np.dtype(dtype) != v.dtype:
+            return v.astype(dtype)
+        return v.copy() if copy else v

@@ -6,7 +6,6 @@ import array
 import json
 import os
 import queue
-import struct
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -166,26 +165,12 @@ class Recorder:
         self._init_staging()
 
     def _init_staging(self) -> None:
-        """``append_values``' row-major staging: one struct pack a row into a (rows × columns)
-        array of 8-byte cells — a float64 column packed as ``d``, an int64 or bool column as
-        ``q`` (a bool as 0 or 1) — moved into the column buffers once per batch (``_unstage``).
-        None (every row through ``append``'s stores) for a recorder with other column types."""
-        codes = {"float64": "d", "int64": "q", "bool": "q"}
-        spec = [self._spec[n] for n in self._names]
+        """``append_values``' pending rows: the callers' tuples themselves, converted into the
+        column buffers once per batch (``_unstage``: a column a call)."""
         self._time_index = self._names.index(self.time_column)
-        self._staged_from: int | None = None     # rows [this, _n) are staged, not yet stored
-        if not all(d in codes for d in spec):
-            self._pack = None
-            return
-        packer = struct.Struct("=" + "".join(codes[d] for d in spec))
-        assert packer.size == 8 * self._ncols
-        self._pack = packer.pack_into
-        self._row_bytes = packer.size
-        self._stage = np.zeros((self.flush_every_rows, self._ncols), dtype=np.uint64)
-        # The cells' bits go to each column as they are (float64, int64: a view of the buffer
-        # as uint64), or as 0/1 to a bool column.
-        self._unstage_to = [(k, buf if d == "bool" else buf.view(np.uint64))
-                            for k, (buf, d) in enumerate(zip(self._bufs, spec))]
+        self._staged_from: int | None = None     # rows [this, _n) are pending, not yet stored
+        self._pending: list[Sequence[Any]] = []
+        self._pending_error: RecordingError | None = None    # a pending row no column took
 
     def _init_state(self, hold_bytes: int | None) -> None:
         """The counters of rows and events, and what a failed write leaves to be held."""
@@ -305,11 +290,13 @@ class Recorder:
 
     def append(self, row: Mapping[str, Any]) -> None:
         """Buffer one sample; every column must be present, no others. O(1) amortised."""
-        i = self._n
         if self._closed:
             raise RecordingError(f"{self.run_dir}: append after close")
         if self._staged_from is not None:
             self._unstage()
+        if self._pending_error is not None:
+            self._raise_pending()
+        i = self._n
         # A length check is O(1) and, with the lookups below, catches extra and missing keys
         # without building sets per sample.
         if len(row) != self._ncols:
@@ -340,30 +327,25 @@ class Recorder:
 
     def append_values(self, values: Sequence[Any]) -> None:
         """``append(dict(zip(columns, values)))`` without the dict: one row's values in the
-        columns' order (``columns``), stored exactly as ``append`` stores them — a float64
-        column's value as its double, an int64 column's as its integer, a bool column's as 0 or 1
-        — by one struct pack into a row-major staging buffer, whose rows go to the column buffers
-        once per batch. A value the pack refuses (an int64 column's float, a bool column's numpy
-        bool, a numeric string) takes ``append``'s path and its conversions; a bool column takes
-        an int only as 0 or 1 (``append`` would store its truth)."""
+        columns' order (``columns``). The row is kept as given and converted with its batch
+        (one numpy conversion a column for all the batch's rows: the values ``append`` stores,
+        a Python float or int as its double or integer, a bool as itself), so the tick pays a
+        list append. A value no column conversion takes (``append`` would refuse it) is found
+        then: that row and the batch's rows after it are dropped (``n_rows`` counts only what is
+        kept), and the RecordingError naming it is raised by the next ``append``/
+        ``append_values``."""
         i = self._n
         if self._closed:
             raise RecordingError(f"{self.run_dir}: append after close")
+        if self._pending_error is not None:
+            self._raise_pending()
         if len(values) != self._ncols:
             raise RecordingError(f"{self.run_dir}: row {self._n_rows}: {len(values)} values for "
                                  f"{self._ncols} columns")
-        pack = self._pack
-        if pack is None:
-            self.append(dict(zip(self._names, values)))
-            return
-        try:
-            pack(self._stage, i * self._row_bytes, *values)
-        except (struct.error, TypeError, ValueError, OverflowError):
-            self.append(dict(zip(self._names, values)))
-            return
+        t = float(values[self._time_index])
         if self._staged_from is None:
             self._staged_from = i
-        t = float(values[self._time_index])
+        self._pending.append(values)
         self._n = i + 1
         self._n_rows += 1
         self._t_last = t
@@ -372,17 +354,38 @@ class Recorder:
         if self._n >= self.flush_every_rows or t - self._t0 >= self.flush_every_s:
             self._flush_pending()
 
+    def _raise_pending(self) -> None:
+        exc, self._pending_error = self._pending_error, None
+        assert exc is not None
+        raise exc
+
     def _unstage(self) -> None:
-        """The staged rows into the column buffers (before a batch is encoded, and before a row
-        of ``append`` is stored after them)."""
+        """The pending rows into the column buffers (before a batch is encoded, and before a
+        row of ``append`` is stored after them): numpy's element conversions, a column a call;
+        a row one of them refuses ends the batch there (see ``append_values``)."""
         lo = self._staged_from
         if lo is None:
             return
-        self._staged_from = None
-        n = self._n
-        rows = self._stage[lo:n]
-        for k, dst in self._unstage_to:
-            dst[lo:n] = rows[:, k]
+        rows, self._pending, self._staged_from = self._pending, [], None
+        n = lo + len(rows)
+        try:
+            for buf, col in zip(self._bufs, zip(*rows)):
+                buf[lo:n] = col
+            return
+        except (TypeError, ValueError, OverflowError):
+            pass
+        for r, row in enumerate(rows):               # find the row (and column) refused
+            for name, buf, x in zip(self._names, self._bufs, row):
+                try:
+                    buf[lo + r] = x
+                except (TypeError, ValueError, OverflowError) as exc:
+                    dropped = len(rows) - r
+                    self._n -= dropped
+                    self._n_rows -= dropped
+                    self._pending_error = RecordingError(
+                        f"{self.run_dir}: row {self._n_rows}: {name}: {first_line(exc)} (it and "
+                        f"the {dropped - 1} rows after it in its batch were not recorded)")
+                    return
 
     def _bad_row(self, row: Mapping[str, Any]) -> None:
         missing = [n for n in self._names if n not in row]
@@ -416,9 +419,9 @@ class Recorder:
         buffers are then free again), and hand it to the writer (inline or via the queue); then,
         if ``report``, raise a write failure the caller has not been told of (the rows are taken
         first: a failure never loses the call's own data)."""
-        n = self._n
+        self._unstage()
+        n = self._n          # after it: a refused pending row is not in the batch
         if n:
-            self._unstage()
             self._n = 0
             assert self._t_last is not None
             if self._encoder.ok:
