@@ -171,6 +171,16 @@ class Recorder:
         self._staged_from: int | None = None     # rows [this, _n) are pending, not yet stored
         self._pending: list[Sequence[Any]] = []
         self._pending_error: RecordingError | None = None    # a pending row no column took
+        # Per column: the array.array code its values are converted with, and what takes them
+        # (the array.array store over the buffer; for a bool column the numpy buffer, from 0/1).
+        codes = {"float64": "d", "int64": "q", "uint32": "I", "bool": "b"}
+        self._unstage_to = []
+        for (_name, store), buf, d in zip(self._items, self._bufs, self._np_dtypes):
+            code = codes.get(d.name)
+            if code is None or (d.name != "bool" and not isinstance(store, array.array)):
+                self._unstage_to = None
+                break
+            self._unstage_to.append((code, store if d.name != "bool" else buf))
 
     def _init_state(self, hold_bytes: int | None) -> None:
         """The counters of rows and events, and what a failed write leaves to be held."""
@@ -328,8 +338,8 @@ class Recorder:
     def append_values(self, values: Sequence[Any]) -> None:
         """``append(dict(zip(columns, values)))`` without the dict: one row's values in the
         columns' order (``columns``). The row is kept as given and converted with its batch
-        (one numpy conversion a column for all the batch's rows: the values ``append`` stores,
-        a Python float or int as its double or integer, a bool as itself), so the tick pays a
+        (one conversion a column for all the batch's rows, the values ``append`` stores: a
+        Python float or int as its double or integer, a bool as itself), so the tick pays a
         list append. A value no column conversion takes (``append`` would refuse it) is found
         then: that row and the batch's rows after it are dropped (``n_rows`` counts only what is
         kept), and the RecordingError naming it is raised by the next ``append``/
@@ -361,16 +371,23 @@ class Recorder:
 
     def _unstage(self) -> None:
         """The pending rows into the column buffers (before a batch is encoded, and before a
-        row of ``append`` is stored after them): numpy's element conversions, a column a call;
-        a row one of them refuses ends the batch there (see ``append_values``)."""
+        row of ``append`` is stored after them), a column a call; a row whose value a column
+        refuses (numpy then decides, row by row, as ``append``) ends the batch there (see
+        ``append_values``)."""
         lo = self._staged_from
         if lo is None:
             return
         rows, self._pending, self._staged_from = self._pending, [], None
         n = lo + len(rows)
         try:
-            for buf, col in zip(self._bufs, zip(*rows)):
-                buf[lo:n] = col
+            if self._unstage_to is None:         # a column type without an array.array code
+                raise TypeError
+            # A column's values through array.array's C loop (a Python float or int as its
+            # double or integer, a bool as 0/1 — what append's stores make of them), then one
+            # copy into the buffer; numpy's discovery of a tuple of Python objects would cost
+            # several times that per value.
+            for (code, dst), col in zip(self._unstage_to, zip(*rows)):
+                dst[lo:n] = array.array(code, col)
             return
         except (TypeError, ValueError, OverflowError):
             pass
