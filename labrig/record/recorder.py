@@ -6,6 +6,7 @@ import array
 import json
 import os
 import queue
+import struct
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -171,16 +172,18 @@ class Recorder:
         self._staged_from: int | None = None     # rows [this, _n) are pending, not yet stored
         self._pending: list[Sequence[Any]] = []
         self._pending_error: RecordingError | None = None    # a pending row no column took
-        # Per column: the array.array code its values are converted with, and what takes them
-        # (the array.array store over the buffer; for a bool column the numpy buffer, from 0/1).
-        codes = {"float64": "d", "int64": "q", "uint32": "I", "bool": "b"}
-        self._unstage_to = []
-        for (_name, store), buf, d in zip(self._items, self._bufs, self._np_dtypes):
+        # Per column: the struct code its values are packed with, its item size, and the bytes
+        # of its buffer they go to. struct packs a Python float (d) or int (q, I) as array.array
+        # and numpy store it, without array.array's per-item argument parsing; a bool column's
+        # value packs as its truth (?), 0 or 1, as numpy's bool conversion of it.
+        codes = {"float64": "d", "int64": "q", "uint32": "I", "bool": "?"}
+        self._unstage_to: list[tuple[str, int, memoryview]] | None = []
+        for buf, d in zip(self._bufs, self._np_dtypes):
             code = codes.get(d.name)
-            if code is None or (d.name != "bool" and not isinstance(store, array.array)):
+            if code is None or struct.calcsize("=" + code) != d.itemsize:
                 self._unstage_to = None
                 break
-            self._unstage_to.append((code, store if d.name != "bool" else buf))
+            self._unstage_to.append((code, d.itemsize, memoryview(buf).cast("B")))
 
     def _init_state(self, hold_bytes: int | None) -> None:
         """The counters of rows and events, and what a failed write leaves to be held."""
@@ -386,10 +389,11 @@ class Recorder:
             # double or integer, a bool as 0/1 — what append's stores make of them), then one
             # copy into the buffer; numpy's discovery of a tuple of Python objects would cost
             # several times that per value.
-            for (code, dst), col in zip(self._unstage_to, zip(*rows)):
-                dst[lo:n] = array.array(code, col)
+            k = len(rows)
+            for (code, size, dst), col in zip(self._unstage_to, zip(*rows)):
+                dst[lo * size:n * size] = struct.pack(f"={k}{code}", *col)
             return
-        except (TypeError, ValueError, OverflowError):
+        except (struct.error, TypeError, ValueError, OverflowError):
             pass
         for r, row in enumerate(rows):               # find the row (and column) refused
             for name, buf, x in zip(self._names, self._bufs, row):
