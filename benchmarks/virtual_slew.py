@@ -27,9 +27,10 @@ Per shipped rig (issue 18's goal: >= 40x real time, 10 s of a 1 kHz slew in <= 0
 
 ``--parts``: one more run with ``time.perf_counter`` around each part of the tick, summed over the
 run, in µs per tick: the sim (``RigSim._read``: the physics and the converters), the DAQ
-contract's own checks around it (``rig.read`` less the sim), ``read_engineering``, the law, the
-supervisor, ``rig.command`` (amplifier, DAQ.write, the sim's write), the row, the record
-(columns + Recorder.append), the rest of the tick (the loop's own lines), and the summary. The
+contract's own checks around it (``rig.read`` less the sim), ``read_engineering``
+(``Rig.read_tick``), the law, the supervisor, ``rig.command_volts`` (amplifier, DAQ.write, the
+sim's write), the record (``Recorder.append_values``), the rest of the tick (the loop's own
+lines, e and the row among them), and the summary. The
 wrappers cost ~0.2 µs each call, so that run is slower than the timed ones.
 
 ``--instructions``: instead, the CPU instructions per armed tick, counted by valgrind's callgrind
@@ -142,21 +143,23 @@ def _instrument(loop, rig, acc: dict):
     """perf_counter around each part of the tick (instance attributes; the law's step at class
     level, as the loop builds the law in run()). Returns the undo of the class-level wrapper."""
     from labrig.control.law import ControlLaw
+    from labrig.record.recorder import Recorder
 
+    # What the armed tick calls (labrig.loop.armed._ticks): e and the row are built in the tick
+    # itself since 1ea51c1, so they fall in loop_rest.
     _wrap(rig.daq, "_read", acc, "sim")
     _wrap(rig, "read", acc, "read")
-    _wrap(rig, "read_engineering", acc, "read_engineering")
-    _wrap(rig, "command", acc, "command")
-    _wrap(loop, "_e", acc, "e")
-    _wrap(loop, "_row", acc, "row")
-    _wrap(loop, "_record", acc, "record")
-    for m in ("check_angle", "limit_command", "check_limit_cycle", "check_overrun"):
+    _wrap(rig, "read_tick", acc, "read_engineering")
+    _wrap(rig, "command_volts", acc, "command")
+    for m in ("check_angle", "limit_command_window", "check_overrun"):
         _wrap(loop.supervisor, m, acc, "supervisor")
-    step = ControlLaw.step
+    step, append = ControlLaw.step, Recorder.append_values
     _wrap(ControlLaw, "step", acc, "law")
+    _wrap(Recorder, "append_values", acc, "record")    # bound by the tick before it starts
 
     def undo() -> None:
         ControlLaw.step = step
+        Recorder.append_values = append
 
     return undo
 
@@ -240,8 +243,8 @@ def measure(rig_name: str, seconds: float, repeat: int, parts: bool,
                 _slew(cfg, d, seconds, parts=got)
             us = {k: v / n * 1e6 for k, v in got.items()}
             us["read"] = us.get("read", 0.0) - us.get("sim", 0.0)   # the contract's own share
-            inner = ("sim", "read", "read_engineering", "e", "law", "supervisor", "command",
-                     "row", "record")
+            inner = ("sim", "read", "read_engineering", "law", "supervisor", "command",
+                     "record")
             us["loop_rest"] = us["armed"] - sum(us.get(k, 0.0) for k in inner)
             out["parts_us_per_tick"] = {k: round(us[k], 2)
                                         for k in (*inner, "loop_rest", "armed", "summary")}
