@@ -407,6 +407,10 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
     # that produces SYNC counts those of its pre-operational phase too, which the host does not).
     if not streaming and t.seq[-1] < len(sync):
         out["sync_to_node_sync_us"] = _us(sync[t.seq] - t.sample_t)
+    if streaming and len(sync) > n:
+        # The node's own SYNC clock: each SYNC's instant after the one before, less the period
+        # (its punctuality: a late one makes the host, paced by it, wait a second time).
+        out["node_sync_interval_error_us"] = _us(np.diff(sync[-n:]) - PERIOD_S)
     if paired:
         out["sync_to_command_applied_us"] = _us(mine - t.sample_t[:m])
     if split is not None:
@@ -541,6 +545,8 @@ def main() -> None:
             ("can", "SYNC → command written", "sync_to_command_written_us"),
             ("can", "SYNC → node takes the SYNC", "sync_to_node_sync_us"),
             ("can", "SYNC → node applies command", "sync_to_command_applied_us")]
+    if args.sync_producer == "node":
+        rows.append(("can", "node's SYNC interval − period", "node_sync_interval_error_us"))
     for name, what, key in rows:
         r = out[name].get(key)
         if r is None:
