@@ -802,6 +802,6 @@ def test_a_ticks_rpdos_on_slcan_are_the_bytes_of_their_messages_and_the_node_app
                                              data=obj.RPDO2_LAYOUT.pack(counts))))
             assert len(sent) == 1 and sent[0].startswith(want), (v, sent)
             assert sent[0][len(want):] in (b"", frame_line(daq._msgs[1]))  # the heartbeat
-            assert until(lambda: node.outputs[1] == do
+            assert until(lambda do=do, counts=counts: node.outputs[1] == do
                          and node.outputs[0] == pytest.approx(counts * DEFAULT_SCALE),
                          lambda: time.sleep(0.001)), v
