@@ -15,14 +15,15 @@ CPU and each device process to another (``labrig.sim.emulator.placement``):
   command (RPDO2) it applies, and reports them when the host is done.
 
 Pacing, as the loop paces each backend: ``sim`` and ``can`` are lock step (``DAQ.streams`` False),
-ticks on a fixed 1-ms grid; ``serial`` streams, so a tick waits for 0.25 ms after the device's next
-sample instant (the loop's ``sample_margin_s``; ``benchmarks/emulator.py``'s rule) and a tick a
-period late first skips to the newest sample. The wait is a sleep (timer slack 1 ns) and the
-reads block (``busy_wait`` False): the loop's default whole-period spin would make the host 100 %
-busy whatever the backend costs, so this is the backend's own cost. A tick: read, write the next
-command (0.5 V sine at 2 Hz: a new value nearly every tick, so that the node's applied commands
-are matched to the host's writes one for one), the sim's ``idle``. The garbage collector is off
-for the ticks, as in the loop's armed phase.
+ticks on a fixed 1-ms grid; ``serial`` (and ``can`` with the node producing SYNC) streams, so a
+tick waits until 0.25 ms (or the warm-up's median arrival lag) after the instant of the sample
+after the one just read — its stamp plus a period, as the loop's deadlines (``sample.t + lag``) —
+and a tick a period late first skips to the newest sample. The wait is a sleep (timer slack 1 ns)
+and the reads block (``busy_wait`` False): the loop's default whole-period spin would make the
+host 100 % busy whatever the backend costs, so this is the backend's own cost. A tick: read,
+write the next command (0.5 V sine at 2 Hz: a new value nearly every tick, so that the node's
+applied commands are matched to the host's writes one for one), the sim's ``idle``. The garbage
+collector is off for the ticks, as in the loop's armed phase.
 
 Figures:
 
@@ -218,6 +219,11 @@ def _ticks(out: Ticks, daq, n_warm: int, n: int, on: int, *, streaming: bool, id
             s = e.sample                 # a device lost): counted; the loop would stop on it
             if i >= 0:
                 out.dropped += e.count
+        if streaming:
+            # As the loop's deadlines: the next tick is due the margin after the instant of the
+            # sample after this one (its stamp + a period), not on a grid fixed once (a grid a
+            # period off for the whole run woke each tick before its sample and waited again).
+            following = s.t + PERIOD_S + margin
         if i < 0 and lag_margin:
             lags.append(mono() - s.t)
         v = command(k)

@@ -771,12 +771,16 @@ def test_with_the_command_at_sync_a_stop_and_a_close_put_the_node_at_0_v_at_once
         assert until(lambda: node.state == obj.STATE_PRE_OPERATIONAL, lambda: time.sleep(0.001))
 
 
-def test_a_ticks_rpdos_on_slcan_are_the_bytes_of_their_messages_and_the_node_applies_them():
-    """The default write on an answering adapter formats RPDO1 and RPDO2 itself (one write, no
-    python-can Message): its bytes are :func:`frame_line` of the two messages the CiA 401 object
-    map defines (the DO byte; the command's INTEGER16 counts, little-endian, clamped), for
-    commands across and beyond the range and every enable/brake word; and the node applies each
-    (its outputs after the write are the command's counts × scale)."""
+@pytest.mark.parametrize("settings_kw", [None, {"sync_producer": "node"}],
+                         ids=["host-sync", "node-sync"])
+def test_a_ticks_rpdos_on_slcan_are_the_bytes_of_their_messages_and_the_node_applies_them(
+        settings_kw):
+    """The default write on FastSlcanBus formats RPDO1 and RPDO2 itself (one write, no
+    python-can Message), with the host's SYNC or the node's: its bytes are :func:`frame_line` of
+    the two messages the CiA 401 object map defines (the DO byte; the command's INTEGER16 counts,
+    little-endian, clamped), for commands across and beyond the range and every enable/brake
+    word; and the node applies each (its outputs after the write are the command's counts ×
+    scale)."""
     import drivers.can.objects as obj
     from drivers.can.slcan import frame_line
     from labrig.sim.can_node import DEFAULT_SCALE
@@ -785,8 +789,8 @@ def test_a_ticks_rpdos_on_slcan_are_the_bytes_of_their_messages_and_the_node_app
     volts = [0.0, -0.0, DEFAULT_SCALE, -DEFAULT_SCALE, 32767 * DEFAULT_SCALE,
              -32768 * DEFAULT_SCALE, 40000 * DEFAULT_SCALE, -1e6, 1e6, 3.3, -7.25]
     volts += [rng.uniform(-12.0, 12.0) for _ in range(40)]
-    with can_daq_on_pty() as (daq, node, dev):
-        assert daq._marked
+    with can_daq_on_pty(settings_kw=settings_kw) as (daq, node, dev):
+        assert daq._lines_out and daq._marked == (settings_kw is None)
         sent: list[bytes] = []
         raw = daq._bus.send_raw
         daq._bus.send_raw = lambda data, n: (sent.append(data), raw(data, n))[1]

@@ -178,6 +178,7 @@ class CanOpenDAQ(DAQ):
         # The cyclic read on an SLCAN adapter that answers each frame (FastSlcanBus.recv_cyclic):
         # the reply to the SYNC marks its place in the stream (see _read_marked).
         self._marked = False
+        self._lines_out = False      # the bus takes SLCAN lines (FastSlcanBus.send_raw)
         self._heads: dict[bytes, int] = {}
         self._sync_line = b""
         # RPDO2 (the command) is synchronous (type 1): the node applies it at the next SYNC. What
@@ -414,17 +415,23 @@ class CanOpenDAQ(DAQ):
             notifier.stop(1.0)
         bus = self._live_bus()
         answers = getattr(bus, "replies_to_frames", False)   # FastSlcanBus: the adapter acks
+        n = s.node_id
+        # FastSlcanBus takes a tick's frames as their SLCAN lines (send_raw): the RPDOs' heads
+        # and the heartbeat's line built once, the data formatted each write (_write_at_once).
+        self._lines_out = getattr(bus, "send_raw", None) is not None
+        if self._lines_out:
+            from drivers.can.slcan import frame_line
+
+            self._rpdo_heads = (b"t%03X1" % obj.rpdo1(n), b"t%03X2" % obj.rpdo2(n))
+            self._hb_line = frame_line(self._msgs[1])
         if getattr(bus, "recv_cyclic", None) is not None and answers and not self._node_sync:
             from drivers.can.slcan import frame_line
 
             self._marked = True
             self._sync_line = frame_line(self._msgs[0])
-            n = s.node_id
             # A cyclic TPDO's line starts with 't' and its 3-digit COB-ID (upper-case hex, as
             # adapters write it; lower case goes the general way and is not lost: _other drops it).
             self._heads = {b"t%03X" % obj.tpdo1(n): 0, b"t%03X" % obj.tpdo2(n): 1}
-            self._rpdo_heads = (b"t%03X1" % obj.rpdo1(n), b"t%03X2" % obj.rpdo2(n))
-            self._hb_line = frame_line(self._msgs[1])
         else:
             self._marked = False
 
@@ -1099,13 +1106,13 @@ class CanOpenDAQ(DAQ):
         """RPDO1 and RPDO2 (both applied on reception) and, when due, the heartbeat, now."""
         bus = self._live_bus()
         counts = round((ao_volts.item(0) - self._ao_offset) / self._ao_scale)
-        if self._marked:
+        if self._lines_out:
             # FastSlcanBus: the lines formatted here, byte for byte what send_frames makes of
             # the two messages (upper-case hex; RPDO2's INTEGER16 little-endian), in one write.
             v = obj.clamp16(counts) & 0xFFFF
             r1, r2 = self._rpdo_heads
             out = b"%s%02X\r%s%02X%02X\r" % (r1, do & 0xFF, r2, v & 0xFF, v >> 8)
-            fast: Any = bus            # FastSlcanBus (_marked)
+            fast: Any = bus            # FastSlcanBus (_lines_out)
             now = _monotonic()
             if now >= self._next_hb:
                 self._next_hb = now + self.settings.host_heartbeat_s
@@ -1250,7 +1257,7 @@ class CanOpenDAQ(DAQ):
         unapplied = self._pending_n or self._cmd_sent != self._cmd_applied
         self._bus = self._network = self._node = None
         self._msgs = ()
-        self._marked = False
+        self._marked = self._lines_out = False
         self._pending, self._pending_n = b"", 0
         try:
             if pre_operational and bus is not None:
