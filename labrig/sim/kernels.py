@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -66,7 +67,15 @@ def _load() -> tuple[object | None, str]:
     try:
         from labrig.sim import _step
     except ImportError as exc:
-        return None, f"numpy (the compiled step is not built: {exc})"
+        here = os.path.dirname(os.path.abspath(__file__))
+        hint = ""
+        if not here.startswith(os.path.abspath(sys.prefix)):
+            # A source tree (python -m from a clone after `pip install .`): its labrig shadows
+            # the installed one, whose extension is in the environment.
+            hint = (f"; this labrig is the source tree at {os.path.dirname(os.path.dirname(here))}"
+                    ", not the installed one: run from another directory, or install with"
+                    " pip install -e .")
+        return None, f"numpy (the compiled step is not built: {exc}{hint})"
     lib = _numpy_blas()
     if lib is None:
         return None, "numpy (numpy's BLAS is not the OpenBLAS of its wheels: nothing to bind)"
