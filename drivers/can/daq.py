@@ -163,11 +163,10 @@ class CanOpenDAQ(DAQ):
         self._tpdo1, self._tpdo2 = obj.tpdo1(n), obj.tpdo2(n)
         self._rpdo1, self._rpdo2 = obj.rpdo1(n), obj.rpdo2(n)
         self._hb_node, self._emcy = obj.heartbeat(n), obj.emcy(n)
-        self._ai_scale = np.array(settings.ai_scale, dtype=np.float64)
-        self._ai_offset = np.array(settings.ai_offset, dtype=np.float64)
-        self._ai_scale_f = [float(v) for v in self._ai_scale]      # the same, as Python floats
+        # The data sheet's scale and offset per analog input, as Python floats (_affine).
+        self._ai_scale_f = [float(v) for v in settings.ai_scale]
         self._node_lost_s = settings.node_lost_s     # read every tick (a property's call)
-        self._ai_offset_f = [float(v) for v in self._ai_offset]
+        self._ai_offset_f = [float(v) for v in settings.ai_offset]
         self._ao_scale, self._ao_offset = float(settings.ao_scale), float(settings.ao_offset)
         # The command's count for 0 V (with a data sheet's offset it is not count 0).
         self._zero_counts = obj.clamp16(round(-self._ao_offset / self._ao_scale))
@@ -419,21 +418,20 @@ class CanOpenDAQ(DAQ):
         # FastSlcanBus takes a tick's frames as their SLCAN lines (send_raw): the RPDOs' heads
         # and the heartbeat's line built once, the data formatted each write (_write_at_once).
         self._lines_out = getattr(bus, "send_raw", None) is not None
+        # The adapter's replies mark each SYNC's place in its stream (see _read_marked).
+        self._marked = (self._lines_out and bool(answers) and not self._node_sync
+                        and getattr(bus, "recv_cyclic", None) is not None)
         if self._lines_out:
             from drivers.can.slcan import frame_line
 
             self._rpdo_heads = (b"t%03X1" % obj.rpdo1(n), b"t%03X2" % obj.rpdo2(n))
             self._hb_line = frame_line(self._msgs[1])
-        if getattr(bus, "recv_cyclic", None) is not None and answers and not self._node_sync:
-            from drivers.can.slcan import frame_line
-
-            self._marked = True
-            self._sync_line = frame_line(self._msgs[0])
-            # A cyclic TPDO's line starts with 't' and its 3-digit COB-ID (upper-case hex, as
-            # adapters write it; lower case goes the general way and is not lost: _other drops it).
-            self._heads = {b"t%03X" % obj.tpdo1(n): 0, b"t%03X" % obj.tpdo2(n): 1}
-        else:
-            self._marked = False
+            if self._marked:
+                self._sync_line = frame_line(self._msgs[0])
+                # A cyclic TPDO's line starts with 't' and its 3-digit COB-ID (upper-case hex,
+                # as adapters write it; lower case goes the general way and is not lost: _other
+                # drops it).
+                self._heads = {b"t%03X" % obj.tpdo1(n): 0, b"t%03X" % obj.tpdo2(n): 1}
 
     def _identify(self, known: dict[int, int]) -> NodeInfo:
         """:class:`NodeInfo` over SDO: 0x1018:01 (mandatory in CiA 301) and :02 (optional: an
@@ -1109,9 +1107,8 @@ class CanOpenDAQ(DAQ):
         if self._lines_out:
             # FastSlcanBus: the lines formatted here, byte for byte what send_frames makes of
             # the two messages (upper-case hex; RPDO2's INTEGER16 little-endian), in one write.
-            v = obj.clamp16(counts) & 0xFFFF
-            r1, r2 = self._rpdo_heads
-            out = b"%s%02X\r%s%02X%02X\r" % (r1, do & 0xFF, r2, v & 0xFF, v >> 8)
+            out = b"%s%02X\r" % (self._rpdo_heads[0], do & 0xFF) + self._rpdo2_line(
+                obj.clamp16(counts))
             fast: Any = bus            # FastSlcanBus (_lines_out)
             now = _monotonic()
             if now >= self._next_hb:
@@ -1120,12 +1117,7 @@ class CanOpenDAQ(DAQ):
             else:
                 fast.send_raw(out, 2)
             return
-        msgs = self._msgs
-        if len(msgs) < 4:
-            import can
-            msgs = self._msgs = msgs[:2] + (
-                can.Message(arbitration_id=self._rpdo1, data=b"\0", is_extended_id=False),
-                can.Message(arbitration_id=self._rpdo2, data=b"\0\0", is_extended_id=False))
+        msgs = self._rpdo_messages()
         rp1, rp2 = msgs[2], msgs[3]
         rp1.data = bytearray(_RPDO1.pack(do & 0xFF))
         rp2.data = bytearray(_RPDO2.pack(obj.clamp16(counts)))
@@ -1141,6 +1133,23 @@ class CanOpenDAQ(DAQ):
             self._next_hb = _monotonic() + self.settings.host_heartbeat_s
         else:
             send_frames((rp1, rp2))
+
+    def _rpdo2_line(self, counts: int) -> bytes:
+        """RPDO2's SLCAN line for the command's (clamped) counts: byte for byte what send_frames
+        makes of its message (upper-case hex, INTEGER16 little-endian)."""
+        v = counts & 0xFFFF
+        return self._rpdo_heads[1] + b"%02X%02X\r" % (v & 0xFF, v >> 8)
+
+    def _rpdo_messages(self) -> tuple[Any, ...]:
+        """The cyclic messages with RPDO1 and RPDO2 after SYNC and the heartbeat, built at the
+        first write that needs them (a bus that takes Messages, not SLCAN lines)."""
+        msgs = self._msgs
+        if len(msgs) < 4:
+            import can
+            msgs = self._msgs = msgs[:2] + (
+                can.Message(arbitration_id=self._rpdo1, data=b"\0", is_extended_id=False),
+                can.Message(arbitration_id=self._rpdo2, data=b"\0\0", is_extended_id=False))
+        return msgs
 
     def _write_synced(self, ao_volts: np.ndarray, do: int, *, feed: bool = False) -> None:
         """RPDO1 (the digital outputs, applied on arrival) when the byte changes, RPDO2 (the
@@ -1172,12 +1181,10 @@ class CanOpenDAQ(DAQ):
         sync = (not feed and counts == self._zero_counts and counts != self._cmd_applied
                 and (urgent or not ticking))
         if self._marked:
-            r1, r2 = self._rpdo_heads
-            v = counts & 0xFFFF
-            out = r2 + b"%02X%02X\r" % (v & 0xFF, v >> 8)
+            out = self._rpdo2_line(counts)
             n = 1
             if urgent:
-                out = r1 + b"%02X\r" % do + out
+                out = self._rpdo_heads[0] + b"%02X\r" % do + out
                 n += 1
             if hb:
                 out += self._hb_line
@@ -1198,12 +1205,7 @@ class CanOpenDAQ(DAQ):
             fast.send_raw(out, n)
             self._do_sent = do
             return
-        msgs = self._msgs
-        if len(msgs) < 4:
-            import can
-            msgs = self._msgs = msgs[:2] + (
-                can.Message(arbitration_id=self._rpdo1, data=b"\0", is_extended_id=False),
-                can.Message(arbitration_id=self._rpdo2, data=b"\0\0", is_extended_id=False))
+        msgs = self._rpdo_messages()
         rp1, rp2 = msgs[2], msgs[3]
         frames = []
         if urgent:

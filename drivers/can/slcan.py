@@ -290,13 +290,11 @@ class FastSlcanBus(slcanBus):
 
     def _reply(self) -> None:
         """A reply line: the oldest frame (or command) written has its answer."""
-        with self._acct:
-            self.replies += 1
-            if self.unacked:
-                self.unacked -= 1
+        self._replied(1)
 
     def _replied(self, n: int) -> None:
-        """``n`` reply lines in a row: :meth:`_reply` ``n`` times, under the lock once."""
+        """``n`` reply lines in a row: the ``n`` oldest frames (or commands) written have their
+        answers (counted under the lock once)."""
         with self._acct:
             self.replies += n
             self.unacked = max(0, self.unacked - n)
