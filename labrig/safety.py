@@ -208,31 +208,10 @@ class Supervisor:
         return _LIMIT_CYCLE if self.clamped_in_window >= self.limit_cycle_ticks else None
 
     def limit_command_window(self, e_a: float) -> float:
-        """The loop's tick: :meth:`limit_command`, then :meth:`check_limit_cycle`, in one call.
-        Returns the limited command; ``limit_cycling`` is then whether the window tripped."""
-        # Both bodies written out (one call a tick instead of two); the same statements in the
-        # same order, which tests/test_stability.py checks against the two calls.
-        if not math.isfinite(e_a):
-            raise ValueError(f"control law produced a non-finite command ({e_a})")
-        last = self.last_command
-        step = self.slew_rate * self.dt
-        if abs(e_a - last) > step:
-            e_a = last + math.copysign(step, e_a - last)
-            self.slew_limited += 1
-        clamped = abs(e_a) > self.v_max
-        if clamped:
-            e_a = math.copysign(self.v_max, e_a)
-            self.clamps += 1
-        self.clamped_now = clamped
-        self.last_command = e_a
-        ring = self._ring
-        if ring:
-            i = self._ring_i
-            c = 1 if clamped else 0
-            self.clamped_in_window += c - ring[i]
-            ring[i] = c
-            self._ring_i = i + 1 if i + 1 < len(ring) else 0
-            self.limit_cycling = self.clamped_in_window >= self.limit_cycle_ticks
+        """The loop's tick: :meth:`limit_command`, then :meth:`check_limit_cycle`. Returns the
+        limited command; ``limit_cycling`` is then whether the window tripped."""
+        e_a = self.limit_command(e_a)
+        self.limit_cycling = self.check_limit_cycle() is not None
         return e_a
 
     def limit_cycle_detail(self) -> str:

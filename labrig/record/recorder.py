@@ -330,13 +330,7 @@ class Recorder:
                     f"{self.run_dir}: row {self._n_rows}: {first_line(exc)}"
                 ) from None
         t = float(row[self.time_column])
-        self._n = i + 1
-        self._n_rows += 1
-        self._t_last = t
-        if i == 0:
-            self._t0 = t
-        if self._n >= self.flush_every_rows or t - self._t0 >= self.flush_every_s:
-            self._flush_pending()
+        self._counted(i, t)
 
     def append_values(self, values: Sequence[Any]) -> None:
         """``append(dict(zip(columns, values)))`` without the dict: one row's values in the
@@ -359,6 +353,11 @@ class Recorder:
         if self._staged_from is None:
             self._staged_from = i
         self._pending.append(values)
+        self._counted(i, t)
+
+    def _counted(self, i: int, t: float) -> None:
+        """Row ``i`` of the batch (time ``t``) is in: the counts, and the batch flushed when it is
+        full or old enough."""
         self._n = i + 1
         self._n_rows += 1
         self._t_last = t
