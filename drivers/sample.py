@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +17,8 @@ import numpy as np
 import drivers._checks as _checks
 
 _isfinite = math.isfinite
+_frombuffer = np.frombuffer
+_new = object.__new__
 
 __all__ = ["DeviceStatus", "Sample", "describe_status"]
 
@@ -60,6 +64,9 @@ _STATUS: dict[int, DeviceStatus] = {0: DeviceStatus.OK}
 device reports the same few status words over and over (almost always 0)."""
 _STATUS_MAX = 1024  # a device sending ever-new words must not grow the cache without bound
 
+_PACKS: dict[int, struct.Struct] = {}
+"""``Sample.from_floats``'s packer by channel count (a device has one or two counts)."""
+
 
 def _status(bits: int) -> DeviceStatus:
     st = _STATUS.get(bits)
@@ -92,7 +99,7 @@ class Sample:
     # each twice), plain floats and ints skip the numbers ABC checks, and the fields go straight
     # into the instance dict (what the frozen dataclass's object.__setattr__ would do, slower).
     # Checks, their order and their messages are those of the _checks helpers.
-    def __init__(self, t: float, seq: int, ai: np.ndarray, di: int = 0,
+    def __init__(self, t: float, seq: int, ai: np.ndarray | Sequence[float], di: int = 0,
                  status: DeviceStatus | int = DeviceStatus.OK) -> None:
         if type(t) is not float or not _isfinite(t):
             t = _checks.finite("Sample", "t", t)
@@ -121,6 +128,43 @@ class Sample:
         d["ai"] = arr
         d["di"] = di
         d["status"] = st if st is not None else _status(status)
+
+    @classmethod
+    def from_floats(cls, t: float, seq: int, ai: list[float] | tuple[float, ...], di: int = 0,
+                    status: DeviceStatus | int = 0) -> Sample:
+        """``Sample(t, seq, ai, di, status)`` for a backend that holds the volts as a fresh list
+        (or tuple) of Python floats, as every backend's tick does: the same checks, the same
+        Sample, equal field for field and bit for bit. The array is built from the floats' packed
+        bytes, so it is read-only as built (no copy of a copy, no flag to set): about half the
+        cost of ``Sample()``'s conversion. Anything off the clean case (t not a finite float, a
+        seq, di or status that is not a non-negative int, volts that are not all finite numbers,
+        more than 64 of them, a subclass) goes through ``Sample()`` itself, which raises as it
+        always does."""
+        n = len(ai)
+        if (cls is Sample and type(t) is float and type(seq) is int and type(di) is int
+                and type(status) is int and 0 < n <= 64 and _isfinite(t) and seq >= 0
+                and di >= 0 and status >= 0):
+            pack = _PACKS.get(n)
+            if pack is None:
+                pack = _PACKS[n] = struct.Struct(f"={n}d")
+            try:
+                raw = pack.pack(*ai)       # struct.error: not numbers (Sample says which)
+                # Finite exactly when every volt is, or an overflow to inf (then Sample's own
+                # test decides, as in __init__). pack converted them as np.array does.
+                clean = _isfinite(sum(ai))
+            except (struct.error, TypeError, OverflowError):
+                clean = False
+            if clean:
+                self = _new(Sample)
+                d = self.__dict__
+                d["t"] = t
+                d["seq"] = seq
+                d["ai"] = _frombuffer(raw)
+                d["di"] = di
+                st = _STATUS.get(status)
+                d["status"] = st if st is not None else _status(status)
+                return self
+        return cls(t, seq, ai, di, status)
 
     def __post_init__(self) -> None:
         # Only a dataclass *subclass* with a generated __init__ gets here: validate the same way.

@@ -93,6 +93,7 @@ if TYPE_CHECKING:  # python-can and canopen are imported at open: drivers import
     import canopen
 
 _monotonic = time.monotonic
+_from_floats = Sample.from_floats     # the backends' Sample: volts as a fresh list of floats
 _U8, _U16, _U32, _I32 = (struct.Struct(f) for f in ("<B", "<H", "<I", "<i"))
 _TPDO1, _TPDO2 = obj.TPDO1_LAYOUT, obj.TPDO2_LAYOUT
 _RPDO1, _RPDO2 = obj.RPDO1_LAYOUT, obj.RPDO2_LAYOUT
@@ -726,11 +727,11 @@ class CanOpenDAQ(DAQ):
         # counts × scale + offset on Python floats: the products and sums numpy's would give,
         # one conversion (Sample's copy) in place of three array operations.
         volts: Any = list(map(_affine, _TPDO2.unpack(ai_data), self._ai_scale_f,
-                              self._ai_offset_f))    # Sample takes any sequence (its copy)
+                              self._ai_offset_f))    # from_floats packs them
         self._check_node_alive(_monotonic())
         if self._fault is None:
-            return Sample(t, self._seq, volts, di_data[0], 0)
-        return self._raise_fault(Sample(t, self._seq, volts, di_data[0], self._fault.status))
+            return _from_floats(t, self._seq, volts, di_data[0], 0)
+        return self._raise_fault(_from_floats(t, self._seq, volts, di_data[0], self._fault.status))
 
     def _read_pdos(self, timeout: float) -> Sample:
         """SYNC, then TPDO1 and TPDO2 within the SYNC window; a SYNC they miss is a lost sample
@@ -791,8 +792,8 @@ class CanOpenDAQ(DAQ):
         volts: Any = list(map(_affine, ai, self._ai_scale_f, self._ai_offset_f))  # as _read_marked
         self._check_node_alive(_monotonic())
         if self._fault is None:
-            return Sample(t, self._seq, volts, di, 0)
-        return self._raise_fault(Sample(t, self._seq, volts, di, self._fault.status))
+            return _from_floats(t, self._seq, volts, di, 0)
+        return self._raise_fault(_from_floats(t, self._seq, volts, di, self._fault.status))
 
     # ---- sync_producer "node": the node's SYNC paces ------------------------------------------
 
@@ -829,8 +830,8 @@ class CanOpenDAQ(DAQ):
         volts: Any = list(map(_affine, ai, self._ai_scale_f, self._ai_offset_f))  # as _read_marked
         self._check_node_alive(_monotonic())
         if self._fault is None:
-            return Sample(t, seq, volts, di, 0)
-        return self._raise_fault(Sample(t, seq, volts, di, self._fault.status))
+            return _from_floats(t, seq, volts, di, 0)
+        return self._raise_fault(_from_floats(t, seq, volts, di, self._fault.status))
 
     def _take(self, wait: float) -> None:
         """Receive what has arrived (waiting up to ``wait`` s for a first frame if nothing has)

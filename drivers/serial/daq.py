@@ -416,7 +416,7 @@ class SerialDAQ(DAQ):
             self._seq_base += 0x100000000
         self._last_raw = seq
         self._last_t = t_host
-        return Sample(t_host, self._seq_base + seq, np.array(ai), di, status)
+        return Sample.from_floats(t_host, self._seq_base + seq, ai, di, status)
 
     def _write(self, ao_volts: np.ndarray, do: int) -> None:
         self._send(frames.command(ao_volts.tolist(), do))

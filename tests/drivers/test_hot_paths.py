@@ -131,6 +131,66 @@ def test_sample_ai_checks():
     assert big.ai.tolist() == [1.7e308, 1.7e308]
 
 
+_FLOATS_CASES = [
+    (1.0, 2, [0.5, 0.25], 3, 0),
+    (0.001, 0, [-0.0, 0.0, 5e-324, -1.5], 0, 0),                # signed zero, a denormal: bits
+    (2.5, 10**12, (1.0, 2.0, 3.0, 4.0), 7, 0x204),             # a tuple, an unnamed status bit
+    (1.0, 0, [1.7e308, 1.7e308], 0, 0),                        # finite, their sum is not
+    (1.0, 0, [1, True, np.float64(0.1)], 0, 0),                # numbers np.array converts too
+    (1.0, 0, [float(k) for k in range(64)], 0, 0),
+    (1.0, 0, [float(k) for k in range(65)], 0, 0),             # beyond the fast path's 64
+    (1.0, 0, [0.0, math.inf], 0, 0),
+    (1.0, 7, [math.nan], 0, 0),
+    (1.0, 7, ["x"], 0, 0),
+    (1.0, 7, [10**400], 0, 0),
+    (1.0, 7, [], 0, 0),
+    (math.nan, 0, [0.0], 0, 0),
+    (np.float64(1.0), 0, [0.0], 0, 0),
+    (1.0, True, [0.0], 0, 0),
+    (1.0, -1, [0.0], 0, 0),
+    (1.0, 0, [0.0], -1, 0),
+    (1.0, 0, [0.0], 0, -1),
+    (1.0, 0, [0.0], 0, DeviceStatus.AMP_FAULT),
+    (1.0, 0, [0.0], np.int64(3), np.uint16(2)),
+]
+
+
+@pytest.mark.parametrize("args", _FLOATS_CASES)
+def test_sample_from_floats_is_sample(args):
+    """The backends' constructor gives what Sample() gives: the same fields bit for bit, or the
+    same exception and message."""
+    fast, general = _outcome(Sample.from_floats, *args), _outcome(Sample, *args)
+    assert fast[0] == general[0]
+    if fast[0] != "ok":
+        assert fast == general
+        return
+    a, b = fast[1], general[1]
+    assert type(a) is Sample and a == b
+    assert a.ai.tobytes() == b.ai.tobytes() and a.ai.dtype == np.float64 and a.ai.ndim == 1
+    assert not a.ai.flags.writeable
+    assert type(a.t) is type(b.t) and type(a.seq) is type(b.seq) and type(a.di) is type(b.di)
+    assert type(a.status) is DeviceStatus and a.status == b.status
+    assert pickle.loads(pickle.dumps(a)) == a and hash(a) == hash(b)
+
+
+def test_sample_from_floats_keeps_nothing_of_the_callers_list():
+    volts = [0.5, 0.25]
+    s = Sample.from_floats(1.0, 0, volts, 0, 0)
+    volts[0] = 9.0
+    assert s.ai.tolist() == [0.5, 0.25]
+    with pytest.raises(ValueError):
+        s.ai[0] = 1.0
+
+
+def test_a_subclass_from_floats_is_built_by_its_own_constructor():
+    @dataclasses.dataclass(frozen=True)
+    class Tagged(Sample):
+        tag: str = "x"
+
+    s = Tagged.from_floats(1.0, 0, [0.5], 0, 0)
+    assert type(s) is Tagged and s.tag == "x" and s.ai.tolist() == [0.5]
+
+
 def test_sample_status_is_a_device_status_and_the_cache_is_bounded():
     for bits in (0, 1, 0x05, 0x200, 0x204, DeviceStatus.ESTOP, np.uint16(3)):
         s = Sample(t=1.0, seq=0, ai=[0.0], status=bits)
