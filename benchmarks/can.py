@@ -337,11 +337,10 @@ class Split:
 
 SPLIT_PIECES = (("read", "DAQ.read, all of it"),
                 ("drain", "  the late-TPDO drain before SYNC (CanOpenDAQ._drain_late)"),
-                ("port reads", "  FastSlcanBus._fill: select + read (+ split), each a wake-up "
-                               "or a look"),
+                ("port reads", "  FastSlcanBus._take: select + read, each a wake-up or a look"),
                 ("write", "DAQ.write, all of it"),
-                ("port writes", "FastSlcanBus._write_bytes: one os.write each (SYNC, RPDOs, "
-                                "heartbeat)"))
+                ("port writes", "FastSlcanBus.send_raw: one os.write each (SYNC; RPDOs and "
+                                "the heartbeat)"))
 
 
 def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None,
@@ -365,8 +364,8 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
         def bus() -> FastSlcanBus:
             b = FastSlcanBus(port, bitrate=settings.bitrate, sleep_after_open=0)
             if split is not None:
-                split.wrap(b, "_fill", "port reads")
-                split.wrap(b, "_write_bytes", "port writes")
+                split.wrap(b, "_take", "port reads")
+                split.wrap(b, "send_raw", "port writes")
             return b
 
         daq = CanOpenDAQ(settings, bus_factory=bus)

@@ -677,6 +677,9 @@ class CanOpenDAQ(DAQ):
 
     def _read(self, timeout: float) -> Sample:
         try:
+            bus = self._bus
+            if self._marked and bus is not None:     # the cyclic tick's read, one call nearer
+                return self._read_marked(bus, timeout)
             return self._read_pdos(timeout)
         except self._can_error as e:   # the interface's own failure: the link is not usable
             # An OSError, which DAQ.read/close type as Disconnected ("read failed: ...").
@@ -728,7 +731,9 @@ class CanOpenDAQ(DAQ):
         # one conversion (Sample's copy) in place of three array operations.
         volts: Any = list(map(_affine, _TPDO2.unpack(ai_data), self._ai_scale_f,
                               self._ai_offset_f))    # from_floats packs them
-        self._check_node_alive(_monotonic())
+        now = _monotonic()
+        if now - self._node_hb_at > self._node_lost_s:   # _check_node_alive's test, first
+            self._check_node_alive(now)
         if self._fault is None:
             return _from_floats(t, self._seq, volts, di_data[0], 0)
         return self._raise_fault(_from_floats(t, self._seq, volts, di_data[0], self._fault.status))
@@ -1091,7 +1096,10 @@ class CanOpenDAQ(DAQ):
 
     def _write(self, ao_volts: np.ndarray, do: int) -> None:
         try:
-            self._write_pdos(ao_volts, do)
+            if self.settings.command_at_sync:
+                self._write_synced(ao_volts, do)
+            else:
+                self._write_at_once(ao_volts, do)
         except self._can_error as e:
             raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
 
@@ -1103,7 +1111,9 @@ class CanOpenDAQ(DAQ):
 
     def _write_at_once(self, ao_volts: np.ndarray, do: int) -> None:
         """RPDO1 and RPDO2 (both applied on reception) and, when due, the heartbeat, now."""
-        bus = self._live_bus()
+        bus = self._bus
+        if bus is None:
+            bus = self._live_bus()         # raises: not open
         counts = round((ao_volts.item(0) - self._ao_offset) / self._ao_scale)
         if self._lines_out:
             # FastSlcanBus: the lines formatted here, byte for byte what send_frames makes of

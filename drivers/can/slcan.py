@@ -149,7 +149,17 @@ class FastSlcanBus(slcanBus):
 
     def _fill(self, deadline: float | None, look_first: bool = False) -> bool:
         """Read what the port holds (waiting until ``deadline``, monotonic s; None: no limit) and
-        split it into lines. False: the deadline passed with nothing read.
+        split it into lines. False: the deadline passed with nothing read (see :meth:`_take`)."""
+        data = self._take(deadline, look_first)
+        if data is None:
+            return False
+        self._stamp = time.time()
+        self._split(data)
+        return True
+
+    def _take(self, deadline: float | None, look_first: bool = False) -> bytes | None:
+        """The bytes the port holds, waiting until ``deadline`` (monotonic s; None: no limit) for
+        some; None: the deadline passed with nothing read.
 
         On a port with a descriptor: ``select`` (µs deadlines) and one ``os.read`` of everything
         waiting — two system calls, where pyserial's ``read(max(1, in_waiting))`` makes five
@@ -165,15 +175,15 @@ class FastSlcanBus(slcanBus):
                     data = os.read(fd, 65536)
                 except BlockingIOError:
                     if not look_first:
-                        return False
-                    return self._fill(deadline)     # nothing there yet: wait for it
+                        return None
+                    return self._take(deadline)     # nothing there yet: wait for it
                 if not data:
                     raise CanOperationError(f"{self._where}: the port hung up")
             elif fd is not None:
                 while True:
                     left = None if deadline is None else max(0.0, deadline - time.monotonic())
                     if not select.select((fd,), (), (), left)[0]:
-                        return False
+                        return None
                     try:
                         data = os.read(fd, 65536)
                     except BlockingIOError:   # readable, then taken: wait on
@@ -186,15 +196,13 @@ class FastSlcanBus(slcanBus):
                 while True:
                     n = port.in_waiting
                     if not n and deadline is not None and time.monotonic() >= deadline:
-                        return False
+                        return None
                     data = port.read(max(1, n))
                     if data:
                         break
         except (OSError, serial.SerialException) as e:
             raise CanOperationError(f"{self._where}: read failed: {e}") from e
-        self._stamp = time.time()
-        self._split(data)
-        return True
+        return data
 
     def _split(self, data: bytes) -> None:
         """Complete lines into ``self._lines``, without their '\\r' (a line ended by BELL keeps
@@ -329,9 +337,43 @@ class FastSlcanBus(slcanBus):
         look_first = True                  # the replies to the last tick's frames wait there
         while need:
             if not lines:
-                if not self._fill(deadline, look_first):
-                    break
+                data = self._take(deadline, look_first)
                 look_first = False
+                if data is None:
+                    break
+                if self._buffer or self._skipping:
+                    self._stamp = time.time()
+                    self._split(data)
+                    continue
+                # The usual chunk, decoded whole: a run of "z" replies, then nothing, or only
+                # whole lines of the cyclic frames, each well formed. Anything else (another
+                # frame, a BELL, an empty reply, a line cut by the read, a TPDO read while
+                # frames wait for their replies) is split into lines and read one by one below,
+                # from where this left it: the same counts and the same slots either way.
+                rest = data.lstrip(b"z\r")
+                nz = len(data) - len(rest)
+                if nz and data[:nz] != b"z\r" * (nz >> 1):
+                    rest, nz = data, 0         # not only replies: all of it line by line
+                taken += nz >> 1
+                if not rest:
+                    continue
+                if taken:
+                    self._replied(taken)
+                    taken = 0
+                decoded = None if self.unacked else self._cyclic_lines(rest, heads, fromhex)
+                if decoded is None:
+                    self._stamp = time.time()
+                    self._split(rest)
+                    continue
+                for k, payload, end in decoded:
+                    if got[k] is None:
+                        need -= 1
+                    got[k] = payload
+                    if not need:               # as below: what follows waits for the next read
+                        if end < len(rest):
+                            self._stamp = time.time()
+                            self._split(rest[end:])
+                        break
                 continue
             line = lines.popleft()
             if line == b"z":               # a frame taken (most lines of a cycle): as _parse does,
@@ -368,6 +410,33 @@ class FastSlcanBus(slcanBus):
             self._replied(taken)
         return stale
 
+    @staticmethod
+    def _cyclic_lines(rest: bytes, heads: dict[bytes, int],
+                      fromhex: Any) -> list[tuple[int, bytes, int]] | None:
+        """``rest`` as whole lines of the cyclic frames only, each a head of ``heads``, its DLC
+        digit and as many hex byte pairs, then '\\r': [(slot, data, where the next line starts)]
+        in order; None if any byte is otherwise (the general line-by-line read then takes all of
+        it, as it would have)."""
+        out = []
+        pos, n = 0, len(rest)
+        while pos < n:
+            slot = heads.get(rest[pos:pos + 4])
+            if slot is None or pos + 5 > n:
+                return None
+            size = rest[pos + 4] - 48
+            end = pos + 5 + 2 * size
+            if not 0 <= size <= 8 or end >= n or rest[end] != 13:
+                return None
+            try:
+                payload = fromhex(rest[pos + 5:end].decode("ascii"))
+            except (ValueError, UnicodeDecodeError):
+                return None
+            if len(payload) != size:       # fromhex skips whitespace: not a well-formed line
+                return None
+            pos = end + 1
+            out.append((slot, payload, pos))
+        return out
+
     def take_lines(self, deadline: float) -> list[bytes]:
         """Every complete line that has arrived (without its '\\r'), oldest first: those already
         buffered, or else what one read of the port brings (a look when ``deadline``, monotonic
@@ -396,7 +465,7 @@ class FastSlcanBus(slcanBus):
         write timeout for what the descriptor does not take at once, None: wait)."""
         if timeout != self.serialPortOrig.write_timeout:
             self.serialPortOrig.write_timeout = timeout
-        self._write_counted(_line(msg) + b"\r", 1)
+        self.send_raw(_line(msg) + b"\r", 1)
 
     def send_frames(self, msgs: Iterable[Message], timeout: float | None = None) -> None:
         """Several frames, in order, in one write (see :meth:`send`); the adapter answers each
@@ -404,20 +473,29 @@ class FastSlcanBus(slcanBus):
         if timeout != self.serialPortOrig.write_timeout:
             self.serialPortOrig.write_timeout = timeout
         lines = [_line(m) + b"\r" for m in msgs]
-        self._write_counted(b"".join(lines), len(lines))
+        self.send_raw(b"".join(lines), len(lines))
 
     def send_raw(self, data: bytes, frames: int) -> None:
         """``frames`` frames' lines, already formatted (:func:`frame_line`), in one write: a
-        caller's cyclic frames built once (the same bytes as :meth:`send_frames`)."""
-        self._write_counted(data, frames)
-
-    def _write_counted(self, data: bytes, frames: int) -> None:
+        caller's cyclic frames built once (the same bytes as :meth:`send_frames`). Every frame
+        goes through here (``send``, ``send_frames``)."""
         # Counted before the write: the reply may be read (by another thread, canopen's Notifier
         # at open) before the write returns.
         with self._acct:
             self.frames_out += frames
             self.unacked += frames
         try:
+            fd = self._fd
+            if fd is not None:             # _write_bytes' usual case, one call nearer (each tick)
+                try:
+                    n = os.write(fd, data)
+                except BlockingIOError:
+                    n = 0
+                except OSError as e:
+                    raise CanOperationError(f"{self._where}: write failed: {e}") from e
+                if n == len(data):
+                    return
+                data = data[n:]
             self._write_bytes(data)
         except BaseException:
             with self._acct:
