@@ -1,7 +1,8 @@
-"""The optional compiled step of the simulated rig (labrig/sim/_step.c; see labrig.sim.kernels).
+"""The optional compiled parts: the simulated rig's step (labrig/sim/_step.c; see
+labrig.sim.kernels) and the control law's tick (labrig/control/_law.c; see labrig.control.law).
 
-Everything else is in pyproject.toml. The extension is optional: without a C compiler (or on a
-platform without dlopen) the build skips it and the package runs on the numpy reference path.
+Everything else is in pyproject.toml. Both extensions are optional: without a C compiler (or on a
+platform without dlopen) the build skips them and the package runs on the numpy reference path.
 """
 
 from setuptools import Extension, setup
@@ -15,6 +16,13 @@ setup(
             # multiply-add, no reassociation.
             extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math"],
             libraries=["dl", "m"],
+            optional=True,
+        ),
+        Extension(
+            "labrig.control._law",
+            sources=["labrig/control/_law.c"],
+            extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math"],
+            libraries=["dl"],
             optional=True,
         ),
     ],

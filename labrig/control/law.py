@@ -34,7 +34,9 @@ rigs use 5 Hz (docs/slew.md). Discretised by Tustin.
 from __future__ import annotations
 
 import array
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -47,6 +49,71 @@ __all__ = ["ControlLaw", "LawOptions", "Phase", "PhaseCode", "RateFilter"]
 # The phases as module constants: step() sets and compares them every tick, and a global is
 # read faster than an enum class's attribute.
 _CONST, _TV, _FF, _SHAPING = Phase.CONST, Phase.TV, Phase.FF, Phase.SHAPING
+
+KERNEL_ENV = "LABRIG_LAW_KERNEL"    # "numpy": the law's Python and numpy path, whatever is built
+_DDOT = "scipy_cblas_ddot64_"       # numpy >= 2's wheels: OpenBLAS as scipy-openblas64 (ILP64)
+_kernel_state: tuple[object | None, str] | None = None
+
+
+def _kernel_check(law) -> str | None:
+    """The compiled tick against the Python and numpy path on deterministic values of the sizes a
+    law has (2–16 measurements): None if bit for bit, else what differed."""
+    for n in (1, 2, 3, 4, 5, 6, 8):
+        g = np.sin(np.arange(2 * n) * 0.913 + n) * 3e2
+        e = (np.cos(np.arange(n) * 1.7 + n) * 1e-3).tolist()
+        rate = (np.sin(np.arange(n) * 2.3) * 1e-2).tolist()
+        prev = (np.cos(np.arange(n) * 0.37) * 1e-3).tolist()
+        a, b = 0.9690674351, 30.9325648
+        y = array.array("d", bytes(16 * n))
+        r2, p2 = list(rate), list(prev)
+        u = law.step(g, a, b, r2, p2, list(e), y)
+        want_rates = [a * r + b * (x - p) for r, x, p in zip(rate, e, prev)]
+        want = float(g.dot(np.array(e + want_rates)))
+        if u != want or r2 != want_rates or p2 != e or list(y) != e + want_rates:
+            return f"the compiled law tick of {n} measurements differs from numpy's"
+        if law.dot(g, np.array(e + want_rates)) != want:
+            return f"a {2 * n}-vector dot through the binding differs from numpy's"
+    return None
+
+
+def _load_kernel() -> tuple[object | None, str]:
+    if os.environ.get(KERNEL_ENV, "").strip().lower() == "numpy":
+        return None, f"numpy (the reference path: {KERNEL_ENV}=numpy)"
+    try:
+        from labrig.control import _law
+    except ImportError as exc:
+        return None, f"numpy (the compiled law tick is not built: {exc})"
+    libs = Path(np.__file__).resolve().parent.parent / "numpy.libs"
+    try:
+        found = sorted(libs.glob("libscipy_openblas64_*.so*"))
+    except OSError:
+        found = []
+    if not found:
+        return None, "numpy (numpy's BLAS is not the OpenBLAS of its wheels: nothing to bind)"
+    try:
+        _law.bind(str(found[0]), _DDOT)
+    except OSError as exc:
+        return None, f"numpy (numpy's BLAS could not be bound: {exc})"
+    bad = _kernel_check(_law)
+    if bad is not None:
+        return None, f"numpy ({bad})"
+    return _law, f"compiled ({Path(_law.__file__).name}, BLAS {found[0].name})"
+
+
+def kernel_status() -> str:
+    """Which path computes the law's tick in this process, and why: ``compiled (...)`` (the rate
+    filter and g·y in labrig/control/_law.c, numpy's own ddot: the same bits) or ``numpy
+    (...)``."""
+    global _kernel_state
+    if _kernel_state is None:
+        _kernel_state = _load_kernel()
+    return _kernel_state[1]
+
+
+def _kernel():
+    kernel_status()
+    assert _kernel_state is not None
+    return _kernel_state[0]
 
 
 class RateFilter:
@@ -178,6 +245,10 @@ class ControlLaw:
         # slice assignment is one copy; nothing keeps y past the step).
         self._y_doubles = array.array("d", bytes(16 * n_e))
         self._y = np.frombuffer(self._y_doubles, dtype=np.float64)
+        # The compiled tick (labrig/control/_law.c; kernel_status() says why or why not), or None:
+        # the Python and numpy path. The same bits either way (checked once a process).
+        kernel = _kernel()
+        self._kernel_step = kernel.step if kernel is not None else None
         self.u = 0.0
         self.mu = None
         self.phase: Phase = _CONST
@@ -188,33 +259,27 @@ class ControlLaw:
         self.mu = None
 
     def step(self, t: float, e: np.ndarray | list[float]) -> float:
-        # y = (e, ė) from floats: the same values np.concatenate would give, packed into the one
-        # preallocated array (a struct pack is one call; nothing keeps y past this step).
-        el = e if type(e) is list else np.array(e, dtype=float).tolist()
-        rf = self.rates
-        if rf._primed and len(el) == len(rf._prev):
-            # RateFilter.step_list's filter written out (one call less a tick): the same
-            # operations in the same order, its state left as step_list leaves it.
-            a, b = rf._a, rf._b
-            rates = [a * r + b * (x - p) for r, x, p in zip(rf._rate, el, rf._prev)]
-            rf._rate = rates
-            rf._prev = el[:]                        # the caller's list may be reused
-        else:
-            rates = rf.step_list(el)
+        shaping = self.shaping
+        dot = None
+        kernel = self._kernel_step
+        if kernel is not None and type(e) is list and self.rates._primed:
+            # The rate filter, y = (e, ė) into y's memory and the product below, compiled (the
+            # same operations on the same doubles; None: something off the plain case).
+            rf = self.rates
+            dot = kernel(self.g if shaping is None else shaping[1], rf._a, rf._b, rf._rate,
+                         rf._prev, e, self._y_doubles)
         y = self._y
-        try:
-            self._y_doubles[:] = array.array("d", el + rates)   # y's memory, the same doubles
-        except (BufferError, TypeError):      # another length (y cannot resize), or not floats
-            y = np.array(el + rates)
-        if self.shaping is not None:
+        if dot is None:
+            y = self._fill_y(e)
+            # ndarray.dot, not @: for two vectors both are numpy's DOUBLE_dot (the same sum, bit
+            # for bit), and the method skips the matmul ufunc's dispatch (a third of the cost).
+            dot = float((self.g if shaping is None else shaping[1]).dot(y))
+        if shaping is not None:
             u = self.u                                 # the command state holds over this sample
-            phi, gain = self.shaping
-            self.u = phi * self.u + float(gain.dot(y))
+            self.u = shaping[0] * self.u + dot         # φ u_k + (φ−1)/a · g_y·y_k
             self.phase = _SHAPING
             return u
-        # ndarray.dot, not @: for two vectors both are numpy's DOUBLE_dot (the same sum, bit for
-        # bit), and the method skips the matmul ufunc's dispatch (a third of the cost).
-        u = float(self.g.dot(y))
+        u = dot
         if self.schedule is not None:
             phase, k = self.schedule.phase(t)
             self.phase = phase
@@ -230,6 +295,28 @@ class ControlLaw:
                     self.mu = self.schedule.mu_x @ x
                 u -= float(self.schedule.Lff[k, 0] @ self.mu)
         return u
+
+    def _fill_y(self, e: np.ndarray | list[float]) -> np.ndarray:
+        """The rate filter's step and y = (e, ė) in Python and numpy (the compiled tick's
+        reference): y's own memory, or a fresh array when y cannot take it."""
+        # y = (e, ė) from floats: the same values np.concatenate would give, packed into the one
+        # preallocated array (a struct pack is one call; nothing keeps y past this step).
+        el = e if type(e) is list else np.array(e, dtype=float).tolist()
+        rf = self.rates
+        if rf._primed and len(el) == len(rf._prev):
+            # RateFilter.step_list's filter written out (one call less a tick): the same
+            # operations in the same order, its state left as step_list leaves it.
+            a, b = rf._a, rf._b
+            rates = [a * r + b * (x - p) for r, x, p in zip(rf._rate, el, rf._prev)]
+            rf._rate = rates
+            rf._prev = el[:]                        # the caller's list may be reused
+        else:
+            rates = rf.step_list(el)
+        try:
+            self._y_doubles[:] = array.array("d", el + rates)   # y's memory, the same doubles
+        except (BufferError, TypeError):      # another length (y cannot resize), or not floats
+            return np.array(el + rates)
+        return self._y
 
     @property
     def phase_code(self) -> int:
