@@ -100,9 +100,13 @@ _RPDO1, _RPDO2 = obj.RPDO1_LAYOUT, obj.RPDO2_LAYOUT
 NOTIFIER_CYCLE_S = 0.005
 
 
-def _affine(count: int, scale: float, offset: float) -> float:
-    """An analog input's volts from its counts (the data sheet's scale and offset)."""
-    return count * scale + offset
+def _volts(counts: tuple[int, ...], scale: list[float], offset: list[float]) -> list[float]:
+    """TPDO2's four analog inputs in volts from their counts (the data sheet's scale and offset
+    per channel): count × scale + offset on Python floats, the products and sums numpy's would
+    give, written out (one call a tick, not one per channel)."""
+    c0, c1, c2, c3 = counts
+    return [c0 * scale[0] + offset[0], c1 * scale[1] + offset[1],
+            c2 * scale[2] + offset[2], c3 * scale[3] + offset[3]]
 
 _PHASE_BLOCK = 100              # SYNCs a node-produced SYNC's phase is the least over (twice)
 _CAN_ERR_BUSOFF = 0x40          # socketcan's error class bit (linux/can/error.h CAN_ERR_BUSOFF)
@@ -164,7 +168,7 @@ class CanOpenDAQ(DAQ):
         self._tpdo1, self._tpdo2 = obj.tpdo1(n), obj.tpdo2(n)
         self._rpdo1, self._rpdo2 = obj.rpdo1(n), obj.rpdo2(n)
         self._hb_node, self._emcy = obj.heartbeat(n), obj.emcy(n)
-        # The data sheet's scale and offset per analog input, as Python floats (_affine).
+        # The data sheet's scale and offset per analog input, as Python floats (_volts).
         self._ai_scale_f = [float(v) for v in settings.ai_scale]
         self._node_lost_s = settings.node_lost_s     # read every tick (a property's call)
         self._ai_offset_f = [float(v) for v in settings.ai_offset]
@@ -727,10 +731,7 @@ class CanOpenDAQ(DAQ):
                                   f"on {self.settings.where} within {timeout:g} s of SYNC",
                                   timeout_s=timeout)
         self._last_t = t
-        # counts × scale + offset on Python floats: the products and sums numpy's would give,
-        # one conversion (Sample's copy) in place of three array operations.
-        volts: Any = list(map(_affine, _TPDO2.unpack(ai_data), self._ai_scale_f,
-                              self._ai_offset_f))    # from_floats packs them
+        volts = _volts(_TPDO2.unpack(ai_data), self._ai_scale_f, self._ai_offset_f)
         now = _monotonic()
         if now - self._node_hb_at > self._node_lost_s:   # _check_node_alive's test, first
             self._check_node_alive(now)
@@ -794,7 +795,7 @@ class CanOpenDAQ(DAQ):
                                   f"on {self.settings.where} within {timeout:g} s of SYNC",
                                   timeout_s=timeout)
         self._last_t = t
-        volts: Any = list(map(_affine, ai, self._ai_scale_f, self._ai_offset_f))  # as _read_marked
+        volts = _volts(ai, self._ai_scale_f, self._ai_offset_f)
         self._check_node_alive(_monotonic())
         if self._fault is None:
             return _from_floats(t, self._seq, volts, di, 0)
@@ -832,7 +833,7 @@ class CanOpenDAQ(DAQ):
             self._take(0.0 if self.busy_wait else min(deadline, fault_by) - now)
         t, seq, di, ai = ready.popleft()
         self._seq, self._last_t = seq, t
-        volts: Any = list(map(_affine, ai, self._ai_scale_f, self._ai_offset_f))  # as _read_marked
+        volts = _volts(ai, self._ai_scale_f, self._ai_offset_f)
         self._check_node_alive(_monotonic())
         if self._fault is None:
             return _from_floats(t, seq, volts, di, 0)
@@ -1118,8 +1119,10 @@ class CanOpenDAQ(DAQ):
         if self._lines_out:
             # FastSlcanBus: the lines formatted here, byte for byte what send_frames makes of
             # the two messages (upper-case hex; RPDO2's INTEGER16 little-endian), in one write.
-            out = b"%s%02X\r" % (self._rpdo_heads[0], do & 0xFF) + self._rpdo2_line(
-                obj.clamp16(counts))
+            # clamp16 and _rpdo2_line written out: a tick's write, one line of each
+            v = (-32768 if counts < -32768 else (32767 if counts > 32767 else counts)) & 0xFFFF
+            out = b"%s%02X\r%s%02X%02X\r" % (self._rpdo_heads[0], do & 0xFF,
+                                               self._rpdo_heads[1], v & 0xFF, v >> 8)
             fast: Any = bus            # FastSlcanBus (_lines_out)
             now = _monotonic()
             if now >= self._next_hb:
