@@ -236,8 +236,6 @@ def _ticks(out: Ticks, daq, n_warm: int, n: int, on: int, *, streaming: bool, id
         if i >= 0:
             out.work_cpu[i] = c1 - c0
             out.sample_t[i], out.seq[i], out.written[i] = s.t, s.seq, written
-            if counts_of is not None:
-                out.counts[i] = counts_of(v)
             if end > following:
                 out.overruns += 1
         if streaming:
@@ -249,6 +247,8 @@ def _ticks(out: Ticks, daq, n_warm: int, n: int, on: int, *, streaming: bool, id
     if n:
         out.cpu_s = time.process_time() - cpu0
         out.wall_s = mono() - t_wall
+        if counts_of is not None:       # after the run: the pairing's work is not the tick's
+            out.counts[:] = [counts_of(command(n_warm + i)) for i in range(n)]
     return out
 
 
