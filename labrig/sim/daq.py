@@ -55,6 +55,7 @@ if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.si
 
 FIFO_DEPTH = 1000   # samples a real-time sim buffers for a late host before it overruns
 _TRIPPED = int(DeviceStatus.WATCHDOG_TRIPPED)
+_from_floats = Sample.from_floats   # the compiled sample's volts are a fresh list of floats
 
 
 @dataclass(frozen=True)
@@ -242,7 +243,10 @@ class RigSim(DAQ):
                 dac = (lo if c < lo else (hi if c > hi else c)) * lsb
             v_max = self._v_max
             e_a = self._motor_gain * dac
-            e_a = max(-v_max, min(v_max, e_a))
+            # max(-v_max, min(v_max, e_a)) in conditionals (the builtins' result, NaN included:
+            # min keeps v_max unless e_a < v_max, max keeps -v_max unless the value is above it)
+            e_a = e_a if e_a < v_max else v_max
+            e_a = e_a if e_a > -v_max else -v_max
         self.stepper.set_drive(e_a, live, (do >> self._brake_bit) & 1 == 0)
 
     def _trip(self) -> None:
@@ -307,7 +311,8 @@ class RigSim(DAQ):
             tick = min(tick, self._sample_tick(self._k + 1))
             if tick > st.tick:
                 self._advance_to(tick)
-        if self._link_down(st.time):
+        # _link_down(st.time), its quiet check first: no fault started, no call
+        if not self.faults.quiet(st.tick * st.dt_tick) and self._link_down(st.time):
             raise ConnectionResetError(
                 f"link down (injected disconnect), write at t={st.time:.6g} s lost")
         if self._tripped:
@@ -479,8 +484,8 @@ class RigSim(DAQ):
             self.instruments._refill()
             got = self._volts_sample(z)
         ai, di = got
-        sample = Sample(st.tick * st.dt_tick, k - 1, ai, di,
-                        _TRIPPED if self._tripped else 0)
+        sample = _from_floats(st.tick * st.dt_tick, k - 1, ai, di,
+                              _TRIPPED if self._tripped else 0)
         self._last = sample
         return sample
 
