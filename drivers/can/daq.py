@@ -834,7 +834,9 @@ class CanOpenDAQ(DAQ):
         t, seq, di, ai = ready.popleft()
         self._seq, self._last_t = seq, t
         volts = _volts(ai, self._ai_scale_f, self._ai_offset_f)
-        self._check_node_alive(_monotonic())
+        now = _monotonic()
+        if now - self._node_hb_at > self._node_lost_s:   # _check_node_alive's test, first
+            self._check_node_alive(now)
         if self._fault is None:
             return _from_floats(t, seq, volts, di, 0)
         return self._raise_fault(_from_floats(t, seq, volts, di, self._fault.status))

@@ -442,14 +442,17 @@ class FastSlcanBus(slcanBus):
         buffered, or else what one read of the port brings (a look when ``deadline``, monotonic
         s, has passed; a wait until it otherwise); [] if nothing came. For a reader that decodes
         its cyclic frames' lines itself (``CanOpenDAQ`` with the node producing SYNC); every other
-        line goes to :meth:`parse_line`, which counts replies and garbage as ``recv`` does."""
+        line goes to :meth:`parse_line`, which counts replies and garbage as ``recv`` does. The
+        ``z`` replies (a frame taken: two or three lines a tick) are counted here and left out."""
         lines = self._lines
         queued = self._queue
         while queued.qsize():              # lines put back by get_version: in front, in order
             lines.appendleft(queued.get_nowait().encode("latin-1").rstrip(b"\r"))
         if not lines:
             self._fill(deadline)
-        out = list(lines)
+        out = [line for line in lines if line != b"z"]
+        if len(out) != len(lines):
+            self._replied(len(lines) - len(out))
         lines.clear()
         return out
 

@@ -185,3 +185,30 @@ def test_a_tpdo_in_a_whole_chunk_while_a_frame_waits_for_its_reply_is_stale(bus_
     got: list[bytes | None] = [None, None]
     assert bus.recv_cyclic(HEADS, got, 0.0, lambda m: None) == 2
     assert got == [b"\xa6", b"\x11" * 8]
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_take_lines_counts_the_z_replies_and_hands_on_every_other_line_in_order(bus_factory,
+                                                                                seed):
+    """With the node producing SYNC the host decodes the lines itself (take_lines); the z
+    replies are counted by the bus as parse_line would count them, and left out."""
+    stream = [c for tick in _stream(seed, 20) for c in tick]
+    bus, ref = bus_factory(), bus_factory()
+    for b in (bus, ref):
+        b.replies = b.commands_out
+        b.frames_out += 500
+        b.unacked = 500
+    chunks = list(stream)
+    bus._take = lambda deadline, look_first=False: chunks.pop(0) if chunks else None  # type: ignore[method-assign]
+    got: list[bytes] = []
+    while chunks:
+        got += bus.take_lines(0.0)
+    # the reference: the same bytes split into lines, every z through parse_line
+    ref._split(b"".join(stream))
+    want = [ln for ln in ref._lines if ln != b"z"]
+    for ln in list(ref._lines):
+        if ln == b"z":
+            assert ref.parse_line(ln) is None
+    assert got == want
+    assert (bus.replies, bus.unacked) == (ref.replies, ref.unacked)
+    assert bus.replies > bus.commands_out or b"z\r" not in b"".join(stream)
