@@ -195,6 +195,7 @@ def _ticks(out: Ticks, daq, n_warm: int, n: int, on: int, *, streaming: bool, id
     next_t = (daq.next_sample_time() + margin) if streaming else mono() + PERIOD_S
     t_wall = cpu0 = 0.0
     lags: list[float] = []
+    rows: list[tuple[float, float, int, float]] = []
     for k in range(n_warm + n):
         i = k - n_warm
         if i == 0:
@@ -234,8 +235,8 @@ def _ticks(out: Ticks, daq, n_warm: int, n: int, on: int, *, streaming: bool, id
         end = mono()
         c1 = tt()
         if i >= 0:
-            out.work_cpu[i] = c1 - c0
-            out.sample_t[i], out.seq[i], out.written[i] = s.t, s.seq, written
+            # a list's append: numpy's item stores are measurement code the tick would count
+            rows.append((c1 - c0, s.t, s.seq, written))
             if end > following:
                 out.overruns += 1
         if streaming:
@@ -247,6 +248,10 @@ def _ticks(out: Ticks, daq, n_warm: int, n: int, on: int, *, streaming: bool, id
     if n:
         out.cpu_s = time.process_time() - cpu0
         out.wall_s = mono() - t_wall
+        out.work_cpu[:] = [r[0] for r in rows]
+        out.sample_t[:] = [r[1] for r in rows]
+        out.seq[:] = [r[2] for r in rows]
+        out.written[:] = [r[3] for r in rows]
         if counts_of is not None:       # after the run: the pairing's work is not the tick's
             out.counts[:] = [counts_of(command(n_warm + i)) for i in range(n)]
     return out
