@@ -762,6 +762,56 @@ static PyTypeObject TrackType = {
     .tp_methods = track_methods,
 };
 
+/* ---- drive: RigSim._apply's live command ------------------------------------------------------ */
+
+/* drive(ao, n_ao, ch, lsb, lo, hi, gain, v_max, z, nz, iu) -> float | None
+ *
+ * RigSim._apply's live amplifier on the accepted DAC volts ao[ch]: the DAC's count round(v / lsb)
+ * (Python's round: half to even, an int, so a count of 0 is +0.0), clipped to [lo, hi], times
+ * lsb; times the motor gain; clamped to ±v_max as max(-v_max, min(v_max, .)) is; stored into
+ * z[iu] (Stepper.set_drive's held volts). Returns e_a. None, nothing stored, when the count is
+ * not finite (Python's round raises there: the caller's Python path does) or an array is not the
+ * plain 1-d float64 one (z writable). */
+static PyObject *step_drive(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError, "drive takes 11 arguments");
+        return NULL;
+    }
+    Py_ssize_t n_ao = PyLong_AsSsize_t(args[1]), ch = PyLong_AsSsize_t(args[2]);
+    Py_ssize_t nz = PyLong_AsSsize_t(args[9]), iu = PyLong_AsSsize_t(args[10]);
+    double lsb = PyFloat_AsDouble(args[3]), lo = PyFloat_AsDouble(args[4]);
+    double hi = PyFloat_AsDouble(args[5]), gain = PyFloat_AsDouble(args[6]);
+    double v_max = PyFloat_AsDouble(args[7]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (ch < 0 || ch >= n_ao || iu < 0 || iu >= nz)
+        Py_RETURN_NONE;
+    Arg ao, z;
+    if (arg_get(&ao, args[0], n_ao, 0, "ao") < 0) {
+        PyErr_Clear();
+        Py_RETURN_NONE;
+    }
+    double v = ao.p[ch];
+    arg_release(&ao);
+    double c = v / lsb;
+    if (!isfinite(c))
+        Py_RETURN_NONE;
+    c = nearbyint(c) + 0.0;
+    c = c < lo ? lo : (c > hi ? hi : c);
+    double dac = c * lsb;
+    double e_a = gain * dac;
+    e_a = e_a < v_max ? e_a : v_max;
+    e_a = e_a > -v_max ? e_a : -v_max;
+    if (arg_get(&z, args[8], nz, 1, "z") < 0) {
+        PyErr_Clear();
+        Py_RETURN_NONE;
+    }
+    z.p[iu] = e_a;
+    arg_release(&z);
+    return PyFloat_FromDouble(e_a);
+}
+
 /* ---- the module ------------------------------------------------------------------------------ */
 
 static PyMethodDef step_methods[] = {
@@ -771,6 +821,9 @@ static PyMethodDef step_methods[] = {
      "layout(ndarray, float64, probes) -> bool: read 1-d float64 arrays' data from their head"},
     {"gemv", step_gemv, METH_VARARGS, "gemv(A, m, n, x, y): y = A x through the bound BLAS"},
     {"dot", step_dot, METH_VARARGS, "dot(a, b) -> float through the bound BLAS"},
+    {"drive", (PyCFunction)(void (*)(void))step_drive, METH_FASTCALL,
+     "drive(ao, n_ao, ch, lsb, lo, hi, gain, v_max, z, nz, iu) -> float | None: RigSim._apply's "
+     "live command, stored into z[iu]"},
     {NULL, NULL, 0, NULL},
 };
 

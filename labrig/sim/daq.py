@@ -44,6 +44,7 @@ from drivers.daq import DAQ, DeviceStatus, Sample, SampleCheck
 from drivers.faults import ReadTimeout
 from labrig.config.sim import SimConfig, check_fault, resolve, sim_config
 from labrig.errors import ConfigError
+from labrig.sim import kernels
 from labrig.sim.faults import Fault, FaultSchedule
 from labrig.sim.fixture import Fixture
 from labrig.sim.physics import Truth, TruthModel
@@ -140,6 +141,16 @@ class RigSim(DAQ):
         self._track = model._track if model.drag else None
         self._compiled_acquire = instruments.compiled and not self._realtime
         self._volts_sample = instruments._volts.sample if instruments.compiled else None
+        # _apply's live command compiled (the DAC count, clip, gain and clamp, and z's held volts
+        # stored): with the compiled step, for a DAC with bits; else the Python below.
+        step = kernels.step_module()
+        self._drive = None
+        if step is not None and self.stepper.compiled and self._dac_q is not None:
+            self._drive = step.drive
+            lsb, lo, hi = self._dac_q
+            self._drive_consts = (float(lsb), float(lo), float(hi), float(self._motor_gain),
+                                  float(self._v_max))
+        self._n_ao, self._nz, self._iu = self.instruments.n_ao, model.nz, model.iu
 
     @property
     def compiled(self) -> bool:
@@ -229,6 +240,16 @@ class RigSim(DAQ):
         live = ((do >> self._enable_bit) & 1 == 1 and self._connected and not self._amp_fault
                 and not self._tripped)
         e_a = 0.0
+        drive = self._drive
+        if live and drive is not None:
+            # The compiled drive (labrig/sim/_step.c): the count, clip, gain and clamp below, and
+            # z's held volts stored (Stepper.set_drive's); None off its plain case.
+            st = self.stepper
+            lsb, lo, hi, gain, v_max = self._drive_consts
+            if drive(self._ao, self._n_ao, self._motor_ch, lsb, lo, hi, gain, v_max, st.z,
+                     self._nz, self._iu) is not None:
+                st.set_pieces(True, (do >> self._brake_bit) & 1 == 0)
+                return
         if live:
             v = self._ao.item(self._motor_ch)
             q = self._dac_q

@@ -230,6 +230,13 @@ class Stepper:
         if driven != r.driven or brake != r.brake:
             self.set_inputs(driven=driven, brake=brake)
 
+    def set_pieces(self, driven: bool, brake: bool) -> None:
+        """:meth:`set_drive` after its held volts were stored into z by the compiled drive
+        (labrig.sim._step.drive): the pieces, only when the amplifier or the brake changed."""
+        r = self.region
+        if driven != r.driven or brake != r.brake:
+            self.set_inputs(driven=driven, brake=brake)
+
     def set_load(self, f_gen: np.ndarray) -> None:
         self.f_load = np.asarray(f_gen, dtype=float).copy()
         self._loaded = bool(np.any(self.f_load))

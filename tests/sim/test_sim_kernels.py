@@ -172,3 +172,37 @@ def test_substeps_take_the_reference_path(steel):
     # The compiled period is one segment; with substeps the numpy path steps (and says so).
     sim = RigSim(steel, options={"substeps": 2, "backlash": {"enabled": True}})
     assert not sim.stepper.compiled
+
+
+@pytest.mark.parametrize("rig", ["solar-panel", "steel-beam"])
+def test_the_compiled_drive_holds_the_volts_the_python_drive_holds(rig):
+    """RigSim._apply's compiled drive (the DAC count, its clip, the gain, the clamp, z's held
+    volts) against its Python path on the values where they could part: half-LSB ties both ways,
+    counts that round to zero from below (+0.0, never −0.0), the DAC's ends and beyond, the
+    armature clamp, and a command no count can take (both raise the same)."""
+    from labrig import config
+
+    _need_compiled()
+    cfg = config.load(rig)
+    fast, ref = RigSim(cfg, seed=1), RigSim(cfg, seed=1)
+    assert fast._drive is not None
+    ref._drive = None
+    w = cfg.wiring
+    live, braked = (1 << w.enable_bit) | (1 << w.brake_bit), 1 << w.enable_bit
+    lsb, lo, hi = fast._dac_q
+    iu = fast._iu
+    values = [0.0, -0.0, 0.3 * lsb, -0.3 * lsb, 0.5 * lsb, -0.5 * lsb, 1.5 * lsb, -1.5 * lsb,
+              2.5 * lsb, -2.5 * lsb, (lo - 3) * lsb, hi * lsb, (hi + 0.5) * lsb, 1e3, -1e3,
+              cfg.limits.motor_voltage / cfg.signal_chain.motor_gain * 0.999, 1e-300, 7.77]
+    with fast, ref:
+        for k, v in enumerate(values):
+            for sim in (fast, ref):
+                sim._write(np.array([v]), live if k % 3 else braked)
+            zf, zr = fast.stepper.z, ref.stepper.z
+            assert zf[iu].hex() == zr[iu].hex(), v
+            assert fast.stepper.region == ref.stepper.region, v
+            assert zf.tobytes() == zr.tobytes(), v
+            fast._read(0.1), ref._read(0.1)
+        for sim in (fast, ref):
+            with pytest.raises(OverflowError):
+                sim._write(np.array([1e306]), live)
