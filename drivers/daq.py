@@ -445,6 +445,20 @@ class DAQ(abc.ABC):
         if not self._is_open:
             self._require_open("write")
         if type(ao_volts) is list and type(do) is int and self._plain_counts:
+            floats = self._write_floats
+            if floats is not None:
+                # The backend takes the checked floats themselves (_write_floats): the same
+                # checks as _ao_of_floats, no array built.
+                if len(ao_volts) == self._n_ao and 0 <= do and not do >> self._n_do:
+                    for x in ao_volts:
+                        if type(x) is not float or not _isfinite(x):
+                            break            # the general path checks it and says what is wrong
+                    else:
+                        try:
+                            floats(ao_volts, do)
+                        except OSError as e:  # as _guard does
+                            raise Disconnected(f"{self.name}: write failed: {e}") from e
+                        return
             ao = self._ao_of_floats(ao_volts)
             if ao is not None and 0 <= do and not do >> self._n_do:
                 try:
@@ -474,6 +488,13 @@ class DAQ(abc.ABC):
             self._write(ao, do)
         except OSError as e:  # as _guard does
             raise Disconnected(f"{self.name}: write failed: {e}") from e
+
+    _write_floats: Callable[[list[float], int], None] | None = None
+    """Optional backend hook: ``_write`` for write's clean case (a list of ``n_ao`` finite Python
+    floats and a digital-output word within ``n_do`` bits), handed that list itself — the
+    caller's, to read at once and not keep — instead of its read-only float64 copy. For a backend
+    that only reads the values (a CAN node's one command): no array built each tick. Not
+    defined: every write goes to ``_write``."""
 
     def _ao_of_floats(self, ao_volts: list[Any]) -> np.ndarray | None:
         """``write``'s clean path: a list of n_ao finite Python floats as the backend's read-only

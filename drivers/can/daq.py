@@ -1102,22 +1102,33 @@ class CanOpenDAQ(DAQ):
             if self.settings.command_at_sync:
                 self._write_synced(ao_volts, do)
             else:
-                self._write_at_once(ao_volts, do)
+                self._write_at_once(ao_volts.item(0), do)
+        except self._can_error as e:
+            raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
+
+    def _write_floats(self, ao_volts: list[float], do: int) -> None:
+        """``_write`` for DAQ.write's clean case: the command read from the checked list itself
+        (DAQ._write_floats), no array built."""
+        try:
+            if self.settings.command_at_sync:
+                self._write_synced(np.array(ao_volts), do)
+            else:
+                self._write_at_once(ao_volts[0], do)
         except self._can_error as e:
             raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
 
     def _write_pdos(self, ao_volts: np.ndarray, do: int, *, feed: bool = False) -> None:
         if not self.settings.command_at_sync:
-            self._write_at_once(ao_volts, do)
+            self._write_at_once(ao_volts.item(0), do)
             return
         self._write_synced(ao_volts, do, feed=feed)
 
-    def _write_at_once(self, ao_volts: np.ndarray, do: int) -> None:
+    def _write_at_once(self, volts: float, do: int) -> None:
         """RPDO1 and RPDO2 (both applied on reception) and, when due, the heartbeat, now."""
         bus = self._bus
         if bus is None:
             bus = self._live_bus()         # raises: not open
-        counts = round((ao_volts.item(0) - self._ao_offset) / self._ao_scale)
+        counts = round((volts - self._ao_offset) / self._ao_scale)
         if self._lines_out:
             # FastSlcanBus: the lines formatted here, byte for byte what send_frames makes of
             # the two messages (upper-case hex; RPDO2's INTEGER16 little-endian), in one write.

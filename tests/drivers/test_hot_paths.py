@@ -21,6 +21,7 @@ from drivers.chain import AnalogChannel
 from drivers.daq import (
     DeviceFault,
     DeviceStatus,
+    Disconnected,
     DroppedSamples,
     Sample,
     SampleCheck,
@@ -30,6 +31,8 @@ from drivers.faults import OpenBridge, SensorRail
 from drivers.sample import _STATUS, _STATUS_MAX
 from drivers.sensors import PotBridge, StrainBridge
 from drivers.switches import LimitSwitch, LimitSwitchConfig
+
+from fake_daq import FakeDAQ
 
 
 class SlowSample(Sample):
@@ -277,6 +280,47 @@ def test_write_accepts_what_it_accepted_before(fake):
                                                    ((1e308,), 0)]
     with pytest.raises(ValueError, match="must be an integer"):
         fake.write([0.0], True)
+
+
+class FloatsDAQ(FakeDAQ):
+    """A backend with DAQ._write_floats: it is handed write's clean lists themselves."""
+
+    def __init__(self, **kw) -> None:
+        super().__init__(**kw)
+        self.handed: list[tuple] = []
+
+    def _write_floats(self, ao_volts: list[float], do: int) -> None:
+        assert type(ao_volts) is list
+        self.handed.append((tuple(ao_volts), do))
+        if self.write_error is not None:
+            raise self.write_error
+        self.events.append(("write", tuple(ao_volts), do))
+
+
+@pytest.mark.parametrize("ao, do", [
+    ([0.5, -1.25], 3), ([0.0, -0.0], 0), ([1e308, -1e308], 255),   # clean: handed over
+    ([0.5, math.nan], 1), ([0.5, math.inf], 1), ([np.float32(0.5), 1.0], 1), ([1, 2.0], 1),
+    ([0.5], 1), ([0.5, 1.0, 2.0], 1), ([0.5, 1.0], 256), ([0.5, 1.0], -1), ([0.5, 1.0], True),
+    ([0.5, 1.0], np.uint8(2)), (np.array([0.5, 1.0]), 1), ((0.5, 1.0), 1), (["x", 1.0], 1),
+])
+def test_write_floats_hook_sees_only_the_clean_case_and_changes_nothing_else(ao, do):
+    plain, hooked = FakeDAQ(n_ao=2), FloatsDAQ(n_ao=2)
+    plain.open()
+    hooked.open()
+    got = [_outcome(d.write, ao, do) for d in (plain, hooked)]
+    assert got[0][0] == got[1][0] and (got[0][0] == "ok" or got[0] == got[1])
+    assert hooked.events[1:] == plain.events[1:]          # the same values reached the device
+    clean = (type(ao) is list and type(do) is int and 0 <= do < 256 and len(ao) == 2
+             and all(type(x) is float and math.isfinite(x) for x in ao))
+    assert hooked.handed == ([(tuple(ao), do)] if clean else [])
+
+
+def test_write_floats_hook_failure_is_a_disconnect():
+    d = FloatsDAQ(n_ao=1)
+    d.open()
+    d.write_error = OSError("gone")
+    with pytest.raises(Disconnected, match="write failed: gone"):
+        d.write([0.5], 1)
 
 
 def test_read_accepts_an_int_timeout_and_a_sample_subclass(fake):
