@@ -13,6 +13,7 @@ import pytest
 from labrig import config
 from labrig.control import law as law_mod
 from labrig.control.law import ControlLaw, LawOptions, design_for
+from labrig.control.phases import Phase, PhaseCode
 
 compiled = law_mod._kernel() is not None
 needs_kernel = pytest.mark.skipif(not compiled, reason=law_mod.kernel_status())
@@ -28,6 +29,10 @@ LAWS = {
     "time-varying": LawOptions(gains="table2", time_varying=True),
     "angle-only": LawOptions(feedback="angle"),
 }
+# the phases each law's ticks pass through over 1.4 t_f (the schedule's three; shaping's one)
+EXPECTED_PHASES = {name: {Phase.CONST} for name in LAWS}
+EXPECTED_PHASES.update({"paper-shaping": {Phase.SHAPING}, "design-shaping": {Phase.SHAPING},
+                        "time-varying": {Phase.TV, Phase.FF, Phase.CONST}})
 
 
 def _pair(rig: str, opts: LawOptions, dt: float = 1e-3) -> tuple[ControlLaw, ControlLaw]:
@@ -65,6 +70,7 @@ def test_compiled_tick_is_the_numpy_path_bit_for_bit(rig, name):
     # a slew's worth of ticks through every phase of the schedule (t past t_f: the frozen end)
     t_f = fast.d.cfg.controller.slew_time
     ticks = int(1.4 * t_f / fast.dt)
+    seen = set()
     for k in range(ticks):
         e = (rng.standard_normal(n) * 10.0 ** rng.integers(-6, 1)).tolist()
         t = k * fast.dt
@@ -72,6 +78,18 @@ def test_compiled_tick_is_the_numpy_path_bit_for_bit(rig, name):
         assert type(u_fast) is type(u_ref)
         assert float(u_fast).hex() == float(u_ref).hex(), (k, u_fast, u_ref)
         assert _state(fast) == _state(ref), k
+        # the recorded code is the phase's (PhaseCode by the phase's name), kept with it
+        assert fast.phase_code == int(PhaseCode[fast.phase.name]), k
+        seen.add(fast.phase)
+    assert seen == EXPECTED_PHASES[name]
+
+
+def test_phase_code_follows_the_phase_however_it_is_set():
+    fast, _ = _pair("steel-beam", LAWS["time-varying"])
+    assert fast.phase is Phase.CONST and fast.phase_code == 0
+    for phase in (Phase.TV, Phase.FF, Phase.SHAPING, Phase.CONST):
+        fast.phase = phase
+        assert fast.phase is phase and fast.phase_code == int(PhaseCode[phase.name])
 
 
 @needs_kernel

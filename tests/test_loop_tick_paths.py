@@ -239,6 +239,16 @@ def test_a_table_holds_what_columns_hold():
         assert len(table[n]) == len(cols[n]) == 37
         assert np.asarray(table[n]).tobytes() == np.asarray(cols[n]).tobytes()
         assert table[n].values.tolist() == cols[n].values.tolist()
+        got = np.asarray(table[n])                      # the summary's numerics take it whole
+        assert got.flags.c_contiguous and got.dtype == np.float64
+        assert np.asarray(table[n], dtype=np.float32).tolist() == \
+            np.asarray(cols[n], dtype=np.float32).tolist()
+        with pytest.raises(ValueError):                 # strided: no view without a copy
+            np.asarray(table[n], copy=False)
+    big = Table(("x", "y"), capacity=2)                 # an int too large for a double
+    with pytest.raises(OverflowError):
+        big.put((1.0, 10 ** 400))
+    assert len(big) == 0
     with pytest.raises(ValueError):
         table.put((1.0, 2.0))
     with pytest.raises(ValueError):

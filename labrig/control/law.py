@@ -251,7 +251,8 @@ class ControlLaw:
         self._kernel_step = kernel.step if kernel is not None else None
         self.u = 0.0
         self.mu = None
-        self.phase: Phase = _CONST
+        self._phase: Phase = _CONST
+        self.phase_code = PHASE_CODES[_CONST]   # kept with the phase (the row reads it a tick)
 
     def reset(self, e0: np.ndarray) -> None:
         self.rates.reset(e0)
@@ -277,12 +278,14 @@ class ControlLaw:
         if shaping is not None:
             u = self.u                                 # the command state holds over this sample
             self.u = shaping[0] * self.u + dot         # φ u_k + (φ−1)/a · g_y·y_k
-            self.phase = _SHAPING
+            if self._phase is not _SHAPING:
+                self.phase = _SHAPING
             return u
         u = dot
         if self.schedule is not None:
             phase, k = self.schedule.phase(t)
-            self.phase = phase
+            if phase is not self._phase:
+                self.phase = phase
             if phase == _TV:
                 u += float(self.schedule.g[k, 0] @ y)
             elif phase == _FF:
@@ -319,6 +322,12 @@ class ControlLaw:
         return self._y
 
     @property
-    def phase_code(self) -> int:
-        """The recorded integer of this tick's phase (``PhaseCode``'s value, as a plain int)."""
-        return PHASE_CODES[self.phase]
+    def phase(self) -> Phase:
+        """Which law this tick computed (``Phase``); ``phase_code`` is its recorded integer
+        (``PhaseCode``'s value, as a plain int), kept with it."""
+        return self._phase
+
+    @phase.setter
+    def phase(self, phase: Phase) -> None:
+        self.phase_code = PHASE_CODES[phase]
+        self._phase = phase

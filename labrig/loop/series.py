@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import array
 import math
+import struct
 from typing import Any
 
 import numpy as np
@@ -87,23 +88,26 @@ def append_each(pairs: tuple[tuple[str, Column], ...], row: dict) -> None:
 
 
 class Table:
-    """Float columns of one length, filled a row at a time: ``put`` stores a row's values into
-    the columns' preallocated arrays (as ``Column.append`` each) and moves the one shared length
-    once. ``table[name]`` is a :class:`TableColumn`, read as a :class:`Column` is (``values``,
-    ``len``, ``np.asarray``: contiguous views)."""
+    """Float columns of one length, filled a row at a time: ``put`` stores a row's values and
+    moves the one shared length once. The rows are stored one after the other (row-major), so a
+    row is one ``struct.pack_into`` of its doubles (the conversion a column's store makes:
+    PyFloat_AsDouble), not a store per column. ``table[name]`` is a :class:`TableColumn`, read
+    as a :class:`Column` is (``values``: a view, strided; ``len``; ``np.asarray``: a contiguous
+    copy of the filled part, the same doubles)."""
 
     def __init__(self, names: tuple[str, ...] | list[str], capacity: int = 1024) -> None:
         self.names = tuple(names)
         self._n = 0
+        self._row = struct.Struct(f"={len(self.names)}d")
+        self._width = len(self.names)
         self._alloc(max(1, int(capacity)))
         self.columns = {name: TableColumn(self, k) for k, name in enumerate(self.names)}
 
     def _alloc(self, capacity: int) -> None:
-        filled = [_filled(capacity) for _ in self.names]
-        # put stores through memoryviews of the arrays: a double each, as array.array stores it
-        # (PyFloat_AsDouble), without its item converter's argument parsing.
-        self._arrays = [memoryview(a) for a, _ in filled]
-        self._views = [v for _, v in filled]
+        # every element written up front (NaN): the pages are touched before the run
+        self._buf = array.array("d", [math.nan]) * (capacity * max(1, self._width))
+        self._mat = np.frombuffer(self._buf, dtype=np.float64).reshape(capacity, -1)
+        self._views = [self._mat[:, k] for k in range(self._width)]
         self._cap = capacity
 
     def __getitem__(self, name: str) -> TableColumn:
@@ -115,13 +119,12 @@ class Table:
     def put(self, values: tuple[Any, ...] | list[Any]) -> None:
         """One row: a value per column, in ``names``' order."""
         n = self._n
-        if n < self._cap and len(values) == len(self._arrays):
+        if n < self._cap and len(values) == self._width:
             try:
-                for a, x in zip(self._arrays, values):
-                    a[n] = x
+                self._row.pack_into(self._buf, 8 * self._width * n, *values)
                 self._n = n + 1
                 return
-            except (TypeError, ValueError):  # what a double's store refuses (a numeric string)
+            except struct.error:    # what a double's conversion refuses (a numeric string)
                 pass
         self._put_slow(n, values)
 
@@ -142,15 +145,15 @@ class Table:
         """Make room for ``capacity`` rows in all (before arming: no growth inside a tick). New
         arrays, never a resize: numpy views handed out keep the old ones alive."""
         if capacity > self._cap:
-            old, n = self._views, self._n
+            old, n = self._mat, self._n
             self._alloc(int(capacity))
-            for v, o in zip(self._views, old):
-                v[:n] = o[:n]
+            self._mat[:n] = old[:n]
 
 
 class TableColumn:
-    """One column of a :class:`Table`: ``values`` and ``np.asarray(column)`` are the filled
-    part, a view."""
+    """One column of a :class:`Table`: ``values`` is the filled part, a (strided) view;
+    ``np.asarray(column)`` is the filled part contiguous (a copy: what the summary's numerics
+    take, the same doubles as a Column's contiguous view)."""
 
     __slots__ = ("_table", "_k")
 
@@ -170,6 +173,9 @@ class TableColumn:
 
     def __array__(self, dtype=None, copy=None) -> np.ndarray:
         v = self.values
+        contiguous = v.flags.c_contiguous
+        if copy is False and not contiguous:
+            raise ValueError("a Table column is strided: it cannot be had without a copy")
         if dtype is not None and np.dtype(dtype) != v.dtype:
             return v.astype(dtype)
-        return v.copy() if copy else v
+        return v.copy() if copy or not contiguous else v
