@@ -183,6 +183,8 @@ class CanOpenDAQ(DAQ):
         # the reply to the SYNC marks its place in the stream (see _read_marked).
         self._marked = False
         self._lines_out = False      # the bus takes SLCAN lines (FastSlcanBus.send_raw)
+        self._lines_bus: Any = None  # the bus _take_lines was looked up on (_start_cyclic)
+        self._take_lines: Any = None
         self._heads: dict[bytes, int] = {}
         self._sync_line = b""
         # RPDO2 (the command) is synchronous (type 1): the node applies it at the next SYNC. What
@@ -423,6 +425,8 @@ class CanOpenDAQ(DAQ):
         # FastSlcanBus takes a tick's frames as their SLCAN lines (send_raw): the RPDOs' heads
         # and the heartbeat's line built once, the data formatted each write (_write_at_once).
         self._lines_out = getattr(bus, "send_raw", None) is not None
+        # The node-paced read's line source, looked up once (FastSlcanBus.take_lines).
+        self._lines_bus, self._take_lines = bus, getattr(bus, "take_lines", None)
         # The adapter's replies mark each SYNC's place in its stream (see _read_marked).
         self._marked = (self._lines_out and bool(answers) and not self._node_sync
                         and getattr(bus, "recv_cyclic", None) is not None)
@@ -809,8 +813,9 @@ class CanOpenDAQ(DAQ):
         deadline = _monotonic() + timeout
         fault_by = math.inf
         while not ready:
-            self._check_node_alive(_monotonic())
             now = _monotonic()
+            if now - self._node_hb_at > self._node_lost_s:   # _check_node_alive's test, first
+                self._check_node_alive(now)
             if self._fault is not None:
                 # Its status bits go on the next sample; with none within the SYNC window, the
                 # fault is raised alone.
@@ -844,9 +849,11 @@ class CanOpenDAQ(DAQ):
     def _take(self, wait: float) -> None:
         """Receive what has arrived (waiting up to ``wait`` s for a first frame if nothing has)
         and put each frame in its SYNC group (see the module docstring)."""
-        bus = self._live_bus()
-        take = getattr(bus, "take_lines", None)     # FastSlcanBus: the lines, decoded here
-        if take is not None:
+        bus = self._bus
+        if bus is None:
+            bus = self._live_bus()             # raises: not open
+        take = self._take_lines if bus is self._lines_bus else getattr(bus, "take_lines", None)
+        if take is not None:                   # FastSlcanBus: the lines, decoded here
             lines = take(_monotonic() + wait)
             if lines:
                 self._group_lines(bus, lines, _monotonic())
@@ -1285,6 +1292,7 @@ class CanOpenDAQ(DAQ):
         msgs, pending = self._msgs, self._pending
         unapplied = self._pending_n or self._cmd_sent != self._cmd_applied
         self._bus = self._network = self._node = None
+        self._lines_bus = self._take_lines = None
         self._msgs = ()
         self._marked = self._lines_out = False
         self._pending, self._pending_n = b"", 0
