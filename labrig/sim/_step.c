@@ -762,38 +762,81 @@ static PyTypeObject TrackType = {
     .tp_methods = track_methods,
 };
 
-/* ---- drive: RigSim._apply's live command ------------------------------------------------------ */
+/* ---- kc_cd: TruthModel._update_cd ------------------------------------------------------------ */
 
-/* drive(ao, n_ao, ch, lsb, lo, hi, gain, v_max, z, nz, iu) -> float | None
+/* kc_cd(amp, out, a, s, cd_lo, cd_hi) -> True | None
  *
- * RigSim._apply's live amplifier on the accepted DAC volts ao[ch]: the DAC's count round(v / lsb)
- * (Python's round: half to even, an int, so a count of 0 is +0.0), clipped to [lo, hi], times
- * lsb; times the motor gain; clamped to ±v_max as max(-v_max, min(v_max, .)) is; stored into
- * z[iu] (Stepper.set_drive's held volts). Returns e_a. None, nothing stored, when the count is
- * not finite (Python's round raises there: the caller's Python path does) or an array is not the
- * plain 1-d float64 one (z writable). */
-static PyObject *step_drive(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+ * TruthModel._update_cd element by element: kc = maximum(amp·s, 1e-12), cd = minimum(maximum(
+ * a·kc^(−1/3), cd_lo), cd_hi) into out, numpy's operations one at a time (maximum and minimum
+ * NaN-propagating, as numpy's; the power through libm's pow, numpy's npy_pow where its power
+ * loop is not a SIMD one: labrig.sim.kernels checks the two agree before it hands this out).
+ * None, nothing written, when an array is not the plain 1-d float64 one (out writable). */
+static PyObject *step_kc_cd(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 11) {
-        PyErr_SetString(PyExc_TypeError, "drive takes 11 arguments");
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "kc_cd takes 6 arguments");
         return NULL;
     }
-    Py_ssize_t n_ao = PyLong_AsSsize_t(args[1]), ch = PyLong_AsSsize_t(args[2]);
-    Py_ssize_t nz = PyLong_AsSsize_t(args[9]), iu = PyLong_AsSsize_t(args[10]);
-    double lsb = PyFloat_AsDouble(args[3]), lo = PyFloat_AsDouble(args[4]);
-    double hi = PyFloat_AsDouble(args[5]), gain = PyFloat_AsDouble(args[6]);
-    double v_max = PyFloat_AsDouble(args[7]);
+    double a = PyFloat_AsDouble(args[2]), sc = PyFloat_AsDouble(args[3]);
+    double lo = PyFloat_AsDouble(args[4]), hi = PyFloat_AsDouble(args[5]);
     if (PyErr_Occurred())
         return NULL;
-    if (ch < 0 || ch >= n_ao || iu < 0 || iu >= nz)
-        Py_RETURN_NONE;
-    Arg ao, z;
-    if (arg_get(&ao, args[0], n_ao, 0, "ao") < 0) {
+    Py_ssize_t n = PyObject_Length(args[0]);
+    if (n < 0) {
         PyErr_Clear();
         Py_RETURN_NONE;
     }
-    double v = ao.p[ch];
-    arg_release(&ao);
+    Arg amp, out;
+    if (arg_get(&amp, args[0], n, 0, "amp") < 0) {
+        PyErr_Clear();
+        Py_RETURN_NONE;
+    }
+    if (arg_get(&out, args[1], n, 1, "out") < 0) {
+        PyErr_Clear();
+        arg_release(&amp);
+        Py_RETURN_NONE;
+    }
+    const double e = -1.0 / 3.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double kc = amp.p[i] * sc;
+        kc = (kc >= 1e-12 || isnan(kc)) ? kc : 1e-12;        /* np.maximum(kc, 1e-12) */
+        double cd = a * pow(kc, e);
+        cd = (cd >= lo || isnan(cd)) ? cd : lo;               /* np.maximum(cd, cd_lo) */
+        cd = (cd <= hi || isnan(cd)) ? cd : hi;               /* np.minimum(cd, cd_hi) */
+        out.p[i] = cd;
+    }
+    arg_release(&amp);
+    arg_release(&out);
+    Py_RETURN_TRUE;
+}
+
+/* ---- drive: RigSim._apply's live command ------------------------------------------------------ */
+
+/* drive(v, lsb, lo, hi, gain, v_max, z, nz, iu) -> float | None
+ *
+ * RigSim._apply's live amplifier on the accepted motor-channel DAC volts v: the DAC's count
+ * round(v / lsb) (Python's round: half to even, an int, so a count of 0 is +0.0), clipped to
+ * [lo, hi], times lsb; times the motor gain; clamped to ±v_max as max(-v_max, min(v_max, .)) is;
+ * stored into z[iu] (Stepper.set_drive's held volts). Returns e_a. None, nothing stored, when the
+ * count is not finite (Python's round raises there: the caller's Python path does) or z is not
+ * the plain writable 1-d float64 one. */
+static PyObject *step_drive(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "drive takes 9 arguments");
+        return NULL;
+    }
+    if (!PyFloat_CheckExact(args[0]))
+        Py_RETURN_NONE;
+    double v = PyFloat_AS_DOUBLE(args[0]);
+    double lsb = PyFloat_AsDouble(args[1]), lo = PyFloat_AsDouble(args[2]);
+    double hi = PyFloat_AsDouble(args[3]), gain = PyFloat_AsDouble(args[4]);
+    double v_max = PyFloat_AsDouble(args[5]);
+    Py_ssize_t nz = PyLong_AsSsize_t(args[7]), iu = PyLong_AsSsize_t(args[8]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (iu < 0 || iu >= nz)
+        Py_RETURN_NONE;
     double c = v / lsb;
     if (!isfinite(c))
         Py_RETURN_NONE;
@@ -803,7 +846,8 @@ static PyObject *step_drive(PyObject *self, PyObject *const *args, Py_ssize_t na
     double e_a = gain * dac;
     e_a = e_a < v_max ? e_a : v_max;
     e_a = e_a > -v_max ? e_a : -v_max;
-    if (arg_get(&z, args[8], nz, 1, "z") < 0) {
+    Arg z;
+    if (arg_get(&z, args[6], nz, 1, "z") < 0) {
         PyErr_Clear();
         Py_RETURN_NONE;
     }
@@ -821,9 +865,11 @@ static PyMethodDef step_methods[] = {
      "layout(ndarray, float64, probes) -> bool: read 1-d float64 arrays' data from their head"},
     {"gemv", step_gemv, METH_VARARGS, "gemv(A, m, n, x, y): y = A x through the bound BLAS"},
     {"dot", step_dot, METH_VARARGS, "dot(a, b) -> float through the bound BLAS"},
+    {"kc_cd", (PyCFunction)(void (*)(void))step_kc_cd, METH_FASTCALL,
+     "kc_cd(amp, out, a, s, cd_lo, cd_hi) -> True | None: TruthModel._update_cd into out"},
     {"drive", (PyCFunction)(void (*)(void))step_drive, METH_FASTCALL,
-     "drive(ao, n_ao, ch, lsb, lo, hi, gain, v_max, z, nz, iu) -> float | None: RigSim._apply's "
-     "live command, stored into z[iu]"},
+     "drive(v, lsb, lo, hi, gain, v_max, z, nz, iu) -> float | None: RigSim._apply's live "
+     "command, stored into z[iu]"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -57,6 +58,7 @@ if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.si
 FIFO_DEPTH = 1000   # samples a real-time sim buffers for a late host before it overruns
 _TRIPPED = int(DeviceStatus.WATCHDOG_TRIPPED)
 _from_floats = Sample.from_floats   # the compiled sample's volts are a fresh list of floats
+_unpack_d = struct.Struct("=d").unpack_from
 
 
 @dataclass(frozen=True)
@@ -117,9 +119,11 @@ class RigSim(DAQ):
         self._dac_q = (dac.lsb_v, dac.min_count, dac.max_count) if dac.bits is not None else None
         self._dac_range = dac.range_v
         self._accepted: tuple[bytes, int] | None = None
-        # The accepted DAC volts: DAQ.write's own read-only copy is kept, never written into (a
-        # trip or an open puts a fresh array of zeros in its place).
-        self._ao = np.zeros(self.instruments.n_ao)
+        # The accepted DAC volts as their packed doubles (the key a write is compared by) and the
+        # motor channel's volts as a float (what _apply reads); a trip or an open puts zeros.
+        self._ao_pack = struct.Struct(f"={self.instruments.n_ao}d")
+        self._zero_raw = bytes(8 * self.instruments.n_ao)
+        self._ao_raw, self._motor_v = self._zero_raw, 0.0
         self._motor_ch = self.instruments.motor_channel
         self._connected = bool(sim.motor.connected)
         self._do = 0
@@ -209,7 +213,7 @@ class RigSim(DAQ):
     @property
     def outputs(self) -> DeviceOutputs:
         r = self.stepper.region
-        return DeviceOutputs(ao=tuple(float(v) for v in self._ao), do=self._do,
+        return DeviceOutputs(ao=self._ao_pack.unpack(self._ao_raw), do=self._do,
                              armature_v=self.stepper.u if r.driven else 0.0,
                              amplifier_live=r.driven, brake_engaged=r.brake)
 
@@ -246,12 +250,12 @@ class RigSim(DAQ):
             # z's held volts stored (Stepper.set_drive's); None off its plain case.
             st = self.stepper
             lsb, lo, hi, gain, v_max = self._drive_consts
-            if drive(self._ao, self._n_ao, self._motor_ch, lsb, lo, hi, gain, v_max, st.z,
-                     self._nz, self._iu) is not None:
+            if drive(self._motor_v, lsb, lo, hi, gain, v_max, st.z, self._nz,
+                     self._iu) is not None:
                 st.set_pieces(True, (do >> self._brake_bit) & 1 == 0)
                 return
         if live:
-            v = self._ao.item(self._motor_ch)
+            v = self._motor_v
             q = self._dac_q
             if q is None:        # AnalogChannel.quantize without bits: clip to the range
                 r = self._dac_range
@@ -273,7 +277,7 @@ class RigSim(DAQ):
     def _trip(self) -> None:
         self._tripped = True
         self._ready = None
-        self._ao = np.zeros(self.instruments.n_ao)
+        self._ao_raw, self._motor_v = self._zero_raw, 0.0
         self._do = 0
         self._accepted = None
         self._apply()
@@ -316,7 +320,7 @@ class RigSim(DAQ):
         self._last = None
         self._ready = None
         self._stuck.clear()
-        self._ao = np.zeros(self.instruments.n_ao)
+        self._ao_raw, self._motor_v = self._zero_raw, 0.0
         self._do = 0
         self._apply()
 
@@ -325,6 +329,16 @@ class RigSim(DAQ):
         pass
 
     def _write(self, ao_volts: np.ndarray, do: int) -> None:
+        self._accept(ao_volts.tobytes(), int(do), None)
+
+    def _write_floats(self, ao: list[float], do: int) -> None:
+        """DAQ.write's clean case (``DAQ._write_floats``: n_ao finite floats, a valid word): the
+        same as ``_write`` of their float64 vector, from the floats themselves (no array)."""
+        self._accept(self._ao_pack.pack(*ao), do, ao[self._motor_ch])
+
+    def _accept(self, raw: bytes, do: int, motor_v: float | None) -> None:
+        """A write of the DAC volts ``raw`` (packed doubles; the motor channel's as a float, or
+        None: read from raw) and the digital-output word ``do``."""
         st = self.stepper
         if self._realtime:
             elapsed = time.monotonic() - self._mono_open
@@ -339,13 +353,13 @@ class RigSim(DAQ):
         if self._tripped:
             return                      # tripped: outputs stay at 0 V until re-opened
         self._feed_tick = st.tick
-        do = int(do)
-        key = (ao_volts.tobytes(), do)
+        key = (raw, do)
         if key == self._accepted:
             return                      # same outputs again: only the keep-alive
         self._accepted = key
-        # DAQ.write's float64 copy, read-only: kept as it is (nobody changes it afterwards)
-        self._ao = ao_volts
+        self._ao_raw = raw
+        self._motor_v = (motor_v if motor_v is not None
+                         else _unpack_d(raw, 8 * self._motor_ch)[0])
         self._do = do
         self._apply()
 

@@ -33,6 +33,7 @@ ENV = "LABRIG_SIM_KERNEL"      # "numpy": the reference path, whatever is built
 _GEMV, _DOT = "scipy_cblas_dgemv64_", "scipy_cblas_ddot64_"
 
 _state: tuple[object | None, str] | None = None
+_cd_ok = False     # the compiled C_d update agrees with numpy's here (_cd_check)
 _forced = 0        # reference(): the numpy path for the sims built meanwhile
 
 
@@ -59,6 +60,23 @@ def _self_check(step) -> str | None:
         if step.dot(a[0], x) != float(a[0].dot(x)):
             return f"a {n}-vector dot through the binding differs from numpy's"
     return None
+
+
+def _cd_check(step) -> bool:
+    """The compiled C_d update (``kc_cd``) against TruthModel._update_cd's numpy expression on
+    amplitudes over 30 decades, zero and infinity included: True if bit for bit. (numpy's power
+    loop is libm's pow on most CPUs, a SIMD one on some: there the numpy update runs.)"""
+    amp = np.concatenate([[0.0, np.inf, 1e-300, 5e-13], np.geomspace(1e-15, 1e15, 997),
+                          np.sin(np.arange(500) * 0.61) ** 2 * 0.3])
+    for a, w, lo, hi in ((2.0, 0.3, 1.2, 6.0), (8.5, 0.05, 2.0, 4.0), (1.0, 1.7, 0.0, 1e9)):
+        kc = np.maximum(np.array(amp) * (2.0 * np.pi / w), 1e-12)
+        want = np.minimum(np.maximum(a * kc ** (-1.0 / 3.0), lo), hi)
+        got = np.empty_like(amp)
+        if step.kc_cd(amp, got, a, 2.0 * np.pi / w, lo, hi) is not True:
+            return False
+        if got.tobytes() != want.tobytes():
+            return False
+    return True
 
 
 def _load() -> tuple[object | None, str]:
@@ -90,6 +108,8 @@ def _load() -> tuple[object | None, str]:
     # that agrees with the buffer protocol here; else every array goes through the protocol.
     _step.layout(np.ndarray, np.dtype(np.float64), [np.zeros(35), np.empty(4), np.arange(3.0),
                                                     np.zeros((2, 8))[1]])
+    global _cd_ok
+    _cd_ok = _cd_check(_step)
     return _step, f"compiled ({Path(_step.__file__).name}, BLAS {lib.name})"
 
 
@@ -100,6 +120,13 @@ def step_module():
     if _state is None:
         _state = _load()
     return None if _forced else _state[0]
+
+
+def cd_kernel():
+    """The compiled C_d update (``_step.kc_cd``: TruthModel._update_cd, the same bits), or None:
+    the numpy expression runs (the reference path, or a power loop here that is not libm's)."""
+    step = step_module()
+    return step.kc_cd if step is not None and _cd_ok else None
 
 
 @contextlib.contextmanager

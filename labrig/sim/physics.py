@@ -204,6 +204,7 @@ class TruthModel:
         if not d.enabled:
             self.drag_V = self.drag_P = None
             self._kc = None
+            self._cd_kernel = None
             return
         xg, wg = np.polynomial.legendre.leggauss(d.points)
         x = 0.5 * self.length * (xg + 1.0)
@@ -231,6 +232,7 @@ class TruthModel:
         # The compiled bookkeeping (labrig.sim.kernels; None: the loop below), on buffers of its
         # own: the same operations, in the same order.
         self._track = None
+        self._cd_kernel = kernels.cd_kernel() if self._kc is not None else None
         step = kernels.step_module()
         if self._kc is not None and step is not None:
             n = d.points
@@ -299,6 +301,9 @@ class TruthModel:
         steady and the maximum C_d). minimum(maximum()) is np.clip's result, without its wrapper.
         Written into drag_cd's own buffer, which the compiled step holds (labrig.sim.kernels)."""
         a, w, cd_lo, cd_hi, _ = self._kc
+        cd = self._cd_kernel           # compiled: the same operations (labrig.sim.kernels)
+        if cd is not None and cd(amp, self.drag_cd, a, 2.0 * np.pi / w, cd_lo, cd_hi):
+            return
         kc = np.maximum(np.array(amp) * (2.0 * np.pi / w), 1e-12)
         np.minimum(np.maximum(a * kc ** (-1.0 / 3.0), cd_lo), cd_hi, out=self.drag_cd)
 

@@ -223,3 +223,46 @@ def test_a_fixture_edit_after_idle_voids_the_sample_computed_ahead(steel):
     root = steel.wiring.strain_channels[0]
     # the bent beam (q1 = 2 cm: ~35 noise σ at the root gauge), not the sample before the edit
     assert abs(s.ai[root] - ahead.ai[root]) > 0.01
+
+
+@pytest.mark.parametrize("rig", ["panel", "steel"])
+def test_a_write_of_floats_is_the_write_of_their_array(rig, request):
+    """DAQ.write's clean case reaches RigSim through _write_floats (the floats themselves, no
+    array); every write of the same volts through the general path (an array: RigSim._write)
+    gives the same outputs, states and samples, bit for bit — repeats (the keep-alive), the
+    amplifier and the brake switched, −0.0, the DAC's ends and beyond, a trip and a re-open."""
+    cfg = request.getfixturevalue(rig)
+    fast, ref = RigSim(cfg, seed=4), RigSim(cfg, seed=4)
+    seen = []
+    hook = fast._write_floats
+
+    def counted(ao, do):
+        seen.append(do)
+        hook(ao, do)
+
+    fast._write_floats = counted
+    w = cfg.wiring
+    live, braked = (1 << w.enable_bit) | (1 << w.brake_bit), 1 << w.enable_bit
+    gain = cfg.signal_chain.motor_gain
+    rng = np.random.default_rng(7)
+    volts = [0.0, -0.0, 1.0, 1.0, -3.0, 50.0, -50.0, 1e-9, -1e-9]
+    volts += (rng.standard_normal(200) * 4.0).tolist()
+    with fast, ref:
+        for k, v in enumerate(volts):
+            do = braked if k % 17 == 5 else (0 if k % 29 == 7 else live)
+            n = fast.n_ao
+            fast.write([v / gain] + [0.0] * (n - 1), do)
+            ref.write(np.array([v / gain] + [0.0] * (n - 1)), do)
+            assert fast.outputs == ref.outputs
+            assert fast.stepper.z.tobytes() == ref.stepper.z.tobytes()
+            assert fast.read(0.1) == ref.read(0.1)
+        # the watchdog trips both alike (no write for longer than it), and a re-open clears it
+        for _ in range(int(w.watchdog * fast.sample_clock_hz) + 3):
+            assert fast._read(0.1) == ref._read(0.1)          # the device's side: tripped too
+        assert fast._tripped and ref._tripped
+    assert len(seen) == len(volts)
+    with fast, ref:
+        fast.write([0.5 / gain] + [0.0] * (fast.n_ao - 1), live)
+        ref.write(np.array([0.5 / gain] + [0.0] * (ref.n_ao - 1)), live)
+        assert fast.outputs == ref.outputs and not fast._tripped
+        assert fast.read(0.1) == ref.read(0.1)

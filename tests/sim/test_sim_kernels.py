@@ -206,3 +206,31 @@ def test_the_compiled_drive_holds_the_volts_the_python_drive_holds(rig):
         for sim in (fast, ref):
             with pytest.raises(OverflowError):
                 sim._write(np.array([1e306]), live)
+
+
+def test_the_compiled_cd_update_is_numpys():
+    """TruthModel._update_cd compiled (_step.kc_cd) against its numpy expression, on the solar
+    panel's drag constants and amplitudes over many decades (a stroke's, and the still air's
+    infinity): bit for bit; and a compiled sim uses it."""
+    from labrig import config
+
+    _need_compiled()
+    cd = kernels.cd_kernel()
+    if cd is None:
+        pytest.skip("numpy's power loop here is not libm's pow: the numpy update runs")
+    sim = RigSim(config.load("solar-panel"), seed=2)
+    m = sim.model
+    assert m._cd_kernel is cd
+    a, w, lo, hi, _ = m._kc
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        amp = np.abs(rng.standard_normal(m.drag_cd.size)) * 10.0 ** rng.uniform(-9, 2)
+        amp[rng.integers(0, amp.size)] = np.inf if rng.random() < 0.3 else 0.0
+        got, want = np.empty_like(amp), np.empty_like(amp)
+        assert cd(amp, got, a, 2.0 * np.pi / w, lo, hi) is True
+        np.minimum(np.maximum(a * np.maximum(amp * (2.0 * np.pi / w), 1e-12) ** (-1.0 / 3.0),
+                              lo), hi, out=want)
+        assert got.tobytes() == want.tobytes()
+        m._update_cd(amp)                       # the model's own update: the compiled one
+        assert m.drag_cd.tobytes() == want.tobytes()
+    assert cd([0.1] * m.drag_cd.size, got, a, 1.0, lo, hi) is None     # not an array: declined
