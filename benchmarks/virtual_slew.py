@@ -36,9 +36,13 @@ wrappers cost ~0.2 µs each call, so that run is slower than the timed ones.
 ``--instructions``: instead, the CPU instructions per armed tick, counted by valgrind's callgrind
 (deterministic: the same figure on a loaded machine as on an idle one, where the wall figures of
 this shared 2-core VM swing 2x from run to run). Two slews of each rig, 1 s and 4 s, each in a
-process of its own under ``valgrind --tool=callgrind`` with ``OPENBLAS_NUM_THREADS=1``; per tick
-= (instructions of the 4-s run − those of the 1-s run) / 3000: start-up, imports, preflight and
-the fixed part of the summary cancel. Takes ~3 min per rig; needs valgrind.
+process of its own under ``valgrind --tool=callgrind`` with ``OPENBLAS_NUM_THREADS=1`` and
+``PYTHONHASHSEED=0`` (unless set: with a random hash seed per process the same code's figure moved
+by hundreds to thousands of instructions a tick, from dicts' probe sequences); per tick =
+(instructions of the 4-s run − those of the 1-s run) / 3000: start-up, imports, preflight and
+the fixed part of the summary cancel. Also in it: the transitions first met between 1 s and 4 s
+(~41 matrix exponentials on solar-panel, ~15k a tick of the figure; a 10-s run meets only ~7
+more after 4 s). Takes ~3 min per rig; needs valgrind.
 
 BLAS threads: numpy's OpenBLAS runs the sim's matrix exponentials (its transitions, built as the
 run first meets them) and the ERA's 2000×400 SVD on as many threads as there are cores; on this
@@ -283,7 +287,9 @@ def instructions_per_tick(rig_name: str, numpy_path: bool = False) -> dict:
     if shutil.which("valgrind") is None:
         raise SystemExit("virtual_slew: --instructions needs valgrind (not found on PATH)")
     counts = {}
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    # One hash seed for both processes (unless the caller sets one): str hashes decide dicts'
+    # probe sequences, and with a random seed each the same code's figure moved by thousands.
+    env = {"PYTHONHASHSEED": "0", **os.environ, "OPENBLAS_NUM_THREADS": "1"}
     env.pop(kernels.ENV, None)
     if numpy_path:
         env[kernels.ENV] = "numpy"
