@@ -115,6 +115,8 @@ def test_command_volts_writes_what_command_writes():
         rig = _rig()
         writes = []
         rig.daq._write = lambda ao, do, w=writes: w.append((ao.tolist(), do))
+        # the clean case's hook (DAQ._write_floats, which RigSim takes): the floats themselves
+        rig.daq._write_floats = lambda ao, do, w=writes: w.append((list(ao), do))
         rig.daq._is_open = True
         rig.amplifier.enable(release_brake=True)
         got = []
