@@ -166,6 +166,37 @@ class Sample:
                 return self
         return cls(t, seq, ai, di, status)
 
+    @classmethod
+    def from_packed(cls, t: float, seq: int, raw: bytes, di: int = 0,
+                    status: DeviceStatus | int = 0) -> Sample:
+        """``Sample(t, seq, np.frombuffer(raw), di, status)`` for a backend whose compiled code
+        hands over the volts already as their packed float64s (native byte order, 1 to 64 of
+        them) and has checked every one finite — the caller's guarantee, which this method does
+        not re-check (that check is what it saves, with the pack of ``from_floats``). The same
+        Sample, equal field for field and bit for bit; the array is a read-only view of ``raw``.
+        Off the clean case (t not a finite float, a seq, di or status that is not a
+        non-negative int, ``raw`` not bytes of 8 to 512 bytes in whole doubles, a subclass) it
+        goes through ``Sample()`` on the unpacked doubles, which checks and raises as always."""
+        n = len(raw) if type(raw) is bytes else 0
+        if (cls is Sample and type(t) is float and type(seq) is int and type(di) is int
+                and type(status) is int and 0 < n <= 512 and not n & 7 and _isfinite(t)
+                and seq >= 0 and di >= 0 and status >= 0):
+            self = _new(Sample)
+            d = self.__dict__
+            d["t"] = t
+            d["seq"] = seq
+            d["ai"] = _frombuffer(raw)
+            d["di"] = di
+            st = _STATUS.get(status)
+            d["status"] = st if st is not None else _status(status)
+            return self
+        try:
+            volts = _frombuffer(raw)
+        except (TypeError, ValueError):
+            raise ValueError(f"Sample: ai must be packed float64 volts, got "
+                             f"{repr(raw)[:80]}") from None
+        return cls(t, seq, volts, di, status)
+
     def __post_init__(self) -> None:
         # Only a dataclass *subclass* with a generated __init__ gets here: validate the same way.
         Sample.__init__(self, self.t, self.seq, self.ai, self.di, self.status)

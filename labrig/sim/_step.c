@@ -559,8 +559,10 @@ static int volts_init(Volts *o, PyObject *args, PyObject *kw)
 
 /* Volts.sample(z) -> (list, di) | None: Instruments.sample_volts' loop on the noise block's next
  * row (the drift updated, the row counted), and the limit switches' digital inputs at the hub
- * angle (Instruments.limit_di); None, nothing done, when the block is used up (refill it). */
-static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
+ * angle (Instruments.limit_di); None, nothing done, when the block is used up (refill it).
+ * Volts.packed(z): the same, the volts as their packed doubles (bytes, native order: what
+ * struct.pack("=nd") of the list gives) when every one is finite, else the list as sample's. */
+static PyObject *volts_core(Volts *o, PyObject *const *args, Py_ssize_t nargs, int packed)
 {
     if (nargs != 1) {
         PyErr_SetString(PyExc_TypeError, "Volts.sample takes 1 argument");
@@ -582,13 +584,12 @@ static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
     int ah = o->active_high != 0;
     long di = ((long)((theta <= o->limit_lo) == ah) << o->bit_lo) |
               ((long)((theta >= o->limit_hi) == ah) << o->bit_hi);
-    PyObject *out = PyList_New(n);
-    if (out == NULL)
-        return NULL;
     const double *off = o->offsets.buf;
     const double *xi = (double *)o->xi.buf + i * n, *w = (double *)o->white.buf + i * n;
     double *drift = o->drift.buf;
     double a = o->a, rail = o->rail, lsb = o->lsb, lo = o->lo, hi = o->hi;
+    int finite = 1;
+    /* y becomes the volts in place: each y[ch] is read once, before its volts are stored */
     for (Py_ssize_t ch = 0; ch < n; ch++) {
         double d = a * drift[ch];
         d += xi[ch];                       /* d = a·p + x */
@@ -600,12 +601,26 @@ static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
         double c = nearbyint(v / lsb) + 0.0;
         c = c < lo ? lo : (c > hi ? hi : c);
         drift[ch] = d;
-        PyObject *f = PyFloat_FromDouble(c * lsb);
-        if (f == NULL) {
-            Py_DECREF(out);
+        y[ch] = c * lsb;
+        finite &= isfinite(y[ch]) != 0;    /* NaN passes the clamps (a state gone NaN) */
+    }
+    PyObject *out;
+    if (packed && finite && n > 0) {
+        out = PyBytes_FromStringAndSize((const char *)y, (Py_ssize_t)sizeof(double) * n);
+        if (out == NULL)
             return NULL;
+    } else {
+        out = PyList_New(n);
+        if (out == NULL)
+            return NULL;
+        for (Py_ssize_t ch = 0; ch < n; ch++) {
+            PyObject *f = PyFloat_FromDouble(y[ch]);
+            if (f == NULL) {
+                Py_DECREF(out);
+                return NULL;
+            }
+            PyList_SET_ITEM(out, ch, f);
         }
-        PyList_SET_ITEM(out, ch, f);
     }
     PyObject *dio = PyLong_FromLong(di);
     if (dio == NULL) {
@@ -624,9 +639,21 @@ static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
     return pair;
 }
 
+static PyObject *volts_sample(Volts *o, PyObject *const *args, Py_ssize_t nargs)
+{
+    return volts_core(o, args, nargs, 0);
+}
+
+static PyObject *volts_packed(Volts *o, PyObject *const *args, Py_ssize_t nargs)
+{
+    return volts_core(o, args, nargs, 1);
+}
+
 static PyMethodDef volts_methods[] = {
     {"sample", (PyCFunction)(void (*)(void))volts_sample, METH_FASTCALL,
      "sample(z) -> (volts, di) | None: the next noise row (None: the block is used up)"},
+    {"packed", (PyCFunction)(void (*)(void))volts_packed, METH_FASTCALL,
+     "packed(z) -> (bytes | volts, di) | None: sample's, the volts packed when all finite"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -57,7 +57,8 @@ if TYPE_CHECKING:  # annotations only: labrig.config may import labrig.config.si
 
 FIFO_DEPTH = 1000   # samples a real-time sim buffers for a late host before it overruns
 _TRIPPED = int(DeviceStatus.WATCHDOG_TRIPPED)
-_from_floats = Sample.from_floats   # the compiled sample's volts are a fresh list of floats
+_from_floats = Sample.from_floats   # the compiled sample's volts when one is not finite
+_from_packed = Sample.from_packed   # ... and as the packed doubles it checked finite (the usual)
 _unpack_d = struct.Struct("=d").unpack_from
 
 
@@ -144,7 +145,7 @@ class RigSim(DAQ):
         # values as _acquire(True, False) in fewer Python steps. None: the numpy reference path.
         self._track = model._track if model.drag else None
         self._compiled_acquire = instruments.compiled and not self._realtime
-        self._volts_sample = instruments._volts.sample if instruments.compiled else None
+        self._volts_sample = instruments._volts.packed if instruments.compiled else None
         # _apply's live command compiled (the DAC count, clip, gain and clamp, and z's held volts
         # stored): with the compiled step, for a DAC with bits; else the Python below.
         step = kernels.step_module()
@@ -519,8 +520,14 @@ class RigSim(DAQ):
             self.instruments._refill()
             got = self._volts_sample(z)
         ai, di = got
-        sample = _from_floats(st.tick * st.dt_tick, k - 1, ai, di,
-                              _TRIPPED if self._tripped else 0)
+        # The compiled volts come packed when all are finite (Volts.packed); a list otherwise,
+        # which Sample's own checks refuse as they always did.
+        if type(ai) is bytes:
+            sample = _from_packed(st.tick * st.dt_tick, k - 1, ai, di,
+                                  _TRIPPED if self._tripped else 0)
+        else:
+            sample = _from_floats(st.tick * st.dt_tick, k - 1, ai, di,
+                                  _TRIPPED if self._tripped else 0)
         self._last = sample
         return sample
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pickle
+import struct
 
 import numpy as np
 import pytest
@@ -174,6 +175,83 @@ def test_sample_from_floats_is_sample(args):
     assert type(a.t) is type(b.t) and type(a.seq) is type(b.seq) and type(a.di) is type(b.di)
     assert type(a.status) is DeviceStatus and a.status == b.status
     assert pickle.loads(pickle.dumps(a)) == a and hash(a) == hash(b)
+
+
+def _packed(volts):
+    return struct.pack(f"={len(volts)}d", *volts)
+
+
+# (t, seq, raw, di, status): raw as a compiled backend hands it over (finite float64s), and what
+# is off that case (wrong types, lengths, a t, seq, di or status the fast path leaves to Sample).
+_PACKED_CASES = [
+    (1.0, 2, _packed([0.5, 0.25]), 3, 0),
+    (0.001, 0, _packed([-0.0, 0.0, 5e-324, -1.5]), 0, 0),          # signed zero, a denormal
+    (2.5, 10**12, _packed([1.0, 2.0, 3.0, 4.0]), 7, 0x204),       # an unnamed status bit
+    (1.0, 0, _packed([1.7e308, 1.7e308]), 0, 0),
+    (1.0, 0, _packed([float(k) for k in range(64)]), 0, 0),
+    (1.0, 0, _packed([float(k) for k in range(65)]), 0, 0),       # beyond the fast path's 64
+    (1.0, 0, b"", 0, 0),                                           # no volts: Sample decides
+    (1.0, 0, b"\x00" * 7, 0, 0),                                   # not whole doubles
+    (1.0, 0, bytearray(_packed([0.5])), 0, 0),                     # not bytes: Sample decides
+    (1.0, 0, "abcdefgh", 0, 0),
+    (1.0, 0, None, 0, 0),
+    (math.nan, 0, _packed([0.0]), 0, 0),
+    (np.float64(1.0), 0, _packed([0.0]), 0, 0),
+    (1.0, True, _packed([0.0]), 0, 0),
+    (1.0, -1, _packed([0.0]), 0, 0),
+    (1.0, 0, _packed([0.0]), -1, 0),
+    (1.0, 0, _packed([0.0]), 0, -1),
+    (1.0, 0, _packed([0.0]), 0, DeviceStatus.AMP_FAULT),
+    (1.0, 0, _packed([0.0]), np.int64(3), np.uint16(2)),
+]
+
+
+def _unpacked(t, seq, raw, di, status):
+    """Sample() of the doubles in raw (a ValueError naming them when raw holds none)."""
+    try:
+        volts = np.frombuffer(raw)
+    except (TypeError, ValueError):
+        raise ValueError(f"Sample: ai must be packed float64 volts, got {repr(raw)[:80]}") from None
+    return Sample(t, seq, volts, di, status)
+
+
+@pytest.mark.parametrize("args", _PACKED_CASES)
+def test_sample_from_packed_is_sample(args):
+    """The compiled backends' constructor gives what Sample() of the same doubles gives: the
+    same fields bit for bit, or the same exception and message."""
+    fast, general = _outcome(Sample.from_packed, *args), _outcome(_unpacked, *args)
+    assert fast[0] == general[0]
+    if fast[0] != "ok":
+        assert fast == general
+        return
+    a, b = fast[1], general[1]
+    assert type(a) is Sample and a == b
+    assert a.ai.tobytes() == bytes(args[2]) and a.ai.dtype == np.float64 and a.ai.ndim == 1
+    assert not a.ai.flags.writeable
+    assert type(a.t) is type(b.t) and type(a.seq) is type(b.seq) and type(a.di) is type(b.di)
+    assert type(a.status) is DeviceStatus and a.status == b.status
+    assert pickle.loads(pickle.dumps(a)) == a and hash(a) == hash(b)
+    # and what from_floats builds from the same volts
+    c = Sample.from_floats(args[0], args[1], np.frombuffer(bytes(args[2])).tolist(), *args[3:])
+    assert c == a and c.ai.tobytes() == a.ai.tobytes()
+
+
+def test_sample_from_packed_of_a_bad_raw_names_it():
+    with pytest.raises(ValueError, match=r"ai must be packed float64 volts, got b'\\x00"):
+        Sample.from_packed(1.0, 0, b"\x00" * 7, 0, 0)
+    with pytest.raises(ValueError, match=r"ai must be packed float64 volts, got None"):
+        Sample.from_packed(1.0, 0, None, 0, 0)
+    with pytest.raises(ValueError, match=r"ai\[0\] must be finite volts, got nan"):
+        Sample.from_packed(1.0, 0, bytearray(_packed([math.nan])), 0, 0)   # off the fast path
+
+
+def test_a_subclass_from_packed_is_built_by_its_own_constructor():
+    @dataclasses.dataclass(frozen=True)
+    class Tagged(Sample):
+        tag: str = "x"
+
+    s = Tagged.from_packed(1.0, 0, _packed([0.5]), 0, 0)
+    assert type(s) is Tagged and s.tag == "x" and s.ai.tolist() == [0.5]
 
 
 def test_sample_from_floats_keeps_nothing_of_the_callers_list():

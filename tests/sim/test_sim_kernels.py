@@ -234,3 +234,52 @@ def test_the_compiled_cd_update_is_numpys():
         m._update_cd(amp)                       # the model's own update: the compiled one
         assert m.drag_cd.tobytes() == want.tobytes()
     assert cd([0.1] * m.drag_cd.size, got, a, 1.0, lo, hi) is None     # not an array: declined
+
+
+@pytest.mark.parametrize("rig", ["solar-panel", "steel-beam"])
+def test_the_packed_volts_are_the_listed_volts(rig):
+    """Volts.packed (RigSim's compiled sample: Sample.from_packed) against Volts.sample (the list
+    Sample.from_floats took) on two sims of one seed, state by state: the same doubles (packed in
+    native order, as struct.pack of the list), the same digital inputs, the same drift and noise
+    rows consumed, the block's end met on the same call; states inside and far beyond the rails,
+    and a state gone NaN, where packed gives the list itself (its volts are not all finite, and
+    Sample's own check refuses them as before)."""
+    import struct
+
+    from labrig import config
+
+    _need_compiled()
+    cfg = config.load(rig)
+    a, b = RigSim(cfg, seed=3), RigSim(cfg, seed=3)
+    va, vb = a.instruments._volts, b.instruments._volts
+    assert va is not None and vb is not None and a._volts_sample == va.packed
+    rng = np.random.default_rng(11)
+    nz = a.model.nz
+    packed_n = listed_n = ends = 0
+    for k in range(2 * 4096 + 50):
+        scale = (1e-3, 1.0, 1e3)[k % 3]
+        z = rng.standard_normal(nz) * scale
+        if k % 97 == 5:
+            z[rng.integers(nz)] = np.nan
+        got, want = va.packed(z), vb.sample(z)
+        if want is None:                   # the block is used up: both, then the next one
+            assert got is None
+            ends += 1
+            a.instruments._refill(), b.instruments._refill()
+            got, want = va.packed(z), vb.sample(z)
+        raw, di = got
+        volts, di_want = want
+        assert di == di_want and type(di) is int
+        if all(map(np.isfinite, volts)):
+            assert type(raw) is bytes and raw == struct.pack(f"={len(volts)}d", *volts)
+            packed_n += 1
+        else:
+            assert type(raw) is list and np.array(raw).tobytes() == np.array(volts).tobytes()
+            listed_n += 1
+        assert a.instruments._drift.tobytes() == b.instruments._drift.tobytes()
+        assert va.i == vb.i
+    assert packed_n > 8000 and listed_n > 50 and ends >= 1
+    with pytest.raises(ValueError, match="must be finite volts"):
+        from drivers.sample import Sample
+
+        Sample.from_floats(0.0, 0, va.packed(np.full(nz, np.nan))[0], 0, 0)
