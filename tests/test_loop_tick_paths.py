@@ -148,7 +148,8 @@ def test_command_volts_refuses_a_non_finite_command():
 
 def _sup(**kw):
     return Supervisor(soft_angle=(-1.0, 1.0), sensor_angle=(-2.0, 2.0), v_max=27.0,
-                      slew_rate=kw.pop("slew_rate", 5000.0), dt=1e-3, limit_cycle_window=0.05,
+                      slew_rate=kw.pop("slew_rate", 5000.0), dt=1e-3,
+                      limit_cycle_window=kw.pop("limit_cycle_window", 0.05),
                       limit_cycle_fraction=0.5, **kw)
 
 
@@ -156,18 +157,23 @@ def test_limit_command_window_is_limit_command_then_check_limit_cycle():
     rng = np.random.default_rng(11)
     commands = rng.normal(0.0, 30.0, 4000)
     commands[1000:1200] = 100.0                        # held on the clamp: the window trips
-    for slew_rate in (5000.0, math.inf, 2000.0):
-        a, b = _sup(slew_rate=slew_rate), _sup(slew_rate=slew_rate)
+    for slew_rate, window in ((5000.0, 0.05), (math.inf, 0.05), (2000.0, 0.05), (5000.0, None)):
+        a = _sup(slew_rate=slew_rate, limit_cycle_window=window)
+        b = _sup(slew_rate=slew_rate, limit_cycle_window=window)
+        trips = 0
         for k, v in enumerate(commands.tolist()):
             x = np.float64(v) if k % 3 == 0 else v
             ea = a.limit_command(x)
             cycle = a.check_limit_cycle() is not None
             eb = b.limit_command_window(x)
-            assert ea == eb and cycle == b.limit_cycling
+            assert ea == eb and type(ea) is type(eb) and cycle is b.limit_cycling
+            trips += cycle
             for f in ("clamps", "slew_limited", "last_command", "clamped_now",
                       "clamped_in_window", "_ring_i"):
-                assert getattr(a, f) == getattr(b, f), f
+                assert getattr(a, f, None) == getattr(b, f, None), f
+                assert type(getattr(a, f, None)) is type(getattr(b, f, None)), f
         assert a.clamps > 0 and bytes(a._ring) == bytes(b._ring)
+        assert (trips > 0) == (window is not None)
     with pytest.raises(ValueError, match="non-finite"):
         _sup().limit_command_window(math.inf)
 
@@ -195,19 +201,26 @@ def test_append_values_records_what_append_records(tmp_path):
     rows = [(1e-3 * i, i, i % 3 == 0, math.sin(i) * 1e-7) for i in range(2500)]
     rows[7] = (rows[7][0], 7, np.bool_(True), "0.5")          # values only append's path takes
     rows[8] = (rows[8][0], 8.0, 1, 2)
-    runs = []
-    for name, fast in (("dict", False), ("values", True)):
-        with Recorder(tmp_path / name, COLS, flush_every_rows=64) as rec:
-            for k, r in enumerate(rows):
-                if fast and k % 500 != 1:
-                    rec.append_values(r)
-                else:
-                    rec.append(dict(zip(COLS, r)))
-        runs.append(load(tmp_path / name))
-    for c in COLS:
-        a, b = np.asarray(runs[0][c]), np.asarray(runs[1][c])
-        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), c
-    assert np.asarray(runs[1]["x"])[7] == 0.5 and np.asarray(runs[1]["tick"])[8] == 8
+    # batches ended by their row count, and by their age (flush_every_s) — the fast path's
+    # inlined counting against append's
+    for every_s in (None, 0.0105):
+        runs, batches = [], []
+        for name, fast in (("dict", False), ("values", True)):
+            kw = {} if every_s is None else {"flush_every_s": every_s}
+            with Recorder(tmp_path / f"{name}{every_s}", COLS, flush_every_rows=64, **kw) as rec:
+                for k, r in enumerate(rows):
+                    if fast and k % 500 != 1:
+                        rec.append_values(r)
+                    else:
+                        rec.append(dict(zip(COLS, r)))
+                    batches.append((fast, rec.n_rows, rec._n))     # rows in the open batch
+            runs.append(load(tmp_path / f"{name}{every_s}"))
+        for c in COLS:
+            a, b = np.asarray(runs[0][c]), np.asarray(runs[1][c])
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), c
+        assert np.asarray(runs[1]["x"])[7] == 0.5 and np.asarray(runs[1]["tick"])[8] == 8
+        n = len(rows)
+        assert [b[1:] for b in batches[:n]] == [b[1:] for b in batches[n:]]
 
 
 def test_append_values_refuses_a_short_row_and_reports_a_bad_value_with_its_batch(tmp_path):
