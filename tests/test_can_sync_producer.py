@@ -52,8 +52,10 @@ def panel(tmp_path_factory):
 # step: a command applied on reception acts 0-1 periods after its sample's SYNC (the host's
 # latency, not a fixed delay), and a tick the loaded host is late for acts on the newest sample
 # (skipped ones). Measured on this machine: 30.157° vs 30.138°, overshoot 1.878° vs 1.972°,
-# settling 4.178 s vs 4.243 s, peak root strain 457.0 vs 455.8 µε.
-NODE_PACED = {"final_angle_deg": (0.05, 0), "overshoot_deg": (0.3, 0),
+# settling 4.178 s vs 4.243 s, peak root strain 457.0 vs 455.8 µε. The final angle is where the
+# hub sticks, which moves with the host's latency: 30.056° in one run under load (load average ~2,
+# 2026-12-17) against the sim's 30.138°, so its bound is 0.1° (the issue's own: within 0.2° of 30°).
+NODE_PACED = {"final_angle_deg": (0.1, 0), "overshoot_deg": (0.3, 0),
               "settling_time_s": (0.3, 0), "peak_root_strain": (0, 0.03),
               "peak_command_v": (0, 0.02)}
 
