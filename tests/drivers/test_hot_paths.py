@@ -562,3 +562,44 @@ def test_limit_switch_inline_update_matches_is_active():
         sw.update(-1)
     with pytest.raises(ValueError, match="must be an integer"):
         sw.update(True)
+
+
+def test_update_pair_is_two_updates():
+    """update_pair(low, high, di) against low.update(di), high.update(di): the same results and
+    states tick by tick (debounce, latch, resets, both wirings, the same switch twice), and on
+    words update refuses the same exception and message; a subclass takes its own update."""
+    from drivers.switches import update_pair
+
+    class Own(LimitSwitch):
+        def update(self, di):
+            return super().update(di)
+
+    rng = np.random.default_rng(4)
+    words = rng.integers(0, 1 << 6, 3000).tolist()
+    for active_high, kinds in ((True, (LimitSwitch, LimitSwitch)), (False, (LimitSwitch, Own)),
+                               (True, (Own, LimitSwitch))):
+        cfg_lo = LimitSwitchConfig(name="lo", bit=1, active_high=active_high, debounce=3)
+        cfg_hi = LimitSwitchConfig(name="hi", bit=4, active_high=not active_high, debounce=1)
+        a = (kinds[0](cfg_lo), kinds[1](cfg_hi))
+        b = (LimitSwitch(cfg_lo), LimitSwitch(cfg_hi))
+        trips = 0
+        for di in words:
+            got = update_pair(a[0], a[1], di)
+            want = (b[0].update(di), b[1].update(di))
+            assert got == want and all(type(x) is bool for x in got)
+            for x, y in zip(a, b):
+                assert (x.active, x.count, x.tripped) == (y.active, y.count, y.tripped)
+            trips += got[0] + got[1]
+            for x, y in zip(a, b):
+                if x.tripped and not x.active:
+                    x.reset()
+                    y.reset()
+        assert trips > 100
+    same, ref = LimitSwitch(cfg_lo), LimitSwitch(cfg_lo)
+    for di in words[:200]:
+        assert update_pair(same, same, di) == (ref.update(di), ref.update(di))
+        assert (same.count, same.tripped) == (ref.count, ref.tripped)
+    for bad in (-1, True, 1.5, np.uint8(2)):
+        x, y = LimitSwitch(cfg_lo), LimitSwitch(cfg_hi)
+        assert _outcome(update_pair, x, y, bad) == _outcome(
+            lambda d: (LimitSwitch(cfg_lo).update(d), LimitSwitch(cfg_hi).update(d)), bad)
