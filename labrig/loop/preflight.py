@@ -115,18 +115,21 @@ class Preflight:
         b = self.cfg.bias_removal
         bias = BiasWindow(rig.gauges, b.samples, b.blocks) if opts.bias_removal else None
         n_pre = max(opts.preflight_samples, bias.n if bias is not None else 0)
+        # The tick's own paths (Rig.command_volts, Rig.read_tick): command's and
+        # read_engineering's clamp, gate, write, updates, checks and faults, without building
+        # the AmpOutput and the Reading nothing here reads.
         for i in range(n_pre):
-            rig.command(0.0)        # keep-alive for the device watchdog; amplifier still disabled
+            rig.command_volts(0.0)  # keep-alive for the device watchdog; amplifier still disabled
             sample = rig.read(opts.read_timeout)
             if bias is not None and i >= n_pre - bias.n:
                 bias.add(sample)
             lags.append(rig.daq.now() - sample.t)
-            reading = rig.read_engineering(sample)
-            bad = self.supervisor.check_angle(reading.theta)
+            theta = rig.read_tick(sample)[0]
+            bad = self.supervisor.check_angle(theta)
             if bad == Interlock.SENSOR_RANGE:
-                raise BadInput(f"pot reads {math.degrees(reading.theta):.3f}°, outside the "
+                raise BadInput(f"pot reads {math.degrees(theta):.3f}°, outside the "
                                "plausible range; refusing to arm")
-            thetas.append(reading.theta)
+            thetas.append(theta)
         start = float(np.mean(thetas))
         if not lim.soft_angle[0] <= start <= lim.soft_angle[1]:
             raise BadInput(f"hub at {math.degrees(start):.3f}°, outside the soft limits; "
