@@ -140,10 +140,8 @@ class Sample:
         seq, di or status that is not a non-negative int, volts that are not all finite numbers,
         more than 64 of them, a subclass) goes through ``Sample()`` itself, which raises as it
         always does."""
-        n = len(ai)
-        if (cls is Sample and type(t) is float and type(seq) is int and type(di) is int
-                and type(status) is int and 0 < n <= 64 and _isfinite(t) and seq >= 0
-                and di >= 0 and status >= 0):
+        if cls is Sample and (type(ai) is list or type(ai) is tuple) and 0 < len(ai) <= 64:
+            n = len(ai)
             pack = _PACKS.get(n)
             if pack is None:
                 pack = _PACKS[n] = struct.Struct(f"={n}d")
@@ -154,16 +152,8 @@ class Sample:
                 clean = _isfinite(sum(ai))
             except (struct.error, TypeError, OverflowError):
                 clean = False
-            if clean:
-                self = _new(Sample)
-                d = self.__dict__
-                d["t"] = t
-                d["seq"] = seq
-                d["ai"] = _frombuffer(raw)
-                d["di"] = di
-                st = _STATUS.get(status)
-                d["status"] = st if st is not None else _status(status)
-                return self
+            if clean:                      # the same doubles, checked finite: from_packed's case
+                return Sample.from_packed(t, seq, raw, di, status)
         return cls(t, seq, ai, di, status)
 
     @classmethod

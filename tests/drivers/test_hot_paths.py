@@ -156,6 +156,9 @@ _FLOATS_CASES = [
     (1.0, 0, [0.0], 0, -1),
     (1.0, 0, [0.0], 0, DeviceStatus.AMP_FAULT),
     (1.0, 0, [0.0], np.int64(3), np.uint16(2)),
+    (1.0, 0, 1.0, 0, 0),                                       # not a sequence
+    (1.0, 0, np.array([0.5, 0.25]), 0, 0),                     # an array: Sample() itself
+    (1.0, 0, [[0.5]], 0, 0),
 ]
 
 
