@@ -9,6 +9,7 @@ enough.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 
 def bisect(f: Callable[[float], float], lo: float, hi: float, *, xtol: float = 1e-14,
@@ -34,3 +35,17 @@ def bisect(f: Callable[[float], float], lo: float, hi: float, *, xtol: float = 1
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+def numpy_openblas() -> Path | None:
+    """numpy's vendored OpenBLAS (``numpy.libs`` beside the package), if it is there: what the
+    optional compiled kernels bind, so that their products are numpy's own (``labrig.sim.kernels``
+    for the sim's step, ``labrig.control.law`` for the law's tick)."""
+    import numpy as np
+
+    libs = Path(np.__file__).resolve().parent.parent / "numpy.libs"
+    try:
+        found = sorted(libs.glob("libscipy_openblas64_*.so*"))
+    except OSError:
+        return None
+    return found[0] if found else None

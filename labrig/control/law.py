@@ -43,6 +43,7 @@ import numpy as np
 from labrig.config import DESIGNED_GAINS, GAINS_CHOICES, RigConfig
 from labrig.control.design import Design, design, feedback_mask, output_mask
 from labrig.control.phases import PHASE_CODES, Phase, PhaseCode
+from labrig.numeric import numpy_openblas
 
 __all__ = ["ControlLaw", "LawOptions", "Phase", "PhaseCode", "RateFilter"]
 
@@ -83,21 +84,17 @@ def _load_kernel() -> tuple[object | None, str]:
         from labrig.control import _law
     except ImportError as exc:
         return None, f"numpy (the compiled law tick is not built: {exc})"
-    libs = Path(np.__file__).resolve().parent.parent / "numpy.libs"
-    try:
-        found = sorted(libs.glob("libscipy_openblas64_*.so*"))
-    except OSError:
-        found = []
-    if not found:
+    lib = numpy_openblas()
+    if lib is None:
         return None, "numpy (numpy's BLAS is not the OpenBLAS of its wheels: nothing to bind)"
     try:
-        _law.bind(str(found[0]), _DDOT)
+        _law.bind(str(lib), _DDOT)
     except OSError as exc:
         return None, f"numpy (numpy's BLAS could not be bound: {exc})"
     bad = _kernel_check(_law)
     if bad is not None:
         return None, f"numpy ({bad})"
-    return _law, f"compiled ({Path(_law.__file__).name}, BLAS {found[0].name})"
+    return _law, f"compiled ({Path(_law.__file__).name}, BLAS {lib.name})"
 
 
 def kernel_status() -> str:

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from labrig.numeric import numpy_openblas
+
 ENV = "LABRIG_SIM_KERNEL"      # "numpy": the reference path, whatever is built
 
 # numpy ≥ 2's wheels: OpenBLAS as scipy-openblas64 (ILP64, these names), vendored in numpy.libs
@@ -35,16 +37,6 @@ _GEMV, _DOT = "scipy_cblas_dgemv64_", "scipy_cblas_ddot64_"
 _state: tuple[object | None, str] | None = None
 _cd_ok = False     # the compiled C_d update agrees with numpy's here (_cd_check)
 _forced = 0        # reference(): the numpy path for the sims built meanwhile
-
-
-def _numpy_blas() -> Path | None:
-    """numpy's vendored OpenBLAS (numpy.libs beside the package), if it is there."""
-    libs = Path(np.__file__).resolve().parent.parent / "numpy.libs"
-    try:
-        found = sorted(libs.glob("libscipy_openblas64_*.so*"))
-    except OSError:
-        return None
-    return found[0] if found else None
 
 
 def _self_check(step) -> str | None:
@@ -94,7 +86,7 @@ def _load() -> tuple[object | None, str]:
                     ", not the installed one: run from another directory, or install with"
                     " pip install -e .")
         return None, f"numpy (the compiled step is not built: {exc}{hint})"
-    lib = _numpy_blas()
+    lib = numpy_openblas()
     if lib is None:
         return None, "numpy (numpy's BLAS is not the OpenBLAS of its wheels: nothing to bind)"
     try:
