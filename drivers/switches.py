@@ -58,7 +58,6 @@ class LimitSwitch:
         self._tripped = False
         self._active: bool | None = None  # last raw reading; None before the first
         self._plain = type(self).is_active is LimitSwitch.is_active  # update() may inline it
-        self._exact = type(self) is LimitSwitch       # update_pair may inline update itself
 
     @property
     def name(self) -> str:
@@ -127,25 +126,3 @@ class LimitSwitch:
         self._tripped = False
         self._count = 0
 
-
-def update_pair(low: LimitSwitch, high: LimitSwitch, di: int) -> tuple[bool, bool]:
-    """``(low.update(di), high.update(di))`` in one call — a rig's two switches read from each
-    sample, every tick: the same updates in the same order, the same results and exceptions.
-    ``update``'s statements are written out for switches of exactly this class and a clean word
-    (a non-negative int); anything else goes through each switch's own ``update``."""
-    if low._exact and high._exact and type(di) is int and di >= 0:
-        cfg = low.config
-        active = low._active = ((di >> cfg.bit) & 1 == 1) == cfg.active_high
-        if not low._tripped:
-            low._count = low._count + 1 if active else 0
-            if low._count >= cfg.debounce:
-                low._tripped = True
-        low_tripped = low._tripped          # before high's update (the same switch twice too)
-        cfg = high.config
-        active = high._active = ((di >> cfg.bit) & 1 == 1) == cfg.active_high
-        if not high._tripped:
-            high._count = high._count + 1 if active else 0
-            if high._count >= cfg.debounce:
-                high._tripped = True
-        return low_tripped, high._tripped
-    return low.update(di), high.update(di)

@@ -39,7 +39,6 @@ from drivers.daq import DAQ, Sample, SampleCheck
 from drivers.faults import DAQFault, Disconnected
 from drivers.sensors import PotBridge, StrainBridge
 from drivers.switches import LimitSwitch, LimitSwitchConfig
-from drivers.switches import update_pair as _update_pair
 from labrig import backends
 from labrig import config as _config
 from labrig.config import RigConfig
@@ -222,8 +221,8 @@ class Rig:
         without those constants, goes through the sensor's own ``read``, which raises."""
         di = sample.di
         low, high = self.limit_low, self.limit_high
-        # update returns tripped (check() below leaves it so); both in one call
-        low_tripped, high_tripped = _update_pair(low, high, di)
+        low_tripped = low.update(di)    # update returns tripped (check() below leaves it so)
+        high_tripped = high.update(di)
         if check_limits:
             if low_tripped:
                 low.check(di)           # raises (already tripped: no extra debounce count)

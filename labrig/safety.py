@@ -73,7 +73,6 @@ STOPPING: tuple[Interlock, ...] = tuple(Interlock)     # every interlock stops t
 
 # Local names for the per-tick checks' results (a global reads faster than an enum attribute;
 # they are returned only when a check trips).
-_isfinite, _copysign = math.isfinite, math.copysign     # the tick's, as globals
 _SENSOR_RANGE, _SOFT_LIMIT = Interlock.SENSOR_RANGE, Interlock.SOFT_LIMIT
 _LOOP_WATCHDOG, _LIMIT_CYCLE = Interlock.LOOP_WATCHDOG, Interlock.LIMIT_CYCLE
 
@@ -211,32 +210,8 @@ class Supervisor:
     def limit_command_window(self, e_a: float) -> float:
         """The loop's tick: :meth:`limit_command`, then :meth:`check_limit_cycle`. Returns the
         limited command; ``limit_cycling`` is then whether the window tripped."""
-        # limit_command and check_limit_cycle written out (the same statements in their order:
-        # two calls a tick fewer).
-        if not _isfinite(e_a):
-            raise ValueError(f"control law produced a non-finite command ({e_a})")
-        last = self.last_command
-        step = self.slew_rate * self.dt
-        if abs(e_a - last) > step:
-            e_a = last + _copysign(step, e_a - last)
-            self.slew_limited += 1
-        v_max = self.v_max
-        clamped = abs(e_a) > v_max
-        if clamped:
-            e_a = _copysign(v_max, e_a)
-            self.clamps += 1
-        self.clamped_now = clamped
-        self.last_command = e_a
-        ring = self._ring
-        if not ring:
-            self.limit_cycling = False
-            return e_a
-        i = self._ring_i
-        c = 1 if clamped else 0
-        self.clamped_in_window += c - ring[i]
-        ring[i] = c
-        self._ring_i = i + 1 if i + 1 < len(ring) else 0
-        self.limit_cycling = self.clamped_in_window >= self.limit_cycle_ticks
+        e_a = self.limit_command(e_a)
+        self.limit_cycling = self.check_limit_cycle() is not None
         return e_a
 
     def limit_cycle_detail(self) -> str:

@@ -353,14 +353,7 @@ class Recorder:
         if self._staged_from is None:
             self._staged_from = i
         self._pending.append(values)
-        # _counted(i, t), written out (the loop's every tick)
-        n = self._n = i + 1
-        self._n_rows += 1
-        self._t_last = t
-        if i == 0:
-            self._t0 = t
-        if n >= self.flush_every_rows or t - self._t0 >= self.flush_every_s:
-            self._flush_pending()
+        self._counted(i, t)
 
     def _counted(self, i: int, t: float) -> None:
         """Row ``i`` of the batch (time ``t``) is in: the counts, and the batch flushed when it is
