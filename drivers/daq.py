@@ -444,28 +444,19 @@ class DAQ(abc.ABC):
         """
         if not self._is_open:
             self._require_open("write")
-        if type(ao_volts) is list and type(do) is int and self._plain_counts:
+        if (type(ao_volts) is list and type(do) is int and self._plain_counts and 0 <= do
+                and not do >> self._n_do and self._clean_floats(ao_volts)):
+            # The clean case (anything else: the general path below checks it and says what is
+            # wrong). A backend with _write_floats takes the checked floats themselves.
             floats = self._write_floats
-            if floats is not None:
-                # The backend takes the checked floats themselves (_write_floats): the same
-                # checks as _ao_of_floats, no array built.
-                if len(ao_volts) == self._n_ao and 0 <= do and not do >> self._n_do:
-                    for x in ao_volts:
-                        if type(x) is not float or not _isfinite(x):
-                            break            # the general path checks it and says what is wrong
-                    else:
-                        try:
-                            floats(ao_volts, do)
-                        except OSError as e:  # as _guard does
-                            raise Disconnected(f"{self.name}: write failed: {e}") from e
-                        return
-            ao = self._ao_of_floats(ao_volts)
-            if ao is not None and 0 <= do and not do >> self._n_do:
-                try:
-                    self._write(ao, do)
-                except OSError as e:  # as _guard does
-                    raise Disconnected(f"{self.name}: write failed: {e}") from e
-                return
+            try:
+                if floats is not None:
+                    floats(ao_volts, do)
+                else:
+                    self._write(self._ao_of_floats(ao_volts), do)
+            except OSError as e:  # as _guard does
+                raise Disconnected(f"{self.name}: write failed: {e}") from e
+            return
         ao = np.array(ao_volts, dtype=np.float64)  # the one copy: the backend gets it read-only
         if ao.ndim != 1:
             ao = ao.reshape(-1)
@@ -496,17 +487,20 @@ class DAQ(abc.ABC):
     that only reads the values (a CAN node's one command): no array built each tick. Not
     defined: every write goes to ``_write``."""
 
-    def _ao_of_floats(self, ao_volts: list[Any]) -> np.ndarray | None:
-        """``write``'s clean path: a list of n_ao finite Python floats as the backend's read-only
-        float64 vector — the same doubles as ``write``'s ``np.array`` copy, built from their
-        packed bytes (a read-only array, without setflags), and the previous write's vector
-        itself when the bytes are the same (an immutable array may be handed out twice). None:
-        anything else, which the general path checks and converts."""
+    def _clean_floats(self, ao_volts: list[Any]) -> bool:
+        """``write``'s clean case: ``n_ao`` Python floats, all finite (_checks.all_finite)."""
         if len(ao_volts) != self._n_ao:
-            return None
+            return False
         for x in ao_volts:
-            if type(x) is not float or not _isfinite(x):    # all finite: _checks.all_finite
-                return None
+            if type(x) is not float or not _isfinite(x):
+                return False
+        return True
+
+    def _ao_of_floats(self, ao_volts: list[float]) -> np.ndarray:
+        """``write``'s clean case (:meth:`_clean_floats`) as the backend's read-only float64
+        vector — the same doubles as ``write``'s ``np.array`` copy, built from their packed bytes
+        (a read-only array, without setflags), and the previous write's vector itself when the
+        bytes are the same (an immutable array may be handed out twice)."""
         pack = self._ao_pack
         if pack is None or pack.size != 8 * self._n_ao:
             pack = self._ao_pack = struct.Struct(f"={self._n_ao}d")
