@@ -571,7 +571,7 @@ class CanOpenDAQ(DAQ):
                 raise _NoAnswer
             if now >= next_feed:
                 # 0 V and the heartbeat, never a SYNC: no sample older than the point follows it
-                self._write_pdos(np.zeros(1), 0, feed=True)
+                self._write_pdos(0.0, 0, feed=True)
                 next_feed = now + feed_every
             msg = bus.recv(min(deadline, next_feed) - now)
             if msg is None:
@@ -736,9 +736,7 @@ class CanOpenDAQ(DAQ):
                                   timeout_s=timeout)
         self._last_t = t
         volts = _volts(_TPDO2.unpack(ai_data), self._ai_scale_f, self._ai_offset_f)
-        now = _monotonic()
-        if now - self._node_hb_at > self._node_lost_s:   # _check_node_alive's test, first
-            self._check_node_alive(now)
+        self._check_node_alive(_monotonic())
         if self._fault is None:
             return _from_floats(t, self._seq, volts, di_data[0], 0)
         return self._raise_fault(_from_floats(t, self._seq, volts, di_data[0], self._fault.status))
@@ -814,8 +812,7 @@ class CanOpenDAQ(DAQ):
         fault_by = math.inf
         while not ready:
             now = _monotonic()
-            if now - self._node_hb_at > self._node_lost_s:   # _check_node_alive's test, first
-                self._check_node_alive(now)
+            self._check_node_alive(now)
             if self._fault is not None:
                 # Its status bits go on the next sample; with none within the SYNC window, the
                 # fault is raised alone.
@@ -839,9 +836,7 @@ class CanOpenDAQ(DAQ):
         t, seq, di, ai = ready.popleft()
         self._seq, self._last_t = seq, t
         volts = _volts(ai, self._ai_scale_f, self._ai_offset_f)
-        now = _monotonic()
-        if now - self._node_hb_at > self._node_lost_s:   # _check_node_alive's test, first
-            self._check_node_alive(now)
+        self._check_node_alive(_monotonic())
         if self._fault is None:
             return _from_floats(t, seq, volts, di, 0)
         return self._raise_fault(_from_floats(t, seq, volts, di, self._fault.status))
@@ -1105,30 +1100,21 @@ class CanOpenDAQ(DAQ):
         return self._drain(self._bus)[1]
 
     def _write(self, ao_volts: np.ndarray, do: int) -> None:
-        try:
-            if self.settings.command_at_sync:
-                self._write_synced(ao_volts, do)
-            else:
-                self._write_at_once(ao_volts.item(0), do)
-        except self._can_error as e:
-            raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
+        self._write_floats([ao_volts.item(0)], do)      # the one command, as the clean case has it
 
     def _write_floats(self, ao_volts: list[float], do: int) -> None:
         """``_write`` for DAQ.write's clean case: the command read from the checked list itself
         (DAQ._write_floats), no array built."""
         try:
-            if self.settings.command_at_sync:
-                self._write_synced(np.array(ao_volts), do)
-            else:
-                self._write_at_once(ao_volts[0], do)
+            self._write_pdos(ao_volts[0], do)
         except self._can_error as e:
             raise ConnectionError(f"CAN {self.settings.where}: {e}") from None
 
-    def _write_pdos(self, ao_volts: np.ndarray, do: int, *, feed: bool = False) -> None:
+    def _write_pdos(self, volts: float, do: int, *, feed: bool = False) -> None:
         if not self.settings.command_at_sync:
-            self._write_at_once(ao_volts.item(0), do)
+            self._write_at_once(volts, do)
             return
-        self._write_synced(ao_volts, do, feed=feed)
+        self._write_synced(volts, do, feed=feed)
 
     def _write_at_once(self, volts: float, do: int) -> None:
         """RPDO1 and RPDO2 (both applied on reception) and, when due, the heartbeat, now."""
@@ -1139,10 +1125,8 @@ class CanOpenDAQ(DAQ):
         if self._lines_out:
             # FastSlcanBus: the lines formatted here, byte for byte what send_frames makes of
             # the two messages (upper-case hex; RPDO2's INTEGER16 little-endian), in one write.
-            # clamp16 and _rpdo2_line written out: a tick's write, one line of each
-            v = (-32768 if counts < -32768 else (32767 if counts > 32767 else counts)) & 0xFFFF
-            out = b"%s%02X\r%s%02X%02X\r" % (self._rpdo_heads[0], do & 0xFF,
-                                               self._rpdo_heads[1], v & 0xFF, v >> 8)
+            out = b"%s%02X\r" % (self._rpdo_heads[0], do & 0xFF) + self._rpdo2_line(
+                obj.clamp16(counts))
             fast: Any = bus            # FastSlcanBus (_lines_out)
             now = _monotonic()
             if now >= self._next_hb:
@@ -1185,7 +1169,7 @@ class CanOpenDAQ(DAQ):
                 can.Message(arbitration_id=self._rpdo2, data=b"\0\0", is_extended_id=False))
         return msgs
 
-    def _write_synced(self, ao_volts: np.ndarray, do: int, *, feed: bool = False) -> None:
+    def _write_synced(self, volts: float, do: int, *, feed: bool = False) -> None:
         """RPDO1 (the digital outputs, applied on arrival) when the byte changes, RPDO2 (the
         command, applied at the next SYNC) and the heartbeat when due.
 
@@ -1199,7 +1183,7 @@ class CanOpenDAQ(DAQ):
         it. ``feed``: now and never with a SYNC (the fixture's keep-alive: no sample may be
         taken meanwhile)."""
         bus = self._live_bus()
-        counts = obj.clamp16(round((float(ao_volts[0]) - self._ao_offset) / self._ao_scale))
+        counts = obj.clamp16(round((float(volts) - self._ao_offset) / self._ao_scale))
         do &= 0xFF
         # Close's (and open's) zeroing write is never a tick's: it goes out now, and a link that
         # fails it fails the close (DAQ.close clears is_open before it).
