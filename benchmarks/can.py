@@ -344,7 +344,7 @@ SPLIT_PIECES = (("read", "DAQ.read, all of it"),
                 ("drain", "  the late-TPDO drain before SYNC (CanOpenDAQ._drain_late)"),
                 ("port reads", "  FastSlcanBus._take: select + read, each a wake-up or a look"),
                 ("write", "DAQ.write, all of it"),
-                ("port writes", "FastSlcanBus.send_raw: one os.write each (SYNC; RPDOs and "
+                ("port writes", "FastSlcanBus._write_bytes: one os.write each (SYNC; RPDOs and "
                                 "the heartbeat)"))
 
 
@@ -370,7 +370,7 @@ def bench_can(cfg, rig: str, n: int, seed: int, cpus, split: Split | None = None
             b = FastSlcanBus(port, bitrate=settings.bitrate, sleep_after_open=0)
             if split is not None:
                 split.wrap(b, "_take", "port reads")
-                split.wrap(b, "send_raw", "port writes")
+                split.wrap(b, "_write_bytes", "port writes")
             return b
 
         daq = CanOpenDAQ(settings, bus_factory=bus)

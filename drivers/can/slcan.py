@@ -333,7 +333,6 @@ class FastSlcanBus(slcanBus):
         need = got.count(None)
         stale = 0
         taken = 0                          # "z" replies not yet counted (see _replied)
-        fromhex = bytes.fromhex
         look_first = True                  # the replies to the last tick's frames wait there
         while need:
             if not lines:
@@ -360,7 +359,7 @@ class FastSlcanBus(slcanBus):
                 if taken:
                     self._replied(taken)
                     taken = 0
-                decoded = None if self.unacked else self._cyclic_lines(rest, heads, fromhex)
+                decoded = None if self.unacked else self._cyclic_lines(rest, heads)
                 if decoded is None:
                     self._stamp = time.time()
                     self._split(rest)
@@ -384,16 +383,7 @@ class FastSlcanBus(slcanBus):
                 taken = 0
             slot = heads.get(line[:4])
             if slot is not None:
-                size = line[4] - 48 if len(line) > 4 else -1
-                data = None
-                if 0 <= size <= 8 and len(line) == 5 + 2 * size:
-                    try:
-                        data = fromhex(line[5:].decode("ascii"))
-                    except (ValueError, UnicodeDecodeError):
-                        data = None
-                    # fromhex skips whitespace: a line with some is shorter than its DLC says
-                    if data is not None and len(data) != size:
-                        data = None
+                data = _frame_data(line)
                 if data is None:
                     self._parse(line, self._stamp)     # malformed: counted as garbage
                 elif self.unacked:
@@ -411,30 +401,27 @@ class FastSlcanBus(slcanBus):
         return stale
 
     @staticmethod
-    def _cyclic_lines(rest: bytes, heads: dict[bytes, int],
-                      fromhex: Any) -> list[tuple[int, bytes, int]] | None:
-        """``rest`` as whole lines of the cyclic frames only, each a head of ``heads``, its DLC
-        digit and as many hex byte pairs, then '\\r': [(slot, data, where the next line starts)]
-        in order; None if any byte is otherwise (the general line-by-line read then takes all of
-        it, as it would have)."""
+    def _cyclic_lines(rest: bytes,
+                      heads: dict[bytes, int]) -> list[tuple[int, bytes, int]] | None:
+        """``rest`` (recv_cyclic's usual chunk) as whole lines of the cyclic frames only, each a
+        head of ``heads`` and its data (:func:`_frame_data`), then '\\r': [(slot, data, where
+        the next line starts)] in order; None if any byte is otherwise (the line-by-line read
+        then takes all of it, as it would have)."""
         out = []
         pos, n = 0, len(rest)
         while pos < n:
-            slot = heads.get(rest[pos:pos + 4])
-            if slot is None or pos + 5 > n:
+            end = rest.find(b"\r", pos)
+            if end < 0:
                 return None
-            size = rest[pos + 4] - 48
-            end = pos + 5 + 2 * size
-            if not 0 <= size <= 8 or end >= n or rest[end] != 13:
+            line = rest[pos:end]
+            slot = heads.get(line[:4])
+            if slot is None:
                 return None
-            try:
-                payload = fromhex(rest[pos + 5:end].decode("ascii"))
-            except (ValueError, UnicodeDecodeError):
-                return None
-            if len(payload) != size:       # fromhex skips whitespace: not a well-formed line
+            data = _frame_data(line)
+            if data is None:
                 return None
             pos = end + 1
-            out.append((slot, payload, pos))
+            out.append((slot, data, pos))
         return out
 
     def take_lines(self, deadline: float) -> list[bytes]:
@@ -488,17 +475,6 @@ class FastSlcanBus(slcanBus):
             self.frames_out += frames
             self.unacked += frames
         try:
-            fd = self._fd
-            if fd is not None:             # _write_bytes' usual case, one call nearer (each tick)
-                try:
-                    n = os.write(fd, data)
-                except BlockingIOError:
-                    n = 0
-                except OSError as e:
-                    raise CanOperationError(f"{self._where}: write failed: {e}") from e
-                if n == len(data):
-                    return
-                data = data[n:]
             self._write_bytes(data)
         except BaseException:
             with self._acct:
@@ -602,6 +578,21 @@ class FastSlcanBus(slcanBus):
                 self.serialPortOrig.close()
         finally:
             self._fd = None               # closed: its number may be another file's next
+
+
+def _frame_data(line: bytes) -> bytes | None:
+    """The data of a cyclic frame's line (without its '\\r'; its head, the letter and the
+    identifier, matched by the caller): the DLC digit and as many hex byte pairs, decoded; None if
+    the line is not that."""
+    size = line[4] - 48 if len(line) > 4 else -1
+    if not 0 <= size <= 8 or len(line) != 5 + 2 * size:
+        return None
+    try:
+        data = bytes.fromhex(line[5:].decode("ascii"))
+    except (ValueError, UnicodeDecodeError):
+        return None
+    # fromhex skips whitespace: a line with some is shorter than its DLC says
+    return data if len(data) == size else None
 
 
 def frame_line(msg: Message) -> bytes:

@@ -112,7 +112,7 @@ def _run(bus: FastSlcanBus, stream: list[list[bytes]], how: str, writes: list[in
     tick's chunks (``how``: "chunks" as cut, "lines" the same chunks with the decoder off,
     "bytes" one byte per read). What a call leaves unread carries over, in order."""
     if how == "lines":
-        bus._cyclic_lines = lambda rest, heads, fromhex: None      # type: ignore[method-assign]
+        bus._cyclic_lines = lambda rest, heads: None               # type: ignore[method-assign]
     bus.replies = bus.commands_out          # the open's replies, as if all had come
     queue: list[bytes] = []
 
