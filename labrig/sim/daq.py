@@ -347,8 +347,7 @@ class RigSim(DAQ):
             tick = min(tick, self._sample_tick(self._k + 1))
             if tick > st.tick:
                 self._advance_to(tick)
-        # _link_down(st.time), its quiet check first: no fault started, no call
-        if not self.faults.quiet(st.tick * st.dt_tick) and self._link_down(st.time):
+        if self._link_down(st.time):
             raise ConnectionResetError(
                 f"link down (injected disconnect), write at t={st.time:.6g} s lost")
         if self._tripped:
@@ -423,9 +422,7 @@ class RigSim(DAQ):
             # Fast path: virtual time, no fault due, the watchdog not expiring within the period.
             P = st.ticks_per_sample
             tick = self._tick_open + k_next * P
-            fed = self._feed_tick             # _plain_until(tick), inlined: one call less a tick
-            if (st.tick == tick - P and self.faults.quiet(tick * st.dt_tick)
-                    and (fed is None or self._tripped or fed + self._wd_ticks + 1 > tick)):
+            if st.tick == tick - P and self._plain_until(tick):
                 st.advance(P)
                 self._k = k_next
                 if self._compiled_acquire:
