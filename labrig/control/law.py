@@ -302,16 +302,7 @@ class ControlLaw:
         # y = (e, ė) from floats: the same values np.concatenate would give, packed into the one
         # preallocated array (a struct pack is one call; nothing keeps y past this step).
         el = e if type(e) is list else np.array(e, dtype=float).tolist()
-        rf = self.rates
-        if rf._primed and len(el) == len(rf._prev):
-            # RateFilter.step_list's filter written out (one call less a tick): the same
-            # operations in the same order, its state left as step_list leaves it.
-            a, b = rf._a, rf._b
-            rates = [a * r + b * (x - p) for r, x, p in zip(rf._rate, el, rf._prev)]
-            rf._rate = rates
-            rf._prev = el[:]                        # the caller's list may be reused
-        else:
-            rates = rf.step_list(el)
+        rates = self.rates.step_list(el)
         try:
             self._y_doubles[:] = array.array("d", el + rates)   # y's memory, the same doubles
         except (BufferError, TypeError):      # another length (y cannot resize), or not floats
