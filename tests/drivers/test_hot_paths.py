@@ -166,11 +166,17 @@ _FLOATS_CASES = [
 def test_sample_from_floats_is_sample(args):
     """The backends' constructor gives what Sample() gives: the same fields bit for bit, or the
     same exception and message."""
-    fast, general = _outcome(Sample.from_floats, *args), _outcome(Sample, *args)
+    _same_sample(_outcome(Sample.from_floats, *args), _outcome(Sample, *args))
+
+
+def _same_sample(fast, general):
+    """A fast constructor's outcome against Sample()'s: the same exception and message, or equal
+    Samples field for field and bit for bit (read-only float64 volts, the same field types);
+    the two Samples, or None after an exception."""
     assert fast[0] == general[0]
     if fast[0] != "ok":
         assert fast == general
-        return
+        return None
     a, b = fast[1], general[1]
     assert type(a) is Sample and a == b
     assert a.ai.tobytes() == b.ai.tobytes() and a.ai.dtype == np.float64 and a.ai.ndim == 1
@@ -178,6 +184,7 @@ def test_sample_from_floats_is_sample(args):
     assert type(a.t) is type(b.t) and type(a.seq) is type(b.seq) and type(a.di) is type(b.di)
     assert type(a.status) is DeviceStatus and a.status == b.status
     assert pickle.loads(pickle.dumps(a)) == a and hash(a) == hash(b)
+    return a, b
 
 
 def _packed(volts):
@@ -222,18 +229,11 @@ def _unpacked(t, seq, raw, di, status):
 def test_sample_from_packed_is_sample(args):
     """The compiled backends' constructor gives what Sample() of the same doubles gives: the
     same fields bit for bit, or the same exception and message."""
-    fast, general = _outcome(Sample.from_packed, *args), _outcome(_unpacked, *args)
-    assert fast[0] == general[0]
-    if fast[0] != "ok":
-        assert fast == general
+    same = _same_sample(_outcome(Sample.from_packed, *args), _outcome(_unpacked, *args))
+    if same is None:
         return
-    a, b = fast[1], general[1]
-    assert type(a) is Sample and a == b
-    assert a.ai.tobytes() == bytes(args[2]) and a.ai.dtype == np.float64 and a.ai.ndim == 1
-    assert not a.ai.flags.writeable
-    assert type(a.t) is type(b.t) and type(a.seq) is type(b.seq) and type(a.di) is type(b.di)
-    assert type(a.status) is DeviceStatus and a.status == b.status
-    assert pickle.loads(pickle.dumps(a)) == a and hash(a) == hash(b)
+    a, _ = same
+    assert a.ai.tobytes() == bytes(args[2])
     # and what from_floats builds from the same volts
     c = Sample.from_floats(args[0], args[1], np.frombuffer(bytes(args[2])).tolist(), *args[3:])
     assert c == a and c.ai.tobytes() == a.ai.tobytes()
