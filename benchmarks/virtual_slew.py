@@ -4,13 +4,18 @@
                                          [--repeat 3] [--parts] [--instructions] [--numpy]
                                          [--json]
 
-Per shipped rig (issue 18's goal: >= 40x real time, 10 s of a 1 kHz slew in <= 0.25 s):
+Per shipped rig (issue 18's goal: >= 40x real time, 10 s of a 1 kHz slew in <= 0.25 s, for the
+slew a sweep multiplies):
 
-* ``slew_s``      ``SlewLoop.run()`` as ``labrig slew --virtual`` builds it (the sim backend with
-                  the rig file's ``sim:`` section, seed 0, the design's gains, recording on into a
-                  temporary directory, the live stream off): the checks, the recording's start,
-                  preflight and bias removal, the armed ticks, the safe stop, the summary (figures
-                  of merit and the ERA modes) and the recording's close. Best of ``--repeat``.
+* ``row_s``       the slew of one ``labrig sweep`` row (labrig.sweep.run: ``labrig slew --virtual
+                  --no-record``): ``SlewLoop.run()`` on the sim backend with the rig file's ``sim:``
+                  section, seed 0, the design's gains, nothing recorded, the live stream off — the
+                  checks, preflight and bias removal, the armed ticks, the safe stop and the
+                  summary (figures of merit and the ERA modes). What the goal is about: a sweep
+                  runs this once per sample and law. Best of ``--repeat``.
+* ``slew_s``      the same slew recorded (``labrig slew --virtual``'s default): the recording's
+                  start, its rows (the recorder's append and its writer thread's encoding, writes
+                  and fsyncs) and its close on top of ``row_s``'s work. Best of ``--repeat``.
 * ``slew_cpu_s``  the process's CPU time over the same run (every thread: the recorder's writer,
                   BLAS's): on a machine others load, the work itself, less their share of it.
 * ``armed_s``     of which the armed ticks (``ArmedPhase._ticks``), and ``summary_s`` the summary.
@@ -22,8 +27,8 @@ Per shipped rig (issue 18's goal: >= 40x real time, 10 s of a 1 kHz slew in <= 0
 * ``machine_s``   baseline 2: a fixed workload independent of labrig (10 000 rounds of a 36×36
                   matrix–vector product, ``tolist`` and a 36-float Python loop: the sim's own kind
                   of work), so figures from two runs, or two machines, compare through the ratio.
-* ``x_real_time`` = seconds / slew_s; ``slew_over_sim`` = slew_s / sim_only_s;
-  ``slew_over_machine`` = slew_s / machine_s.
+* ``x_real_time`` = seconds / row_s (the goal's figure), ``slew_x_real_time`` = seconds /
+  slew_s; ``row_over_sim`` = row_s / sim_only_s; ``row_over_machine`` = row_s / machine_s.
 
 ``--parts``: one more run with ``time.perf_counter`` around each part of the tick, summed over the
 run, in µs per tick: the sim (``RigSim._read``: the physics and the converters), the DAQ
@@ -45,9 +50,9 @@ the fixed part of the summary cancel. Also in it: the transitions first met betw
 more after 4 s). Takes ~3 min per rig; needs valgrind.
 
 BLAS threads: numpy's OpenBLAS runs the sim's matrix exponentials (its transitions, built as the
-run first meets them) and the ERA's 2000×400 SVD on as many threads as there are cores; on this
-shared 2-core machine two threads contend with the other load (the SVD takes 0.12 s on one thread,
-0.18–2 s on two). Run it under ``OPENBLAS_NUM_THREADS=1`` too, as a Dask worker runs (its nanny
+run first meets them) and the ERA's SVD (648×162 on solar-panel, 848×212 on steel-beam: 9 and
+17 ms on one thread here, 16 and 29 ms on two, 2026-12-18) on as many threads as there are cores;
+on this shared 2-core machine two threads contend with the other load. Run it under ``OPENBLAS_NUM_THREADS=1`` too, as a Dask worker runs (its nanny
 sets the BLAS thread counts to 1), and compare.
 
 ``--numpy``: the same figures again on the simulated rig's numpy reference path
@@ -84,10 +89,10 @@ RIGS = ("solar-panel", "steel-beam")
 RATE_HZ = 1000.0
 
 
-def _virtual_loop(cfg, d, seconds: float, record_root: Path):
+def _virtual_loop(cfg, d, seconds: float, record_root: Path | None):
     """The rig and the SlewLoop of ``labrig slew --virtual`` (the sim backend with the rig file's
-    ``sim:`` section, seed 0, the live stream off), recording under ``record_root``; the caller
-    releases the rig."""
+    ``sim:`` section, seed 0, the live stream off), recording under ``record_root`` (None: nothing
+    recorded, as a sweep row); the caller releases the rig."""
     from labrig.loop import SlewLoop, SlewOptions
     from labrig.rig import build_rig
 
@@ -98,8 +103,10 @@ def _virtual_loop(cfg, d, seconds: float, record_root: Path):
     return rig, SlewLoop(rig, d, opts)
 
 
-def _slew(cfg, d, seconds: float, parts: dict | None = None):
-    """One virtual slew as the CLI runs it; (wall s of run(), the loop, its recording's dac_v)."""
+def _slew(cfg, d, seconds: float, parts: dict | None = None, record: bool = True):
+    """One virtual slew as the CLI runs it (``record``: into a temporary directory, else as a
+    sweep row runs it, nothing recorded); (wall s of run(), the parts' sums, the DAC volts —
+    read back from the recording, or None)."""
     from labrig.record import load
     from labrig.sim import physics
 
@@ -107,7 +114,7 @@ def _slew(cfg, d, seconds: float, parts: dict | None = None):
     # of the process has built (the process-wide cache of labrig.sim.physics is emptied).
     physics._SHARED_STEPS.clear()
     with tempfile.TemporaryDirectory() as tmp:
-        rig, loop = _virtual_loop(cfg, d, seconds, Path(tmp))
+        rig, loop = _virtual_loop(cfg, d, seconds, Path(tmp) if record else None)
         try:
             acc: dict[str, float] = {}
             _wrap(loop, "_ticks", acc, "armed")
@@ -119,7 +126,7 @@ def _slew(cfg, d, seconds: float, parts: dict | None = None):
             acc["cpu"] = time.process_time() - c0
             if undo is not None:
                 undo()
-            dac = load(result.record_dir)["dac_v"]
+            dac = load(result.record_dir)["dac_v"] if record else None
         finally:
             rig.release()
     if result.exit_code != 0:
@@ -215,14 +222,18 @@ def measure(rig_name: str, seconds: float, repeat: int, parts: bool,
     design_s = time.perf_counter() - t0
     n = int(round(seconds * RATE_HZ))
     paths = (False, True) if numpy_too else (False,)
-    best = {p: {"slew": np.inf, "slew_cpu": np.inf, "armed": np.inf, "summary": np.inf,
-                "sim_only": np.inf, "machine": np.inf} for p in paths}
+    best = {p: {"row": np.inf, "row_armed": np.inf, "slew": np.inf, "slew_cpu": np.inf,
+                "armed": np.inf, "summary": np.inf, "sim_only": np.inf, "machine": np.inf}
+            for p in paths}
     status = {}
     for _ in range(repeat):                  # interleaved: the machine's load weighs on all alike
         for p in paths:
             b = best[p]
             with _path(p):
                 status[p] = kernels.status()
+                wall, acc, _ = _slew(cfg, d, seconds, record=False)
+                b["row"] = min(b["row"], wall)
+                b["row_armed"] = min(b["row_armed"], acc["armed"])
                 wall, acc, dac = _slew(cfg, d, seconds)
                 b["slew"] = min(b["slew"], wall)
                 b["slew_cpu"] = min(b["slew_cpu"], acc["cpu"])
@@ -236,10 +247,11 @@ def measure(rig_name: str, seconds: float, repeat: int, parts: bool,
         out = {"rig": rig_name, "sim_path": status[p], "seconds": seconds, "rate_hz": RATE_HZ,
                "repeat": repeat, "design_s": round(design_s, 4),
                **{f"{k}_s": round(float(v), 4) for k, v in b.items()},
-               "x_real_time": round(seconds / b["slew"], 2),
+               "x_real_time": round(seconds / b["row"], 2),
+               "slew_x_real_time": round(seconds / b["slew"], 2),
                "armed_x_real_time": round(seconds / b["armed"], 2),
-               "slew_over_sim": round(b["slew"] / b["sim_only"], 3),
-               "slew_over_machine": round(b["slew"] / b["machine"], 3),
+               "row_over_sim": round(b["row"] / b["sim_only"], 3),
+               "row_over_machine": round(b["row"] / b["machine"], 3),
                "goal_x_real_time": 40.0}
         if parts:
             got: dict[str, float] = {}
@@ -258,7 +270,7 @@ def measure(rig_name: str, seconds: float, repeat: int, parts: bool,
     return results[False]
 
 
-def _one_slew(rig_name: str, seconds: float) -> int:
+def _one_slew(rig_name: str, seconds: float, record: bool = True) -> int:
     """One virtual slew as ``_slew`` runs it, nothing measured or read back (the process callgrind
     counts: reading the recording back would add a cost that grows with the run)."""
     from labrig import config
@@ -266,7 +278,7 @@ def _one_slew(rig_name: str, seconds: float) -> int:
 
     cfg = config.load(rig_name)
     with tempfile.TemporaryDirectory() as tmp:
-        rig, loop = _virtual_loop(cfg, design(cfg), seconds, Path(tmp))
+        rig, loop = _virtual_loop(cfg, design(cfg), seconds, Path(tmp) if record else None)
         try:
             result = loop.run()
         finally:
@@ -274,9 +286,10 @@ def _one_slew(rig_name: str, seconds: float) -> int:
     return int(result.exit_code)
 
 
-def instructions_per_tick(rig_name: str, numpy_path: bool = False) -> dict:
+def instructions_per_tick(rig_name: str, numpy_path: bool = False, record: bool = True) -> dict:
     """Callgrind's instruction count of a 4-s and a 1-s slew (each its own process): per tick.
-    ``numpy_path``: on the sim's numpy reference path (``LABRIG_SIM_KERNEL=numpy``)."""
+    ``numpy_path``: on the sim's numpy reference path (``LABRIG_SIM_KERNEL=numpy``); ``record``
+    False: the sweep row's slew (nothing recorded)."""
     import os
     import re
     import shutil
@@ -298,7 +311,8 @@ def instructions_per_tick(rig_name: str, numpy_path: bool = False) -> dict:
             out = Path(tmp) / f"cg.{seconds:g}"
             proc = subprocess.run(
                 ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
-                 "-P", __file__, "--one-slew", rig_name, str(seconds)],
+                 "-P", __file__, "--one-slew", rig_name, str(seconds),
+                 "record" if record else "row"],
                 capture_output=True, text=True, env=env, check=False)
             found = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
             if proc.returncode != 0 or found is None:
@@ -308,13 +322,14 @@ def instructions_per_tick(rig_name: str, numpy_path: bool = False) -> dict:
             counts[seconds] = int(found.group(1))
     per_tick = (counts[4.0] - counts[1.0]) / (3.0 * RATE_HZ)
     return {"rig": rig_name, "sim_path": "numpy" if numpy_path else "default",
+            "slew": "recorded" if record else "sweep row",
             "instructions_1s": counts[1.0], "instructions_4s": counts[4.0],
             "instructions_per_tick": round(per_tick)}
 
 
 def main(argv: list[str] | None = None) -> int:
     if argv is None and sys.argv[1:2] == ["--one-slew"]:
-        return _one_slew(sys.argv[2], float(sys.argv[3]))
+        return _one_slew(sys.argv[2], float(sys.argv[3]), sys.argv[4:5] != ["row"])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rig", action="append", default=None, help="a rig (repeatable; default both)")
     ap.add_argument("--seconds", type=float, default=10.0)
@@ -322,6 +337,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--parts", action="store_true", help="also time each part of the tick")
     ap.add_argument("--instructions", action="store_true",
                     help="instead, the instructions per tick under callgrind (deterministic)")
+    ap.add_argument("--row", action="store_true",
+                    help="with --instructions: of the sweep row's slew (nothing recorded)")
     ap.add_argument("--numpy", action="store_true",
                     help="also on the sim's numpy reference path (the compiled step's baseline)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -329,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     from labrig.sim import kernels
 
     if args.instructions:
-        counted = [instructions_per_tick(r, p) for r in (args.rig or RIGS)
+        counted = [instructions_per_tick(r, p, record=not args.row) for r in (args.rig or RIGS)
                    for p in ((False, True) if args.numpy else (False,))]
         if args.json:
             print(json.dumps({"python": sys.version.split()[0], "sim_path": kernels.status(),
@@ -337,7 +354,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"sim path (default): {kernels.status()}")
             for c in counted:
-                print(f"{c['rig']} ({c['sim_path']} sim path): {c['instructions_per_tick']} "
+                print(f"{c['rig']} ({c['slew']}, {c['sim_path']} sim path): "
+                      f"{c['instructions_per_tick']} "
                       f"instructions per tick (callgrind; 1 s: {c['instructions_1s']}, 4 s: "
                       f"{c['instructions_4s']})")
         return 0
@@ -352,14 +370,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for r in [x for res in results for x in (res, res.get("numpy")) if x is not None]:
         print(f"[sim path: {r['sim_path']}]")
-        print(f"{r['rig']}: {r['seconds']:g} s at {r['rate_hz']:g} Hz in {r['slew_s']:.3f} s = "
-              f"{r['x_real_time']:.1f}x real time (goal {r['goal_x_real_time']:g}x; CPU "
-              f"{r['slew_cpu_s']:.3f} s); armed "
-              f"{r['armed_s']:.3f} s ({r['armed_x_real_time']:.1f}x), summary "
-              f"{r['summary_s']:.3f} s; design {r['design_s']:.3f} s (apart)")
-        print(f"    baselines: sim only {r['sim_only_s']:.3f} s (slew/sim "
-              f"{r['slew_over_sim']:.2f}), machine {r['machine_s']:.3f} s (slew/machine "
-              f"{r['slew_over_machine']:.2f})")
+        print(f"{r['rig']}: {r['seconds']:g} s at {r['rate_hz']:g} Hz, a sweep row (slew "
+              f"--virtual --no-record) in {r['row_s']:.3f} s = {r['x_real_time']:.1f}x real time "
+              f"(goal {r['goal_x_real_time']:g}x); armed {r['row_armed_s']:.3f} s")
+        print(f"    recorded (slew --virtual) {r['slew_s']:.3f} s = {r['slew_x_real_time']:.1f}x "
+              f"(CPU {r['slew_cpu_s']:.3f} s); armed {r['armed_s']:.3f} s "
+              f"({r['armed_x_real_time']:.1f}x), summary {r['summary_s']:.3f} s; design "
+              f"{r['design_s']:.3f} s (apart)")
+        print(f"    baselines: sim only {r['sim_only_s']:.3f} s (row/sim "
+              f"{r['row_over_sim']:.2f}), machine {r['machine_s']:.3f} s (row/machine "
+              f"{r['row_over_machine']:.2f})")
         if "parts_us_per_tick" in r:
             print("    µs/tick: " + "  ".join(f"{k} {v:.1f}"
                                               for k, v in r["parts_us_per_tick"].items()))

@@ -269,3 +269,54 @@ def test_a_table_holds_what_columns_hold():
     with pytest.raises(ValueError):
         table.put((1.0, 2.0, "not a number"))
     assert len(table) == 37
+
+
+@pytest.mark.parametrize("before, count, capacity", [(0, 0, 4), (0, 3, 4), (2, 5, 4), (3, 40, 8)])
+def test_a_tables_put_many_stores_the_rows_that_as_many_puts_store(before, count, capacity):
+    # put_many is the virtual-time loop's timing rows (all zeros) stored after its ticks: it must
+    # leave the table as `count` puts of the same row would, past the capacity too.
+    rows = [(float(k), -0.5 * k, k / 3.0) for k in range(before)]
+    one, many = Table(("a", "b", "c"), capacity=capacity), Table(("a", "b", "c"),
+                                                                 capacity=capacity)
+    for row in rows:
+        one.put(row)
+        many.put(row)
+    same = (0.0, -0.0, 1.5)
+    for _ in range(count):
+        one.put(same)
+    many.put_many(same, count)
+    many.put((7.0, 8.0, 9.0))                           # and a put after it lands after them
+    one.put((7.0, 8.0, 9.0))
+    assert len(many) == len(one) == before + count + 1
+    for n in ("a", "b", "c"):
+        assert np.asarray(many[n]).tobytes() == np.asarray(one[n]).tobytes()
+    with pytest.raises(ValueError):
+        many.put_many((0.0, 0.0), 3)
+    assert len(many) == before + count + 1
+
+
+def test_a_virtual_slews_timing_has_a_zero_row_for_every_tick_it_wrote():
+    # In virtual time the loop stores the timing rows after its ticks: one per tick that wrote a
+    # command (the summary's tick count), all zeros, as the per-tick puts stored them.
+    from labrig import config
+    from labrig.control import design
+    from labrig.loop import SlewLoop, SlewOptions
+    from labrig.rig import build_rig
+
+    cfg = config.load("steel-beam")
+    rig = build_rig(cfg, "sim", seed=0, max_sample_age=None, realtime=False, sample_rate=1000.0)
+    try:
+        loop = SlewLoop(rig, design(cfg), SlewOptions(
+            target=cfg.controller.slew_angle, duration=0.25, rate_hz=1000.0, realtime=False,
+            record_root=None, install_signals=False))
+        result = loop.run()
+    finally:
+        rig.release()
+    assert result.exit_code == 0
+    n = result.summary["loop"]["ticks"]
+    assert n == 250
+    for name in ("period_error", "compute", "overrun"):
+        got = np.asarray(loop.timing[name])
+        assert got.shape == (n,) and not np.any(got) and not np.signbit(got).any()
+    # the same count as the tick series beside them (a row per tick, put as the tick ran)
+    assert len(loop._rows["t_s"]) == n

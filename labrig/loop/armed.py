@@ -184,6 +184,7 @@ class ArmedPhase:
         angle_hi = min(sup.soft_angle[1], sup.sensor_angle[1])
         overrun_every = sup.overrun_limit is not None and sup.overrun_limit < 1
         put_row, put_timing = self._row_table.put, self._timing_table.put
+        untimed = 0                            # virtual-time ticks whose timing rows are due
         rec = self.recorder
         append = rec.append_values if rec is not None else None
         stream = opts.stream
@@ -303,24 +304,28 @@ class ArmedPhase:
                     overrun = bool(late or (not paced and last_write > next_deadline))
                     put_timing((period_err, compute, 1.0 if overrun else 0.0))
                 else:
+                    # Virtual time: every tick's timing row is zeros; the finally below stores
+                    # them all at once (one store instead of a put a tick).
                     compute, overrun = 0.0, False
-                    put_timing((0.0, 0.0, 0.0))
+                    untimed += 1
                 if wake_sink is not None:
                     wake_sink.next_wake = next_deadline - spin
-                # Record (the row, in the recording's columns: Rows._row's values), then the
-                # stops a tick's end can call for.
-                row = (t, wall(), tick, sample.seq, theta, target, u, armature_v, dac_v,
-                       amp.enabled, low, high, law.phase_code, period, compute, overrun,
-                       *strains, *sample.ai.tolist())
+                # Record (the row, in the recording's columns: Rows._row's values, built only
+                # when a recorder or a live stream takes it: a sweep's slew has neither), then
+                # the stops a tick's end can call for.
                 put_row((t, theta, armature_v, *strains))
-                if append is not None:
-                    try:
-                        append(row)
-                    except RecordingError as exc:     # the loop stops at the end of this tick
-                        if self._record_error is None:
-                            self._record_error = exc
-                if stream is not None:
-                    self._stream_row(row)
+                if append is not None or stream is not None:
+                    row = (t, wall(), tick, sample.seq, theta, target, u, armature_v, dac_v,
+                           amp.enabled, low, high, law.phase_code, period, compute, overrun,
+                           *strains, *sample.ai.tolist())
+                    if append is not None:
+                        try:
+                            append(row)
+                        except RecordingError as exc:  # the loop stops at the end of this tick
+                            if self._record_error is None:
+                                self._record_error = exc
+                    if stream is not None:
+                        self._stream_row(row)
                 if self._record_error is not None:   # the disk filled (or failed): stop, recorded
                     self._stop_at(t, Interlock.RECORDING_FAILED,
                                   f"{self._record_error}; the run was stopped")
@@ -333,6 +338,7 @@ class ArmedPhase:
             else:
                 tick = n_ticks
         finally:
+            self._timing_table.put_many((0.0, 0.0, 0.0), untimed)   # virtual time's zeros
             daq.busy_wait = False
             check.max_age_s = old_age
             if wake_sink is not None:

@@ -141,6 +141,22 @@ class Table:
             v[n] = x
         self._n = n + 1
 
+    def put_many(self, values: tuple[float, ...], count: int) -> None:
+        """``count`` rows, each ``values`` (floats, a value per column): the rows ``count`` calls
+        of :meth:`put` would store, in one store (the virtual-time loop's timing rows, all
+        zeros, are filled after its ticks)."""
+        if len(values) != self._width:
+            raise ValueError(f"Table: a row of {len(values)} values for the {len(self.names)} "
+                             f"columns {', '.join(self.names)}")
+        if count <= 0:
+            return
+        n = self._n
+        if n + count > self._cap:
+            self.reserve(max(2 * self._cap, n + count))
+        w = self._width
+        self._buf[w * n:w * (n + count)] = array.array("d", values) * count
+        self._n = n + count
+
     def reserve(self, capacity: int) -> None:
         """Make room for ``capacity`` rows in all (before arming: no growth inside a tick). New
         arrays, never a resize: numpy views handed out keep the old ones alive."""
