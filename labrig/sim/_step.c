@@ -103,6 +103,21 @@ static double *head_doubles(PyObject *o, Py_ssize_t n, int writable)
     return (double *)a->data;
 }
 
+/* The same for a (rows, cols) C-contiguous float64 matrix (read only): the event path's
+ * transitions and switching forms, read from their head on every event; NULL (the caller takes the
+ * Python path) when the head cannot be read so. */
+static const double *head_matrix(PyObject *o, Py_ssize_t rows, Py_ssize_t cols)
+{
+    if (g_ndarray == NULL || Py_TYPE(o) != g_ndarray)
+        return NULL;
+    ArrayHead *a = (ArrayHead *)o;
+    int need = NPY_C_CONTIGUOUS | NPY_ALIGNED;
+    if (a->nd != 2 || a->dimensions[0] != rows || a->dimensions[1] != cols ||
+        a->descr != g_float64 || (a->flags & need) != need)
+        return NULL;
+    return (const double *)a->data;
+}
+
 typedef struct {
     double *p;
     Py_buffer view;     /* held only when the head could not be read (view.obj != NULL) */
@@ -247,7 +262,8 @@ static PyObject *step_dot(PyObject *self, PyObject *args)
 
 typedef struct {
     PyObject_HEAD
-    Py_buffer S, lam, hold;     /* S (nz, nz); lam, hold (nz) or not held (obj NULL) */
+    Py_buffer S, lam, hold;     /* S (nz, nz), lam, hold (nz), each or not held (obj NULL): an
+                                 * event piece (Model.locate, classify) holds no S */
     double torque;
     int contact;                /* 0, +1, -1 */
     int slip;                   /* 0, +1, -1; SLIP_NONE: no friction piece */
@@ -279,7 +295,7 @@ static int piece_init(Piece *p, PyObject *args, PyObject *kw)
             return -1;
         p->slip = (int)s;
     }
-    if (get_doubles(S, &p->S, nz * nz, 0, "S") < 0)
+    if (S != Py_None && get_doubles(S, &p->S, nz * nz, 0, "S") < 0)
         return -1;
     if (lam != Py_None && get_doubles(lam, &p->lam, nz, 0, "lam") < 0)
         return -1;
@@ -302,7 +318,8 @@ static PyTypeObject PieceType = {
     .tp_basicsize = sizeof(Piece),
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_doc = "Piece(nz, S, lam, hold, torque, contact, slip): one piece's period transition "
-              "and switching rows (Stepper._rows), held for Model.period.",
+              "(None: an event piece, for Model.locate and Model.classify only) and switching "
+              "rows (Stepper._rows), held for Model.period.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)piece_init,
     .tp_dealloc = (destructor)piece_dealloc,
@@ -317,7 +334,10 @@ typedef struct {
     int split, drag;
     Py_buffer V, cd, P, tails[2];   /* drag only: V (npts, nz), cd (npts), P (nq, npts), 2nq each */
     double *v, *t;                  /* scratch (npts) */
+    double *ev;                     /* the event path's states (Model.locate): EV_BUFS × nz */
 } Model;
+
+enum { EV_BUFS = 4 };
 
 static void model_dealloc(Model *m)
 {
@@ -328,6 +348,7 @@ static void model_dealloc(Model *m)
         if (m->tails[k].obj) PyBuffer_Release(&m->tails[k]);
     PyMem_Free(m->v);
     PyMem_Free(m->t);
+    PyMem_Free(m->ev);
     Py_TYPE(m)->tp_free((PyObject *)m);
 }
 
@@ -339,6 +360,12 @@ static int model_init(Model *m, PyObject *args, PyObject *kw)
         return -1;
     if (m->tail + 2 * m->nq != m->nz || m->im >= m->nz || m->ih >= m->nz || m->iwm >= m->nz) {
         PyErr_SetString(PyExc_ValueError, "labrig.sim._step: inconsistent state layout");
+        return -1;
+    }
+    PyMem_Free(m->ev);
+    m->ev = PyMem_Malloc(sizeof(double) * (size_t)(EV_BUFS * (m->nz > 0 ? m->nz : 1)));
+    if (m->ev == NULL) {
+        PyErr_NoMemory();
         return -1;
     }
     if (!m->drag)
@@ -418,6 +445,10 @@ static PyObject *model_period(Model *m, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_ValueError, "Model.period: the piece is of another model");
         return NULL;
     }
+    if (p->S.obj == NULL) {
+        PyErr_SetString(PyExc_ValueError, "Model.period: an event piece has no period transition");
+        return NULL;
+    }
     Arg za, zna, la;
     la.p = NULL;
     la.view.obj = NULL;
@@ -490,9 +521,335 @@ done:
     return result;
 }
 
+
+/* ---- the event path: Stepper._first_tick, _propagate, _classify, _locate ------------------- */
+
+/* Stepper._first_tick, op for op (IEEE doubles, no contraction; n as Python converts an int to a
+ * float). 1: *best is the tick; 0: no function changes sign (Python's None); -1: Python's int()
+ * of t·n would raise (NaN: ValueError; ±inf or beyond a long: OverflowError), the error set. */
+static int first_tick(const double *ga, const double *gb, const double *b, Py_ssize_t j, long n,
+                      long *best)
+{
+    int found = 0;
+    double nf = (double)n;
+    for (Py_ssize_t i = 0; i < j; i++) {
+        double g0 = ga[i] + b[i], g1 = gb[i] + b[i];
+        if (!(g0 <= 0.0 && 0.0 < g1))
+            continue;
+        double d0 = ga[j + i] * nf, d1 = gb[j + i] * nf;
+        double c2 = 3.0 * (g1 - g0) - 2.0 * d0 - d1;
+        double c3 = 2.0 * (g0 - g1) + d0 + d1;
+        double lo = 0.0, hi = 1.0;
+        double t = g0 / (g0 - g1);
+        for (int it = 0; it < 12; it++) {
+            double p = g0 + t * (d0 + t * (c2 + t * c3));
+            if (p > 0.0)
+                hi = t;
+            else
+                lo = t;
+            if ((hi - lo) * nf < 0.05)
+                break;
+            double dp = d0 + t * (2.0 * c2 + 3.0 * t * c3);
+            double tn = dp != 0.0 ? t - p / dp : -1.0;
+            if (!(lo < tn && tn < hi))
+                tn = 0.5 * (lo + hi);
+            if (fabs(tn - t) * nf < 0.01) {
+                t = tn;
+                break;
+            }
+            t = tn;
+        }
+        double tk = t * nf;
+        if (isnan(tk)) {
+            PyErr_SetString(PyExc_ValueError, "cannot convert float NaN to integer");
+            return -1;
+        }
+        if (isinf(tk)) {
+            PyErr_SetString(PyExc_OverflowError, "cannot convert float infinity to integer");
+            return -1;
+        }
+        if (!(fabs(tk) < 4611686018427387904.0)) {       /* 2^62: k and lo + k stay a long */
+            PyErr_SetString(PyExc_OverflowError, "labrig.sim._step: tick beyond a long");
+            return -1;
+        }
+        long k = (long)tk + 1;                            /* int(): toward zero */
+        if (!found || k < *best)
+            *best = k;
+        found = 1;
+    }
+    return found;
+}
+
+/* The doubles of a list of floats (or float subclasses: numpy's float64) into out[0..n); -1 with
+ * Python's error when an item is not a float. */
+static int list_doubles(PyObject *seq, double *out, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double v = PyFloat_AsDouble(PyList_GET_ITEM(seq, i));
+        if (v == -1.0 && PyErr_Occurred())
+            return -1;
+        out[i] = v;
+    }
+    return 0;
+}
+
+enum { FORMS_MAX = 8 };   /* switching functions of one event (Stepper._forms: at most 4) */
+
+/* first_tick(ga, gb, b, n) -> int | None: Stepper._first_tick's twin on lists of floats (ga and gb
+ * of 2·len(b), 1 ≤ len(b) ≤ 8), for its tests. */
+static PyObject *step_first_tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "first_tick takes 4 arguments");
+        return NULL;
+    }
+    for (int i = 0; i < 3; i++)
+        if (!PyList_Check(args[i])) {
+            PyErr_SetString(PyExc_TypeError, "first_tick: ga, gb and b must be lists");
+            return NULL;
+        }
+    Py_ssize_t j = PyList_GET_SIZE(args[2]);
+    if (j < 1 || j > FORMS_MAX || PyList_GET_SIZE(args[0]) != 2 * j ||
+        PyList_GET_SIZE(args[1]) != 2 * j) {
+        PyErr_SetString(PyExc_ValueError, "first_tick: 1..8 offsets, ga and gb twice as long");
+        return NULL;
+    }
+    long n = PyLong_AsLong(args[3]);
+    if (n == -1 && PyErr_Occurred())
+        return NULL;
+    double ga[2 * FORMS_MAX], gb[2 * FORMS_MAX], b[FORMS_MAX];
+    if (list_doubles(args[0], ga, 2 * j) < 0 || list_doubles(args[1], gb, 2 * j) < 0 ||
+        list_doubles(args[2], b, j) < 0)
+        return NULL;
+    long k = 0;
+    int got = first_tick(ga, gb, b, j, n, &k);
+    if (got < 0)
+        return NULL;
+    if (got == 0)
+        Py_RETURN_NONE;
+    return PyLong_FromLong(k);
+}
+
+/* Stepper._propagate: dst = the state n ticks after src in the piece whose ramped transitions by
+ * level are the list `row` (L = len(row) − 1): one product per set bit of n, the longest step
+ * first, through tmp (dst, src, tmp distinct; n ≥ 1). 0, or 1 when a transition it needs is not
+ * built (None) or not a plain (nz, nz) array: dst is then garbage and the caller takes the Python
+ * path (which builds it). */
+static int propagate(const Model *m, PyObject *row, const double *src, long n, double *dst,
+                     double *tmp)
+{
+    Py_ssize_t nz = m->nz, L = PyList_GET_SIZE(row) - 1;
+    double *out = (__builtin_popcountl((unsigned long)n) & 1) ? dst : tmp;
+    double *other = out == dst ? tmp : dst;
+    const double *x = src;
+    while (n > 0) {
+        int p = 63 - __builtin_clzl((unsigned long)n);
+        if (p > L)
+            return 1;
+        const double *S = head_matrix(PyList_GET_ITEM(row, L - p), nz, nz);
+        if (S == NULL)
+            return 1;
+        gemv(S, nz, nz, x, out);
+        x = out;
+        out = other;
+        other = (double *)x;
+        n -= 1L << p;
+    }
+    return 0;
+}
+
+/* The piece's (contact, slip) as Python has them (slip None for no friction piece). */
+static PyObject *piece_pair(int c, int s)
+{
+    return s == SLIP_NONE ? Py_BuildValue("(iO)", c, Py_None) : Py_BuildValue("(ii)", c, s);
+}
+
+/* Model.propagate(row, z, n, out) -> out | None: Stepper._propagate's twin (out = z after n ≥ 1
+ * ticks in the piece of `row`, Stepper._ramped's list); None, out untouched, when a transition it
+ * needs is not built yet (the caller's Python path builds it). */
+static PyObject *model_propagate(Model *m, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "Model.propagate takes 4 arguments");
+        return NULL;
+    }
+    if (need_bound() < 0)
+        return NULL;
+    long n = PyLong_AsLong(args[2]);
+    if (n == -1 && PyErr_Occurred())
+        return NULL;
+    Py_ssize_t nz = m->nz;
+    const double *z = head_doubles(args[1], nz, 0);
+    double *out = head_doubles(args[3], nz, 1);
+    if (!PyList_CheckExact(args[0]) || n < 1 || z == NULL || out == NULL)
+        Py_RETURN_NONE;
+    double *ev = m->ev;
+    if (propagate(m, args[0], z, n, ev, ev + nz))
+        Py_RETURN_NONE;
+    memcpy(out, ev, sizeof(double) * (size_t)nz);
+    Py_INCREF(args[3]);
+    return args[3];
+}
+
+/* Model.classify(piece, z) -> None | (contact, slip): Stepper._classify's twin (None: z stays in
+ * the piece). */
+static PyObject *model_classify(Model *m, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "Model.classify takes 2 arguments");
+        return NULL;
+    }
+    if (Py_TYPE(args[0]) != &PieceType || ((Piece *)args[0])->nz != m->nz) {
+        PyErr_SetString(PyExc_TypeError, "Model.classify: piece must be a Piece of this model");
+        return NULL;
+    }
+    if (need_bound() < 0)
+        return NULL;
+    Piece *p = (Piece *)args[0];
+    Arg za;
+    if (arg_get(&za, args[1], m->nz, 0, "z") < 0)
+        return NULL;
+    int c, s;
+    classify(m, p, za.p, &c, &s);
+    arg_release(&za);
+    if (c == p->contact && s == p->slip)
+        Py_RETURN_NONE;
+    return piece_pair(c, s);
+}
+
+/* Model.locate(piece, row, M, b, z, n, zn, out) -> (k, state, contact, slip) | None
+ *
+ * Stepper._locate's twin, statement for statement: the first tick k (1..n) of the trajectory from
+ * z (in `piece`, whose ramped transitions are `row`) classified out of the piece, zn being the
+ * state at tick n (out of it); (M, b) = Stepper._forms of the event. The state at k is `zn`
+ * itself with contact None (the caller's piece of zn), else `out` holding it with the new piece's
+ * (contact, slip). None, nothing returned, when a transition it needs is not built yet or an
+ * argument is not the plain array it takes: the caller's Python path runs instead. Python's
+ * errors where its _locate raises them (int() of a NaN tick). */
+static PyObject *model_locate(Model *m, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "Model.locate takes 8 arguments");
+        return NULL;
+    }
+    if (Py_TYPE(args[0]) != &PieceType || ((Piece *)args[0])->nz != m->nz) {
+        PyErr_SetString(PyExc_TypeError, "Model.locate: piece must be a Piece of this model");
+        return NULL;
+    }
+    if (need_bound() < 0)
+        return NULL;
+    const Piece *pc = (Piece *)args[0];
+    PyObject *row = args[1], *bo = args[3];
+    long n = PyLong_AsLong(args[5]);
+    if (n == -1 && PyErr_Occurred())
+        return NULL;
+    Py_ssize_t nz = m->nz;
+    if (!PyList_CheckExact(row) || !PyList_CheckExact(bo))
+        Py_RETURN_NONE;
+    Py_ssize_t j = PyList_GET_SIZE(bo);
+    if (j < 1 || j > FORMS_MAX)
+        Py_RETURN_NONE;
+    double b[FORMS_MAX], ga[2 * FORMS_MAX], gb[2 * FORMS_MAX];
+    if (list_doubles(bo, b, j) < 0)
+        return NULL;
+    const double *M = head_matrix(args[2], 2 * j, nz);
+    const double *z0 = head_doubles(args[4], nz, 0), *zn0 = head_doubles(args[6], nz, 0);
+    double *outp = head_doubles(args[7], nz, 1);
+    if (M == NULL || z0 == NULL || zn0 == NULL || outp == NULL)
+        Py_RETURN_NONE;
+
+    /* The states: z (the bracket's low end), zn (its high end) point at the arguments or at three
+     * of the scratch buffers; a new state goes into one neither holds; the fourth is
+     * propagate's. */
+    double *pool[3] = {m->ev, m->ev + nz, m->ev + 2 * nz}, *tmp = m->ev + 3 * nz;
+    const double *z = z0, *zn = zn0;
+    int cn = 0, sn = 0, have_ga = 0;
+    long lo = 0, hi = n, k = 0;
+#define FRESH() (pool[0] != z && pool[0] != zn ? pool[0] \
+                 : (pool[1] != z && pool[1] != zn ? pool[1] : pool[2]))
+    for (int it = 0; it < 4; it++) {
+        if (hi - lo <= 1)
+            goto answer;
+        if (!have_ga) {
+            gemv(M, 2 * j, nz, z, ga);
+            have_ga = 1;
+        }
+        gemv(M, 2 * j, nz, zn, gb);
+        int got = first_tick(ga, gb, b, j, hi - lo, &k);
+        if (got < 0)
+            return NULL;
+        if (got == 0)
+            break;
+        k = lo + (k > 1 ? (k < hi - lo ? k : hi - lo) : (1 < hi - lo ? 1 : hi - lo));
+        int c, s;
+        if (k - 1 > lo) {               /* the ticks k−1 and k: the crossing between them */
+            double *zb = FRESH();
+            if (propagate(m, row, z, k - 1 - lo, zb, tmp))
+                Py_RETURN_NONE;
+            classify(m, pc, zb, &c, &s);
+            if (c != pc->contact || s != pc->slip) {
+                hi = k - 1;
+                zn = zb;
+                cn = c;
+                sn = s;
+                continue;
+            }
+            lo = k - 1;
+            z = zb;
+            have_ga = 0;
+        }
+        double *zk = FRESH();
+        if (propagate(m, row, z, 1, zk, tmp))
+            Py_RETURN_NONE;
+        classify(m, pc, zk, &c, &s);
+        if (c != pc->contact || s != pc->slip) {
+            hi = k;
+            zn = zk;
+            cn = c;
+            sn = s;
+            goto answer;
+        }
+        lo = k;
+        z = zk;
+        have_ga = 0;
+    }
+    while (hi - lo > 1) {               /* bisection: the interval has the piece at lo, not at hi */
+        long step = 1L << (63 - __builtin_clzl((unsigned long)(hi - lo - 1)));
+        double *zm = FRESH();
+        if (propagate(m, row, z, step, zm, tmp))
+            Py_RETURN_NONE;
+        int c, s;
+        classify(m, pc, zm, &c, &s);
+        if (c == pc->contact && s == pc->slip) {
+            lo += step;
+            z = zm;
+        } else {
+            hi = lo + step;
+            zn = zm;
+            cn = c;
+            sn = s;
+        }
+    }
+#undef FRESH
+answer:
+    if (zn == zn0)
+        return Py_BuildValue("(lOOO)", hi, args[6], Py_None, Py_None);
+    memcpy(outp, zn, sizeof(double) * (size_t)nz);
+    if (sn == SLIP_NONE)
+        return Py_BuildValue("(lOiO)", hi, args[7], cn, Py_None);
+    return Py_BuildValue("(lOii)", hi, args[7], cn, sn);
+}
+
 static PyMethodDef model_methods[] = {
     {"period", (PyCFunction)(void (*)(void))model_period, METH_FASTCALL,
      "period(piece, z, zn, k, have_prev, h_prev, f_load) -> None | -1 | (contact, slip)"},
+    {"propagate", (PyCFunction)(void (*)(void))model_propagate, METH_FASTCALL,
+     "propagate(row, z, n, out) -> out | None: Stepper._propagate into out (None: not built)"},
+    {"classify", (PyCFunction)(void (*)(void))model_classify, METH_FASTCALL,
+     "classify(piece, z) -> None | (contact, slip): Stepper._classify (None: stays)"},
+    {"locate", (PyCFunction)(void (*)(void))model_locate, METH_FASTCALL,
+     "locate(piece, row, M, b, z, n, zn, out) -> (k, state, contact, slip) | None: "
+     "Stepper._locate (contact None: the state is zn, in its piece)"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -892,6 +1249,8 @@ static PyMethodDef step_methods[] = {
      "layout(ndarray, float64, probes) -> bool: read 1-d float64 arrays' data from their head"},
     {"gemv", step_gemv, METH_VARARGS, "gemv(A, m, n, x, y): y = A x through the bound BLAS"},
     {"dot", step_dot, METH_VARARGS, "dot(a, b) -> float through the bound BLAS"},
+    {"first_tick", (PyCFunction)(void (*)(void))step_first_tick, METH_FASTCALL,
+     "first_tick(ga, gb, b, n) -> int | None: Stepper._first_tick on lists of floats"},
     {"kc_cd", (PyCFunction)(void (*)(void))step_kc_cd, METH_FASTCALL,
      "kc_cd(amp, out, a, s, cd_lo, cd_hi) -> True | None: TruthModel._update_cd into out"},
     {"drive", (PyCFunction)(void (*)(void))step_drive, METH_FASTCALL,

@@ -39,6 +39,8 @@ Time is counted in integer ticks of T/2^max_level so sample instants never drift
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from labrig.sim import kernels
@@ -134,8 +136,9 @@ class Stepper:
         # The compiled plain period (labrig.sim.kernels; None: the numpy reference path). It
         # takes an aligned period of one segment (substeps 1): a piece's period transition, drag,
         # and the classification; an event in the period goes on here, in _segment.
-        self._kernel = None
+        self._kernel: Any = None                   # _step.Model, or None
         self._pieces: dict[Region, object] = {}     # region → its _step.Piece (_piece)
+        self._epieces: dict[Region, object] = {}    # region → its event Piece (_piece(r, True))
         step = kernels.step_module() if self._one_step else None
         if step is not None:
             m = model
@@ -155,12 +158,14 @@ class Stepper:
         """Whether the compiled plain period steps this stepper (else the numpy reference)."""
         return self._kernel is not None
 
-    def _piece(self, r: Region):
-        """The compiled step's data of piece ``r``: its period transition (as _segment takes it),
-        its switching rows and friction torque (_rows)."""
+    def _piece(self, r: Region, event: bool = False):
+        """The compiled step's data of piece ``r``: its period transition (as _segment takes it;
+        none for an ``event`` piece, which the compiled event path takes: no transition is built
+        for it), its switching rows and friction torque (_rows)."""
         lam, hold, torque = self._rows(r)
-        got = self._pieces[r] = self._step.Piece(
-            self.m.nz, self._S(r, 0), lam, hold, float(torque), int(r.contact), r.slip)
+        S = None if event else self._S(r, 0)
+        got = (self._epieces if event else self._pieces)[r] = self._step.Piece(
+            self.m.nz, S, lam, hold, float(torque), int(r.contact), r.slip)
         return got
 
     def warm(self) -> None:
@@ -423,6 +428,37 @@ class Stepper:
             n -= 1 << p
         return z
 
+    def _propagate_c(self, r: Region, z: np.ndarray, n: int) -> np.ndarray:
+        """:meth:`_propagate` compiled (``_step.Model.propagate``: its products through the same
+        BLAS routine, in its order); :meth:`_propagate` itself where a transition it needs is not
+        built yet (it builds it)."""
+        row = self._ramped.get(r)
+        if row is not None:
+            got = self._kernel.propagate(row, z, n, np.empty(z.shape[0]))
+            if got is not None:
+                return got
+        return self._propagate(r, z, n)
+
+    def _classify_c(self, z: np.ndarray, r: Region) -> Region:
+        """:meth:`_classify` compiled (``_step.Model.classify``, on the piece's event data)."""
+        got = self._kernel.classify(self._epieces.get(r) or self._piece(r, True), z)
+        return r if got is None else self._moved(r, *got)
+
+    def _locate_c(self, r: Region, z: np.ndarray, n: int, zn: np.ndarray,
+                  rn: Region) -> tuple[int, np.ndarray, Region]:
+        """:meth:`_locate` compiled (``_step.Model.locate``: its search, _first_tick, _propagate
+        and _classify, statement for statement); :meth:`_locate` itself where a transition it
+        needs is not built yet."""
+        M, b = self._forms(r, rn.contact != r.contact, rn.slip != r.slip)
+        row = self._ramped.get(r)
+        if row is not None:
+            got = self._kernel.locate(self._epieces.get(r) or self._piece(r, True), row, M, b,
+                                      z, n, zn, np.empty(z.shape[0]))
+            if got is not None:
+                k, zk, contact, slip = got
+                return (k, zn, rn) if contact is None else (k, zk, self._moved(r, contact, slip))
+        return self._locate(r, z, n, zn, rn)
+
     def _segment(self, stop: int, first: tuple[np.ndarray, Region] | None = None) -> None:
         """Advance to tick ``stop`` (at most one of the piece's coarsest steps away), taking every
         switching event on the way.
@@ -435,8 +471,16 @@ class Stepper:
         from the event state.
 
         ``first``: the end state and piece of the first product, already taken by the compiled
-        period (its forces in the current tail and in z, as _forces leaves them)."""
+        period (its forces in the current tail and in z, as _forces leaves them).
+
+        Where the compiled step runs, the products, classifications and the location are its
+        twins of _propagate, _classify and _locate (the same bits; each falls back to the Python
+        one where a transition is not built yet)."""
         drag = self._drag
+        if self._kernel is None:
+            propagate, classify, locate = self._propagate, self._classify, self._locate
+        else:
+            propagate, classify, locate = self._propagate_c, self._classify_c, self._locate_c
         fresh, start = True, self.tick
         while True:
             r = self.region
@@ -455,15 +499,15 @@ class Stepper:
                 S = None if row is None else row[0]
                 # A whole period is one product with the period's transition (what _propagate
                 # takes for n = 2^L), without the call.
-                zn = S.dot(z) if S is not None else self._propagate(r, z, n)
-                rn = self._classify(zn, r) if (self._split or r.slip is not None) else r
+                zn = S.dot(z) if S is not None else propagate(r, z, n)
+                rn = classify(zn, r) if (self._split or r.slip is not None) else r
             if rn is r:
                 self.z = zn
                 self.tick = stop
                 if drag:
                     self._f_prev, self._h_prev = f, (stop - start) * self.dt_tick
                 return
-            k, zn, rn = self._locate(r, z, n, zn, rn)
+            k, zn, rn = locate(r, z, n, zn, rn)
             self.tick += k
             if drag:
                 self._f_prev, self._h_prev = f, (self.tick - start) * self.dt_tick

@@ -31,16 +31,33 @@ def _need_compiled() -> None:
 
 
 class _Counting:
-    """The compiled Model with its outcomes counted: None (kept), -1 (reference), a piece."""
+    """The compiled Model with its outcomes counted: the period's None (kept), -1 (reference), a
+    piece (event); the event path's answers (located, propagated, classified) and its declines
+    (None: a transition not built yet, the Python twin ran)."""
 
     def __init__(self, kernel) -> None:
         self.kernel = kernel
-        self.seen = {"kept": 0, "reference": 0, "event": 0}
+        self.seen = {"kept": 0, "reference": 0, "event": 0, "located": 0, "propagated": 0,
+                     "classified": 0, "declined": 0}
 
     def period(self, *args):
         got = self.kernel.period(*args)
         self.seen["kept" if got is None else ("reference" if got == -1 else "event")] += 1
         return got
+
+    def locate(self, *args):
+        got = self.kernel.locate(*args)
+        self.seen["located" if got is not None else "declined"] += 1
+        return got
+
+    def propagate(self, *args):
+        got = self.kernel.propagate(*args)
+        self.seen["propagated" if got is not None else "declined"] += 1
+        return got
+
+    def classify(self, *args):
+        self.seen["classified"] += 1
+        return self.kernel.classify(*args)
 
 
 def _script(sim: RigSim, cfg):
@@ -111,6 +128,8 @@ def test_the_compiled_step_gives_the_numpy_paths_samples_and_states_bit_for_bit(
     # Every outcome of the compiled period happened (so each was compared), most periods kept.
     seen = counting.seen
     assert seen["event"] > 10 and seen["reference"] > 0 and seen["kept"] > 0.8 * len(got), seen
+    # ... and the compiled event path answered (located, propagated, classified) many times
+    assert min(seen["located"], seen["propagated"], seen["classified"]) > 10, seen
     pieces = {(r.driven, r.brake, r.clamp, r.contact, r.slip) for *_, r in got}
     assert {p[3] for p in pieces} == {-1, 0, 1} and {p[4] for p in pieces} == {-1, 0, 1}
     assert {p[2] for p in pieces} == {False, True}
