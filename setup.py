@@ -1,7 +1,9 @@
 """The optional compiled parts: the simulated rig's step (labrig/sim/_step.c; see
-labrig.sim.kernels) and the control law's tick (labrig/control/_law.c; see labrig.control.law).
+labrig.sim.kernels), the control law's tick (labrig/control/_law.c; see labrig.control.law), and
+Sample.from_packed's clean case with the read_tick converter (drivers/_sample.c; see
+drivers.sample.kernel_status).
 
-Everything else is in pyproject.toml. Both extensions are optional: without a C compiler (or on a
+Everything else is in pyproject.toml. The extensions are optional: without a C compiler (or on a
 platform without dlopen) the build skips them and the package runs on the numpy reference path.
 """
 
@@ -23,6 +25,12 @@ setup(
             sources=["labrig/control/_law.c"],
             extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math"],
             libraries=["dl"],
+            optional=True,
+        ),
+        Extension(
+            "drivers._sample",
+            sources=["drivers/_sample.c"],
+            extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math"],
             optional=True,
         ),
     ],

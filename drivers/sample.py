@@ -2,15 +2,23 @@
 
 The contract's data, below the contract itself (:mod:`drivers.daq`) and its typed faults
 (:mod:`drivers.faults`), which both carry samples: neither imports the other for them.
+
+``Sample.from_packed``'s clean case is compiled when the optional extension ``drivers._sample``
+(drivers/_sample.c) is built: checked against the Python method at import, then put in its place;
+``LABRIG_DRIVERS_KERNEL=python`` keeps the Python method (:func:`kernel_status` says which).
 """
 
 from __future__ import annotations
 
 import enum
+import importlib
 import math
+import os
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -20,7 +28,9 @@ _isfinite = math.isfinite
 _frombuffer = np.frombuffer
 _new = object.__new__
 
-__all__ = ["DeviceStatus", "Sample", "describe_status"]
+__all__ = ["DeviceStatus", "Sample", "compiled", "describe_status", "kernel_status"]
+
+KERNEL_ENV = "LABRIG_DRIVERS_KERNEL"   # "python": the Python paths, whatever is built
 
 
 class DeviceStatus(enum.IntFlag):
@@ -212,3 +222,79 @@ class Sample:
         return bool((self.di >> k) & 1)
 
 
+# ---- the compiled twin (drivers/_sample.c) ---------------------------------------------------
+
+python_from_packed = Sample.__dict__["from_packed"].__func__
+"""The Python ``from_packed`` (a function of cls, t, seq, raw, di, status): the reference the
+compiled one is checked against, and what it hands everything off its clean case to."""
+
+
+def _kernel_check(kernel: ModuleType) -> str | None:
+    """The compiled from_packed against the Python one on deterministic clean cases (1, 2, 5 and
+    64 volts; a cached and a new status word; di and status defaulted) and two cases off it (a
+    NaN t, a bytearray): None if the same Sample field for field and bit for bit (the same objects
+    stored, a read-only float64 view of raw, the same dict order), or the same exception; else
+    what differed."""
+    compiled = kernel.from_packed
+    new_bits = 0x1_0000_0000 + len(_STATUS)          # not a status word a device sends
+    cases: list[tuple] = []
+    for n, status in ((1, 0), (2, 3), (5, new_bits), (64, 0)):
+        raw = struct.pack(f"={n}d", *(math.sin(1.7 * k + n) * 3.0 for k in range(n)))
+        cases.append((Sample, 0.001 * n, 7 * n, raw, n & 3, status))
+    cases.append((Sample, 0.5, 1, cases[0][3]))
+    for args in cases:
+        want = python_from_packed(*args)
+        _STATUS.pop(new_bits, None)                  # both meet the new word first
+        s = compiled(*args)
+        d, w = s.__dict__, want.__dict__
+        if (type(s) is not Sample or list(d) != list(w)
+                or any(d[k] is not w[k] for k in ("t", "seq", "di", "status"))
+                or d["ai"].tobytes() != w["ai"].tobytes() or d["ai"].base is not args[3]
+                or d["ai"].dtype != np.float64 or d["ai"].flags.writeable):
+            return f"the compiled from_packed of {len(args[3]) // 8} volts differs from Python's"
+    _STATUS.pop(new_bits, None)
+    for args in ((Sample, math.nan, 0, cases[0][3], 0, 0),
+                 (Sample, 1.0, 0, bytearray(cases[1][3]), 0, 0)):
+        outcomes = []
+        for fn in (python_from_packed, compiled):
+            try:
+                outcomes.append(("ok", fn(*args)))
+            except ValueError as exc:
+                outcomes.append(("raised", str(exc)))
+        if outcomes[0] != outcomes[1]:
+            return "the compiled from_packed off its clean case differs from Python's"
+    return None
+
+
+def _load_kernel() -> tuple[ModuleType | None, str]:
+    if os.environ.get(KERNEL_ENV, "").strip().lower() == "python":
+        return None, f"python (the reference path: {KERNEL_ENV}=python)"
+    try:
+        kernel = importlib.import_module("drivers._sample")
+    except ImportError as exc:
+        return None, f"python (drivers._sample is not built: {exc})"
+    kernel.setup(Sample, python_from_packed, _STATUS, _status, np.frombuffer)
+    bad = _kernel_check(kernel)
+    if bad is not None:
+        return None, f"python ({bad})"
+    return kernel, f"compiled ({Path(str(kernel.__file__)).name})"
+
+
+# Chosen once, at import: RigSim binds Sample.from_packed when it is imported.
+_KERNEL, _KERNEL_STATUS = _load_kernel()
+if _KERNEL is not None:
+    # The compiled function in the Python method's place (a classmethod like it: Sample's or a
+    # subclass's from_packed, the same signature); from_floats ends in it.
+    setattr(Sample, "from_packed", classmethod(_KERNEL.from_packed))  # noqa: B010 - a method
+
+
+def kernel_status() -> str:
+    """Which path builds ``Sample.from_packed``'s clean case (and ``labrig.rig``'s read_tick
+    conversion) in this process, and why: ``compiled (...)`` (drivers/_sample.c, checked against
+    the Python path at import: the same Sample) or ``python (...)``."""
+    return _KERNEL_STATUS
+
+
+def compiled() -> ModuleType | None:
+    """The compiled twins (``drivers._sample``) if this process uses them, else None."""
+    return _KERNEL

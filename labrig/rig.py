@@ -215,10 +215,11 @@ class Rig:
         (θ, the strains as a list of floats, limit_low tripped, limit_high tripped). The same
         updates, checks and faults, in the same order.
 
-        The sensors' conversions (Eqs. 21, 24) are taken from one ``ai.tolist()`` with each
-        sensor's precomputed constants (``PotBridge.read``'s and ``StrainBridge.read``'s fast
-        path, the same IEEE operations in the same order); a reading at a rail, or a sensor
-        without those constants, goes through the sensor's own ``read``, which raises."""
+        The sensors' conversions (Eqs. 21, 24) are made on the sample's volts with each sensor's
+        precomputed constants (``PotBridge.read``'s and ``StrainBridge.read``'s fast path, the
+        same IEEE operations in the same order: :func:`_converter`, compiled when
+        ``drivers._sample`` is in use, see :func:`_tick_converter`); a reading at a rail, or a
+        sensor without those constants, goes through the sensor's own ``read``, which raises."""
         di = sample.di
         low, high = self.limit_low, self.limit_high
         low_tripped = low.update(di)    # update returns tripped (check() below leaves it so)
@@ -233,14 +234,12 @@ class Rig:
         # The conversion is the sensors' own: rebuilt whenever one was replaced (calibration,
         # bias removal: rig.pot = …, rig.gauges[k] = …).
         if plan is None or plan[0] is not pot or plan[1] != gauges:
-            plan = self._plan = (pot, list(gauges), _converter(pot, gauges))
+            plan = self._plan = (pot, list(gauges), _tick_converter(pot, gauges))
         convert = plan[2]
         if convert is not None and type(sample) is Sample:
-            ai = sample.ai.tolist()
-            if len(ai) > convert.max_index:
-                got = convert(ai)
-                if got is not None:
-                    return got[0], got[1], low_tripped, high_tripped
+            got = convert(sample.ai)
+            if got is not None:
+                return got[0], got[1], low_tripped, high_tripped
         # A reading at a rail (or what the converter does not take): each sensor's own read,
         # which raises SensorRail / OpenBridge.
         return pot.read(sample), [g.read(sample) for g in gauges], low_tripped, high_tripped
@@ -288,45 +287,147 @@ class Rig:
 
 
 def _converter(pot: Any, gauges: list[Any]) -> Any:
-    """θ and the strains from a sample's converter volts (``ai``, a list of floats), as
+    """θ and the strains from a sample's converter volts (``ai``, its float64 array), as
     straight-line code over the sensors' constants: ``PotBridge.read``'s and
     ``StrainBridge.read``'s fast path (Eqs. 21, 24 inverted, each reading checked clear of its
     rails) with every loop, index and tuple of theirs resolved once and each constant a literal
     (``repr`` of a float reads back as the same double) — the same IEEE operations, in the same
-    order, on the same doubles. Returns (θ, [strains]) or None when a reading is at a rail (the
-    sensors' own reads then raise). None instead of a converter when a sensor has no such
-    constants (a subclass, a channel without an index)."""
-    consts = [getattr(x, "_read_consts", None) for x in (pot, *gauges)]
+    order, on the same doubles (one ``ai.tolist()``). Returns (θ, [strains]) or None when a
+    reading is at a rail or ai has too few volts (the sensors' own reads then raise). None instead
+    of a converter when a sensor has no such constants (a subclass, a channel without an index).
+
+    The converter's ``consts`` are the constants as it embedded them, per channel (the pot
+    first): (index, rail_v, lsb_v | None, q_lo | None, q_hi | None, offset_v, theta_null, c_p) and
+    (index, rail_v, lsb_v | None, q_lo | None, q_hi | None, offset_v, c_s_adc): what its compiled
+    twin (``drivers._sample.Converter``) is built from."""
+    consts: list[Any] = [getattr(x, "_read_consts", None) for x in (pot, *gauges)]
     if any(k is None for k in consts):
         return None
 
-    def lit(x: Any) -> str:
+    def num(x: Any) -> float:
         x = float(x)
         if not math.isfinite(x) or float(repr(x)) != x:
             raise ValueError(x)
-        return f"({x!r})"
+        return x
 
-    body: list[str] = []
     try:
-        for j, k in enumerate(consts):
-            index, rail_v, lsb = k[0], k[1], k[2]
-            cond = f"-{lit(rail_v)} < v < {lit(rail_v)}"
-            if lsb is not None:
-                cond += f" and {lit(k[3])} < v / {lit(lsb)} <= {lit(k[4])}"
-            body += [f"    v = ai[{int(index)}]", f"    if not ({cond}):", "        return None"]
-            if j == 0:               # the pot: theta_null + (v − offset_v) / c_p
-                body.append(f"    theta = {lit(k[6])} + (v - {lit(k[5])}) / {lit(k[7])}")
-            else:                    # a gauge: (v − offset_v) / c_s_adc
-                body.append(f"    s{j} = (v - {lit(k[5])}) / {lit(k[6])}")
+        chans = [(int(k[0]), num(k[1]),
+                  *((None, None, None) if k[2] is None else (num(k[2]), num(k[3]), num(k[4]))),
+                  num(k[5]), *((num(k[6]), num(k[7])) if j == 0 else (num(k[6]),)))
+                 for j, k in enumerate(consts)]
     except ValueError:               # a constant that is no finite float: the sensors' reads
         return None
-    strains = ", ".join(f"s{j}" for j in range(1, len(consts)))
+
+    def lit(x: float | None) -> str:
+        return f"({x!r})"
+
+    n_ai = 1 + max(c[0] for c in chans)
+    body = ["    ai = a.tolist()", f"    if len(ai) < {n_ai}:", "        return None"]
+    for j, c in enumerate(chans):
+        index, rail_v, lsb, q_lo, q_hi, offset_v = c[:6]
+        cond = f"-{lit(rail_v)} < v < {lit(rail_v)}"
+        if lsb is not None:
+            cond += f" and {lit(q_lo)} < v / {lit(lsb)} <= {lit(q_hi)}"
+        body += [f"    v = ai[{index}]", f"    if not ({cond}):", "        return None"]
+        if j == 0:                   # the pot: theta_null + (v − offset_v) / c_p
+            body.append(f"    theta = {lit(c[6])} + (v - {lit(offset_v)}) / {lit(c[7])}")
+        else:                        # a gauge: (v − offset_v) / c_s_adc
+            body.append(f"    s{j} = (v - {lit(offset_v)}) / {lit(c[6])}")
+    strains = ", ".join(f"s{j}" for j in range(1, len(chans)))
     body.append(f"    return theta, [{strains}]")
     ns: dict[str, Any] = {}
-    exec("def convert(ai):\n" + "\n".join(body), ns)  # noqa: S102 - our own constants only
+    exec("def convert(a):\n" + "\n".join(body), ns)  # noqa: S102 - our own constants only
     convert = ns["convert"]
-    convert.max_index = max(int(k[0]) for k in consts)
+    convert.consts = tuple(chans)
     return convert
+
+
+_converter_state: tuple[Any, str] | None = None
+
+
+class _Consts:
+    """A sensor as :func:`_converter` sees one: its ``_read_consts`` (the compiled twin's check)."""
+
+    def __init__(self, *consts: Any) -> None:
+        self._read_consts = consts
+
+
+def _converter_check(kernel: Any) -> str | None:
+    """The compiled converter against the generated one on deterministic volts: a pot and gauges
+    quantized and not, 1 and 4 channels, readings at the rails and the code limits exactly and one
+    double either side of each, inside and beyond them, read-only views and copies: None if
+    (θ, [strains]) bit for bit, or None, wherever the generated code gives it; else what differed.
+    """
+    lsb = 20.0 / 4096
+    q_lo, q_hi = -2048 + 0.5, 2047 - 0.5
+    pot = _Consts(0, 9.5, lsb, q_lo, q_hi, 0.0123, 0.25, 1.7)
+    sensors = [pot, _Consts(1, 9.5, lsb, q_lo, q_hi, -0.031, 0.0291),
+               _Consts(3, 9.9, None, 0.0, 0.0, 0.004, -0.0173), _Consts(2, 9.5, lsb, q_lo, q_hi,
+                                                                        0.0, 6.5e-3)]
+    edges = np.array([9.5, 9.9, q_lo * lsb, q_hi * lsb, 1.5, 0.0])
+    volts = np.concatenate([edges, np.negative(edges)])
+    volts = np.concatenate([volts, np.nextafter(volts, np.inf), np.nextafter(volts, -np.inf)])
+    rows = volts[(np.arange(len(volts))[:, None] + [0, 7, 13, 29]) % len(volts)]
+    arrays = [np.frombuffer(r.tobytes()) if k % 2 else r.copy() for k, r in enumerate(rows)]
+
+    def flat(outs: list) -> bytes:
+        return np.array([[o[0], *o[1]] for o in outs if o is not None]).tobytes()
+
+    for n in (1, 4):
+        twin = _converter(sensors[0], sensors[1:n])
+        compiled = kernel.Converter(twin, twin.consts)
+        want = [twin(ai) for ai in arrays]
+        got = [compiled(ai) for ai in arrays]
+        if ([w is None for w in want] != [g is None for g in got] or flat(want) != flat(got)
+                or any(type(g) is not tuple or type(g[1]) is not list or len(g[1]) != n - 1
+                       for g in got if g is not None)):
+            return f"the compiled converter of {n} channels differs from the generated one"
+        if compiled(np.zeros(n, dtype=np.float32)) != twin(np.zeros(n, dtype=np.float32)):
+            return "the compiled converter does not hand a float32 ai to the generated one"
+        if n > 1 and compiled(np.zeros(1)) is not None:
+            return "the compiled converter reads beyond a short ai"
+    return None
+
+
+def _load_converter_kernel() -> tuple[Any, str]:
+    from drivers.sample import compiled, kernel_status
+    kernel = compiled()
+    if kernel is None:
+        return None, kernel_status()
+    probes = [np.frombuffer(np.arange(5.0).tobytes()), np.arange(3.0), np.zeros(1)]
+    if not kernel.layout(np.ndarray, np.dtype(np.float64), probes):
+        return None, "python (numpy's array head is not the layout drivers._sample reads)"
+    bad = _converter_check(kernel)
+    if bad is not None:
+        return None, f"python ({bad})"
+    return kernel, kernel_status()
+
+
+def converter_status() -> str:
+    """Which converter :meth:`Rig.read_tick` uses in this process, and why: ``compiled (...)``
+    (drivers/_sample.c's ``Converter``, checked once a process against :func:`_converter`'s
+    generated code) or ``python (...)`` (the generated code; ``LABRIG_DRIVERS_KERNEL=python``
+    forces it)."""
+    global _converter_state
+    if _converter_state is None:
+        _converter_state = _load_converter_kernel()
+    return _converter_state[1]
+
+
+def _tick_converter(pot: Any, gauges: list[Any]) -> Any:
+    """:func:`_converter`'s generated code, or its compiled twin when that is in use (and takes
+    its constants): ``convert(ai) -> (θ, [strains]) | None`` either way. None when the sensors
+    have no constants to convert with."""
+    twin = _converter(pot, gauges)
+    converter_status()
+    assert _converter_state is not None
+    kernel = _converter_state[0]
+    if twin is None or kernel is None:
+        return twin
+    try:
+        return kernel.Converter(twin, twin.consts)
+    except ValueError:          # what plain C would not compute as the generated code does
+        return twin
 
 
 def _no_device(exc: Disconnected) -> BadInput:
