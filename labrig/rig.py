@@ -353,39 +353,40 @@ class _Consts:
 
 
 def _converter_check(kernel: Any) -> str | None:
-    """The compiled converter against the generated one on deterministic volts: a pot and gauges
-    quantized and not, 1 and 4 channels, readings at the rails and the code limits exactly and one
-    double either side of each, inside and beyond them, read-only views and copies: None if
-    (θ, [strains]) bit for bit, or None, wherever the generated code gives it; else what differed.
-    """
+    """The compiled converter against the generated one on deterministic volts: a pot and three
+    gauges, quantized and not, on channels out of order; 120 readings each, inside the rails and,
+    every other one, at a rail or a code limit exactly or one double either side of it; read-only
+    views and rows of a block; a float32 ai and a short one. None if (θ, [strains]) bit for bit,
+    or None, wherever the generated code gives it; else what differed."""
     lsb = 20.0 / 4096
     q_lo, q_hi = -2048 + 0.5, 2047 - 0.5
-    pot = _Consts(0, 9.5, lsb, q_lo, q_hi, 0.0123, 0.25, 1.7)
+    pot = _Consts(0, 10.0, lsb, q_lo, q_hi, 0.0123, 0.25, 1.7)    # its code limits inside its rails
     sensors = [pot, _Consts(1, 9.5, lsb, q_lo, q_hi, -0.031, 0.0291),
-               _Consts(3, 9.9, None, 0.0, 0.0, 0.004, -0.0173), _Consts(2, 9.5, lsb, q_lo, q_hi,
-                                                                        0.0, 6.5e-3)]
-    edges = np.array([9.5, 9.9, q_lo * lsb, q_hi * lsb, 1.5, 0.0])
-    volts = np.concatenate([edges, np.negative(edges)])
-    volts = np.concatenate([volts, np.nextafter(volts, np.inf), np.nextafter(volts, -np.inf)])
-    rows = volts[(np.arange(len(volts))[:, None] + [0, 7, 13, 29]) % len(volts)]
-    arrays = [np.frombuffer(r.tobytes()) if k % 2 else r.copy() for k, r in enumerate(rows)]
+               _Consts(3, 9.9, None, 0.0, 0.0, 0.004, -0.0173),
+               _Consts(2, 10.0, lsb, q_lo, q_hi, 0.0, 6.5e-3)]
+    edges = np.array([10.0, 9.5, 9.9, q_lo * lsb, q_hi * lsb])
+    edges = np.concatenate([edges, np.negative(edges)])
+    edges = np.concatenate([edges, np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf)])
+    rows = 9.0 * np.sin(np.arange(480.0).reshape(120, 4) * 1.37 + 0.2)   # inside the rails
+    for k in range(1, 120, 2):               # each edge on the pot, then on a gauge
+        rows[k, 0 if k < 60 else 1 + (k // 2) % 3] = edges[(k // 2) % len(edges)]
+    arrays = [np.frombuffer(r.tobytes()) if k % 4 == 1 else r for k, r in enumerate(rows)]
 
     def flat(outs: list) -> bytes:
         return np.array([[o[0], *o[1]] for o in outs if o is not None]).tobytes()
 
-    for n in (1, 4):
-        twin = _converter(sensors[0], sensors[1:n])
-        compiled = kernel.Converter(twin, twin.consts)
-        want = [twin(ai) for ai in arrays]
-        got = [compiled(ai) for ai in arrays]
-        if ([w is None for w in want] != [g is None for g in got] or flat(want) != flat(got)
-                or any(type(g) is not tuple or type(g[1]) is not list or len(g[1]) != n - 1
-                       for g in got if g is not None)):
-            return f"the compiled converter of {n} channels differs from the generated one"
-        if compiled(np.zeros(n, dtype=np.float32)) != twin(np.zeros(n, dtype=np.float32)):
-            return "the compiled converter does not hand a float32 ai to the generated one"
-        if n > 1 and compiled(np.zeros(1)) is not None:
-            return "the compiled converter reads beyond a short ai"
+    twin = _converter(sensors[0], sensors[1:])
+    compiled = kernel.Converter(twin, twin.consts)
+    want = [twin(ai) for ai in arrays]
+    got = [compiled(ai) for ai in arrays]
+    if ([w is None for w in want] != [g is None for g in got] or flat(want) != flat(got)
+            or any(type(g) is not tuple or type(g[1]) is not list or len(g[1]) != 3
+                   for g in got if g is not None)):
+        return "the compiled converter differs from the generated one"
+    if compiled(np.zeros(4, dtype=np.float32)) != twin(np.zeros(4, dtype=np.float32)):
+        return "the compiled converter does not hand a float32 ai to the generated one"
+    if compiled(np.zeros(3)) is not None:
+        return "the compiled converter reads beyond a short ai"
     return None
 
 

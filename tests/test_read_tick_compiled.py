@@ -310,7 +310,7 @@ def test_the_check_refuses_a_converter_that_differs(kernel):
 
     def reads_short(twin):
         def f(ai):
-            return twin(ai) if len(ai) > 1 else (0.0, [])
+            return twin(ai) if len(ai) >= 4 else (0.0, [0.0] * 3)    # where it gives None
         return f
 
     class Fake:
