@@ -302,3 +302,252 @@ def test_the_packed_volts_are_the_listed_volts(rig):
         from drivers.sample import Sample
 
         Sample.from_floats(0.0, 0, va.packed(np.full(nz, np.nan))[0], 0, 0)
+
+
+# ---- the event path: _step.first_tick, Model.propagate, Model.classify, Model.locate -------------
+#
+# Each against the Python method it twins (labrig/sim/stepper.py), on seeded inputs: the same
+# answers bit for bit, or the same exception with the same message.
+
+
+def _outcome(fn, *args):
+    """What a call gives: ("ok", value) or ("raised", exception type, message)."""
+    try:
+        return ("ok", fn(*args))
+    except Exception as exc:              # noqa: BLE001 - the twin must raise the same
+        return ("raised", type(exc), str(exc))
+
+
+def _crossing_case(rng, j: int, n: int):
+    """ga, gb (g at the bracket's ends and ġ per tick, as Stepper._locate's products give them), b:
+    each function crosses (g0 ≤ 0 < g1) or not, at a random place, with random, consistent or
+    contrary rates, over 12 decades."""
+    scale = 10.0 ** rng.uniform(-9, 3)
+    b = list(rng.standard_normal(j) * scale)
+    g0 = -np.abs(rng.standard_normal(j)) * scale
+    g1 = np.abs(rng.standard_normal(j)) * scale
+    flip = rng.random(j) < 0.25                       # these do not cross
+    g0[flip], g1[flip] = g1[flip], g0[flip]
+    slope = (g1 - g0) / n
+    rates0 = slope * rng.uniform(-1.0, 3.0, j)
+    rates1 = slope * rng.uniform(-1.0, 3.0, j)
+    ga = [float(x) for x in np.concatenate([g0 - b, rates0])]
+    gb = [float(x) for x in np.concatenate([g1 - b, rates1])]
+    return ga, gb, b
+
+
+def test_the_compiled_first_tick_is_the_pythons():
+    """_step.first_tick against stepper._first_tick on 20 000 seeded brackets (1–4 functions,
+    n = 1 to 2^20) and the edge cases: no crossing, a crossing at the first and at the last
+    tick, NaN (skipped as no crossing; a NaN rate; a NaN estimate, where int() raises), infinite
+    ends, -0.0, numpy floats as offsets (Stepper._forms' b)."""
+    from labrig.sim.stepper import _first_tick
+
+    _need_compiled()
+    step = kernels.step_module()
+    rng = np.random.default_rng(2026)
+    kinds = {"none": 0, "first": 0, "last": 0, "inside": 0}
+    for case in range(20_000):
+        j = 1 + case % 4
+        n = (1, 2, 3, 1023, 1024)[case % 5] if case % 3 else int(rng.integers(1, 1 << 20))
+        if case % 10 == 9:          # brackets of 2^40–2^60 ticks: t·n's last bits decide int()
+            n = int(rng.integers(1 << 40, 1 << 60))
+        ga, gb, b = _crossing_case(rng, j, n)
+        want = _first_tick(ga, gb, b, n)
+        assert step.first_tick(ga, gb, b, n) == want, (ga, gb, b, n)
+        kinds["none" if want is None else ("first" if want == 1 else
+                                           ("last" if want == n else "inside"))] += 1
+    assert min(kinds.values()) > 500, kinds
+    nan, inf = float("nan"), float("inf")
+    edges = [
+        ([-1.0, 0.5], [1.0, 0.5], [0.0], 1),                 # n = 1
+        ([-1e-300, 5.0], [4.0, 5.0], [0.0], 1024),           # at the first tick
+        ([-4.0, 1e-6], [1e-12, 1e-6], [0.0], 1024),          # at the last tick
+        ([1.0, 0.0], [2.0, 0.0], [-0.5], 64),                # no crossing: already out
+        ([-2.0, 0.0], [-1.0, 0.0], [0.5], 64),               # ... and not yet
+        ([nan, 1.0], [1.0, 1.0], [0.0], 64),                 # NaN end: no crossing
+        ([-1.0, nan], [1.0, 1.0], [0.0], 64),                # NaN rate: bisection steps
+        ([-1.0, inf], [1.0, -inf], [0.0], 64),               # infinite rates
+        ([-1.0, 0.0], [inf, 0.0], [0.0], 64),                # an infinite end
+        ([-inf, 0.0], [inf, 0.0], [0.0], 64),                # NaN estimate: int() raises
+        ([-0.0, 1.0], [1.0, 1.0], [0.0], 8),                 # -0.0 at the start
+        ([0.0, 1.0], [1.0, 1.0], [-0.0], 8),
+        ([-1.0, -3.0, 0.2, 1.0, 1.0, 1.0], [1.0, 3.0, 0.9, 1.0, 1.0, 1.0], [0.0, 0.0, 0.0], 100),
+    ]
+    for ga, gb, b, n in edges:
+        assert _outcome(step.first_tick, ga, gb, b, n) == _outcome(_first_tick, ga, gb, b, n), \
+            (ga, gb, b, n)
+    assert _outcome(_first_tick, [-inf, 0.0], [inf, 0.0], [0.0], 64)[1] is ValueError
+    assert step.first_tick([-1e-300, 5.0], [4.0, 5.0], [0.0], 1024) == 1
+    assert step.first_tick([-4.0, 1e-6], [1e-12, 1e-6], [0.0], 1024) == 1024
+    b64 = [np.float64(-0.0005), np.float64(0.0)]
+    ga, gb = [0.0, -0.01, 1e-5, 1e-5], [0.001, 0.02, 1e-5, 1e-5]
+    assert step.first_tick(ga, gb, b64, 512) == _first_tick(ga, gb, b64, 512)
+
+
+def _event_stepper(cfg):
+    """A compiled stepper of the rig file's sim (backlash, friction, drag: every effect on) with
+    every transition built, and states of a slew's reversals in every piece it met."""
+    sim = RigSim(cfg, seed=5)
+    st = sim.stepper
+    gain = cfg.signal_chain.motor_gain
+    w = cfg.wiring
+    states = []
+    with sim:
+        st.warm()
+        for k in range(1200):
+            v = 4.0 if (k // 150) % 2 else -4.0
+            sim._write(np.array([v / gain]), (1 << w.enable_bit) | (1 << w.brake_bit))
+            sim._read(0.1)
+            states.append(st.z.copy())
+    return st, states
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.parametrize("rig", ["steel", "panel"])
+def test_the_compiled_propagate_and_classify_are_the_pythons(rig, request):
+    """Model.propagate against Stepper._propagate (every piece, n = 1 … a period, bit for bit; a
+    transition not built: declined, its output untouched, and _propagate_c then builds it) and
+    Model.classify against Stepper._classify (states about each piece's boundaries, NaN ones)."""
+    _need_compiled()
+    st, states = _event_stepper(request.getfixturevalue(rig))
+    m, P = st.m, st.ticks_per_sample
+    rng = np.random.default_rng(17)
+    st._warm_pieces(True)                         # the clamped pieces' transitions too
+    regions = [r for r in m.regions() if m.split or r.slip is not None]
+    left = 0
+    for case in range(3000):
+        r = regions[case % len(regions)]
+        z = states[rng.integers(len(states))] * rng.uniform(0.5, 1.5)
+        z[m.ic] = 1.0
+        n = (1, 2, 3, P - 1, P, int(rng.integers(1, P + 1)))[case % 6]
+        out = np.empty(m.nz)
+        got = st._kernel.propagate(st._ramped[r], z, n, out)
+        assert got is out and out.tobytes() == st._propagate(r, z, n).tobytes(), (r, n)
+        if case % 7 == 0:
+            z[rng.integers(m.nz)] = np.nan
+        elif case % 7 == 1:         # on a boundary exactly: |θ_m − θ| = gap/2, θ̇_m = ±0
+            z[m.ih] = 0.0
+            z[m.im] = (m.half_gap, -m.half_gap)[case % 2] if m.split else z[m.im]
+            z[st._iwm] = (0.0, -0.0)[case % 3 % 2]
+        elif case % 7 == 2 and m.split:              # just beyond it
+            z[m.ih] = 0.0
+            z[m.im] = np.nextafter(m.half_gap, 1.0) * (1, -1)[case % 2]
+        want = st._classify(z, r)
+        assert st._classify_c(z, r) is want, (r, z)
+        left += want is not r
+    assert left > 100, left                       # classified out of the piece many times
+    # n = 0 and a transition not built: declined, nothing written; the wrapper's Python path
+    fresh = RigSim(request.getfixturevalue(rig), seed=5).stepper      # not opened: not warm
+    r, z = fresh.region, states[-1].copy()
+    assert fresh._ramped.get(r) is None
+    row = [None] * (fresh.L + 1)
+    row[fresh.L] = st._ramped[r][fresh.L]          # one tick built, not four
+    out = np.full(m.nz, 7.0)
+    assert fresh._kernel.propagate(row, z, 5, out) is None
+    assert fresh._kernel.propagate(row, z, 1, out) is out
+    assert out.tobytes() == st._propagate(r, z, 1).tobytes()
+    out.fill(7.0)
+    assert fresh._kernel.propagate(st._ramped[r], z, 0, out) is None
+    assert (out == 7.0).all()
+    assert fresh._propagate_c(r, z, 5).tobytes() == st._propagate(r, z, 5).tobytes()
+    assert fresh._ramped[r][fresh.L - 2] is not None          # built by the Python path
+
+
+def _locate_both(st, r, z, n, zn, rn):
+    """Stepper._locate and its compiled twin on copies of the same inputs: their outcomes as
+    (k, state bytes, piece) — or the exception — and whether the twin answered zn itself."""
+    def py():
+        k, zk, rk = st._locate(r, z.copy(), n, zn.copy(), rn)
+        return k, zk.tobytes(), rk
+
+    M, b = st._forms(r, rn.contact != r.contact, rn.slip != r.slip)
+    piece = st._epieces.get(r) or st._piece(r, True)
+    zc, znc = z.copy(), zn.copy()
+    raw = _outcome(st._kernel.locate, piece, st._ramped[r], M, b, zc, n, znc, np.empty(st.m.nz))
+    assert raw[0] == "raised" or raw[1] is not None, "declined with every transition built"
+    if raw[0] == "ok":
+        k, zk, c, s = raw[1]
+        assert (zk is znc) == (c is None)
+        compiled = ("ok", (k, zk.tobytes(), rn if c is None else st._moved(r, c, s)))
+    else:
+        compiled = raw
+    assert zc.tobytes() == z.tobytes() and znc.tobytes() == zn.tobytes()    # inputs untouched
+    return compiled, _outcome(py), raw[0] == "ok" and raw[1][2] is None
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.parametrize("rig", ["steel", "panel"])
+def test_the_compiled_locate_is_the_pythons(rig, request, monkeypatch):
+    """Model.locate against Stepper._locate: on every event of a slew with reversals (the inputs
+    _segment handed it), on brackets made from each (ending at its crossing; n = 1 before it;
+    nearby trajectories; NaN in the state) and on seeded brackets in every switching piece from
+    that slew's states: the answer at the first tick, at the last, in between, zn itself; the
+    same answer or the same error."""
+    import labrig.sim.stepper as stepper_mod
+
+    _need_compiled()
+    cfg = request.getfixturevalue(rig)
+    calls = []
+    real = stepper_mod.Stepper._locate_c
+
+    def spy(self, r, z, n, zn, rn):
+        calls.append((self, r, z.copy(), n, zn.copy(), rn))
+        return real(self, r, z, n, zn, rn)
+
+    monkeypatch.setattr(stepper_mod.Stepper, "_locate_c", spy)
+    st, states = _event_stepper(cfg)
+    monkeypatch.undo()
+    assert len(calls) > 20, len(calls)
+    m, P = st.m, st.ticks_per_sample
+    rng = np.random.default_rng(29)
+    kinds = {"first": 0, "last": 0, "inside": 0, "zn": 0, "n1": 0, "raised": 0, "nan": 0}
+
+    def check(r, z, n, zn, rn):
+        compiled, python, is_zn = _locate_both(st, r, z, n, zn, rn)
+        assert compiled == python, (r, n)
+        kinds["nan"] += bool(np.isnan(z).any() or np.isnan(zn).any())
+        if python[0] == "raised":
+            kinds["raised"] += 1
+            return None
+        k = python[1][0]
+        kinds["n1" if n == 1 else ("first" if k == 1 else ("last" if k == n else "inside"))] += 1
+        kinds["zn"] += is_zn
+        return k
+
+    def bracket(r, z, n):
+        zn = st._propagate(r, z, n)
+        rn = st._classify(zn, r)
+        if rn is not r:
+            check(r, z, n, zn, rn)
+
+    for _, r, z, n, zn, rn in calls:
+        k = check(r, z, n, zn, rn)                   # the slew's own events
+        assert k is not None
+        bracket(r, z, k)                             # its crossing at the bracket's last tick
+        if k > 1:
+            bracket(r, st._propagate(r, z, k - 1), 1)              # n = 1
+        for _ in range(3):                           # nearby trajectories, other brackets
+            zp = z * (1.0 + rng.standard_normal(m.nz) * 10.0 ** rng.uniform(-9, -3))
+            zp[m.ic] = 1.0
+            bracket(r, zp, int(rng.integers(1, n + 1)))
+        for bad in (np.nan, np.inf, -np.inf):         # the start not finite, the end as it was
+            zp = z.copy()
+            zp[rng.integers(m.nq)] = bad
+            check(r, zp, n, zn, rn)
+    regions = [r for r in m.regions(False) if m.split or r.slip is not None]
+    for case in range(4000):                         # every switching piece, far and near
+        r = regions[case % len(regions)]
+        z = states[rng.integers(len(states))] * rng.uniform(0.8, 1.2)
+        z[m.ic] = 1.0
+        if case % 11 == 0:
+            z[rng.integers(m.nq)] = np.nan if case % 2 else np.inf
+        n = (1, 2, 3, 64, P, int(rng.integers(1, P + 1)))[case % 6]
+        bracket(r, z, n)
+        # An end that is not on z's trajectory: the fit misses, the rounds run out, bisection
+        zn = states[rng.integers(len(states))] * rng.uniform(0.5, 2.0)
+        zn[m.ic] = 1.0
+        rn = st._classify(zn, r)
+        if rn is not r and n > 1:
+            check(r, z, n, zn, rn)
+    assert min(kinds[x] for x in ("first", "last", "inside", "zn", "n1", "nan")) > 10, kinds
