@@ -413,6 +413,38 @@ static void classify(const Model *m, const Piece *p, const double *z, int *conta
     *slip = s;
 }
 
+/* Stepper._forces into tails[k] (drag models only): f = P (cd·v·|v|) with v = V z, plus f_load
+ * when given; its slope g = (f − fp)·(1/h_prev) against the previous f `fp`, or 0 (fp NULL). */
+static void forces(const Model *m, const double *z, int k, const double *fp, double h_prev,
+                   const double *f_load)
+{
+    Py_ssize_t nq = m->nq, np_ = m->npts;
+    double *fg = m->tails[k].buf, *f = fg, *g = fg + nq;
+    const double *cd = m->cd.buf;
+    double *v = m->v, *t = m->t;
+    gemv(m->V.buf, np_, m->nz, z, v);              /* v = V z */
+    for (Py_ssize_t j = 0; j < np_; j++) {         /* t = cd * v; t *= |v| */
+        double tj = cd[j] * v[j];
+        tj *= fabs(v[j]);
+        t[j] = tj;
+    }
+    gemv(m->P.buf, nq, np_, t, f);                 /* f = P t */
+    if (f_load != NULL)
+        for (Py_ssize_t i = 0; i < nq; i++)
+            f[i] += f_load[i];
+    if (fp != NULL) {
+        double s = 1.0 / h_prev;
+        for (Py_ssize_t i = 0; i < nq; i++) {
+            double gi = f[i] - fp[i];
+            gi *= s;
+            g[i] = gi;
+        }
+    } else {
+        for (Py_ssize_t i = 0; i < nq; i++)
+            g[i] = 0.0;
+    }
+}
+
 /* Model.period(piece, z, zn, k, have_prev, h_prev, f_load) -> None | -1 | (contact, slip)
  *
  * One aligned sample period of Stepper.advance in `piece` (one segment: substeps 1):
@@ -473,35 +505,8 @@ static PyObject *model_period(Model *m, PyObject *const *args, Py_ssize_t nargs)
         goto done;
     }
     if (m->drag) {
-        Py_ssize_t nq = m->nq, np_ = m->npts;
-        double *fg = m->tails[k].buf, *f = fg, *g = fg + nq;
-        const double *fp = (double *)m->tails[1 - k].buf;
-        const double *cd = m->cd.buf;
-        double *v = m->v, *t = m->t;
-        gemv(m->V.buf, np_, nz, z, v);                 /* v = V z */
-        for (Py_ssize_t j = 0; j < np_; j++) {         /* t = cd * v; t *= |v| */
-            double tj = cd[j] * v[j];
-            tj *= fabs(v[j]);
-            t[j] = tj;
-        }
-        gemv(m->P.buf, nq, np_, t, f);                 /* f = P t */
-        if (la.p != NULL) {
-            const double *fl = la.p;
-            for (Py_ssize_t i = 0; i < nq; i++)
-                f[i] += fl[i];
-        }
-        if (have_prev) {
-            double s = 1.0 / h_prev;
-            for (Py_ssize_t i = 0; i < nq; i++) {
-                double gi = f[i] - fp[i];
-                gi *= s;
-                g[i] = gi;
-            }
-        } else {
-            for (Py_ssize_t i = 0; i < nq; i++)
-                g[i] = 0.0;
-        }
-        memcpy(z + m->tail, fg, sizeof(double) * (size_t)(2 * nq));
+        forces(m, z, k, have_prev ? (double *)m->tails[1 - k].buf : NULL, h_prev, la.p);
+        memcpy(z + m->tail, m->tails[k].buf, sizeof(double) * (size_t)(2 * m->nq));
     }
     gemv(p->S.buf, nz, nz, z, zn);                     /* zn = S z */
     int c, s;
@@ -691,6 +696,36 @@ static PyObject *model_propagate(Model *m, PyObject *const *args, Py_ssize_t nar
     return args[3];
 }
 
+/* Model.forces(z, k, f_prev, h_prev, f_load) -> True | None: Stepper._forces' twin into tails[k]
+ * (f, then ġ: against f_prev, or 0 when it is None; f_load added when given). None, nothing
+ * written, when the model has no drag or an array is not the plain one (f_prev may be the other
+ * tail's f: read before tails[k] is written, as numpy's does). */
+static PyObject *model_forces(Model *m, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "Model.forces takes 5 arguments");
+        return NULL;
+    }
+    if (need_bound() < 0)
+        return NULL;
+    int k = PyLong_AsLong(args[1]) ? 1 : 0;
+    double h_prev = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (!m->drag)
+        Py_RETURN_NONE;
+    const double *z = head_doubles(args[0], m->nz, 0);
+    const double *fp = args[2] == Py_None ? NULL : head_doubles(args[2], m->nq, 0);
+    const double *fl = args[4] == Py_None ? NULL : head_doubles(args[4], m->nq, 0);
+    if (z == NULL || (args[2] != Py_None && fp == NULL) || (args[4] != Py_None && fl == NULL))
+        Py_RETURN_NONE;
+    const double *out = m->tails[k].buf;
+    if (fp != NULL && fp != out && fp < out + 2 * m->nq && out < fp + m->nq)
+        Py_RETURN_NONE;                 /* overlapping the tail it writes otherwise: numpy's path */
+    forces(m, z, k, fp, h_prev, fl);
+    Py_RETURN_TRUE;
+}
+
 /* Model.classify(piece, z) -> None | (contact, slip): Stepper._classify's twin (None: z stays in
  * the piece). */
 static PyObject *model_classify(Model *m, PyObject *const *args, Py_ssize_t nargs)
@@ -845,6 +880,8 @@ static PyMethodDef model_methods[] = {
      "period(piece, z, zn, k, have_prev, h_prev, f_load) -> None | -1 | (contact, slip)"},
     {"propagate", (PyCFunction)(void (*)(void))model_propagate, METH_FASTCALL,
      "propagate(row, z, n, out) -> out | None: Stepper._propagate into out (None: not built)"},
+    {"forces", (PyCFunction)(void (*)(void))model_forces, METH_FASTCALL,
+     "forces(z, k, f_prev, h_prev, f_load) -> True | None: Stepper._forces into tails[k]"},
     {"classify", (PyCFunction)(void (*)(void))model_classify, METH_FASTCALL,
      "classify(piece, z) -> None | (contact, slip): Stepper._classify (None: stays)"},
     {"locate", (PyCFunction)(void (*)(void))model_locate, METH_FASTCALL,

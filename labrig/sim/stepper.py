@@ -428,6 +428,18 @@ class Stepper:
             n -= 1 << p
         return z
 
+    def _forces_c(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_forces` compiled (``_step.Model.forces``: its operations in its order into the
+        same tails, the products through the same BLAS routine); :meth:`_forces` itself where the
+        compiled one declines."""
+        k = 1 - self._tail_k
+        if self._kernel.forces(z, k, self._f_prev, self._h_prev,
+                               self.f_load if self._loaded else None):
+            self._tail_k = k
+            fg, f, _ = self._tails[k]
+            return fg, f
+        return self._forces(z)
+
     def _propagate_c(self, r: Region, z: np.ndarray, n: int) -> np.ndarray:
         """:meth:`_propagate` compiled (``_step.Model.propagate``: its products through the same
         BLAS routine, in its order); :meth:`_propagate` itself where a transition it needs is not
@@ -473,14 +485,16 @@ class Stepper:
         ``first``: the end state and piece of the first product, already taken by the compiled
         period (its forces in the current tail and in z, as _forces leaves them).
 
-        Where the compiled step runs, the products, classifications and the location are its
-        twins of _propagate, _classify and _locate (the same bits; each falls back to the Python
-        one where a transition is not built yet)."""
+        Where the compiled step runs, the forces, products, classifications and the location are
+        its twins of _forces, _propagate, _classify and _locate (the same bits; each falls back to
+        the Python one where a transition is not built yet)."""
         drag = self._drag
         if self._kernel is None:
-            propagate, classify, locate = self._propagate, self._classify, self._locate
+            forces, propagate, classify, locate = (self._forces, self._propagate, self._classify,
+                                                   self._locate)
         else:
-            propagate, classify, locate = self._propagate_c, self._classify_c, self._locate_c
+            forces, propagate, classify, locate = (self._forces_c, self._propagate_c,
+                                                   self._classify_c, self._locate_c)
         fresh, start = True, self.tick
         while True:
             r = self.region
@@ -492,7 +506,7 @@ class Stepper:
                 fresh = False
             else:
                 if drag and fresh:
-                    fg, f = self._forces(z)
+                    fg, f = forces(z)
                     z[self._tail] = fg
                     start = self.tick
                 row = self._ramped.get(r) if n == self.ticks_per_sample else None

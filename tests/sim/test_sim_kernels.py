@@ -38,7 +38,7 @@ class _Counting:
     def __init__(self, kernel) -> None:
         self.kernel = kernel
         self.seen = {"kept": 0, "reference": 0, "event": 0, "located": 0, "propagated": 0,
-                     "classified": 0, "declined": 0}
+                     "classified": 0, "forced": 0, "declined": 0}
 
     def period(self, *args):
         got = self.kernel.period(*args)
@@ -58,6 +58,11 @@ class _Counting:
     def classify(self, *args):
         self.seen["classified"] += 1
         return self.kernel.classify(*args)
+
+    def forces(self, *args):
+        got = self.kernel.forces(*args)
+        self.seen["forced" if got else "declined"] += 1
+        return got
 
 
 def _script(sim: RigSim, cfg):
@@ -128,8 +133,8 @@ def test_the_compiled_step_gives_the_numpy_paths_samples_and_states_bit_for_bit(
     # Every outcome of the compiled period happened (so each was compared), most periods kept.
     seen = counting.seen
     assert seen["event"] > 10 and seen["reference"] > 0 and seen["kept"] > 0.8 * len(got), seen
-    # ... and the compiled event path answered (located, propagated, classified) many times
-    assert min(seen["located"], seen["propagated"], seen["classified"]) > 10, seen
+    # ... and the compiled event path answered (forces, located, propagated, classified)
+    assert min(seen["located"], seen["propagated"], seen["classified"], seen["forced"]) > 10, seen
     pieces = {(r.driven, r.brake, r.clamp, r.contact, r.slip) for *_, r in got}
     assert {p[3] for p in pieces} == {-1, 0, 1} and {p[4] for p in pieces} == {-1, 0, 1}
     assert {p[2] for p in pieces} == {False, True}
@@ -551,3 +556,35 @@ def test_the_compiled_locate_is_the_pythons(rig, request, monkeypatch):
         if rn is not r and n > 1:
             check(r, z, n, zn, rn)
     assert min(kinds[x] for x in ("first", "last", "inside", "zn", "n1", "nan")) > 10, kinds
+
+
+@pytest.mark.parametrize("rig", ["steel", "panel"])
+def test_the_compiled_forces_are_the_pythons(rig, request):
+    """Model.forces against Stepper._forces: two steppers of one seed handed the same states
+    (over five decades, NaN ones), with and without drag history, with and without a tip load:
+    the same f and ġ in the same tail, bit for bit, every call answered by the compiled one."""
+    _need_compiled()
+    cfg = request.getfixturevalue(rig)
+    a, b = RigSim(cfg, seed=5).stepper, RigSim(cfg, seed=5).stepper
+    assert a._drag and a.compiled
+    counting = a._kernel = _Counting(a._kernel)
+    m = a.m
+    rng = np.random.default_rng(41)
+    for case in range(2000):
+        if case % 200 == 100:
+            load = rng.standard_normal(m.nq) * 0.1 if case % 400 == 100 else np.zeros(m.nq)
+            a.set_load(load)
+            b.set_load(load)
+        if case % 7 == 0:
+            a._reset_history()
+            b._reset_history()
+        z = rng.standard_normal(m.nz) * 10.0 ** rng.uniform(-3, 2)
+        if case % 97 == 3:
+            z[rng.integers(m.nz)] = np.nan
+        a._h_prev = b._h_prev = float(rng.uniform(1e-6, 1e-3))
+        fg_a, f_a = a._forces_c(z)
+        fg_b, f_b = b._forces(z)
+        assert a._tail_k == b._tail_k and fg_a is a._tails[a._tail_k][0]
+        assert fg_a.tobytes() == fg_b.tobytes(), case
+        a._f_prev, b._f_prev = f_a, f_b          # the history, as _segment leaves it
+    assert counting.seen["forced"] == 2000 and counting.seen["declined"] == 0, counting.seen
