@@ -143,6 +143,13 @@ def test_what_the_converter_does_not_read_itself_is_the_generated_codes(kernel):
            good.tolist(), None, "abc", good[1:]]
     for ai in odd:
         _same(_outcome(compiled, ai), _outcome(twin, ai))
+    # volts no Sample holds (it refuses them), as the generated code judges them: at a rail
+    for bad in (math.nan, -math.nan, math.inf, -math.inf):
+        for s in (pot, *gauges):
+            ai = np.zeros(n_ai)
+            ai[s.channel.index] = bad
+            assert twin(ai) is None
+            _same(_outcome(compiled, ai), _outcome(twin, ai))
     _same(_outcome(compiled), _outcome(twin))
     _same(_outcome(compiled, good, good), _outcome(twin, good, good))
     _same(_outcome(compiled, a=good), _outcome(twin, a=good))
