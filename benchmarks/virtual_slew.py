@@ -52,8 +52,9 @@ more after 4 s). Takes ~3 min per rig; needs valgrind.
 BLAS threads: numpy's OpenBLAS runs the sim's matrix exponentials (its transitions, built as the
 run first meets them) and the ERA's SVD (648×162 on solar-panel, 848×212 on steel-beam: 9 and
 17 ms on one thread here, 16 and 29 ms on two, 2026-12-18) on as many threads as there are cores;
-on this shared 2-core machine two threads contend with the other load. Run it under ``OPENBLAS_NUM_THREADS=1`` too, as a Dask worker runs (its nanny
-sets the BLAS thread counts to 1), and compare.
+on this shared 2-core machine two threads contend with the other load. Run it under
+``OPENBLAS_NUM_THREADS=1`` too, as a Dask worker runs (its nanny sets the BLAS thread counts to
+1), and compare.
 
 ``--numpy``: the same figures again on the simulated rig's numpy reference path
 (``labrig.sim.kernels.reference()``; under callgrind ``LABRIG_SIM_KERNEL=numpy``), measured in the
@@ -208,6 +209,17 @@ def _path(numpy_path: bool):
     return kernels.reference() if numpy_path else contextlib.nullcontext()
 
 
+def _other_paths() -> dict[str, str]:
+    """Which path runs the tick's other compiled twins: the law's (labrig/control/_law.c), and
+    the drivers' ``Sample.from_packed`` and ``Rig.read_tick``'s converter (drivers/_sample.c)."""
+    import drivers.sample
+    from labrig import rig
+    from labrig.control import law
+
+    return {"law_path": law.kernel_status(), "sample_path": drivers.sample.kernel_status(),
+            "converter_path": rig.converter_status()}
+
+
 def measure(rig_name: str, seconds: float, repeat: int, parts: bool,
             numpy_too: bool = False) -> dict:
     """The figures of one rig on the default sim path, and with ``numpy_too`` on the numpy
@@ -244,7 +256,8 @@ def measure(rig_name: str, seconds: float, repeat: int, parts: bool,
     results = {}
     for p in paths:
         b = best[p]
-        out = {"rig": rig_name, "sim_path": status[p], "seconds": seconds, "rate_hz": RATE_HZ,
+        out = {"rig": rig_name, "sim_path": status[p], **_other_paths(),
+               "seconds": seconds, "rate_hz": RATE_HZ,
                "repeat": repeat, "design_s": round(design_s, 4),
                **{f"{k}_s": round(float(v), 4) for k, v in b.items()},
                "x_real_time": round(seconds / b["row"], 2),
@@ -369,7 +382,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"python": sys.version.split()[0], "rigs": results}))
         return 0
     for r in [x for res in results for x in (res, res.get("numpy")) if x is not None]:
-        print(f"[sim path: {r['sim_path']}]")
+        print(f"[sim path: {r['sim_path']}; law: {r['law_path']}; from_packed: "
+              f"{r['sample_path']}; converter: {r['converter_path']}]")
         print(f"{r['rig']}: {r['seconds']:g} s at {r['rate_hz']:g} Hz, a sweep row (slew "
               f"--virtual --no-record) in {r['row_s']:.3f} s = {r['x_real_time']:.1f}x real time "
               f"(goal {r['goal_x_real_time']:g}x); armed {r['row_armed_s']:.3f} s")
