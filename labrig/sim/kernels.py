@@ -41,8 +41,9 @@ _forced = 0        # reference(): the numpy path for the sims built meanwhile
 
 def _self_check(step) -> str | None:
     """A product and a dot through the binding against numpy's own: None if bit for bit, else what
-    differed. Deterministic values of the sizes the sim uses (35 × 35, 12 × 35, 4 × 35)."""
-    for m, n in ((35, 35), (12, 35), (4, 35), (8, 12)):
+    differed. Deterministic values of the sizes the sim uses (35 × 35, 12 × 35, 4 × 35; 2 × 35 and
+    6 × 35: the event path's switching forms, Stepper._forms)."""
+    for m, n in ((35, 35), (12, 35), (4, 35), (8, 12), (2, 35), (6, 35)):
         a = np.sin(np.arange(m * n, dtype=float) * 0.7311 + m).reshape(m, n) * 1e3
         x = np.cos(np.arange(n, dtype=float) * 1.913 + n) * 1e-2
         y = np.empty(m)

@@ -293,7 +293,7 @@ class Stepper:
     def _stick_or_slip(self, r: Region) -> Region:
         """``r`` (stuck) if the holding torque it needs is within the friction torque; else sliding
         the way the load pushes."""
-        _, hold_row, torque = self._rows(r)
+        _, hold_row, torque = self._row_cache.get(r) or self._rows(r)
         hold = float(hold_row.dot(self.z))
         if abs(hold) > torque:
             return self._moved(r, r.contact, -1 if hold > 0 else 1)
@@ -681,12 +681,12 @@ class Stepper:
             if left > 1e-9:      # a bouncing impact: the teeth separate again (|δ| = gap/2 is free)
                 rn = self._moved(rn, 0, rn.slip)
             if rn.slip is not None:
-                w = z[m.nq + m.im]
+                w = z[self._iwm]
                 if w != 0.0:
                     rn = self._moved(rn, rn.contact, 1 if w > 0 else -1)
         if rn.slip == 0 and r.slip != 0:
             # Came to rest (to within the event resolution): lock the shaft, then stick or reverse.
-            z[m.nq + m.im] = 0.0
+            z[self._iwm] = 0.0
             if rn.contact != 0:
                 z[m.nq + m.ih] = 0.0
             self.z = z
