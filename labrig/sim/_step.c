@@ -1,11 +1,13 @@
-/* labrig.sim._step: the simulated rig's plain sample period, compiled (issue 18).
+/* labrig.sim._step: the simulated rig's plain sample period and its event path, compiled (issue
+ * 18).
  *
  * The reference implementation is the numpy code of labrig/sim/stepper.py (Stepper._settle,
- * _forces, _segment's first product, _classify) and labrig/sim/signals.py
- * (Instruments.sample_volts); this file does the same operations in the same order. Its matrix
- * products are made by the very BLAS routines numpy's ndarray.dot calls (cblas_dgemv, RowMajor,
- * NoTrans, alpha 1, beta 0; cblas_ddot for a vector dot, added to 0.0 as numpy's DOUBLE_dot
- * does), found in numpy's own OpenBLAS at bind() time, so the results are the same bits; the
+ * _forces, _segment's first product, _classify; the event path's _first_tick, _propagate and
+ * _locate) and labrig/sim/signals.py (Instruments.sample_volts); this file does the same
+ * operations in the same order. Its matrix products are made by the very BLAS routines numpy's
+ * ndarray.dot calls (cblas_dgemv, RowMajor, NoTrans, alpha 1, beta 0; cblas_ddot for a vector
+ * dot, added to 0.0 as numpy's DOUBLE_dot does), found in numpy's own OpenBLAS at bind() time,
+ * so the results are the same bits; the
  * elementwise arithmetic is IEEE double, one operation at a time (built with -ffp-contract=off:
  * no fused multiply-add), and Python's round() is nearbyint() under round-to-nearest-even.
  * labrig.sim.kernels binds it, checks its products against numpy's, and chooses the path.
