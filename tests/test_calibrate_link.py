@@ -19,6 +19,7 @@ import tty
 
 import pytest
 import yaml
+from wait_helpers import end_by_signal
 
 import calibration as C
 from labrig import calibrations as cc
@@ -215,8 +216,7 @@ def test_the_readme_walkthrough_emulate_calibrate_slew(tmp_path, capsys):
         code, out, err = _slew("steel-beam", port, capsys)
         assert _armed(code, out), (code, err)
     finally:
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=10)
+        end_by_signal(proc, signal.SIGINT, 10)
 
 
 def test_calibrate_backend_emulator_yes_records_the_emulator_and_arms_only_the_simulated_backends(  # noqa: E501

@@ -16,6 +16,7 @@ import subprocess
 import sys
 
 import pytest
+from wait_helpers import end_by_signal
 
 from labrig import config
 from labrig.cli import main
@@ -118,8 +119,7 @@ def test_labrig_emulate_can_serves_a_node_for_the_can_backend(tmp_path):
         slew = json.loads(done.stdout)
         assert slew["exit_status"] == "ok" and abs(slew["final_angle_deg"] - 20.0) < 1.5
     finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        _, err = end_by_signal(proc, signal.SIGINT, 20)
     assert proc.returncode == 130, err
 
 

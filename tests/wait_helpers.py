@@ -31,3 +31,18 @@ def alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def end_by_signal(proc: Any, sig: int, timeout: float) -> tuple[Any, Any]:
+    """Send ``sig`` to the ``subprocess.Popen`` ``proc`` and wait at most ``timeout`` s for it to
+    end: its (stdout, stderr). One that does not end in time is killed before the
+    ``TimeoutExpired`` goes on (a test that started a server stops it, whatever it asserts)."""
+    import subprocess
+
+    proc.send_signal(sig)
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise

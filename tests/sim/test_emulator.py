@@ -17,7 +17,7 @@ import tty
 
 import numpy as np
 import pytest
-from wait_helpers import alive
+from wait_helpers import alive, end_by_signal
 
 from drivers.daq import DeviceStatus
 from drivers.faults import DAQFault, DeviceFault, ReadTimeout
@@ -371,8 +371,7 @@ def test_labrig_emulate_serves_a_pty_for_the_serial_backend_and_ctrl_c_ends_it()
                 seqs.append(rig.read(0.05).seq)
         assert seqs == list(range(20)) and rig.daq.info.name == "labrig emulator"
     finally:
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
+        out, err = end_by_signal(proc, signal.SIGINT, 10)
     assert proc.returncode == 130
     assert "frames sent" in err.strip().splitlines()[-1]
 
