@@ -216,8 +216,13 @@ def _other_paths() -> dict[str, str]:
     from labrig import rig
     from labrig.control import law
 
-    return {"law_path": law.kernel_status(), "sample_path": drivers.sample.kernel_status(),
-            "converter_path": rig.converter_status()}
+    def status(module, name: str) -> str:       # an older tree (PYTHONPATH=TREE) may not have it
+        fn = getattr(module, name, None)
+        return fn() if fn is not None else "python (no compiled twin in this tree)"
+
+    return {"law_path": status(law, "kernel_status"),
+            "sample_path": status(drivers.sample, "kernel_status"),
+            "converter_path": status(rig, "converter_status")}
 
 
 def measure(rig_name: str, seconds: float, repeat: int, parts: bool,
