@@ -5,9 +5,13 @@ and of 2, in the same run, on the same sweep (issue 18's Speed goals).
     OPENBLAS_NUM_THREADS=1 python -P benchmarks/sweep.py [--samples N] [--json]
 
 The sweep is made here: the solar panel, 30° in t_f = 3 s, 6-s slews (ERA has 3 s of free decay),
-``--samples`` samples (default 8) × 2 laws (labrig's design, the paper's gains) = 16 runs, EI,
+``--samples`` samples (default 32) × 2 laws (labrig's design, the paper's gains) = 64 runs, EI,
 the backlash gap, the drag coefficient and the gauges' c_s drawn as in
-sweeps/solar-panel-robustness.yaml. Each way of running it is ``labrig.sweep.runners``' own:
+sweeps/solar-panel-robustness.yaml. (The default was 8 samples while a 6-s slew took ~0.8 s: 16
+runs, ~13 s of work. At ~0.14 s a slew, 16 runs are ~2 s of work and 1.4 s of wall on 2 workers,
+where each worker's cold first runs — the imports, a design per law — and the idle tail of the
+last run weigh as much as the throughput asked about: 64 runs are again ~9 s of work.) Each way
+of running it is ``labrig.sweep.runners``' own:
 
 * ``serial``     ``run_serial`` in this process (``labrig sweep --workers 0``);
 * ``dask-1``     ``run_on`` a ``LocalCluster`` of 1 worker process, ``dask-2`` of 2 (as
@@ -264,8 +268,8 @@ def _samples(text: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=_samples, default=8,
-                    help="samples of the sweep (x 2 laws = the runs; default 8)")
+    ap.add_argument("--samples", type=_samples, default=32,
+                    help="samples of the sweep (x 2 laws = the runs; default 32)")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = ap.parse_args(argv)
     # Read now: a LocalCluster's nannies set the BLAS variables in this process's environment too

@@ -452,3 +452,31 @@ def test_the_dashboard_asked_for_listens_on_127_0_0_1_only():
     finally:
         client.close()
         cluster.close()
+
+
+def _worker_settings() -> tuple:
+    import dask
+
+    return (dask.config.get("distributed.worker.profile.enabled"),
+            dask.config.get("distributed.admin.tick.interval"))
+
+
+def test_the_local_cluster_runs_no_profiler_and_a_slow_watchdog_tick():
+    # What labrig sweep's LocalCluster runs besides the slews: no statistical profiler in the
+    # workers, and the event loops' watchdog tick at 1 s (Dask's 20 ms cost the idle cluster a
+    # few % of this 2-core machine) — in the workers and in this process's scheduler, whose own
+    # configuration is left as it was.
+    import dask
+    import distributed  # noqa: F401 - its configuration's defaults
+
+    from labrig.sweep.runners import _client
+
+    before = dask.config.get("distributed.admin.tick.interval")
+    client, cluster = _client(None, 1)
+    try:
+        assert set(client.run(_worker_settings).values()) == {(False, "1s")}
+        assert cluster.scheduler.periodic_callbacks["tick"].callback_time == 1000
+    finally:
+        client.close()
+        cluster.close()
+    assert dask.config.get("distributed.admin.tick.interval") == before

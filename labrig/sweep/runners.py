@@ -37,7 +37,13 @@ CONNECT_TIMEOUT_S = 10.0
 # thread running a slew every 10 ms for the dashboard's profile page (off here); on 1 worker, 8 of
 # benchmarks/sweep.py's runs took 8.8 s of wall (8.0 s of that thread's CPU) with it against
 # 7.8 s (7.5 s) without, the mean of 3 interleaved pairs on this machine, one BLAS thread each.
-WORKER_CONFIG = {"worker": {"profile": {"enabled": False}}}
+# The event loops' watchdog tick at 1 s instead of Dask's 20 ms, in the workers and in this
+# process (the local cluster's scheduler and nannies): it only times how long a loop was blocked,
+# for a warning after distributed.admin.tick.limit (3 s), yet waking 50 times a second cost the
+# idle cluster 0.24 s of this process's CPU and 0.08–0.10 s of each worker's in 5 s (0.11 and 0.04
+# at 1 s): on 2 cores with 2 workers busy, CPU taken from the slews.
+TICK_CONFIG = {"admin": {"tick": {"interval": "1s"}}}
+WORKER_CONFIG = {"worker": {"profile": {"enabled": False}}, **TICK_CONFIG}
 
 
 def _worker_config() -> dict:
@@ -69,6 +75,7 @@ def _client(address: str | None, workers: int,
             dashboard: int | None = None) -> tuple[Any, Any]:
     """A Client, and the LocalCluster it owns (None for a scheduler given by address);
     ``dashboard``: the local cluster's dashboard on this port of 127.0.0.1 (0: a free one)."""
+    import dask.config
     from distributed import Client, LocalCluster
 
     if dashboard is not None:
@@ -100,9 +107,11 @@ def _client(address: str | None, workers: int,
         web = ({"dashboard_address": None,
                 "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}} if dashboard is None
                else {"dashboard_address": f"127.0.0.1:{dashboard}"})
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", silence_logs=logging.ERROR,
-                               config=_worker_config(), **web)
+        with dask.config.set({"distributed": dask.config.merge(dask.config.get("distributed"),
+                                                                TICK_CONFIG)}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", silence_logs=logging.ERROR,
+                                   config=_worker_config(), **web)
     finally:
         if block:
             signal.signal(signal.SIGINT, previous)
