@@ -14,6 +14,8 @@ setup(
         Extension(
             "labrig.sim._step",
             sources=["labrig/sim/_step.c"],
+            include_dirs=["drivers"],        # _ndhead.h: numpy's array head, shared
+            depends=["drivers/_ndhead.h"],
             # One IEEE operation at a time, as the numpy and Python code it mirrors: no fused
             # multiply-add, no reassociation.
             extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math"],
@@ -30,6 +32,7 @@ setup(
         Extension(
             "drivers._sample",
             sources=["drivers/_sample.c"],
+            depends=["drivers/_ndhead.h"],
             extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math"],
             optional=True,
         ),

@@ -28,6 +28,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include "_ndhead.h"
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -140,79 +141,14 @@ fail:
     return NULL;
 }
 
-/* ---- array heads ----------------------------------------------------------------------------- */
-
-typedef struct {
-    PyObject_HEAD
-    char *data;
-    int nd;
-    Py_ssize_t *dimensions;
-    Py_ssize_t *strides;
-    PyObject *base;
-    PyObject *descr;
-    int flags;
-} ArrayHead;
-
-enum { NPY_C_CONTIGUOUS = 0x0001, NPY_ALIGNED = 0x0100 };
-
-static PyTypeObject *g_ndarray = NULL;   /* numpy.ndarray, once layout() checked the head */
-static PyObject *g_float64 = NULL;       /* numpy.dtype('float64') */
-
-/* The doubles of an exact 1-d, aligned, C-contiguous float64 ndarray (writable or not), and their
- * count; NULL for anything else. */
-static const double *head_doubles(PyObject *o, Py_ssize_t *n)
-{
-    if (g_ndarray == NULL || Py_TYPE(o) != g_ndarray)
-        return NULL;
-    ArrayHead *a = (ArrayHead *)o;
-    int need = NPY_C_CONTIGUOUS | NPY_ALIGNED;
-    if (a->nd != 1 || a->descr != g_float64 || (a->flags & need) != need)
-        return NULL;
-    *n = a->dimensions[0];
-    return (const double *)a->data;
-}
+/* ---- array heads: drivers/_ndhead.h (shared with labrig/sim/_step.c) ---------------------- */
 
 /* layout(ndarray, float64, probes) -> bool: read 1-d float64 arrays' data from their head, if on
  * every probe (1-d float64 arrays, read-only ones among them) it agrees with the buffer
  * protocol's pointer and length. */
 static PyObject *sample_layout(PyObject *self, PyObject *args)
 {
-    PyObject *nd, *f64, *probes;
-    if (!PyArg_ParseTuple(args, "O!OO", &PyType_Type, &nd, &f64, &probes))
-        return NULL;
-    PyObject *seq = PySequence_Fast(probes, "probes must be a sequence");
-    if (seq == NULL)
-        return NULL;
-    PyTypeObject *old_nd = g_ndarray;
-    PyObject *old_f64 = g_float64;
-    g_ndarray = (PyTypeObject *)nd;
-    g_float64 = f64;
-    int ok = PySequence_Fast_GET_SIZE(seq) > 0;
-    for (Py_ssize_t i = 0; ok && i < PySequence_Fast_GET_SIZE(seq); i++) {
-        PyObject *o = PySequence_Fast_GET_ITEM(seq, i);
-        Py_buffer v;
-        if (PyObject_GetBuffer(o, &v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
-            PyErr_Clear();
-            ok = 0;
-            break;
-        }
-        Py_ssize_t n = -1;
-        const double *p = head_doubles(o, &n);
-        ok = p != NULL && p == (const double *)v.buf && v.itemsize == 8 && v.format != NULL &&
-             strcmp(v.format, "d") == 0 && n * 8 == v.len;
-        PyBuffer_Release(&v);
-    }
-    Py_DECREF(seq);
-    if (!ok) {
-        g_ndarray = old_nd;
-        g_float64 = old_f64;
-        Py_RETURN_FALSE;
-    }
-    Py_INCREF(nd);
-    Py_INCREF(f64);
-    Py_XDECREF((PyObject *)old_nd);
-    Py_XDECREF(old_f64);
-    Py_RETURN_TRUE;
+    return nd_layout(args, 0);
 }
 
 /* ---- Converter ------------------------------------------------------------------------------- */
@@ -351,7 +287,7 @@ static PyObject *converter_call(Converter *o, PyObject *const *args, size_t narg
     Py_ssize_t len = 0;
     const double *ai = NULL;
     if (nargs == 1 && kwnames == NULL)
-        ai = head_doubles(args[0], &len);
+        ai = nd_vector(args[0], &len, 0);
     if (ai == NULL)                       /* not a plain float64 vector: the generated code */
         return PyObject_Vectorcall(o->twin, args, nargs, kwnames);
     if (len < o->min_len)

@@ -10,16 +10,15 @@ same faults. And which converter a process uses.
 
 from __future__ import annotations
 
-import importlib
 import math
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from twin_helpers import compiled, outcome
 
 import drivers.sample as ds
 import labrig.rig as lr
@@ -34,23 +33,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def kernel():
-    try:
-        k = importlib.import_module("drivers._sample")
-    except ImportError as exc:
-        if not any(shutil.which(c) for c in ("cc", "gcc", "clang")):
-            pytest.skip(f"drivers._sample is not built and there is no C compiler: {exc}")
-        pytest.fail(f"a C compiler is here but drivers._sample is not built: {exc}")
+    k = compiled("drivers._sample")
     # the layout check labrig.rig makes before it uses the Converter (also under the switch)
     probes = [np.frombuffer(np.arange(5.0).tobytes()), np.arange(3.0), np.zeros(1)]
     assert k.layout(np.ndarray, np.dtype(np.float64), probes) is True
     return k
-
-
-def _outcome(fn, *args, **kw):
-    try:
-        return ("ok", fn(*args, **kw))
-    except Exception as e:  # noqa: BLE001 - the comparison is the point
-        return (type(e), str(e))
 
 
 def _same(got, want) -> None:
@@ -120,7 +107,7 @@ def test_the_converter_is_the_generated_code_bit_for_bit(kernel):
             for s in (pot, *gauges):
                 ai[s.channel.index] = _reading(rng, s)
             ai = np.frombuffer(ai.tobytes()) if k % 2 else ai      # read-only, or writable
-            got, want = _outcome(compiled, ai), _outcome(twin, ai)
+            got, want = outcome(compiled, ai), outcome(twin, ai)
             _same(got, want)
             seen["rail" if want[1] is None else "reading"] += 1
     assert min(seen.values()) > 2000, seen         # both outcomes, many times
@@ -142,22 +129,22 @@ def test_what_the_converter_does_not_read_itself_is_the_generated_codes(kernel):
            good.astype(">f8"), good.reshape(1, -1), good.view(Sub), np.float64(0.0),
            good.tolist(), None, "abc", good[1:]]
     for ai in odd:
-        _same(_outcome(compiled, ai), _outcome(twin, ai))
+        _same(outcome(compiled, ai), outcome(twin, ai))
     # volts no Sample holds (it refuses them), as the generated code judges them: at a rail
     for bad in (math.nan, -math.nan, math.inf, -math.inf):
         for s in (pot, *gauges):
             ai = np.zeros(n_ai)
             ai[s.channel.index] = bad
             assert twin(ai) is None
-            _same(_outcome(compiled, ai), _outcome(twin, ai))
-    _same(_outcome(compiled), _outcome(twin))
-    _same(_outcome(compiled, good, good), _outcome(twin, good, good))
-    _same(_outcome(compiled, a=good), _outcome(twin, a=good))
+            _same(outcome(compiled, ai), outcome(twin, ai))
+    _same(outcome(compiled), outcome(twin))
+    _same(outcome(compiled, good, good), outcome(twin, good, good))
+    _same(outcome(compiled, a=good), outcome(twin, a=good))
     # a misaligned float64 view: handed over, and read the same
     buf = np.zeros(8 * (n_ai + 2) + 1, dtype=np.uint8)
     mis = buf[1:].view(np.float64)
     assert not mis.flags.aligned
-    _same(_outcome(compiled, mis), _outcome(twin, mis))
+    _same(outcome(compiled, mis), outcome(twin, mis))
 
 
 def test_constants_plain_c_would_not_compute_as_python_keep_the_generated_code(kernel):
@@ -246,7 +233,7 @@ def test_read_tick_reads_the_same_on_either_converter(kernel, name, monkeypatch)
             if k == 1500:     # a replaced sensor: the plan rebuilt on each path
                 rig.pot = rig.pot.with_null(0.125)
                 rig.gauges[-1] = rig.gauges[-1].zeroed([0.01, 0.03])
-            outs.append(_outcome(rig.read_tick, s))
+            outs.append(outcome(rig.read_tick, s))
         outcomes[which] = outs
     faults = 0
     for got, want in zip(outcomes["compiled"], outcomes["python"]):

@@ -18,6 +18,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <structmember.h>
+#include "_ndhead.h"
 #include <dlfcn.h>
 #include <math.h>
 #include <stdint.h>
@@ -71,38 +72,17 @@ static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writabl
 /* ---- per-call arrays ------------------------------------------------------------------------
  *
  * The state vectors change every call (a fresh z each period), and numpy's buffer export costs
- * ~800 instructions an array. An exact ndarray's data pointer is read instead from the head of its
- * struct (PyArrayObject_fields: data, nd, dimensions, strides, base, descr, flags — numpy's ABI
- * since 1.7, the layout its PyArray_DATA macro reads), when it is 1-d, of the float64 dtype
- * singleton, aligned and C-contiguous (writable if asked); anything else goes through the buffer
- * protocol. layout() turns this on only after checking the head against the buffer protocol's
- * answer on live arrays. */
-
-typedef struct {
-    PyObject_HEAD
-    char *data;
-    int nd;
-    Py_ssize_t *dimensions;
-    Py_ssize_t *strides;
-    PyObject *base;
-    PyObject *descr;
-    int flags;
-} ArrayHead;
-
-enum { NPY_C_CONTIGUOUS = 0x0001, NPY_ALIGNED = 0x0100, NPY_WRITEABLE = 0x0400 };
-
-static PyTypeObject *g_ndarray = NULL;   /* numpy.ndarray, once layout() checked the head */
-static PyObject *g_float64 = NULL;       /* numpy.dtype('float64') */
+ * ~800 instructions an array: an exact ndarray's data is read from the head of its struct instead
+ * (drivers/_ndhead.h, shared with drivers/_sample.c), when it is 1-d, float64, aligned,
+ * C-contiguous and (if asked) writable; anything else goes through the buffer protocol. layout()
+ * turns this on only after checking the head against the buffer protocol's answer on live
+ * arrays. */
 
 static double *head_doubles(PyObject *o, Py_ssize_t n, int writable)
 {
-    if (g_ndarray == NULL || Py_TYPE(o) != g_ndarray)
-        return NULL;
-    ArrayHead *a = (ArrayHead *)o;
-    int need = NPY_C_CONTIGUOUS | NPY_ALIGNED | (writable ? NPY_WRITEABLE : 0);
-    if (a->nd != 1 || a->dimensions[0] != n || a->descr != g_float64 || (a->flags & need) != need)
-        return NULL;
-    return (double *)a->data;
+    Py_ssize_t len = -1;
+    double *p = nd_vector(o, &len, writable);
+    return p != NULL && len == n ? p : NULL;
 }
 
 /* The same for a (rows, cols) C-contiguous float64 matrix (read only): the event path's
@@ -144,44 +124,11 @@ static void arg_release(Arg *a)
 }
 
 /* layout(ndarray, float64, probes): read the data pointer from the head of exact ndarrays, if it
- * agrees with the buffer protocol's on every probe (1-d float64 arrays); True if so. */
+ * agrees with the buffer protocol's on every probe (1-d float64 arrays, exported writable); True
+ * if so. */
 static PyObject *step_layout(PyObject *self, PyObject *args)
 {
-    PyObject *nd, *f64, *probes;
-    if (!PyArg_ParseTuple(args, "O!OO", &PyType_Type, &nd, &f64, &probes))
-        return NULL;
-    PyObject *seq = PySequence_Fast(probes, "probes must be a sequence");
-    if (seq == NULL)
-        return NULL;
-    PyTypeObject *old_nd = g_ndarray;
-    PyObject *old_f64 = g_float64;
-    g_ndarray = (PyTypeObject *)nd;
-    g_float64 = f64;
-    int ok = PySequence_Fast_GET_SIZE(seq) > 0;
-    for (Py_ssize_t i = 0; ok && i < PySequence_Fast_GET_SIZE(seq); i++) {
-        PyObject *o = PySequence_Fast_GET_ITEM(seq, i);
-        Py_buffer v;
-        if (PyObject_GetBuffer(o, &v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
-            PyErr_Clear();
-            ok = 0;
-            break;
-        }
-        double *p = head_doubles(o, v.len / 8, 1);
-        ok = p != NULL && p == (double *)v.buf && v.itemsize == 8 && v.format != NULL &&
-             strcmp(v.format, "d") == 0;
-        PyBuffer_Release(&v);
-    }
-    Py_DECREF(seq);
-    if (!ok) {
-        g_ndarray = old_nd;
-        g_float64 = old_f64;
-        Py_RETURN_FALSE;
-    }
-    Py_INCREF(nd);
-    Py_INCREF(f64);
-    Py_XDECREF((PyObject *)old_nd);
-    Py_XDECREF(old_f64);
-    Py_RETURN_TRUE;
+    return nd_layout(args, 1);
 }
 
 /* ---- bind ---------------------------------------------------------------------------------- */

@@ -10,10 +10,8 @@ one with ``LABRIG_DRIVERS_KERNEL=python`` or without the extension.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import math
 import os
-import shutil
 import struct
 import subprocess
 import sys
@@ -21,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from twin_helpers import compiled, outcome
 
 import drivers.sample as ds
 from drivers.sample import _STATUS, _STATUS_MAX, DeviceStatus, Sample, python_from_packed
@@ -28,29 +27,13 @@ from drivers.sample import _STATUS, _STATUS_MAX, DeviceStatus, Sample, python_fr
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _compiler() -> bool:
-    return any(shutil.which(c) for c in ("cc", "gcc", "clang"))
-
-
 @pytest.fixture(scope="module")
 def kernel():
     """drivers._sample, set up as drivers.sample sets it up (also under the environment switch,
     which only keeps drivers.sample from installing it)."""
-    try:
-        k = importlib.import_module("drivers._sample")
-    except ImportError as exc:
-        if not _compiler():
-            pytest.skip(f"drivers._sample is not built and there is no C compiler: {exc}")
-        pytest.fail(f"a C compiler is here but drivers._sample is not built: {exc}")
+    k = compiled("drivers._sample")
     k.setup(Sample, python_from_packed, _STATUS, ds._status, np.frombuffer)
     return k
-
-
-def _outcome(fn, *args, **kw):
-    try:
-        return ("ok", fn(*args, **kw))
-    except Exception as e:  # noqa: BLE001 - the comparison is the point
-        return (type(e), str(e))
 
 
 def _same(got, want):
@@ -80,11 +63,11 @@ def _both(kernel, *args, **kw):
     """The compiled and the Python outcome of one call, each from the same status cache (a word
     first met is first met by both), and the cache after each."""
     before = dict(_STATUS)
-    want = _outcome(python_from_packed, *args, **kw)
+    want = outcome(python_from_packed, *args, **kw)
     after_python = list(_STATUS.items())
     _STATUS.clear()
     _STATUS.update(before)
-    got = _outcome(kernel.from_packed, *args, **kw)
+    got = outcome(kernel.from_packed, *args, **kw)
     assert list(_STATUS.items()) == after_python
     return got, want
 
