@@ -22,6 +22,7 @@ import os
 import stat
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -48,8 +49,10 @@ class FakeDisk:
     """
 
     def __init__(self, free: int | None = None, *, fail_batch: int | None = None,
-                 errno_: int = errno.ENOSPC, fail_times: int = 1) -> None:
+                 errno_: int = errno.ENOSPC, fail_times: int = 1,
+                 write_delay_s: float = 0.0) -> None:
         self.free = math.inf if free is None else free
+        self.write_delay_s = write_delay_s    # each samples write this much slower (a slow disk)
         self.fail_batch, self.errno, self.fail_left = fail_batch, errno_, fail_times
         self.samples_writes = 0
         self.refused = 0                 # writes refused
@@ -75,6 +78,8 @@ class FakeDisk:
         data = memoryview(data).cast("B")
         if self._is_samples(fd) and os.fstat(fd).st_size > 0:
             self.samples_writes += 1
+            if self.write_delay_s:
+                time.sleep(self.write_delay_s)
             if (self.fail_batch is not None and self.samples_writes >= self.fail_batch
                     and self.fail_left > 0):
                 self.fail_left -= 1
@@ -351,6 +356,19 @@ def test_a_slew_whose_disk_fails_at_the_kth_batch_stops_safe_and_lands(tmp_path,
     disk(fail_batch=5, errno_=code)
     loop, r, rig = _slew(tmp_path)
     _assert_landed(loop, r, rig, os.strerror(code))
+
+
+def test_a_virtual_slew_hears_a_failure_within_two_batches_however_slow_its_writer(
+    tmp_path, disk
+):
+    # 50 ms a batch for the writer thread, ~2 ms of rows a batch for a virtual loop: unbounded,
+    # the loop would end its 2 s (20 batches) before the writer reached the failing 5th batch, and
+    # hear of it only at close. The recorder of a virtual-time run lets the writer fall at most 2
+    # batches behind, so the run stops at the 7th batch's flush (~101 rows a batch).
+    d = disk(fail_batch=5, errno_=errno.EIO, write_delay_s=0.05)
+    loop, r, rig = _slew(tmp_path)
+    _assert_landed(loop, r, rig, os.strerror(errno.EIO))
+    assert d.refused == 1 and len(loop._rows["t_s"]) <= 7 * 102
 
 
 def _refuse_nan(token):

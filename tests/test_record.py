@@ -150,6 +150,55 @@ def test_batches_are_byte_for_byte_what_pyarrow_serialises(tmp_path: Path) -> No
         assert bytes(enc.encode(n)) == want.to_pybytes(), n
 
 
+def test_max_ahead_bounds_the_batches_the_writer_has_not_written_and_none_never_waits(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A writer held at its first batch: without max_ahead (a real-time loop's recorder) the
+    appends go on, every batch queued; with max_ahead=2 (a virtual-time loop's) the third batch's
+    append waits until the writer has written one; every row lands either way."""
+    import threading
+
+    from wait_helpers import eventually
+
+    gate = threading.Event()
+    real_write = Recorder._write_batch
+
+    def held(self, batch):
+        gate.wait(10)
+        real_write(self, batch)
+
+    monkeypatch.setattr(Recorder, "_write_batch", held)
+    free = Recorder(tmp_path / "free", COLUMNS, background=True, flush_every_rows=1)
+    for i in range(6):                                  # a batch each: none written yet
+        free.append(row(i))
+    assert free.durable_t_s is None
+    bound = Recorder(tmp_path / "bound", COLUMNS, background=True, flush_every_rows=1,
+                     max_ahead=2)
+    done: list[int] = []
+
+    def feed() -> None:
+        for i in range(6):
+            bound.append(row(i))
+            done.append(i)
+
+    feeder = threading.Thread(target=feed)
+    feeder.start()
+    try:
+        assert eventually(lambda: done == [0, 1])
+        time.sleep(0.2)                                 # the third waits for a slot
+        assert done == [0, 1] and bound.durable_t_s is None
+    finally:
+        gate.set()
+        feeder.join(10)
+    assert done == list(range(6))
+    free.close()
+    bound.close()
+    assert_rows(load(tmp_path / "free"), 6)
+    assert_rows(load(tmp_path / "bound"), 6)
+    for bad in (0, -1, True, 1.5, "2"):
+        with pytest.raises(ValueError, match="max_ahead"):
+            Recorder(tmp_path / f"bad{bad}", COLUMNS, max_ahead=bad)
+
+
 def test_the_writer_thread_only_writes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """With background=True the rows are encoded in the appending thread; the writer thread does
     no Arrow work (it only writes and fsyncs), and the stream is the same as pyarrow's."""

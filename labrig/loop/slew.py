@@ -235,8 +235,10 @@ class SlewLoop(Preflight, ArmedPhase, Stops, DeviceGrid, Rows, Summary, SignalHa
             run_dir = Path(opts.record_dir)
         else:
             run_dir = new_run_dir(opts.record_root, self.cfg.name)
+        # In virtual time the ticks may outrun the writer thread: at most 2 batches unwritten,
+        # so that a failing disk stops the run within them (in real time never waiting on disk).
         self.recorder = Recorder(run_dir, self._columns(), self._meta(target, start),
-                                 background=True)
+                                 background=True, max_ahead=None if opts.realtime else 2)
         for w in self.warnings:
             self.recorder.event("warning", 0.0, text=w)
         return run_dir

@@ -94,7 +94,11 @@ class Recorder:
     and cannot keep the control loop off its deadline for long. The queue is
     unbounded by design: the recording never drops data, and if the disk stalls entirely a
     10-minute run at 1 kHz × 20 float64 columns queues at most ~96 MB. The durability bound
-    then also depends on the writer keeping up; ``durable_t_s`` says how far it has got.
+    then also depends on the writer keeping up; ``durable_t_s`` says how far it has got. With
+    ``max_ahead=N`` a flush waits while N batches are still unwritten (never in real time: a
+    control loop must not wait on its disk). A virtual-time run sets it: its loop can produce a
+    10-s slew's rows in a fraction of a second, before a writer thread the machine starves runs
+    at all, and a write failure would be heard only at ``close`` instead of within N batches.
 
     Not thread-safe: call every method from the one (control-loop) thread.
 
@@ -131,6 +135,7 @@ class Recorder:
         background: bool = False,
         reserve_bytes: int | None = None,
         hold_bytes: int | None = None,
+        max_ahead: int | None = None,
     ) -> None:
         self.run_dir = Path(run_dir)
         self._spec = _column_spec(columns, time_column)
@@ -140,6 +145,11 @@ class Recorder:
         self.flush_every_s = float(flush_every_s)
         self.flush_every_rows = int(flush_every_rows)
         self.background = bool(background)
+        if max_ahead is not None and (isinstance(max_ahead, bool) or not isinstance(max_ahead, int)
+                                      or max_ahead < 1):
+            raise ValueError(f"Recorder: max_ahead must be an integer >= 1 or None, got "
+                             f"{max_ahead!r}")
+        self.max_ahead = max_ahead
         self._init_buffers()
         self._init_state(hold_bytes)
         self.meta = start_meta(self._spec, time_column, self.flush_every_s, self.flush_every_rows,
@@ -208,6 +218,7 @@ class Recorder:
         self._events_end = 0           # bytes of events.jsonl that are whole lines on disk
         self._queue: queue.SimpleQueue[tuple[Any, ...]] | None = None
         self._thread: threading.Thread | None = None
+        self._ahead: threading.BoundedSemaphore | None = None
         self._samples_path = self.run_dir / SAMPLES_FILE
         self._events_path = self.run_dir / EVENTS_FILE
         self._meta_path = self.run_dir / META_FILE
@@ -271,6 +282,9 @@ class Recorder:
 
     def _start_writer(self) -> None:
         self._queue = queue.SimpleQueue()
+        # max_ahead: a slot per batch the writer has not finished (taken here, given back by it)
+        self._ahead = (threading.BoundedSemaphore(self.max_ahead) if self.max_ahead is not None
+                       else None)
         # Daemon: an un-closed recorder must not hang interpreter exit; what was not
         # flushed is then lost exactly as in a crash, and load() reports 'incomplete'.
         self._thread = threading.Thread(
@@ -450,6 +464,8 @@ class Recorder:
                 message = BatchEncoder.pyarrow_message(self._schema, [b[:n] for b in self._bufs])
             batch = _Batch(message, n, self._t_last)
             if self._queue is not None:
+                if self._ahead is not None:
+                    self._wait_for_slot()
                 self._queue.put(("batch", batch))
             else:
                 self._put_batch(batch)
@@ -511,13 +527,25 @@ class Recorder:
         else:
             self._lost_events += 1
 
+    def _wait_for_slot(self) -> None:
+        # max_ahead batches unwritten: wait for the writer (a dead one never gives a slot back:
+        # go on without one, as an unbounded queue would).
+        assert self._ahead is not None and self._thread is not None
+        while not self._ahead.acquire(timeout=0.5):
+            if not self._thread.is_alive():
+                return
+
     def _writer_main(self) -> None:
         assert self._queue is not None
         while True:
             item = self._queue.get()
             kind = item[0]
             if kind == "batch":
-                self._put_batch(item[1])
+                try:
+                    self._put_batch(item[1])
+                finally:
+                    if self._ahead is not None:
+                        self._ahead.release()
             elif kind == "event":
                 self._put_event(item[1])
             elif kind == "sync":
