@@ -14,9 +14,12 @@ _IGNORES_SIGINT = ("import signal, sys, time; signal.signal(signal.SIGINT, signa
 
 
 def test_a_process_that_ends_on_the_signal_gives_its_output():
-    proc = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); "
-                             "time.sleep(60)"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    # Python's own Ctrl-C handler set in the child: one started with SIGINT ignored (a shell's
+    # background job) would inherit the ignoring
+    code = ("import signal, time; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "print('up', flush=True); time.sleep(60)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline() == "up\n"
     out, err = end_by_signal(proc, signal.SIGINT, 10)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err
