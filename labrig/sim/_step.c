@@ -394,6 +394,26 @@ static void forces(const Model *m, const double *z, int k, const double *fp, dou
     }
 }
 
+/* A Model method's fastcall arguments: `want` of them; the first a Piece (ANY_PIECE) or a Piece
+ * of this model (OWN_PIECE) when asked; and the BLAS bound. -1 with the error set. */
+enum { NO_PIECE, ANY_PIECE, OWN_PIECE };
+
+static int model_args(const Model *m, const char *name, PyObject *const *args, Py_ssize_t nargs,
+                      Py_ssize_t want, int piece)
+{
+    if (nargs != want) {
+        PyErr_Format(PyExc_TypeError, "Model.%s takes %zd arguments", name, want);
+        return -1;
+    }
+    if (piece != NO_PIECE && (Py_TYPE(args[0]) != &PieceType ||
+                              (piece == OWN_PIECE && ((Piece *)args[0])->nz != m->nz))) {
+        PyErr_Format(PyExc_TypeError, "Model.%s: piece must be a Piece%s", name,
+                     piece == OWN_PIECE ? " of this model" : "");
+        return -1;
+    }
+    return need_bound();
+}
+
 /* Model.period(piece, z, zn, k, have_prev, h_prev, f_load) -> None | -1 | (contact, slip)
  *
  * One aligned sample period of Stepper.advance in `piece` (one segment: substeps 1):
@@ -405,15 +425,7 @@ static void forces(const Model *m, const double *z, int k, const double *fp, dou
  *   piece's (contact, slip), slip None for no friction piece (the caller locates the event). */
 static PyObject *model_period(Model *m, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "Model.period takes 7 arguments");
-        return NULL;
-    }
-    if (Py_TYPE(args[0]) != &PieceType) {
-        PyErr_SetString(PyExc_TypeError, "Model.period: piece must be a Piece");
-        return NULL;
-    }
-    if (need_bound() < 0)
+    if (model_args(m, "period", args, nargs, 7, ANY_PIECE) < 0)
         return NULL;
     Piece *p = (Piece *)args[0];
     int k = PyLong_AsLong(args[3]) ? 1 : 0;
@@ -623,11 +635,7 @@ static PyObject *piece_pair(int c, int s)
  * needs is not built yet (the caller's Python path builds it). */
 static PyObject *model_propagate(Model *m, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "Model.propagate takes 4 arguments");
-        return NULL;
-    }
-    if (need_bound() < 0)
+    if (model_args(m, "propagate", args, nargs, 4, NO_PIECE) < 0)
         return NULL;
     long n = PyLong_AsLong(args[2]);
     if (n == -1 && PyErr_Occurred())
@@ -651,11 +659,7 @@ static PyObject *model_propagate(Model *m, PyObject *const *args, Py_ssize_t nar
  * tail's f: read before tails[k] is written, as numpy's does). */
 static PyObject *model_forces(Model *m, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "Model.forces takes 5 arguments");
-        return NULL;
-    }
-    if (need_bound() < 0)
+    if (model_args(m, "forces", args, nargs, 5, NO_PIECE) < 0)
         return NULL;
     int k = PyLong_AsLong(args[1]) ? 1 : 0;
     double h_prev = PyFloat_AsDouble(args[3]);
@@ -679,15 +683,7 @@ static PyObject *model_forces(Model *m, PyObject *const *args, Py_ssize_t nargs)
  * the piece). */
 static PyObject *model_classify(Model *m, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 2) {
-        PyErr_SetString(PyExc_TypeError, "Model.classify takes 2 arguments");
-        return NULL;
-    }
-    if (Py_TYPE(args[0]) != &PieceType || ((Piece *)args[0])->nz != m->nz) {
-        PyErr_SetString(PyExc_TypeError, "Model.classify: piece must be a Piece of this model");
-        return NULL;
-    }
-    if (need_bound() < 0)
+    if (model_args(m, "classify", args, nargs, 2, OWN_PIECE) < 0)
         return NULL;
     Piece *p = (Piece *)args[0];
     Arg za;
@@ -712,15 +708,7 @@ static PyObject *model_classify(Model *m, PyObject *const *args, Py_ssize_t narg
  * errors where its _locate raises them (int() of a NaN tick). */
 static PyObject *model_locate(Model *m, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 8) {
-        PyErr_SetString(PyExc_TypeError, "Model.locate takes 8 arguments");
-        return NULL;
-    }
-    if (Py_TYPE(args[0]) != &PieceType || ((Piece *)args[0])->nz != m->nz) {
-        PyErr_SetString(PyExc_TypeError, "Model.locate: piece must be a Piece of this model");
-        return NULL;
-    }
-    if (need_bound() < 0)
+    if (model_args(m, "locate", args, nargs, 8, OWN_PIECE) < 0)
         return NULL;
     const Piece *pc = (Piece *)args[0];
     PyObject *row = args[1], *bo = args[3];
