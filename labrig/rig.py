@@ -404,15 +404,21 @@ def _load_converter_kernel() -> tuple[Any, str]:
     return kernel, kernel_status()
 
 
+def _converter_kernel() -> tuple[Any, str]:
+    """(drivers._sample if read_tick's conversion uses it, else None; why), chosen once a
+    process."""
+    global _converter_state
+    if _converter_state is None:
+        _converter_state = _load_converter_kernel()
+    return _converter_state
+
+
 def converter_status() -> str:
     """Which converter :meth:`Rig.read_tick` uses in this process, and why: ``compiled (...)``
     (drivers/_sample.c's ``Converter``, checked once a process against :func:`_converter`'s
     generated code) or ``python (...)`` (the generated code; ``LABRIG_DRIVERS_KERNEL=python``
     forces it)."""
-    global _converter_state
-    if _converter_state is None:
-        _converter_state = _load_converter_kernel()
-    return _converter_state[1]
+    return _converter_kernel()[1]
 
 
 def _tick_converter(pot: Any, gauges: list[Any]) -> Any:
@@ -420,9 +426,7 @@ def _tick_converter(pot: Any, gauges: list[Any]) -> Any:
     its constants): ``convert(ai) -> (θ, [strains]) | None`` either way. None when the sensors
     have no constants to convert with."""
     twin = _converter(pot, gauges)
-    converter_status()
-    assert _converter_state is not None
-    kernel = _converter_state[0]
+    kernel = _converter_kernel()[0]
     if twin is None or kernel is None:
         return twin
     try:
