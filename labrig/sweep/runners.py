@@ -42,8 +42,9 @@ CONNECT_TIMEOUT_S = 10.0
 # for a warning after distributed.admin.tick.limit (3 s), yet waking 50 times a second cost the
 # idle cluster 0.24 s of this process's CPU and 0.08–0.10 s of each worker's in 5 s (0.11 and 0.04
 # at 1 s): on 2 cores with 2 workers busy, CPU taken from the slews.
-TICK_CONFIG = {"admin": {"tick": {"interval": "1s"}}}
-WORKER_CONFIG = {"worker": {"profile": {"enabled": False}}, **TICK_CONFIG}
+TICK_INTERVAL = "1s"
+WORKER_CONFIG = {"worker": {"profile": {"enabled": False}},
+                 "admin": {"tick": {"interval": TICK_INTERVAL}}}
 
 
 def _worker_config() -> dict:
@@ -107,8 +108,7 @@ def _client(address: str | None, workers: int,
         web = ({"dashboard_address": None,
                 "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}} if dashboard is None
                else {"dashboard_address": f"127.0.0.1:{dashboard}"})
-        with dask.config.set({"distributed": dask.config.merge(dask.config.get("distributed"),
-                                                                TICK_CONFIG)}):
+        with dask.config.set({"distributed.admin.tick.interval": TICK_INTERVAL}):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", silence_logs=logging.ERROR,
                                    config=_worker_config(), **web)
