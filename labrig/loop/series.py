@@ -132,8 +132,7 @@ class Table:
         # put's rare paths: a full table (double it), a value array.array refuses (numpy
         # decides, as for a Column), a row of another length (refused).
         if len(values) != len(self.names):
-            raise ValueError(f"Table: a row of {len(values)} values for the {len(self.names)} "
-                             f"columns {', '.join(self.names)}")
+            raise self._wrong_width(len(values))
         if n >= self._cap:
             self.reserve(2 * n)
         row = np.array(values, dtype=np.float64)      # numpy's conversions (and errors)
@@ -146,8 +145,7 @@ class Table:
         of :meth:`put` would store, in one store (the virtual-time loop's timing rows, all
         zeros, are filled after its ticks)."""
         if len(values) != self._width:
-            raise ValueError(f"Table: a row of {len(values)} values for the {len(self.names)} "
-                             f"columns {', '.join(self.names)}")
+            raise self._wrong_width(len(values))
         if count <= 0:
             return
         n = self._n
@@ -156,6 +154,10 @@ class Table:
         w = self._width
         self._buf[w * n:w * (n + count)] = array.array("d", values) * count
         self._n = n + count
+
+    def _wrong_width(self, n: int) -> ValueError:
+        return ValueError(f"Table: a row of {n} values for the {len(self.names)} columns "
+                          f"{', '.join(self.names)}")
 
     def reserve(self, capacity: int) -> None:
         """Make room for ``capacity`` rows in all (before arming: no growth inside a tick). New
